@@ -1,0 +1,33 @@
+# collide — every target sets up what it needs itself.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+DEMO    := demo-out
+
+.PHONY: install demo test lint bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev,sim]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/collide compensate samples/logs/demo.parquet --model samples/models/aubo_i5.urdf \
+	    -o $(DEMO)/residual.parquet
+	@echo "residual table written to $(DEMO)/residual.parquet"
+
+test: $(STAMP)
+	$(BIN)/pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+bench: $(STAMP)
+	$(BIN)/python bench/run.py
+
+clean:
+	rm -rf $(VENV) $(DEMO) .pytest_cache .ruff_cache
