@@ -268,38 +268,41 @@ def _assemble(
         what = "no root (the joints form a loop)" if not roots else f"roots {roots}"
         raise ModelError(source, "", f"one root link in the tree, found {what}")
 
-    # Depth-first from the root: each body collects its rigidly attached links.
+    # Depth-first from the root, children in file order: bodies are numbered as
+    # they are visited (the order Pinocchio uses), each collecting the links
+    # rigidly attached to it.
     body_parts: list[list[tuple[Link, np.ndarray]]] = [[]]
     body_names: list[str] = [roots[0]]
     frames: dict[str, tuple[int, np.ndarray]] = {}
     out_joints: list[Joint] = []
     parents: list[int] = []
-    stack: list[tuple[str, int, np.ndarray]] = [(roots[0], 0, np.eye(4))]
+    stack: list[tuple[str, int, np.ndarray, _RawJoint | None]] = [(roots[0], 0, np.eye(4), None)]
     visited = 0
     while stack:
-        link_name, body, T_body_link = stack.pop()
+        link_name, body, T_body_parent, j = stack.pop()
         visited += 1
-        frames[link_name] = (body, _frozen(T_body_link))
-        body_parts[body].append((links[link_name], T_body_link))
-        pending = []
-        for j in children.get(link_name, []):
-            if j.kind == "fixed":
-                pending.append((j.child, body, T_body_link @ j.origin))
-                continue
-            new_body = len(body_names)
-            body_names.append(j.child)
-            body_parts.append([])
+        if j is None:
+            T_body_link = np.eye(4)
+        elif j.kind == "fixed":
+            T_body_link = T_body_parent @ j.origin
+        else:
             lim = j.limits
             out_joints.append(
                 Joint(
                     j.name, j.kind, body_names[body], j.child,
-                    _frozen(T_body_link @ j.origin), _frozen(j.axis),
+                    _frozen(T_body_parent @ j.origin), _frozen(j.axis),
                     lim.get("lower"), lim.get("upper"), lim.get("velocity"), lim.get("effort"),
                 )
             )
             parents.append(body)
-            pending.append((j.child, new_body, np.eye(4)))
-        stack.extend(reversed(pending))  # keep the file's order of siblings
+            body = len(body_names)
+            body_names.append(link_name)
+            body_parts.append([])
+            T_body_link = np.eye(4)
+        frames[link_name] = (body, _frozen(T_body_link))
+        body_parts[body].append((links[link_name], T_body_link))
+        for child in reversed(children.get(link_name, [])):
+            stack.append((child.child, body, T_body_link, child))
     if visited != len(links):
         raise ModelError(source, "", "every link connected to the root by joints")
     bodies = [_combine(n, parts) for n, parts in zip(body_names, body_parts, strict=True)]

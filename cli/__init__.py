@@ -1,0 +1,1 @@
+"""The `collide` command line (Typer app in `cli.main`)."""

@@ -1,0 +1,207 @@
+"""The `collide` command line: parse options, call `pipeline`, print with Rich.
+
+Every error a user can cause arrives here as a `CollideError` and leaves as
+one line on stderr with exit status 2; nothing else is caught.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from pipeline import __version__
+from pipeline.compensate import CompensationOptions, compensate_log
+from pipeline.derivatives import DerivativeOptions
+from pipeline.errors import CollideError
+from pipeline.ingest import WRENCH_COLUMNS
+from pipeline.model import RobotModel, load_model
+
+app = typer.Typer(
+    name="collide",
+    help="Collision detection and contact localization for robot arms on a base-mounted "
+    "six-axis force/torque sensor.\n\nExample: collide compensate log.parquet "
+    "--model samples/models/aubo_i5.urdf -o residual.parquet",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+out = Console()
+err = Console(stderr=True)
+
+
+def fail(exc: CollideError) -> None:
+    err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+@contextmanager
+def user_errors():
+    try:
+        yield
+    except CollideError as exc:
+        fail(exc)
+
+
+ModelOpt = Annotated[Path, typer.Option("--model", "-m", help="URDF (.urdf) or collide model file (.toml/.json).")]
+SensorPoseOpt = Annotated[
+    tuple[float, float, float, float, float, float] | None,
+    typer.Option("--sensor-pose", metavar="X Y Z ROLL PITCH YAW",
+                 help="Pose of the sensor frame S in the base frame B (m, rad); default identity."),
+]
+SensorMountOpt = Annotated[
+    Path | None,
+    typer.Option("--sensor-mount", help='JSON file {"xyz": [...], "rpy": [...], "sign": 1} with the sensor pose.'),
+]
+SensorSignOpt = Annotated[
+    int | None, typer.Option("--sensor-sign", help="-1 for a sensor reporting the opposite sign.")
+]
+
+
+def _model(model: Path, sensor_pose, sensor_mount, sensor_sign) -> RobotModel:
+    return load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
+
+
+@contextmanager
+def progress_bar(label: str, enabled: bool):
+    """A Rich progress bar on a terminal; nothing when piped."""
+    if not (enabled and err.is_terminal):
+        yield lambda done, total: None
+        return
+    with Progress(TextColumn(label), BarColumn(), TextColumn("{task.completed:,.0f} samples"),
+                  TimeRemainingColumn(), console=err, transient=True) as bar:
+        task = bar.add_task(label, total=None)
+
+        def update(done: int, total: int | None) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
+
+
+def version_callback(value: bool) -> None:
+    if value:
+        out.print(f"collide {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[bool, typer.Option("--version", callback=version_callback, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """collide: force compensation and collision localization from a base F/T sensor."""
+
+
+@app.command()
+def compensate(
+    log: Annotated[Path, typer.Argument(help="Log with t, q1..qN, fx..mz (CSV or Parquet).")],
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Residual table (.parquet or .csv).")],
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    angles: Annotated[str, typer.Option(help="Unit of the joint columns: rad or deg.")] = "rad",
+    stages: Annotated[str, typer.Option(help="Stages to subtract, comma-separated.")] = "bias,gravity,inertia",
+    bias: Annotated[
+        tuple[float, float, float, float, float, float] | None,
+        typer.Option(metavar="FX FY FZ MX MY MZ", help="Known sensor offset (N, N·m); estimated when absent."),
+    ] = None,
+    bias_window: Annotated[float, typer.Option(help="Rest window at the start for the bias (s).")] = 0.5,
+    deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.025,
+    deriv_order: Annotated[int, typer.Option(help="Savitzky-Golay polynomial order.")] = 3,
+    threads: Annotated[int, typer.Option(help="Threads for the dynamics kernel.")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
+) -> None:
+    """Subtract sensor bias, gravity and inertia from a log; write the residual table.
+
+    Example:
+
+        collide compensate samples/logs/demo.parquet -m samples/models/aubo_i5.urdf -o residual.parquet
+    """
+    with user_errors():
+        robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
+        options = CompensationOptions(
+            stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
+            bias=bias, bias_window_s=bias_window,
+            derivatives=DerivativeOptions(deriv_window, deriv_order), threads=threads,
+        )
+        with progress_bar("compensating", not as_json) as update:
+            result = compensate_log(log, robot, options, out=output, angles=angles, progress=update)
+    for w in result.warnings:
+        err.print(f"warning: {w}", markup=False, highlight=False)
+    if as_json:
+        print(json.dumps({
+            "output": str(output), "samples": result.samples, "duration_s": result.duration_s,
+            "bias": dict(zip(WRENCH_COLUMNS, map(float, result.bias), strict=True)),
+            "bias_source": result.bias_source, "derivatives_estimated": result.derivatives_estimated,
+            "stages": result.stats.as_dict(),
+        }, indent=2))
+        return
+    table = Table(title=f"Residual after each stage — {result.samples:,} samples, "
+                  f"{result.duration_s:.2f} s", title_justify="left")
+    table.add_column("after")
+    table.add_column("")
+    for c in WRENCH_COLUMNS:
+        table.add_column(f"{c} [{'N' if c[0] == 'f' else 'N·m'}]", justify="right")
+    for k, name in enumerate(result.stats.names):
+        for label, values in (("rms", result.stats.rms[k]), ("peak", result.stats.peak[k])):
+            table.add_row(name if label == "rms" else "", label, *(f"{v:.3f}" for v in values))
+    out.print(table)
+    out.print(f"bias ({result.bias_source}): " + " ".join(f"{v:+.3f}" for v in result.bias))
+    if result.derivatives_estimated:
+        out.print(f"dq/ddq estimated from q (Savitzky-Golay, {deriv_window:g} s, order {deriv_order})")
+    out.print(f"wrote {output}")
+
+
+@app.command("model")
+def show_model(
+    model: ModelOpt,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the model as the project's JSON model file.")] = False,
+) -> None:
+    """Describe a robot model: joints, bodies, masses, surfaces, sensor mount.
+
+    Example:
+
+        collide model -m samples/models/aubo_i5.urdf
+    """
+    from pipeline.model import model_to_dict
+
+    with user_errors():
+        robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
+    if as_json:
+        print(json.dumps(model_to_dict(robot), indent=2))
+        return
+    table = Table(title=f"{robot.name}: {robot.n_joints} joints, {robot.total_mass:.3f} kg",
+                  title_justify="left")
+    for col in ("body", "joint", "type", "mass [kg]", "surfaces"):
+        table.add_column(col)
+    for i, body in enumerate(robot.bodies):
+        joint = robot.joints[i - 1] if i else None
+        kinds = ", ".join(s.kind for s in body.surfaces) or "-"
+        if body.meshes:
+            kinds += f" (+{len(body.meshes)} mesh, not usable for localization)"
+        table.add_row(body.name, joint.name if joint else "(base)", joint.kind if joint else "fixed",
+                      f"{body.mass:.4f}", kinds)
+    out.print(table)
+    T = np.asarray(robot.sensor.T_B_S)
+    out.print(f"sensor: origin {T[:3, 3].round(4).tolist()} in B, sign {robot.sensor.sign:+d}; "
+              f"gravity {np.asarray(robot.gravity).tolist()}")
+
+
+def run() -> None:  # pragma: no cover - console entry for `python -m cli`
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

@@ -1,0 +1,371 @@
+"""Staged compensation: what the robot itself puts on the sensor, subtracted stage by stage.
+
+Stages, in order (PAPER §3, CONVENTIONS "Residual table"):
+
+- ``bias``: the sensor's constant offset. Given, or estimated as the mean of
+  ``reading − gravity − inertia`` over a rest window at the start of the log.
+- ``gravity``: the robot's weight and its moment, from ``q`` alone.
+- ``inertia``: the inertial reaction, from ``q``, ``dq``, ``ddq``
+  (estimated from ``q`` when the log lacks them).
+
+Readings are first multiplied by ``model.sensor.sign`` so that everything
+here is the wrench of the contract (robot on sensor, in S); the residual is
+then the external wrench. Long logs stream through in chunks with the
+overlap the derivative filter needs, so memory stays bounded and the result
+is that of the whole log at once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from . import kernels
+from .atomic import atomic_path
+from .derivatives import DerivativeOptions, savgol_derivatives
+from .dynamics import base_wrench_parts
+from .errors import InputError
+from .ingest import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader
+from .model import RobotModel
+
+STAGES = ("bias", "gravity", "inertia")
+REST_SPEED = 0.05  # rad/s: above this in the bias window, the robot is not at rest
+
+
+@dataclass(frozen=True)
+class CompensationOptions:
+    """How to compensate.
+
+    Attributes:
+        stages: which of ``bias``, ``gravity``, ``inertia`` to subtract.
+        bias: a known sensor offset (6 values in S, contract sign); estimated when None.
+        bias_window_s: length of the rest window at the start used to estimate the bias.
+        derivatives: the Savitzky–Golay window and order for missing ``dq``/``ddq``.
+        backend: ``"auto"`` (compiled kernel where the model allows), ``"numba"`` or ``"numpy"``.
+        threads: threads for the compiled kernel.
+    """
+
+    stages: tuple[str, ...] = STAGES
+    bias: tuple[float, ...] | None = None
+    bias_window_s: float = 0.5
+    derivatives: DerivativeOptions = field(default_factory=DerivativeOptions)
+    backend: str = "auto"
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.stages if s not in STAGES]
+        if unknown:
+            raise InputError("--stages", "", f"stages among {', '.join(STAGES)}, got {', '.join(unknown)}")
+        if self.bias is not None and len(self.bias) != 6:
+            raise InputError("--bias", "", "six values FX FY FZ MX MY MZ (N, N·m)")
+        if self.bias_window_s <= 0:
+            raise InputError("--bias-window", "", "a window longer than 0 s")
+        if self.backend not in ("auto", "numba", "numpy"):
+            raise InputError("--backend", "", "auto, numba or numpy")
+
+
+@dataclass
+class StageStats:
+    """Running RMS and peak of |residual| per axis after each stage."""
+
+    names: tuple[str, ...]
+    count: int = 0
+    sumsq: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    peak: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+
+    def __post_init__(self) -> None:
+        self.sumsq = np.zeros((len(self.names), 6))
+        self.peak = np.zeros((len(self.names), 6))
+
+    def add(self, k: int, residual: np.ndarray) -> None:
+        self.sumsq[k] += np.einsum("ij,ij->j", residual, residual)
+        self.peak[k] = np.maximum(self.peak[k], np.abs(residual).max(axis=0))
+
+    @property
+    def rms(self) -> np.ndarray:
+        return np.sqrt(self.sumsq / max(self.count, 1))
+
+    def as_dict(self) -> dict:
+        return {name: {"rms": dict(zip(WRENCH_COLUMNS, map(float, self.rms[k]), strict=True)),
+                       "peak": dict(zip(WRENCH_COLUMNS, map(float, self.peak[k]), strict=True))}
+                for k, name in enumerate(self.names)}
+
+
+@dataclass
+class CompensationResult:
+    """What a compensation run measured (the table itself went to the output file)."""
+
+    samples: int
+    t_start: float
+    t_end: float
+    bias: np.ndarray
+    bias_source: str
+    derivatives_estimated: bool
+    stats: StageStats
+    warnings: list[str]
+    residual: dict[str, np.ndarray] | None = None  # kept only when asked (small logs)
+
+    @property
+    def duration_s(self) -> float:
+        return self.t_end - self.t_start
+
+
+def predict(model: RobotModel, q, dq, ddq, options: CompensationOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Gravity and inertia parts of the wrench in S, (N, 6) each, by the chosen backend."""
+    use_kernel = options.backend == "numba" or (options.backend == "auto" and kernels.supports(model))
+    if use_kernel:
+        return kernels.base_wrench_fast(model, q, dq, ddq, threads=options.threads)
+    return base_wrench_parts(model, q, dq, ddq, frame="sensor")
+
+
+def _with_margins(chunks: Iterator[LogChunk], margin: int) -> Iterator[tuple[LogChunk, int, int]]:
+    """Re-cut a stream so each piece carries ``margin`` samples of context on both sides.
+
+    Yields ``(piece, lo, hi)``: results are kept for ``piece[lo:hi]``; the
+    pieces' kept ranges tile the log exactly once.
+    """
+    carry: LogChunk | None = None
+    first = True
+    for chunk in chunks:
+        buf = chunk if carry is None else _concat(carry, chunk)
+        lo = 0 if first else margin
+        hi = len(buf) - margin
+        if hi <= lo:
+            carry = buf
+            continue
+        yield buf, lo, hi
+        carry = _slice(buf, hi - margin, len(buf))
+        first = False
+    if carry is not None:
+        lo = 0 if first else margin
+        if len(carry) > lo:
+            yield carry, lo, len(carry)
+
+
+def _concat(a: LogChunk, b: LogChunk) -> LogChunk:
+    cat = lambda x, y: None if x is None else np.concatenate([x, y])  # noqa: E731
+    return LogChunk(np.concatenate([a.t, b.t]), np.concatenate([a.q, b.q]), cat(a.dq, b.dq),
+                    cat(a.ddq, b.ddq), np.concatenate([a.wrench, b.wrench]), a.first_row)
+
+
+def _slice(c: LogChunk, lo: int, hi: int) -> LogChunk:
+    s = slice(lo, hi)
+    return LogChunk(c.t[s], c.q[s], None if c.dq is None else c.dq[s],
+                    None if c.ddq is None else c.ddq[s], c.wrench[s], c.first_row + lo)
+
+
+class _Pieces:
+    """Compensates the pieces of a stream: derivatives, prediction, residual per stage."""
+
+    def __init__(self, model: RobotModel, options: CompensationOptions) -> None:
+        self.model = model
+        self.options = options
+
+    def margin(self, reader: LogReader, first: LogChunk) -> int:
+        if first.dq is not None and first.ddq is not None:
+            return 0
+        dt = float(np.median(np.diff(first.t))) if len(first) > 1 else 1.0
+        return self.options.derivatives.half_width(dt) + 1
+
+    def evaluate(self, piece: LogChunk, lo: int, hi: int):
+        if piece.dq is not None and piece.ddq is not None:
+            dq, ddq = piece.dq, piece.ddq
+        elif len(piece) < 3:
+            dq = ddq = np.zeros_like(piece.q)
+        else:
+            dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives)
+            if piece.dq is not None:
+                dq = piece.dq
+        s = slice(lo, hi)
+        q, dq, ddq = piece.q[s], dq[s], ddq[s]
+        stages = self.options.stages
+        if "inertia" in stages or "bias" in stages:
+            grav, iner = predict(self.model, q, dq, ddq, self.options)
+        else:
+            grav, iner = predict(self.model, q, None, None, self.options)
+        reading = self.model.sensor.sign * piece.wrench[s]
+        return piece.t[s], q, dq, reading, grav, iner
+
+
+def _iter_pieces(reader: LogReader, pieces: _Pieces) -> Iterator[tuple]:
+    it = iter(reader)
+    try:
+        first = next(it)
+    except StopIteration:  # pragma: no cover - the reader raises on empty logs
+        return
+
+    def chained():
+        yield first
+        yield from it
+
+    margin = pieces.margin(reader, first)
+    for piece, lo, hi in _with_margins(chained(), margin):
+        yield pieces.evaluate(piece, lo, hi)
+
+
+def estimate_bias(
+    path: str | Path, model: RobotModel, options: CompensationOptions, angles: str = "rad",
+    chunk_rows: int = DEFAULT_CHUNK_ROWS,
+) -> tuple[np.ndarray, list[str]]:
+    """Mean of ``reading − model`` over the rest window at the start of the log.
+
+    Raises:
+        InputError: the log is shorter than the window.
+    """
+    pieces = _Pieces(model, options)
+    warnings: list[str] = []
+    acc = np.zeros(6)
+    count = 0
+    t0 = None
+    fast = 0.0
+    covered = False
+    with LogReader(path, model, angles, chunk_rows) as reader:
+        for t, _q, dq, reading, grav, iner in _iter_pieces(reader, pieces):
+            t0 = t[0] if t0 is None else t0
+            inside = t < t0 + options.bias_window_s
+            model_part = (grav if "gravity" in options.stages else 0) + \
+                (iner if "inertia" in options.stages else 0)
+            acc += (reading - model_part)[inside].sum(axis=0)
+            count += int(inside.sum())
+            fast = max(fast, float(np.abs(dq[inside]).max()) if inside.any() else 0.0)
+            if not inside[-1]:
+                covered = True
+                break
+    if not covered:
+        raise InputError(path, "", f"a log longer than the {options.bias_window_s:g} s rest window used "
+                         "to estimate the sensor bias: shorten --bias-window or give --bias")
+    if fast > REST_SPEED:
+        warnings.append(f"the robot moves during the bias window (|dq| up to {fast:.3g} rad/s): "
+                        "the bias absorbs any model error of that motion")
+    return acc / max(count, 1), warnings
+
+
+def residual_columns(stages: Sequence[str]) -> list[str]:
+    cols = ["t", *WRENCH_COLUMNS]
+    for stage in stages:
+        cols += [f"{stage}_{c}" for c in WRENCH_COLUMNS]
+    return cols
+
+
+def compensate_log(
+    path: str | Path,
+    model: RobotModel,
+    options: CompensationOptions = CompensationOptions(),
+    out: str | Path | None = None,
+    angles: str = "rad",
+    keep: bool = False,
+    progress: Callable[[int, int | None], None] | None = None,
+    chunk_rows: int = DEFAULT_CHUNK_ROWS,
+) -> CompensationResult:
+    """Compensate a whole log, streaming it, and write the residual table.
+
+    Args:
+        path: the log (CSV or Parquet).
+        model: the robot.
+        options: stages, bias, derivative window, backend.
+        out: residual table to write (``.parquet`` or ``.csv``), whole or not at all.
+        angles: unit of the joint columns, ``"rad"`` or ``"deg"``.
+        keep: also return the residual table in memory (for small logs).
+        progress: called with (samples done, total or None) after each chunk.
+
+    Raises:
+        InputError: bad log or options (nothing is written).
+    """
+    stages = tuple(s for s in STAGES if s in options.stages)
+    warnings: list[str] = []
+    if "bias" in stages:
+        if options.bias is not None:
+            bias, bias_source = np.asarray(options.bias, dtype=float), "given"
+        else:
+            bias, warnings = estimate_bias(path, model, options, angles, chunk_rows)
+            bias_source = f"mean over the first {options.bias_window_s:g} s"
+    else:
+        bias, bias_source = np.zeros(6), "not subtracted"
+    stats = StageStats(("raw", *stages))
+    writer_fn = _table_writer(out) if out is not None else None
+    kept: list[dict[str, np.ndarray]] = []
+    t_start = t_end = float("nan")
+    estimated = True
+    pieces = _Pieces(model, options)
+    with LogReader(path, model, angles, chunk_rows) as reader, _maybe(writer_fn) as write:
+        estimated = reader.columns.ddq is None
+        total = reader.n_rows
+        for t, _q, _dq, reading, grav, iner in _iter_pieces(reader, pieces):
+            if stats.count == 0:
+                t_start = float(t[0])
+            t_end = float(t[-1])
+            stats.count += len(t)
+            table: dict[str, np.ndarray] = {"t": t}
+            residual = reading.copy()
+            stats.add(0, residual)
+            parts = {"bias": np.broadcast_to(bias, reading.shape), "gravity": grav, "inertia": iner}
+            for k, stage in enumerate(stages, start=1):
+                residual -= parts[stage]
+                stats.add(k, residual)
+            for i, c in enumerate(WRENCH_COLUMNS):
+                table[c] = residual[:, i]
+            for stage in stages:
+                part = parts[stage]
+                for i, c in enumerate(WRENCH_COLUMNS):
+                    table[f"{stage}_{c}"] = np.ascontiguousarray(part[:, i])
+            if write is not None:
+                write(table)
+            if keep:
+                kept.append(table)
+            if progress is not None:
+                progress(stats.count, total)
+    residual_table = None
+    if keep and kept:
+        residual_table = {k: np.concatenate([p[k] for p in kept]) for k in kept[0]}
+    return CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats,
+                              warnings, residual_table)
+
+
+class _maybe:
+    """Context manager that is a no-op when given None."""
+
+    def __init__(self, cm) -> None:
+        self.cm = cm
+
+    def __enter__(self):
+        return None if self.cm is None else self.cm.__enter__()
+
+    def __exit__(self, *exc):
+        return None if self.cm is None else self.cm.__exit__(*exc)
+
+
+class _table_writer:
+    """Streams tables into a Parquet or CSV file that appears only when complete."""
+
+    def __init__(self, out: str | Path) -> None:
+        self.out = Path(out)
+        suffix = self.out.suffix.lower()
+        if suffix not in (".parquet", ".csv"):
+            raise InputError(self.out, "", "an output ending in .parquet or .csv")
+        self.kind = suffix[1:]
+        self._atomic = atomic_path(self.out)
+        self._writer = None
+
+    def __enter__(self):
+        self._tmp = self._atomic.__enter__()
+        return self.write
+
+    def write(self, table: dict[str, np.ndarray]) -> None:
+        batch = pa.table(table)
+        if self._writer is None:
+            if self.kind == "parquet":
+                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression="zstd")
+            else:
+                self._writer = pacsv.CSVWriter(self._tmp, batch.schema)
+        self._writer.write_table(batch)
+
+    def __exit__(self, exc_type, exc, tb):
+        if self._writer is not None:
+            self._writer.close()
+        return self._atomic.__exit__(exc_type, exc, tb)

@@ -1,0 +1,105 @@
+"""Joint velocities and accelerations from positions, when a log does not carry them.
+
+A local polynomial fit (Savitzky–Golay) over a window given in seconds, so
+the same setting means the same smoothing at any sample rate. On uniformly
+sampled logs it is `scipy.signal.savgol_filter`; where the time steps jitter
+by more than 0.1 %, the polynomial is fitted on the actual sample times.
+At both ends of a log the fit of the first (last) full window is
+evaluated at each end sample, as ``savgol_filter(mode="interp")`` does.
+
+The window trades noise for lag-free bias: a polynomial of order ``p`` is
+differentiated exactly, so on smooth motion the error is the residual of
+the fit, growing with window length; encoder noise is amplified by roughly
+``1/window`` for ``dq`` and ``1/window²`` for ``ddq``. `bench/run.py`
+measures it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+UNIFORM_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class DerivativeOptions:
+    """Window (s) and polynomial order of the Savitzky–Golay fit."""
+
+    window_s: float = 0.025
+    order: int = 3
+
+    def half_width(self, dt: float) -> int:
+        """Half the window in samples for a sample period ``dt`` (at least ``order``-wide)."""
+        h = int(round(0.5 * self.window_s / dt))
+        return max(h, (self.order + 2) // 2)
+
+
+def _uniform(dt: np.ndarray) -> bool:
+    med = float(np.median(dt))
+    return bool(np.all(np.abs(dt - med) <= UNIFORM_TOLERANCE * med))
+
+
+def _fit_at(tau: np.ndarray, y: np.ndarray, order: int, scale: float) -> np.ndarray:
+    """Least-squares polynomial coefficients for windows tau (M, W), values y (M, W, n)."""
+    x = tau / scale
+    V = x[..., None] ** np.arange(order + 1)  # (M, W, p+1)
+    A = np.einsum("mwi,mwj->mij", V, V)
+    b = np.einsum("mwi,mwk->mik", V, y)
+    return np.linalg.solve(A, b)  # (M, p+1, n)
+
+
+def savgol_derivatives(
+    t: np.ndarray, q: np.ndarray, options: DerivativeOptions = DerivativeOptions()
+) -> tuple[np.ndarray, np.ndarray]:
+    """First and second time derivatives of ``q`` (N, n) sampled at times ``t`` (N,).
+
+    Raises:
+        ValueError: fewer samples than one window.
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    N = t.shape[0]
+    if N < 3:
+        raise ValueError("at least 3 samples are needed to estimate derivatives")
+    dt_all = np.diff(t)
+    dt = float(np.median(dt_all))
+    h = options.half_width(dt)
+    W = 2 * h + 1
+    order = min(options.order, W - 1)
+    if N < W:
+        h = (N - 1) // 2
+        W = 2 * h + 1
+        order = min(order, W - 1)
+    if _uniform(dt_all):
+        dq = savgol_filter(q, W, order, deriv=1, delta=dt, axis=0, mode="interp")
+        ddq = savgol_filter(q, W, order, deriv=2, delta=dt, axis=0, mode="interp") if order >= 2 \
+            else np.zeros_like(q)
+        return dq, ddq
+    return _nonuniform(t, q, h, order)
+
+
+def _nonuniform(t: np.ndarray, q: np.ndarray, h: int, order: int) -> tuple[np.ndarray, np.ndarray]:
+    N, n = q.shape
+    W = 2 * h + 1
+    scale = float(t[min(N - 1, W - 1)] - t[0]) or 1.0
+    dq = np.empty_like(q)
+    ddq = np.empty_like(q)
+    step = 65536
+    tw = np.lib.stride_tricks.sliding_window_view(t, W)  # (N-W+1, W)
+    qw = np.lib.stride_tricks.sliding_window_view(q, W, axis=0)  # (N-W+1, n, W)
+    for lo in range(0, N - W + 1, step):
+        hi = min(N - W + 1, lo + step)
+        tau = tw[lo:hi] - t[lo + h:hi + h, None]
+        coef = _fit_at(tau, np.swapaxes(qw[lo:hi], 1, 2), order, scale)
+        dq[lo + h:hi + h] = coef[:, 1] / scale
+        ddq[lo + h:hi + h] = 2.0 * coef[:, 2] / scale**2 if order >= 2 else 0.0
+    # ends: the first / last full window, evaluated at each end sample
+    for idx, window in ((np.arange(h), slice(0, W)), (np.arange(N - h, N), slice(N - W, N))):
+        tau = t[window][None, :] - t[idx, None]
+        coef = _fit_at(tau, np.broadcast_to(q[window], (idx.size, W, n)), order, scale)
+        dq[idx] = coef[:, 1] / scale
+        ddq[idx] = 2.0 * coef[:, 2] / scale**2 if order >= 2 else 0.0
+    return dq, ddq

@@ -1,0 +1,311 @@
+"""Reading canonical logs (CSV or Parquet) in chunks, validated against the data contract.
+
+A log has one row per sample: ``t`` (s, strictly increasing), ``q1…qN``
+(rad, or ``q_<joint name>``), optionally ``dq…`` and ``ddq…``, and the
+wrench ``fx fy fz mx my mz`` (N, N·m, in S). `LogReader` is a context
+manager that streams `LogChunk`s; every defect is an `InputError` naming
+the file, the row (CSV: its line number) and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from .errors import InputError
+from .model import RobotModel
+
+WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
+DEFAULT_CHUNK_ROWS = 1 << 18
+ANGLE_UNITS = ("rad", "deg")
+# A revolute joint may overshoot its limits by this much (rad) before the log is refused.
+LIMIT_SLACK = 0.1
+
+
+@dataclass(frozen=True)
+class LogChunk:
+    """Consecutive samples of a log; ``first_row`` is the 0-based index of the first one."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray | None
+    ddq: np.ndarray | None
+    wrench: np.ndarray
+    first_row: int
+
+    def __len__(self) -> int:
+        return self.t.shape[0]
+
+
+@dataclass(frozen=True)
+class ColumnMap:
+    """Which file columns hold what (resolved once from the header)."""
+
+    t: str
+    q: tuple[str, ...]
+    dq: tuple[str, ...] | None
+    ddq: tuple[str, ...] | None
+    wrench: tuple[str, ...]
+
+    @property
+    def all(self) -> list[str]:
+        cols = [self.t, *self.q, *self.wrench]
+        cols += list(self.dq or ()) + list(self.ddq or ())
+        return cols
+
+
+def resolve_columns(names: list[str], model: RobotModel, source: str) -> ColumnMap:
+    """Map the header of a log onto the model's joints and the wrench.
+
+    Joint columns are ``q1…qN`` in the model's joint order, or named after
+    the joints (``q_shoulder_joint``); derivatives likewise, all or none.
+    """
+    present = set(names)
+    if "t" not in present:
+        raise InputError(source, "header", f"a column 't' (time, s); found {_shown(names)}")
+
+    def group(prefix: str, required: bool) -> tuple[str, ...] | None:
+        numbered = tuple(f"{prefix}{k + 1}" for k in range(model.n_joints))
+        named = tuple(f"{prefix}_{j}" for j in model.joint_names)
+        for option in (numbered, named):
+            have = [c in present for c in option]
+            if all(have):
+                return option
+            if any(have) and (required or prefix != "q"):
+                missing = [c for c, ok in zip(option, have, strict=True) if not ok]
+                raise InputError(source, "header", f"all of {', '.join(option)} "
+                                 f"(the model has {model.n_joints} joints); missing {', '.join(missing)}")
+        if required:
+            raise InputError(source, "header", f"joint columns {numbered[0]}…{numbered[-1]} or "
+                             f"{named[0]}…; found {_shown(names)}")
+        return None
+
+    q = group("q", True)
+    missing = [c for c in WRENCH_COLUMNS if c not in present]
+    if missing:
+        raise InputError(source, "header", f"wrench columns fx fy fz mx my mz; missing {', '.join(missing)}")
+    dq = group("dq", False)
+    ddq = group("ddq", False) if dq is not None else None
+    if dq is None and group("ddq", False) is not None:
+        raise InputError(source, "header", "dq columns alongside the ddq columns")
+    return ColumnMap("t", q, dq, ddq, WRENCH_COLUMNS)
+
+
+def _shown(names: list[str]) -> str:
+    return ", ".join(names[:10]) + (" …" if len(names) > 10 else "") if names else "no columns"
+
+
+class LogReader:
+    """Stream a canonical CSV or Parquet log in validated chunks.
+
+    Args:
+        path: ``.csv`` or ``.parquet`` file.
+        model: the robot, for the joint count, names and limits.
+        angles: ``"rad"`` or ``"deg"`` (joint columns converted to rad).
+        chunk_rows: samples per chunk.
+
+    Raises:
+        InputError: on opening (missing file, unknown format, bad header) or
+            while iterating (NaN, time not increasing, angles out of range).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        model: RobotModel,
+        angles: str = "rad",
+        chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    ) -> None:
+        self.path = Path(path)
+        self.source = str(self.path)
+        self.model = model
+        if angles not in ANGLE_UNITS:
+            raise InputError("--angles", "", f"'rad' or 'deg', got '{angles}'")
+        self.angle_scale = math.pi / 180.0 if angles == "deg" else 1.0
+        self.angles = angles
+        self.chunk_rows = int(chunk_rows)
+        self.kind = self._kind()
+        self.columns: ColumnMap | None = None
+        self._parquet: pq.ParquetFile | None = None
+        self._csv = None
+        self._last_t: float | None = None
+        self._rows = 0
+
+    def _kind(self) -> str:
+        if not self.path.exists():
+            raise InputError(self.source, "", "an existing log file")
+        if self.path.is_dir():
+            raise InputError(self.source, "", "a log file, not a folder")
+        suffix = self.path.suffix.lower()
+        if suffix == ".csv":
+            return "csv"
+        if suffix in (".parquet", ".pq"):
+            return "parquet"
+        if suffix == ".mcap":
+            raise InputError(self.source, "", "a CSV or Parquet log (MCAP logs are read by `collide` "
+                             "once the MCAP reader lands)")
+        raise InputError(self.source, "", "a log ending in .csv or .parquet")
+
+    # -- context manager ------------------------------------------------
+    def __enter__(self) -> LogReader:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def open(self) -> None:
+        if self.path.stat().st_size == 0:
+            raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
+        try:
+            if self.kind == "parquet":
+                self._parquet = pq.ParquetFile(self.path)
+                names = self._parquet.schema_arrow.names
+            else:
+                names = self._open_csv()
+        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+            raise InputError(self.source, "", f"a readable {self.kind.upper()} file "
+                             f"({_arrow_message(exc)})") from None
+        self.columns = resolve_columns(list(names), self.model, self.source)
+
+    def _open_csv(self) -> list[str]:
+        with open(self.path, "rb") as fh:
+            header = fh.readline().decode("utf-8", errors="replace").strip()
+        names = [c.strip() for c in header.split(",")]
+        if not header:
+            raise InputError(self.source, "line 1", "a header line naming the columns")
+        numeric = {c: pa.float64() for c in names if c}
+        self._csv = pacsv.open_csv(
+            self.path,
+            read_options=pacsv.ReadOptions(block_size=1 << 22),
+            convert_options=pacsv.ConvertOptions(column_types=numeric),
+        )
+        return names
+
+    def close(self) -> None:
+        self._parquet = None
+        self._csv = None
+
+    @property
+    def n_rows(self) -> int | None:
+        """Number of samples when the format says so up front (Parquet), else None."""
+        return self._parquet.metadata.num_rows if self._parquet is not None else None
+
+    def place(self, row: int) -> str:
+        """Where 0-based data row ``row`` is, as the user would look it up."""
+        return f"line {row + 2}" if self.kind == "csv" else f"row {row + 1}"
+
+    # -- iteration --------------------------------------------------------
+    def _batches(self) -> Iterator[pa.RecordBatch]:
+        try:
+            if self._parquet is not None:
+                yield from self._parquet.iter_batches(batch_size=self.chunk_rows,
+                                                      columns=self.columns.all)
+            else:
+                pending: list[pa.RecordBatch] = []
+                count = 0
+                for batch in self._csv:
+                    pending.append(batch)
+                    count += batch.num_rows
+                    if count >= self.chunk_rows:
+                        yield pa.Table.from_batches(pending).combine_chunks().to_batches()[0]
+                        pending, count = [], 0
+                if pending:
+                    yield pa.Table.from_batches(pending).combine_chunks().to_batches()[0]
+        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+            raise InputError(self.source, f"after {self.place(self._rows)}",
+                             f"numbers in every column ({_arrow_message(exc)})") from None
+
+    def __iter__(self) -> Iterator[LogChunk]:
+        if self.columns is None:
+            self.open()
+        cm = self.columns
+        empty = True
+        for batch in self._batches():
+            if batch.num_rows == 0:
+                continue
+            empty = False
+            cols = {name: batch.column(name).to_numpy(zero_copy_only=False).astype(float, copy=False)
+                    for name in cm.all}
+            chunk = self._validate(cols, cm)
+            self._rows += len(chunk)
+            yield chunk
+        if empty:
+            raise InputError(self.source, "", "at least one data row after the header")
+
+    def _validate(self, cols: dict[str, np.ndarray], cm: ColumnMap) -> LogChunk:
+        first = self._rows
+        for name in cm.all:
+            bad = ~np.isfinite(cols[name])
+            if bad.any():
+                r = first + int(np.argmax(bad))
+                raise InputError(self.source, f"{self.place(r)} column {name}",
+                                 f"a finite number, got {cols[name][r - first]}")
+        t = cols[cm.t]
+        steps = np.diff(t)
+        if self._last_t is not None and t[0] <= self._last_t:
+            raise InputError(self.source, f"{self.place(first)} column t",
+                             f"time strictly increasing, got {t[0]!r} after {self._last_t!r}")
+        if steps.size and np.any(steps <= 0):
+            r = first + 1 + int(np.argmax(steps <= 0))
+            what = "a duplicate" if steps[r - first - 1] == 0 else "a decrease"
+            raise InputError(self.source, f"{self.place(r)} column t",
+                             f"time strictly increasing, got {what} ({t[r - first]!r} after "
+                             f"{t[r - first - 1]!r})")
+        self._last_t = float(t[-1])
+        scale = self.angle_scale
+        q = np.column_stack([cols[c] for c in cm.q]) * scale
+        self._check_angles(q, cols, cm, first)
+        dq = np.column_stack([cols[c] for c in cm.dq]) * scale if cm.dq else None
+        ddq = np.column_stack([cols[c] for c in cm.ddq]) * scale if cm.ddq else None
+        wrench = np.column_stack([cols[c] for c in cm.wrench])
+        return LogChunk(t, q, dq, ddq, wrench, first)
+
+    def _check_angles(self, q: np.ndarray, cols, cm: ColumnMap, first: int) -> None:
+        for k, joint in enumerate(self.model.joints):
+            if joint.is_prismatic:
+                continue
+            lo = joint.lower if joint.lower is not None else -2 * math.pi
+            hi = joint.upper if joint.upper is not None else 2 * math.pi
+            if joint.kind == "continuous":
+                continue  # may wind any number of turns
+            col = q[:, k]
+            out = (col < lo - LIMIT_SLACK) | (col > hi + LIMIT_SLACK)
+            if not out.any():
+                continue
+            r = int(np.argmax(out))
+            value = cols[cm.q[k]][r]
+            hint = ""
+            if self.angles == "rad":
+                as_rad = np.abs(col).max() * math.pi / 180.0
+                if as_rad <= max(abs(lo), abs(hi)) + LIMIT_SLACK:
+                    hint = "; the values look like degrees: pass --angles deg"
+            raise InputError(self.source, f"{self.place(first + r)} column {cm.q[k]}",
+                             f"an angle in rad within the joint's limits [{lo:.3g}, {hi:.3g}], "
+                             f"got {value!r}{hint}")
+
+
+def _arrow_message(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else exc.__class__.__name__
+
+
+def read_log(path: str | Path, model: RobotModel, angles: str = "rad") -> LogChunk:
+    """The whole log in one chunk (for small logs and tests)."""
+    with LogReader(path, model, angles) as reader:
+        chunks = list(reader)
+    if len(chunks) == 1:
+        return chunks[0]
+    cat = lambda xs: None if xs[0] is None else np.concatenate(xs)  # noqa: E731
+    return LogChunk(
+        np.concatenate([c.t for c in chunks]), np.concatenate([c.q for c in chunks]),
+        cat([c.dq for c in chunks]), cat([c.ddq for c in chunks]),
+        np.concatenate([c.wrench for c in chunks]), 0,
+    )

@@ -1,0 +1,186 @@
+"""MuJoCo as an independent physics engine: the base wrench a real sensor would read.
+
+`to_mjcf` writes a `RobotModel` as MJCF (bodies nested along the joints,
+explicit inertials, the link surfaces as non-colliding geoms, contacts
+disabled); `mujoco_base_wrench` prescribes ``q, dq, ddq`` (and optional
+external forces at points on links) and reads back, from MuJoCo's own
+recursive Newton–Euler, the wrench the robot puts on its base. MuJoCo is an
+optional dependency (``pip install collide[sim]``).
+
+MuJoCo's ``cfrc_int`` of the base body is the action of the world (the
+sensor) on the robot, as a spatial force about the subtree's centre of mass
+in world axes; the contract's reading is its negative, moved to S.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .dynamics import to_sensor_frame
+from .errors import CollideError
+from .model import RobotModel
+
+try:  # optional
+    import mujoco
+except ImportError:  # pragma: no cover - exercised only without the extra
+    mujoco = None
+
+
+def _require() -> None:
+    if mujoco is None:
+        raise CollideError("the MuJoCo engine needs the optional dependency: pip install 'collide[sim]'")
+
+
+def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def _num(v) -> str:
+    return " ".join(repr(float(x)) for x in np.ravel(v))
+
+
+def _geom(surface, index: int) -> str:
+    pos = _num(surface.pose[:3, 3])
+    quat = _num(_quat_wxyz(surface.pose[:3, :3]))
+    if surface.kind in ("cylinder", "capsule"):
+        size = _num([surface.radius, surface.length / 2])
+    elif surface.kind == "sphere":
+        size = _num([surface.radius])
+    else:
+        size = _num(np.asarray(surface.size) / 2)
+    return (f'<geom name="s{index}" type="{surface.kind}" size="{size}" pos="{pos}" quat="{quat}" '
+            f'contype="0" conaffinity="0" group="1"/>')
+
+
+def body_name(name: str) -> str:
+    """MJCF body name of a link (MuJoCo reserves 'world')."""
+    return "world_link" if name == "world" else name
+
+
+def _inertial(link) -> str:
+    I = link.inertia
+    mass = max(link.mass, 1e-9)
+    full = _num([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]) if np.any(I) else "1e-12 1e-12 1e-12 0 0 0"
+    return f'<inertial pos="{_num(link.com)}" mass="{mass!r}" fullinertia="{full}"/>'
+
+
+def to_mjcf(model: RobotModel) -> str:
+    """The model as an MJCF document (the base welded to the world at the origin)."""
+    children: dict[int, list[int]] = {}
+    for k, p in enumerate(model.parents):
+        children.setdefault(p, []).append(k)
+    counter = iter(range(10**6))
+
+    def body_xml(index: int, depth: int) -> str:
+        pad = "  " * depth
+        link = model.bodies[index]
+        lines = []
+        if index == 0:
+            lines.append(f'{pad}<body name="{body_name(link.name)}" pos="0 0 0">')
+            T = np.asarray(model.sensor.T_B_S)
+            lines.append(f'{pad}  <site name="ft_sensor" pos="{_num(T[:3, 3])}" quat="{_num(_quat_wxyz(T[:3, :3]))}"/>')
+        else:
+            j = model.joints[index - 1]
+            lines.append(f'{pad}<body name="{body_name(link.name)}" pos="{_num(j.origin[:3, 3])}" '
+                         f'quat="{_num(_quat_wxyz(j.origin[:3, :3]))}">')
+            kind = "slide" if j.is_prismatic else "hinge"
+            lines.append(f'{pad}  <joint name="{j.name}" type="{kind}" axis="{_num(j.axis)}" limited="false" '
+                         'damping="0" armature="0" frictionloss="0"/>')
+        lines.append(f"{pad}  {_inertial(link)}")
+        for s in link.surfaces:
+            lines.append(f"{pad}  {_geom(s, next(counter))}")
+        for k in children.get(index, []):
+            lines.append(body_xml(k + 1, depth + 1))
+        lines.append(f"{pad}</body>")
+        return "\n".join(lines)
+
+    g = _num(model.gravity)
+    return f"""<mujoco model="{model.name}">
+  <compiler angle="radian" autolimits="true" inertiafromgeom="false" balanceinertia="false"/>
+  <option gravity="{g}" timestep="0.001" integrator="RK4">
+    <flag contact="disable" energy="disable"/>
+  </option>
+  <worldbody>
+{body_xml(0, 2)}
+  </worldbody>
+  <sensor>
+    <force name="ft_force" site="ft_sensor"/>
+    <torque name="ft_torque" site="ft_sensor"/>
+  </sensor>
+</mujoco>
+"""
+
+
+class MujocoRobot:
+    """A compiled MuJoCo model of a `RobotModel`, with joint order matched by name."""
+
+    def __init__(self, model: RobotModel) -> None:
+        _require()
+        self.model = model
+        self.m = mujoco.MjModel.from_xml_string(to_mjcf(model))
+        self.d = mujoco.MjData(self.m)
+        self.qadr = np.array([self.m.jnt_qposadr[mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]
+                              for j in model.joints])
+        self.vadr = np.array([self.m.jnt_dofadr[mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]
+                              for j in model.joints])
+        self.body_ids = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, body_name(b.name)) for b in model.bodies]
+
+    def base_wrench(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray | None = None,
+        ddq: np.ndarray | None = None,
+        ext_body: np.ndarray | None = None,
+        ext_point: np.ndarray | None = None,
+        ext_force: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Robot-on-sensor wrench in S (contract sign), (N, 6), from MuJoCo's dynamics.
+
+        Args:
+            q, dq, ddq: prescribed motion (N, n).
+            ext_body: (N,) body index (model numbering; -1 for none) of an external force.
+            ext_point: (N, 3) its point of application, fixed in that body's frame.
+            ext_force: (N, 3) the force in B (acting on the robot).
+
+        Returns:
+            The wrench (N, 6); after the call ``self.last_points`` holds the
+            points of application in B as MuJoCo placed them (NaN where none).
+        """
+        m, d = self.m, self.d
+        q = np.atleast_2d(q)
+        N = q.shape[0]
+        dq = np.zeros_like(q) if dq is None else np.atleast_2d(dq)
+        ddq = np.zeros_like(q) if ddq is None else np.atleast_2d(ddq)
+        out = np.empty((N, 6))
+        base = self.body_ids[0]
+        self.last_points = np.full((N, 3), np.nan)
+        for i in range(N):
+            d.qpos[self.qadr] = q[i]
+            d.qvel[self.vadr] = dq[i]
+            d.qacc[self.vadr] = ddq[i]
+            d.xfrc_applied[:] = 0.0
+            if ext_body is not None and ext_body[i] >= 0:
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_comPos(m, d)
+                b = self.body_ids[int(ext_body[i])]
+                f = ext_force[i]
+                point = d.xpos[b] + d.xmat[b].reshape(3, 3) @ ext_point[i]
+                self.last_points[i] = point
+                d.xfrc_applied[b, :3] = f
+                d.xfrc_applied[b, 3:] = np.cross(point - d.xipos[b], f)
+            mujoco.mj_inverse(m, d)
+            mujoco.mj_rnePostConstraint(m, d)
+            torque_c, force = d.cfrc_int[base, :3], d.cfrc_int[base, 3:]
+            c = d.subtree_com[m.body_rootid[base]]
+            # world-on-robot about c → robot-on-world about B's origin
+            out[i, :3] = -force
+            out[i, 3:] = -(torque_c + np.cross(c, force))
+        return to_sensor_frame(self.model, out)
+
+
+def mujoco_base_wrench(model: RobotModel, q, dq=None, ddq=None, **external) -> np.ndarray:
+    """One-shot `MujocoRobot(model).base_wrench(...)`."""
+    return MujocoRobot(model).base_wrench(q, dq, ddq, **external)

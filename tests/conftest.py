@@ -1,0 +1,47 @@
+"""Shared fixtures: the bundled models, a deliberately awkward test robot, random states."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.model import RobotModel, SensorMount, load_urdf
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).resolve().parent / "data"
+AUBO_URDF = ROOT / "samples" / "models" / "aubo_i5.urdf"
+BRANCHY_URDF = DATA / "branchy.urdf"
+
+
+@pytest.fixture(scope="session")
+def aubo() -> RobotModel:
+    return load_urdf(AUBO_URDF)
+
+
+@pytest.fixture(scope="session")
+def branchy() -> RobotModel:
+    return load_urdf(BRANCHY_URDF)
+
+
+@pytest.fixture(scope="session")
+def offset_sensor() -> SensorMount:
+    """A sensor mounted off the base origin and tilted, so frame mistakes show."""
+    return SensorMount.from_pose([0.012, -0.021, -0.0255], [0.05, -0.08, 0.7])
+
+
+def random_states(model: RobotModel, n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    k = model.n_joints
+    q = rng.uniform(-3.0, 3.0, (n, k))
+    for i, j in enumerate(model.joints):
+        if j.is_prismatic:
+            q[:, i] = rng.uniform(-0.2, 0.2, n)
+    return q, rng.uniform(-2.5, 2.5, (n, k)), rng.uniform(-8.0, 8.0, (n, k))
+
+
+def rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest deviation relative to the largest magnitude of the reference, per sample."""
+    scale = np.maximum(np.abs(b).max(axis=-1, keepdims=True), 1e-12)
+    return float((np.abs(a - b) / scale).max())
