@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 DEMO    := demo-out
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo test lint bench samples clean
 
 install: $(STAMP)
 
@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/collide compensate samples/logs/demo.parquet --model samples/models/aubo_i5.urdf \
+	$(BIN)/collide compensate samples/logs/demo.parquet --model samples/models/aubo_i5.toml \
 	    -o $(DEMO)/residual.parquet
 	@echo "residual table written to $(DEMO)/residual.parquet"
 
@@ -31,3 +31,6 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache .ruff_cache
+
+samples: $(STAMP)
+	$(BIN)/python samples/make_samples.py

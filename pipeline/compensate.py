@@ -166,12 +166,17 @@ class _Pieces:
     def __init__(self, model: RobotModel, options: CompensationOptions) -> None:
         self.model = model
         self.options = options
+        self.half_width: int | None = None
+        self.step: float | None = None
 
     def margin(self, reader: LogReader, first: LogChunk) -> int:
+        """Context each piece needs; fixes the derivative window for the whole log."""
         if first.dq is not None and first.ddq is not None:
             return 0
         dt = float(np.median(np.diff(first.t))) if len(first) > 1 else 1.0
-        return self.options.derivatives.half_width(dt) + 1
+        self.half_width = self.options.derivatives.half_width(dt)
+        self.step = dt
+        return self.half_width + 1
 
     def evaluate(self, piece: LogChunk, lo: int, hi: int):
         if piece.dq is not None and piece.ddq is not None:
@@ -179,7 +184,8 @@ class _Pieces:
         elif len(piece) < 3:
             dq = ddq = np.zeros_like(piece.q)
         else:
-            dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives)
+            dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives,
+                                         self.half_width, self.step)
             if piece.dq is not None:
                 dq = piece.dq
         s = slice(lo, hi)

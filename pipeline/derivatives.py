@@ -33,13 +33,13 @@ class DerivativeOptions:
 
     def half_width(self, dt: float) -> int:
         """Half the window in samples for a sample period ``dt`` (at least ``order``-wide)."""
-        h = int(round(0.5 * self.window_s / dt))
+        # the small offset keeps a window of exactly 2h+0.5 samples from flipping with round-off
+        h = int(np.floor(0.5 * self.window_s / dt + 0.5 + 1e-9))
         return max(h, (self.order + 2) // 2)
 
 
-def _uniform(dt: np.ndarray) -> bool:
-    med = float(np.median(dt))
-    return bool(np.all(np.abs(dt - med) <= UNIFORM_TOLERANCE * med))
+def _uniform(dt: np.ndarray, step: float) -> bool:
+    return bool(np.all(np.abs(dt - step) <= UNIFORM_TOLERANCE * step))
 
 
 def _fit_at(tau: np.ndarray, y: np.ndarray, order: int, scale: float) -> np.ndarray:
@@ -52,9 +52,19 @@ def _fit_at(tau: np.ndarray, y: np.ndarray, order: int, scale: float) -> np.ndar
 
 
 def savgol_derivatives(
-    t: np.ndarray, q: np.ndarray, options: DerivativeOptions = DerivativeOptions()
+    t: np.ndarray,
+    q: np.ndarray,
+    options: DerivativeOptions = DerivativeOptions(),
+    half_width: int | None = None,
+    step: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """First and second time derivatives of ``q`` (N, n) sampled at times ``t`` (N,).
+
+    Args:
+        half_width: the window's half-width in samples; by default from
+            ``options.window_s`` and the median step. A log read in pieces
+            passes the value fixed for the whole log, so every piece filters alike.
+        step: the nominal sample period (s), likewise; by default the median step.
 
     Raises:
         ValueError: fewer samples than one window.
@@ -65,15 +75,15 @@ def savgol_derivatives(
     if N < 3:
         raise ValueError("at least 3 samples are needed to estimate derivatives")
     dt_all = np.diff(t)
-    dt = float(np.median(dt_all))
-    h = options.half_width(dt)
+    dt = float(np.median(dt_all)) if step is None else float(step)
+    h = options.half_width(dt) if half_width is None else half_width
     W = 2 * h + 1
     order = min(options.order, W - 1)
     if N < W:
         h = (N - 1) // 2
         W = 2 * h + 1
         order = min(order, W - 1)
-    if _uniform(dt_all):
+    if _uniform(dt_all, dt):
         dq = savgol_filter(q, W, order, deriv=1, delta=dt, axis=0, mode="interp")
         ddq = savgol_filter(q, W, order, deriv=2, delta=dt, axis=0, mode="interp") if order >= 2 \
             else np.zeros_like(q)

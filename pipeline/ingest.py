@@ -9,6 +9,7 @@ the file, the row (CSV: its line number) and what was expected.
 
 from __future__ import annotations
 
+import csv
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -178,7 +179,7 @@ class LogReader:
     def _open_csv(self) -> list[str]:
         with open(self.path, "rb") as fh:
             header = fh.readline().decode("utf-8", errors="replace").strip()
-        names = [c.strip() for c in header.split(",")]
+        names = [c.strip() for c in next(csv.reader([header]))] if header else []
         if not header:
             raise InputError(self.source, "line 1", "a header line naming the columns")
         numeric = {c: pa.float64() for c in names if c}

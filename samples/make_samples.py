@@ -3,7 +3,7 @@
     python samples/make_samples.py            # writes samples/logs/demo.{csv,parquet}
                                               # and samples/logs/demo_truth.csv
 
-The recording is simulated, not measured: the AUBO-i5 sample model moves
+The recording is simulated, not measured: the AUBO-i5 sample model (aubo_i5.toml: the sensor 25.5 mm below the base) moves
 through joint-space sines (at rest for the first second), MuJoCo computes
 the wrench on the base sensor, and a sensor model adds what a KWR200X-class
 sensor would: bias, white noise (0.2 N, 0.02 N·m), 1 kHz sampling and
@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.model import load_urdf  # noqa: E402
+from pipeline.model import load_model  # noqa: E402
 from pipeline.mujoco_engine import MujocoRobot  # noqa: E402
 
 RATE_HZ = 1000.0
@@ -77,7 +77,7 @@ def surface_point(model, link: str, index: int, phi: float, along: float):
 
 
 def main() -> None:
-    model = load_urdf(ROOT / "samples" / "models" / "aubo_i5.urdf")
+    model = load_model(ROOT / "samples" / "models" / "aubo_i5.toml")
     rng = np.random.default_rng(SEED)
     t = np.arange(int(DURATION_S * RATE_HZ)) / RATE_HZ
     q, dq, ddq = trajectory(t, model.n_joints)

@@ -1,0 +1,132 @@
+"""Staged compensation on MuJoCo-simulated logs: what each stage removes, streaming, signs, units."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from simlog import COLUMNS, simulated_log, write_log
+from pipeline.compensate import CompensationOptions, compensate_log
+from pipeline.errors import InputError
+
+BIAS = np.array([4.0, -2.5, 11.0, 0.4, -0.3, 0.06])
+
+
+def residual(result):
+    return np.column_stack([result.residual[c] for c in COLUMNS])
+
+
+def test_with_exact_derivatives_the_residual_is_round_off(aubo, tmp_path):
+    path, *_, wrench = simulated_log(aubo, tmp_path / "log.parquet", speed=2.0, with_dq=True, with_ddq=True)
+    opts = CompensationOptions(stages=("gravity", "inertia"))
+    result = compensate_log(path, aubo, opts, keep=True)
+    dynamic = np.abs(result.residual["inertia_fx"]).max()
+    assert np.abs(residual(result)).max() <= 1e-6 * max(dynamic, 1.0)
+
+
+def test_with_derivatives_from_q_at_1khz_the_residual_stays_under_one_percent(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", speed=2.0)
+    result = compensate_log(path, aubo, CompensationOptions(stages=("gravity", "inertia")), keep=True)
+    assert result.derivatives_estimated
+    inertia = np.column_stack([result.residual[f"inertia_{c}"] for c in COLUMNS])
+    peak = np.abs(inertia).max(axis=0)
+    assert np.all(np.abs(residual(result)).max(axis=0) <= 0.01 * peak)
+
+
+def test_each_stage_lowers_the_residual(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", speed=2.0, bias=BIAS, noise=(0.2, 0.02))
+    norms = []
+    for stages in [(), ("gravity",), ("bias", "gravity"), ("bias", "gravity", "inertia")]:
+        result = compensate_log(path, aubo, CompensationOptions(stages=stages), keep=True)
+        norms.append(np.sqrt((residual(result) ** 2).mean()))
+    assert norms[0] > norms[1] > norms[2] > norms[3]
+    # what is left is the sensor noise, not model error
+    assert norms[3] < 1.3 * np.sqrt((3 * 0.2**2 + 3 * 0.02**2) / 6)
+
+
+def test_bias_is_estimated_from_the_rest_window(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", bias=BIAS, noise=(0.2, 0.02), rest_s=0.6)
+    result = compensate_log(path, aubo, CompensationOptions(bias_window_s=0.5))
+    assert np.all(np.abs(result.bias - BIAS) <= np.repeat([0.05, 0.005], 3))
+    assert result.warnings == []
+
+
+def test_given_bias_is_used_as_is(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", bias=BIAS)
+    result = compensate_log(path, aubo, CompensationOptions(bias=tuple(BIAS)), keep=True)
+    assert result.bias_source == "given"
+    np.testing.assert_array_equal(result.residual["bias_fz"], BIAS[2])
+
+
+def test_bias_window_longer_than_the_log_is_refused(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=0.3)
+    with pytest.raises(InputError, match="longer than the 0.5 s rest window"):
+        compensate_log(path, aubo, CompensationOptions(bias_window_s=0.5))
+
+
+def test_streaming_in_small_chunks_gives_the_whole_log_result(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", speed=2.0, bias=BIAS, noise=(0.2, 0.02))
+    whole = compensate_log(path, aubo, keep=True)
+    chunked = compensate_log(path, aubo, keep=True, chunk_rows=777)  # cuts filter windows
+    for key in whole.residual:
+        np.testing.assert_allclose(chunked.residual[key], whole.residual[key], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(chunked.stats.rms, whole.stats.rms, rtol=1e-12)
+
+
+def test_csv_and_parquet_logs_give_the_same_residual(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", bias=BIAS)
+    table = pq.read_table(path).to_pydict()
+    csv = write_log(tmp_path / "log.csv", {k: np.asarray(v) for k, v in table.items()})
+    a = compensate_log(path, aubo, keep=True)
+    b = compensate_log(csv, aubo, keep=True)
+    np.testing.assert_allclose(residual(b), residual(a), atol=1e-9)
+
+
+def test_a_sensor_reporting_the_opposite_sign_is_handled_by_the_model(aubo, tmp_path):
+    from pipeline.model import SensorMount
+
+    plain, *_ = simulated_log(aubo, tmp_path / "plain.parquet", bias=BIAS)
+    flipped, *_ = simulated_log(aubo, tmp_path / "flipped.parquet", bias=BIAS, sign=-1)
+    flipped_model = aubo.with_sensor(SensorMount(aubo.sensor.T_B_S, sign=-1))
+    a = compensate_log(plain, aubo, keep=True)
+    b = compensate_log(flipped, flipped_model, keep=True)
+    np.testing.assert_allclose(residual(b), residual(a), atol=1e-12)
+
+
+def test_degrees_are_accepted_only_when_declared(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet")
+    table = {k: np.asarray(v) for k, v in pq.read_table(path).to_pydict().items()}
+    for k in range(6):
+        table[f"q{k + 1}"] = np.degrees(table[f"q{k + 1}"])
+    deg = write_log(tmp_path / "deg.parquet", table)
+    with pytest.raises(InputError, match="look like degrees: pass --angles deg"):
+        compensate_log(deg, aubo)
+    a = compensate_log(path, aubo, keep=True)
+    b = compensate_log(deg, aubo, angles="deg", keep=True)
+    np.testing.assert_allclose(residual(b), residual(a), atol=1e-9)
+
+
+def test_output_table_has_the_contract_columns(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet")
+    out = tmp_path / "out" / "residual.parquet"
+    result = compensate_log(path, aubo, out=out)
+    table = pq.read_table(out)
+    expected = ["t", *COLUMNS] + [f"{s}_{c}" for s in ("bias", "gravity", "inertia") for c in COLUMNS]
+    assert table.column_names == expected
+    assert table.num_rows == result.samples
+    assert math.isclose(table.column("t")[0].as_py(), 0.0)
+
+
+def test_a_failure_midway_leaves_no_output(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet")
+    table = {k: np.asarray(v) for k, v in pq.read_table(path).to_pydict().items()}
+    table["fy"][2500] = np.nan
+    bad = write_log(tmp_path / "bad.parquet", table)
+    out = tmp_path / "residual.parquet"
+    with pytest.raises(InputError, match="row 2501 column fy"):
+        compensate_log(bad, aubo, out=out, chunk_rows=1000)
+    assert not out.exists()
+    assert list(tmp_path.glob(".residual*")) == []

@@ -1,0 +1,59 @@
+"""Savitzky–Golay derivatives on analytic trajectories, uniform and jittered sampling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.derivatives import DerivativeOptions, savgol_derivatives
+
+
+def analytic(t):
+    w = np.array([2.0, 5.0, 9.0])
+    q = np.sin(np.outer(t, w)) + 0.1 * t[:, None] ** 3
+    dq = w * np.cos(np.outer(t, w)) + 0.3 * t[:, None] ** 2
+    ddq = -(w**2) * np.sin(np.outer(t, w)) + 0.6 * t[:, None]
+    return q, dq, ddq
+
+
+@pytest.mark.parametrize("jitter", [0.0, 0.3], ids=["uniform", "jittered"])
+def test_derivatives_of_smooth_motion_are_accurate_at_1khz(jitter):
+    rng = np.random.default_rng(0)
+    t = np.arange(3000) * 1e-3 + rng.uniform(-jitter, jitter, 3000) * 1e-3
+    t.sort()
+    q, dq, ddq = analytic(t)
+    est_dq, est_ddq = savgol_derivatives(t, q, DerivativeOptions(window_s=0.025, order=3))
+    inner = slice(50, -50)
+    assert np.abs(est_dq - dq)[inner].max() <= 1e-3 * np.abs(dq).max()
+    assert np.abs(est_ddq - ddq)[inner].max() <= 1e-2 * np.abs(ddq).max()
+    # the ends use the fit of the first / last window: still close, not wild
+    assert np.abs(est_dq - dq).max() <= 2e-2 * np.abs(dq).max()
+
+
+def test_a_cubic_is_differentiated_exactly_even_at_the_ends():
+    t = np.linspace(0.0, 1.0, 501)
+    q = (2 * t**3 - t**2 + 0.5 * t)[:, None]
+    dq, ddq = savgol_derivatives(t, q, DerivativeOptions(window_s=0.02, order=3))
+    np.testing.assert_allclose(dq[:, 0], 6 * t**2 - 2 * t + 0.5, atol=1e-9)
+    np.testing.assert_allclose(ddq[:, 0], 12 * t - 2, atol=1e-6)
+
+
+def test_jittered_path_agrees_with_savgol_on_uniform_times():
+    from pipeline.derivatives import _nonuniform
+
+    t = np.arange(400) * 1e-3
+    q, _, _ = analytic(t)
+    options = DerivativeOptions(0.021, 3)
+    fast = savgol_derivatives(t, q, options)
+    general = _nonuniform(t, q, options.half_width(1e-3), 3)
+    np.testing.assert_allclose(general[0], fast[0], atol=1e-8)
+    np.testing.assert_allclose(general[1], fast[1], atol=1e-5)
+
+
+def test_longer_windows_smooth_encoder_noise():
+    rng = np.random.default_rng(1)
+    t = np.arange(4000) * 1e-3
+    q = np.zeros((4000, 1)) + rng.normal(size=(4000, 1)) * 1e-5
+    short = savgol_derivatives(t, q, DerivativeOptions(0.01, 3))[1].std()
+    long = savgol_derivatives(t, q, DerivativeOptions(0.05, 3))[1].std()
+    assert long < short / 10
