@@ -172,9 +172,27 @@ class LogReader:
             else:
                 names = self._open_csv()
         except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+            if self.kind == "csv":
+                self._raise_csv_problem()
             raise InputError(self.source, "", f"a readable {self.kind.upper()} file "
                              f"({_arrow_message(exc)})") from None
         self.columns = resolve_columns(list(names), self.model, self.source)
+
+    def _raise_csv_problem(self) -> None:
+        """Find the first cell that is not a number (rare path: the fast reader only says 'invalid')."""
+        with open(self.path, newline="", encoding="utf-8", errors="replace") as fh:
+            rows = csv.reader(fh)
+            header = next(rows, [])
+            for line, row in enumerate(rows, start=2):
+                if len(row) != len(header):
+                    raise InputError(self.source, f"line {line}",
+                                     f"{len(header)} comma-separated values as in the header, got {len(row)}")
+                for name, cell in zip(header, row, strict=True):
+                    try:
+                        float(cell)
+                    except ValueError:
+                        raise InputError(self.source, f"line {line} column {name.strip()}",
+                                         f"a number, got {cell!r}") from None
 
     def _open_csv(self) -> list[str]:
         with open(self.path, "rb") as fh:
@@ -221,6 +239,8 @@ class LogReader:
                 if pending:
                     yield pa.Table.from_batches(pending).combine_chunks().to_batches()[0]
         except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+            if self.kind == "csv":
+                self._raise_csv_problem()
             raise InputError(self.source, f"after {self.place(self._rows)}",
                              f"numbers in every column ({_arrow_message(exc)})") from None
 

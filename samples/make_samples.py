@@ -3,8 +3,9 @@
     python samples/make_samples.py            # writes samples/logs/demo.{csv,parquet}
                                               # and samples/logs/demo_truth.csv
 
-The recording is simulated, not measured: the AUBO-i5 sample model (aubo_i5.toml: the sensor 25.5 mm below the base) moves
-through joint-space sines (at rest for the first second), MuJoCo computes
+The recording is simulated, not measured: the AUBO-i5 sample model
+(aubo_i5.toml: the sensor 25.5 mm below the base) moves through joint-space
+sines (at rest for the first second), MuJoCo computes
 the wrench on the base sensor, and a sensor model adds what a KWR200X-class
 sensor would: bias, white noise (0.2 N, 0.02 N·m), 1 kHz sampling and
 quantization to 0.03 % of full scale. Joint encoders are quantized to 19

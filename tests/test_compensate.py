@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-
 from simlog import COLUMNS, simulated_log, write_log
+
 from pipeline.compensate import CompensationOptions, compensate_log
 from pipeline.errors import InputError
 

@@ -1,0 +1,150 @@
+"""The command line: help with examples, the compensate report, and bad input that never crashes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from conftest import AUBO_URDF, ROOT
+from simlog import simulated_log, write_log
+from typer.testing import CliRunner
+
+from cli.main import app
+
+runner = CliRunner()
+DEMO = ROOT / "samples" / "logs" / "demo.parquet"
+DEMO_MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+
+
+@pytest.mark.parametrize("command", ["compensate", "model"])
+def test_every_command_has_help_with_an_example(command):
+    result = runner.invoke(app, [command, "--help"])
+    assert result.exit_code == 0
+    assert "Example" in result.stdout and f"collide {command}" in result.stdout
+
+
+def test_compensate_writes_the_residual_and_prints_stage_figures(tmp_path):
+    out = tmp_path / "residual.parquet"
+    result = runner.invoke(app, ["compensate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(out)])
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert "inertia" in result.stdout and "wrote" in result.stdout
+    assert pq.read_table(out).num_rows == 10_000
+
+
+def test_compensate_json_is_machine_readable(tmp_path):
+    out = tmp_path / "residual.csv"
+    result = runner.invoke(app, ["compensate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(out), "--json"])
+    assert result.exit_code == 0
+    figures = json.loads(result.stdout)
+    assert figures["samples"] == 10_000
+    # the demo's true bias in fz is 12.4 N (samples/make_samples.py)
+    assert abs(figures["bias"]["fz"] - 12.4) < 0.2
+    assert figures["stages"]["inertia"]["rms"]["fz"] < figures["stages"]["raw"]["rms"]["fz"]
+
+
+@pytest.fixture(scope="module")
+def good_columns(tmp_path_factory):
+    from pipeline.model import load_urdf
+
+    path, *_ = simulated_log(load_urdf(AUBO_URDF), tmp_path_factory.mktemp("good") / "good.parquet",
+                             duration_s=1.0)
+    return {k: np.asarray(v) for k, v in pq.read_table(path).to_pydict().items()}
+
+
+def _corpus(name: str, cols: dict, tmp_path):
+    """Each bad file of the corpus, and the words its error must say."""
+    c = {k: v.copy() for k, v in cols.items()}
+    if name == "missing_column.csv":
+        del c["my"]
+        return write_log(tmp_path / name, c), "missing my"
+    if name == "nan.parquet":
+        c["q3"][123] = np.nan
+        return write_log(tmp_path / name, c), "row 124 column q3: a finite number"
+    if name == "inf.csv":
+        c["fz"][10] = np.inf
+        return write_log(tmp_path / name, c), "line 12 column fz: a finite number"
+    if name == "unsorted.csv":
+        c["t"][[40, 41]] = c["t"][[41, 40]]
+        return write_log(tmp_path / name, c), "line 43 column t: time strictly increasing, got a decrease"
+    if name == "duplicate_time.parquet":
+        c["t"][300] = c["t"][299]
+        return write_log(tmp_path / name, c), "row 301 column t: time strictly increasing, got a duplicate"
+    if name == "degrees.parquet":
+        for k in range(6):
+            c[f"q{k + 1}"] = np.degrees(c[f"q{k + 1}"])
+        return write_log(tmp_path / name, c), "pass --angles deg"
+    if name == "empty.csv":
+        (tmp_path / name).write_bytes(b"")
+        return tmp_path / name, "the file is empty"
+    if name == "header_only.csv":
+        (tmp_path / name).write_text(",".join(c) + "\n")
+        return tmp_path / name, "at least one data row"
+    if name == "text_in_numbers.csv":
+        path = write_log(tmp_path / name, c)
+        lines = path.read_text().splitlines()
+        cells = lines[5].split(",")
+        cells[3] = "oops"
+        lines[5] = ",".join(cells)
+        path.write_text("\n".join(lines) + "\n")
+        return path, "line 6 column q3: a number, got 'oops'"
+    if name == "not_parquet.parquet":
+        (tmp_path / name).write_bytes(b"PAR1 this is not really parquet")
+        return tmp_path / name, "a readable PARQUET file"
+    if name == "log.txt":
+        (tmp_path / name).write_text("t,q1\n0,0\n")
+        return tmp_path / name, "a log ending in .csv or .parquet"
+    if name == "no_time.csv":
+        c.pop("t")
+        return write_log(tmp_path / name, c), "a column 't'"
+    if name == "ragged.csv":
+        path = write_log(tmp_path / name, c)
+        lines = path.read_text().splitlines()
+        lines[700] = lines[700] + ",1.0"
+        path.write_text("\n".join(lines) + "\n")
+        return path, "line 701"
+    if name == "too_few_joints.csv":
+        del c["q6"]
+        return write_log(tmp_path / name, c), "q6"
+    raise KeyError(name)
+
+
+CORPUS = ["missing_column.csv", "nan.parquet", "inf.csv", "unsorted.csv", "duplicate_time.parquet",
+          "degrees.parquet", "empty.csv", "header_only.csv", "text_in_numbers.csv", "not_parquet.parquet",
+          "log.txt", "no_time.csv", "too_few_joints.csv", "ragged.csv"]
+
+
+@pytest.mark.parametrize("name", CORPUS)
+def test_bad_log_gets_one_clear_line_exit_2_and_no_output(name, good_columns, tmp_path):
+    path, words = _corpus(name, good_columns, tmp_path)
+    before = hashlib.sha256(path.read_bytes()).hexdigest()
+    out_dir = tmp_path / "out"
+    result = runner.invoke(app, ["compensate", str(path), "-m", str(AUBO_URDF), "-o", str(out_dir / "r.parquet"),
+                                 "--bias-window", "0.2"])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"error: {path}") and words in lines[0], lines[0]
+    assert "Traceback" not in result.stderr + result.stdout
+    assert not out_dir.exists() or list(out_dir.iterdir()) == []  # nothing half-written
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before  # inputs are never modified
+
+
+@pytest.mark.parametrize("args, words", [
+    (["-m", "nope.urdf"], "an existing URDF"),
+    (["-m", str(AUBO_URDF), "--stages", "gravity,magic"], "stages among"),
+    (["-m", str(AUBO_URDF), "--angles", "grad"], "'rad' or 'deg'"),
+    (["-m", str(AUBO_URDF), "--sensor-sign", "3"], "+1 or -1"),
+])
+def test_bad_options_get_one_clear_line_and_exit_2(args, words, tmp_path):
+    result = runner.invoke(app, ["compensate", str(DEMO), "-o", str(tmp_path / "r.parquet"), *args])
+    assert result.exit_code == 2
+    assert words in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_model_command_lists_bodies_and_mass():
+    result = runner.invoke(app, ["model", "-m", str(AUBO_URDF)])
+    assert result.exit_code == 0
+    assert "9.883 kg" in result.stdout and "upperArm_Link" in result.stdout
