@@ -115,7 +115,7 @@ def compensate(
         typer.Option(metavar="FX FY FZ MX MY MZ", help="Known sensor offset (N, N·m); estimated when absent."),
     ] = None,
     bias_window: Annotated[float, typer.Option(help="Rest window at the start for the bias (s).")] = 0.5,
-    deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.025,
+    deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.05,
     deriv_order: Annotated[int, typer.Option(help="Savitzky-Golay polynomial order.")] = 3,
     threads: Annotated[int, typer.Option(help="Threads for the dynamics kernel.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,

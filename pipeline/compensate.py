@@ -84,8 +84,9 @@ class StageStats:
         self.peak = np.zeros((len(self.names), 6))
 
     def add(self, k: int, residual: np.ndarray) -> None:
-        self.sumsq[k] += np.einsum("ij,ij->j", residual, residual)
-        self.peak[k] = np.maximum(self.peak[k], np.abs(residual).max(axis=0))
+        """Fold in an axis-major (6, N) residual after stage ``k``."""
+        self.sumsq[k] += np.einsum("ij,ij->i", residual, residual)
+        self.peak[k] = np.maximum(self.peak[k], np.maximum(residual.max(axis=1), -residual.min(axis=1)))
 
     @property
     def rms(self) -> np.ndarray:
@@ -117,11 +118,13 @@ class CompensationResult:
 
 
 def predict(model: RobotModel, q, dq, ddq, options: CompensationOptions) -> tuple[np.ndarray, np.ndarray]:
-    """Gravity and inertia parts of the wrench in S, (N, 6) each, by the chosen backend."""
+    """Gravity and inertia parts of the wrench in S, axis-major (6, N) each, from (n, N) joints."""
     use_kernel = options.backend == "numba" or (options.backend == "auto" and kernels.supports(model))
     if use_kernel:
-        return kernels.base_wrench_fast(model, q, dq, ddq, threads=options.threads)
-    return base_wrench_parts(model, q, dq, ddq, frame="sensor")
+        return kernels.base_wrench_joint_major(model, q, dq, ddq, threads=options.threads)
+    T = lambda x: None if x is None else x.T  # noqa: E731
+    grav, iner = base_wrench_parts(model, q.T, T(dq), T(ddq), frame="sensor")
+    return np.ascontiguousarray(grav.T), np.ascontiguousarray(iner.T)
 
 
 def _with_margins(chunks: Iterator[LogChunk], margin: int) -> Iterator[tuple[LogChunk, int, int]]:
@@ -149,15 +152,15 @@ def _with_margins(chunks: Iterator[LogChunk], margin: int) -> Iterator[tuple[Log
 
 
 def _concat(a: LogChunk, b: LogChunk) -> LogChunk:
-    cat = lambda x, y: None if x is None else np.concatenate([x, y])  # noqa: E731
-    return LogChunk(np.concatenate([a.t, b.t]), np.concatenate([a.q, b.q]), cat(a.dq, b.dq),
-                    cat(a.ddq, b.ddq), np.concatenate([a.wrench, b.wrench]), a.first_row)
+    cat = lambda x, y: None if x is None else np.concatenate([x, y], axis=1)  # noqa: E731
+    return LogChunk(np.concatenate([a.t, b.t]), cat(a.q, b.q), cat(a.dq, b.dq),
+                    cat(a.ddq, b.ddq), cat(a.wrench, b.wrench), a.first_row)
 
 
 def _slice(c: LogChunk, lo: int, hi: int) -> LogChunk:
     s = slice(lo, hi)
-    return LogChunk(c.t[s], c.q[s], None if c.dq is None else c.dq[s],
-                    None if c.ddq is None else c.ddq[s], c.wrench[s], c.first_row + lo)
+    cut = lambda x: None if x is None else x[:, s]  # noqa: E731
+    return LogChunk(c.t[s], c.q[:, s], cut(c.dq), cut(c.ddq), c.wrench[:, s], c.first_row + lo)
 
 
 class _Pieces:
@@ -179,28 +182,50 @@ class _Pieces:
         return self.half_width + 1
 
     def evaluate(self, piece: LogChunk, lo: int, hi: int):
+        """Times, joints, velocities, reading and the two predictions of ``piece[lo:hi]``, axis-major."""
         if piece.dq is not None and piece.ddq is not None:
             dq, ddq = piece.dq, piece.ddq
         elif len(piece) < 3:
             dq = ddq = np.zeros_like(piece.q)
         else:
             dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives,
-                                         self.half_width, self.step)
+                                         self.half_width, self.step, axis=-1,
+                                         ends=(lo == 0, hi == len(piece)))
             if piece.dq is not None:
                 dq = piece.dq
         s = slice(lo, hi)
-        q, dq, ddq = piece.q[s], dq[s], ddq[s]
-        stages = self.options.stages
-        if "inertia" in stages or "bias" in stages:
+        q, dq, ddq = piece.q[:, s], dq[:, s], ddq[:, s]
+        if "inertia" in self.options.stages or "bias" in self.options.stages:
             grav, iner = predict(self.model, q, dq, ddq, self.options)
         else:
             grav, iner = predict(self.model, q, None, None, self.options)
-        reading = self.model.sensor.sign * piece.wrench[s]
+        reading = piece.wrench[:, s] * float(self.model.sensor.sign)
         return piece.t[s], q, dq, reading, grav, iner
 
 
-def _iter_pieces(reader: LogReader, pieces: _Pieces) -> Iterator[tuple]:
-    it = iter(reader)
+def _prefetched(chunks: Iterator[LogChunk]) -> Iterator[LogChunk]:
+    """Read (and validate) the next chunk on a background thread while this one is computed.
+
+    pyarrow releases the GIL while decoding, so on two cores reading overlaps
+    with the dynamics. At most one chunk waits: memory stays bounded. Errors
+    raised while reading surface here, in order.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    it = iter(chunks)
+    sentinel = object()
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-reader") as pool:
+        future = pool.submit(next, it, sentinel)
+        while True:
+            chunk = future.result()
+            if chunk is sentinel:
+                return
+            future = pool.submit(next, it, sentinel)
+            yield chunk
+
+
+def _iter_pieces(reader: LogReader, pieces: _Pieces, prefetch: bool = False) -> Iterator[tuple]:
+    it = _prefetched(reader) if prefetch else iter(reader)
     try:
         first = next(it)
     except StopIteration:  # pragma: no cover - the reader raises on empty logs
@@ -217,7 +242,7 @@ def _iter_pieces(reader: LogReader, pieces: _Pieces) -> Iterator[tuple]:
 
 def estimate_bias(
     path: str | Path, model: RobotModel, options: CompensationOptions, angles: str = "rad",
-    chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    chunk_rows: int = 8192,
 ) -> tuple[np.ndarray, list[str]]:
     """Mean of ``reading − model`` over the rest window at the start of the log.
 
@@ -237,9 +262,9 @@ def estimate_bias(
             inside = t < t0 + options.bias_window_s
             model_part = (grav if "gravity" in options.stages else 0) + \
                 (iner if "inertia" in options.stages else 0)
-            acc += (reading - model_part)[inside].sum(axis=0)
+            acc += (reading - model_part)[:, inside].sum(axis=1)
             count += int(inside.sum())
-            fast = max(fast, float(np.abs(dq[inside]).max()) if inside.any() else 0.0)
+            fast = max(fast, float(np.abs(dq[:, inside]).max()) if inside.any() else 0.0)
             if not inside[-1]:
                 covered = True
                 break
@@ -289,7 +314,7 @@ def compensate_log(
         if options.bias is not None:
             bias, bias_source = np.asarray(options.bias, dtype=float), "given"
         else:
-            bias, warnings = estimate_bias(path, model, options, angles, chunk_rows)
+            bias, warnings = estimate_bias(path, model, options, angles, min(chunk_rows, 8192))
             bias_source = f"mean over the first {options.bias_window_s:g} s"
     else:
         bias, bias_source = np.zeros(6), "not subtracted"
@@ -302,24 +327,22 @@ def compensate_log(
     with LogReader(path, model, angles, chunk_rows) as reader, _maybe(writer_fn) as write:
         estimated = reader.columns.ddq is None
         total = reader.n_rows
-        for t, _q, _dq, reading, grav, iner in _iter_pieces(reader, pieces):
+        for t, _q, _dq, reading, grav, iner in _iter_pieces(reader, pieces, prefetch=True):
             if stats.count == 0:
                 t_start = float(t[0])
             t_end = float(t[-1])
             stats.count += len(t)
-            table: dict[str, np.ndarray] = {"t": t}
             residual = reading.copy()
             stats.add(0, residual)
-            parts = {"bias": np.broadcast_to(bias, reading.shape), "gravity": grav, "inertia": iner}
+            parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
             for k, stage in enumerate(stages, start=1):
                 residual -= parts[stage]
                 stats.add(k, residual)
-            for i, c in enumerate(WRENCH_COLUMNS):
-                table[c] = residual[:, i]
+            table: dict[str, np.ndarray] = {"t": t}
+            table |= {c: residual[i] for i, c in enumerate(WRENCH_COLUMNS)}
             for stage in stages:
-                part = parts[stage]
-                for i, c in enumerate(WRENCH_COLUMNS):
-                    table[f"{stage}_{c}"] = np.ascontiguousarray(part[:, i])
+                part = np.broadcast_to(parts[stage], residual.shape)
+                table |= {f"{stage}_{c}": part[i] for i, c in enumerate(WRENCH_COLUMNS)}
             if write is not None:
                 write(table)
             if keep:
@@ -328,7 +351,7 @@ def compensate_log(
                 progress(stats.count, total)
     residual_table = None
     if keep and kept:
-        residual_table = {k: np.concatenate([p[k] for p in kept]) for k in kept[0]}
+        residual_table = {k: np.concatenate([np.asarray(p[k]) for p in kept]) for k in kept[0]}
     return CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats,
                               warnings, residual_table)
 
@@ -347,7 +370,14 @@ class _maybe:
 
 
 class _table_writer:
-    """Streams tables into a Parquet or CSV file that appears only when complete."""
+    """Streams tables into a Parquet or CSV file that appears only when complete.
+
+    Writing runs on a background thread (pyarrow releases the GIL), so the
+    next chunk is computed while the previous one is encoded. Parquet uses
+    lz4 and no dictionary encoding except for the constant bias columns:
+    float residuals do not compress, and trying costs more than the rest
+    of the pipeline.
+    """
 
     def __init__(self, out: str | Path) -> None:
         self.out = Path(out)
@@ -357,21 +387,41 @@ class _table_writer:
         self.kind = suffix[1:]
         self._atomic = atomic_path(self.out)
         self._writer = None
+        self._pool = None
+        self._pending = None
 
     def __enter__(self):
+        from concurrent.futures import ThreadPoolExecutor
+
         self._tmp = self._atomic.__enter__()
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-writer")
         return self.write
 
-    def write(self, table: dict[str, np.ndarray]) -> None:
-        batch = pa.table(table)
+    def _write(self, batch: pa.Table) -> None:
         if self._writer is None:
             if self.kind == "parquet":
-                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression="zstd")
+                dictionary = [n for n in batch.column_names if n.startswith("bias_")]
+                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression="lz4",
+                                                use_dictionary=dictionary or False)
             else:
                 self._writer = pacsv.CSVWriter(self._tmp, batch.schema)
         self._writer.write_table(batch)
 
+    def write(self, table: dict[str, np.ndarray]) -> None:
+        batch = pa.table({k: np.ascontiguousarray(v) for k, v in table.items()})
+        if self._pending is not None:
+            self._pending.result()  # one chunk in flight at most: bounded memory
+        self._pending = self._pool.submit(self._write, batch)
+
     def __exit__(self, exc_type, exc, tb):
-        if self._writer is not None:
-            self._writer.close()
+        try:
+            if self._pending is not None:
+                self._pending.result()
+            if self._writer is not None:
+                self._writer.close()
+        except BaseException as failure:  # a failed write: drop the temporary file, then re-raise
+            self._pool.shutdown(wait=True)
+            self._atomic.__exit__(type(failure), failure, failure.__traceback__)
+            raise
+        self._pool.shutdown(wait=True)
         return self._atomic.__exit__(exc_type, exc, tb)

@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
+from numba import njit, prange
+from scipy.signal import savgol_coeffs, savgol_filter
 
 UNIFORM_TOLERANCE = 1e-3
 
@@ -28,7 +29,7 @@ UNIFORM_TOLERANCE = 1e-3
 class DerivativeOptions:
     """Window (s) and polynomial order of the Savitzky–Golay fit."""
 
-    window_s: float = 0.025
+    window_s: float = 0.05
     order: int = 3
 
     def half_width(self, dt: float) -> int:
@@ -57,38 +58,94 @@ def savgol_derivatives(
     options: DerivativeOptions = DerivativeOptions(),
     half_width: int | None = None,
     step: float | None = None,
+    axis: int = 0,
+    ends: tuple[bool, bool] = (True, True),
 ) -> tuple[np.ndarray, np.ndarray]:
-    """First and second time derivatives of ``q`` (N, n) sampled at times ``t`` (N,).
+    """First and second time derivatives of ``q`` sampled at times ``t`` (N,).
 
     Args:
+        t: sample times (s), strictly increasing.
+        q: (N, n) with ``axis=0``, or (n, N) with ``axis=-1`` (contiguous, faster).
+        options: window (s) and polynomial order.
         half_width: the window's half-width in samples; by default from
             ``options.window_s`` and the median step. A log read in pieces
             passes the value fixed for the whole log, so every piece filters alike.
         step: the nominal sample period (s), likewise; by default the median step.
+        ends: whether the first / last half-window is wanted; a piece of a
+            longer log skips the end fits where its margins are thrown away
+            (those samples are then left undefined).
 
     Raises:
-        ValueError: fewer samples than one window.
+        ValueError: fewer than 3 samples, or an axis other than 0 or -1.
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
+    if axis not in (0, -1):
+        raise ValueError("axis is 0 for (N, n) or -1 for (n, N)")
     N = t.shape[0]
     if N < 3:
         raise ValueError("at least 3 samples are needed to estimate derivatives")
     dt_all = np.diff(t)
     dt = float(np.median(dt_all)) if step is None else float(step)
     h = options.half_width(dt) if half_width is None else half_width
+    if N < 2 * h + 1:
+        h = (N - 1) // 2
     W = 2 * h + 1
     order = min(options.order, W - 1)
-    if N < W:
-        h = (N - 1) // 2
-        W = 2 * h + 1
-        order = min(order, W - 1)
     if _uniform(dt_all, dt):
-        dq = savgol_filter(q, W, order, deriv=1, delta=dt, axis=0, mode="interp")
-        ddq = savgol_filter(q, W, order, deriv=2, delta=dt, axis=0, mode="interp") if order >= 2 \
+        if axis == -1 and order >= 2 and N >= 2 * W:
+            return _savgol_rows(q, W, order, dt, ends)
+        dq = savgol_filter(q, W, order, deriv=1, delta=dt, axis=axis, mode="interp")
+        ddq = savgol_filter(q, W, order, deriv=2, delta=dt, axis=axis, mode="interp") if order >= 2 \
             else np.zeros_like(q)
         return dq, ddq
+    if axis == -1:
+        dq, ddq = _nonuniform(t, q.T, h, order)
+        return dq.T, ddq.T
     return _nonuniform(t, q, h, order)
+
+
+@njit(cache=True, fastmath=True, parallel=False)
+def _correlate_two(q, c1, c2, d1, d2):  # pragma: no cover - compiled
+    # Both derivative filters in one pass over each contiguous row (the interior only).
+    W = c1.shape[0]
+    h = W // 2
+    n, N = q.shape
+    for k in prange(n):
+        row = q[k]
+        for i in range(h, N - h):
+            a1 = 0.0
+            a2 = 0.0
+            for j in range(W):
+                v = row[i - h + j]
+                a1 += c1[j] * v
+                a2 += c2[j] * v
+            d1[k, i] = a1
+            d2[k, i] = a2
+
+
+def _savgol_rows(
+    q: np.ndarray, W: int, order: int, dt: float, ends: tuple[bool, bool] = (True, True)
+) -> tuple[np.ndarray, np.ndarray]:
+    """`savgol_filter(mode="interp")` of both derivatives for (n, N) rows: numba inside, scipy at the ends."""
+    h = W // 2
+    # savgol_coeffs(use="dot") are the weights applied to the window in order
+    c1 = savgol_coeffs(W, order, deriv=1, delta=dt, use="dot")
+    c2 = savgol_coeffs(W, order, deriv=2, delta=dt, use="dot")
+    q = np.ascontiguousarray(q)
+    dq = np.empty_like(q)
+    ddq = np.empty_like(q)
+    _correlate_two(q, c1, c2, dq, ddq)
+    N = q.shape[1]
+    for wanted, part, keep in ((ends[0], slice(0, W), slice(0, h)), (ends[1], slice(N - W, N), slice(W - h, W))):
+        if not wanted:
+            dq[:, part][:, keep] = np.nan  # never used: make any use loud
+            ddq[:, part][:, keep] = np.nan
+            continue
+        cols = np.arange(part.start, part.stop)[keep]
+        dq[:, cols] = savgol_filter(q[:, part], W, order, deriv=1, delta=dt, axis=-1, mode="interp")[:, keep]
+        ddq[:, cols] = savgol_filter(q[:, part], W, order, deriv=2, delta=dt, axis=-1, mode="interp")[:, keep]
+    return dq, ddq
 
 
 def _nonuniform(t: np.ndarray, q: np.ndarray, h: int, order: int) -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ from .errors import InputError
 from .model import RobotModel
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
-DEFAULT_CHUNK_ROWS = 1 << 18
+DEFAULT_CHUNK_ROWS = 1 << 17
 ANGLE_UNITS = ("rad", "deg")
 # A revolute joint may overshoot its limits by this much (rad) before the log is refused.
 LIMIT_SLACK = 0.1
@@ -32,7 +32,12 @@ LIMIT_SLACK = 0.1
 
 @dataclass(frozen=True)
 class LogChunk:
-    """Consecutive samples of a log; ``first_row`` is the 0-based index of the first one."""
+    """Consecutive samples of a log, axis-major: ``q`` is (n, N), ``wrench`` (6, N).
+
+    Axis-major is how the columns arrive and what the kernels read, so no
+    transposes happen on the hot path. ``first_row`` is the 0-based index of
+    the first sample in the log.
+    """
 
     t: np.ndarray
     q: np.ndarray
@@ -282,11 +287,13 @@ class LogReader:
                              f"{t[r - first - 1]!r})")
         self._last_t = float(t[-1])
         scale = self.angle_scale
-        q = np.column_stack([cols[c] for c in cm.q]) * scale
+        q = np.stack([cols[c] for c in cm.q])
+        if scale != 1.0:
+            q *= scale
         self._check_angles(q, cols, cm, first)
-        dq = np.column_stack([cols[c] for c in cm.dq]) * scale if cm.dq else None
-        ddq = np.column_stack([cols[c] for c in cm.ddq]) * scale if cm.ddq else None
-        wrench = np.column_stack([cols[c] for c in cm.wrench])
+        dq = np.stack([cols[c] for c in cm.dq]) * scale if cm.dq else None
+        ddq = np.stack([cols[c] for c in cm.ddq]) * scale if cm.ddq else None
+        wrench = np.stack([cols[c] for c in cm.wrench])
         return LogChunk(t, q, dq, ddq, wrench, first)
 
     def _check_angles(self, q: np.ndarray, cols, cm: ColumnMap, first: int) -> None:
@@ -297,7 +304,7 @@ class LogReader:
             hi = joint.upper if joint.upper is not None else 2 * math.pi
             if joint.kind == "continuous":
                 continue  # may wind any number of turns
-            col = q[:, k]
+            col = q[k]
             out = (col < lo - LIMIT_SLACK) | (col > hi + LIMIT_SLACK)
             if not out.any():
                 continue
@@ -324,9 +331,9 @@ def read_log(path: str | Path, model: RobotModel, angles: str = "rad") -> LogChu
         chunks = list(reader)
     if len(chunks) == 1:
         return chunks[0]
-    cat = lambda xs: None if xs[0] is None else np.concatenate(xs)  # noqa: E731
+    cat = lambda xs: None if xs[0] is None else np.concatenate(xs, axis=1)  # noqa: E731
     return LogChunk(
-        np.concatenate([c.t for c in chunks]), np.concatenate([c.q for c in chunks]),
+        np.concatenate([c.t for c in chunks]), cat([c.q for c in chunks]),
         cat([c.dq for c in chunks]), cat([c.ddq for c in chunks]),
-        np.concatenate([c.wrench for c in chunks]), 0,
+        cat([c.wrench for c in chunks]), 0,
     )

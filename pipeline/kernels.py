@@ -378,11 +378,55 @@ def _load(fingerprint: str, source_hash: str, source: str):
     return module
 
 
+_MODULES: dict[str, object] = {}
+
+
 def kernel_module(model: RobotModel):
     """The compiled kernel module for ``model`` (generated and compiled on first use)."""
-    src = generate_source(model)
-    digest = hashlib.sha256(src.encode()).hexdigest()[:12]
-    return _load(model.fingerprint(), digest, src)
+    key = model.fingerprint()
+    module = _MODULES.get(key)
+    if module is None:
+        src = generate_source(model)
+        digest = hashlib.sha256(src.encode()).hexdigest()[:12]
+        module = _MODULES[key] = _load(key, digest, src)
+    return module
+
+
+def _rows(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    return x if x.ndim == 2 and x.strides[1] == x.itemsize else np.ascontiguousarray(x)
+
+
+def base_wrench_joint_major(
+    model: RobotModel,
+    q: np.ndarray,
+    dq: np.ndarray | None = None,
+    ddq: np.ndarray | None = None,
+    threads: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gravity and inertia parts of the base wrench in S, each (6, N), from (n, N) joint arrays.
+
+    The layout the kernel reads and writes: no copies when each row is
+    contiguous float64 (slices ``x[:, lo:hi]`` of such arrays included).
+    """
+    mod = kernel_module(model)
+    q = _rows(q)
+    N = q.shape[1]
+    zeros = None
+    if dq is None or ddq is None:
+        zeros = np.zeros_like(q)
+    dq = zeros if dq is None else _rows(dq)
+    ddq = zeros if ddq is None else _rows(ddq)
+    grav = np.empty((6, N))
+    iner = np.empty((6, N))
+    if threads > 1 and N >= 8192:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        mod.base_wrench_kernel_parallel(q, dq, ddq, grav, iner, 4096)
+    else:
+        mod.base_wrench_kernel(q, dq, ddq, grav, iner)
+    return grav, iner
 
 
 def base_wrench_fast(
@@ -399,19 +443,6 @@ def base_wrench_fast(
             ``dq``/``ddq`` default to zero.
         threads: 1 for the single-core kernel, more to split blocks over threads.
     """
-    mod = kernel_module(model)
-    qT = np.ascontiguousarray(np.asarray(q, dtype=float).T)
-    N = qT.shape[1]
-    zeros = np.zeros_like(qT)
-    dqT = zeros if dq is None else np.ascontiguousarray(np.asarray(dq, dtype=float).T)
-    ddqT = zeros if ddq is None else np.ascontiguousarray(np.asarray(ddq, dtype=float).T)
-    grav = np.empty((6, N))
-    iner = np.empty((6, N))
-    if threads > 1 and N >= 8192:
-        import numba
-
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        mod.base_wrench_kernel_parallel(qT, dqT, ddqT, grav, iner, 4096)
-    else:
-        mod.base_wrench_kernel(qT, dqT, ddqT, grav, iner)
+    T = lambda x: None if x is None else np.asarray(x, dtype=float).T  # noqa: E731
+    grav, iner = base_wrench_joint_major(model, T(q), T(dq), T(ddq), threads)
     return grav.T, iner.T

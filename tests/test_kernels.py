@@ -45,23 +45,26 @@ def test_threaded_kernel_gives_the_single_thread_result(aubo):
     q, dq, ddq = random_states(aubo, 20_000, seed=10)
     one = kernels.base_wrench_fast(aubo, q, dq, ddq, threads=1)
     two = kernels.base_wrench_fast(aubo, q, dq, ddq, threads=2)
-    np.testing.assert_array_equal(one[0], two[0])
-    np.testing.assert_array_equal(one[1], two[1])
+    # separately compiled code may contract multiply-adds differently: equal to round-off
+    assert rel_err(two[0], one[0]) <= 1e-14
+    assert rel_err(two[1], one[1]) <= 1e-14
 
 
 def test_prismatic_models_fall_back_to_the_reference_path(branchy):
     assert not kernels.supports(branchy)
     q, dq, ddq = random_states(branchy, 10, seed=11)
-    g, i = predict(branchy, q, dq, ddq, CompensationOptions())
+    g, i = predict(branchy, q.T, dq.T, ddq.T, CompensationOptions())  # axis-major in and out
     g_ref, i_ref = base_wrench_parts(branchy, q, dq, ddq)
-    np.testing.assert_array_equal(g + i, g_ref + i_ref)
+    np.testing.assert_array_equal((g + i).T, g_ref + i_ref)
 
 
 def test_generated_source_is_cached_per_model(aubo, offset_sensor, tmp_path, monkeypatch):
     monkeypatch.setenv("COLLIDE_CACHE_DIR", str(tmp_path))
     kernels._load.cache_clear()
+    kernels._MODULES.clear()
     kernels.kernel_module(aubo)
     kernels.kernel_module(aubo.with_sensor(offset_sensor))
     files = sorted(p.name for p in (tmp_path / "kernels").glob("collide_kernel_*.py"))
     assert len(files) == 2 and files[0] != files[1]
     kernels._load.cache_clear()
+    kernels._MODULES.clear()

@@ -1,0 +1,198 @@
+"""`make bench`: speed and accuracy figures, each beside a baseline run in the same process.
+
+Prints:
+1. base-wrench samples/s for N = 1e6 on one core: the compiled kernel, the
+   numpy reference path, Pinocchio's per-sample Python loop (rnea + base
+   wrench extraction) and Pinocchio's C++ batch ``rneaInParallel`` (joint
+   torques only, one thread), with ratios;
+2. end to end, ``compensate_log`` on a Parquet log of 1e6 samples, start-up excluded;
+3. peak memory of compensating a 1e7-sample log (in a child process);
+4. the derivative window's accuracy/lag trade-off on a quantized-encoder trajectory.
+
+Run from the repository root: ``python bench/run.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline import kernels  # noqa: E402
+from pipeline.compensate import CompensationOptions, compensate_log  # noqa: E402
+from pipeline.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
+from pipeline.dynamics import base_wrench_parts  # noqa: E402
+from pipeline.model import load_model  # noqa: E402
+
+MODEL_PATH = ROOT / "samples" / "models" / "aubo_i5.toml"
+
+
+def best_rate(fn, n: int, repeat: int = 3) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return n / best
+
+
+def states(n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-3, 3, (n, 6)), rng.uniform(-2, 2, (n, 6)), rng.uniform(-5, 5, (n, 6))
+
+
+def bench_kernels(model, N: int) -> None:
+    import pinocchio as pin
+
+    print(f"\n## Base wrench, N = {N:,} random states, one core (AUBO-i5)")
+    q, dq, ddq = states(N)
+    qT, dqT, ddqT = (np.ascontiguousarray(x.T) for x in (q, dq, ddq))
+    mod = kernels.kernel_module(model)
+    grav, iner = np.empty((6, N)), np.empty((6, N))
+    mod.base_wrench_kernel(qT[:, :64], dqT[:, :64], ddqT[:, :64], grav[:, :64], iner[:, :64])  # warm
+    rates = {}
+    rates["collide kernel (numba, model-specialised)"] = best_rate(
+        lambda: mod.base_wrench_kernel(qT, dqT, ddqT, grav, iner), N)
+
+    def numpy_ref():
+        for lo in range(0, N, 4096):
+            base_wrench_parts(model, q[lo:lo + 4096], dq[lo:lo + 4096], ddq[lo:lo + 4096])
+
+    n_np = min(N, 200_000)
+    rates["collide numpy reference (4096-sample chunks)"] = best_rate(
+        lambda: [base_wrench_parts(model, q[lo:lo + 4096], dq[lo:lo + 4096], ddq[lo:lo + 4096])
+                 for lo in range(0, n_np, 4096)], n_np, repeat=2)
+
+    pm = pin.buildModelFromUrdf(str(ROOT / "samples" / "models" / "aubo_i5.urdf"))
+    pm.gravity.linear[:] = [0, 0, -9.80665]
+    pd = pm.createData()
+    n_loop = min(N, 50_000)
+
+    def pin_loop():
+        for i in range(n_loop):
+            pin.rnea(pm, pd, q[i], dq[i], ddq[i])
+            f = pd.liMi[1].act(pd.f[1])  # base wrench: first joint's force, in the base frame
+            _ = -f.linear, -f.angular
+
+    rates["Pinocchio per-sample Python loop (rnea + base wrench)"] = best_rate(pin_loop, n_loop, repeat=2)
+    pool = pin.ModelPool(pm, 1)
+    tau = np.empty((6, N), order="F")
+    qF, dqF, ddqF = (np.asfortranarray(x.T) for x in (q, dq, ddq))
+    rates["Pinocchio rneaInParallel, 1 thread (C++ batch, torques only)"] = best_rate(
+        lambda: pin.rneaInParallel(1, pool, qF, dqF, ddqF, tau), N)
+    base = rates["collide kernel (numba, model-specialised)"]
+    width = max(map(len, rates))
+    for name, r in rates.items():
+        ratio = "" if r == base else f"   kernel is {base / r:6.1f}x this"
+        print(f"  {name:<{width}}  {r / 1e6:8.2f} M samples/s{ratio}")
+    g_ref, i_ref = base_wrench_parts(model, q[:2000], dq[:2000], ddq[:2000])
+    err = np.abs(grav[:, :2000].T + iner[:, :2000].T - g_ref - i_ref).max() / np.abs(g_ref + i_ref).max()
+    print(f"  kernel vs numpy reference: largest relative difference {err:.1e}")
+
+
+def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 << 20) -> None:
+    """A contact-free Parquet log written chunk by chunk (wrench from our own model: speed only)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    model = load_model(MODEL_PATH)
+    writer = None
+    w = np.array([0.7, 1.1, 0.9, 1.7, 2.1, 2.9])
+    for lo in range(0, N, chunk):
+        t = (np.arange(lo, min(N, lo + chunk)) / rate_hz)
+        q = 0.8 * np.sin(np.outer(t, w))
+        g, i = kernels.base_wrench_fast(model, q, 0.8 * w * np.cos(np.outer(t, w)),
+                                        -0.8 * w**2 * np.sin(np.outer(t, w)))
+        cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(6)}
+        cols |= {c: (g + i)[:, k] for k, c in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))}
+        table = pa.table(cols)
+        if writer is None:
+            writer = pq.ParquetWriter(path, table.schema)
+        writer.write_table(table)
+    writer.close()
+
+
+def bench_end_to_end(model, N: int, tmp: Path) -> None:
+    print(f"\n## collide compensate end to end, Parquet log of {N:,} samples (q only: dq, ddq estimated)")
+    log = tmp / "e2e.parquet"
+    synthetic_log(log, N)
+    out = tmp / "e2e_residual.parquet"
+    compensate_log(log, model, out=out)  # warm (kernel cache, imports)
+    for threads in (1, 2):
+        opts = CompensationOptions(threads=threads)
+        t0 = time.perf_counter()
+        result = compensate_log(log, model, opts, out=out)
+        dt = time.perf_counter() - t0
+        print(f"  {threads} thread(s): {result.samples / dt / 1e6:.2f} M samples/s "
+              f"({dt:.2f} s for {result.samples:,} samples, read + derivatives + dynamics + write)")
+
+
+def bench_memory(N: int, tmp: Path) -> None:
+    print(f"\n## Peak memory compensating a {N:,}-sample log (child process)")
+    log = tmp / "big.parquet"
+    synthetic_log(log, N)
+    code = (
+        "import resource, sys, time; sys.path.insert(0, %r)\n"
+        "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
+        "m = load_model(%r); t0 = time.perf_counter()\n"
+        "r = compensate_log(%r, m, out=%r)\n"
+        "print(r.samples, time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    ) % (str(ROOT), str(MODEL_PATH), str(log), str(tmp / "big_residual.parquet"))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    samples, seconds, rss_kb = res.stdout.split()
+    print(f"  {int(samples):,} samples in {float(seconds):.1f} s: {int(samples) / float(seconds) / 1e6:.2f} M/s, "
+          f"peak RSS {int(rss_kb) / 1024:.0f} MiB (log on disk {log.stat().st_size / 2**20:.0f} MiB)")
+
+
+def bench_derivatives(model) -> None:
+    print("\n## Derivative window: accuracy vs noise (1 kHz, 19-bit encoder quantization, AUBO-i5 sines)")
+    t = np.arange(20_000) / 1000.0
+    w = 2 * np.pi * np.array([0.23, 0.31, 0.17, 0.41, 0.37, 0.29]) * 2
+    q = 0.6 * np.sin(np.outer(t, w))
+    dq = 0.6 * w * np.cos(np.outer(t, w))
+    ddq = -0.6 * w**2 * np.sin(np.outer(t, w))
+    step = 2 * np.pi / 2**19
+    q_enc = np.round(q / step) * step
+    g_true, i_true = base_wrench_parts(model, q, dq, ddq)
+    peak = np.abs(i_true).max(axis=0)
+    print(f"  peak inertial wrench: force {peak[:3].max():.2f} N, moment {peak[3:].max():.2f} N·m")
+    print("  window   ddq rms err   residual rms (force, moment)   worst axis / its peak")
+    for window in (0.011, 0.025, 0.051, 0.101, 0.201):
+        dq_e, ddq_e = savgol_derivatives(t, q_enc, DerivativeOptions(window, 3))
+        g, i = base_wrench_parts(model, q_enc, dq_e, ddq_e)
+        res = (g + i - g_true - i_true)[200:-200]
+        rms = np.sqrt((res**2).mean(axis=0))
+        worst = (np.abs(res).max(axis=0) / peak).max()
+        ddq_rms = np.sqrt(((ddq_e - ddq)[200:-200] ** 2).mean())
+        print(f"  {window * 1000:5.0f} ms  {ddq_rms:9.4f} rad/s²   {rms[:3].max():8.4f} N  {rms[3:].max():8.4f} N·m"
+              f"          {100 * worst:6.2f} %")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    args = parser.parse_args()
+    model = load_model(MODEL_PATH)
+    print(f"collide bench on {os.cpu_count()} cores; model {model.name} ({model.total_mass:.2f} kg)")
+    N = 100_000 if args.quick else 1_000_000
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        bench_kernels(model, N)
+        bench_end_to_end(model, N, tmp)
+        bench_memory(200_000 if args.quick else 10_000_000, tmp)
+    bench_derivatives(model)
+    print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
