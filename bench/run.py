@@ -142,12 +142,12 @@ def bench_memory(N: int, tmp: Path) -> None:
     log = tmp / "big.parquet"
     synthetic_log(log, N)
     code = (
-        "import resource, sys, time; sys.path.insert(0, %r)\n"
+        "import resource, sys, time; sys.path.insert(0, {!r})\n"
         "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
-        "m = load_model(%r); t0 = time.perf_counter()\n"
-        "r = compensate_log(%r, m, out=%r)\n"
+        "m = load_model({!r}); t0 = time.perf_counter()\n"
+        "r = compensate_log({!r}, m, out={!r})\n"
         "print(r.samples, time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
-    ) % (str(ROOT), str(MODEL_PATH), str(log), str(tmp / "big_residual.parquet"))
+    ).format(str(ROOT), str(MODEL_PATH), str(log), str(tmp / "big_residual.parquet"))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     samples, seconds, rss_kb = res.stdout.split()
     print(f"  {int(samples):,} samples in {float(seconds):.1f} s: {int(samples) / float(seconds) / 1e6:.2f} M/s, "
