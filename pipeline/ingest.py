@@ -230,8 +230,11 @@ class LogReader:
     def _batches(self) -> Iterator[pa.RecordBatch]:
         try:
             if self._parquet is not None:
-                yield from self._parquet.iter_batches(batch_size=self.chunk_rows,
-                                                      columns=self.columns.all)
+                # one row group at a time: iter_batches over the whole file kept earlier
+                # row groups' buffers alive
+                for rg in range(self._parquet.num_row_groups):
+                    yield from self._parquet.iter_batches(batch_size=self.chunk_rows, row_groups=[rg],
+                                                          columns=self.columns.all)
             else:
                 pending: list[pa.RecordBatch] = []
                 count = 0

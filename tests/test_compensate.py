@@ -130,3 +130,23 @@ def test_a_failure_midway_leaves_no_output(aubo, tmp_path):
         compensate_log(bad, aubo, out=out, chunk_rows=1000)
     assert not out.exists()
     assert list(tmp_path.glob(".residual*")) == []
+
+
+def test_residual_rows_satisfy_the_schema(aubo, tmp_path):
+    import json
+
+    import jsonschema
+    from conftest import ROOT
+
+    schema = json.loads((ROOT / "schemas" / "residual.schema.json").read_text())
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=1.0)
+    out = tmp_path / "residual.csv"
+    compensate_log(path, aubo, out=out)
+    import pyarrow.csv as pacsv
+
+    rows = pacsv.read_csv(out).to_pylist()
+    for row in rows[:: max(1, len(rows) // 50)]:
+        jsonschema.validate(row, schema)
+    bad = dict(rows[0], extra=1.0)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, schema)
