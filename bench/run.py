@@ -142,16 +142,18 @@ def bench_memory(N: int, tmp: Path) -> None:
     log = tmp / "big.parquet"
     synthetic_log(log, N)
     code = (
-        "import resource, sys, time; sys.path.insert(0, {!r})\n"
+        "import sys, time; sys.path.insert(0, {!r})\n"
         "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
         "m = load_model({!r}); t0 = time.perf_counter()\n"
         "r = compensate_log({!r}, m, out={!r})\n"
-        "print(r.samples, time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        # VmHWM, not ru_maxrss: ru_maxrss survives execve and would report the parent's peak
+        "hwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]\n"
+        "print(r.samples, time.perf_counter() - t0, hwm)\n"
     ).format(str(ROOT), str(MODEL_PATH), str(log), str(tmp / "big_residual.parquet"))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     samples, seconds, rss_kb = res.stdout.split()
     print(f"  {int(samples):,} samples in {float(seconds):.1f} s: {int(samples) / float(seconds) / 1e6:.2f} M/s, "
-          f"peak RSS {int(rss_kb) / 1024:.0f} MiB (log on disk {log.stat().st_size / 2**20:.0f} MiB)")
+          f"peak RSS (VmHWM) {int(rss_kb) / 1024:.0f} MiB (log on disk {log.stat().st_size / 2**20:.0f} MiB)")
 
 
 def bench_derivatives(model) -> None:
