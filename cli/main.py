@@ -161,6 +161,72 @@ def compensate(
     out.print(f"wrote {output}")
 
 
+@app.command()
+def locate(
+    log: Annotated[Path, typer.Argument(help="Residual table of `collide compensate`, or a raw log (compensated first).")],
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Event report (events.json); events.csv beside it.")],
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    angles: Annotated[str, typer.Option(help="Unit of the joint columns of a raw log: rad or deg.")] = "rad",
+    threshold: Annotated[float | None, typer.Option(help="Absolute on-level of |f| (N); default k_on x noise.")] = None,
+    threshold_off: Annotated[float | None, typer.Option(help="Absolute off-level of |f| (N).")] = None,
+    k_on: Annotated[float, typer.Option(help="Automatic on-level in units of the force noise.")] = 8.0,
+    k_off: Annotated[float, typer.Option(help="Automatic off-level in units of the force noise.")] = 4.0,
+    moment_threshold: Annotated[float | None, typer.Option(help="Also trigger on |m| above this (N·m).")] = None,
+    min_duration: Annotated[float, typer.Option(help="Least time above the on-level (s).")] = 0.005,
+    merge_gap: Annotated[float, typer.Option(help="Events closer than this are merged (s).")] = 0.05,
+    quiet_window: Annotated[float, typer.Option(help="Contact-free window at the start for the noise (s).")] = 0.5,
+    noise: Annotated[
+        tuple[float, float, float, float, float, float] | None,
+        typer.Option(metavar="SFX SFY SFZ SMX SMY SMZ", help="Known residual noise σ per axis (N, N·m)."),
+    ] = None,
+    contact: Annotated[str, typer.Option(help="push: first entry along the force; pull: last exit.")] = "push",
+    plateau: Annotated[float, typer.Option(help="Samples with |f| >= plateau x peak form the wrench.")] = 0.7,
+    min_force: Annotated[float, typer.Option(help="Below this force (N) no point is given.")] = 3.0,
+    max_pitch: Annotated[float, typer.Option(help="Above this |pitch| (m) no point is given.")] = 0.05,
+    miss_tolerance: Annotated[float, typer.Option(help="Largest distance (m) from line to surface for a point.")] = 0.02,
+    draws: Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")] = 200,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
+) -> None:
+    """Detect collision events and locate each contact point on the link surfaces.
+
+    Example:
+
+        collide locate residual.parquet -m samples/models/aubo_i5.toml -o out/events.json
+    """
+    from pipeline.detect import DetectionOptions
+    from pipeline.events import write_report
+    from pipeline.locate import LocateOptions, locate_input
+
+    with user_errors():
+        robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
+        detect_options = DetectionOptions(
+            threshold_n=threshold, threshold_off_n=threshold_off, k_on=k_on, k_off=k_off,
+            moment_threshold_nm=moment_threshold, min_duration_s=min_duration, merge_gap_s=merge_gap,
+            quiet_window_s=quiet_window, noise=noise)
+        locate_options = LocateOptions(contact=contact, plateau=plateau, min_force_n=min_force,
+                                       max_pitch_m=max_pitch, miss_tolerance_m=miss_tolerance, draws=draws)
+        report, *_ = locate_input(log, robot, detect_options, locate_options, angles=angles)
+        write_report(report, output, output.with_suffix(".csv"))
+    if as_json:
+        print(json.dumps(report, indent=2))
+        return
+    table = Table(title=f"{len(report['events'])} events — thresholds on {report['thresholds']['on_n']:.2f} N, "
+                  f"off {report['thresholds']['off_n']:.2f} N", title_justify="left")
+    for col in ("id", "onset [s]", "peak [N]", "link", "case", "point in B [m]", "±1σ [mm]", "note"):
+        table.add_column(col)
+    for e in report["events"]:
+        point = "-" if e["point"] is None else " ".join(f"{v:+.4f}" for v in e["point"])
+        unc = "-" if e["uncertainty_m"] is None else f"{1000 * e['uncertainty_m']:.1f}"
+        note = e["reason"] or (f"missed by {1000 * e['line_miss']:.1f} mm" if e["line_miss"] else "")
+        table.add_row(e["id"], f"{e['t_onset']:.3f}", f"{e['peak_force']:.1f}", e["link"] or "-", e["case"],
+                      point, unc, note)
+    out.print(table)
+    out.print(f"wrote {output} and {output.with_suffix('.csv')}")
+
+
 @app.command("model")
 def show_model(
     model: ModelOpt,

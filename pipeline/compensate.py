@@ -277,8 +277,8 @@ def estimate_bias(
     return acc / max(count, 1), warnings
 
 
-def residual_columns(stages: Sequence[str]) -> list[str]:
-    cols = ["t", *WRENCH_COLUMNS]
+def residual_columns(stages: Sequence[str], n_joints: int) -> list[str]:
+    cols = ["t", *(f"q{k + 1}" for k in range(n_joints)), *WRENCH_COLUMNS]
     for stage in stages:
         cols += [f"{stage}_{c}" for c in WRENCH_COLUMNS]
     return cols
@@ -339,6 +339,7 @@ def compensate_log(
                 residual -= parts[stage]
                 stats.add(k, residual)
             table: dict[str, np.ndarray] = {"t": t}
+            table |= {f"q{k + 1}": _q[k] for k in range(_q.shape[0])}  # the pose, for localization
             table |= {c: residual[i] for i, c in enumerate(WRENCH_COLUMNS)}
             for stage in stages:
                 part = np.broadcast_to(parts[stage], residual.shape)

@@ -340,3 +340,25 @@ def read_log(path: str | Path, model: RobotModel, angles: str = "rad") -> LogChu
         cat([c.dq for c in chunks]), cat([c.ddq for c in chunks]),
         cat([c.wrench for c in chunks]), 0,
     )
+
+
+def column_names(path: str | Path) -> list[str]:
+    """The header of a CSV or Parquet log, without reading its rows.
+
+    Raises:
+        InputError: the file cannot be read as either.
+    """
+    path = Path(path)
+    source = str(path)
+    if not path.is_file():
+        raise InputError(source, "", "an existing log file")
+    if path.stat().st_size == 0:
+        raise InputError(source, "", "a log with a header and data rows; the file is empty")
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            return list(pq.read_schema(path).names)
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            line = fh.readline().strip()
+        return [c.strip() for c in next(csv.reader([line]))] if line else []
+    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+        raise InputError(source, "", f"a readable log ({_arrow_message(exc)})") from None

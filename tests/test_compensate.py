@@ -114,7 +114,8 @@ def test_output_table_has_the_contract_columns(aubo, tmp_path):
     out = tmp_path / "out" / "residual.parquet"
     result = compensate_log(path, aubo, out=out)
     table = pq.read_table(out)
-    expected = ["t", *COLUMNS] + [f"{s}_{c}" for s in ("bias", "gravity", "inertia") for c in COLUMNS]
+    expected = ["t", *(f"q{k}" for k in range(1, 7)), *COLUMNS]
+    expected += [f"{s}_{c}" for s in ("bias", "gravity", "inertia") for c in COLUMNS]
     assert table.column_names == expected
     assert table.num_rows == result.samples
     assert math.isclose(table.column("t")[0].as_py(), 0.0)

@@ -1,0 +1,135 @@
+"""The event report of CONVENTIONS.md: ``events.json`` (schema ``schemas/events.schema.json``) and ``events.csv``.
+
+Vectors are in the base frame B at the event's peak, except ``point_link``
+(the contact point in the link's own frame, which stays put while the robot
+moves). The same input and options give the same bytes: no wall-clock
+time, no unseeded randomness, keys in a fixed order.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import write_text_atomic
+from .detect import Detection, DetectionOptions
+from .kinematics import forward_kinematics
+from .locate import Located, LocateOptions
+from .model import RobotModel
+
+FORMAT = "collide-events/1"
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def _vec(v) -> list[float] | None:
+    return None if v is None else [float(x) for x in np.asarray(v).ravel()]
+
+
+def _num(x) -> float | None:
+    return None if x is None else float(x)
+
+
+def event_record(model: RobotModel, q: np.ndarray, index: int, loc: Located) -> dict:
+    """One entry of ``events`` (CONVENTIONS "Event report")."""
+    ev = loc.event
+    point_link = None
+    if loc.point is not None and loc.link is not None:
+        b = model.body_index(loc.link)
+        R, o = forward_kinematics(model, q[:, ev.peak][None])
+        point_link = R[0, b].T @ (loc.point - o[0, b])
+    return {
+        "id": f"e{index + 1}",
+        "t_onset": ev.t_onset,
+        "t_peak": ev.t_peak,
+        "t_end": ev.t_end,
+        "duration_s": ev.t_end - ev.t_onset,
+        "peak_force": ev.peak_force_n,
+        "force": _vec(loc.force_b),
+        "moment": _vec(loc.moment_b),
+        "pitch": loc.pitch_m,
+        "samples": loc.samples,
+        "link": loc.link,
+        "case": loc.case,
+        "point": _vec(loc.point),
+        "point_link": _vec(point_link),
+        "normal": _vec(loc.normal),
+        "line_miss": _num(loc.line_miss_m),
+        "reason": loc.reason,
+        "point_lsq": _vec(loc.point_lsq),
+        "lsq_conditioning": _num(loc.lsq_conditioning),
+        "uncertainty_m": _num(loc.uncertainty_m),
+        "link_probability": {k: float(v) for k, v in loc.link_probability.items()},
+    }
+
+
+def build_report(
+    model: RobotModel,
+    q: np.ndarray,
+    t: np.ndarray,
+    detection: Detection,
+    located: list[Located],
+    source: dict,
+    detect_options: DetectionOptions,
+    locate_options: LocateOptions,
+) -> dict:
+    """The whole ``events.json`` document."""
+    events = [event_record(model, q, i, loc) for i, loc in enumerate(located)]
+    return {
+        "format": FORMAT,
+        "source": source,
+        "options": {"detect": _options(detect_options), "locate": _options(locate_options)},
+        "noise": {"sigma": dict(zip(AXES, map(float, detection.noise.sigma), strict=True)),
+                  "source": detection.noise.source},
+        "thresholds": {"on_n": detection.on_n, "off_n": detection.off_n, "band_n": detection.band_n},
+        "events": events,
+        "summary": {
+            "detected": len(events),
+            "located": sum(e["point"] is not None for e in events),
+            "duration_s": float(t[-1] - t[0]) if t.size else 0.0,
+            "t_start": float(t[0]) if t.size else None,
+        },
+    }
+
+
+def _options(opts) -> dict:
+    d = asdict(opts)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+CSV_FIELDS = ("id", "t_onset", "t_peak", "t_end", "duration_s", "peak_force", "force", "moment", "pitch",
+              "samples", "link", "case", "point", "point_link", "normal", "line_miss", "uncertainty_m", "reason")
+
+
+def to_csv(report: dict) -> str:
+    """events.csv: one row per event, vectors split into _x _y _z columns."""
+    header: list[str] = []
+    for f in CSV_FIELDS:
+        if f in ("force", "moment", "point", "point_link", "normal"):
+            header += [f"{f}_x", f"{f}_y", f"{f}_z"]
+        else:
+            header.append(f)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    for e in report["events"]:
+        row = []
+        for f in CSV_FIELDS:
+            v = e[f]
+            if f in ("force", "moment", "point", "point_link", "normal"):
+                row += ["" if v is None else repr(x) for x in (v or [None, None, None])]
+            else:
+                row.append("" if v is None else (repr(v) if isinstance(v, float) else v))
+        writer.writerow(row)
+    return buf.getvalue()
+
+
+def write_report(report: dict, json_path: str | Path, csv_path: str | Path | None = None) -> None:
+    """Write events.json (and events.csv), each whole or not at all."""
+    write_text_atomic(json_path, json.dumps(report, indent=2, allow_nan=False) + "\n")
+    if csv_path is not None:
+        write_text_atomic(csv_path, to_csv(report))

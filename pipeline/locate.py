@@ -1,0 +1,325 @@
+"""Contact points: each event's wrench, its line of action, and where it meets the robot (PAPER §4).
+
+Per event:
+
+1. **Wrench.** The samples of the plateau (``|f| ≥ plateau × peak``) are moved
+   into each link's frame at their own time and averaged there by the
+   median: the contact is fixed on the link, not in the base frame, while
+   the robot keeps moving. The paper takes one sample at the cut.
+2. **Line and surfaces.** The averaged wrench's line of action, in each
+   link's frame, is intersected with that link's surface primitives
+   (`pipeline.geometry`). A push enters the surface along the force, so the
+   contact is the first entry along ``+e`` over all links; a pull (the
+   paper's hanging weights) is the last exit. Points are reported in B at
+   the event's peak.
+3. **Misses and flags.** Where noise makes the line miss every surface, the
+   surface point nearest to the line is taken and the miss distance
+   reported; past ``miss_tolerance_m`` the point is null. A force below
+   ``min_force_n`` or a pitch ``|λ|`` above ``max_pitch_m`` (too much torque
+   about the force for a single point contact) is flagged, not forced into
+   a point.
+4. **Second estimate.** Where the force direction turns during the event, the
+   point nearest to all its lines of action (least squares, in the chosen
+   link's frame), with the conditioning of that fit.
+5. **Uncertainty.** The sensor noise, scaled to the averaged wrench, is
+   propagated by Monte Carlo: a 1σ position uncertainty (m) and the
+   probability of each candidate link.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .detect import Detection, Event
+from .dynamics import from_sensor_frame
+from .errors import InputError
+from .geometry import closest_surface_point, intersect, line_of_action, nearest_approach
+from .kinematics import forward_kinematics
+from .model import RobotModel
+
+MEDIAN_EFFICIENCY = 1.2533  # σ of a median over n Gaussian samples is about 1.2533 σ/√n
+
+
+@dataclass(frozen=True)
+class LocateOptions:
+    """How contact points are chosen.
+
+    Attributes:
+        contact: ``"push"`` (first entry along the force) or ``"pull"`` (last exit).
+        plateau: samples with ``|f| ≥ plateau × peak`` form the event's wrench.
+        min_force_n: below this the force is too small to locate.
+        max_pitch_m: above this ``|λ|`` the wrench is not a single point contact.
+        miss_tolerance_m: how far the line may pass from every surface and still get a point.
+        draws: Monte Carlo draws for the uncertainty (0 to skip).
+        seed: of the Monte Carlo draws (reruns give the same bytes).
+    """
+
+    contact: str = "push"
+    plateau: float = 0.7
+    min_force_n: float = 3.0
+    max_pitch_m: float = 0.05
+    miss_tolerance_m: float = 0.02
+    draws: int = 200
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.contact not in ("push", "pull"):
+            raise InputError("--contact", "", f"push or pull, got {self.contact!r}")
+        if not 0.0 < self.plateau <= 1.0:
+            raise InputError("--plateau", "", "a fraction in (0, 1]")
+
+
+@dataclass
+class Choice:
+    """The chosen contact for M lines (M = 1 nominal, or the Monte Carlo draws)."""
+
+    point: np.ndarray  # (M, 3) in B, NaN where none
+    normal: np.ndarray  # (M, 3) outward normal in B
+    body: np.ndarray  # (M,) body index, -1 where none
+    case: np.ndarray  # (M,) surface case
+    miss: np.ndarray  # (M,) m, 0 when the line hits
+
+
+@dataclass
+class Located:
+    """One event with its wrench, point and figures (becomes one entry of events.json)."""
+
+    event: Event
+    force_b: np.ndarray
+    moment_b: np.ndarray
+    pitch_m: float
+    samples: int
+    link: str | None
+    case: str
+    point: np.ndarray | None
+    normal: np.ndarray | None
+    line_miss_m: float | None
+    reason: str | None
+    point_lsq: np.ndarray | None = None
+    lsq_conditioning: float | None = None
+    uncertainty_m: float | None = None
+    link_probability: dict[str, float] = field(default_factory=dict)
+
+
+def _body_frame(R: np.ndarray, o: np.ndarray, f: np.ndarray, m: np.ndarray):
+    """Wrenches (k, 3) in B about B's origin → a body's frame (pose R, o per sample) about its origin."""
+    fb = np.einsum("kji,kj->ki", R, f)
+    mb = np.einsum("kji,kj->ki", R, m - np.cross(o, f))
+    return fb, mb
+
+
+def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak: tuple[np.ndarray, np.ndarray],
+                   contact: str, miss_tolerance_m: float) -> Choice:
+    """Pick the contact over all surfaces for M wrenches given in each body's frame.
+
+    Args:
+        wrench_body: body index → (M, 6) wrench in that body's frame (about its origin).
+        T_peak: rotations (nb, 3, 3) and origins (nb, 3) of the bodies in B at the peak.
+    """
+    R, o = T_peak
+    M = next(iter(wrench_body.values())).shape[0]
+    best_s = np.full(M, np.inf)
+    point = np.full((M, 3), np.nan)
+    normal = np.full((M, 3), np.nan)
+    body_of = np.full(M, -1)
+    case = np.full(M, "none", dtype=object)
+    near_d = np.full(M, np.inf)
+    near_p = np.full((M, 3), np.nan)
+    near_n = np.full((M, 3), np.nan)
+    near_b = np.full(M, -1)
+    sign = 1.0 if contact == "push" else -1.0
+    for b, w in wrench_body.items():
+        line = line_of_action(w[:, :3], w[:, 3:])
+        e_B = line.direction @ R[b].T
+        for s in model.bodies[b].surfaces:
+            Rs, ts = s.pose[:3, :3], s.pose[:3, 3]
+            p0 = (line.point - ts) @ Rs
+            e = line.direction @ Rs
+            params = dict(radius=s.radius, length=s.length, size=s.size)
+            c = intersect(s.kind, p0, e, **params)
+            h = c.h_in if contact == "push" else c.h_out
+            n_local = c.normal_in if contact == "push" else c.normal_out
+            p_local = p0 + np.where(c.hit, h, 0.0)[:, None] * e
+            p_body = p_local @ Rs.T + ts
+            p_B = p_body @ R[b].T + o[b]
+            # order along the force direction in B: first entry for a push, last exit for a pull
+            along = sign * np.einsum("ij,ij->i", p_B, e_B)
+            better = c.hit & (along < best_s)
+            best_s = np.where(better, along, best_s)
+            point[better] = p_B[better]
+            normal[better] = (n_local @ Rs.T @ R[b].T)[better]
+            body_of[better] = b
+            case[better] = c.case[better]
+            # nearest approach, for lines that miss everything
+            reach = 2.0 + float(np.abs(p0).max())
+            hh, dist = nearest_approach(s.kind, p0, e, reach=reach, **params)
+            closer = ~c.hit & (dist < near_d)
+            if closer.any():
+                q_local, n_l = closest_surface_point(s.kind, p0[closer] + hh[closer, None] * e[closer], **params)
+                near_d[closer] = dist[closer]
+                near_p[closer] = (q_local @ Rs.T + ts) @ R[b].T + o[b]
+                near_n[closer] = n_l @ Rs.T @ R[b].T
+                near_b[closer] = b
+    miss = np.zeros(M)
+    none = body_of < 0
+    use_near = none & (near_d <= miss_tolerance_m)
+    point[use_near] = near_p[use_near]
+    normal[use_near] = near_n[use_near]
+    body_of[use_near] = near_b[use_near]
+    case[use_near] = "nearest"
+    miss[none] = near_d[none]
+    return Choice(point, normal, body_of, case, miss)
+
+
+def _lsq_point(fb: np.ndarray, mb: np.ndarray) -> tuple[np.ndarray | None, float]:
+    """The point nearest to every line of action (k samples), and λ_min/λ_max of the normal matrix."""
+    line = line_of_action(fb, mb)
+    P = np.eye(3)[None] - np.einsum("ki,kj->kij", line.direction, line.direction)
+    A = P.sum(axis=0)
+    bvec = np.einsum("kij,kj->i", P, line.point)
+    eig = np.linalg.eigvalsh(A)
+    conditioning = float(eig[0] / eig[-1]) if eig[-1] > 0 else 0.0
+    if conditioning < 1e-3:
+        return None, conditioning
+    return np.linalg.solve(A, bvec), conditioning
+
+
+def locate_events(
+    model: RobotModel,
+    t: np.ndarray,
+    q: np.ndarray,
+    residual_s: np.ndarray,
+    detection: Detection,
+    options: LocateOptions = LocateOptions(),
+) -> list[Located]:
+    """Locate the contact of every detected event.
+
+    Args:
+        model: the robot (surfaces per link).
+        t: (N,) times; q: (n, N) joint positions (rad); residual_s: (6, N) residual in S.
+        detection: the events and the noise they were found with.
+        options: contact rule, plateau, tolerances, Monte Carlo draws.
+    """
+    bodies = [b for b, body in enumerate(model.bodies) if body.surfaces]
+    if not bodies:
+        raise InputError(model.source or model.name, "", "links with surface primitives (cylinder, capsule, "
+                         "sphere, box) to locate contacts on; this model has only meshes or none")
+    rng = np.random.default_rng(options.seed)
+    out = []
+    for ev in detection.events:
+        out.append(_locate_one(model, t, q, residual_s, ev, detection, options, bodies, rng))
+    return out
+
+
+def _locate_one(model, t, q, residual_s, ev: Event, detection: Detection, options: LocateOptions, bodies, rng):
+    seg = slice(ev.onset, ev.end + 1)
+    f_seg = residual_s[:3, seg]
+    fnorm = np.sqrt(np.einsum("ij,ij->j", f_seg, f_seg))
+    idx = ev.onset + np.flatnonzero(fnorm >= options.plateau * ev.peak_force_n)
+    w_B = from_sensor_frame(model, residual_s[:, idx].T)  # (k, 6) in B
+    R, o = forward_kinematics(model, q[:, idx].T)  # (k, nb, 3, 3), (k, nb, 3)
+    Rp, op = forward_kinematics(model, q[:, ev.peak][None])
+    T_peak = (Rp[0], op[0])
+    force_b = np.median(w_B[:, :3], axis=0)
+    moment_b = np.median(w_B[:, 3:], axis=0)
+    wrench_body = {}
+    per_sample = {}
+    for b in bodies:
+        fb, mb = _body_frame(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:])
+        per_sample[b] = (fb, mb)
+        wrench_body[b] = np.concatenate([np.median(fb, axis=0), np.median(mb, axis=0)])[None]
+    line_b = line_of_action(force_b[None], moment_b[None])
+    base = dict(event=ev, force_b=force_b, moment_b=moment_b, pitch_m=float(line_b.pitch[0]), samples=int(idx.size))
+    magnitude = float(line_b.magnitude[0])
+    if magnitude < options.min_force_n:
+        return Located(**base, link=None, case="flagged", point=None, normal=None, line_miss_m=None,
+                       reason=f"force {magnitude:.2f} N is below {options.min_force_n:g} N: too small to locate")
+    if abs(base["pitch_m"]) > options.max_pitch_m:
+        return Located(**base, link=None, case="flagged", point=None, normal=None, line_miss_m=None,
+                       reason=f"pitch |λ| = {abs(base['pitch_m']):.3f} m exceeds {options.max_pitch_m:g} m: "
+                       "not a single point contact (contact torque, two contacts or model error)")
+    choice = choose_contact(model, wrench_body, T_peak, options.contact, options.miss_tolerance_m)
+    b = int(choice.body[0])
+    if b < 0:
+        return Located(**base, link=None, case="miss", point=None, normal=None,
+                       line_miss_m=float(choice.miss[0]),
+                       reason=f"the line of action passes {1000 * choice.miss[0]:.1f} mm from every surface "
+                       f"(tolerance {1000 * options.miss_tolerance_m:g} mm)")
+    located = Located(**base, link=model.bodies[b].name, case=str(choice.case[0]), point=choice.point[0],
+                      normal=choice.normal[0], line_miss_m=float(choice.miss[0]), reason=None)
+    # second estimate: the point nearest to all lines, in the chosen link's frame
+    if idx.size >= 3:
+        p_lsq, cond = _lsq_point(*per_sample[b])
+        located.lsq_conditioning = cond
+        if p_lsq is not None:
+            located.point_lsq = T_peak[0][b] @ p_lsq + T_peak[1][b]
+    if options.draws > 0:
+        _uncertainty(model, located, wrench_body, T_peak, detection, idx.size, options, rng)
+    return located
+
+
+def _uncertainty(model, located: Located, wrench_body, T_peak, detection: Detection, n: int,
+                 options: LocateOptions, rng) -> None:
+    """Monte Carlo over the noise of the averaged wrench: 1σ position spread and link probabilities."""
+    K = options.draws
+    sigma = detection.noise.sigma * MEDIAN_EFFICIENCY / np.sqrt(max(n, 1))
+    noise_s = rng.normal(size=(K, 6)) * sigma
+    noise_b = from_sensor_frame(model, noise_s)
+    R, o = T_peak
+    draws = {}
+    for b, w in wrench_body.items():
+        df, dm = _body_frame(np.broadcast_to(R[b], (K, 3, 3)), np.broadcast_to(o[b], (K, 3)),
+                             noise_b[:, :3], noise_b[:, 3:])
+        draws[b] = w + np.concatenate([df, dm], axis=1)
+    choice = choose_contact(model, draws, T_peak, options.contact, options.miss_tolerance_m)
+    ok = choice.body >= 0
+    if ok.any():
+        d = choice.point[ok] - located.point
+        located.uncertainty_m = float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+    names = {int(b): model.bodies[int(b)].name for b in np.unique(choice.body[ok])}
+    probs = {names[b]: float(np.mean(choice.body == b)) for b in sorted(names)}
+    if (~ok).any():
+        probs["none"] = float(np.mean(~ok))
+    located.link_probability = dict(sorted(probs.items(), key=lambda kv: -kv[1]))
+
+
+def locate_input(
+    path,
+    model: RobotModel,
+    detect_options,
+    locate_options: LocateOptions = LocateOptions(),
+    compensation=None,
+    angles: str = "rad",
+):
+    """Detect and locate the events of a residual table or a raw log (compensated first).
+
+    A table with stage columns (``gravity_fx`` …) is taken as a residual of
+    `collide compensate`; anything else as a raw log.
+
+    Returns:
+        ``(report, t, q, residual_s, detection, located)``; ``report`` is the events.json document.
+    """
+    from .compensate import CompensationOptions, compensate_log
+    from .detect import detect_events
+    from .events import build_report
+    from .ingest import WRENCH_COLUMNS, column_names, read_log
+
+    names = column_names(path)
+    is_residual = any(n.split("_")[0] in ("bias", "gravity", "inertia") and n.endswith(WRENCH_COLUMNS)
+                      for n in names)
+    if is_residual:
+        chunk = read_log(path, model, angles="rad")
+        t, q, residual = chunk.t, chunk.q, chunk.wrench
+    else:
+        result = compensate_log(path, model, compensation or CompensationOptions(), angles=angles, keep=True)
+        r = result.residual
+        t = r["t"]
+        q = np.stack([r[f"q{k + 1}"] for k in range(model.n_joints)])
+        residual = np.stack([r[c] for c in WRENCH_COLUMNS])
+    detection = detect_events(t, residual, detect_options, source=str(path))
+    located = locate_events(model, t, q, residual, detection, locate_options)
+    source = {"input": str(path), "model": model.source or model.name, "kind": "residual" if is_residual else "log"}
+    report = build_report(model, q, t, detection, located, source, detect_options, locate_options)
+    return report, t, q, residual, detection, located
