@@ -163,7 +163,7 @@ def compensate(
 
 @app.command()
 def locate(
-    log: Annotated[Path, typer.Argument(help="Residual table of `collide compensate`, or a raw log (compensated first).")],
+    log: Annotated[Path, typer.Argument(help="Residual table of `collide compensate`, or a raw log.")],
     model: ModelOpt,
     output: Annotated[Path, typer.Option("--output", "-o", help="Event report (events.json); events.csv beside it.")],
     sensor_pose: SensorPoseOpt = None,
@@ -186,7 +186,7 @@ def locate(
     plateau: Annotated[float, typer.Option(help="Samples with |f| >= plateau x peak form the wrench.")] = 0.7,
     min_force: Annotated[float, typer.Option(help="Below this force (N) no point is given.")] = 3.0,
     max_pitch: Annotated[float, typer.Option(help="Above this |pitch| (m) no point is given.")] = 0.05,
-    miss_tolerance: Annotated[float, typer.Option(help="Largest distance (m) from line to surface for a point.")] = 0.02,
+    miss_tolerance: Annotated[float, typer.Option(help="Largest line-to-surface distance (m) for a point.")] = 0.02,
     draws: Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")] = 200,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
 ) -> None:
