@@ -1,0 +1,163 @@
+"""Simulated recordings with known contacts: MuJoCo's physics, a sensor model, ground truth.
+
+Simulated data for accuracy checks comes from MuJoCo, not from our own
+dynamics, so that our model is never graded by itself. A recording is a
+prescribed motion (``q``, ``dq``, ``ddq``), contacts (a point fixed on a
+link, a force of given magnitude and direction over a time window), and a
+sensor model (bias, white noise, quantization) applied to the wrench MuJoCo
+computes. Encoders can be quantized too.
+
+The ground truth has the contract's columns (``event_id t_start t_end link x
+y z fx fy fz``: point and force in B at the contact's middle sample) and,
+as extra columns, ``t_point`` (that sample's time) and ``x_link y_link
+z_link`` (the point in the link's frame, which does not move with the robot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .model import RobotModel
+from .mujoco_engine import MujocoRobot
+
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What the F/T sensor adds to the true wrench: bias, noise σ and quantization step per axis."""
+
+    bias: tuple[float, ...] = (0.0,) * 6
+    noise: tuple[float, ...] = (0.0,) * 6
+    resolution: tuple[float, ...] = (0.0,) * 6
+
+    def read(self, wrench: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        out = wrench + np.asarray(self.bias) + rng.normal(size=wrench.shape) * np.asarray(self.noise)
+        step = np.asarray(self.resolution, dtype=float)
+        return np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A force on a link: at ``point_link`` (link frame), along ``direction`` (unit), between two times.
+
+    ``frame`` says whether the direction is fixed on the link (``"link"``, a
+    push that turns with it) or in B (``"base"``, e.g. gravity on a hung weight).
+    """
+
+    id: str
+    link: str
+    point_link: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    magnitude_n: float
+    t_start: float
+    t_end: float
+    frame: str = "link"
+
+
+def surface_point(model: RobotModel, link: str, surface: int, angle: float, along: float):
+    """A point on an axial surface (cylinder or capsule side) of ``link`` and the inward direction there.
+
+    Args:
+        angle: around the axis (rad); along: 0 at the bottom end, 1 at the top.
+
+    Returns:
+        ``(point, inward)`` in the link's frame.
+    """
+    body = model.bodies[model.body_index(link)]
+    s = body.surfaces[surface]
+    T_body_link = model.frames[link][1]
+    local = np.array([s.radius * np.cos(angle), s.radius * np.sin(angle), (along - 0.5) * s.length])
+    normal = np.array([np.cos(angle), np.sin(angle), 0.0])
+    R, p = s.pose[:3, :3], s.pose[:3, 3]
+    point_body, inward_body = R @ local + p, -(R @ normal)
+    # back from the merged body's frame into the link's own
+    Tl = np.asarray(T_body_link)
+    return Tl[:3, :3].T @ (point_body - Tl[:3, 3]), Tl[:3, :3].T @ inward_body
+
+
+@dataclass
+class Recording:
+    columns: dict[str, np.ndarray]
+    truth: list[dict]
+    wrench_true: np.ndarray = field(repr=False)
+    contact_index: np.ndarray = field(repr=False)  # (N,) index into contacts, -1 where none
+
+
+def simulate(
+    model: RobotModel,
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    contacts: list[Contact] = (),
+    sensor: SensorModel = SensorModel(),
+    rng: np.random.Generator | None = None,
+    encoder_step: float = 0.0,
+    with_dq: bool = True,
+    with_ddq: bool = False,
+) -> Recording:
+    """Simulate a recording with MuJoCo.
+
+    Args:
+        model: the robot (its sensor mount and sign apply to the readings).
+        t: (N,) times; q, dq, ddq: (N, n) exact motion.
+        contacts: forces on links (they must not overlap in time).
+        sensor: bias, noise, quantization of the readings.
+        encoder_step: quantization of the logged joint positions (rad), 0 for none.
+        with_dq, with_ddq: whether the log carries velocities / accelerations.
+    """
+    import mujoco
+
+    rng = rng or np.random.default_rng(0)
+    N = t.shape[0]
+    robot = MujocoRobot(model)
+    ext_body = np.full(N, -1)
+    ext_point = np.zeros((N, 3))
+    ext_force = np.zeros((N, 3))
+    index = np.full(N, -1)
+    for k, c in enumerate(contacts):
+        on = (t >= c.t_start) & (t < c.t_end)
+        if np.any(index[on] >= 0):
+            raise ValueError(f"contact {c.id} overlaps another in time")
+        index[on] = k
+        body = model.body_index(c.link)
+        T = np.asarray(model.frames[c.link][1])  # link in its body's frame
+        ext_body[on] = body
+        ext_point[on] = T[:3, :3] @ np.asarray(c.point_link) + T[:3, 3]
+        d = np.asarray(c.direction, dtype=float)
+        d = d / np.linalg.norm(d)
+        if c.frame == "base":
+            ext_force[on] = c.magnitude_n * d
+        else:
+            d_body = T[:3, :3] @ d
+            for i in np.flatnonzero(on):  # the link's orientation from MuJoCo's own kinematics
+                robot.d.qpos[robot.qadr] = q[i]
+                mujoco.mj_kinematics(robot.m, robot.d)
+                R = robot.d.xmat[robot.body_ids[body]].reshape(3, 3)
+                ext_force[i] = c.magnitude_n * (R @ d_body)
+    wrench = robot.base_wrench(q, dq, ddq, ext_body=ext_body, ext_point=ext_point, ext_force=ext_force)
+    points = robot.last_points
+    reading = model.sensor.sign * sensor.read(wrench, rng)
+    q_log = np.round(q / encoder_step) * encoder_step if encoder_step > 0 else q
+    cols: dict[str, np.ndarray] = {"t": t}
+    cols |= {f"q{k + 1}": q_log[:, k] for k in range(model.n_joints)}
+    if with_dq:
+        cols |= {f"dq{k + 1}": dq[:, k] for k in range(model.n_joints)}
+    if with_ddq:
+        cols |= {f"ddq{k + 1}": ddq[:, k] for k in range(model.n_joints)}
+    cols |= {c: reading[:, i] for i, c in enumerate(AXES)}
+    truth = []
+    for k, c in enumerate(contacts):
+        on = np.flatnonzero(index == k)
+        if on.size == 0:
+            continue
+        mid = on[on.size // 2]
+        p, f = points[mid], ext_force[mid]
+        truth.append({"event_id": c.id, "t_start": c.t_start, "t_end": c.t_end, "link": c.link,
+                      "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],
+                      "t_point": float(t[mid]), "x_link": c.point_link[0], "y_link": c.point_link[1],
+                      "z_link": c.point_link[2]})
+    return Recording(cols, truth, wrench, index)

@@ -1,0 +1,229 @@
+"""Contact localization end to end on MuJoCo-simulated recordings (not our own dynamics)."""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+from conftest import ROOT
+from simlog import exposed_contacts, sine_motion, write_log
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.compensate import CompensationOptions, compensate_log
+from pipeline.detect import DetectionOptions, detect_events
+from pipeline.events import build_report
+from pipeline.kinematics import forward_kinematics
+from pipeline.locate import LocateOptions, locate_events, locate_input
+from pipeline.model import load_model
+from pipeline.simulate import Contact, SensorModel, simulate
+
+MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+SCHEMA = json.loads((ROOT / "schemas" / "events.schema.json").read_text())
+RATE = 1000.0
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(MODEL)
+
+
+def static_recording(model, seed, n_contacts=6):
+    """One static pose per contact; exact (noise-free) readings; the log carries exact dq = ddq = 0."""
+    rng = np.random.default_rng(seed)
+    pieces_t, pieces_q, contacts = [], [], []
+    for k in range(n_contacts):
+        q_pose = rng.uniform(-1.5, 1.5, model.n_joints)
+        c = exposed_contacts(model, q_pose, rng, 1, t0=k * 0.5 + 0.1, spacing=0.5, duration=0.25)
+        if not c:
+            continue
+        c = c[0]
+        contacts.append(Contact(f"c{k + 1}", c.link, c.point_link, c.direction, c.magnitude_n,
+                                k * 0.5 + 0.1, k * 0.5 + 0.35))
+        t = k * 0.5 + np.arange(500) / RATE
+        pieces_t.append(t)
+        pieces_q.append(np.tile(q_pose, (500, 1)))
+    t = np.concatenate(pieces_t)
+    q = np.concatenate(pieces_q)
+    zeros = np.zeros_like(q)
+    return simulate(model, t, q, zeros, zeros, contacts, with_dq=True, with_ddq=True), contacts
+
+
+def link_frame_errors(model, report, truth, q, t):
+    """Per true contact: the matched event and its point's distance from the truth, in the link's frame."""
+    errors = []
+    for tr in truth:
+        match = [e for e in report["events"] if tr["t_start"] - 0.05 <= e["t_onset"] <= tr["t_end"]]
+        if not match:
+            errors.append(None)
+            continue
+        e = match[0]
+        if e["point"] is None or e["link"] != tr["link"]:
+            errors.append(np.inf)
+            continue
+        p_true = np.array([tr["x_link"], tr["y_link"], tr["z_link"]])
+        errors.append(float(np.linalg.norm(np.array(e["point_link"]) - p_true)))
+    return errors
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_static_step_forces_are_found_on_the_right_link_within_half_a_millimetre(model, tmp_path, seed):
+    rec, contacts = static_recording(model, seed)
+    assert len(contacts) >= 4
+    log = write_log(tmp_path / "static.parquet", rec.columns)
+    report, t, q, *_ = locate_input(log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0),
+                                    CompensationOptions(stages=("gravity", "inertia")))
+    assert len(report["events"]) == len(contacts)
+    errors = link_frame_errors(model, report, rec.truth, q, t)
+    assert all(err is not None and err <= 5e-4 for err in errors), errors
+    # and in B, at the contact's own time (the robot is still): the same
+    for e, tr in zip(report["events"], rec.truth, strict=True):
+        assert np.linalg.norm(np.array(e["point"]) - [tr["x"], tr["y"], tr["z"]]) <= 5e-4
+
+
+def moving_recording(model, seed, duration_s, n_contacts, noise=True):
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration_s * RATE)) / RATE
+    q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.6)
+    contacts = []
+    spacing = (duration_s - 2.0) / max(n_contacts, 1)
+    for k in range(n_contacts):
+        t0 = 1.5 + k * spacing
+        i_mid = int((t0 + 0.15) * RATE)
+        c = exposed_contacts(model, q[i_mid], rng, 1, t0=t0, spacing=0, duration=0.3)
+        if c:
+            contacts.append(Contact(f"c{k + 1}", *[getattr(c[0], f) for f in
+                                                   ("link", "point_link", "direction", "magnitude_n")],
+                                    t0, t0 + 0.3))
+    sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05),
+                         noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02) if noise else (0.0,) * 6,
+                         resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06) if noise else (0.0,) * 6)
+    return simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=2 * np.pi / 2**19), contacts
+
+
+def test_in_motion_with_sensor_noise_contacts_of_20_n_and_more_are_found_and_located(model, tmp_path):
+    rec, contacts = moving_recording(model, seed=7, duration_s=26.0, n_contacts=12)
+    log = write_log(tmp_path / "moving.parquet", rec.columns)
+    report, t, q, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0))
+    errors = link_frame_errors(model, report, rec.truth, q, t)
+    found = [e for e in errors if e is not None]
+    assert len(found) / len(contacts) >= 0.95
+    false_alarms = [e for e in report["events"]
+                    if not any(tr["t_start"] - 0.05 <= e["t_onset"] <= tr["t_end"] for tr in rec.truth)]
+    assert false_alarms == []
+    assert np.median(found) <= 5e-3
+
+
+def test_contact_free_motion_with_noise_raises_no_event(model, tmp_path):
+    rec, _ = moving_recording(model, seed=8, duration_s=60.0, n_contacts=0)
+    log = write_log(tmp_path / "free.parquet", rec.columns)
+    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0))
+    assert report["events"] == []
+
+
+def _one_event(model, magnitude, tmp_path, direction_scale=1.0, twist=0.0):
+    """A single push, exact readings, plus an optional pure twist about the force (N·m)."""
+    q_pose = np.array([0.3, -0.5, 1.0, -0.2, 0.8, 0.1])
+    rng = np.random.default_rng(11)
+    c = exposed_contacts(model, q_pose, rng, 1, t0=0.6, spacing=0, duration=0.3)[0]
+    c = Contact("c1", c.link, c.point_link, c.direction, magnitude, 0.6, 0.9)
+    t = np.arange(1200) / RATE
+    q = np.tile(q_pose, (t.size, 1))
+    z = np.zeros_like(q)
+    rec = simulate(model, t, q, z, z, [c], with_dq=True, with_ddq=True)
+    res = compensate_log(write_log(tmp_path / "one.parquet", rec.columns), model,
+                         CompensationOptions(stages=("gravity", "inertia")), keep=True).residual
+    r = np.stack([res[k] for k in ("fx", "fy", "fz", "mx", "my", "mz")])
+    if twist:
+        on = (t >= 0.6) & (t < 0.9)
+        f = r[:3, on]
+        r[3:, on] += twist * f / np.linalg.norm(f, axis=0)
+    qs = np.stack([res[f"q{k + 1}"] for k in range(6)])
+    return t, qs, r, rec, c
+
+
+def test_small_forces_and_large_pitch_are_flagged_not_forced_into_a_point(model, tmp_path):
+    t, q, r, *_ = _one_event(model, 2.0, tmp_path)
+    d = detect_events(t, r, DetectionOptions(threshold_n=1.0))
+    [loc] = locate_events(model, t, q, r, d, LocateOptions(min_force_n=3.0, draws=0))
+    assert loc.point is None and "too small" in loc.reason
+    t, q, r, *_ = _one_event(model, 30.0, tmp_path, twist=6.0)  # pitch 0.2 m
+    d = detect_events(t, r, DetectionOptions(threshold_n=1.0))
+    [loc] = locate_events(model, t, q, r, d, LocateOptions(draws=0))
+    assert loc.point is None and "pitch" in loc.reason
+
+
+def test_uncertainty_shrinks_as_the_force_grows(model, tmp_path):
+    spreads = []
+    for magnitude in (10.0, 40.0):
+        t, q, r, rec, c = _one_event(model, magnitude, tmp_path)
+        d = detect_events(t, r, DetectionOptions(threshold_n=1.0, noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02)))
+        [loc] = locate_events(model, t, q, r, d, LocateOptions(draws=300))
+        assert loc.link == c.link and loc.link_probability[c.link] > 0.9
+        spreads.append(loc.uncertainty_m)
+    assert spreads[1] < spreads[0] / 2
+
+
+def test_a_pull_is_located_at_the_last_exit(model, tmp_path):
+    """The paper's hanging weights: the force leaves the link where the rope is tied."""
+    t, q, r, rec, c = _one_event(model, 30.0, tmp_path)
+    r_pull = r.copy()
+    r_pull[:] *= -1.0  # the same line, the force pulling outward
+    d = detect_events(t, r_pull, DetectionOptions(threshold_n=1.0))
+    [loc] = locate_events(model, t, q, r_pull, d, LocateOptions(contact="pull", draws=0))
+    tr = rec.truth[0]
+    assert loc.link == c.link
+    assert np.linalg.norm(loc.point - [tr["x"], tr["y"], tr["z"]]) <= 5e-4
+
+
+def test_a_line_missing_every_surface_gets_the_nearest_point_or_none(model, tmp_path):
+    t, q, r, rec, c = _one_event(model, 30.0, tmp_path)
+    on = (t >= 0.6) & (t < 0.9)
+    f = r[:3, on]
+    e = f / np.linalg.norm(f, axis=0)
+    # move the line sideways by 20 cm, then by 60 cm: a perpendicular offset δ adds δ × f to the moment
+    offset = np.cross(e[:, 0], [0.0, 0.0, 1.0])
+    offset /= np.linalg.norm(offset)
+    results = []
+    for shift in (0.2, 0.6):
+        rr = r.copy()
+        rr[3:, on] += np.cross(shift * offset, f.T).T
+        d = detect_events(t, rr, DetectionOptions(threshold_n=1.0))
+        [loc] = locate_events(model, t, q, rr, d, LocateOptions(draws=0, miss_tolerance_m=0.05))
+        results.append(loc)
+    near, far = results
+    assert near.case == "nearest" and near.point is not None and 0.0 < near.line_miss_m <= 0.05
+    assert far.point is None and far.line_miss_m > 0.05 and "mm from every surface" in far.reason
+
+
+def test_cli_locate_writes_a_schema_valid_deterministic_report(tmp_path):
+    runner = CliRunner()
+    demo = ROOT / "samples" / "logs" / "demo.parquet"
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}" / "events.json"
+        result = runner.invoke(app, ["locate", str(demo), "-m", str(MODEL), "-o", str(out)])
+        assert result.exit_code == 0, result.stdout + result.stderr
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    report = json.loads(outs[0])
+    jsonschema.validate(report, SCHEMA)
+    assert [e["link"] for e in report["events"]] == ["upperArm_Link", "foreArm_Link", "shoulder_Link", "wrist1_Link"]
+    assert (tmp_path / "run0" / "events.csv").read_text().count("\n") == 5
+
+
+def test_report_links_match_the_link_frame_point(model, tmp_path):
+    rec, _ = static_recording(model, 3, n_contacts=3)
+    log = write_log(tmp_path / "s.parquet", rec.columns)
+    report, t, q, residual, detection, located = locate_input(
+        log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0), CompensationOptions(stages=("gravity",)))
+    again = build_report(model, q, t, detection, located, report["source"], DetectionOptions(threshold_n=2.0),
+                         LocateOptions(draws=0))
+    assert again == report
+    for e in report["events"]:
+        b = model.body_index(e["link"])
+        i = int(np.searchsorted(t, e["t_peak"]))
+        R, o = forward_kinematics(model, q[:, i][None])
+        np.testing.assert_allclose(R[0, b] @ e["point_link"] + o[0, b], e["point"], atol=1e-12)
