@@ -18,7 +18,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/collide compensate samples/logs/demo.parquet --model samples/models/aubo_i5.toml \
 	    -o $(DEMO)/residual.parquet
-	@echo "residual table written to $(DEMO)/residual.parquet"
+	$(BIN)/collide locate $(DEMO)/residual.parquet --model samples/models/aubo_i5.toml \
+	    -o $(DEMO)/events.json
+	@echo "demo outputs in $(DEMO)/: residual.parquet, events.json, events.csv"
+	@echo "ground truth of the sample: samples/logs/demo_truth.csv"
 
 test: $(STAMP)
 	$(BIN)/pytest

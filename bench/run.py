@@ -7,7 +7,9 @@ Prints:
    torques only, one thread), with ratios;
 2. end to end, ``compensate_log`` on a Parquet log of 1e6 samples, start-up excluded;
 3. peak memory of compensating a 1e7-sample log (in a child process);
-4. the derivative window's accuracy/lag trade-off on a quantized-encoder trajectory.
+4. the derivative window's accuracy/lag trade-off on a quantized-encoder trajectory;
+5. detection and localization on MuJoCo recordings: false alarms in contact-free
+   motion, recall and position errors, beside the paper's single-sample method.
 
 Run from the repository root: ``python bench/run.py [--quick]``.
 """
@@ -193,8 +195,92 @@ def main() -> None:
         bench_end_to_end(model, N, tmp)
         bench_memory(200_000 if args.quick else 10_000_000, tmp)
     bench_derivatives(model)
+    bench_localization(model, args.quick)
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
 if __name__ == "__main__":
     main()
+
+
+def bench_localization(model, quick: bool) -> None:
+    """Detection and localization on MuJoCo recordings, beside the paper's single-sample method."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from pipeline.detect import DetectionOptions
+    from pipeline.locate import LocateOptions, locate_input
+    from pipeline.simulate import Contact, SensorModel, exposed_contacts, simulate, sine_motion
+
+    sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02),
+                         resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06))
+    encoder = 2 * np.pi / 2**19
+    rate = 1000.0
+    free_s = 60.0 if quick else 600.0
+    n_contacts = 20 if quick else 100
+    print("\n## Detection and localization on MuJoCo recordings (AUBO-i5 in joint-space sines; sensor noise "
+          "0.2 N / 0.02 N·m, 0.03 % FS quantization, bias; 19-bit encoders; q and dq logged)")
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        rng = np.random.default_rng(5)
+        t = np.arange(int(free_s * rate)) / rate
+        q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.6)
+        rec = simulate(model, t, q, dq, ddq, [], sensor, rng, encoder_step=encoder)
+        pq.write_table(pa.table(rec.columns), tmp / "free.parquet")
+        report, *_ = locate_input(tmp / "free.parquet", model, DetectionOptions(), LocateOptions(draws=0))
+        print(f"  contact-free motion, {free_s / 60:.0f} min: {len(report['events'])} false alarms "
+              f"(on-level {report['thresholds']['on_n']:.2f} N)")
+
+        spacing = 3.0
+        duration = 2.0 + n_contacts * spacing
+        t = np.arange(int(duration * rate)) / rate
+        q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.6)
+        contacts = []
+        for k in range(n_contacts):
+            t0 = 1.5 + k * spacing
+            c = exposed_contacts(model, q[int((t0 + 0.15) * rate)], rng, 1, t0=t0, spacing=0, duration=0.3,
+                                 magnitudes=(20.0, 80.0))
+            if c:
+                contacts.append(Contact(f"c{k + 1}", c[0].link, c[0].point_link, c[0].direction,
+                                        c[0].magnitude_n, t0, t0 + 0.3))
+        rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=encoder)
+        pq.write_table(pa.table(rec.columns), tmp / "contacts.parquet")
+        rows = {}
+        for name, opts in (("collide (plateau median in the link frame)", LocateOptions(draws=0)),
+                           ("paper's method (one sample, at the peak)", LocateOptions(draws=0, plateau=1.0))):
+            report, tt, qq, *_ = locate_input(tmp / "contacts.parquet", model, DetectionOptions(), opts)
+            rows[name] = _score(model, report, rec.truth, tt, qq)
+        print(f"  {len(contacts)} pushes of 20-80 N during motion, each 0.3 s:")
+        base = rows["paper's method (one sample, at the peak)"]
+        for name, r in rows.items():
+            ratio = "" if r is base else f"   median error {base['median'] / r['median']:.1f}x smaller"
+            print(f"  {name:<44} recall {100 * r['recall']:5.1f} %  right link {100 * r['link']:5.1f} %  "
+                  f"error median {1000 * r['median']:5.2f} mm  p95 {1000 * r['p95']:6.2f} mm  "
+                  f"max {1000 * r['max']:7.2f} mm  per-axis rel. max {100 * r['rel']:6.1f} %{ratio}")
+        print("  errors: Euclidean, in the link's frame (the point in B at the same instant); per-axis relative "
+              "error |Δ|/|x_true| in B as the paper defines it (it explodes near a zero coordinate)")
+
+
+def _score(model, report, truth, t, q) -> dict:
+    from pipeline.kinematics import forward_kinematics
+
+    errors, rel, on_link, found = [], [], 0, 0
+    for tr in truth:
+        match = [e for e in report["events"] if tr["t_start"] - 0.05 <= e["t_onset"] <= tr["t_end"]]
+        if not match:
+            continue
+        found += 1
+        e = match[0]
+        if e["point"] is None:
+            continue
+        on_link += e["link"] == tr["link"]
+        b = model.body_index(tr["link"])
+        i = int(np.searchsorted(t, e["t_peak"]))
+        R, o = forward_kinematics(model, q[:, i][None])
+        true_b = R[0, b] @ np.array([tr["x_link"], tr["y_link"], tr["z_link"]]) + o[0, b]
+        err = np.asarray(e["point"]) - true_b
+        errors.append(float(np.linalg.norm(err)))
+        rel.append(float(np.max(np.abs(err) / np.abs(true_b))))
+    errors = np.array(errors) if errors else np.array([np.nan])
+    return {"recall": found / len(truth), "link": on_link / max(found, 1), "median": float(np.median(errors)),
+            "p95": float(np.quantile(errors, 0.95)), "max": float(errors.max()), "rel": float(np.max(rel or [np.nan]))}

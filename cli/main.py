@@ -215,14 +215,17 @@ def locate(
         return
     table = Table(title=f"{len(report['events'])} events — thresholds on {report['thresholds']['on_n']:.2f} N, "
                   f"off {report['thresholds']['off_n']:.2f} N", title_justify="left")
-    for col in ("id", "onset [s]", "peak [N]", "link", "case", "point in B [m]", "±1σ [mm]", "note"):
-        table.add_column(col)
-    for e in report["events"]:
-        point = "-" if e["point"] is None else " ".join(f"{v:+.4f}" for v in e["point"])
+    notes = [e["reason"] or (f"missed by {1000 * e['line_miss']:.1f} mm" if e["line_miss"] else "")
+             for e in report["events"]]
+    for col in ("id", "onset s", "peak N", "link", "case", "point in B [m]", "1σ mm"):
+        table.add_column(col, no_wrap=True)
+    if any(notes):
+        table.add_column("note")
+    for e, note in zip(report["events"], notes, strict=True):
+        point = "-" if e["point"] is None else " ".join(f"{v:+.3f}" for v in e["point"])
         unc = "-" if e["uncertainty_m"] is None else f"{1000 * e['uncertainty_m']:.1f}"
-        note = e["reason"] or (f"missed by {1000 * e['line_miss']:.1f} mm" if e["line_miss"] else "")
-        table.add_row(e["id"], f"{e['t_onset']:.3f}", f"{e['peak_force']:.1f}", e["link"] or "-", e["case"],
-                      point, unc, note)
+        row = [e["id"], f"{e['t_onset']:.3f}", f"{e['peak_force']:.1f}", e["link"] or "-", e["case"], point, unc]
+        table.add_row(*row, *([note] if any(notes) else []))
     out.print(table)
     out.print(f"wrote {output} and {output.with_suffix('.csv')}")
 
