@@ -190,6 +190,8 @@ def locate(
     max_pitch: Annotated[float, typer.Option(help="Above this |pitch| (m) no point is given.")] = 0.05,
     miss_tolerance: Annotated[float, typer.Option(help="Largest line-to-surface distance (m) for a point.")] = 0.02,
     draws: Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")] = 200,
+    bias_window: Annotated[float, typer.Option(help="Raw log: rest window for the sensor bias (s).")] = 0.5,
+    deriv_window: Annotated[float, typer.Option(help="Raw log: Savitzky-Golay window for dq/ddq (s).")] = 0.05,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
 ) -> None:
     """Detect collision events and locate each contact point on the link surfaces.
@@ -210,7 +212,8 @@ def locate(
             quiet_window_s=quiet_window, noise=noise)
         locate_options = LocateOptions(contact=contact, plateau=plateau, min_force_n=min_force,
                                        max_pitch_m=max_pitch, miss_tolerance_m=miss_tolerance, draws=draws)
-        report, *_ = locate_input(log, robot, detect_options, locate_options, angles=angles)
+        compensation = CompensationOptions(bias_window_s=bias_window, derivatives=DerivativeOptions(deriv_window))
+        report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=angles)
         write_report(report, output, output.with_suffix(".csv"))
     if as_json:
         print(json.dumps(report, indent=2))

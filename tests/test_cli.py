@@ -148,3 +148,28 @@ def test_model_command_lists_bodies_and_mass():
     result = runner.invoke(app, ["model", "-m", str(AUBO_URDF)])
     assert result.exit_code == 0
     assert "9.883 kg" in result.stdout and "upperArm_Link" in result.stdout
+
+
+def test_locate_on_a_raw_log_compensates_first(tmp_path):
+    out = tmp_path / "events.json"
+    result = runner.invoke(app, ["locate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(out), "--draws", "0",
+                                 "--bias-window", "0.4"])
+    assert result.exit_code == 0, result.stderr
+    report = json.loads(out.read_text())
+    assert report["source"]["kind"] == "log" and report["summary"]["detected"] == 4
+
+
+def test_locate_help_has_an_example():
+    result = runner.invoke(app, ["locate", "--help"])
+    assert result.exit_code == 0 and "collide locate" in result.stdout and "Example" in result.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--contact", "shove"], "push or pull"),
+    (["--plateau", "1.5"], "a fraction in (0, 1]"),
+    (["--threshold", "-3"], "a threshold above 0 N"),
+])
+def test_locate_bad_options_get_one_clear_line(args, words, tmp_path):
+    result = runner.invoke(app, ["locate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(tmp_path / "e.json"), *args])
+    assert result.exit_code == 2 and words in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "e.json").exists()

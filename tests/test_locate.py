@@ -227,3 +227,34 @@ def test_report_links_match_the_link_frame_point(model, tmp_path):
         i = int(np.searchsorted(t, e["t_peak"]))
         R, o = forward_kinematics(model, q[:, i][None])
         np.testing.assert_allclose(R[0, b] @ e["point_link"] + o[0, b], e["point"], atol=1e-12)
+
+
+def test_a_force_that_turns_during_the_event_gives_the_least_squares_point(model, tmp_path):
+    q_pose = np.array([0.3, -0.5, 1.0, -0.2, 0.8, 0.1])
+    rng = np.random.default_rng(12)
+    c = exposed_contacts(model, q_pose, rng, 1, t0=0.6, spacing=0, duration=0.3, tilt=0.0)[0]
+    inward = np.asarray(c.direction)
+    side = np.cross(inward, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    # one continuous push whose direction turns halfway: two contacts back to back at the same point
+    turned = inward + 0.6 * side
+    pushes = [Contact("a", c.link, c.point_link, tuple(inward), 30.0, 0.6, 0.75),
+              Contact("b", c.link, c.point_link, tuple(turned / np.linalg.norm(turned)), 30.0, 0.75, 0.9)]
+    t = np.arange(1200) / RATE
+    q = np.tile(q_pose, (t.size, 1))
+    z = np.zeros_like(q)
+    rec = simulate(model, t, q, z, z, pushes, with_dq=True, with_ddq=True)
+    log = write_log(tmp_path / "turn.parquet", rec.columns)
+    report, *_ = locate_input(log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0, plateau=0.5),
+                              CompensationOptions(stages=("gravity", "inertia")))
+    [e] = report["events"]
+    true_b = [rec.truth[0]["x"], rec.truth[0]["y"], rec.truth[0]["z"]]
+    assert e["lsq_conditioning"] > 1e-3
+    assert np.linalg.norm(np.array(e["point_lsq"]) - true_b) <= 5e-4
+
+
+def test_a_steady_direction_gives_no_least_squares_point(model, tmp_path):
+    t, q, r, rec, c = _one_event(model, 30.0, tmp_path)
+    d = detect_events(t, r, DetectionOptions(threshold_n=1.0))
+    [loc] = locate_events(model, t, q, r, d, LocateOptions(draws=0))
+    assert loc.point_lsq is None and loc.lsq_conditioning < 1e-3
