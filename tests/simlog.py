@@ -9,9 +9,8 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from pipeline.model import RobotModel
-from pipeline.mujoco_engine import MujocoRobot
-from pipeline.simulate import exposed_contacts, first_material_along, sine_motion  # noqa: F401  (re-exported)
+from pipeline.model import RobotModel, SensorMount
+from pipeline.simulate import SensorModel, exposed_contacts, first_material_along, simulate, sine_motion  # noqa: F401  (re-exported)
 
 COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 
@@ -42,18 +41,9 @@ def simulated_log(
     """Write a contact-free log; returns (path, exact q, dq, ddq, true wrench without bias/noise)."""
     t = np.arange(int(round(duration_s * rate_hz))) / rate_hz
     q, dq, ddq = sine_motion(t, model.n_joints, speed=speed, rest_s=rest_s)
-    wrench = MujocoRobot(model).base_wrench(q, dq, ddq)
-    rng = np.random.default_rng(seed)
-    reading = wrench + (0 if bias is None else bias)
-    reading = reading + rng.normal(size=reading.shape) * np.repeat(noise, 3)
-    reading = sign * reading
-    cols = {"t": t}
-    cols |= {f"q{k + 1}": q[:, k] for k in range(model.n_joints)}
-    if with_dq:
-        cols |= {f"dq{k + 1}": dq[:, k] for k in range(model.n_joints)}
-    if with_ddq:
-        cols |= {f"ddq{k + 1}": ddq[:, k] for k in range(model.n_joints)}
-    cols |= {c: reading[:, i] for i, c in enumerate(COLUMNS)}
-    write_log(path, cols)
-    return path, q, dq, ddq, wrench
-
+    recorded_by = model.with_sensor(SensorMount(model.sensor.T_B_S, sign))
+    sensor = SensorModel(bias=tuple(np.zeros(6) if bias is None else bias), noise=tuple(np.repeat(noise, 3)))
+    rec = simulate(recorded_by, t, q, dq, ddq, [], sensor, np.random.default_rng(seed),
+                   with_dq=with_dq, with_ddq=with_ddq)
+    write_log(path, rec.columns)
+    return path, q, dq, ddq, rec.wrench_true
