@@ -16,12 +16,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/collide compensate samples/logs/demo.parquet --model samples/models/aubo_i5.toml \
-	    -o $(DEMO)/residual.parquet
-	$(BIN)/collide locate $(DEMO)/residual.parquet --model samples/models/aubo_i5.toml \
-	    -o $(DEMO)/events.json
-	@echo "demo outputs in $(DEMO)/: residual.parquet, events.json, events.csv"
-	@echo "ground truth of the sample: samples/logs/demo_truth.csv"
+	$(BIN)/collide run samples/logs/demo.parquet --model samples/models/aubo_i5.toml \
+	    --truth samples/logs/demo_truth.csv --out $(DEMO)
+	@echo "open $(DEMO)/report.html (self-contained); events.mcap replays in Foxglove beside the log"
 
 test: $(STAMP)
 	$(BIN)/pytest

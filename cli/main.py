@@ -235,6 +235,126 @@ def locate(
     out.print(f"wrote {output} and {output.with_suffix('.csv')}")
 
 
+@app.command()
+def run(
+    log: Annotated[Path, typer.Argument(help="Log with t, q1..qN, fx..mz (CSV or Parquet).")],
+    model: ModelOpt,
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    angles: Annotated[str, typer.Option(help="Unit of the joint columns: rad or deg.")] = "rad",
+    bias_window: Annotated[float, typer.Option(help="Rest window at the start for the bias (s).")] = 0.5,
+    deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.05,
+    threshold: Annotated[float | None, typer.Option(help="Absolute on-level of |f| (N).")] = None,
+    k_on: Annotated[float, typer.Option(help="Automatic on-level in units of the force noise.")] = 8.0,
+    k_off: Annotated[float, typer.Option(help="Automatic off-level in units of the force noise.")] = 4.0,
+    contact: Annotated[str, typer.Option(help="push or pull.")] = "push",
+    draws: Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty.")] = 200,
+    no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+) -> None:
+    """The whole pipeline: compensate, detect, locate, evaluate, report.
+
+    Writes DIR/residual.parquet, events.json, events.csv, summary.json, report.md,
+    report.html, annotations.csv and events.mcap.
+
+    Example:
+
+        collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml \
+            --truth samples/logs/demo_truth.csv --out out
+    """
+    from pipeline.detect import DetectionOptions
+    from pipeline.locate import LocateOptions
+    from pipeline.run import run_pipeline
+
+    with user_errors():
+        robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
+        options = dict(
+            compensation=CompensationOptions(bias_window_s=bias_window, derivatives=DerivativeOptions(deriv_window)),
+            detection=DetectionOptions(threshold_n=threshold, k_on=k_on, k_off=k_off),
+            locate=LocateOptions(contact=contact, draws=draws),
+        )
+        with progress_bar("compensating", True) as update:
+            result = run_pipeline(log, robot, out_dir, truth, angles=angles, mcap=not no_mcap, progress=update,
+                                  model_path=str(model), **options)
+    for w in result.compensation.warnings:
+        err.print(f"warning: {w}", markup=False, highlight=False)
+    _print_summary(result.report)
+    out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json, events.mcap)")
+
+
+@app.command()
+def report(
+    events: Annotated[Path, typer.Argument(help="events.json from `collide locate`.")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
+    model: Annotated[Path | None, typer.Option("--model", "-m", help="Model (default: events.json's).")] = None,
+    residual: Annotated[Path | None, typer.Option(help="Residual table or log (default: events.json's input).")] = None,
+    no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+) -> None:
+    """Evaluate an event report against ground truth and write the report folder.
+
+    Example:
+
+        collide report out/events.json --truth samples/logs/demo_truth.csv --out out/report
+    """
+    from pipeline.evaluate import evaluate, read_truth
+    from pipeline.ingest import WRENCH_COLUMNS as AXES
+    from pipeline.ingest import read_log
+    from pipeline.report import write_outputs
+
+    with user_errors():
+        doc = _read_events(events)
+        robot = load_model(model or doc["source"]["model"])
+        source = residual or Path(doc["source"]["input"])
+        if doc["source"]["kind"] == "residual" or residual is not None and _is_residual(source):
+            chunk = read_log(source, robot)
+            t, q, res = chunk.t, chunk.q, chunk.wrench
+        else:
+            r = compensate_log(source, robot, keep=True).residual
+            t = r["t"]
+            q = np.stack([r[f"q{k + 1}"] for k in range(robot.n_joints)])
+            res = np.stack([r[c] for c in AXES])
+        truth_table = read_truth(truth, robot) if truth is not None else None
+        if truth_table is not None:
+            evaluate(doc, truth_table, robot, q, t)
+        write_outputs(out_dir, doc, robot, t, q, res, truth_table.rows if truth_table else None, mcap=not no_mcap)
+    _print_summary(doc)
+    out.print(f"report: {out_dir / 'report.html'}")
+
+
+def _is_residual(path: Path) -> bool:
+    from pipeline.ingest import column_names
+
+    return any(n.startswith(("bias_", "gravity_", "inertia_")) for n in column_names(path))
+
+
+def _read_events(path: Path) -> dict:
+    from pipeline.errors import InputError
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "", "an existing events.json") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"line {getattr(exc, 'lineno', '?')}", "valid JSON (an events.json)") from None
+    if not isinstance(doc, dict) or doc.get("format") != "collide-events/1":
+        raise InputError(path, "format", "an events.json written by collide (format collide-events/1)")
+    return doc
+
+
+def _print_summary(report: dict) -> None:
+    from pipeline.report import _summary_rows
+
+    table = Table(title="Summary", title_justify="left", show_header=False)
+    table.add_column("figure")
+    table.add_column("value")
+    for k, v in _summary_rows(report["summary"]):
+        table.add_row(k, v)
+    out.print(table)
+
+
 @app.command("model")
 def show_model(
     model: ModelOpt,
@@ -271,10 +391,6 @@ def show_model(
     T = np.asarray(robot.sensor.T_B_S)
     out.print(f"sensor: origin {T[:3, 3].round(4).tolist()} in B, sign {robot.sensor.sign:+d}; "
               f"gravity {np.asarray(robot.gravity).tolist()}")
-
-
-def run() -> None:  # pragma: no cover - console entry for `python -m cli`
-    app()
 
 
 if __name__ == "__main__":  # pragma: no cover

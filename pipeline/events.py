@@ -101,15 +101,21 @@ def _options(opts) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
+VECTOR_FIELDS = ("force", "moment", "point", "point_link", "normal", "abs_error")
 CSV_FIELDS = ("id", "t_onset", "t_peak", "t_end", "duration_s", "peak_force", "force", "moment", "pitch",
               "samples", "link", "case", "point", "point_link", "normal", "line_miss", "uncertainty_m", "reason")
 
 
+TRUTH_FIELDS = ("truth_id", "distance_error", "abs_error", "latency_s", "on_true_link", "force_error_n",
+                "force_direction_error_deg")
+
+
 def to_csv(report: dict) -> str:
-    """events.csv: one row per event, vectors split into _x _y _z columns."""
+    """events.csv: one row per event, vectors split into _x _y _z columns (truth fields when evaluated)."""
+    fields = CSV_FIELDS + (TRUTH_FIELDS if any("truth_id" in e for e in report["events"]) else ())
     header: list[str] = []
-    for f in CSV_FIELDS:
-        if f in ("force", "moment", "point", "point_link", "normal"):
+    for f in fields:
+        if f in VECTOR_FIELDS:
             header += [f"{f}_x", f"{f}_y", f"{f}_z"]
         else:
             header.append(f)
@@ -118,9 +124,9 @@ def to_csv(report: dict) -> str:
     writer.writerow(header)
     for e in report["events"]:
         row = []
-        for f in CSV_FIELDS:
-            v = e[f]
-            if f in ("force", "moment", "point", "point_link", "normal"):
+        for f in fields:
+            v = e.get(f)
+            if f in VECTOR_FIELDS:
                 row += ["" if v is None else repr(x) for x in (v or [None, None, None])]
             else:
                 row.append("" if v is None else (repr(v) if isinstance(v, float) else v))

@@ -1,0 +1,218 @@
+"""Detected events against a ground-truth table: matching, errors, detection figures.
+
+Matching is one-to-one by time: an event and a true contact may pair when
+the event's onset falls in ``[t_start − tolerance, t_end]``; among the
+possible pairs the assignment maximizes the overlap of their intervals
+(``scipy.optimize.linear_sum_assignment``). Unpaired events are false
+alarms, unpaired contacts misses.
+
+Position errors compare like with like. The robot moves during a contact,
+so a point in B depends on when it is taken: when the truth gives the point
+in its link's frame (``x_link y_link z_link``, as `pipeline.simulate`
+writes), it is moved into B at the event's peak, the instant the estimate
+is reported at; otherwise the truth's ``x y z`` are used as they are.
+
+Errors per matched event: the absolute error per axis (m), the paper's
+per-axis relative error ``|Δ|/|x_true|`` (undefined near a zero coordinate:
+read it beside the Euclidean error), the Euclidean error (m), and that
+error relative to the true point's distance from the sensor origin (say so
+when quoting: published figures use undefined denominators). With a true
+force: its magnitude error (N) and direction error (degrees).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+from scipy.optimize import linear_sum_assignment
+
+from .errors import InputError
+from .kinematics import forward_kinematics
+from .model import RobotModel
+
+REQUIRED = ("event_id", "t_start", "t_end", "x", "y", "z")
+FORCE_BINS_N = (0.0, 10.0, 20.0, 40.0, 80.0, np.inf)
+
+
+@dataclass(frozen=True)
+class Truth:
+    rows: list[dict]
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+def read_truth(path: str | Path, model: RobotModel | None = None) -> Truth:
+    """Read and check a ground-truth table (CSV or Parquet, CONVENTIONS "Ground-truth table").
+
+    Raises:
+        InputError: missing columns, non-numeric or non-finite values, t_end < t_start,
+            duplicate ids, unknown links.
+    """
+    path = Path(path)
+    source = str(path)
+    if not path.is_file():
+        raise InputError(source, "", "an existing ground-truth table (.csv or .parquet)")
+    if path.stat().st_size == 0:
+        raise InputError(source, "", "a ground-truth table with a header; the file is empty")
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            table = pq.read_table(path)
+        elif path.suffix.lower() == ".csv":
+            table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
+                column_types={"event_id": pa.string(), "link": pa.string()}))
+        else:
+            raise InputError(source, "", "a ground-truth table ending in .csv or .parquet")
+    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+        raise InputError(source, "", f"a readable table ({str(exc).splitlines()[0]})") from None
+    missing = [c for c in REQUIRED if c not in table.column_names]
+    if missing:
+        raise InputError(source, "header", f"columns {', '.join(REQUIRED)}; missing {', '.join(missing)}")
+    rows = table.to_pylist()
+    place = (lambda i: f"line {i + 2}") if path.suffix.lower() == ".csv" else (lambda i: f"row {i + 1}")
+    seen = set()
+    numeric = ["t_start", "t_end", "x", "y", "z"] + [c for c in ("fx", "fy", "fz", "t_point", "x_link", "y_link",
+                                                              "z_link") if c in table.column_names]
+    for i, r in enumerate(rows):
+        for c in numeric:
+            v = r.get(c)
+            if c in REQUIRED and (v is None or not isinstance(v, int | float) or not np.isfinite(v)):
+                raise InputError(source, f"{place(i)} column {c}", f"a finite number, got {v!r}")
+        if r["t_end"] < r["t_start"]:
+            raise InputError(source, f"{place(i)} column t_end", f"t_end >= t_start ({r['t_start']!r})")
+        key = str(r["event_id"])
+        if key in seen:
+            raise InputError(source, f"{place(i)} column event_id", f"unique ids, '{key}' repeats")
+        seen.add(key)
+        r["event_id"] = key
+        if model is not None and r.get("link"):
+            if r["link"] not in model.frames:
+                raise InputError(source, f"{place(i)} column link",
+                                 f"a link of the model ({', '.join(sorted(model.frames))}), got '{r['link']}'")
+    return Truth(rows, source)
+
+
+def match_events(events: list[dict], truth: Truth, tolerance_s: float = 0.1) -> list[tuple[int, int]]:
+    """One-to-one pairs (event index, truth index) by time, maximizing interval overlap."""
+    if not events or not len(truth):
+        return []
+    E, T = len(events), len(truth)
+    cost = np.full((E, T), 1e9)
+    for i, e in enumerate(events):
+        for j, tr in enumerate(truth.rows):
+            if tr["t_start"] - tolerance_s <= e["t_onset"] <= tr["t_end"]:
+                overlap = min(e["t_end"], tr["t_end"]) - max(e["t_onset"], tr["t_start"])
+                cost[i, j] = -overlap + 1e-3 * abs(e["t_onset"] - tr["t_start"])
+    rows, cols = linear_sum_assignment(cost)
+    return [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if cost[i, j] < 1e8]
+
+
+def _true_point_at_peak(model, q, t, event, tr) -> np.ndarray:
+    p = np.array([tr["x"], tr["y"], tr["z"]], dtype=float)
+    has_link_point = all(isinstance(tr.get(k), int | float) for k in ("x_link", "y_link", "z_link"))
+    if model is None or q is None or not tr.get("link") or not has_link_point:
+        return p
+    body, T_body_link = model.frames[tr["link"]]
+    i = int(np.clip(np.searchsorted(t, event["t_peak"]), 0, t.size - 1))
+    R, o = forward_kinematics(model, q[:, i][None])
+    local = np.asarray(T_body_link)[:3, :3] @ [tr["x_link"], tr["y_link"], tr["z_link"]] + np.asarray(
+        T_body_link)[:3, 3]
+    return R[0, body] @ local + o[0, body]
+
+
+def _stats(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": float(np.median(v)), "p95": float(np.quantile(v, 0.95)), "max": float(v.max())}
+
+
+def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, q: np.ndarray | None = None,
+             t: np.ndarray | None = None, tolerance_s: float = 0.1) -> dict:
+    """Add truth fields to each event of ``report`` and return the summary (CONVENTIONS summary.json).
+
+    Args:
+        report: an events.json document (its events gain truth_id, abs_error, … in place).
+        truth: the ground truth.
+        model, q, t: the robot and the log's joints, to move link-frame truth to the event's peak.
+    """
+    events = report["events"]
+    pairs = match_events(events, truth, tolerance_s)
+    matched_truth = {j for _, j in pairs}
+    sensor_origin = np.asarray(model.sensor.T_B_S)[:3, 3] if model is not None else np.zeros(3)
+    for e in events:
+        e.update({"truth_id": None, "abs_error": None, "rel_error": None, "distance_error": None,
+                  "distance_error_rel_range": None, "latency_s": None, "force_error_n": None,
+                  "force_direction_error_deg": None, "on_true_link": None})
+    latencies, dist, rel_rows, per_link, per_force = [], [], [], {}, {}
+    on_link = 0
+    with_link = 0
+    for i, j in pairs:
+        e, tr = events[i], truth.rows[j]
+        e["truth_id"] = tr["event_id"]
+        e["latency_s"] = e["t_onset"] - tr["t_start"]
+        latencies.append(e["latency_s"])
+        true_f = np.array([tr.get("fx"), tr.get("fy"), tr.get("fz")], dtype=float) \
+            if all(isinstance(tr.get(k), int | float) for k in ("fx", "fy", "fz")) else None
+        if true_f is not None:
+            est = np.asarray(e["force"])
+            e["force_error_n"] = float(np.linalg.norm(est) - np.linalg.norm(true_f))
+            cos = est @ true_f / max(np.linalg.norm(est) * np.linalg.norm(true_f), 1e-300)
+            e["force_direction_error_deg"] = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        if tr.get("link"):
+            with_link += 1
+            e["on_true_link"] = e["link"] == tr["link"]
+            on_link += bool(e["on_true_link"])
+        if e["point"] is None:
+            continue
+        p_true = _true_point_at_peak(model, q, t, e, tr)
+        d = np.asarray(e["point"]) - p_true
+        e["abs_error"] = [float(x) for x in np.abs(d)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.abs(d) / np.abs(p_true)
+        e["rel_error"] = [float(x) if np.isfinite(x) else None for x in rel]
+        e["distance_error"] = float(np.linalg.norm(d))
+        e["distance_error_rel_range"] = float(np.linalg.norm(d) / max(np.linalg.norm(p_true - sensor_origin), 1e-9))
+        dist.append(e["distance_error"])
+        rel_rows.append(rel)
+        key = tr.get("link") or e["link"] or "?"
+        per_link.setdefault(key, []).append(e["distance_error"])
+        mag = np.linalg.norm(true_f) if true_f is not None else e["peak_force"]
+        k = int(np.searchsorted(FORCE_BINS_N, mag, side="right") - 1)
+        label = f"{FORCE_BINS_N[k]:g}-{FORCE_BINS_N[k + 1]:g} N" if np.isfinite(FORCE_BINS_N[k + 1]) \
+            else f">= {FORCE_BINS_N[k]:g} N"
+        per_force.setdefault(label, []).append(e["distance_error"])
+    detected, matched = len(events), len(pairs)
+    duration = report["summary"]["duration_s"]
+    rel_max = None
+    if rel_rows:
+        stack = np.vstack(rel_rows)
+        rel_max = [float(np.nanmax(np.where(np.isfinite(stack[:, k]), stack[:, k], np.nan)))
+                   if np.isfinite(stack[:, k]).any() else None for k in range(3)]
+    summary = {
+        "detected": detected,
+        "matched": matched,
+        "missed": len(truth) - len(matched_truth),
+        "false_alarms": detected - matched,
+        "precision": matched / detected if detected else None,
+        "recall": matched / len(truth) if len(truth) else None,
+        "false_alarms_per_hour": (detected - matched) / (duration / 3600.0) if duration > 0 else None,
+        "latency_s": _stats(latencies),
+        "distance_error_m": _stats(dist),
+        "rel_error_max": rel_max,
+        "link_accuracy": on_link / with_link if with_link else None,
+        "located": sum(e["point"] is not None for e in events),
+        "duration_s": duration,
+        "truth": truth.source,
+        "by_link": {k: {"n": len(v), **_stats(v)} for k, v in sorted(per_link.items())},
+        "by_force": {k: {"n": len(v), **_stats(v)} for k, v in per_force.items()},
+        "missed_ids": [tr["event_id"] for j, tr in enumerate(truth.rows) if j not in matched_truth],
+    }
+    report["summary"] = summary
+    return summary

@@ -1,0 +1,172 @@
+"""Evaluation against ground truth, the report folder, and `collide run` / `collide report`."""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+from conftest import ROOT
+from mcap.reader import make_reader
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.errors import InputError
+from pipeline.evaluate import Truth, evaluate, match_events, read_truth
+
+runner = CliRunner()
+DEMO = ROOT / "samples" / "logs" / "demo.parquet"
+TRUTH = ROOT / "samples" / "logs" / "demo_truth.csv"
+MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+SCHEMAS = {n: json.loads((ROOT / "schemas" / f"{n}.schema.json").read_text()) for n in ("events", "summary")}
+
+
+def event(t0, t1, point=(0.0, 0.0, 0.0), link="l", force=(10.0, 0.0, 0.0)):
+    return {"t_onset": t0, "t_end": t1, "t_peak": t0, "point": list(point) if point is not None else None,
+            "link": link, "force": list(force), "peak_force": float(np.linalg.norm(force))}
+
+
+def truth(*rows):
+    keys = ("event_id", "t_start", "t_end", "x", "y", "z", "link")
+    return Truth([dict(zip(keys, r, strict=True)) for r in rows], "truth.csv")
+
+
+def test_matching_is_one_to_one_and_leaves_extras_and_misses():
+    events = [event(1.0, 1.3), event(1.32, 1.4), event(5.0, 5.2), event(9.0, 9.1)]
+    tr = truth(("a", 1.0, 1.3, 0, 0, 0, "l"), ("b", 5.0, 5.3, 0, 0, 0, "l"), ("c", 7.0, 7.2, 0, 0, 0, "l"))
+    pairs = match_events(events, tr)
+    assert sorted(pairs) == [(0, 0), (2, 1)]  # the second piece of contact a is a false alarm, c is missed
+
+
+def test_error_formulas_against_hand_computed_values():
+    events = [event(1.0, 1.3, point=(0.103, -0.2, 0.5015), link="l")]
+    tr = Truth([{"event_id": "a", "t_start": 0.99, "t_end": 1.3, "x": 0.1, "y": -0.2, "z": 0.5, "link": "l",
+                 "fx": 0.0, "fy": 10.0, "fz": 0.0}], "truth.csv")
+    report = {"events": events, "summary": {"duration_s": 3600.0}}
+    summary = evaluate(report, tr)
+    e = report["events"][0]
+    np.testing.assert_allclose(e["abs_error"], [0.003, 0.0, 0.0015], atol=1e-15)
+    np.testing.assert_allclose(e["rel_error"], [0.03, 0.0, 0.003], rtol=1e-12)
+    assert e["distance_error"] == pytest.approx(np.hypot(0.003, 0.0015))
+    assert e["distance_error_rel_range"] == pytest.approx(np.hypot(0.003, 0.0015) / np.linalg.norm([0.1, -0.2, 0.5]))
+    assert e["latency_s"] == pytest.approx(0.01)
+    assert e["force_direction_error_deg"] == pytest.approx(90.0)
+    assert e["force_error_n"] == pytest.approx(0.0)
+    assert summary["precision"] == 1.0 and summary["recall"] == 1.0 and summary["false_alarms_per_hour"] == 0.0
+
+
+def test_rel_error_is_null_where_the_true_coordinate_is_zero():
+    events = [event(1.0, 1.3, point=(0.001, 0.2, 0.5))]
+    report = {"events": events, "summary": {"duration_s": 10.0}}
+    evaluate(report, truth(("a", 1.0, 1.3, 0.0, 0.2, 0.5, "l")))
+    assert report["events"][0]["rel_error"][0] is None
+
+
+@pytest.mark.parametrize("text, words", [
+    ("event_id,t_start,t_end,x,y\n", "missing z"),
+    ("event_id,t_start,t_end,x,y,z\na,1,0.5,0,0,0\n", "line 2 column t_end: t_end >= t_start"),
+    ("event_id,t_start,t_end,x,y,z\na,1,2,0,0,0\na,3,4,0,0,0\n", "line 3 column event_id: unique ids"),
+    ("event_id,t_start,t_end,x,y,z,link\na,1,2,0,0,0,elbow\n", "a link of the model"),
+    ("event_id,t_start,t_end,x,y,z\na,1,2,,0,0\n", "line 2 column x: a finite number"),
+    ("", "the file is empty"),
+])
+def test_bad_truth_tables_are_refused_with_the_place(tmp_path, text, words):
+    from pipeline.model import load_model
+
+    path = tmp_path / "truth.csv"
+    path.write_text(text)
+    with pytest.raises(InputError, match=words):
+        read_truth(path, load_model(MODEL))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    result = runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--truth", str(TRUTH), "--out", str(out)])
+    assert result.exit_code == 0, result.stdout + result.stderr
+    return out
+
+
+def test_run_writes_every_output_and_they_satisfy_the_schemas(run_dir):
+    for name in ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
+                 "annotations.csv", "events.mcap"):
+        assert (run_dir / name).is_file(), name
+    report = json.loads((run_dir / "events.json").read_text())
+    jsonschema.validate(report, SCHEMAS["events"])
+    summary = json.loads((run_dir / "summary.json").read_text())
+    jsonschema.validate(summary, SCHEMAS["summary"])
+    assert summary == report["summary"]
+    assert summary["matched"] == 4 and summary["false_alarms"] == 0 and summary["link_accuracy"] == 1.0
+    assert summary["distance_error_m"]["max"] < 0.005
+
+
+def test_html_report_holds_its_figures_and_needs_no_network(run_dir):
+    page = (run_dir / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 2 + 4  # timeline, errors, one view per event
+    assert "http://" not in page and "https://" not in page and "<script" not in page
+
+
+def test_mcap_output_replays_residual_events_and_markers(run_dir):
+    with open(run_dir / "events.mcap", "rb") as fh:
+        counts: dict[str, int] = {}
+        for schema, channel, message in make_reader(fh).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/collide/events":
+                doc = json.loads(message.data)
+                assert set(doc) == {"start", "end", "metadata"} and schema.name == "foxglove.Event"
+    assert counts == {"/collide/residual": 10_000, "/collide/events": 4, "/collide/markers": 4}
+
+
+def test_annotations_have_start_end_label(run_dir):
+    lines = (run_dir / "annotations.csv").read_text().splitlines()
+    assert lines[0] == "start,end,label" and len(lines) == 5 and "upperArm_Link" in lines[1]
+
+
+def test_reruns_give_identical_bytes(run_dir, tmp_path):
+    result = runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--truth", str(TRUTH), "--out", str(tmp_path)])
+    assert result.exit_code == 0
+    for name in ("events.json", "summary.json", "events.csv", "report.md", "report.html", "annotations.csv",
+                 "events.mcap"):
+        assert (tmp_path / name).read_bytes() == (run_dir / name).read_bytes(), name
+
+
+def test_report_command_evaluates_a_locate_output(tmp_path):
+    events = tmp_path / "events.json"
+    assert runner.invoke(app, ["locate", str(DEMO), "-m", str(MODEL), "-o", str(events)]).exit_code == 0
+    result = runner.invoke(app, ["report", str(events), "--truth", str(TRUTH), "--out", str(tmp_path / "rep"),
+                                 "--no-mcap"])
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert summary["recall"] == 1.0 and not (tmp_path / "rep" / "events.mcap").exists()
+
+
+def test_a_failing_run_leaves_no_half_report(tmp_path):
+    bad_truth = tmp_path / "truth.csv"
+    bad_truth.write_text("event_id,t_start\n")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--truth", str(bad_truth), "--out", str(out)])
+    assert result.exit_code == 2 and "missing" in result.stderr
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["run", "report"])
+def test_run_and_report_have_help_with_an_example(command):
+    result = runner.invoke(app, [command, "--help"])
+    assert result.exit_code == 0 and f"collide {command}" in result.stdout and "Example" in result.stdout
+
+
+def test_a_run_failing_after_compensation_leaves_the_folder_as_it_was(tmp_path, monkeypatch):
+    import pipeline.run as run_module
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("earlier file")
+
+    def broken(*args, **kwargs):
+        raise InputError("x", "", "a working locate stage")
+
+    monkeypatch.setattr(run_module, "locate_input", broken)
+    result = runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--out", str(out)])
+    assert result.exit_code == 2
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
