@@ -68,6 +68,46 @@ SensorSignOpt = Annotated[
 ]
 
 
+# -- options shared by the commands that run a stage ---------------------------
+AnglesOpt = Annotated[str, typer.Option(help="Unit of the joint columns of a raw log: rad or deg.")]
+ThresholdOpt = Annotated[float | None, typer.Option(help="Absolute on-level of |f| (N); default k_on x noise.")]
+ThresholdOffOpt = Annotated[float | None, typer.Option(help="Absolute off-level of |f| (N).")]
+KOnOpt = Annotated[float, typer.Option(help="Automatic on-level in units of the force noise.")]
+KOffOpt = Annotated[float, typer.Option(help="Automatic off-level in units of the force noise.")]
+MomentThresholdOpt = Annotated[float | None, typer.Option(help="Also trigger on |m| above this (N·m).")]
+MinDurationOpt = Annotated[float, typer.Option(help="Least time above the on-level (s).")]
+MergeGapOpt = Annotated[float, typer.Option(help="Events closer than this are merged (s).")]
+QuietWindowOpt = Annotated[float, typer.Option(help="Contact-free window at the start for the noise (s).")]
+NoiseOpt = Annotated[
+    tuple[float, float, float, float, float, float] | None,
+    typer.Option(metavar="SFX SFY SFZ SMX SMY SMZ", help="Known residual noise σ per axis (N, N·m)."),
+]
+ContactOpt = Annotated[str, typer.Option(help="push: first entry along the force; pull: last exit.")]
+PlateauOpt = Annotated[float, typer.Option(help="Samples with |f| >= plateau x peak form the wrench.")]
+MinForceOpt = Annotated[float, typer.Option(help="Below this force (N) no point is given.")]
+MaxPitchOpt = Annotated[float, typer.Option(help="Above this |pitch| (m) no point is given.")]
+MissToleranceOpt = Annotated[float, typer.Option(help="Largest line-to-surface distance (m) for a point.")]
+DrawsOpt = Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")]
+BiasWindowOpt = Annotated[float, typer.Option(help="Rest window at the start for the sensor bias (s).")]
+DerivWindowOpt = Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")]
+
+
+def _stage_options(threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window,
+                   noise, contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window):
+    """The option objects of compensation, detection and localization from the shared CLI options."""
+    from pipeline.detect import DetectionOptions
+    from pipeline.locate import LocateOptions
+
+    return (
+        CompensationOptions(bias_window_s=bias_window, derivatives=DerivativeOptions(deriv_window)),
+        DetectionOptions(threshold_n=threshold, threshold_off_n=threshold_off, k_on=k_on, k_off=k_off,
+                         moment_threshold_nm=moment_threshold, min_duration_s=min_duration, merge_gap_s=merge_gap,
+                         quiet_window_s=quiet_window, noise=noise),
+        LocateOptions(contact=contact, plateau=plateau, min_force_n=min_force, max_pitch_m=max_pitch,
+                      miss_tolerance_m=miss_tolerance, draws=draws),
+    )
+
+
 def _model(model: Path, sensor_pose, sensor_mount, sensor_sign) -> RobotModel:
     return load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
 
@@ -171,27 +211,24 @@ def locate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    angles: Annotated[str, typer.Option(help="Unit of the joint columns of a raw log: rad or deg.")] = "rad",
-    threshold: Annotated[float | None, typer.Option(help="Absolute on-level of |f| (N); default k_on x noise.")] = None,
-    threshold_off: Annotated[float | None, typer.Option(help="Absolute off-level of |f| (N).")] = None,
-    k_on: Annotated[float, typer.Option(help="Automatic on-level in units of the force noise.")] = 8.0,
-    k_off: Annotated[float, typer.Option(help="Automatic off-level in units of the force noise.")] = 4.0,
-    moment_threshold: Annotated[float | None, typer.Option(help="Also trigger on |m| above this (N·m).")] = None,
-    min_duration: Annotated[float, typer.Option(help="Least time above the on-level (s).")] = 0.005,
-    merge_gap: Annotated[float, typer.Option(help="Events closer than this are merged (s).")] = 0.05,
-    quiet_window: Annotated[float, typer.Option(help="Contact-free window at the start for the noise (s).")] = 0.5,
-    noise: Annotated[
-        tuple[float, float, float, float, float, float] | None,
-        typer.Option(metavar="SFX SFY SFZ SMX SMY SMZ", help="Known residual noise σ per axis (N, N·m)."),
-    ] = None,
-    contact: Annotated[str, typer.Option(help="push: first entry along the force; pull: last exit.")] = "push",
-    plateau: Annotated[float, typer.Option(help="Samples with |f| >= plateau x peak form the wrench.")] = 0.7,
-    min_force: Annotated[float, typer.Option(help="Below this force (N) no point is given.")] = 3.0,
-    max_pitch: Annotated[float, typer.Option(help="Above this |pitch| (m) no point is given.")] = 0.05,
-    miss_tolerance: Annotated[float, typer.Option(help="Largest line-to-surface distance (m) for a point.")] = 0.02,
-    draws: Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")] = 200,
-    bias_window: Annotated[float, typer.Option(help="Raw log: rest window for the sensor bias (s).")] = 0.5,
-    deriv_window: Annotated[float, typer.Option(help="Raw log: Savitzky-Golay window for dq/ddq (s).")] = 0.05,
+    angles: AnglesOpt = "rad",
+    threshold: ThresholdOpt = None,
+    threshold_off: ThresholdOffOpt = None,
+    k_on: KOnOpt = 8.0,
+    k_off: KOffOpt = 4.0,
+    moment_threshold: MomentThresholdOpt = None,
+    min_duration: MinDurationOpt = 0.005,
+    merge_gap: MergeGapOpt = 0.05,
+    quiet_window: QuietWindowOpt = 0.5,
+    noise: NoiseOpt = None,
+    contact: ContactOpt = "push",
+    plateau: PlateauOpt = 0.7,
+    min_force: MinForceOpt = 3.0,
+    max_pitch: MaxPitchOpt = 0.05,
+    miss_tolerance: MissToleranceOpt = 0.02,
+    draws: DrawsOpt = 200,
+    bias_window: BiasWindowOpt = 0.5,
+    deriv_window: DerivWindowOpt = 0.05,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
 ) -> None:
     """Detect collision events and locate each contact point on the link surfaces.
@@ -200,19 +237,14 @@ def locate(
 
         collide locate residual.parquet -m samples/models/aubo_i5.toml -o out/events.json
     """
-    from pipeline.detect import DetectionOptions
     from pipeline.events import write_report
-    from pipeline.locate import LocateOptions, locate_input
+    from pipeline.locate import locate_input
 
     with user_errors():
         robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
-        detect_options = DetectionOptions(
-            threshold_n=threshold, threshold_off_n=threshold_off, k_on=k_on, k_off=k_off,
-            moment_threshold_nm=moment_threshold, min_duration_s=min_duration, merge_gap_s=merge_gap,
-            quiet_window_s=quiet_window, noise=noise)
-        locate_options = LocateOptions(contact=contact, plateau=plateau, min_force_n=min_force,
-                                       max_pitch_m=max_pitch, miss_tolerance_m=miss_tolerance, draws=draws)
-        compensation = CompensationOptions(bias_window_s=bias_window, derivatives=DerivativeOptions(deriv_window))
+        compensation, detect_options, locate_options = _stage_options(
+            threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
+            contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
         report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=angles)
         write_report(report, output, output.with_suffix(".csv"))
     if as_json:
@@ -244,14 +276,24 @@ def run(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    angles: Annotated[str, typer.Option(help="Unit of the joint columns: rad or deg.")] = "rad",
-    bias_window: Annotated[float, typer.Option(help="Rest window at the start for the bias (s).")] = 0.5,
-    deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.05,
-    threshold: Annotated[float | None, typer.Option(help="Absolute on-level of |f| (N).")] = None,
-    k_on: Annotated[float, typer.Option(help="Automatic on-level in units of the force noise.")] = 8.0,
-    k_off: Annotated[float, typer.Option(help="Automatic off-level in units of the force noise.")] = 4.0,
-    contact: Annotated[str, typer.Option(help="push or pull.")] = "push",
-    draws: Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty.")] = 200,
+    angles: AnglesOpt = "rad",
+    threshold: ThresholdOpt = None,
+    threshold_off: ThresholdOffOpt = None,
+    k_on: KOnOpt = 8.0,
+    k_off: KOffOpt = 4.0,
+    moment_threshold: MomentThresholdOpt = None,
+    min_duration: MinDurationOpt = 0.005,
+    merge_gap: MergeGapOpt = 0.05,
+    quiet_window: QuietWindowOpt = 0.5,
+    noise: NoiseOpt = None,
+    contact: ContactOpt = "push",
+    plateau: PlateauOpt = 0.7,
+    min_force: MinForceOpt = 3.0,
+    max_pitch: MaxPitchOpt = 0.05,
+    miss_tolerance: MissToleranceOpt = 0.02,
+    draws: DrawsOpt = 200,
+    bias_window: BiasWindowOpt = 0.5,
+    deriv_window: DerivWindowOpt = 0.05,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
 ) -> None:
     """The whole pipeline: compensate, detect, locate, evaluate, report.
@@ -264,20 +306,16 @@ def run(
         collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml \
             --truth samples/logs/demo_truth.csv --out out
     """
-    from pipeline.detect import DetectionOptions
-    from pipeline.locate import LocateOptions
     from pipeline.run import run_pipeline
 
     with user_errors():
         robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
-        options = dict(
-            compensation=CompensationOptions(bias_window_s=bias_window, derivatives=DerivativeOptions(deriv_window)),
-            detection=DetectionOptions(threshold_n=threshold, k_on=k_on, k_off=k_off),
-            locate=LocateOptions(contact=contact, draws=draws),
-        )
+        compensation, detection, locate_options = _stage_options(
+            threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
+            contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
         with progress_bar("compensating", True) as update:
-            result = run_pipeline(log, robot, out_dir, truth, angles=angles, mcap=not no_mcap, progress=update,
-                                  model_path=str(model), **options)
+            result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options, angles=angles,
+                                  mcap=not no_mcap, progress=update, model_path=str(model))
     for w in result.compensation.warnings:
         err.print(f"warning: {w}", markup=False, highlight=False)
     _print_summary(result.report)
