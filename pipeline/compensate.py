@@ -31,7 +31,7 @@ from .atomic import atomic_path
 from .derivatives import DerivativeOptions, savgol_derivatives
 from .dynamics import base_wrench_parts
 from .errors import InputError
-from .ingest import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader
+from .ingest import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, McapOptions
 from .model import RobotModel
 
 STAGES = ("bias", "gravity", "inertia")
@@ -242,7 +242,7 @@ def _iter_pieces(reader: LogReader, pieces: _Pieces, prefetch: bool = False) -> 
 
 def estimate_bias(
     path: str | Path, model: RobotModel, options: CompensationOptions, angles: str = "rad",
-    chunk_rows: int = 8192,
+    chunk_rows: int = 8192, mcap: McapOptions | None = None,
 ) -> tuple[np.ndarray, list[str]]:
     """Mean of ``reading − model`` over the rest window at the start of the log.
 
@@ -256,7 +256,7 @@ def estimate_bias(
     t0 = None
     fast = 0.0
     covered = False
-    with LogReader(path, model, angles, chunk_rows) as reader:
+    with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader:
         for t, _q, dq, reading, grav, iner in _iter_pieces(reader, pieces):
             t0 = t[0] if t0 is None else t0
             inside = t < t0 + options.bias_window_s
@@ -293,6 +293,7 @@ def compensate_log(
     keep: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    mcap: McapOptions | None = None,
 ) -> CompensationResult:
     """Compensate a whole log, streaming it, and write the residual table.
 
@@ -314,7 +315,7 @@ def compensate_log(
         if options.bias is not None:
             bias, bias_source = np.asarray(options.bias, dtype=float), "given"
         else:
-            bias, warnings = estimate_bias(path, model, options, angles, min(chunk_rows, 8192))
+            bias, warnings = estimate_bias(path, model, options, angles, min(chunk_rows, 8192), mcap)
             bias_source = f"mean over the first {options.bias_window_s:g} s"
     else:
         bias, bias_source = np.zeros(6), "not subtracted"
@@ -324,8 +325,10 @@ def compensate_log(
     t_start = t_end = float("nan")
     estimated = True
     pieces = _Pieces(model, options)
-    with LogReader(path, model, angles, chunk_rows) as reader, _maybe(writer_fn) as write:
+    with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader, _maybe(writer_fn) as write:
         estimated = reader.columns.ddq is None
+        if reader.mcap_log is not None:
+            warnings += reader.mcap_log.notes
         total = reader.n_rows
         for t, _q, _dq, reading, grav, iner in _iter_pieces(reader, pieces, prefetch=True):
             if stats.count == 0:

@@ -23,6 +23,7 @@ from numba import njit, prange
 from scipy.signal import savgol_coeffs, savgol_filter
 
 UNIFORM_TOLERANCE = 1e-3
+GAP_FACTOR = 5.0  # a step longer than this many nominal periods is a gap: no filter spans it
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,9 @@ def savgol_derivatives(
         raise ValueError("at least 3 samples are needed to estimate derivatives")
     dt_all = np.diff(t)
     dt = float(np.median(dt_all)) if step is None else float(step)
+    breaks = np.flatnonzero(dt_all > GAP_FACTOR * dt) + 1
+    if breaks.size:
+        return _by_segment(t, q, options, half_width, dt, axis, ends, breaks)
     h = options.half_width(dt) if half_width is None else half_width
     if N < 2 * h + 1:
         h = (N - 1) // 2
@@ -103,6 +107,26 @@ def savgol_derivatives(
         dq, ddq = _nonuniform(t, q.T, h, order)
         return dq.T, ddq.T
     return _nonuniform(t, q, h, order)
+
+
+def _by_segment(t, q, options, half_width, dt, axis, ends, breaks):
+    """Each stretch between gaps filtered on its own, its ends fitted like a log's ends."""
+    dq = np.empty_like(q)
+    ddq = np.empty_like(q)
+    bounds = np.r_[0, breaks, t.size]
+    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        seg = slice(lo, hi)
+        part = q[:, seg] if axis == -1 else q[seg]
+        if hi - lo < 3:
+            d1 = d2 = np.zeros_like(part)
+        else:
+            seg_ends = (ends[0] if k == 0 else True, ends[1] if k == len(bounds) - 2 else True)
+            d1, d2 = savgol_derivatives(t[seg], part, options, half_width, dt, axis, seg_ends)
+        if axis == -1:
+            dq[:, seg], ddq[:, seg] = d1, d2
+        else:
+            dq[seg], ddq[seg] = d1, d2
+    return dq, ddq
 
 
 @njit(cache=True, fastmath=True, parallel=False)

@@ -51,6 +51,15 @@ class LogChunk:
 
 
 @dataclass(frozen=True)
+class McapOptions:
+    """Which MCAP topics hold the joints and the wrench, and how late the joint stamps are (s)."""
+
+    joint_topic: str | None = None
+    wrench_topic: str | None = None
+    joint_delay_s: float = 0.0
+
+
+@dataclass(frozen=True)
 class ColumnMap:
     """Which file columns hold what (resolved once from the header)."""
 
@@ -128,8 +137,11 @@ class LogReader:
         model: RobotModel,
         angles: str = "rad",
         chunk_rows: int = DEFAULT_CHUNK_ROWS,
+        mcap: McapOptions | None = None,
     ) -> None:
         self.path = Path(path)
+        self.mcap_options = mcap or McapOptions()
+        self.mcap_log = None
         self.source = str(self.path)
         self.model = model
         if angles not in ANGLE_UNITS:
@@ -155,9 +167,8 @@ class LogReader:
         if suffix in (".parquet", ".pq"):
             return "parquet"
         if suffix == ".mcap":
-            raise InputError(self.source, "", "a CSV or Parquet log (MCAP logs are read by `collide` "
-                             "once the MCAP reader lands)")
-        raise InputError(self.source, "", "a log ending in .csv or .parquet")
+            return "mcap"
+        raise InputError(self.source, "", "a log ending in .csv, .parquet or .mcap")
 
     # -- context manager ------------------------------------------------
     def __enter__(self) -> LogReader:
@@ -170,6 +181,18 @@ class LogReader:
     def open(self) -> None:
         if self.path.stat().st_size == 0:
             raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
+        if self.kind == "mcap":
+            from .mcap_reader import load_mcap
+
+            o = self.mcap_options
+            self.mcap_log = load_mcap(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
+            m = self.mcap_log
+            self._mcap_cols = {"t": m.t} | {f"q{k + 1}": m.q[k] for k in range(m.q.shape[0])}
+            if m.dq is not None:
+                self._mcap_cols |= {f"dq{k + 1}": m.dq[k] for k in range(m.dq.shape[0])}
+            self._mcap_cols |= {c: m.wrench[i] for i, c in enumerate(WRENCH_COLUMNS)}
+            self.columns = resolve_columns(list(self._mcap_cols), self.model, self.source)
+            return
         try:
             if self.kind == "parquet":
                 self._parquet = pq.ParquetFile(self.path)
@@ -219,15 +242,24 @@ class LogReader:
 
     @property
     def n_rows(self) -> int | None:
-        """Number of samples when the format says so up front (Parquet), else None."""
+        """Number of samples when the format says so up front (Parquet, MCAP), else None."""
+        if self.mcap_log is not None:
+            return int(self.mcap_log.t.size)
         return self._parquet.metadata.num_rows if self._parquet is not None else None
 
     def place(self, row: int) -> str:
         """Where 0-based data row ``row`` is, as the user would look it up."""
+        if self.kind == "mcap":
+            return f"aligned sample {row + 1}"
         return f"line {row + 2}" if self.kind == "csv" else f"row {row + 1}"
 
     # -- iteration --------------------------------------------------------
     def _batches(self) -> Iterator[pa.RecordBatch]:
+        if self.kind == "mcap":
+            n = self.mcap_log.t.size
+            for lo in range(0, n, self.chunk_rows):
+                yield pa.record_batch({k: v[lo:lo + self.chunk_rows] for k, v in self._mcap_cols.items()})
+            return
         try:
             if self._parquet is not None:
                 # one row group at a time: iter_batches over the whole file kept earlier
@@ -328,9 +360,9 @@ def _arrow_message(exc: Exception) -> str:
     return text[0] if text else exc.__class__.__name__
 
 
-def read_log(path: str | Path, model: RobotModel, angles: str = "rad") -> LogChunk:
+def read_log(path: str | Path, model: RobotModel, angles: str = "rad", mcap: McapOptions | None = None) -> LogChunk:
     """The whole log in one chunk (for small logs and tests)."""
-    with LogReader(path, model, angles) as reader:
+    with LogReader(path, model, angles, mcap=mcap) as reader:
         chunks = list(reader)
     if len(chunks) == 1:
         return chunks[0]
@@ -350,6 +382,8 @@ def column_names(path: str | Path) -> list[str]:
     """
     path = Path(path)
     source = str(path)
+    if path.suffix.lower() == ".mcap":
+        return ["t", "q", *WRENCH_COLUMNS]  # a raw recording, never a residual table
     if not path.is_file():
         raise InputError(source, "", "an existing log file")
     if path.stat().st_size == 0:

@@ -292,6 +292,7 @@ def locate_input(
     locate_options: LocateOptions = LocateOptions(),
     compensation=None,
     angles: str = "rad",
+    mcap=None,
 ):
     """Detect and locate the events of a residual table or a raw log (compensated first).
 
@@ -313,7 +314,8 @@ def locate_input(
         chunk = read_log(path, model, angles="rad")
         t, q, residual = chunk.t, chunk.q, chunk.wrench
     else:
-        result = compensate_log(path, model, compensation or CompensationOptions(), angles=angles, keep=True)
+        result = compensate_log(path, model, compensation or CompensationOptions(), angles=angles, keep=True,
+                                mcap=mcap)
         r = result.residual
         t = r["t"]
         q = np.stack([r[f"q{k + 1}"] for k in range(model.n_joints)])

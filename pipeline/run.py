@@ -41,6 +41,7 @@ def run_pipeline(
     mcap: bool = True,
     progress: Callable[[int, int | None], None] | None = None,
     model_path: str | None = None,
+    mcap_options=None,
 ) -> RunResult:
     """Run every stage on ``log`` and write the report folder ``out_dir``.
 
@@ -53,7 +54,8 @@ def run_pipeline(
     staging = Path(tempfile.mkdtemp(dir=out, prefix=".collide-staging-"))
     try:
         residual_path = staging / "residual.parquet"
-        result = compensate_log(log, model, compensation, out=residual_path, angles=angles, progress=progress)
+        result = compensate_log(log, model, compensation, out=residual_path, angles=angles, progress=progress,
+                                mcap=mcap_options)
         report, t, q, residual, *_ = locate_input(residual_path, model, detection, locate)
         report["source"] = {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"}
         if truth_table is not None:

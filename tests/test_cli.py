@@ -95,7 +95,7 @@ def _corpus(name: str, cols: dict, tmp_path):
         return tmp_path / name, "a readable PARQUET file"
     if name == "log.txt":
         (tmp_path / name).write_text("t,q1\n0,0\n")
-        return tmp_path / name, "a log ending in .csv or .parquet"
+        return tmp_path / name, "a log ending in .csv, .parquet or .mcap"
     if name == "no_time.csv":
         c.pop("t")
         return write_log(tmp_path / name, c), "a column 't'"

@@ -57,3 +57,14 @@ def test_longer_windows_smooth_encoder_noise():
     short = savgol_derivatives(t, q, DerivativeOptions(0.01, 3))[1].std()
     long = savgol_derivatives(t, q, DerivativeOptions(0.05, 3))[1].std()
     assert long < short / 10
+
+
+def test_no_filter_spans_a_gap_in_the_samples():
+    t = np.r_[np.arange(1000), np.arange(1500, 2500)] * 1e-3  # a 0.5 s dropout
+    q, dq, ddq = analytic(t)
+    est_dq, est_ddq = savgol_derivatives(t, q, DerivativeOptions(0.05, 3))
+    # next to the gap the fit uses one side only, as at a log's ends: still close to the truth
+    near = slice(990, 1010)
+    assert np.abs(est_dq - dq)[near].max() <= 2e-2 * np.abs(dq).max()
+    whole = savgol_derivatives(t[:1000], q[:1000], DerivativeOptions(0.05, 3))[0]
+    np.testing.assert_allclose(est_dq[:1000], whole, atol=1e-12)

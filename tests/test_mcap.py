@@ -1,0 +1,162 @@
+"""MCAP input: ROS 2 CDR from independent writers, JSON channels, multi-rate alignment, damaged files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcaplogs import streams_from_columns, write_mcap_ros2, write_plain, write_rosbags
+from simlog import write_log
+
+from pipeline.compensate import CompensationOptions, compensate_log
+from pipeline.errors import CollideError, InputError
+from pipeline.ingest import McapOptions
+from pipeline.mcap_reader import load_mcap
+from pipeline.model import load_model
+from pipeline.simulate import SensorModel, simulate, sine_motion
+
+MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(MODEL)
+
+
+@pytest.fixture(scope="module")
+def recording(model):
+    t = np.arange(3000) / 1000.0
+    q, dq, ddq = sine_motion(t, model.n_joints, speed=1.0, rest_s=0.6)
+    sensor = SensorModel(bias=(1.0, 2.0, 3.0, 0.1, 0.2, 0.3), noise=(0.2,) * 3 + (0.02,) * 3)
+    return simulate(model, t, q, dq, ddq, [], sensor, np.random.default_rng(0))
+
+
+def residual(path, model, **kw):
+    r = compensate_log(path, model, keep=True, **kw).residual
+    return np.stack([r[c] for c in AXES]), r["t"]
+
+
+@pytest.mark.parametrize("writer", ["rosbags", "mcap_ros2", "idl_only", "no_schema"])
+def test_ros2_mcap_gives_the_csv_residual_with_joint_names_in_any_order(model, recording, tmp_path, writer):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names, shuffle_seed=3)
+    if writer == "rosbags":
+        path = write_rosbags(tmp_path / "bag", joints, wrenches)
+    elif writer == "mcap_ros2":
+        path = write_mcap_ros2(tmp_path / "r.mcap", joints, wrenches)
+    else:
+        path = write_plain(tmp_path / "p.mcap", joints, wrenches, schema_encoding="ros2idl" if writer == "idl_only" else "")
+    csv = write_log(tmp_path / "same.csv", recording.columns)
+    r_csv, t_csv = residual(csv, model)
+    r_mcap, t_mcap = residual(path, model)
+    np.testing.assert_allclose(t_mcap, t_csv, rtol=0, atol=1e-9)
+    assert np.abs(r_mcap - r_csv).max() <= 1e-9 * max(1.0, np.abs(r_csv).max())
+
+
+def test_250_hz_joints_are_aligned_onto_1_khz_wrench(model, recording, tmp_path):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names, joint_every=4)
+    path = write_rosbags(tmp_path / "bag", joints, wrenches)
+    log = load_mcap(path, model)
+    assert log.joint_rate_hz == pytest.approx(250.0, rel=1e-6) and log.wrench_rate_hz == pytest.approx(1000.0, rel=1e-6)
+    r_mcap, _ = residual(path, model, options=CompensationOptions(stages=("gravity", "inertia")))
+    full = compensate_log(write_log(tmp_path / "ref.csv", recording.columns), model,
+                          CompensationOptions(stages=("gravity", "inertia")), keep=True).residual
+    dynamic = np.abs(np.stack([full[f"inertia_{c}"] for c in AXES])).max(axis=1)
+    # the sensor's noise and bias stay; what alignment adds is under 1 % of the dynamic wrench
+    ref = np.stack([full[c] for c in AXES])
+    n = min(ref.shape[1], r_mcap.shape[1])
+    assert np.all(np.abs(r_mcap[:, :n] - ref[:, :n]).max(axis=1) <= 0.01 * dynamic + 1e-9)
+
+
+def test_json_channels_with_canonical_fields(model, recording, tmp_path):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names, shuffle_seed=None)
+    path = write_plain(tmp_path / "j.mcap", joints, wrenches, encoding="json")
+    csv = write_log(tmp_path / "same.csv", {k: v for k, v in recording.columns.items() if not k.startswith("dq")})
+    r_json, _ = residual(path, model)
+    r_csv, _ = residual(csv, model)
+    assert np.abs(r_json - r_csv).max() <= 1e-9 * max(1.0, np.abs(r_csv).max())
+
+
+def test_a_joint_dropout_is_not_interpolated_across(model, recording, tmp_path):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names, joint_every=4)
+    joints = [j for j in joints if not (1.5 < j[0] < 1.8)]
+    path = write_rosbags(tmp_path / "bag", joints, wrenches)
+    log = load_mcap(path, model)
+    assert log.gaps == [pytest.approx((1.5, 1.8))] and log.dropped > 250
+    assert not np.any((log.t > 1.5) & (log.t < 1.8))
+    assert any("dropout" in n for n in log.notes)
+
+
+def test_a_truncated_file_keeps_the_complete_messages_and_says_so(model, recording, tmp_path):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
+    path = write_plain(tmp_path / "whole.mcap", joints, wrenches, compression="none")
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    log = load_mcap(cut, model)
+    assert 1000 < log.t.size < 3000
+    assert any("truncated" in n for n in log.notes)
+
+
+@pytest.mark.parametrize("case, words", [
+    ("missing_joint", "JointState names including"),
+    ("no_wrench", "at least 2 messages on /joint_states and on /wrench \\(found 400 and 0\\)"),
+    ("duplicate_time", "distinct timestamps"),
+    ("not_mcap", "MCAP magic"),
+    ("empty", "the file is empty"),
+    ("wrong_topic", "a topic '/nope' in the file"),
+])
+def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, words):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
+    joints, wrenches = joints[:400], wrenches[:400]
+    opts = {}
+    if case == "missing_joint":
+        joints = [(t, names[:-1], q[:-1], None if dq is None else dq[:-1]) for t, names, q, dq in joints]
+    if case == "no_wrench":
+        wrenches = []
+    if case == "duplicate_time":
+        wrenches[10] = (wrenches[9][0], wrenches[10][1])
+    path = write_plain(tmp_path / "bad.mcap", joints, wrenches)
+    if case == "not_mcap":
+        path.write_bytes(b"this is not an mcap file at all" * 10)
+    if case == "empty":
+        path.write_bytes(b"")
+    if case == "wrong_topic":
+        opts = {"wrench_topic": "/nope"}
+    with pytest.raises(InputError, match=words) as info:
+        load_mcap(path, model, **opts)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_topics_are_chosen_by_option(model, recording, tmp_path):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
+    path = write_rosbags(tmp_path / "bag", joints[:700], wrenches[:700])
+    r = compensate_log(path, model, keep=True, mcap=McapOptions(wrench_topic="/ft_sensor/wrench")).residual
+    assert r["t"].size > 600
+
+
+@pytest.fixture(scope="module")
+def small_mcap(tmp_path_factory, model, recording):
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
+    path = write_plain(tmp_path_factory.mktemp("fuzz") / "small.mcap", joints[:300], wrenches[:300],
+                       compression="none")
+    return path.read_bytes()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzzed_mcap_raises_only_collide_errors(model, small_mcap, tmp_path, data):
+    blob = bytearray(small_mcap)
+    for _ in range(data.draw(st.integers(1, 8))):
+        i = data.draw(st.integers(0, len(blob) - 1))
+        blob[i] = data.draw(st.integers(0, 255))
+    if data.draw(st.booleans()):
+        blob = blob[: data.draw(st.integers(0, len(blob)))]
+    path = tmp_path / "fuzz.mcap"
+    path.write_bytes(bytes(blob))
+    try:
+        load_mcap(path, model)
+    except CollideError:
+        pass
