@@ -129,8 +129,10 @@ def write_plain(path: Path, joints, wrenches, encoding: str = "cdr", schema_enco
                     doc = {"t": t} | dict(zip(("fx", "fy", "fz", "mx", "my", "mz"), map(float, m[0]), strict=True))
                     w.add_message(cw, log_time=ns, publish_time=ns, data=json.dumps(doc).encode())
             elif kind == 0:
-                w.add_message(cj, log_time=ns, publish_time=ns, data=bytes(TYPESTORE.serialize_cdr(joint_msg(t, *m), JS)))
+                data = bytes(TYPESTORE.serialize_cdr(joint_msg(t, *m), JS))
+                w.add_message(cj, log_time=ns, publish_time=ns, data=data)
             else:
-                w.add_message(cw, log_time=ns, publish_time=ns, data=bytes(TYPESTORE.serialize_cdr(wrench_msg(t, *m), WS)))
+                data = bytes(TYPESTORE.serialize_cdr(wrench_msg(t, *m), WS))
+                w.add_message(cw, log_time=ns, publish_time=ns, data=data)
         w.finish()
     return path

@@ -47,7 +47,8 @@ def test_ros2_mcap_gives_the_csv_residual_with_joint_names_in_any_order(model, r
     elif writer == "mcap_ros2":
         path = write_mcap_ros2(tmp_path / "r.mcap", joints, wrenches)
     else:
-        path = write_plain(tmp_path / "p.mcap", joints, wrenches, schema_encoding="ros2idl" if writer == "idl_only" else "")
+        encoding = "ros2idl" if writer == "idl_only" else ""
+        path = write_plain(tmp_path / "p.mcap", joints, wrenches, schema_encoding=encoding)
     csv = write_log(tmp_path / "same.csv", recording.columns)
     r_csv, t_csv = residual(csv, model)
     r_mcap, t_mcap = residual(path, model)
