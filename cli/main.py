@@ -92,6 +92,18 @@ BiasWindowOpt = Annotated[float, typer.Option(help="Rest window at the start for
 DerivWindowOpt = Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")]
 
 
+JointTopicOpt = Annotated[str | None, typer.Option(help="MCAP topic of the joint states (default: by schema).")]
+WrenchTopicOpt = Annotated[str | None, typer.Option(help="MCAP topic of the wrench (default: by schema).")]
+JointDelayOpt = Annotated[float, typer.Option(help="How late the joint timestamps are against the wrench's (s).")]
+WrenchFileOpt = Annotated[Path | None, typer.Option(help="Separate wrench log (t, fx..mz); LOG is then the joint log.")]
+
+
+def _streams(joint_topic, wrench_topic, joint_delay, wrench_file):
+    from pipeline.ingest import StreamOptions
+
+    return StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file)
+
+
 def _stage_options(threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window,
                    noise, contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window):
     """The option objects of compensation, detection and localization from the shared CLI options."""
@@ -160,6 +172,10 @@ def compensate(
     deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.05,
     deriv_order: Annotated[int, typer.Option(help="Savitzky-Golay polynomial order.")] = 3,
     threads: Annotated[int, typer.Option(help="Threads for the dynamics kernel.")] = 1,
+    joint_topic: JointTopicOpt = None,
+    wrench_topic: WrenchTopicOpt = None,
+    joint_delay: JointDelayOpt = 0.0,
+    wrench_file: WrenchFileOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
 ) -> None:
     """Subtract sensor bias, gravity and inertia from a log; write the residual table.
@@ -176,7 +192,8 @@ def compensate(
             derivatives=DerivativeOptions(deriv_window, deriv_order), threads=threads,
         )
         with progress_bar("compensating", not as_json) as update:
-            result = compensate_log(log, robot, options, out=output, angles=angles, progress=update)
+            result = compensate_log(log, robot, options, out=output, angles=angles, progress=update,
+                                    mcap=_streams(joint_topic, wrench_topic, joint_delay, wrench_file))
     for w in result.warnings:
         err.print(f"warning: {w}", markup=False, highlight=False)
     if as_json:
@@ -229,6 +246,10 @@ def locate(
     draws: DrawsOpt = 200,
     bias_window: BiasWindowOpt = 0.5,
     deriv_window: DerivWindowOpt = 0.05,
+    joint_topic: JointTopicOpt = None,
+    wrench_topic: WrenchTopicOpt = None,
+    joint_delay: JointDelayOpt = 0.0,
+    wrench_file: WrenchFileOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
 ) -> None:
     """Detect collision events and locate each contact point on the link surfaces.
@@ -245,7 +266,8 @@ def locate(
         compensation, detect_options, locate_options = _stage_options(
             threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
             contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
-        report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=angles)
+        report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=angles,
+                                  mcap=_streams(joint_topic, wrench_topic, joint_delay, wrench_file))
         write_report(report, output, output.with_suffix(".csv"))
     if as_json:
         print(json.dumps(report, indent=2))
@@ -294,6 +316,10 @@ def run(
     draws: DrawsOpt = 200,
     bias_window: BiasWindowOpt = 0.5,
     deriv_window: DerivWindowOpt = 0.05,
+    joint_topic: JointTopicOpt = None,
+    wrench_topic: WrenchTopicOpt = None,
+    joint_delay: JointDelayOpt = 0.0,
+    wrench_file: WrenchFileOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
 ) -> None:
     """The whole pipeline: compensate, detect, locate, evaluate, report.
@@ -315,7 +341,8 @@ def run(
             contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
         with progress_bar("compensating", True) as update:
             result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options, angles=angles,
-                                  mcap=not no_mcap, progress=update, model_path=str(model))
+                                  mcap=not no_mcap, progress=update, model_path=str(model),
+                                  mcap_options=_streams(joint_topic, wrench_topic, joint_delay, wrench_file))
     for w in result.compensation.warnings:
         err.print(f"warning: {w}", markup=False, highlight=False)
     _print_summary(result.report)
@@ -391,6 +418,42 @@ def _print_summary(report: dict) -> None:
     for k, v in _summary_rows(report["summary"]):
         table.add_row(k, v)
     out.print(table)
+
+
+@app.command()
+def inspect(
+    log: Annotated[Path, typer.Argument(help="A log: MCAP, CSV or Parquet.")],
+    model: Annotated[Path | None, typer.Option("--model", "-m", help="Check joint names and columns against it.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the findings as JSON.")] = False,
+) -> None:
+    """What is in a log: topics or columns, counts, rates, duration, gaps, joint names.
+
+    Example:
+
+        collide inspect recording.mcap -m samples/models/aubo_i5.toml
+    """
+    from pipeline.inspect import inspect_log
+
+    with user_errors():
+        robot = load_model(model) if model is not None else None
+        info = inspect_log(log, robot)
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    out.print(f"[bold]{info['file']}[/bold] ({info['format']}, {info['size_bytes']:,} bytes)")
+    table = Table(show_header=True)
+    for col in ("stream", "type", "count", "rate [Hz]", "duration [s]", "gaps"):
+        table.add_column(col)
+    for st in info["streams"]:
+        table.add_row(st["name"], st["type"], f"{st['count']:,}", _fmt_num(st["rate_hz"]),
+                      _fmt_num(st["duration_s"]), str(len(st["gaps"])))
+    out.print(table)
+    for line in info["findings"]:
+        out.print(f"- {line}", markup=False, highlight=False)
+
+
+def _fmt_num(v) -> str:
+    return "–" if v is None else f"{v:.3f}"
 
 
 @app.command("model")

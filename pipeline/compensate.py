@@ -31,7 +31,7 @@ from .atomic import atomic_path
 from .derivatives import DerivativeOptions, savgol_derivatives
 from .dynamics import base_wrench_parts
 from .errors import InputError
-from .ingest import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, McapOptions
+from .ingest import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, StreamOptions
 from .model import RobotModel
 
 STAGES = ("bias", "gravity", "inertia")
@@ -242,7 +242,7 @@ def _iter_pieces(reader: LogReader, pieces: _Pieces, prefetch: bool = False) -> 
 
 def estimate_bias(
     path: str | Path, model: RobotModel, options: CompensationOptions, angles: str = "rad",
-    chunk_rows: int = 8192, mcap: McapOptions | None = None,
+    chunk_rows: int = 8192, mcap: StreamOptions | None = None,
 ) -> tuple[np.ndarray, list[str]]:
     """Mean of ``reading − model`` over the rest window at the start of the log.
 
@@ -293,7 +293,7 @@ def compensate_log(
     keep: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
-    mcap: McapOptions | None = None,
+    mcap: StreamOptions | None = None,
 ) -> CompensationResult:
     """Compensate a whole log, streaming it, and write the residual table.
 

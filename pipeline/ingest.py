@@ -51,12 +51,20 @@ class LogChunk:
 
 
 @dataclass(frozen=True)
-class McapOptions:
-    """Which MCAP topics hold the joints and the wrench, and how late the joint stamps are (s)."""
+class StreamOptions:
+    """Where joints and wrench come from when they are separate streams.
+
+    Attributes:
+        joint_topic, wrench_topic: MCAP topics (found by schema name when None).
+        joint_delay_s: how late the joint timestamps are against the wrench's (s).
+        wrench_file: a separate wrench log (t, fx..mz); the log given is then the joint log
+            (t, q.., optionally dq..), at its own rate.
+    """
 
     joint_topic: str | None = None
     wrench_topic: str | None = None
     joint_delay_s: float = 0.0
+    wrench_file: str | Path | None = None
 
 
 @dataclass(frozen=True)
@@ -137,10 +145,10 @@ class LogReader:
         model: RobotModel,
         angles: str = "rad",
         chunk_rows: int = DEFAULT_CHUNK_ROWS,
-        mcap: McapOptions | None = None,
+        mcap: StreamOptions | None = None,
     ) -> None:
         self.path = Path(path)
-        self.mcap_options = mcap or McapOptions()
+        self.mcap_options = mcap or StreamOptions()
         self.mcap_log = None
         self.source = str(self.path)
         self.model = model
@@ -181,11 +189,14 @@ class LogReader:
     def open(self) -> None:
         if self.path.stat().st_size == 0:
             raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
-        if self.kind == "mcap":
+        if self.kind == "mcap" or self.mcap_options.wrench_file is not None:
             from .mcap_reader import load_mcap
 
             o = self.mcap_options
-            self.mcap_log = load_mcap(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
+            if o.wrench_file is not None:
+                self.mcap_log = _load_split(self.path, Path(o.wrench_file), self.model, o.joint_delay_s)
+            else:
+                self.mcap_log = load_mcap(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
             m = self.mcap_log
             self._mcap_cols = {"t": m.t} | {f"q{k + 1}": m.q[k] for k in range(m.q.shape[0])}
             if m.dq is not None:
@@ -249,13 +260,13 @@ class LogReader:
 
     def place(self, row: int) -> str:
         """Where 0-based data row ``row`` is, as the user would look it up."""
-        if self.kind == "mcap":
+        if self.mcap_log is not None:
             return f"aligned sample {row + 1}"
         return f"line {row + 2}" if self.kind == "csv" else f"row {row + 1}"
 
     # -- iteration --------------------------------------------------------
     def _batches(self) -> Iterator[pa.RecordBatch]:
-        if self.kind == "mcap":
+        if self.mcap_log is not None:
             n = self.mcap_log.t.size
             for lo in range(0, n, self.chunk_rows):
                 yield pa.record_batch({k: v[lo:lo + self.chunk_rows] for k, v in self._mcap_cols.items()})
@@ -360,7 +371,7 @@ def _arrow_message(exc: Exception) -> str:
     return text[0] if text else exc.__class__.__name__
 
 
-def read_log(path: str | Path, model: RobotModel, angles: str = "rad", mcap: McapOptions | None = None) -> LogChunk:
+def read_log(path: str | Path, model: RobotModel, angles: str = "rad", mcap: StreamOptions | None = None) -> LogChunk:
     """The whole log in one chunk (for small logs and tests)."""
     with LogReader(path, model, angles, mcap=mcap) as reader:
         chunks = list(reader)
@@ -396,3 +407,57 @@ def column_names(path: str | Path) -> list[str]:
         return [c.strip() for c in next(csv.reader([line]))] if line else []
     except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
         raise InputError(source, "", f"a readable log ({_arrow_message(exc)})") from None
+
+
+def _read_table(path: Path, required: list[str], model: RobotModel | None = None) -> dict[str, np.ndarray]:
+    """A whole small CSV/Parquet table as float columns, checked for the required ones."""
+    source = str(path)
+    if not path.is_file():
+        raise InputError(source, "", "an existing file")
+    if path.stat().st_size == 0:
+        raise InputError(source, "", "a table with a header and rows; the file is empty")
+    try:
+        table = pq.read_table(path) if path.suffix.lower() in (".parquet", ".pq") else pacsv.read_csv(path)
+    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+        raise InputError(source, "", f"a readable table ({_arrow_message(exc)})") from None
+    missing = [c for c in required if c not in table.column_names]
+    if missing:
+        raise InputError(source, "header", f"columns {', '.join(required)}; missing {', '.join(missing)}")
+    out = {}
+    for c in table.column_names:
+        try:
+            out[c] = table.column(c).to_numpy(zero_copy_only=False).astype(float)
+        except (pa.ArrowInvalid, ValueError, TypeError):
+            continue
+    for c in required:
+        bad = ~np.isfinite(out[c])
+        if bad.any():
+            r = int(np.argmax(bad))
+            place = f"line {r + 2}" if path.suffix.lower() == ".csv" else f"row {r + 1}"
+            raise InputError(source, f"{place} column {c}", "a finite number")
+    return out
+
+
+def _load_split(joints: Path, wrench: Path, model: RobotModel, delay_s: float):
+    """A joint log and a wrench log at their own rates, joints brought onto the wrench times.
+
+    Units are converted later, with every other log, in `LogReader._validate`.
+    """
+    from .mcap_reader import McapLog, _strictly_increasing, align_streams
+
+    head = column_names(joints)
+    cm = resolve_columns([*head, *WRENCH_COLUMNS], model, str(joints))
+    jt = _read_table(joints, ["t", *cm.q])
+    wt = _read_table(wrench, ["t", *WRENCH_COLUMNS])
+    tj, tw = jt["t"], wt["t"]
+    oj = _strictly_increasing(tj, str(joints), "t")
+    ow = _strictly_increasing(tw, str(wrench), "t")
+    qj = np.column_stack([jt[c] for c in cm.q])
+    vj = np.column_stack([jt[c] for c in cm.dq]) if cm.dq else None
+    ww = np.column_stack([wt[c] for c in WRENCH_COLUMNS])
+    if tj.size < 2 or tw.size < 2:
+        raise InputError(str(joints), "", "at least 2 joint samples and 2 wrench samples")
+    t, q, dq, w, gaps, dropped, notes = align_streams(tj[oj] - delay_s, qj[oj], None if vj is None else vj[oj],
+                                                      tw[ow], ww[ow])
+    return McapLog(t, q, dq, w, str(joints), str(wrench), 1.0 / float(np.median(np.diff(tj[oj]))),
+                   1.0 / float(np.median(np.diff(tw[ow]))), gaps, dropped, notes)

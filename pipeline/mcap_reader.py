@@ -170,16 +170,87 @@ def _decompress(chunk, source: str) -> bytes:
     raise InputError(source, "chunk", f"zstd, lz4 or no compression, got '{chunk.compression}'")
 
 
+MAGIC = b"\x89MCAP0\r\n"
+OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
+
+
+@dataclass
+class _ChunkRecord:
+    compression: str
+    data: bytes
+    uncompressed_size: int
+
+
+def _string(body, p: int) -> tuple[str, int]:
+    n = struct.unpack_from("<I", body, p)[0]
+    if p + 4 + n > len(body):
+        raise ValueError("string past the end of its record")
+    return bytes(body[p + 4:p + 4 + n]).decode("utf-8", errors="replace"), p + 4 + n
+
+
+def _top_level(mm) -> tuple[list, str | None]:
+    """The top-level records that matter (Schema, Channel, Chunk, Message), skipping the rest by length.
+
+    mcap's StreamReader parses every record, the message indexes after each
+    chunk included, in Python: most of the reading time for a file of small
+    messages. The layout is simple enough to walk directly.
+    """
+    n = len(mm)
+    if n < 8 or mm[:8] != MAGIC:
+        raise InputError("", "", "")
+    p = 8
+    out: list = []
+    problem = None
+    view = memoryview(mm)
+    while p < n:
+        if p + 9 > n:
+            problem = f"the file ends inside a record header at byte {p}"
+            break
+        op = mm[p]
+        length = struct.unpack_from("<Q", mm, p + 1)[0]
+        if length > n - p - 9:
+            problem = f"a record at byte {p} runs past the end of the file (truncated or damaged)"
+            break
+        body = view[p + 9:p + 9 + length]
+        try:
+            if op == OP_SCHEMA:
+                sid = struct.unpack_from("<H", body, 0)[0]
+                name, q = _string(body, 2)
+                encoding, q = _string(body, q)
+                out.append(("schema", sid, name, encoding))
+            elif op == OP_CHANNEL:
+                cid, sid = struct.unpack_from("<HH", body, 0)
+                topic, q = _string(body, 4)
+                encoding, q = _string(body, q)
+                out.append(("channel", cid, sid, topic, encoding))
+            elif op == OP_CHUNK:
+                _start, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
+                compression, q = _string(body, 28)
+                records_len = struct.unpack_from("<Q", body, q)[0]
+                if q + 8 + records_len > len(body):
+                    raise ValueError("chunk records past the end of the chunk")
+                out.append(("chunk", _ChunkRecord(compression, bytes(body[q + 8:q + 8 + records_len]), size)))
+            elif op == OP_MESSAGE:
+                cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", body, 0)
+                out.append(("message", cid, log_time, bytes(body[22:])))
+            elif op == 0x02:  # footer: the end
+                break
+        except (struct.error, ValueError) as exc:
+            problem = f"a damaged record at byte {p} ({exc})"
+            break
+        finally:
+            body.release()
+        p += 9 + length
+    view.release()  # the map can only close once no view of it is left
+    return out, problem
+
+
 def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
     """Read an MCAP file's channels and the raw messages of the chosen topics (all when None).
 
     Raises:
         InputError: not an MCAP file, or empty.
     """
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Chunk, Message, Schema
-    from mcap.stream_reader import StreamReader
-
     path = Path(path)
     source = str(path)
     if not path.is_file():
@@ -188,9 +259,8 @@ def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
         raise InputError(source, "", "an MCAP recording; the file is empty")
     channels: dict[int, ChannelInfo] = {}
     raw: dict[int, _Raw] = {}
-    truncated = None
+    schema_names: dict[int, tuple[str, str]] = {}
     messages = 0
-    pending: list = []  # chunks seen before all their channels are known
 
     def wanted(cid: int) -> bool:
         return cid in channels and (topics is None or channels[cid].topic in topics)
@@ -205,75 +275,59 @@ def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
             r.offsets.append(offs[sel])
             r.lengths.append(lens[sel])
             r.log_times.append(times[sel])
-            info = channels[int(cid)]
-            info.count += int(sel.sum())
+            channels[int(cid)].count += int(sel.sum())
         return int(chan.size)
 
-    schema_names: dict[int, tuple[str, str]] = {}
+    def define(d) -> None:
+        if d[0] == "schema":
+            schema_names[d[1]] = (d[2], d[3])
+        else:
+            name, enc = schema_names.get(d[2], ("", ""))
+            channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
 
-    try:
-        with open(path, "rb") as raw_fh, mmap.mmap(raw_fh.fileno(), 0, access=mmap.ACCESS_READ) as fh:
-            # Read through a memory map: its read(n) returns what exists, so a damaged length
-            # field cannot make the reader allocate gigabytes; and no record outgrows the file.
-            reader = StreamReader(fh, skip_magic=False, emit_chunks=True,
-                                  record_size_limit=max(path.stat().st_size, 1))
-            for record in reader.records:
-                if isinstance(record, Schema):
-                    schema_names[record.id] = (record.name, record.encoding)
-                elif isinstance(record, Channel):
-                    name, enc = schema_names.get(record.schema_id, ("", ""))
-                    channels[record.id] = ChannelInfo(record.id, record.topic, name, enc, record.message_encoding)
-                elif isinstance(record, Chunk):
-                    pending.append(record)
-                elif isinstance(record, Message):
-                    if record.channel_id in channels:
-                        info = channels[record.channel_id]
-                        info.count += 1
-                        if wanted(record.channel_id):
-                            raw.setdefault(record.channel_id, _Raw()).loose.append((record.data, record.log_time))
-                            messages += 1
-    except McapError as exc:
-        name = type(exc).__name__
-        if name == "InvalidMagic" and not channels and not pending:
-            raise InputError(source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
-        truncated = f"the file ends or breaks inside a record ({name})"
-    except (EOFError, struct.error, ValueError, MemoryError, UnicodeDecodeError, OverflowError) as exc:
-        truncated = f"the file ends or breaks inside a record ({type(exc).__name__})"
-    # Chunks carry their own Schema and Channel records (a truncated file has no summary
-    # to repeat them): register those first, then frame the messages. A chunk that fails
-    # to decompress is damaged: keep the others.
-    lost_chunks = 0
-    decompressed = []
-    for chunk in pending:
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         try:
-            data = np.frombuffer(_decompress(chunk, source), dtype=np.uint8)
+            records, truncated = _top_level(mm)
         except InputError:
-            raise
-        except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
-            lost_chunks += 1
-            continue
-        decompressed.append(data)
-        for at, length in zip(*_definition_records(data), strict=True):
-            try:
-                d = _read_definition(data, at, length)
-            except (struct.error, UnicodeDecodeError):
-                continue
-            if d[0] == "schema":
-                schema_names[d[1]] = (d[2], d[3])
+            raise InputError(source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
+        # Chunks carry their own Schema and Channel records (a truncated file has no summary
+        # to repeat them): register those first, then frame the messages. A chunk that fails
+        # to decompress is damaged: keep the others.
+        lost_chunks = 0
+        decompressed = []
+        loose = []
+        for rec in records:
+            if rec[0] in ("schema", "channel"):
+                define(rec)
+            elif rec[0] == "message":
+                loose.append(rec)
             else:
-                name, enc = schema_names.get(d[2], ("", ""))
-                channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
-    for data in decompressed:
-        messages += take_chunk(data)
+                chunk = rec[1]
+                try:
+                    data = np.frombuffer(_decompress(chunk, source), dtype=np.uint8)
+                except InputError:
+                    raise
+                except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
+                    lost_chunks += 1
+                    continue
+                decompressed.append(data)
+                for at, length in zip(*_definition_records(data), strict=True):
+                    try:
+                        define(_read_definition(data, at, length))
+                    except (struct.error, UnicodeDecodeError, ValueError):
+                        continue
+        for data in decompressed:
+            messages += take_chunk(data)
+        for _, cid, log_time, data in loose:
+            if cid in channels:
+                channels[cid].count += 1
+                if wanted(cid):
+                    raw.setdefault(cid, _Raw()).loose.append((data, log_time))
+                    messages += 1
     if lost_chunks:
         truncated = (truncated + "; " if truncated else "") + f"{lost_chunks} chunk(s) could not be decompressed"
     if not channels:
         raise InputError(source, "", "an MCAP recording with channels" + (f" ({truncated})" if truncated else ""))
-    for r in raw.values():
-        times = np.concatenate(r.log_times + [np.array([t for _, t in r.loose], dtype=np.int64)])
-        if times.size:
-            info = next(c for c in channels.values() if c.id in raw and raw[c.id] is r)
-            info.first_ns, info.last_ns = int(times.min()), int(times.max())
     return Scan(channels, raw, truncated, messages)
 
 
@@ -579,8 +633,6 @@ def load_mcap(
     Raises:
         InputError: no usable channels, missing joint names, duplicate times, bad values.
     """
-    from scipy.interpolate import CubicSpline
-
     source = str(path)
     data = scan(path)
     jc = _pick(data.channels, "joint", joint_topic, source, "--joint-topic")
@@ -616,28 +668,51 @@ def load_mcap(
         bad = ~np.isfinite(arr)
         if bad.any():
             k = int(np.argmax(bad.any(axis=1)))
-            raise InputError(source, f"topic {topic} message {k + 1}", f"finite {name} values, got {arr[k]}")
+            shown = ", ".join(f"{v:.6g}" for v in arr[k])
+            raise InputError(source, f"topic {topic} message {k + 1}", f"finite {name} values, got [{shown}]")
     oj = _strictly_increasing(tj, source, jc.topic)
     ow = _strictly_increasing(tw, source, wc.topic)
-    tj, qj = tj[oj] - joint_delay_s, qj[oj]
     vj = vj[oj] if vj is not None else None
-    tw, ww = tw[ow], ww[ow]
+    t, q, dq, w, gaps, dropped, align_notes = align_streams(tj[oj] - joint_delay_s, qj[oj], vj, tw[ow], ww[ow],
+                                                            gap_factor)
+    return McapLog(t, q, dq, w, jc.topic, wc.topic, 1.0 / float(np.median(np.diff(tj[oj]))),
+                   1.0 / float(np.median(np.diff(tw[ow]))), gaps, dropped, notes + align_notes)
+
+
+def align_streams(tj, qj, vj, tw, ww, gap_factor: float = 5.0):
+    """Bring joint samples (tj, (Mj, n)) onto wrench times (tw, (Mw, 6)), axis-major out.
+
+    Cubic splines per stretch between dropouts (smooth to differentiate
+    afterwards); wrench samples outside the joint coverage or inside a
+    dropout longer than ``gap_factor`` joint periods are dropped.
+
+    Returns:
+        ``(t, q (n, N), dq (n, N) or None, wrench (6, N), gaps, dropped, notes)``.
+    """
+    from scipy.interpolate import CubicSpline
+
     dt_j = float(np.median(np.diff(tj)))
-    dt_w = float(np.median(np.diff(tw)))
-    inside = (tw >= tj[0]) & (tw <= tj[-1])
-    gaps = []
-    for k in np.flatnonzero(np.diff(tj) > gap_factor * dt_j):
-        gaps.append((float(tj[k]), float(tj[k + 1])))
-        inside &= ~((tw > tj[k]) & (tw < tj[k + 1]))
-    dropped = int((~inside).sum())
+    breaks = np.flatnonzero(np.diff(tj) > gap_factor * dt_j)
+    gaps = [(float(tj[k]), float(tj[k + 1])) for k in breaks]
+    bounds = np.r_[0, breaks + 1, tj.size]
+    keep = np.zeros(tw.size, dtype=bool)
+    q = np.empty((tw.size, qj.shape[1]))
+    dq = np.empty((tw.size, qj.shape[1])) if vj is not None else None
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        if hi - lo < 2:
+            continue
+        seg = (tw >= tj[lo]) & (tw <= tj[hi - 1])
+        keep |= seg
+        q[seg] = CubicSpline(tj[lo:hi], qj[lo:hi], axis=0)(tw[seg])
+        if dq is not None:
+            dq[seg] = CubicSpline(tj[lo:hi], vj[lo:hi], axis=0)(tw[seg])
+    dropped = int((~keep).sum())
+    notes = []
     if gaps:
         notes.append(f"{len(gaps)} joint dropout(s) longer than {gap_factor:g} periods: not interpolated, "
                      f"{dropped} wrench samples outside joint coverage dropped")
     elif dropped:
         notes.append(f"{dropped} wrench samples outside the joint stream's time span dropped")
-    t = tw[inside]
-    q = CubicSpline(tj, qj, axis=0)(t).T
-    dq = CubicSpline(tj, vj, axis=0)(t).T if vj is not None else None
-    return McapLog(t, np.ascontiguousarray(q), None if dq is None else np.ascontiguousarray(dq),
-                   np.ascontiguousarray(ww[inside].T), jc.topic, wc.topic, 1.0 / dt_j, 1.0 / dt_w, gaps, dropped,
-                   notes)
+    t = tw[keep]
+    return (t, np.ascontiguousarray(q[keep].T), None if dq is None else np.ascontiguousarray(dq[keep].T),
+            np.ascontiguousarray(ww[keep].T), gaps, dropped, notes)

@@ -12,7 +12,7 @@ from simlog import write_log
 
 from pipeline.compensate import CompensationOptions, compensate_log
 from pipeline.errors import CollideError, InputError
-from pipeline.ingest import McapOptions
+from pipeline.ingest import StreamOptions
 from pipeline.mcap_reader import load_mcap
 from pipeline.model import load_model
 from pipeline.simulate import SensorModel, simulate, sine_motion
@@ -108,6 +108,9 @@ def test_a_truncated_file_keeps_the_complete_messages_and_says_so(model, recordi
     ("not_mcap", "MCAP magic"),
     ("empty", "the file is empty"),
     ("wrong_topic", "a topic '/nope' in the file"),
+    ("unknown_schema", "a sensor_msgs/msg/JointState channel"),
+    ("nan", "finite wrench values"),
+    ("degrees", "pass --angles deg"),
 ])
 def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, words):
     joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
@@ -119,7 +122,21 @@ def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, wor
         wrenches = []
     if case == "duplicate_time":
         wrenches[10] = (wrenches[9][0], wrenches[10][1])
+    if case == "nan":
+        wrenches[20] = (wrenches[20][0], np.r_[np.nan, wrenches[20][1][1:]])
+    if case == "degrees":
+        joints = [(t, names, np.degrees(q), dq) for t, names, q, dq in joints]
     path = write_plain(tmp_path / "bad.mcap", joints, wrenches)
+    if case == "unknown_schema":
+        from mcap.writer import Writer
+
+        with open(path, "wb") as fh:
+            w = Writer(fh)
+            w.start()
+            sid = w.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+            cid = w.register_channel("/chatter", "cdr", sid)
+            w.add_message(cid, log_time=1, publish_time=1, data=b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00")
+            w.finish()
     if case == "not_mcap":
         path.write_bytes(b"this is not an mcap file at all" * 10)
     if case == "empty":
@@ -127,14 +144,17 @@ def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, wor
     if case == "wrong_topic":
         opts = {"wrench_topic": "/nope"}
     with pytest.raises(InputError, match=words) as info:
-        load_mcap(path, model, **opts)
+        if case == "degrees":  # units are checked with every other log, when the chunks are read
+            compensate_log(path, model, CompensationOptions(bias_window_s=0.1))
+        else:
+            load_mcap(path, model, **opts)
     assert str(path) in str(info.value) and "\n" not in str(info.value)
 
 
 def test_topics_are_chosen_by_option(model, recording, tmp_path):
     joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
     path = write_rosbags(tmp_path / "bag", joints[:700], wrenches[:700])
-    r = compensate_log(path, model, keep=True, mcap=McapOptions(wrench_topic="/ft_sensor/wrench")).residual
+    r = compensate_log(path, model, keep=True, mcap=StreamOptions(wrench_topic="/ft_sensor/wrench")).residual
     assert r["t"].size > 600
 
 
@@ -161,3 +181,65 @@ def test_fuzzed_mcap_raises_only_collide_errors(model, small_mcap, tmp_path, dat
         load_mcap(path, model)
     except CollideError:
         pass
+
+
+def test_separate_joint_and_wrench_files_at_their_own_rates(model, recording, tmp_path):
+    cols = recording.columns
+    every = 4
+    joint_cols = {k: v[::every] for k, v in cols.items() if k == "t" or k.startswith(("q", "dq"))}
+    wrench_cols = {k: cols[k] for k in ("t", *AXES)}
+    joints = write_log(tmp_path / "joints.csv", joint_cols)
+    wrench = write_log(tmp_path / "wrench.parquet", wrench_cols)
+    r_split = compensate_log(joints, model, keep=True, mcap=StreamOptions(wrench_file=wrench)).residual
+    jj, ww = streams_from_columns(cols, model.joint_names, joint_every=every, shuffle_seed=None)
+    r_bag = compensate_log(write_rosbags(tmp_path / "bag", jj, ww), model, keep=True).residual
+    np.testing.assert_allclose(r_split["fx"], r_bag["fx"], atol=1e-9)
+    np.testing.assert_allclose(r_split["t"], r_bag["t"], atol=1e-9)
+
+
+def test_joint_delay_shifts_the_joint_stamps(model, recording, tmp_path):
+    cols = dict(recording.columns)
+    late = {k: v for k, v in cols.items() if k == "t" or k.startswith(("q", "dq"))}
+    late["t"] = late["t"] + 0.004  # joint stamps 4 ms late
+    joints = write_log(tmp_path / "late.csv", late)
+    wrench = write_log(tmp_path / "w.csv", {k: cols[k] for k in ("t", *AXES)})
+    ref = compensate_log(write_log(tmp_path / "ref.csv", cols), model, keep=True).residual
+    fixed = compensate_log(joints, model, keep=True, mcap=StreamOptions(wrench_file=wrench, joint_delay_s=0.004)).residual
+    n = fixed["t"].size
+    np.testing.assert_allclose(fixed["fx"], ref["fx"][:n], atol=1e-9)
+
+
+def test_inspect_lists_topics_rates_gaps_and_joint_names(model, recording, tmp_path):
+    from pipeline.inspect import inspect_log
+
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names, joint_every=4)
+    joints = [j for j in joints if not (1.0 < j[0] < 1.2)]
+    info = inspect_log(write_rosbags(tmp_path / "bag", joints, wrenches), model)
+    by_name = {s["name"]: s for s in info["streams"]}
+    assert by_name["/joint_states"]["rate_hz"] == pytest.approx(250.0)
+    assert by_name["/ft_sensor/wrench"]["count"] == 3000
+    assert len(by_name["/joint_states"]["gaps"]) == 1
+    assert sorted(by_name["/joint_states"]["joint_names"]) == sorted(model.joint_names)
+    assert any("cover the model" in f for f in info["findings"])
+
+
+def test_collide_run_on_a_bag_from_the_command_line(model, tmp_path):
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from pipeline.simulate import Contact, surface_point
+
+    t = np.arange(4000) / 1000.0
+    q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.8)
+    point, inward = surface_point(model, "upperArm_Link", 0, 0.3, 0.6)
+    push = Contact("c1", "upperArm_Link", tuple(point), tuple(inward), 40.0, 2.0, 2.3)
+    rec = simulate(model, t, q, dq, ddq, [push], SensorModel(noise=(0.2,) * 3 + (0.02,) * 3),
+                   np.random.default_rng(1))
+    joints, wrenches = streams_from_columns(rec.columns, model.joint_names, joint_every=4)
+    bag = write_rosbags(tmp_path / "bag", joints, wrenches)
+    result = CliRunner().invoke(app, ["run", str(bag), "-m", str(MODEL), "--out", str(tmp_path / "out"), "--no-mcap"])
+    assert result.exit_code == 0, result.stderr
+    import json
+
+    events = json.loads((tmp_path / "out" / "events.json").read_text())["events"]
+    assert len(events) == 1 and events[0]["link"] == "upperArm_Link"

@@ -1,0 +1,109 @@
+"""`collide inspect`: the first thing to run on an unknown log.
+
+For MCAP: every channel with its schema, encoding, message count, rate,
+duration and gaps (from log times), the joint names of JointState channels
+and whether they cover the model's joints. For CSV/Parquet: the columns,
+rows, rate, duration, gaps, and which of the contract's columns are there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from .errors import InputError
+from .ingest import WRENCH_COLUMNS, column_names, resolve_columns
+from .model import RobotModel
+
+GAP_FACTOR = 5.0
+
+
+def _timing(t: np.ndarray) -> dict:
+    if t.size < 2:
+        return {"rate_hz": None, "duration_s": 0.0, "gaps": [], "start": float(t[0]) if t.size else None}
+    dt = np.diff(t)
+    med = float(np.median(dt))
+    gaps = [[float(t[k]), float(t[k + 1])] for k in np.flatnonzero(dt > GAP_FACTOR * med)]
+    return {"rate_hz": 1.0 / med if med > 0 else None, "duration_s": float(t[-1] - t[0]), "gaps": gaps,
+            "start": float(t[0]), "non_increasing": int(np.sum(dt <= 0))}
+
+
+def inspect_log(path: str | Path, model: RobotModel | None = None) -> dict:
+    """Describe a log without compensating it.
+
+    Raises:
+        InputError: the file cannot be read at all.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "", "an existing log file")
+    info = {"file": str(path), "size_bytes": path.stat().st_size, "streams": [], "findings": []}
+    if path.suffix.lower() == ".mcap":
+        return _inspect_mcap(path, model, info)
+    if path.suffix.lower() not in (".csv", ".parquet", ".pq"):
+        raise InputError(path, "", "a log ending in .csv, .parquet or .mcap")
+    info["format"] = path.suffix.lower().lstrip(".")
+    names = column_names(path)
+    if "t" in names:
+        if info["format"] == "csv":
+            table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(include_columns=["t"]))
+        else:
+            table = pq.read_table(path, columns=["t"])
+        t = table.column("t").to_numpy(zero_copy_only=False).astype(float)
+        info["streams"].append({"name": "rows", "type": f"{len(names)} columns", "count": int(t.size), **_timing(t)})
+    info["columns"] = names
+    missing = [c for c in ("t", *WRENCH_COLUMNS) if c not in names]
+    if missing:
+        info["findings"].append(f"missing contract columns: {', '.join(missing)}")
+    if model is not None:
+        try:
+            cm = resolve_columns(names, model, str(path))
+            extra = "with" if cm.dq else "without"
+            info["findings"].append(f"joint columns match the model's {model.n_joints} joints ({extra} dq)")
+        except InputError as exc:
+            info["findings"].append(f"does not match the model: {exc.expected}")
+    for st in info["streams"]:
+        if st.get("non_increasing"):
+            info["findings"].append(f"{st['non_increasing']} non-increasing time steps in t")
+        if st["gaps"]:
+            info["findings"].append(f"{len(st['gaps'])} gaps longer than {GAP_FACTOR:g} sample periods")
+    return info
+
+
+def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:
+    from .mcap_reader import JOINT_STATE, WRENCH_STAMPED, _parse_joint_state, scan
+
+    info["format"] = "mcap"
+    data = scan(path)
+    if data.truncated:
+        info["findings"].append(f"damaged file: {data.truncated}; {data.messages} complete messages readable")
+    for cid, ch in sorted(data.channels.items()):
+        r = data.raw.get(cid)
+        times = np.zeros(0)
+        if r is not None:
+            loose = np.array([lt for _, lt in r.loose], dtype=np.int64)
+            times = np.sort(np.concatenate([*r.log_times, loose])) * 1e-9
+        entry = {"name": ch.topic, "type": ch.schema_name or f"({ch.message_encoding}, no schema)",
+                 "encoding": ch.message_encoding, "schema_encoding": ch.schema_encoding, "count": int(times.size),
+                 **_timing(times)}
+        if ch.schema_name in (JOINT_STATE, "sensor_msgs/JointState") and r and r.buffers:
+            o, L = int(r.offsets[0][0]), int(r.lengths[0][0])
+            names = _parse_joint_state(r.buffers[0][o:o + L].tobytes(), str(path), ch.topic)["names"]
+            entry["joint_names"] = names
+            if model is not None:
+                missing = [j for j in model.joint_names if j not in names]
+                info["findings"].append(f"{ch.topic}: " + ("joint names cover the model" if not missing else
+                                                           f"missing model joints {', '.join(missing)}"))
+        info["streams"].append(entry)
+        if entry["gaps"]:
+            info["findings"].append(f"{ch.topic}: {len(entry['gaps'])} gaps longer than {GAP_FACTOR:g} periods")
+    kinds = {e["type"] for e in info["streams"]}
+    if JOINT_STATE not in kinds:
+        info["findings"].append("no sensor_msgs/msg/JointState channel (JSON or schema-less channels are matched "
+                                "by topic name)")
+    if WRENCH_STAMPED not in kinds:
+        info["findings"].append("no geometry_msgs/msg/WrenchStamped channel")
+    return info
