@@ -423,7 +423,7 @@ def _print_summary(report: dict) -> None:
 @app.command()
 def inspect(
     log: Annotated[Path, typer.Argument(help="A log: MCAP, CSV or Parquet.")],
-    model: Annotated[Path | None, typer.Option("--model", "-m", help="Check joint names and columns against it.")] = None,
+    model: Annotated[Path | None, typer.Option("--model", "-m", help="Check joint names and columns.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the findings as JSON.")] = False,
 ) -> None:
     """What is in a log: topics or columns, counts, rates, duration, gaps, joint names.

@@ -204,7 +204,8 @@ def test_joint_delay_shifts_the_joint_stamps(model, recording, tmp_path):
     joints = write_log(tmp_path / "late.csv", late)
     wrench = write_log(tmp_path / "w.csv", {k: cols[k] for k in ("t", *AXES)})
     ref = compensate_log(write_log(tmp_path / "ref.csv", cols), model, keep=True).residual
-    fixed = compensate_log(joints, model, keep=True, mcap=StreamOptions(wrench_file=wrench, joint_delay_s=0.004)).residual
+    streams = StreamOptions(wrench_file=wrench, joint_delay_s=0.004)
+    fixed = compensate_log(joints, model, keep=True, mcap=streams).residual
     n = fixed["t"].size
     np.testing.assert_allclose(fixed["fx"], ref["fx"][:n], atol=1e-9)
 
