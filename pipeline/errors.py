@@ -43,3 +43,19 @@ class UnknownLinkError(CollideError):
         self.name = name
         shown = ", ".join(known[:12]) + (" …" if len(known) > 12 else "")
         super().__init__(f"unknown {what} '{name}': the model has {shown}")
+
+
+def check_input_file(path: str | Path, what: str) -> Path:
+    """The path of an existing, non-empty input file, or an `InputError` saying which is wrong.
+
+    Args:
+        what: what the file should be, e.g. "a ground-truth table".
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "", f"an existing file ({what})")
+    if path.is_dir():
+        raise InputError(path, "", f"{what}, not a folder")
+    if path.stat().st_size == 0:
+        raise InputError(path, "", f"{what}; the file is empty")
+    return path

@@ -31,7 +31,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 from scipy.optimize import linear_sum_assignment
 
-from .errors import InputError
+from .errors import InputError, check_input_file
 from .kinematics import forward_kinematics
 from .model import RobotModel
 
@@ -55,12 +55,8 @@ def read_truth(path: str | Path, model: RobotModel | None = None) -> Truth:
         InputError: missing columns, non-numeric or non-finite values, t_end < t_start,
             duplicate ids, unknown links.
     """
-    path = Path(path)
+    path = check_input_file(path, "a ground-truth table with a header (.csv or .parquet)")
     source = str(path)
-    if not path.is_file():
-        raise InputError(source, "", "an existing ground-truth table (.csv or .parquet)")
-    if path.stat().st_size == 0:
-        raise InputError(source, "", "a ground-truth table with a header; the file is empty")
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
             table = pq.read_table(path)

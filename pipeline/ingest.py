@@ -20,7 +20,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from .errors import InputError
+from .errors import InputError, check_input_file
 from .model import RobotModel
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -395,10 +395,7 @@ def column_names(path: str | Path) -> list[str]:
     source = str(path)
     if path.suffix.lower() == ".mcap":
         return ["t", "q", *WRENCH_COLUMNS]  # a raw recording, never a residual table
-    if not path.is_file():
-        raise InputError(source, "", "an existing log file")
-    if path.stat().st_size == 0:
-        raise InputError(source, "", "a log with a header and data rows; the file is empty")
+    check_input_file(path, "a log with a header and data rows")
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
             return list(pq.read_schema(path).names)
@@ -411,11 +408,7 @@ def column_names(path: str | Path) -> list[str]:
 
 def _read_table(path: Path, required: list[str], model: RobotModel | None = None) -> dict[str, np.ndarray]:
     """A whole small CSV/Parquet table as float columns, checked for the required ones."""
-    source = str(path)
-    if not path.is_file():
-        raise InputError(source, "", "an existing file")
-    if path.stat().st_size == 0:
-        raise InputError(source, "", "a table with a header and rows; the file is empty")
+    source = str(check_input_file(path, "a table with a header and rows"))
     try:
         table = pq.read_table(path) if path.suffix.lower() in (".parquet", ".pq") else pacsv.read_csv(path)
     except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from .errors import InputError
+from .errors import InputError, check_input_file
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
@@ -69,6 +69,17 @@ class Scan:
     messages: int
 
 
+@njit(cache=True, inline="always")
+def _record_length(buf, p, n):  # pragma: no cover - compiled
+    """Length of the record at ``p``, or -1 where a damaged length (negative, past the end) ends framing."""
+    length = np.int64(0)
+    for k in range(8):
+        length |= np.int64(buf[p + 1 + k]) << (8 * k)
+    if length < 0 or length > n - p - 9:
+        return -1
+    return length
+
+
 @njit(cache=True)
 def _frame(buf, want):  # pragma: no cover - compiled
     """Message records of a decompressed chunk: channel, log time, payload offset and length."""
@@ -77,11 +88,8 @@ def _frame(buf, want):  # pragma: no cover - compiled
     count = 0
     # first pass: count, so the outputs are allocated once
     while p + 9 <= n:
-        length = 0
-        for k in range(8):
-            length |= np.int64(buf[p + 1 + k]) << (8 * k)
-        # a damaged length (negative as int64, or past the end) ends the framing
-        if length < 0 or length > n - p - 9:
+        length = _record_length(buf, p, n)
+        if length < 0:
             break
         if buf[p] == 5 and length >= 22:
             count += 1
@@ -93,10 +101,8 @@ def _frame(buf, want):  # pragma: no cover - compiled
     p = 0
     i = 0
     while p + 9 <= n and i < count:
-        length = 0
-        for k in range(8):
-            length |= np.int64(buf[p + 1 + k]) << (8 * k)
-        if length < 0 or length > n - p - 9:
+        length = _record_length(buf, p, n)
+        if length < 0:
             break
         if buf[p] == 5 and length >= 22:
             c = np.int64(buf[p + 9]) | (np.int64(buf[p + 10]) << 8)
@@ -125,10 +131,8 @@ def _definition_records(buf):  # pragma: no cover - compiled
     out_o = []
     out_l = []
     while p + 9 <= n:
-        length = 0
-        for k in range(8):
-            length |= np.int64(buf[p + 1 + k]) << (8 * k)
-        if length < 0 or length > n - p - 9:
+        length = _record_length(buf, p, n)
+        if length < 0:
             break
         if buf[p] == 3 or buf[p] == 4:
             out_o.append(p)
@@ -251,12 +255,8 @@ def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
     Raises:
         InputError: not an MCAP file, or empty.
     """
-    path = Path(path)
+    path = check_input_file(path, "an MCAP recording")
     source = str(path)
-    if not path.is_file():
-        raise InputError(source, "", "an existing MCAP file")
-    if path.stat().st_size == 0:
-        raise InputError(source, "", "an MCAP recording; the file is empty")
     channels: dict[int, ChannelInfo] = {}
     raw: dict[int, _Raw] = {}
     schema_names: dict[int, tuple[str, str]] = {}
