@@ -456,6 +456,62 @@ def _fmt_num(v) -> str:
     return "–" if v is None else f"{v:.3f}"
 
 
+@app.command()
+def calibrate(
+    logs: Annotated[list[Path], typer.Argument(help="Contact-free logs (CSV, Parquet or MCAP).")],
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Calibrated model file (.toml).")],
+    holdout: Annotated[Path | None, typer.Option(help="A further log to check the fit on (not fitted).")] = None,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    angles: AnglesOpt = "rad",
+    deriv_window: DerivWindowOpt = 0.05,
+    regularization: Annotated[float, typer.Option(help="Ridge toward the nominal model (relative).")] = 1e-9,
+    outlier_k: Annotated[float, typer.Option(help="Reject samples beyond this many σ.")] = 5.0,
+    stride: Annotated[int, typer.Option(help="Use every k-th sample.")] = 5,
+) -> None:
+    """Fit the robot's inertial parameters and the sensor bias to contact-free logs.
+
+    Writes a model file every command takes, with a header saying what it was fitted on.
+
+    Example:
+
+        collide calibrate excitation.parquet -m samples/models/aubo_i5.toml -o calibrated.toml
+    """
+    from pipeline.atomic import write_text_atomic
+    from pipeline.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
+
+    with user_errors():
+        robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
+        if output.suffix.lower() != ".toml":
+            raise CollideError(f"{output}: a model file ending in .toml")
+        options = CalibrationOptions(regularization=regularization, outlier_k=outlier_k, stride=stride)
+        cal = calibrate_logs(robot, logs, options, deriv_window, angles=angles)
+        write_text_atomic(output, calibrated_model_text(cal, robot, [str(p) for p in logs]))
+        held = None
+        if holdout is not None:
+            before = compensate_log(holdout, robot, CompensationOptions(derivatives=DerivativeOptions(deriv_window)))
+            after = compensate_log(holdout, load_model(output), CompensationOptions(
+                derivatives=DerivativeOptions(deriv_window)))
+            held = (before.stats.rms[-1], after.stats.rms[-1])
+    table = Table(title=f"Calibration: {cal.rank} identifiable combinations, condition number "
+                  f"{cal.condition_number:.1f}, {cal.samples_used:,} samples", title_justify="left")
+    table.add_column("residual RMS")
+    for c in WRENCH_COLUMNS:
+        table.add_column(c, justify="right")
+    table.add_row("fit log, nominal", *(f"{v:.3f}" for v in cal.rms_before))
+    table.add_row("fit log, calibrated", *(f"{v:.3f}" for v in cal.rms_after))
+    if held is not None:
+        table.add_row("held-out, nominal", *(f"{v:.3f}" for v in held[0]))
+        table.add_row("held-out, calibrated", *(f"{v:.3f}" for v in held[1]))
+    out.print(table)
+    out.print("masses [kg]: " + ", ".join(f"{b.name} {b.mass:.3f}" for b in cal.model.bodies))
+    for note in cal.notes:
+        out.print(f"note: {note}", markup=False, highlight=False)
+    out.print(f"wrote {output}")
+
+
 @app.command("model")
 def show_model(
     model: ModelOpt,

@@ -319,10 +319,12 @@ def _assemble(
     )
 
 
-def _check_link(source: str, link: Link, place: str) -> None:
+def _check_link(source: str, link: Link, place: str, physical: bool = True) -> None:
     values = np.r_[link.mass, link.com, link.inertia.ravel()]
     if not np.all(np.isfinite(values)):
         raise ModelError(source, place, "finite mass, centre of mass and inertia")
+    if not physical:  # a fitted model that says so: linear in its parameters, fine for compensation
+        return
     if link.mass < 0:
         raise ModelError(source, place, f"a mass >= 0 kg, got {link.mass}")
     if link.mass > 0:
@@ -542,7 +544,7 @@ def _file_surface(d: Mapping, source: str, place: str) -> Surface:
     return Surface(kind, _frozen(pose), radius=radius, length=length)
 
 
-def _file_link(d: Mapping, source: str, index: int) -> Link:
+def _file_link(d: Mapping, source: str, index: int, physical: bool = True) -> Link:
     place = f"links[{index}]"
     name = d.get("name")
     if not isinstance(name, str) or not name:
@@ -554,7 +556,7 @@ def _file_link(d: Mapping, source: str, index: int) -> Link:
     surfaces = tuple(_file_surface(s, source, f"{place} surfaces[{i}]")
                      for i, s in enumerate(d.get("surfaces", [])))
     link = Link(name, mass, _frozen(com), _frozen(inertia_matrix(*ii)), surfaces)
-    _check_link(source, link, place)
+    _check_link(source, link, place, physical)
     return link
 
 
@@ -650,7 +652,9 @@ def load_model_file(path: str | Path) -> RobotModel:
         raise ModelError(source, "links", "a list of links (or a 'urdf' file to take them from)")
     if not isinstance(joint_specs, list) or not joint_specs:
         raise ModelError(source, "joints", "a list of joints")
-    links = [_file_link(d, source, i) for i, d in enumerate(link_specs)]
+    # `collide calibrate` marks a fit that is not physically consistent; accept it (with its note)
+    physical = bool(data.get("fitted", {}).get("physical", True)) if isinstance(data.get("fitted"), dict) else True
+    links = [_file_link(d, source, i, physical) for i, d in enumerate(link_specs)]
     if len({lk.name for lk in links}) != len(links):
         raise ModelError(source, "links", "unique link names")
     if kinematics == "urdf":

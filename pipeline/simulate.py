@@ -223,3 +223,47 @@ def exposed_contacts(model: RobotModel, q_pose: np.ndarray, rng: np.random.Gener
         out.append(Contact(f"c{k + 1}", link, tuple(point), tuple(d), float(rng.uniform(*magnitudes)),
                            t0 + k * spacing, t0 + k * spacing + duration))
     return out
+
+
+def fourier_excitation(model: RobotModel, t: np.ndarray, harmonics: int = 4, base_hz: float = 0.1,
+                       candidates: int = 12, seed: int = 0, amplitude: float = 0.9, rest_s: float = 1.0):
+    """An excitation trajectory for calibration: a finite Fourier series per joint within its limits.
+
+    ``q_j(t) = q0_j + Σ_k a_jk sin(2π k f t) + b_jk cos(2π k f t) − (its value at rest)``,
+    faded in after ``rest_s`` seconds at rest (so the bias can be seen first). Of
+    ``candidates`` random coefficient sets, scaled to ``amplitude`` × the joint
+    range, the one whose base-wrench regressor has the lowest condition number
+    (identifiable part) is returned, as exact ``q, dq, ddq``.
+    """
+    from .identify import _column_scale, regressor
+
+    rng = np.random.default_rng(seed)
+    n = model.n_joints
+    lo = np.array([j.lower if j.lower is not None else -np.pi for j in model.joints])
+    hi = np.array([j.upper if j.upper is not None else np.pi for j in model.joints])
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    w = 2 * np.pi * base_hz * np.arange(1, harmonics + 1)
+    u = np.clip((t - rest_s) / 2.0, 0.0, 1.0)
+    fade = u**3 * (10 - 15 * u + 6 * u**2)
+    dfade = np.where((u > 0) & (u < 1), 30 * u**2 * (1 - u) ** 2 / 2.0, 0.0)
+    ddfade = np.where((u > 0) & (u < 1), 60 * u * (1 - u) * (1 - 2 * u) / 4.0, 0.0)
+    best = None
+    sample = slice(None, None, max(1, t.size // 400))
+    for _ in range(candidates):
+        a = rng.normal(size=(n, harmonics)) / np.arange(1, harmonics + 1)
+        b = rng.normal(size=(n, harmonics)) / np.arange(1, harmonics + 1)
+        s, c = np.sin(np.outer(t, w)), np.cos(np.outer(t, w))
+        f = s @ a.T + c @ b.T - b.sum(axis=1)  # zero at t = 0
+        peak = np.abs(f).max(axis=0)
+        k = amplitude * np.minimum(half, np.pi) / np.maximum(peak, 1e-9) * 0.5
+        f, df = f * k, ((c * w) @ a.T - (s * w) @ b.T) * k
+        ddf = (-(s * w**2) @ a.T - (c * w**2) @ b.T) * k
+        q = np.clip(centre, -1.0, 1.0) * 0.0 + 0.3 + fade[:, None] * f
+        dq = dfade[:, None] * f + fade[:, None] * df
+        ddq = ddfade[:, None] * f + 2 * dfade[:, None] * df + fade[:, None] * ddf
+        Y = regressor(model, q[sample], dq[sample], ddq[sample]).reshape(-1, 10 * (n + 1))
+        sv = np.linalg.svd(Y / _column_scale(Y), compute_uv=False)
+        cond = sv[0] / sv[np.sum(sv > 1e-8 * sv[0]) - 1]
+        if best is None or cond < best[0]:
+            best = (cond, q, dq, ddq)
+    return best[1], best[2], best[3], float(best[0])

@@ -1,0 +1,483 @@
+"""Inertial parameters and sensor bias from the robot's own contact-free logs (`collide calibrate`).
+
+The base wrench is linear in each body's ten inertial parameters
+``π_i = (m, m c_x, m c_y, m c_z, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)`` (the
+inertia about the body's *origin*, in its frame, which keeps it linear) and
+in the constant sensor bias: ``w = Y(q, q̇, q̈) π + b``. Per body, in B, with
+``R, o`` its pose, ``a_o`` its origin's acceleration, ``ω, α`` (and
+``ω_b, α_b`` in its own frame):
+
+- force ``f = m (g − a_o) − ([α×] + [ω×]²) R h``, with ``h = m c``;
+- moment about B's origin ``o × f + (R h) × (g − a_o) − R (I α_b + ω_b × I ω_b)``.
+
+Not every parameter shows in the base wrench (a link's mass along its own
+joint axis, say); `identifiable` finds the combinations that do from the
+singular values of the stacked regressor, and the fit is regularized toward
+the nominal model so the directions the data do not see stay nominal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .kinematics import LinkMotion, _as_batch, link_motion
+from .model import RobotModel
+from .spatial import skew
+
+PARAM_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
+BIAS_NAMES = ("bias_fx", "bias_fy", "bias_fz", "bias_mx", "bias_my", "bias_mz")
+
+
+def _column_scale(A: np.ndarray) -> np.ndarray:
+    """Column norms for scaling; columns that are round-off (below 1e-9 of the largest) scale to zero.
+
+    Normalizing a column of pure round-off to unit length would count it as
+    identifiable.
+    """
+    norms = np.linalg.norm(A, axis=0)
+    dead = norms <= 1e-9 * norms.max()
+    return np.where(dead, np.inf, np.where(norms > 0, norms, 1.0))
+
+
+def _cross_mat(v: np.ndarray) -> np.ndarray:
+    """Batched [v×] for v (N, 3) → (N, 3, 3)."""
+    N = v.shape[0]
+    M = np.zeros((N, 3, 3))
+    M[:, 0, 1], M[:, 0, 2] = -v[:, 2], v[:, 1]
+    M[:, 1, 0], M[:, 1, 2] = v[:, 2], -v[:, 0]
+    M[:, 2, 0], M[:, 2, 1] = -v[:, 1], v[:, 0]
+    return M
+
+
+def _inertia_map(v: np.ndarray) -> np.ndarray:
+    """L(v) with I v = L(v) (Ixx, Ixy, Ixz, Iyy, Iyz, Izz), batched: (N, 3) → (N, 3, 6)."""
+    N = v.shape[0]
+    L = np.zeros((N, 3, 6))
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    L[:, 0, 0], L[:, 0, 1], L[:, 0, 2] = x, y, z
+    L[:, 1, 1], L[:, 1, 3], L[:, 1, 4] = x, y, z
+    L[:, 2, 2], L[:, 2, 4], L[:, 2, 5] = x, y, z
+    return L
+
+
+def nominal_parameters(model: RobotModel) -> np.ndarray:
+    """π of every body (nb · 10), inertia moved from the centre of mass to the body's origin."""
+    out = []
+    for b in model.bodies:
+        c = np.asarray(b.com)
+        I_o = np.asarray(b.inertia) + b.mass * (c @ c * np.eye(3) - np.outer(c, c))
+        out += [b.mass, *(b.mass * c), I_o[0, 0], I_o[0, 1], I_o[0, 2], I_o[1, 1], I_o[1, 2], I_o[2, 2]]
+    return np.array(out)
+
+
+def _origin_acceleration(model: RobotModel, motion: LinkMotion) -> np.ndarray:
+    """Acceleration of each body's origin in B, from its centre's: a_o = a_c − α × r − ω × (ω × r)."""
+    r = motion.com - motion.origin
+    return motion.acc_com - np.cross(motion.alpha, r) - np.cross(motion.omega, np.cross(motion.omega, r))
+
+
+def regressor(model: RobotModel, q, dq=None, ddq=None, frame: str = "sensor") -> np.ndarray:
+    """Y with ``w = Y π + b``: (N, 6, nb · 10); rows fx..mz of the robot-on-sensor wrench."""
+    q = _as_batch(q, model.n_joints)
+    N = q.shape[0]
+    motion = link_motion(model, q, dq, ddq)
+    a_o = _origin_acceleration(model, motion)
+    g = np.asarray(model.gravity)
+    nb = model.n_joints + 1
+    Y = np.zeros((N, 6, nb * 10))
+    for i in range(nb):
+        R = motion.R[:, i]
+        o = motion.origin[:, i]
+        ga = g[None, :] - a_o[:, i]
+        W = _cross_mat(motion.omega[:, i])
+        A = _cross_mat(motion.alpha[:, i])
+        K = -(A + W @ W) @ R  # force per unit h (body frame)
+        w_b = np.einsum("nji,nj->ni", R, motion.omega[:, i])
+        a_b = np.einsum("nji,nj->ni", R, motion.alpha[:, i])
+        Lw = _inertia_map(w_b)
+        E = _inertia_map(a_b) + _cross_mat(w_b) @ Lw  # I α_b + ω_b × I ω_b = E · (I params)
+        Ox = _cross_mat(o)
+        cols = slice(10 * i, 10 * i + 10)
+        block = np.zeros((N, 6, 10))
+        block[:, :3, 0] = ga
+        block[:, :3, 1:4] = K
+        block[:, 3:, 0] = np.einsum("nij,nj->ni", Ox, ga)
+        # moment of h: o × (K h) + (R h) × (g − a_o) = (Ox K − [ga×] R) h
+        block[:, 3:, 1:4] = Ox @ K - _cross_mat(ga) @ R
+        block[:, 3:, 4:] = -R @ E
+        Y[:, :, cols] = block
+    if frame == "sensor":
+        T = np.asarray(model.sensor.T_B_S)
+        Rs, p = T[:3, :3], T[:3, 3]
+        S = np.zeros((6, 6))
+        S[:3, :3] = Rs.T
+        S[3:, 3:] = Rs.T
+        S[3:, :3] = -Rs.T @ skew(p)
+        Y = np.einsum("ij,njk->nik", S, Y)
+    return Y
+
+
+def parameter_labels(model: RobotModel) -> list[str]:
+    return [f"{b.name}.{p}" for b in model.bodies for p in PARAM_NAMES]
+
+
+@dataclass
+class Identifiability:
+    """Which combinations of parameters the base wrench sees."""
+
+    rank: int
+    singular_values: np.ndarray
+    tolerance: float
+    basis: np.ndarray  # (rank, P): rows span the identifiable directions (orthonormal)
+    combinations: list[dict[str, float]] = field(default_factory=list)
+    unidentifiable: list[str] = field(default_factory=list)
+
+
+def identifiable(model: RobotModel, q, dq=None, ddq=None, tol: float = 1e-8,
+                 with_bias: bool = True) -> Identifiability:
+    """The identifiable parameter combinations from an SVD of the stacked, column-scaled regressor.
+
+    ``tol`` is relative to the largest singular value. Each combination lists
+    the physical parameters it mixes (weights ≥ 1 % of its largest);
+    parameters orthogonal to every identifiable direction are unidentifiable.
+    """
+    Y = regressor(model, q, dq, ddq).reshape(-1, (model.n_joints + 1) * 10)
+    labels = parameter_labels(model)
+    if with_bias:
+        Y = np.hstack([Y, np.tile(np.eye(6), (Y.shape[0] // 6, 1))])
+        labels = labels + list(BIAS_NAMES)
+    scale = _column_scale(Y)
+    _, s, Vt = np.linalg.svd(Y / scale, full_matrices=False)
+    rank = int(np.sum(s > tol * s[0]))
+    basis = Vt[:rank]
+    combos = []
+    for v in basis:
+        big = np.abs(v) >= 0.01 * np.abs(v).max()
+        combos.append({labels[k]: float(v[k]) for k in np.flatnonzero(big)})
+    seen = np.linalg.norm(basis, axis=0)
+    return Identifiability(rank, s, tol, basis, combos, [labels[k] for k in np.flatnonzero(seen < 1e-6)])
+
+
+# ---------------------------------------------------------------------------
+# estimation
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """How the parameters are fitted.
+
+    Attributes:
+        regularization: ridge weight toward the nominal parameters, relative to the data
+            (per column, scaled by the column's norm): unseen directions stay nominal.
+        outlier_k: samples whose weighted residual norm exceeds this many robust σ are
+            dropped and the fit repeated (a stray contact must not poison the fit).
+        stride: use every k-th sample (neighbouring samples at 1 kHz add little).
+        with_bias: fit the constant sensor bias too.
+    """
+
+    regularization: float = 1e-9
+    outlier_k: float = 5.0
+    stride: int = 5
+    with_bias: bool = True
+    max_rounds: int = 6
+
+
+@dataclass
+class Calibration:
+    model: RobotModel
+    parameters: np.ndarray
+    std_errors: np.ndarray
+    bias: np.ndarray
+    labels: list[str]
+    rank: int
+    condition_number: float
+    samples_used: int
+    outliers: int
+    rms_before: np.ndarray
+    rms_after: np.ndarray
+    notes: list[str]
+    physical: bool = True
+
+
+def _physical(p10: np.ndarray) -> tuple[bool, str]:
+    """Whether a body's parameters load as a model (positive mass, PSD inertia, triangle inequality)."""
+    m = p10[0]
+    if m <= 0:
+        return False, f"mass {m:.4g} kg"
+    c = p10[1:4] / m
+    I_o = np.array([[p10[4], p10[5], p10[6]], [p10[5], p10[7], p10[8]], [p10[6], p10[8], p10[9]]])
+    I_c = I_o - m * (c @ c * np.eye(3) - np.outer(c, c))
+    e = np.linalg.eigvalsh(I_c)
+    if e[0] < 0.0:
+        return False, f"inertia about the centre of mass not positive semi-definite (eigenvalues {e.round(6)})"
+    if e[0] + e[1] < e[2]:
+        return False, "principal moments violate the triangle inequality"
+    return True, ""
+
+
+def model_with_parameters(model: RobotModel, params: np.ndarray) -> RobotModel:
+    """A copy of ``model`` whose bodies carry ``params`` (inertia given about each origin)."""
+    import dataclasses
+
+    from .model import _frozen
+
+    bodies = []
+    for k, b in enumerate(model.bodies):
+        p = params[10 * k:10 * k + 10]
+        m = float(p[0])
+        c = p[1:4] / m if abs(m) > 1e-12 else np.zeros(3)
+        I_o = np.array([[p[4], p[5], p[6]], [p[5], p[7], p[8]], [p[6], p[8], p[9]]])
+        I_c = I_o - m * (c @ c * np.eye(3) - np.outer(c, c))
+        bodies.append(dataclasses.replace(b, mass=m, com=_frozen(c), inertia=_frozen(0.5 * (I_c + I_c.T))))
+    return dataclasses.replace(model, base=bodies[0], links=tuple(bodies[1:]))
+
+
+MARGIN = 1e-7  # kg·m²: principal moments are pushed this far inside the physical region
+
+
+def _inconsistency(p10: np.ndarray, min_mass: float, margin: float = MARGIN) -> float:
+    """How far a body's parameters are from physical (0 when consistent with ``margin``): squared violations."""
+    m = p10[0]
+    pen = max(0.0, min_mass - m) ** 2
+    mm = max(m, min_mass)
+    c = p10[1:4] / mm
+    I_o = np.array([[p10[4], p10[5], p10[6]], [p10[5], p10[7], p10[8]], [p10[6], p10[8], p10[9]]])
+    e = np.linalg.eigvalsh(I_o - mm * (c @ c * np.eye(3) - np.outer(c, c)))
+    pen += float(np.sum(np.minimum(e - margin, 0.0) ** 2))
+    pen += max(0.0, e[2] - e[0] - e[1] + margin) ** 2  # triangle inequality of the principal moments
+    return pen
+
+
+def _pseudo_inertia(p10: np.ndarray) -> np.ndarray:
+    """The 4x4 pseudo-inertia [[Σ, h], [hᵀ, m]], Σ = ½ tr(I) 1 − I (I about the origin).
+
+    A body is physical (positive mass, PSD inertia about its centre of mass,
+    triangle inequality) exactly when this matrix is positive semi-definite,
+    a convex condition (Wensing, Kim and Slotine, 2017).
+    """
+    I = np.array([[p10[4], p10[5], p10[6]], [p10[5], p10[7], p10[8]], [p10[6], p10[8], p10[9]]])
+    J = np.zeros((4, 4))
+    J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
+    J[:3, 3] = J[3, :3] = p10[1:4]
+    J[3, 3] = p10[0]
+    return J
+
+
+def _from_pseudo_inertia(J: np.ndarray) -> np.ndarray:
+    S = J[:3, :3]
+    I = np.trace(S) * np.eye(3) - S
+    return np.array([J[3, 3], *J[:3, 3], I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]])
+
+
+def _make_physical(pi: np.ndarray, null: np.ndarray, n_bodies: int, min_mass: float) -> tuple[np.ndarray, list[int]]:
+    """Move the fit along directions the base wrench cannot see until every body is physical.
+
+    Alternating projections between the convex set of physical bodies
+    (positive semi-definite pseudo-inertia, with a small margin) and the
+    affine set of parameter vectors that predict exactly the fitted wrench
+    (``pi + null z``); the returned point is on the affine set, so no
+    prediction changes.
+    """
+    def violations(p):  # judged as the model loader judges
+        return [k for k in range(n_bodies) if not _physical(p[10 * k:10 * k + 10])[0]]
+
+    if not violations(pi):
+        return pi, []
+    if null.shape[1] == 0:
+        return pi, violations(pi)
+    p = pi.copy()
+    for _ in range(500):
+        target = p.copy()
+        for k in range(n_bodies):
+            J = _pseudo_inertia(p[10 * k:10 * k + 10])
+            e, V = np.linalg.eigh(J)
+            floor = max(MARGIN, 1e-9 * max(1.0, e[-1]))
+            target[10 * k:10 * k + 10] = _from_pseudo_inertia((V * np.maximum(e, floor)) @ V.T)
+        z, *_ = np.linalg.lstsq(null, target - pi, rcond=None)
+        p = pi + null @ z
+        if not violations(p):
+            break
+    return p, violations(p)
+
+
+def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: CalibrationOptions = CalibrationOptions()
+        ) -> Calibration:
+    """Fit the inertial parameters (and bias) to contact-free recordings.
+
+    Weighted least squares (weights 1/σ per axis, σ re-estimated robustly),
+    a weak ridge toward the nominal parameters (relative to each column's
+    norm), and rounds of outlier rejection. The identifiable combinations are
+    what the data fix; the rest is then chosen, without changing the
+    predicted wrench, so that every body is physical (positive mass, inertia
+    about its centre of mass positive semi-definite and satisfying the
+    triangle inequality). A body that cannot be made physical that way is
+    reset to its nominal values, and the notes say so.
+
+    Args:
+        data: per log, ``(q, dq, ddq, wrench)`` with joints (N, n) and the reading (N, 6)
+            already multiplied by the sensor's sign.
+    """
+    Ys, ws = [], []
+    for q, dq, ddq, w in data:
+        s = slice(None, None, options.stride)
+        Ys.append(regressor(model, q[s], dq[s], ddq[s]))
+        ws.append(w[s])
+    Y = np.concatenate(Ys)  # (N, 6, P)
+    w = np.concatenate(ws)  # (N, 6)
+    N, _, P = Y.shape
+    if options.with_bias:
+        Y = np.concatenate([Y, np.broadcast_to(np.eye(6), (N, 6, 6))], axis=2)
+    nb = model.n_joints + 1
+    pi0 = np.r_[nominal_parameters(model), np.zeros(6) if options.with_bias else []]
+    labels = parameter_labels(model) + (list(BIAS_NAMES) if options.with_bias else [])
+    reg = np.full(pi0.size, options.regularization)
+    if options.with_bias:
+        reg[-6:] = 0.0  # the bias is free
+    keep = np.ones(N, dtype=bool)
+    sigma = np.ones(6)
+    notes: list[str] = []
+
+    def solve(keep, sigma):
+        A = (Y[keep] / sigma[None, :, None]).reshape(-1, Y.shape[2])
+        b = (w[keep] / sigma).reshape(-1)
+        scale = _column_scale(A)
+        # round-off columns get a unit ridge (they stay nominal); the others one relative to their norm
+        D = np.where(np.isfinite(scale), np.sqrt(reg) * np.where(np.isfinite(scale), scale, 1.0), 1.0)
+        pi, *_ = np.linalg.lstsq(np.vstack([A, np.diag(D)]), np.r_[b, D * pi0], rcond=None)
+        return pi, A, scale
+
+    for _round in range(options.max_rounds):
+        pi, A, scale = solve(keep, sigma)
+        res = w - np.einsum("nij,j->ni", Y, pi)
+        r_keep = res[keep]
+        sigma_new = 1.4826 * np.median(np.abs(r_keep - np.median(r_keep, axis=0)), axis=0)
+        sigma_new = np.where(sigma_new > 0, sigma_new, r_keep.std(axis=0) + 1e-12)
+        norm = np.sqrt(((res / sigma_new) ** 2).sum(axis=1))
+        new_keep = norm <= options.outlier_k * np.sqrt(6.0)  # a 6-dof residual of unit σ has norm ≈ √6
+        done = (new_keep == keep).all() and np.allclose(sigma_new, sigma, rtol=0.05)
+        keep, sigma = new_keep, sigma_new
+        if done:
+            break
+    pi, A, scale = solve(keep, sigma)
+    outliers = int((~keep).sum())
+    if outliers:
+        notes.append(f"{outliers} of {N} samples rejected as outliers (> {options.outlier_k:g} σ)")
+    # identifiable part and null space of the (scaled) regressor
+    U, sv, Vt = np.linalg.svd(A / scale, full_matrices=False)
+    rank = int(np.sum(sv > 1e-8 * sv[0]))
+    # directions in π (bias included) that change no prediction; dead columns are free directions too
+    finite = np.isfinite(scale)
+    null = Vt[rank:].T / np.where(finite, scale, 1.0)[:, None]
+    null[~finite] = 0.0
+    null = np.hstack([null, np.eye(pi.size)[:, ~finite]])
+    body_part = np.zeros_like(pi, dtype=bool)
+    body_part[:10 * nb] = True
+    min_mass = 1e-4
+    phys, left = _make_physical(pi, null, nb, min_mass)
+    if left:
+        # Resetting links to nominal would throw the fit away. The regressor is linear, so
+        # compensation is right with these parameters; they are just not a simulation model.
+        names = ", ".join(model.bodies[k].name for k in left)
+        notes.append(f"no physically consistent parameters reproduce the fit for {names}: written as fitted "
+                     "(right for compensation, which is linear in them; not valid for simulation)")
+        phys = pi
+    elif not np.allclose(phys, pi):
+        notes.append("the fit was made physical along directions the base wrench does not see "
+                     "(the predicted wrench is unchanged)")
+    pi = phys
+    H = A.T @ A + np.diag(np.where(np.isfinite(scale), reg * np.where(np.isfinite(scale), scale, 0.0) ** 2, 1.0))
+    std = np.sqrt(np.maximum(np.diag(np.linalg.pinv(H)), 0.0))
+    before = np.sqrt(((w - np.einsum("nij,j->ni", Y, pi0)) ** 2)[keep].mean(axis=0))
+    after = np.sqrt(((w - np.einsum("nij,j->ni", Y, pi)) ** 2)[keep].mean(axis=0))
+    bias = pi[-6:] if options.with_bias else np.zeros(6)
+    fitted = model_with_parameters(model, pi[:P])
+    cal = Calibration(fitted, pi, std, bias, labels, rank, float(sv[0] / sv[rank - 1]), int(keep.sum()), outliers,
+                      before, after, notes)
+    cal.physical = not left
+    return cal
+
+
+def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = CalibrationOptions(),
+                   derivative_window_s: float = 0.05, streams=None, angles: str = "rad") -> Calibration:
+    """Read contact-free logs, estimate their derivatives, and `fit`."""
+    from .derivatives import DerivativeOptions, savgol_derivatives
+    from .ingest import read_log
+
+    data = []
+    for p in paths:
+        chunk = read_log(p, model, angles, mcap=streams)
+        q = chunk.q
+        if chunk.dq is not None and chunk.ddq is not None:
+            dq, ddq = chunk.dq, chunk.ddq
+        else:
+            dq, ddq = savgol_derivatives(chunk.t, q, DerivativeOptions(derivative_window_s), axis=-1)
+            if chunk.dq is not None:
+                dq = chunk.dq
+        data.append((q.T, dq.T, ddq.T, (chunk.wrench * model.sensor.sign).T))
+    return fit(model, data, options)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace('\\', '\\\\').replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v))
+
+
+def to_toml(doc: dict, header: str = "") -> str:
+    """The project's model file as TOML (its structure only: scalars, lists, tables, arrays of tables)."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    scalars = {k: v for k, v in doc.items() if not isinstance(v, dict | list) or
+               (isinstance(v, list) and not (v and isinstance(v[0], dict)))}
+    lines += [f"{k} = {_toml_value(v)}" for k, v in scalars.items()]
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+    for k, v in doc.items():
+        if isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines += ["", f"[[{k}]]"]
+                lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items() if not isinstance(vv, list) or
+                          not (vv and isinstance(vv[0], dict))]
+                for kk, vv in item.items():
+                    if isinstance(vv, list) and vv and isinstance(vv[0], dict):
+                        for sub in vv:
+                            lines += [f"[[{k}.{kk}]]"] + [f"{a} = {_toml_value(b)}" for a, b in sub.items()]
+    return "\n".join(lines) + "\n"
+
+
+def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list[str]) -> str:
+    """The calibrated model as the project's TOML model file, with a header saying what it was fitted on."""
+    from .model import model_to_dict
+
+    doc = model_to_dict(cal.model)
+    doc["name"] = f"{source_model.name} (calibrated)"
+    axes = ("fx", "fy", "fz", "mx", "my", "mz")
+    doc["fitted"] = {
+        "on": list(logs),
+        "samples": cal.samples_used,
+        "outliers": cal.outliers,
+        "identifiable_combinations": cal.rank,
+        "condition_number": cal.condition_number,
+        "sensor_bias": [float(v) for v in cal.bias],
+        "rms_before": [float(v) for v in cal.rms_before],
+        "rms_after": [float(v) for v in cal.rms_after],
+        "physical": cal.physical,
+    }
+    header = (f"Calibrated by `collide calibrate` from {source_model.source or source_model.name}\n"
+              f"fitted on: {', '.join(logs)} ({cal.samples_used} samples, {cal.outliers} outliers rejected)\n"
+              f"{cal.rank} identifiable parameter combinations, condition number {cal.condition_number:.1f}\n"
+              "residual RMS before -> after (" + ", ".join(axes) + "):\n  "
+              + " ".join(f"{a:.4g}" for a in cal.rms_before) + "\n  -> " + " ".join(f"{a:.4g}" for a in cal.rms_after)
+              + "\nsensor bias estimated: " + " ".join(f"{v:+.4g}" for v in cal.bias)
+              + "\nParameters the base wrench cannot see keep their nominal values (or were moved, without"
+              "\nchanging any predicted wrench, to make each body physical).")
+    for line in cal.notes:
+        header += f"\nnote: {line}"
+    return to_toml(doc, header)
