@@ -512,6 +512,63 @@ def calibrate(
     out.print(f"wrote {output}")
 
 
+@app.command()
+def excite(
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Trajectory to execute (.csv or .parquet).")],
+    duration: Annotated[float, typer.Option(help="Length of the trajectory (s).")] = 120.0,
+    rate: Annotated[float, typer.Option(help="Sample rate of the trajectory (Hz).")] = 250.0,
+    harmonics: Annotated[int, typer.Option(help="Harmonics of the Fourier series.")] = 5,
+    base_hz: Annotated[float, typer.Option(help="Fundamental frequency (Hz).")] = 0.1,
+    amplitude: Annotated[float, typer.Option(help="Fraction of each joint's half range.")] = 1.2,
+    candidates: Annotated[int, typer.Option(help="Random candidates; the best conditioned is kept.")] = 30,
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same trajectory).")] = 0,
+    max_speed: Annotated[float, typer.Option(help="Largest joint speed allowed (rad/s).")] = 1.5,
+) -> None:
+    """Write an excitation trajectory for `collide calibrate`: what to have the robot run and record.
+
+    A finite Fourier series per joint, within the joint limits, at rest for the first second
+    (so the bias shows), chosen among candidates for the lowest condition number of the
+    base-wrench regressor. Check it against your cell's workspace before running it.
+
+    Example:
+
+        collide excite -m samples/models/aubo_i5.toml -o excitation.csv --duration 120
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    from pipeline.atomic import atomic_path
+    from pipeline.simulate import fourier_excitation
+
+    with user_errors():
+        robot = load_model(model)
+        if output.suffix.lower() not in (".csv", ".parquet"):
+            raise CollideError(f"{output}: an output ending in .csv or .parquet")
+        if duration <= 2.0 or rate <= 0:
+            raise CollideError("--duration: more than 2 s (1 s at rest and a fade-in), --rate above 0")
+        t = np.arange(int(duration * rate)) / rate
+        q, dq, ddq, cond = fourier_excitation(robot, t, harmonics, base_hz, candidates, seed, amplitude)
+        for _ in range(8):  # too fast for the robot: the same shapes, slower
+            over = np.abs(dq).max() / max_speed
+            if over <= 1.0:
+                break
+            base_hz /= over * 1.02
+            q, dq, ddq, cond = fourier_excitation(robot, t, harmonics, base_hz, candidates, seed, amplitude)
+        cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(robot.n_joints)}
+        cols |= {f"dq{k + 1}": dq[:, k] for k in range(robot.n_joints)}
+        cols |= {f"ddq{k + 1}": ddq[:, k] for k in range(robot.n_joints)}
+        with atomic_path(output) as tmp:
+            table = pa.table(cols)
+            pq.write_table(table, tmp) if output.suffix.lower() == ".parquet" else pacsv.write_csv(table, tmp)
+    span = np.ptp(q, axis=0)
+    out.print(f"wrote {output}: {t.size:,} samples over {duration:g} s, regressor condition number {cond:.1f}")
+    out.print("joint ranges covered [rad]: " + ", ".join(f"{j} {r:.2f}" for j, r in zip(robot.joint_names, span,
+                                                                                      strict=True)), markup=False)
+    out.print(f"peak speed {np.abs(dq).max():.2f} rad/s, peak acceleration {np.abs(ddq).max():.2f} rad/s²")
+
+
 @app.command("model")
 def show_model(
     model: ModelOpt,

@@ -270,6 +270,33 @@ def _from_pseudo_inertia(J: np.ndarray) -> np.ndarray:
     return np.array([J[3, 3], *J[:3, 3], I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]])
 
 
+def _project_bodies(p: np.ndarray, n_bodies: int) -> np.ndarray:
+    """Each body's parameters moved to the nearest physical ones (pseudo-inertia eigenvalues clipped)."""
+    out = p.copy()
+    for k in range(n_bodies):
+        e, V = np.linalg.eigh(_pseudo_inertia(p[10 * k:10 * k + 10]))
+        floor = max(MARGIN, 1e-9 * max(1.0, e[-1]))
+        out[10 * k:10 * k + 10] = _from_pseudo_inertia((V * np.maximum(e, floor)) @ V.T)
+    return out
+
+
+def _constrained_fit(pi: np.ndarray, A: np.ndarray, scale: np.ndarray, n_bodies: int) -> np.ndarray:
+    """The physical parameters that fit the data nearly as well as ``pi`` (when none fits it exactly).
+
+    A continuation: the least-squares solution is pulled toward its own
+    physical projection with a weight that grows from negligible to
+    dominant, then projected once more, so the result is strictly physical.
+    """
+    AtA = A.T @ A
+    rhs = AtA @ pi
+    d2 = np.where(np.isfinite(scale), np.where(np.isfinite(scale), scale, 0.0) ** 2, 1.0)
+    p = pi.copy()
+    for mu in np.geomspace(1e-8, 1e2, 40):
+        target = _project_bodies(p, n_bodies)
+        p = np.linalg.solve(AtA + np.diag(mu * d2), rhs + mu * d2 * target)
+    return _project_bodies(p, n_bodies)
+
+
 def _make_physical(pi: np.ndarray, null: np.ndarray, n_bodies: int, min_mass: float) -> tuple[np.ndarray, list[int]]:
     """Move the fit along directions the base wrench cannot see until every body is physical.
 
@@ -288,12 +315,7 @@ def _make_physical(pi: np.ndarray, null: np.ndarray, n_bodies: int, min_mass: fl
         return pi, violations(pi)
     p = pi.copy()
     for _ in range(500):
-        target = p.copy()
-        for k in range(n_bodies):
-            J = _pseudo_inertia(p[10 * k:10 * k + 10])
-            e, V = np.linalg.eigh(J)
-            floor = max(MARGIN, 1e-9 * max(1.0, e[-1]))
-            target[10 * k:10 * k + 10] = _from_pseudo_inertia((V * np.maximum(e, floor)) @ V.T)
+        target = _project_bodies(p, n_bodies)
         z, *_ = np.linalg.lstsq(null, target - pi, rcond=None)
         p = pi + null @ z
         if not violations(p):
@@ -376,12 +398,31 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     min_mass = 1e-4
     phys, left = _make_physical(pi, null, nb, min_mass)
     if left:
-        # Resetting links to nominal would throw the fit away. The regressor is linear, so
-        # compensation is right with these parameters; they are just not a simulation model.
+        # No physical point predicts exactly the fitted wrench (noise in the identifiable
+        # combinations of thin links can put it just outside): fit under the constraint.
+        constrained = _constrained_fit(pi, A, scale, nb)
+        still = [k for k in range(nb) if not _physical(constrained[10 * k:10 * k + 10])[0]]
         names = ", ".join(model.bodies[k].name for k in left)
-        notes.append(f"no physically consistent parameters reproduce the fit for {names}: written as fitted "
-                     "(right for compensation, which is linear in them; not valid for simulation)")
-        phys = pi
+
+        def misfit(p):
+            return float(np.sqrt(np.mean((((w - np.einsum("nij,j->ni", Y, p)) / sigma) ** 2)[keep])))
+
+        cost = misfit(constrained) / misfit(pi)
+        if not still and cost <= 1.2:
+            notes.append(f"the unconstrained fit is not physical for {names}: fitted again under the "
+                         f"physical-consistency constraint (weighted residual x{cost:.2f})")
+            phys, left = constrained, []
+        elif not still:
+            notes.append(f"the unconstrained fit is not physical for {names}, and the best physical fit found "
+                         f"leaves a weighted residual x{cost:.2f} larger: the unconstrained fit is written "
+                         "(right for compensation, which is linear in the parameters; not valid for simulation)")
+            phys = pi
+        else:
+            # The regressor is linear, so compensation is right with the unconstrained fit;
+            # it is just not a simulation model.
+            notes.append(f"no physically consistent parameters fit the data for {names}: written as fitted "
+                         "(right for compensation, which is linear in them; not valid for simulation)")
+            phys = pi
     elif not np.allclose(phys, pi):
         notes.append("the fit was made physical along directions the base wrench does not see "
                      "(the predicted wrench is unchanged)")

@@ -173,3 +173,17 @@ def test_locate_bad_options_get_one_clear_line(args, words, tmp_path):
     result = runner.invoke(app, ["locate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(tmp_path / "e.json"), *args])
     assert result.exit_code == 2 and words in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "e.json").exists()
+
+
+def test_excite_writes_a_trajectory_within_the_joint_limits(tmp_path):
+    out = tmp_path / "excitation.parquet"
+    result = runner.invoke(app, ["excite", "-m", str(DEMO_MODEL), "-o", str(out), "--duration", "20",
+                                 "--candidates", "3"])
+    assert result.exit_code == 0, result.stderr
+    table = pq.read_table(out)
+    assert table.num_rows == 5000
+    q = np.column_stack([table.column(f"q{k}").to_numpy() for k in range(1, 7)])
+    assert np.abs(q).max() <= 3.05  # the AUBO-i5's limits
+    assert np.ptp(q[:250], axis=0).max() == 0.0  # at rest for the first second
+    dq = np.column_stack([table.column(f"dq{k}").to_numpy() for k in range(1, 7)])
+    assert np.abs(dq).max() <= 1.5  # the default speed bound

@@ -82,27 +82,61 @@ def _rms(path, model):
     return np.sqrt((res**2).mean(axis=1))
 
 
-def test_calibration_on_one_log_brings_another_logs_residual_to_the_sensor_noise(heavy_robot, tmp_path):
+@pytest.fixture(scope="module")
+def calibrated(heavy_robot, tmp_path_factory):
+    """Calibrate once on an excitation log with a stray contact in it; the file as written."""
     nominal, real = heavy_robot
+    tmp = tmp_path_factory.mktemp("cal")
     rng = np.random.default_rng(1)
     t = np.arange(60_000) / 1000.0
     q, dq, ddq, _ = fourier_excitation(nominal, t, harmonics=5, candidates=10, amplitude=1.2)
-    # a stray contact during calibration must not poison the fit
     point, inward = surface_point(nominal, "foreArm_Link", 0, 1.0, 0.5)
     stray = Contact("stray", "foreArm_Link", tuple(point), tuple(inward), 40.0, 30.0, 31.0)
-    fit_log = _log(tmp_path / "excite.parquet", real, t, q, dq, ddq, rng, [stray])
+    fit_log = _log(tmp / "excite.parquet", real, t, q, dq, ddq, rng, [stray])
+    cal = calibrate_logs(nominal, [fit_log], CalibrationOptions())
+    out = tmp / "calibrated.toml"
+    out.write_text(calibrated_model_text(cal, nominal, [str(fit_log)]))
+    return cal, load_model(out)
+
+
+def test_calibration_on_one_log_brings_another_logs_residual_to_the_sensor_noise(heavy_robot, calibrated, tmp_path):
+    nominal, real = heavy_robot
+    cal, model = calibrated
+    assert cal.outliers >= 150  # most of the stray contact's 200 samples (stride 5): it did not poison the fit
     t2 = np.arange(15_000) / 1000.0
     q2, dq2, ddq2 = sine_motion(t2, nominal.n_joints, speed=1.0, rest_s=0.6)
-    held = _log(tmp_path / "held.parquet", real, t2, q2, dq2, ddq2, rng)
-    cal = calibrate_logs(nominal, [fit_log], CalibrationOptions())
-    assert cal.outliers >= 150  # most of the stray contact's 200 samples (stride 5)
-    out = tmp_path / "calibrated.toml"
-    out.write_text(calibrated_model_text(cal, nominal, [str(fit_log)]))
-    calibrated = load_model(out)
-    rms = _rms(held, calibrated)
+    held = _log(tmp_path / "held.parquet", real, t2, q2, dq2, ddq2, np.random.default_rng(4))
+    rms = _rms(held, model)
     assert np.all(rms <= 2.0 * np.asarray(NOISE)), rms
     assert np.all(_rms(held, nominal)[:3] > 4 * np.asarray(NOISE[:3]))  # the nominal model is visibly wrong
     np.testing.assert_allclose(cal.bias[[0, 1, 5]], [3.0, -2.0, 0.1], atol=0.02)
+
+
+def test_localization_with_the_calibrated_model_is_as_good_as_with_the_true_one(heavy_robot, calibrated, tmp_path):
+    from pipeline.detect import DetectionOptions
+    from pipeline.locate import LocateOptions, locate_input
+
+    nominal, real = heavy_robot
+    _, model = calibrated
+    t = np.arange(8000) / 1000.0
+    q, dq, ddq = sine_motion(t, nominal.n_joints, speed=0.5, rest_s=0.8)
+    pushes = []
+    for k, (link, ang) in enumerate([("upperArm_Link", 0.3), ("foreArm_Link", 2.0), ("shoulder_Link", -1.0)]):
+        point, inward = surface_point(nominal, link, 0, ang, 0.6)
+        pushes.append(Contact(f"c{k}", link, tuple(point), tuple(inward), 30.0, 2.0 + 2 * k, 2.4 + 2 * k))
+    log = _log(tmp_path / "pushes.parquet", real, t, q, dq, ddq, np.random.default_rng(5), pushes)
+    truth = simulate(real, t, q, dq, ddq, pushes).truth
+
+    def errors(m):
+        report, tt, qq, *_ = locate_input(log, m, DetectionOptions(), LocateOptions(draws=0))
+        assert len(report["events"]) == 3
+        out = []
+        for e, tr in zip(report["events"], truth, strict=True):
+            assert e["link"] == tr["link"]
+            out.append(np.linalg.norm(np.array(e["point_link"]) - [tr["x_link"], tr["y_link"], tr["z_link"]]))
+        return np.array(out)
+
+    assert np.all(errors(model) <= errors(real) + 1e-3)
 
 
 def test_calibrated_model_file_round_trips(heavy_robot, tmp_path):
