@@ -488,13 +488,15 @@ def calibrate(
             raise CollideError(f"{output}: a model file ending in .toml")
         options = CalibrationOptions(regularization=regularization, outlier_k=outlier_k, stride=stride)
         cal = calibrate_logs(robot, logs, options, deriv_window, angles=angles)
-        write_text_atomic(output, calibrated_model_text(cal, robot, [str(p) for p in logs]))
+        names = [str(p) for p in logs]
+        write_text_atomic(output, calibrated_model_text(cal, robot, names))
         held = None
         if holdout is not None:
-            before = compensate_log(holdout, robot, CompensationOptions(derivatives=DerivativeOptions(deriv_window)))
-            after = compensate_log(holdout, load_model(output), CompensationOptions(
-                derivatives=DerivativeOptions(deriv_window)))
+            comp = CompensationOptions(derivatives=DerivativeOptions(deriv_window))
+            before = compensate_log(holdout, robot, comp)
+            after = compensate_log(holdout, load_model(output), comp)
             held = (before.stats.rms[-1], after.stats.rms[-1])
+            write_text_atomic(output, calibrated_model_text(cal, robot, names, (str(holdout), *held)))
     table = Table(title=f"Calibration: {cal.rank} identifiable combinations, condition number "
                   f"{cal.condition_number:.1f}, {cal.samples_used:,} samples", title_justify="left")
     table.add_column("residual RMS")

@@ -378,9 +378,9 @@ class _table_writer:
 
     Writing runs on a background thread (pyarrow releases the GIL), so the
     next chunk is computed while the previous one is encoded. Parquet uses
-    lz4 and no dictionary encoding except for the constant bias columns:
-    float residuals do not compress, and trying costs more than the rest
-    of the pipeline.
+    snappy, no dictionary encoding except for the constant bias columns, and
+    statistics for ``t`` only: float residuals do not compress, and trying
+    (zstd with dictionaries, the default) cost more than the whole pipeline.
     """
 
     def __init__(self, out: str | Path) -> None:
@@ -405,8 +405,9 @@ class _table_writer:
         if self._writer is None:
             if self.kind == "parquet":
                 dictionary = [n for n in batch.column_names if n.startswith("bias_")]
-                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression="lz4",
-                                                use_dictionary=dictionary or False)
+                # statistics only where a reader filters (time); snappy measured fastest here
+                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression="snappy",
+                                                use_dictionary=dictionary or False, write_statistics=["t"])
             else:
                 self._writer = pacsv.CSVWriter(self._tmp, batch.schema)
         self._writer.write_table(batch)

@@ -493,8 +493,13 @@ def to_toml(doc: dict, header: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list[str]) -> str:
-    """The calibrated model as the project's TOML model file, with a header saying what it was fitted on."""
+def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list[str],
+                          holdout: tuple[str, np.ndarray, np.ndarray] | None = None) -> str:
+    """The calibrated model as the project's TOML model file, with a header saying what it was fitted on.
+
+    Args:
+        holdout: ``(log, rms with the nominal model, rms with the calibrated one)`` when checked.
+    """
     from .model import model_to_dict
 
     doc = model_to_dict(cal.model)
@@ -510,7 +515,13 @@ def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list
         "rms_before": [float(v) for v in cal.rms_before],
         "rms_after": [float(v) for v in cal.rms_after],
         "physical": cal.physical,
+        "parameters": list(cal.labels),
+        "estimates": [float(v) for v in cal.parameters],
+        "std_errors": [float(v) for v in cal.std_errors],
     }
+    if holdout is not None:
+        doc["fitted"] |= {"holdout": holdout[0], "holdout_rms_nominal": [float(v) for v in holdout[1]],
+                          "holdout_rms_calibrated": [float(v) for v in holdout[2]]}
     header = (f"Calibrated by `collide calibrate` from {source_model.source or source_model.name}\n"
               f"fitted on: {', '.join(logs)} ({cal.samples_used} samples, {cal.outliers} outliers rejected)\n"
               f"{cal.rank} identifiable parameter combinations, condition number {cal.condition_number:.1f}\n"
@@ -519,6 +530,11 @@ def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list
               + "\nsensor bias estimated: " + " ".join(f"{v:+.4g}" for v in cal.bias)
               + "\nParameters the base wrench cannot see keep their nominal values (or were moved, without"
               "\nchanging any predicted wrench, to make each body physical).")
+    if holdout is not None:
+        header += (f"\nheld-out {holdout[0]}: " + " ".join(f"{a:.4g}" for a in holdout[1]) + "\n  -> "
+                   + " ".join(f"{a:.4g}" for a in holdout[2]))
+    header += ("\n[fitted] lists every parameter (inertia about each body's origin) with its estimate and"
+               "\nstandard error; parameters the data cannot see show the prior's width.")
     for line in cal.notes:
         header += f"\nnote: {line}"
     return to_toml(doc, header)
