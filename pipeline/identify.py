@@ -280,21 +280,43 @@ def _project_bodies(p: np.ndarray, n_bodies: int) -> np.ndarray:
     return out
 
 
-def _constrained_fit(pi: np.ndarray, A: np.ndarray, scale: np.ndarray, n_bodies: int) -> np.ndarray:
-    """The physical parameters that fit the data nearly as well as ``pi`` (when none fits it exactly).
+def _constrained_fit(pi: np.ndarray, A: np.ndarray, scale: np.ndarray, n_bodies: int,
+                     iterations: int = 3000) -> np.ndarray:
+    """The physical parameters nearest the fit in the data's metric: min ‖A(π − π̂)‖² s.t. every J_k ⪰ 0.
 
-    A continuation: the least-squares solution is pulled toward its own
-    physical projection with a weight that grows from negligible to
-    dominant, then projected once more, so the result is strictly physical.
+    A convex problem, solved by ADMM. The consensus metric is, per body, a
+    multiple of ``⟨p, q⟩ = tr(J(p) J(q))`` (the pseudo-inertia map J is
+    linear and injective), under which clipping J's eigenvalues is the exact
+    projection onto the physical set; the bias is unconstrained.
     """
-    AtA = A.T @ A
-    rhs = AtA @ pi
-    d2 = np.where(np.isfinite(scale), np.where(np.isfinite(scale), scale, 0.0) ** 2, 1.0)
-    p = pi.copy()
-    for mu in np.geomspace(1e-8, 1e2, 40):
-        target = _project_bodies(p, n_bodies)
-        p = np.linalg.solve(AtA + np.diag(mu * d2), rhs + mu * d2 * target)
-    return _project_bodies(p, n_bodies)
+    P = pi.size
+    nb10 = 10 * n_bodies
+    G = np.stack([_pseudo_inertia(e).ravel() for e in np.eye(10)], axis=1)  # vec(J) = G p
+    M = G.T @ G
+    H = A.T @ A
+    D = np.zeros((P, P))
+    for k in range(n_bodies):
+        sl = slice(10 * k, 10 * k + 10)
+        d = float(np.mean(np.diag(H)[sl])) / float(np.mean(np.diag(M)))
+        D[sl, sl] = max(d, 1e-12) * M
+    if P > nb10:  # the bias: free, a unit weight only keeps the system well posed
+        D[nb10:, nb10:] = np.eye(P - nb10) * max(float(np.mean(np.diag(H)[nb10:])), 1e-12) * 1e-6
+    rho = 1.0
+    chol = np.linalg.cholesky(H + rho * D + 1e-12 * np.eye(P) * np.trace(H) / P)
+    Hpi = H @ pi
+    z = _project_bodies(pi, n_bodies)
+    u = np.zeros(P)
+    for _ in range(iterations):
+        rhs = Hpi + rho * D @ (z - u)
+        x = np.linalg.solve(chol.T, np.linalg.solve(chol, rhs))
+        z_old = z
+        z = x + u
+        z[:nb10] = _project_bodies(x + u, n_bodies)[:nb10]
+        u = u + x - z
+        if np.max(np.abs(z - z_old)) <= 1e-12 * max(1.0, np.max(np.abs(z))) and \
+                np.max(np.abs(x - z)) <= 1e-10 * max(1.0, np.max(np.abs(z))):
+            break
+    return z
 
 
 def _make_physical(pi: np.ndarray, null: np.ndarray, n_bodies: int, min_mass: float) -> tuple[np.ndarray, list[int]]:
