@@ -201,9 +201,6 @@ def main() -> None:
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
-if __name__ == "__main__":
-    main()
-
 
 def bench_localization(model, quick: bool) -> None:
     """Detection and localization on MuJoCo recordings, beside the paper's single-sample method."""
@@ -322,3 +319,7 @@ def bench_mcap(model, quick: bool) -> None:
         print(f"  mcap-ros2-support iter_decoded_messages (decode only, one pass):      {theirs / 1e6:6.3f} M msgs/s"
               f"   collide is {ours / theirs:.0f}x faster")
         print(f"  aligned samples: {log.t.size:,}")
+
+
+if __name__ == "__main__":
+    main()

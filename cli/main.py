@@ -128,14 +128,14 @@ def _model(model: Path, sensor_pose, sensor_mount, sensor_sign) -> RobotModel:
 def progress_bar(label: str, enabled: bool):
     """A Rich progress bar on a terminal; nothing when piped."""
     if not (enabled and err.is_terminal):
-        yield lambda done, total: None
+        yield lambda done, total, stage=None: None
         return
-    with Progress(TextColumn(label), BarColumn(), TextColumn("{task.completed:,.0f} samples"),
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f} samples"),
                   TimeRemainingColumn(), console=err, transient=True) as bar:
         task = bar.add_task(label, total=None)
 
-        def update(done: int, total: int | None) -> None:
-            bar.update(task, completed=done, total=total)
+        def update(done: int, total: int | None, stage: str | None = None) -> None:
+            bar.update(task, completed=done, total=total, **({"description": stage} if stage else {}))
 
         yield update
 
@@ -470,6 +470,7 @@ def calibrate(
     regularization: Annotated[float, typer.Option(help="Ridge toward the nominal model (relative).")] = 1e-9,
     outlier_k: Annotated[float, typer.Option(help="Reject samples beyond this many σ.")] = 5.0,
     stride: Annotated[int, typer.Option(help="Use every k-th sample.")] = 5,
+    show_combinations: Annotated[bool, typer.Option(help="List the identifiable parameter combinations.")] = False,
 ) -> None:
     """Fit the robot's inertial parameters and the sensor bias to contact-free logs.
 
@@ -511,6 +512,11 @@ def calibrate(
     out.print("masses [kg]: " + ", ".join(f"{b.name} {b.mass:.3f}" for b in cal.model.bodies))
     for note in cal.notes:
         out.print(f"note: {note}", markup=False, highlight=False)
+    if show_combinations:
+        out.print(f"{cal.rank} identifiable combinations (weights relative to the largest):")
+        for k, combo in enumerate(cal.combinations, start=1):
+            out.print(f"  {k:2d}. " + " ".join(f"{w:+.2f}·{name}" for name, w in combo.items()), markup=False,
+                      highlight=False)
     out.print(f"wrote {output}")
 
 

@@ -198,6 +198,7 @@ class Calibration:
     rms_after: np.ndarray
     notes: list[str]
     physical: bool = True
+    combinations: list[dict[str, float]] = field(default_factory=list)
 
 
 def _physical(p10: np.ndarray) -> tuple[bool, str]:
@@ -458,6 +459,12 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     cal = Calibration(fitted, pi, std, bias, labels, rank, float(sv[0] / sv[rank - 1]), int(keep.sum()), outliers,
                       before, after, notes)
     cal.physical = not left
+    # each identifiable direction as a combination of physical parameters (weights ≥ 5 % of its largest)
+    for v in Vt[:rank]:
+        weights = np.where(np.isfinite(scale), v * np.where(np.isfinite(scale), scale, 0.0), 0.0)
+        top = np.abs(weights).max()
+        cal.combinations.append({labels[k]: float(weights[k] / top) for k in np.argsort(-np.abs(weights))
+                                 if abs(weights[k]) >= 0.05 * top})
     return cal
 
 

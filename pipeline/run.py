@@ -39,7 +39,7 @@ def run_pipeline(
     locate: LocateOptions = LocateOptions(),
     angles: str = "rad",
     mcap: bool = True,
-    progress: Callable[[int, int | None], None] | None = None,
+    progress: Callable[..., None] | None = None,
     model_path: str | None = None,
     mcap_options=None,
 ) -> RunResult:
@@ -56,10 +56,14 @@ def run_pipeline(
         residual_path = staging / "residual.parquet"
         result = compensate_log(log, model, compensation, out=residual_path, angles=angles, progress=progress,
                                 mcap=mcap_options)
+        if progress is not None:  # the stages after compensation: the bar says which one runs
+            progress(result.samples, result.samples, "detecting and locating")
         report, t, q, residual, *_ = locate_input(residual_path, model, detection, locate)
         report["source"] = {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"}
         if truth_table is not None:
             evaluate(report, truth_table, model, q, t)
+        if progress is not None:
+            progress(result.samples, result.samples, "writing the report")
         staged = [residual_path, *write_outputs(staging, report, model, t, q, residual,
                                                 truth_table.rows if truth_table is not None else None, mcap=mcap)]
         files = []
