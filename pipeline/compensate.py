@@ -17,7 +17,7 @@ is that of the whole log at once.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -275,13 +275,6 @@ def estimate_bias(
         warnings.append(f"the robot moves during the bias window (|dq| up to {fast:.3g} rad/s): "
                         "the bias absorbs any model error of that motion")
     return acc / max(count, 1), warnings
-
-
-def residual_columns(stages: Sequence[str], n_joints: int) -> list[str]:
-    cols = ["t", *(f"q{k + 1}" for k in range(n_joints)), *WRENCH_COLUMNS]
-    for stage in stages:
-        cols += [f"{stage}_{c}" for c in WRENCH_COLUMNS]
-    return cols
 
 
 def compensate_log(

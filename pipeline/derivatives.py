@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from scipy.signal import savgol_coeffs, savgol_filter
 
 UNIFORM_TOLERANCE = 1e-3
@@ -129,13 +129,13 @@ def _by_segment(t, q, options, half_width, dt, axis, ends, breaks):
     return dq, ddq
 
 
-@njit(cache=True, fastmath=True, parallel=False)
+@njit(cache=True, fastmath=True)
 def _correlate_two(q, c1, c2, d1, d2):  # pragma: no cover - compiled
     # Both derivative filters in one pass over each contiguous row (the interior only).
     W = c1.shape[0]
     h = W // 2
     n, N = q.shape
-    for k in prange(n):
+    for k in range(n):
         row = q[k]
         for i in range(h, N - h):
             a1 = 0.0

@@ -35,7 +35,6 @@ from .errors import InputError, check_input_file
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
-MESSAGE_OPCODE = 0x05
 
 
 @dataclass

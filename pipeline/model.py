@@ -25,7 +25,7 @@ import json
 import math
 import tomllib
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ModelError, UnknownLinkError
-from .spatial import inertia_matrix, invert, rot_x, rot_z, transform, transform_xyz_rpy
+from .spatial import inertia_matrix, rot_x, rot_z, transform, transform_xyz_rpy
 
 STANDARD_GRAVITY = 9.80665
 DEFAULT_GRAVITY = (0.0, 0.0, -STANDARD_GRAVITY)
@@ -581,9 +581,8 @@ def _dh_joints(spec: list[Mapping], links: list[Link], modified: bool, source: s
             raise ModelError(source, place, "revolute D-H joints (prismatic D-H is not supported)")
         a, alpha, d, theta = (float(_get(row, k, source, place, 1, (0.0,))[0])
                               for k in ("a", "alpha", "d", "theta"))
-        if modified:
-            origin = rot_x(alpha) @ np.eye(3)
-            T = transform(origin) @ transform(p=[a, 0, 0]) @ transform(p=[0, 0, d]) @ transform(rot_z(theta))
+        if modified:  # Rx(α_{i-1}) Tx(a_{i-1}) Rz(θ_i) Tz(d_i); Tz and Rz commute, so the joint turns last
+            T = transform(rot_x(alpha)) @ transform(p=[a, 0, 0]) @ transform(p=[0, 0, d]) @ transform(rot_z(theta))
             moved_links.append(links[i + 1])
         else:
             T = previous_tail @ transform(rot_z(theta))
@@ -789,15 +788,8 @@ def _surface_dict(s: Surface) -> dict:
     return d
 
 
-def iter_surfaces(model: RobotModel) -> Iterable[tuple[int, Surface]]:
-    """Every surface primitive with the index of the body it is on."""
-    for i, body in enumerate(model.bodies):
-        for s in body.surfaces:
-            yield i, s
-
-
 __all__ = [
     "DEFAULT_GRAVITY", "Joint", "Link", "MeshRef", "RobotModel", "SensorMount", "Surface",
-    "invert", "iter_surfaces", "load_model", "load_model_file", "load_sensor_mount", "load_urdf",
+    "load_model", "load_model_file", "load_sensor_mount", "load_urdf",
     "model_to_dict",
 ]
