@@ -577,6 +577,30 @@ def excite(
     out.print(f"peak speed {np.abs(dq).max():.2f} rad/s, peak acceleration {np.abs(ddq).max():.2f} rad/s²")
 
 
+@app.command()
+def simulate(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (.toml).")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    engine: Annotated[str, typer.Option(help="mujoco (independent physics) or kane (ours).")] = "mujoco",
+) -> None:
+    """Simulate a recording with known contacts: log.csv, log.parquet, log.mcap and truth.csv.
+
+    Example:
+
+        collide simulate samples/scenarios/pushes.toml --out sim
+    """
+    from pipeline.scenario import load_scenario, run_scenario, write_recording
+
+    with user_errors():
+        sc = load_scenario(scenario)
+        rec = run_scenario(sc, engine)
+        files = write_recording(out_dir, sc, rec)
+    out.print(f"simulated {rec.columns['t'].size:,} samples ({sc.duration_s:g} s at {sc.rate_hz:g} Hz, engine "
+              f"{engine}) with {len(rec.truth)} contacts")
+    for f in files:
+        out.print(f"wrote {f}")
+
+
 @app.command("model")
 def show_model(
     model: ModelOpt,

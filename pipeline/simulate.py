@@ -57,6 +57,24 @@ class Contact:
     t_start: float
     t_end: float
     frame: str = "link"
+    profile: str = "step"
+
+    def shape(self, t: np.ndarray) -> np.ndarray:
+        """The force's magnitude over time as a fraction of ``magnitude_n`` (0 outside the window).
+
+        ``step``: constant; ``half-sine``: an impact rising and falling; ``ramp``: rising
+        linearly to full at the end; ``cut``: a hung weight, full until the rope is cut at
+        ``t_end`` (the paper's experiment, with ``t_start`` when it was hung).
+        """
+        u = (t - self.t_start) / max(self.t_end - self.t_start, 1e-12)
+        inside = (t >= self.t_start) & (t < self.t_end)
+        if self.profile == "half-sine":
+            return np.where(inside, np.sin(np.pi * u), 0.0)
+        if self.profile == "ramp":
+            return np.where(inside, u, 0.0)
+        if self.profile in ("step", "cut"):
+            return inside.astype(float)
+        raise ValueError(f"unknown contact profile {self.profile!r}")
 
 
 def sine_motion(t: np.ndarray, n: int, amp: float = 0.6, speed: float = 1.0, rest_s: float = 0.0):
@@ -147,15 +165,16 @@ def simulate(
         ext_point[on] = T[:3, :3] @ np.asarray(c.point_link) + T[:3, 3]
         d = np.asarray(c.direction, dtype=float)
         d = d / np.linalg.norm(d)
+        scale = c.magnitude_n * c.shape(t)
         if c.frame == "base":
-            ext_force[on] = c.magnitude_n * d
+            ext_force[on] = scale[on, None] * d
         else:
             d_body = T[:3, :3] @ d
             for i in np.flatnonzero(on):  # the link's orientation from MuJoCo's own kinematics
                 robot.d.qpos[robot.qadr] = q[i]
                 mujoco.mj_kinematics(robot.m, robot.d)
                 R = robot.d.xmat[robot.body_ids[body]].reshape(3, 3)
-                ext_force[i] = c.magnitude_n * (R @ d_body)
+                ext_force[i] = scale[i] * (R @ d_body)
     wrench = robot.base_wrench(q, dq, ddq, ext_body=ext_body, ext_point=ext_point, ext_force=ext_force)
     points = robot.last_points
     reading = model.sensor.sign * sensor.read(wrench, rng)
@@ -172,7 +191,8 @@ def simulate(
         on = np.flatnonzero(index == k)
         if on.size == 0:
             continue
-        mid = on[on.size // 2]
+        mid = on[on.size // 2] if c.profile in ("step", "cut") else on[int(np.argmax(np.linalg.norm(
+            ext_force[on], axis=1)))]
         p, f = points[mid], ext_force[mid]
         truth.append({"event_id": c.id, "t_start": c.t_start, "t_end": c.t_end, "link": c.link,
                       "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],

@@ -1,6 +1,6 @@
 """Regenerate the bundled demo recording from MuJoCo (fixed seed: same bytes every run).
 
-    python samples/make_samples.py            # writes samples/logs/demo.{csv,parquet}
+    python samples/make_samples.py            # writes samples/logs/demo.{csv,parquet,mcap}
                                               # and samples/logs/demo_truth.csv
 
 The recording is simulated, not measured: the AUBO-i5 sample model
@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.model import load_model  # noqa: E402
+from pipeline.scenario import write_mcap  # noqa: E402
 from pipeline.simulate import Contact, SensorModel, simulate, surface_point  # noqa: E402
 
 RATE_HZ = 1000.0
@@ -87,8 +88,10 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     pq.write_table(table, out / "demo.parquet", compression="zstd")
     pacsv.write_csv(table, out / "demo.csv")
+    write_mcap(out / "demo.mcap", rec, model, joint_rate_hz=250.0)  # ROS 2: joints at 250 Hz, wrench at 1 kHz
     pacsv.write_csv(pa.Table.from_pylist(rec.truth), out / "demo_truth.csv")
-    print(f"wrote {out}/demo.parquet, demo.csv ({t.size} samples) and demo_truth.csv ({len(rec.truth)} contacts)")
+    print(f"wrote {out}/demo.parquet, demo.csv, demo.mcap ({t.size} samples) and demo_truth.csv "
+          f"({len(rec.truth)} contacts)")
 
 
 if __name__ == "__main__":

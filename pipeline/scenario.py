@@ -1,0 +1,346 @@
+"""`collide simulate`: a scenario file in, a recording with its ground truth out.
+
+A scenario (TOML) names the robot model (relative to the scenario file), the
+motion (joint-space ``sines``, ``static`` poses, or an ``excitation`` for
+calibration), the sensor (bias, noise, quantization), the encoders, and the
+contacts (a point on a link's surface, a push or a hung weight, a profile).
+The recording is written as ``log.csv``, ``log.parquet`` and ``log.mcap``
+(ROS 2 CDR: ``/joint_states`` at the encoder rate, ``/wrench`` at the
+sensor rate) with ``truth.csv``; MuJoCo computes the wrench unless
+``--engine kane`` asks for our own dynamics.
+
+Example::
+
+    model = "../models/aubo_i5.toml"
+    duration_s = 10.0
+    rate_hz = 1000.0
+    seed = 1
+
+    [motion]
+    kind = "sines"        # or "static" (q = [...]) or "excitation"
+    amplitude = 0.5
+    speed = 0.6
+    rest_s = 1.0
+
+    [sensor]
+    bias = [3.0, -2.0, 10.0, 0.3, -0.2, 0.1]
+    noise = [0.2, 0.2, 0.2, 0.02, 0.02, 0.02]
+    resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]
+
+    [encoders]
+    bits = 19
+    rate_hz = 250.0
+
+    [[contacts]]
+    link = "upperArm_Link"
+    surface = 0
+    angle = 0.3          # around the surface's axis (rad)
+    along = 0.6          # 0 at one end, 1 at the other
+    force_n = 40.0
+    t_start = 2.0
+    t_end = 2.4
+    profile = "step"     # step, half-sine, ramp, cut
+"""
+
+from __future__ import annotations
+
+import struct
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, check_input_file
+from .model import RobotModel, load_model
+from .simulate import Contact, Recording, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
+
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+PROFILES = ("step", "half-sine", "ramp", "cut")
+
+# The standard ROS 2 definitions of the two message types, as ros2msg text with dependencies.
+_SEP = "\n" + "=" * 80 + "\n"
+_HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id"
+_TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec"
+JOINT_STATE_DEF = _SEP.join(["std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\n"
+                             "float64[] effort", _HEADER, _TIME])
+WRENCH_STAMPED_DEF = _SEP.join(["std_msgs/Header header\ngeometry_msgs/Wrench wrench", _HEADER, _TIME,
+                                "MSG: geometry_msgs/Wrench\ngeometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque",
+                                "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z"])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    model: RobotModel
+    model_path: str
+    duration_s: float
+    rate_hz: float
+    seed: int
+    motion: dict
+    sensor: SensorModel
+    encoder_bits: int
+    joint_rate_hz: float
+    contacts: tuple[Contact, ...]
+    source: str
+
+
+def _vec(d: dict, key: str, n: int, source: str, place: str, default=None) -> tuple[float, ...]:
+    v = d.get(key, default)
+    try:
+        arr = np.asarray(v, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(source, f"{place} {key}", f"{n} numbers") from None
+    if arr.size != n or not np.all(np.isfinite(arr)):
+        raise InputError(source, f"{place} {key}", f"{n} finite numbers, got {v!r}")
+    return tuple(float(x) for x in arr)
+
+
+def _num(d: dict, key: str, source: str, place: str, default=None, positive: bool = False) -> float:
+    v = d.get(key, default)
+    if not isinstance(v, int | float) or isinstance(v, bool) or not np.isfinite(v):
+        raise InputError(source, f"{place} {key}".strip(), f"a number, got {v!r}")
+    if positive and v <= 0:
+        raise InputError(source, f"{place} {key}".strip(), f"a number above 0, got {v!r}")
+    return float(v)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and check a scenario file.
+
+    Raises:
+        InputError: naming the field at fault.
+    """
+    path = check_input_file(path, "a scenario file (.toml)")
+    source = str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(source, str(exc), "valid TOML") from None
+    except UnicodeDecodeError:
+        raise InputError(source, "", "a UTF-8 text file") from None
+    if "model" not in data:
+        raise InputError(source, "model", "the robot model file, relative to the scenario")
+    model_path = (path.parent / str(data["model"])).resolve()
+    model = load_model(model_path)
+    duration = _num(data, "duration_s", source, "", 10.0, positive=True)
+    rate = _num(data, "rate_hz", source, "", 1000.0, positive=True)
+    seed = int(data.get("seed", 0))
+    motion = dict(data.get("motion", {"kind": "sines"}))
+    if motion.get("kind", "sines") not in ("sines", "static", "excitation"):
+        raise InputError(source, "motion kind", f"sines, static or excitation, got {motion.get('kind')!r}")
+    if motion.get("kind") == "static":
+        motion["q"] = _vec(motion, "q", model.n_joints, source, "motion")
+    s = data.get("sensor", {})
+    sensor = SensorModel(bias=_vec(s, "bias", 6, source, "sensor", (0.0,) * 6),
+                         noise=_vec(s, "noise", 6, source, "sensor", (0.0,) * 6),
+                         resolution=_vec(s, "resolution", 6, source, "sensor", (0.0,) * 6))
+    enc = data.get("encoders", {})
+    bits = int(enc.get("bits", 0))
+    joint_rate = _num(enc, "rate_hz", source, "encoders", rate, positive=True)
+    contacts = []
+    for i, c in enumerate(data.get("contacts", [])):
+        place = f"contacts[{i}]"
+        link = c.get("link")
+        if link not in model.frames:
+            raise InputError(source, f"{place} link", f"a link of the model ({', '.join(sorted(model.frames))}), "
+                             f"got {link!r}")
+        body = model.bodies[model.body_index(link)]
+        k = int(c.get("surface", 0))
+        if not 0 <= k < len(body.surfaces) or body.surfaces[k].kind not in ("cylinder", "capsule"):
+            raise InputError(source, f"{place} surface", f"the index of a cylinder or capsule of {link}")
+        profile = c.get("profile", "step")
+        if profile not in PROFILES:
+            raise InputError(source, f"{place} profile", f"one of {', '.join(PROFILES)}, got {profile!r}")
+        t0 = _num(c, "t_start", source, place)
+        t1 = _num(c, "t_end", source, place)
+        if not 0 <= t0 < t1 <= duration:
+            raise InputError(source, f"{place} t_end", f"0 <= t_start < t_end <= duration_s ({duration:g})")
+        point, inward = surface_point(model, link, k, _num(c, "angle", source, place, 0.0),
+                                      _num(c, "along", source, place, 0.5))
+        if profile == "cut":  # a hung weight pulls straight down, in B
+            direction, frame = (0.0, 0.0, -1.0), "base"
+        else:
+            direction, frame = tuple(inward), "link"
+        contacts.append(Contact(str(c.get("id", f"c{i + 1}")), link, tuple(point), direction,
+                                _num(c, "force_n", source, place, positive=True), t0, t1, frame, profile))
+    return Scenario(model, str(model_path), duration, rate, seed, motion, sensor, bits, joint_rate,
+                    tuple(contacts), source)
+
+
+def motion(sc: Scenario, t: np.ndarray):
+    m = sc.motion
+    n = sc.model.n_joints
+    kind = m.get("kind", "sines")
+    if kind == "static":
+        q = np.tile(np.asarray(m["q"]), (t.size, 1))
+        return q, np.zeros_like(q), np.zeros_like(q)
+    if kind == "excitation":
+        q, dq, ddq, _ = fourier_excitation(sc.model, t, int(m.get("harmonics", 5)), float(m.get("base_hz", 0.1)),
+                                           int(m.get("candidates", 10)), sc.seed, float(m.get("amplitude", 1.0)))
+        return q, dq, ddq
+    return sine_motion(t, n, amp=float(m.get("amplitude", 0.6)), speed=float(m.get("speed", 1.0)),
+                       rest_s=float(m.get("rest_s", 1.0)))
+
+
+def run_scenario(sc: Scenario, engine: str = "mujoco") -> Recording:
+    """Simulate the scenario: MuJoCo's physics (default) or our own (``engine="kane"``)."""
+    t = np.arange(int(round(sc.duration_s * sc.rate_hz))) / sc.rate_hz
+    q, dq, ddq = motion(sc, t)
+    rng = np.random.default_rng(sc.seed)
+    step = 2 * np.pi / 2**sc.encoder_bits if sc.encoder_bits > 0 else 0.0
+    if engine == "mujoco":
+        return simulate(sc.model, t, q, dq, ddq, list(sc.contacts), sc.sensor, rng, encoder_step=step)
+    if engine != "kane":
+        raise InputError("--engine", "", f"mujoco or kane, got {engine!r}")
+    return _simulate_kane(sc, t, q, dq, ddq, rng, step)
+
+
+def _simulate_kane(sc, t, q, dq, ddq, rng, step) -> Recording:
+    from .dynamics import base_wrench, to_sensor_frame
+    from .kinematics import forward_kinematics
+
+    model = sc.model
+    wrench_b = base_wrench(model, q, dq, ddq, frame="base")
+    index = np.full(t.size, -1)
+    truth = []
+    R, o = forward_kinematics(model, q)
+    for k, c in enumerate(sc.contacts):
+        on = np.flatnonzero((t >= c.t_start) & (t < c.t_end))
+        index[on] = k
+        b = model.body_index(c.link)
+        Tl = np.asarray(model.frames[c.link][1])
+        p_body = Tl[:3, :3] @ np.asarray(c.point_link) + Tl[:3, 3]
+        p = np.einsum("nij,j->ni", R[on, b], p_body) + o[on, b]
+        d = np.asarray(c.direction) / np.linalg.norm(c.direction)
+        d_b = np.broadcast_to(d, p.shape) if c.frame == "base" else np.einsum("nij,j->ni", R[on, b], Tl[:3, :3] @ d)
+        f = (c.magnitude_n * c.shape(t[on]))[:, None] * d_b
+        wrench_b[on, :3] += f
+        wrench_b[on, 3:] += np.cross(p, f)
+        mid = on.size // 2 if c.profile in ("step", "cut") else int(np.argmax(np.linalg.norm(f, axis=1)))
+        truth.append({"event_id": c.id, "t_start": c.t_start, "t_end": c.t_end, "link": c.link,
+                      "x": p[mid, 0], "y": p[mid, 1], "z": p[mid, 2], "fx": f[mid, 0], "fy": f[mid, 1],
+                      "fz": f[mid, 2], "t_point": float(t[on[mid]]), "x_link": c.point_link[0],
+                      "y_link": c.point_link[1], "z_link": c.point_link[2]})
+    wrench = to_sensor_frame(model, wrench_b)
+    reading = model.sensor.sign * sc.sensor.read(wrench, rng)
+    q_log = np.round(q / step) * step if step > 0 else q
+    cols = {"t": t} | {f"q{k + 1}": q_log[:, k] for k in range(model.n_joints)}
+    cols |= {f"dq{k + 1}": dq[:, k] for k in range(model.n_joints)}
+    cols |= {c: reading[:, i] for i, c in enumerate(AXES)}
+    return Recording(cols, truth, wrench, index)
+
+
+# ---------------------------------------------------------------------------
+# ROS 2 CDR encoding (little endian), for the MCAP output
+# ---------------------------------------------------------------------------
+class _CdrWriter:
+    def __init__(self) -> None:
+        self.b = bytearray(b"\x00\x01\x00\x00")  # CDR_LE encapsulation
+
+    def _align(self, n: int) -> None:
+        while (len(self.b) - 4) % n:
+            self.b.append(0)
+
+    def u32(self, v: int) -> None:
+        self._align(4)
+        self.b += struct.pack("<I", v)
+
+    def i32(self, v: int) -> None:
+        self._align(4)
+        self.b += struct.pack("<i", v)
+
+    def string(self, s: str) -> None:
+        data = s.encode() + b"\x00"
+        self.u32(len(data))
+        self.b += data
+
+    def f64s(self, values, with_count: bool = True) -> None:
+        values = np.asarray(values, dtype="<f8")
+        if with_count:
+            self.u32(values.size)
+        if values.size or not with_count:
+            self._align(8)
+            self.b += values.tobytes()
+
+
+def _stamp(t: float) -> tuple[int, int]:
+    ns = int(round(t * 1e9))
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def cdr_joint_state(t: float, names, q, dq=None, frame: str = "") -> bytes:
+    w = _CdrWriter()
+    sec, nsec = _stamp(t)
+    w.i32(sec)
+    w.u32(nsec)
+    w.string(frame)
+    w.u32(len(names))
+    for n in names:
+        w.string(n)
+    w.f64s(q)
+    w.f64s(dq if dq is not None else [])
+    w.f64s([])
+    return bytes(w.b)
+
+
+def cdr_wrench_stamped(t: float, wrench, frame: str = "ft_sensor") -> bytes:
+    w = _CdrWriter()
+    sec, nsec = _stamp(t)
+    w.i32(sec)
+    w.u32(nsec)
+    w.string(frame)
+    w.f64s(wrench, with_count=False)
+    return bytes(w.b)
+
+
+def write_mcap(path: Path, rec: Recording, model: RobotModel, joint_rate_hz: float) -> None:
+    """The recording as ROS 2 MCAP: JointState at the encoder rate, WrenchStamped at the sensor rate."""
+    from mcap.writer import CompressionType, Writer
+
+    from .atomic import atomic_path
+
+    t = rec.columns["t"]
+    n = model.n_joints
+    every = max(1, int(round((1.0 / joint_rate_hz) / np.median(np.diff(t))))) if t.size > 1 else 1
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="collide")
+        sj = w.register_schema("sensor_msgs/msg/JointState", "ros2msg", JOINT_STATE_DEF.encode())
+        sw = w.register_schema("geometry_msgs/msg/WrenchStamped", "ros2msg", WRENCH_STAMPED_DEF.encode())
+        cj = w.register_channel("/joint_states", "cdr", sj)
+        cw = w.register_channel("/wrench", "cdr", sw)
+        names = list(model.joint_names)
+        for i in range(t.size):
+            ns = int(round(t[i] * 1e9))
+            if i % every == 0:
+                q = [rec.columns[f"q{k + 1}"][i] for k in range(n)]
+                dq = [rec.columns[f"dq{k + 1}"][i] for k in range(n)] if "dq1" in rec.columns else None
+                w.add_message(cj, log_time=ns, publish_time=ns, data=cdr_joint_state(t[i], names, q, dq))
+            wr = [rec.columns[c][i] for c in AXES]
+            w.add_message(cw, log_time=ns, publish_time=ns, data=cdr_wrench_stamped(t[i], wr))
+        w.finish()
+
+
+def write_recording(out_dir: str | Path, sc: Scenario, rec: Recording) -> list[Path]:
+    """log.csv, log.parquet, log.mcap and truth.csv in ``out_dir``, each written whole."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    from .atomic import atomic_path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    table = pa.table(rec.columns)
+    files = []
+    with atomic_path(out / "log.parquet") as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    with atomic_path(out / "log.csv") as tmp:
+        pacsv.write_csv(table, tmp)
+    write_mcap(out / "log.mcap", rec, sc.model, sc.joint_rate_hz)
+    truth = pa.Table.from_pylist(rec.truth) if rec.truth else pa.table({k: pa.array([], pa.float64()) for k in (
+        "t_start", "t_end", "x", "y", "z")} | {"event_id": pa.array([], pa.string())})
+    with atomic_path(out / "truth.csv") as tmp:
+        pacsv.write_csv(truth, tmp)
+    files += [out / "log.parquet", out / "log.csv", out / "log.mcap", out / "truth.csv"]
+    return files

@@ -1,0 +1,81 @@
+"""`collide simulate`: scenario files, both engines, the MCAP it writes read by an independent decoder."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.errors import InputError
+from pipeline.scenario import load_scenario, run_scenario
+
+SCENARIO = ROOT / "samples" / "scenarios" / "pushes.toml"
+MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+
+
+def test_the_kane_and_mujoco_engines_agree_without_noise(tmp_path):
+    text = SCENARIO.read_text()
+    text = text.replace("noise = [0.2, 0.2, 0.2, 0.02, 0.02, 0.02]", "noise = [0, 0, 0, 0, 0, 0]")
+    text = text.replace("resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]", "resolution = [0, 0, 0, 0, 0, 0]")
+    path = tmp_path / "quiet.toml"
+    path.write_text(text.replace('"../models/aubo_i5.toml"', f'"{MODEL}"'))
+    sc = load_scenario(path)
+    mj = run_scenario(sc, "mujoco")
+    kane = run_scenario(sc, "kane")
+    a = np.stack([mj.columns[c] for c in ("fx", "fy", "fz", "mx", "my", "mz")])
+    b = np.stack([kane.columns[c] for c in ("fx", "fy", "fz", "mx", "my", "mz")])
+    assert np.abs(a - b).max() <= 1e-6 * np.abs(a).max()
+    for x, y in zip(mj.truth, kane.truth, strict=True):
+        assert np.allclose([x["x"], x["y"], x["z"]], [y["x"], y["y"], y["z"]], atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim")
+    result = CliRunner().invoke(app, ["simulate", str(SCENARIO), "--out", str(out)])
+    assert result.exit_code == 0, result.stderr
+    return out
+
+
+def test_the_mcap_it_writes_decodes_with_mcap_ros2_support(simulated):
+    counts = {}
+    with open(simulated / "log.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/joint_states" and counts[channel.topic] == 1:
+                assert list(decoded.name)[0] == "shoulder_joint" and len(decoded.position) == 6
+            if channel.topic == "/wrench" and counts[channel.topic] == 1:
+                first_fz = decoded.wrench.force.z
+    assert counts == {"/joint_states": 2500, "/wrench": 10_000}
+    import pyarrow.parquet as pq
+
+    assert first_fz == pq.read_table(simulated / "log.parquet").column("fz")[0].as_py()
+
+
+def test_the_simulated_recording_runs_through_the_pipeline(simulated, tmp_path):
+    result = CliRunner().invoke(app, ["run", str(simulated / "log.mcap"), "-m", str(MODEL), "--truth",
+                                      str(simulated / "truth.csv"), "--out", str(tmp_path / "out"), "--no-mcap"])
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["matched"] == 3 and summary["false_alarms"] == 0 and summary["link_accuracy"] == 1.0
+    assert summary["distance_error_m"]["max"] < 0.01
+
+
+@pytest.mark.parametrize("change, words", [
+    (('link = "wrist1_Link"', 'link = "elbow"'), "a link of the model"),
+    (('profile = "ramp"', 'profile = "wobble"'), "one of step, half-sine, ramp, cut"),
+    (("t_end = 6.4", "t_end = 16.4"), "t_end <= duration_s"),
+    (('kind = "sines"', 'kind = "dance"'), "sines, static or excitation"),
+])
+def test_bad_scenarios_name_the_field(tmp_path, change, words):
+    path = tmp_path / "bad.toml"
+    path.write_text(SCENARIO.read_text().replace(*change).replace('"../models/aubo_i5.toml"', f'"{MODEL}"'))
+    with pytest.raises(InputError, match=words):
+        load_scenario(path)
