@@ -59,3 +59,16 @@ def check_input_file(path: str | Path, what: str) -> Path:
     if path.stat().st_size == 0:
         raise InputError(path, "", f"{what}; the file is empty")
     return path
+
+
+def finite_vector(value, n: int, source: str | Path, place: str, error: type[InputError] = InputError):
+    """``value`` as n finite floats (numpy array), or ``error`` naming the field and what it got."""
+    import numpy as np
+
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise error(source, place, f"{n} numbers") from None
+    if arr.size != n or not np.all(np.isfinite(arr)):
+        raise error(source, place, f"{n} finite numbers, got {value!r}")
+    return arr

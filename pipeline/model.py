@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ModelError, UnknownLinkError
+from .errors import ModelError, UnknownLinkError, finite_vector
 from .spatial import inertia_matrix, rot_x, rot_z, transform, transform_xyz_rpy
 
 STANDARD_GRAVITY = 9.80665
@@ -517,13 +517,7 @@ def _get(d: Mapping, key: str, source: str, place: str, n: int | None = None, de
     v = d[key]
     if n is None:
         return v
-    try:
-        arr = np.array(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ModelError(source, f"{place} {key}", f"{n} numbers") from None
-    if arr.size != n or not np.all(np.isfinite(arr)):
-        raise ModelError(source, f"{place} {key}", f"{n} finite numbers, got {v!r}")
-    return arr
+    return finite_vector(v, n, source, f"{place} {key}", ModelError)
 
 
 def _file_surface(d: Mapping, source: str, place: str) -> Surface:

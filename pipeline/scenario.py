@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, check_input_file
+from .errors import InputError, check_input_file, finite_vector
 from .model import RobotModel, load_model
 from .simulate import Contact, Recording, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
 
@@ -85,13 +85,7 @@ class Scenario:
 
 
 def _vec(d: dict, key: str, n: int, source: str, place: str, default=None) -> tuple[float, ...]:
-    v = d.get(key, default)
-    try:
-        arr = np.asarray(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise InputError(source, f"{place} {key}", f"{n} numbers") from None
-    if arr.size != n or not np.all(np.isfinite(arr)):
-        raise InputError(source, f"{place} {key}", f"{n} finite numbers, got {v!r}")
+    arr = finite_vector(d.get(key, default), n, source, f"{place} {key}")
     return tuple(float(x) for x in arr)
 
 
