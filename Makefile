@@ -5,7 +5,11 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 DEMO    := demo-out
 
-.PHONY: install demo test lint bench samples clean
+.PHONY: tables install demo test lint bench samples clean
+
+# `make` alone reproduces the paper's tables (a few minutes); `make demo` and `make test` are the quick ones.
+tables: $(STAMP)
+	$(BIN)/python bench/tables.py --out tables
 
 install: $(STAMP)
 

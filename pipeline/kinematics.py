@@ -159,3 +159,79 @@ def subtree_matrix(model: RobotModel) -> np.ndarray:
             S[p - 1, k + 1] = True
             p = model.parents[p - 1]
     return S
+
+
+def jacobian(model: RobotModel, q: np.ndarray, body: int = -1, point: np.ndarray | None = None,
+             dq: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Geometric Jacobian of a point fixed on ``body``, in B, and the bias acceleration ``J̇ q̇``.
+
+    Rows are the point's linear velocity then the body's angular velocity:
+    ``[v; ω] = J q̇`` and ``[a; α] = J q̈ + J̇ q̇``.
+
+    Args:
+        q: (N, n) joint positions; body: body index (default the last);
+        point: (3,) the point in the body's frame (default its origin);
+        dq: (N, n) joint velocities, when ``J̇ q̇`` is wanted.
+
+    Returns:
+        ``J`` (N, 6, n), and ``J̇ q̇`` (N, 6) or None without ``dq``.
+    """
+    n = model.n_joints
+    q = _as_batch(q, n)
+    body = body % (n + 1)
+    local = np.zeros(3) if point is None else np.asarray(point, dtype=float)
+    motion = link_motion(model, q, dq, None)
+    p = motion.origin[:, body] + motion.R[:, body] @ local
+    moves = subtree_matrix(model)[:, body].astype(float)  # (n,) joints that move this body
+    prismatic = np.array([j.is_prismatic for j in model.joints], dtype=bool)
+    lever = np.cross(motion.axis, p[:, None, :] - motion.joint_origin)
+    J = np.empty((q.shape[0], 6, n))
+    J[:, :3] = np.where(prismatic[None, :, None], motion.axis, lever).transpose(0, 2, 1) * moves
+    J[:, 3:] = np.where(prismatic[None, :, None], 0.0, motion.axis).transpose(0, 2, 1) * moves
+    if dq is None:
+        return J, None
+    # with q̈ = 0 the point's acceleration is exactly J̇ q̇ (rigid-body transport from the COM)
+    r = p - motion.com[:, body]
+    w, dw = motion.omega[:, body], motion.alpha[:, body]
+    acc = motion.acc_com[:, body] + np.cross(dw, r) + np.cross(w, np.cross(w, r))
+    return J, np.concatenate([acc, dw], axis=1)
+
+
+def inverse_kinematics(model: RobotModel, position: np.ndarray, rotation: np.ndarray, q0: np.ndarray,
+                       body: int = -1, iterations: int = 60, tol: float = 1e-11) -> np.ndarray:
+    """Joint positions that put ``body``'s frame at the given poses: damped Newton, all samples at once.
+
+    Args:
+        position: (N, 3) target origins in B; rotation: (N, 3, 3) or (3, 3) target orientations;
+        q0: (n,) or (N, n) the starting guess (the solution branch is the one nearest it).
+
+    Returns:
+        (N, n) joint positions.
+
+    Raises:
+        ValueError: when some target is out of reach or singular (names the first such sample).
+    """
+    from scipy.spatial.transform import Rotation
+
+    position = np.asarray(position, dtype=float)
+    N = position.shape[0]
+    rotation = np.broadcast_to(rotation, (N, 3, 3))
+    q = np.array(np.broadcast_to(q0, (N, model.n_joints)), dtype=float)
+    damping = 1e-6
+    for _ in range(iterations):
+        R, o = forward_kinematics(model, q)
+        err = np.concatenate([position - o[:, body],
+                              Rotation.from_matrix(rotation @ R[:, body].transpose(0, 2, 1)).as_rotvec()], axis=1)
+        size = np.abs(err).max(axis=1)
+        if size.max() < tol:
+            return q
+        J, _ = jacobian(model, q, body)
+        JT = J.transpose(0, 2, 1)
+        A = JT @ J + damping * np.eye(model.n_joints)
+        step = np.linalg.solve(A, (JT @ err[:, :, None]))[:, :, 0]
+        # limit each step so a far target cannot throw the solution onto another branch
+        scale = np.minimum(1.0, 0.5 / np.maximum(np.abs(step).max(axis=1), 1e-300))
+        q += scale[:, None] * step
+    bad = int(np.argmax(size))
+    raise ValueError(f"inverse kinematics did not converge at sample {bad} (pose error {size[bad]:.2e}): "
+                     "the target is out of reach or at a singularity")

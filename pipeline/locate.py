@@ -3,9 +3,13 @@
 Per event:
 
 1. **Wrench.** The samples of the plateau (``|f| ≥ plateau × peak``) are moved
-   into each link's frame at their own time and averaged there by the
-   median: the contact is fixed on the link, not in the base frame, while
-   the robot keeps moving. The paper takes one sample at the cut.
+   into each link's frame at their own time and averaged there (a mean
+   trimmed by 1 % at each end against spikes): the contact is fixed on the
+   link, not in the base frame, while the robot keeps moving. A mean, not a
+   median: wrenches applied at one point sum to a wrench through that point,
+   and on a quantized sensor the median sticks to a quantization level (on a
+   hung weight, 0.6 N steps put it 10-50 mm off). The paper takes one sample
+   at the cut.
 2. **Line and surfaces.** The averaged wrench's line of action, in each
    link's frame, is intersected with that link's surface primitives
    (`pipeline.geometry`). A push enters the surface along the force, so the
@@ -39,7 +43,14 @@ from .geometry import closest_surface_point, intersect, line_of_action, nearest_
 from .kinematics import forward_kinematics
 from .model import RobotModel
 
-MEDIAN_EFFICIENCY = 1.2533  # σ of a median over n Gaussian samples is about 1.2533 σ/√n
+TRIM = 0.01  # share of samples cut from each end before averaging
+
+
+def _average(x: np.ndarray) -> np.ndarray:
+    """Mean over axis 0 with the extreme ``TRIM`` of each column left out."""
+    from scipy.stats import trim_mean
+
+    return np.asarray(trim_mean(x, TRIM, axis=0)) if x.shape[0] >= 1 / TRIM else x.mean(axis=0)
 
 
 @dataclass(frozen=True)
@@ -222,14 +233,14 @@ def _locate_one(model, t, q, residual_s, ev: Event, detection: Detection, option
     R, o = forward_kinematics(model, q[:, idx].T)  # (k, nb, 3, 3), (k, nb, 3)
     Rp, op = forward_kinematics(model, q[:, ev.peak][None])
     T_peak = (Rp[0], op[0])
-    force_b = np.median(w_B[:, :3], axis=0)
-    moment_b = np.median(w_B[:, 3:], axis=0)
+    force_b = _average(w_B[:, :3])
+    moment_b = _average(w_B[:, 3:])
     wrench_body = {}
     per_sample = {}
     for b in bodies:
         fb, mb = _body_frame(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:])
         per_sample[b] = (fb, mb)
-        wrench_body[b] = np.concatenate([np.median(fb, axis=0), np.median(mb, axis=0)])[None]
+        wrench_body[b] = np.concatenate([_average(fb), _average(mb)])[None]
     line_b = line_of_action(force_b[None], moment_b[None])
     base = dict(event=ev, force_b=force_b, moment_b=moment_b, pitch_m=float(line_b.pitch[0]), samples=int(idx.size))
     magnitude = float(line_b.magnitude[0])
@@ -264,7 +275,7 @@ def _uncertainty(model, located: Located, wrench_body, T_peak, detection: Detect
                  options: LocateOptions, rng) -> None:
     """Monte Carlo over the noise of the averaged wrench: 1σ position spread and link probabilities."""
     K = options.draws
-    sigma = detection.noise.sigma * MEDIAN_EFFICIENCY / np.sqrt(max(n, 1))
+    sigma = detection.noise.sigma / np.sqrt(max(n, 1))
     noise_s = rng.normal(size=(K, 6)) * sigma
     noise_b = from_sensor_frame(model, noise_s)
     R, o = T_peak

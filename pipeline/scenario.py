@@ -17,7 +17,8 @@ Example::
     seed = 1
 
     [motion]
-    kind = "sines"        # or "static" (q = [...]) or "excitation"
+    kind = "sines"        # or "static" (q = [...]), "excitation", or "rectangle"
+                          # (speed = "fast" | "medium" | "slow", size_m = [0.2, 0.3], q0 = [...])
     amplitude = 0.5
     speed = 0.6
     rest_s = 1.0
@@ -53,10 +54,22 @@ import numpy as np
 
 from .errors import InputError, check_input_file, finite_vector
 from .model import RobotModel, load_model
-from .simulate import Contact, Recording, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
+from .simulate import (
+    RECTANGLE_Q0,
+    RECTANGLE_SPEEDS,
+    Contact,
+    Recording,
+    SensorModel,
+    fourier_excitation,
+    rectangle_motion,
+    simulate,
+    sine_motion,
+    surface_point,
+)
 
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 PROFILES = ("step", "half-sine", "ramp", "cut")
+MOTIONS = ("sines", "static", "excitation", "rectangle")
 
 # The standard ROS 2 definitions of the two message types, as ros2msg text with dependencies.
 _SEP = "\n" + "=" * 80 + "\n"
@@ -120,8 +133,14 @@ def load_scenario(path: str | Path) -> Scenario:
     rate = _num(data, "rate_hz", source, "", 1000.0, positive=True)
     seed = int(data.get("seed", 0))
     motion = dict(data.get("motion", {"kind": "sines"}))
-    if motion.get("kind", "sines") not in ("sines", "static", "excitation"):
-        raise InputError(source, "motion kind", f"sines, static or excitation, got {motion.get('kind')!r}")
+    if motion.get("kind", "sines") not in MOTIONS:
+        raise InputError(source, "motion kind", f"one of {', '.join(MOTIONS)}, got {motion.get('kind')!r}")
+    if motion.get("kind") == "rectangle":
+        if motion.get("speed", "medium") not in RECTANGLE_SPEEDS:
+            raise InputError(source, "motion speed",
+                             f"one of {', '.join(RECTANGLE_SPEEDS)}, got {motion.get('speed')!r}")
+        motion["size_m"] = _vec(motion, "size_m", 2, source, "motion", (0.2, 0.3))
+        motion["q0"] = _vec(motion, "q0", model.n_joints, source, "motion", RECTANGLE_Q0[: model.n_joints])
     if motion.get("kind") == "static":
         motion["q"] = _vec(motion, "q", model.n_joints, source, "motion")
     s = data.get("sensor", {})
@@ -172,6 +191,12 @@ def motion(sc: Scenario, t: np.ndarray):
         q, dq, ddq, _ = fourier_excitation(sc.model, t, int(m.get("harmonics", 5)), float(m.get("base_hz", 0.1)),
                                            int(m.get("candidates", 10)), sc.seed, float(m.get("amplitude", 1.0)))
         return q, dq, ddq
+    if kind == "rectangle":
+        try:
+            return rectangle_motion(sc.model, t, m.get("speed", "medium"), m["size_m"],
+                                    float(m.get("rest_s", 1.0)), m["q0"])
+        except ValueError as exc:
+            raise InputError(sc.source, "motion", f"a rectangle the arm can reach ({exc})") from None
     return sine_motion(t, n, amp=float(m.get("amplitude", 0.6)), speed=float(m.get("speed", 1.0)),
                        rest_s=float(m.get("rest_s", 1.0)))
 

@@ -93,6 +93,59 @@ def sine_motion(t: np.ndarray, n: int, amp: float = 0.6, speed: float = 1.0, res
     return q, dq, ddq
 
 
+# The paper's end-point rectangle (§5): seconds per side and the dwell after each side, per speed.
+RECTANGLE_SPEEDS = {"fast": (1.0, 1.0), "medium": (1.5, 0.5), "slow": (2.0, 0.0)}
+RECTANGLE_SIDES = ((-1.0, 0.0), (0.0, 1.0), (1.0, 0.0), (0.0, -1.0))  # −x, +y, +x (4–6 s when slow), −y
+RECTANGLE_Q0 = (0.0, -0.3, 1.6, 0.3, 1.57, 0.0)  # AUBO-i5: tool down, 0.58 m out, Jacobian condition ≤ 9
+
+
+def step5(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quintic step ``s(u) = 10u³ − 15u⁴ + 6u⁵`` on [0, 1] (ADAMS' STEP5) and its first two derivatives."""
+    u = np.clip(u, 0.0, 1.0)
+    inside = (u > 0) & (u < 1)
+    return (u**3 * (10 - 15 * u + 6 * u**2), np.where(inside, 30 * u**2 * (1 - u) ** 2, 0.0),
+            np.where(inside, 60 * u * (1 - u) * (1 - 2 * u), 0.0))
+
+
+def rectangle_path(t: np.ndarray, speed: str = "medium", size=(0.2, 0.3), rest_s: float = 1.0):
+    """The end point's offset from its start, velocity and acceleration (each (N, 3), in B).
+
+    The point rests for ``rest_s``, then runs the rectangle (``size`` m along x and y)
+    side by side, each side a quintic step of the speed's duration followed by its dwell:
+    ``x(t) = x0 + Σ_k Δx_k s((t − t_k)/T)``, and the same for y. One lap is 8 s at every speed.
+    """
+    side, dwell = RECTANGLE_SPEEDS[speed]
+    off, vel, acc = (np.zeros((t.size, 3)) for _ in range(3))
+    for k, (sx, sy) in enumerate(RECTANGLE_SIDES):
+        d = np.array([sx * size[0], sy * size[1], 0.0])
+        s, ds, dds = step5((t - rest_s - k * (side + dwell)) / side)
+        off += s[:, None] * d
+        vel += ds[:, None] * d / side
+        acc += dds[:, None] * d / side**2
+    return off, vel, acc
+
+
+def rectangle_motion(model: RobotModel, t: np.ndarray, speed: str = "medium", size=(0.2, 0.3),
+                     rest_s: float = 1.0, q0=RECTANGLE_Q0):
+    """Exact q, dq, ddq that drive the last link's origin around the rectangle, its orientation held.
+
+    Inverse kinematics from the start pose ``q0``; then ``q̇ = J⁻¹ [v; 0]`` and
+    ``q̈ = J⁻¹ ([a; 0] − J̇ q̇)`` from the same Jacobian, so the three agree exactly.
+    """
+    from .kinematics import inverse_kinematics, jacobian
+
+    q0 = np.asarray(q0, dtype=float)[: model.n_joints]
+    R0, o0 = forward_kinematics(model, q0[None])
+    off, vel, acc = rectangle_path(t, speed, size, rest_s)
+    q = inverse_kinematics(model, o0[0, -1] + off, R0[0, -1], q0)
+    J, _ = jacobian(model, q)
+    twist = np.concatenate([vel, np.zeros_like(vel)], axis=1)
+    dq = np.linalg.solve(J, twist[:, :, None])[:, :, 0]
+    _, bias = jacobian(model, q, dq=dq)
+    ddq = np.linalg.solve(J, (np.concatenate([acc, np.zeros_like(acc)], axis=1) - bias)[:, :, None])[:, :, 0]
+    return q, dq, ddq
+
+
 def surface_point(model: RobotModel, link: str, surface: int, angle: float, along: float):
     """A point on an axial surface (cylinder or capsule side) of ``link`` and the inward direction there.
 

@@ -72,10 +72,32 @@ def test_the_simulated_recording_runs_through_the_pipeline(simulated, tmp_path):
     (('link = "wrist1_Link"', 'link = "elbow"'), "a link of the model"),
     (('profile = "ramp"', 'profile = "wobble"'), "one of step, half-sine, ramp, cut"),
     (("t_end = 6.4", "t_end = 16.4"), "t_end <= duration_s"),
-    (('kind = "sines"', 'kind = "dance"'), "sines, static or excitation"),
+    (('kind = "sines"', 'kind = "dance"'), "one of sines, static, excitation, rectangle"),
+    (('kind = "sines"\namplitude = 0.5\nspeed = 0.6', 'kind = "rectangle"\nspeed = "warp"'),
+     "one of fast, medium, slow"),
+    (('kind = "sines"\namplitude = 0.5\nspeed = 0.6', 'kind = "rectangle"\nsize_m = [2.0, 3.0]'),
+     "a rectangle the arm can reach"),
 ])
 def test_bad_scenarios_name_the_field(tmp_path, change, words):
     path = tmp_path / "bad.toml"
     path.write_text(SCENARIO.read_text().replace(*change).replace('"../models/aubo_i5.toml"', f'"{MODEL}"'))
     with pytest.raises(InputError, match=words):
-        load_scenario(path)
+        run_scenario(load_scenario(path), "kane")
+
+
+def test_a_rectangle_scenario_drives_the_end_point_around_the_rectangle(tmp_path):
+    from pipeline.kinematics import forward_kinematics
+    from pipeline.scenario import motion
+
+    path = tmp_path / "rect.toml"
+    path.write_text(f'model = "{MODEL}"\nduration_s = 9.0\n[motion]\nkind = "rectangle"\nspeed = "fast"\n')
+    sc = load_scenario(path)
+    t = np.arange(9000) / 1000.0
+    q, dq, ddq = motion(sc, t)
+    _, o = forward_kinematics(sc.model, q)
+    end = o[:, -1] - o[0, -1]
+    assert np.allclose(end[[2000, 4000, 6000, 8999]], [[-0.2, 0, 0], [-0.2, 0.3, 0], [0, 0.3, 0], [0, 0, 0]],
+                       atol=1e-9)
+    # q̇ and q̈ are the exact derivatives of q (central differences agree to their own O(h²) error)
+    assert np.abs(np.gradient(q, t, axis=0) - dq)[2:-2].max() < 1e-4
+    assert np.abs(np.gradient(dq, t, axis=0) - ddq)[2:-2].max() < 0.05 * np.abs(ddq).max()

@@ -1,0 +1,64 @@
+"""`make tables`, reduced: Tables 2-6 and their figures, checked against the paper's headline figures."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "bench"))
+
+import tables  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tables")
+    return out, tables.make_tables(out, quick=True, skip=("table1",))
+
+
+def test_every_table_has_a_markdown_and_a_csv_with_the_same_rows(made):
+    out, frames = made
+    for name, frame in frames.items():
+        md = (out / f"{name}.md").read_text(encoding="utf-8")
+        rows = [line for line in md.splitlines() if line.startswith("| ")]
+        assert len(rows) == len(frame) + 1  # the header row
+        assert "our" in md.splitlines()[2].lower() or "ours" in md.lower()  # says whose numbers these are
+        assert len(pd.read_csv(out / f"{name}.csv")) == len(frame)
+    for figure in ("figure8_forces", "figure9_moments", "figure10_relative_error", "figure13_position_errors"):
+        assert (out / f"{figure}.png").stat().st_size > 10_000
+
+
+def test_table2_finds_each_constructed_scenario_and_its_point(made):
+    t2 = made[1]["table2"]
+    assert list(t2["computed_case"]) == list(t2["case"])
+    hits = t2[t2["x_mm"] != "none"]
+    assert len(hits) == 6 and (hits["error_mm"].astype(float) < 1e-3).all()
+
+
+def test_table3_ik_tracks_the_rectangle(made):
+    t3 = made[1]["table3"]
+    assert (t3["ik_tracking_error_m"] < 1e-9).all() and len(t3) == 12
+
+
+def test_table4_force_and_moment_errors_meet_the_papers_bound_on_fz_mx_my(made):
+    t4 = made[1]["table4"]
+    rows = t4[t4["measure"] == "δ max, 1 kHz samples, where loaded"]
+    assert len(rows) == 3
+    for axis in ("fz", "mx", "my"):
+        assert (rows[axis].astype(float) <= tables.PAPER_FORCE_ERROR).all(), axis
+
+
+def test_table6_positions_are_found_within_the_papers_bound_and_improve_with_force(made):
+    t6 = made[1]["table6"]
+    assert (t6["found"] == "yes").all() and t6["link_right"].astype(bool).all()
+    assert t6["rel_max"].max() <= tables.PAPER_POSITION_ERROR
+    for _, group in t6.groupby("position"):
+        err = group.sort_values("force_N")["euclidean_mm"].to_numpy()
+        assert err[-1] < err[0]
+    mean = t6.groupby("position")["euclidean_mm"].mean()
+    assert mean["γ"] < mean["α"]  # nearer the sensor, smaller errors (the paper's observation)
+    assert np.isfinite(t6["one_sample_euclidean_mm"].astype(float)).all()
