@@ -245,10 +245,10 @@ def bench_localization(model, quick: bool) -> None:
         rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=encoder)
         pq.write_table(pa.table(rec.columns), tmp / "contacts.parquet")
         rows = {}
-        for name, opts in (("collide (plateau median in the link frame)", LocateOptions(draws=0)),
+        for name, opts in (("collide (plateau mean in the link frame)", LocateOptions(draws=0)),
                            ("paper's method (one sample, at the peak)", LocateOptions(draws=0, plateau=1.0))):
-            report, tt, qq, *_ = locate_input(tmp / "contacts.parquet", model, DetectionOptions(), opts)
-            rows[name] = _score(model, report, rec.truth, tt, qq)
+            report, *_ = locate_input(tmp / "contacts.parquet", model, DetectionOptions(), opts)
+            rows[name] = _score(model, report, rec.truth)
         print(f"  {len(contacts)} pushes of 20-80 N during motion, each 0.3 s:")
         base = rows["paper's method (one sample, at the peak)"]
         for name, r in rows.items():
@@ -260,7 +260,7 @@ def bench_localization(model, quick: bool) -> None:
               "error |Δ|/|x_true| in B as the paper defines it (it explodes near a zero coordinate)")
 
 
-def _score(model, report, truth, t, q) -> dict:
+def _score(model, report, truth) -> dict:
     from pipeline.kinematics import forward_kinematics
 
     errors, rel, on_link, found = [], [], 0, 0
@@ -274,8 +274,7 @@ def _score(model, report, truth, t, q) -> dict:
             continue
         on_link += e["link"] == tr["link"]
         b = model.body_index(tr["link"])
-        i = int(np.searchsorted(t, e["t_peak"]))
-        R, o = forward_kinematics(model, q[:, i][None])
+        R, o = forward_kinematics(model, np.asarray(e["q_peak"])[None])
         true_b = R[0, b] @ np.array([tr["x_link"], tr["y_link"], tr["z_link"]]) + o[0, b]
         err = np.asarray(e["point"]) - true_b
         errors.append(float(np.linalg.norm(err)))

@@ -365,34 +365,21 @@ def report(
         collide report out/events.json --truth samples/logs/demo_truth.csv --out out/report
     """
     from pipeline.evaluate import evaluate, read_truth
-    from pipeline.ingest import WRENCH_COLUMNS as AXES
-    from pipeline.ingest import read_log
     from pipeline.report import write_outputs
+    from pipeline.stream import residual_timeline
 
     with user_errors():
         doc = _read_events(events)
         robot = load_model(model or doc["source"]["model"])
         source = residual or Path(doc["source"]["input"])
-        if doc["source"]["kind"] == "residual" or residual is not None and _is_residual(source):
-            chunk = read_log(source, robot)
-            t, q, res = chunk.t, chunk.q, chunk.wrench
-        else:
-            r = compensate_log(source, robot, keep=True).residual
-            t = r["t"]
-            q = np.stack([r[f"q{k + 1}"] for k in range(robot.n_joints)])
-            res = np.stack([r[c] for c in AXES])
+        timeline, residual_file = residual_timeline(source, robot)
         truth_table = read_truth(truth, robot) if truth is not None else None
         if truth_table is not None:
-            evaluate(doc, truth_table, robot, q, t)
-        write_outputs(out_dir, doc, robot, t, q, res, truth_table.rows if truth_table else None, mcap=not no_mcap)
+            evaluate(doc, truth_table, robot)
+        write_outputs(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
+                      residual_path=residual_file)
     _print_summary(doc)
     out.print(f"report: {out_dir / 'report.html'}")
-
-
-def _is_residual(path: Path) -> bool:
-    from pipeline.ingest import column_names
-
-    return any(n.startswith(("bias_", "gravity_", "inertia_")) for n in column_names(path))
 
 
 def _read_events(path: Path) -> dict:

@@ -277,6 +277,78 @@ def estimate_bias(
     return acc / max(count, 1), warnings
 
 
+class CompensationStream:
+    """Staged compensation of a log, one piece at a time (the core of `compensate_log`).
+
+    Iterating yields, per piece, ``{"t": (N,), "q": (n, N), "residual": (6, N), "parts":
+    {stage: (6, N) or (6, 1)}}`` (residual in S, contract sign); when the iteration is
+    over, ``result`` holds what the run measured. The log is read twice when the bias
+    is estimated (its rest window first), each time in chunks.
+    """
+
+    def __init__(self, path: str | Path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
+                 angles: str = "rad", chunk_rows: int = DEFAULT_CHUNK_ROWS, mcap: StreamOptions | None = None,
+                 progress: Callable[[int, int | None], None] | None = None) -> None:
+        self.path, self.model, self.options, self.angles = path, model, options, angles
+        self.chunk_rows, self.mcap, self.progress = chunk_rows, mcap, progress
+        self.result: CompensationResult | None = None
+
+    def __iter__(self):
+        options, model = self.options, self.model
+        stages = tuple(s for s in STAGES if s in options.stages)
+        warnings: list[str] = []
+        if "bias" in stages:
+            if options.bias is not None:
+                bias, bias_source = np.asarray(options.bias, dtype=float), "given"
+            else:
+                bias, warnings = estimate_bias(self.path, model, options, self.angles, min(self.chunk_rows, 8192),
+                                               self.mcap)
+                bias_source = f"mean over the first {options.bias_window_s:g} s"
+        else:
+            bias, bias_source = np.zeros(6), "not subtracted"
+        stats = StageStats(("raw", *stages))
+        t_start = t_end = float("nan")
+        pieces = _Pieces(model, options)
+        with LogReader(self.path, model, self.angles, self.chunk_rows, mcap=self.mcap) as reader:
+            estimated = reader.columns.ddq is None
+            if reader.mcap_log is not None:
+                warnings += reader.mcap_log.notes
+            total = reader.n_rows
+            for t, q, _dq, reading, grav, iner in _iter_pieces(reader, pieces, prefetch=True):
+                if stats.count == 0:
+                    t_start = float(t[0])
+                t_end = float(t[-1])
+                stats.count += len(t)
+                residual = reading.copy()
+                stats.add(0, residual)
+                parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
+                for k, stage in enumerate(stages, start=1):
+                    residual -= parts[stage]
+                    stats.add(k, residual)
+                yield {"t": t, "q": q, "residual": residual, "parts": {st: parts[st] for st in stages}}
+                if self.progress is not None:
+                    self.progress(stats.count, total)
+        self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings)
+
+
+def residual_table(piece: dict) -> dict[str, np.ndarray]:
+    """The residual table's columns (CONVENTIONS "Residual table") for one piece of a `CompensationStream`."""
+    t, q, residual = piece["t"], piece["q"], piece["residual"]
+    table: dict[str, np.ndarray] = {"t": t}
+    table |= {f"q{k + 1}": q[k] for k in range(q.shape[0])}  # the pose, for localization
+    table |= {c: residual[i] for i, c in enumerate(WRENCH_COLUMNS)}
+    for stage, part in piece["parts"].items():
+        part = np.broadcast_to(part, residual.shape)
+        table |= {f"{stage}_{c}": part[i] for i, c in enumerate(WRENCH_COLUMNS)}
+    return table
+
+
+def compensate_chunks(path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
+                      angles: str = "rad", chunk_rows: int = DEFAULT_CHUNK_ROWS, mcap: StreamOptions | None = None):
+    """The pieces of a `CompensationStream` (for callers that need no run summary)."""
+    yield from CompensationStream(path, model, options, angles, chunk_rows, mcap)
+
+
 def compensate_log(
     path: str | Path,
     model: RobotModel,
@@ -291,7 +363,7 @@ def compensate_log(
     """Compensate a whole log, streaming it, and write the residual table.
 
     Args:
-        path: the log (CSV or Parquet).
+        path: the log (CSV, Parquet or MCAP).
         model: the robot.
         options: stages, bias, derivative window, backend.
         out: residual table to write (``.parquet`` or ``.csv``), whole or not at all.
@@ -302,55 +374,20 @@ def compensate_log(
     Raises:
         InputError: bad log or options (nothing is written).
     """
-    stages = tuple(s for s in STAGES if s in options.stages)
-    warnings: list[str] = []
-    if "bias" in stages:
-        if options.bias is not None:
-            bias, bias_source = np.asarray(options.bias, dtype=float), "given"
-        else:
-            bias, warnings = estimate_bias(path, model, options, angles, min(chunk_rows, 8192), mcap)
-            bias_source = f"mean over the first {options.bias_window_s:g} s"
-    else:
-        bias, bias_source = np.zeros(6), "not subtracted"
-    stats = StageStats(("raw", *stages))
+    stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress)
     writer_fn = _table_writer(out) if out is not None else None
     kept: list[dict[str, np.ndarray]] = []
-    t_start = t_end = float("nan")
-    estimated = True
-    pieces = _Pieces(model, options)
-    with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader, _maybe(writer_fn) as write:
-        estimated = reader.columns.ddq is None
-        if reader.mcap_log is not None:
-            warnings += reader.mcap_log.notes
-        total = reader.n_rows
-        for t, _q, _dq, reading, grav, iner in _iter_pieces(reader, pieces, prefetch=True):
-            if stats.count == 0:
-                t_start = float(t[0])
-            t_end = float(t[-1])
-            stats.count += len(t)
-            residual = reading.copy()
-            stats.add(0, residual)
-            parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
-            for k, stage in enumerate(stages, start=1):
-                residual -= parts[stage]
-                stats.add(k, residual)
-            table: dict[str, np.ndarray] = {"t": t}
-            table |= {f"q{k + 1}": _q[k] for k in range(_q.shape[0])}  # the pose, for localization
-            table |= {c: residual[i] for i, c in enumerate(WRENCH_COLUMNS)}
-            for stage in stages:
-                part = np.broadcast_to(parts[stage], residual.shape)
-                table |= {f"{stage}_{c}": part[i] for i, c in enumerate(WRENCH_COLUMNS)}
+    with _maybe(writer_fn) as write:
+        for piece in stream:
+            table = residual_table(piece)
             if write is not None:
                 write(table)
             if keep:
                 kept.append(table)
-            if progress is not None:
-                progress(stats.count, total)
-    residual_table = None
+    result = stream.result
     if keep and kept:
-        residual_table = {k: np.concatenate([np.asarray(p[k]) for p in kept]) for k in kept[0]}
-    return CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats,
-                              warnings, residual_table)
+        result.residual = {k: np.concatenate([np.asarray(p[k]) for p in kept]) for k in kept[0]}
+    return result
 
 
 class _maybe:

@@ -10,6 +10,9 @@ stray contact in it). The onset is then refined back to where ``|f|`` left
 the noise band. Optionally the moment norm (about S's origin) triggers too.
 
 All of it is vectorized over samples: boolean run edges, no per-sample loop.
+`StreamingDetector` gives the same events from a log fed chunk by chunk (its
+state between chunks is the open run and the event being merged), so logs of
+any length run in bounded memory.
 """
 
 from __future__ import annotations
@@ -122,6 +125,35 @@ def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source:
     return Noise(sigma, f"trimmed standard deviation over the first {window_s:g} s")
 
 
+PERIOD_SAMPLES = 1000  # the sample period is the median step over the log's first samples
+
+
+def sample_period(t: np.ndarray) -> float:
+    """Median time step over the first `PERIOD_SAMPLES` steps (1 s for a single sample)."""
+    return float(np.median(np.diff(t[: PERIOD_SAMPLES + 1]))) if t.size > 1 else 1.0
+
+
+def levels(options: DetectionOptions, noise: Noise) -> tuple[float, float, float]:
+    """The on-level, off-level and onset band (N) for this noise."""
+    sf = noise.force_sigma
+    on = options.threshold_n if options.threshold_n is not None else options.k_on * sf
+    if options.threshold_off_n is not None:
+        off = options.threshold_off_n
+    elif options.threshold_n is not None:
+        off = 0.5 * on
+    else:
+        off = options.k_off * sf
+    off = min(off, on)
+    return float(on), float(off), float(min(options.band_k * sf, off))
+
+
+def noise_of(options: DetectionOptions, t: np.ndarray, residual: np.ndarray, source: str) -> Noise:
+    """The given noise, or the one measured on the quiet window at the start of ``t``."""
+    if options.noise is not None:
+        return Noise(np.asarray(options.noise, dtype=float), "given")
+    return estimate_noise(t, residual, options.quiet_window_s, source)
+
+
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start and end (inclusive) indices of the runs of True in ``mask``."""
     d = np.diff(mask.astype(np.int8), prepend=0, append=0)
@@ -142,32 +174,13 @@ def detect_events(t: np.ndarray, residual: np.ndarray, options: DetectionOptions
         The events in time order, with the noise and levels used.
     """
     if noise is None:
-        if options.noise is not None:
-            noise = Noise(np.asarray(options.noise, dtype=float), "given")
-        else:
-            noise = estimate_noise(t, residual, options.quiet_window_s, source)
-    sf = noise.force_sigma
-    on = options.threshold_n if options.threshold_n is not None else options.k_on * sf
-    if options.threshold_off_n is not None:
-        off = options.threshold_off_n
-    elif options.threshold_n is not None:
-        off = 0.5 * on
-    else:
-        off = options.k_off * sf
-    off = min(off, on)
-    band = min(options.band_k * sf, off)
-    fnorm = np.sqrt(np.einsum("ij,ij->j", residual[:3], residual[:3]))
-    above_off = fnorm > off
-    above_on = fnorm > on
-    if options.moment_threshold_nm is not None:
-        mnorm = np.sqrt(np.einsum("ij,ij->j", residual[3:], residual[3:]))
-        m_off = 0.5 * options.moment_threshold_nm
-        above_off |= mnorm > m_off
-        above_on |= mnorm > options.moment_threshold_nm
+        noise = noise_of(options, t, residual, source)
+    on, off, band = levels(options, noise)
+    fnorm, above_off, above_on = _masks(residual, options, on, off)
     starts, ends = _runs(above_off)
     if starts.size == 0:
         return Detection([], noise, on, off, band)
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    dt = sample_period(t)
     # merge runs separated by less than the merge gap
     gaps = t[starts[1:]] - t[ends[:-1]]
     keep_break = np.r_[True, gaps >= options.merge_gap_s]
@@ -187,3 +200,123 @@ def detect_events(t: np.ndarray, residual: np.ndarray, options: DetectionOptions
         p = s + int(np.argmax(fnorm[s:e + 1]))
         events.append(Event(int(o), int(p), int(e), float(t[o]), float(t[p]), float(t[e]), float(fnorm[p])))
     return Detection(events, noise, float(on), float(off), float(band))
+
+
+def _masks(residual: np.ndarray, options: DetectionOptions, on: float, off: float):
+    """``|f|`` and the samples above the off- and on-levels (the moment norm too, when asked)."""
+    fnorm = np.sqrt(np.einsum("ij,ij->j", residual[:3], residual[:3]))
+    above_off = fnorm > off
+    above_on = fnorm > on
+    if options.moment_threshold_nm is not None:
+        mnorm = np.sqrt(np.einsum("ij,ij->j", residual[3:], residual[3:]))
+        above_off |= mnorm > 0.5 * options.moment_threshold_nm
+        above_on |= mnorm > options.moment_threshold_nm
+    return fnorm, above_off, above_on
+
+
+@dataclass
+class _Open:
+    """The event being built: its first onset, its runs so far, its peak and on-level count."""
+
+    onset: int
+    t_onset: float
+    end: int
+    t_end: float
+    peak: int
+    t_peak: float
+    peak_force: float
+    on_count: int
+    open: bool  # its last run reaches the end of the chunk seen last
+
+
+class StreamingDetector:
+    """`detect_events`, fed chunk by chunk: the same events, in bounded memory.
+
+    Args:
+        options: levels, durations; noise: the residual's noise (measured on the
+            log's first window by the caller); dt: `sample_period` of the log's start.
+
+    ``feed`` returns the events that can no longer change (the merge gap has
+    passed after them); ``finish`` the rest. (With ``moment_threshold_nm`` the
+    peak is the largest ``|f|`` of the event's runs; the whole-log function also
+    looks at the gaps between merged runs, where ``|f|`` is below the off-level.) ``keep_from`` is the first sample
+    index any later event can still start at, so callers may drop what is before.
+    """
+
+    def __init__(self, options: DetectionOptions, noise: Noise, dt: float) -> None:
+        self.options = options
+        self.noise = noise
+        self.on, self.off, self.band = levels(options, noise)
+        self.dt = dt
+        self.seen = 0
+        self.t_first: float | None = None
+        self.t_last: float | None = None
+        self.last_quiet = -1  # index of the last sample inside the noise band
+        self.t_after_quiet: float | None = None  # the time of the sample after it
+        self.current: _Open | None = None
+
+    @property
+    def detection(self) -> Detection:
+        """The levels and noise (the events are what feed and finish returned)."""
+        return Detection([], self.noise, self.on, self.off, self.band)
+
+    @property
+    def keep_from(self) -> int:
+        return self.current.onset if self.current is not None else self.last_quiet + 1
+
+    def feed(self, t: np.ndarray, residual: np.ndarray) -> list[Event]:
+        n0 = self.seen
+        N = t.shape[0]
+        if N == 0:
+            return []
+        if self.t_first is None:
+            self.t_first = float(t[0])
+        if self.t_after_quiet is None and self.last_quiet == n0 - 1:
+            self.t_after_quiet = float(t[0])
+        fnorm, above_off, above_on = _masks(residual, self.options, self.on, self.off)
+        if self.current is not None and self.current.open and not above_off[0]:
+            self.current.open = False  # its run ended with the last chunk
+        quiet = np.flatnonzero(fnorm <= self.band)
+        starts, ends = _runs(above_off)
+        cum = np.r_[0, np.cumsum(above_on.astype(np.int64))]
+        done: list[Event] = []
+        for s, e in zip(starts, ends, strict=True):
+            cur = self.current
+            if not (s == 0 and cur is not None and cur.open):
+                if cur is not None and t[s] - cur.t_end < self.options.merge_gap_s:
+                    pass  # merged into the event being built
+                else:
+                    if cur is not None:
+                        done += self._close(cur)
+                    k = np.searchsorted(quiet, s) - 1
+                    if k >= 0:
+                        onset, t_onset = n0 + int(quiet[k]) + 1, float(t[quiet[k] + 1])
+                    elif self.last_quiet >= 0:
+                        onset, t_onset = self.last_quiet + 1, self.t_after_quiet
+                    else:
+                        onset, t_onset = 0, self.t_first
+                    self.current = cur = _Open(onset, t_onset, 0, 0.0, -1, 0.0, -np.inf, 0, True)
+            p = s + int(np.argmax(fnorm[s:e + 1]))
+            if fnorm[p] > cur.peak_force:  # ties keep the earlier sample, as argmax does
+                cur.peak, cur.t_peak, cur.peak_force = n0 + p, float(t[p]), float(fnorm[p])
+            cur.on_count += int(cum[e + 1] - cum[s])
+            cur.end, cur.t_end, cur.open = n0 + int(e), float(t[e]), bool(e == N - 1)
+        if quiet.size:
+            self.last_quiet = n0 + int(quiet[-1])
+            self.t_after_quiet = float(t[quiet[-1] + 1]) if quiet[-1] + 1 < N else None
+        self.seen += N
+        self.t_last = float(t[-1])
+        cur = self.current
+        if cur is not None and not cur.open and self.t_last - cur.t_end >= self.options.merge_gap_s:
+            done += self._close(cur)
+            self.current = None
+        return done
+
+    def finish(self) -> list[Event]:
+        cur, self.current = self.current, None
+        return self._close(cur) if cur is not None else []
+
+    def _close(self, cur: _Open) -> list[Event]:
+        if cur.on_count * self.dt < self.options.min_duration_s - 1e-12:
+            return []
+        return [Event(cur.onset, cur.peak, cur.end, cur.t_onset, cur.t_peak, cur.t_end, cur.peak_force)]

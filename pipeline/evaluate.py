@@ -109,14 +109,14 @@ def match_events(events: list[dict], truth: Truth, tolerance_s: float = 0.1) -> 
     return [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if cost[i, j] < 1e8]
 
 
-def _true_point_at_peak(model, q, t, event, tr) -> np.ndarray:
+def true_point_at_peak(model, event, tr) -> np.ndarray:
+    """The true point in B at the event's peak: from the link-frame truth and the event's ``q_peak`` when both exist."""
     p = np.array([tr["x"], tr["y"], tr["z"]], dtype=float)
     has_link_point = all(isinstance(tr.get(k), int | float) for k in ("x_link", "y_link", "z_link"))
-    if model is None or q is None or not tr.get("link") or not has_link_point:
+    if model is None or event.get("q_peak") is None or not tr.get("link") or not has_link_point:
         return p
     body, T_body_link = model.frames[tr["link"]]
-    i = int(np.clip(np.searchsorted(t, event["t_peak"]), 0, t.size - 1))
-    R, o = forward_kinematics(model, q[:, i][None])
+    R, o = forward_kinematics(model, np.asarray(event["q_peak"], dtype=float)[None])
     local = np.asarray(T_body_link)[:3, :3] @ [tr["x_link"], tr["y_link"], tr["z_link"]] + np.asarray(
         T_body_link)[:3, 3]
     return R[0, body] @ local + o[0, body]
@@ -129,14 +129,13 @@ def _stats(values) -> dict:
     return {"median": float(np.median(v)), "p95": float(np.quantile(v, 0.95)), "max": float(v.max())}
 
 
-def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, q: np.ndarray | None = None,
-             t: np.ndarray | None = None, tolerance_s: float = 0.1) -> dict:
+def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1) -> dict:
     """Add truth fields to each event of ``report`` and return the summary (CONVENTIONS summary.json).
 
     Args:
         report: an events.json document (its events gain truth_id, abs_error, … in place).
         truth: the ground truth.
-        model, q, t: the robot and the log's joints, to move link-frame truth to the event's peak.
+        model: the robot, to move link-frame truth to each event's peak (its ``q_peak``).
     """
     events = report["events"]
     pairs = match_events(events, truth, tolerance_s)
@@ -167,7 +166,7 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, q: np.
             on_link += bool(e["on_true_link"])
         if e["point"] is None:
             continue
-        p_true = _true_point_at_peak(model, q, t, e, tr)
+        p_true = true_point_at_peak(model, e, tr)
         d = np.asarray(e["point"]) - p_true
         e["abs_error"] = [float(x) for x in np.abs(d)]
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -34,13 +34,13 @@ def _num(x) -> float | None:
     return None if x is None else float(x)
 
 
-def event_record(model: RobotModel, q: np.ndarray, index: int, loc: Located) -> dict:
+def event_record(model: RobotModel, index: int, loc: Located) -> dict:
     """One entry of ``events`` (CONVENTIONS "Event report")."""
     ev = loc.event
     point_link = None
     if loc.point is not None and loc.link is not None:
         b = model.body_index(loc.link)
-        R, o = forward_kinematics(model, q[:, ev.peak][None])
+        R, o = forward_kinematics(model, loc.q_peak[None])
         point_link = R[0, b].T @ (loc.point - o[0, b])
     return {
         "id": f"e{index + 1}",
@@ -64,21 +64,21 @@ def event_record(model: RobotModel, q: np.ndarray, index: int, loc: Located) -> 
         "lsq_conditioning": _num(loc.lsq_conditioning),
         "uncertainty_m": _num(loc.uncertainty_m),
         "link_probability": {k: float(v) for k, v in loc.link_probability.items()},
+        "q_peak": _vec(loc.q_peak),
     }
 
 
 def build_report(
     model: RobotModel,
-    q: np.ndarray,
-    t: np.ndarray,
+    timeline,
     detection: Detection,
     located: list[Located],
     source: dict,
     detect_options: DetectionOptions,
     locate_options: LocateOptions,
 ) -> dict:
-    """The whole ``events.json`` document."""
-    events = [event_record(model, q, i, loc) for i, loc in enumerate(located)]
+    """The whole ``events.json`` document (``timeline``: the log's `Timeline`, for its span)."""
+    events = [event_record(model, i, loc) for i, loc in enumerate(located)]
     return {
         "format": FORMAT,
         "source": source,
@@ -90,8 +90,8 @@ def build_report(
         "summary": {
             "detected": len(events),
             "located": sum(e["point"] is not None for e in events),
-            "duration_s": float(t[-1] - t[0]) if t.size else 0.0,
-            "t_start": float(t[0]) if t.size else None,
+            "duration_s": float(timeline.duration_s),
+            "t_start": timeline.t0,
         },
     }
 

@@ -102,6 +102,7 @@ class Located:
     moment_b: np.ndarray
     pitch_m: float
     samples: int
+    q_peak: np.ndarray  # (n,) joint positions at the peak (rad)
     link: str | None
     case: str
     point: np.ndarray | None
@@ -213,18 +214,29 @@ def locate_events(
         detection: the events and the noise they were found with.
         options: contact rule, plateau, tolerances, Monte Carlo draws.
     """
+    bodies = check_surfaces(model)
+    rng = np.random.default_rng(options.seed)
+    out = []
+    for ev in detection.events:
+        out.append(locate_one(model, t, q, residual_s, ev, detection, options, bodies, rng))
+    return out
+
+
+def check_surfaces(model: RobotModel) -> list[int]:
+    """The bodies with surface primitives.
+
+    Raises:
+        InputError: the model has none to locate contacts on.
+    """
     bodies = [b for b, body in enumerate(model.bodies) if body.surfaces]
     if not bodies:
         raise InputError(model.source or model.name, "", "links with surface primitives (cylinder, capsule, "
                          "sphere, box) to locate contacts on; this model has only meshes or none")
-    rng = np.random.default_rng(options.seed)
-    out = []
-    for ev in detection.events:
-        out.append(_locate_one(model, t, q, residual_s, ev, detection, options, bodies, rng))
-    return out
+    return bodies
 
 
-def _locate_one(model, t, q, residual_s, ev: Event, detection: Detection, options: LocateOptions, bodies, rng):
+def locate_one(model, t, q, residual_s, ev: Event, detection: Detection, options: LocateOptions, bodies, rng):
+    """One event; ``t``, ``q``, ``residual_s`` hold (at least) its samples, and its indices point into them."""
     seg = slice(ev.onset, ev.end + 1)
     f_seg = residual_s[:3, seg]
     fnorm = np.sqrt(np.einsum("ij,ij->j", f_seg, f_seg))
@@ -242,7 +254,8 @@ def _locate_one(model, t, q, residual_s, ev: Event, detection: Detection, option
         per_sample[b] = (fb, mb)
         wrench_body[b] = np.concatenate([_average(fb), _average(mb)])[None]
     line_b = line_of_action(force_b[None], moment_b[None])
-    base = dict(event=ev, force_b=force_b, moment_b=moment_b, pitch_m=float(line_b.pitch[0]), samples=int(idx.size))
+    base = dict(event=ev, force_b=force_b, moment_b=moment_b, pitch_m=float(line_b.pitch[0]), samples=int(idx.size),
+                q_peak=q[:, ev.peak].copy())
     magnitude = float(line_b.magnitude[0])
     if magnitude < options.min_force_n:
         return Located(**base, link=None, case="flagged", point=None, normal=None, line_miss_m=None,
@@ -304,35 +317,23 @@ def locate_input(
     compensation=None,
     angles: str = "rad",
     mcap=None,
+    chunk_rows: int | None = None,
 ):
-    """Detect and locate the events of a residual table or a raw log (compensated first).
+    """Detect and locate the events of a residual table or a raw log (compensated first), streaming it.
 
     A table with stage columns (``gravity_fx`` …) is taken as a residual of
-    `collide compensate`; anything else as a raw log.
+    `collide compensate`; anything else as a raw log, compensated chunk by
+    chunk on the way. Memory stays bounded whatever the log's length.
 
     Returns:
-        ``(report, t, q, residual_s, detection, located)``; ``report`` is the events.json document.
+        ``(report, timeline, detection, located)``; ``report`` is the events.json document.
     """
-    from .compensate import CompensationOptions, compensate_log
-    from .detect import detect_events
     from .events import build_report
-    from .ingest import WRENCH_COLUMNS, column_names, read_log
+    from .stream import is_residual_table, residual_chunks, stream_events
 
-    names = column_names(path)
-    is_residual = any(n.split("_")[0] in ("bias", "gravity", "inertia") and n.endswith(WRENCH_COLUMNS)
-                      for n in names)
-    if is_residual:
-        chunk = read_log(path, model, angles="rad")
-        t, q, residual = chunk.t, chunk.q, chunk.wrench
-    else:
-        result = compensate_log(path, model, compensation or CompensationOptions(), angles=angles, keep=True,
-                                mcap=mcap)
-        r = result.residual
-        t = r["t"]
-        q = np.stack([r[f"q{k + 1}"] for k in range(model.n_joints)])
-        residual = np.stack([r[c] for c in WRENCH_COLUMNS])
-    detection = detect_events(t, residual, detect_options, source=str(path))
-    located = locate_events(model, t, q, residual, detection, locate_options)
+    is_residual = is_residual_table(path)
+    chunks = residual_chunks(path, model, compensation, angles, mcap, chunk_rows)
+    detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path))
     source = {"input": str(path), "model": model.source or model.name, "kind": "residual" if is_residual else "log"}
-    report = build_report(model, q, t, detection, located, source, detect_options, locate_options)
-    return report, t, q, residual, detection, located
+    report = build_report(model, timeline, detection, located, source, detect_options, locate_options)
+    return report, timeline, detection, located

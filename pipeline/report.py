@@ -55,34 +55,20 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _decimate(t: np.ndarray, y: np.ndarray, n: int = 4000):
-    """Min/max decimation so long logs plot fast without hiding peaks."""
-    if t.size <= 2 * n:
-        return t, y
-    k = t.size // n
-    m = (t.size // k) * k
-    tt = t[:m].reshape(-1, k)
-    yy = y[:m].reshape(-1, k)
-    lo, hi = yy.argmin(axis=1), yy.argmax(axis=1)
-    idx = np.sort(np.stack([lo, hi], axis=1), axis=1)
-    rows = np.arange(tt.shape[0])[:, None]
-    return tt[rows, idx].ravel(), yy[rows, idx].ravel()
-
-
-def timeline_figure(t, residual_s, report: dict, truth_rows: list[dict] | None) -> bytes:
+def timeline_figure(timeline, report: dict, truth_rows: list[dict] | None) -> bytes:
+    """The residual's |f| and |m| over the log (largest per time bin) with the levels and events."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fnorm = np.sqrt((residual_s[:3] ** 2).sum(axis=0))
-    mnorm = np.sqrt((residual_s[3:] ** 2).sum(axis=0))
+    t, fnorm, mnorm = timeline.series()
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
-    ax1.plot(*_decimate(t, fnorm), lw=0.6, color="#1f4e79", label="|f| residual")
+    ax1.plot(t, fnorm, lw=0.6, color="#1f4e79", label="|f| residual")
     th = report["thresholds"]
     ax1.axhline(th["on_n"], color="#c0392b", lw=0.8, ls="--", label=f"on {th['on_n']:.2f} N")
     ax1.axhline(th["off_n"], color="#e67e22", lw=0.8, ls=":", label=f"off {th['off_n']:.2f} N")
-    ax2.plot(*_decimate(t, mnorm), lw=0.6, color="#145a32", label="|m| residual (about S)")
+    ax2.plot(t, mnorm, lw=0.6, color="#145a32", label="|m| residual (about S)")
     for ax in (ax1, ax2):
         for e in report["events"]:
             ax.axvspan(e["t_onset"], e["t_end"], color="#f5b041", alpha=0.35, lw=0)
@@ -319,8 +305,17 @@ def _stamp(t: float) -> dict:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def write_mcap(path: Path, report: dict, t: np.ndarray, residual_s: np.ndarray) -> None:
-    """events.mcap: residual wrench, events and scene markers as JSON channels."""
+def _residual_chunks(path: Path):
+    import pyarrow.parquet as pq
+
+    from .ingest import WRENCH_COLUMNS
+
+    for batch in pq.ParquetFile(path).iter_batches(batch_size=65536, columns=["t", *WRENCH_COLUMNS]):
+        yield (batch.column(0).to_numpy(), np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
+
+
+def write_mcap(path: Path, report: dict, residual_path: Path | None) -> None:
+    """events.mcap: residual wrench (read back from ``residual_path`` in chunks), events, scene markers."""
     from mcap.writer import Writer
 
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -333,13 +328,14 @@ def write_mcap(path: Path, report: dict, t: np.ndarray, residual_s: np.ndarray) 
         ch_w = w.register_channel("/collide/residual", "json", wrench_schema)
         ch_e = w.register_channel("/collide/events", "json", event_schema)
         ch_s = w.register_channel("/collide/markers", "json", scene_schema)
-        for i in range(t.size):
-            ns = int(round(t[i] * 1e9))
-            r = residual_s[:, i]
-            msg = {"header": {"stamp": _stamp(t[i]), "frame_id": "sensor"},
-                   "wrench": {"force": {"x": r[0], "y": r[1], "z": r[2]},
-                              "torque": {"x": r[3], "y": r[4], "z": r[5]}}}
-            w.add_message(ch_w, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
+        for t, residual_s in (_residual_chunks(residual_path) if residual_path is not None else ()):
+            for i in range(t.size):
+                ns = int(round(t[i] * 1e9))
+                r = residual_s[:, i].tolist()
+                msg = {"header": {"stamp": _stamp(t[i]), "frame_id": "sensor"},
+                       "wrench": {"force": {"x": r[0], "y": r[1], "z": r[2]},
+                                  "torque": {"x": r[3], "y": r[4], "z": r[5]}}}
+                w.add_message(ch_w, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
         for e in report["events"]:
             ns = int(round(e["t_onset"] * 1e9))
             meta = {k: str(e.get(k)) for k in ("id", "link", "case", "peak_force", "truth_id", "distance_error")}
@@ -370,20 +366,25 @@ def write_mcap(path: Path, report: dict, t: np.ndarray, residual_s: np.ndarray) 
         w.finish()
 
 
-def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, t: np.ndarray, q: np.ndarray,
-                  residual_s: np.ndarray, truth_rows: list[dict] | None = None, mcap: bool = True) -> list[Path]:
-    """Write the report folder; returns the files written."""
+def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline,
+                  truth_rows: list[dict] | None = None, mcap: bool = True,
+                  residual_path: Path | None = None) -> list[Path]:
+    """Write the report folder; returns the files written.
+
+    Args:
+        timeline: the log's `pipeline.stream.Timeline` (the residual's envelope over time).
+        residual_path: the residual table, streamed into events.mcap's residual channel.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    figures = [("timeline", timeline_figure(t, residual_s, report, truth_rows))]
+    figures = [("timeline", timeline_figure(timeline, report, truth_rows))]
     truth_by_id = {tr["event_id"]: tr for tr in truth_rows or []}
-    from .evaluate import _true_point_at_peak
+    from .evaluate import true_point_at_peak
 
     for e in report["events"][:MAX_EVENT_FIGURES]:
-        i = int(np.clip(np.searchsorted(t, e["t_peak"]), 0, t.size - 1))
         tr = truth_by_id.get(e.get("truth_id"))
-        true_p = _true_point_at_peak(model, q, t, e, tr) if tr else None
-        figures.append((e["id"], event_figure(model, q[:, i], e, true_p)))
+        true_p = true_point_at_peak(model, e, tr) if tr else None
+        figures.append((e["id"], event_figure(model, np.asarray(e["q_peak"]), e, true_p)))
     err_png = error_figure(report)
     if err_png is not None:
         figures.append(("errors", err_png))
@@ -400,6 +401,6 @@ def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, t: np.nd
     text("report.html", html_document(report, figures))
     text("annotations.csv", annotations_csv(report))
     if mcap:
-        write_mcap(out / "events.mcap", report, t, residual_s)
+        write_mcap(out / "events.mcap", report, residual_path)
         written.append(out / "events.mcap")
     return written

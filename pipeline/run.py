@@ -58,14 +58,15 @@ def run_pipeline(
                                 mcap=mcap_options)
         if progress is not None:  # the stages after compensation: the bar says which one runs
             progress(result.samples, result.samples, "detecting and locating")
-        report, t, q, residual, *_ = locate_input(residual_path, model, detection, locate)
+        report, timeline, *_ = locate_input(residual_path, model, detection, locate)
         report["source"] = {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"}
         if truth_table is not None:
-            evaluate(report, truth_table, model, q, t)
+            evaluate(report, truth_table, model)
         if progress is not None:
             progress(result.samples, result.samples, "writing the report")
-        staged = [residual_path, *write_outputs(staging, report, model, t, q, residual,
-                                                truth_table.rows if truth_table is not None else None, mcap=mcap)]
+        staged = [residual_path, *write_outputs(staging, report, model, timeline,
+                                                truth_table.rows if truth_table is not None else None, mcap=mcap,
+                                                residual_path=residual_path)]
         files = []
         for f in staged:
             os.replace(f, out / f.name)

@@ -128,7 +128,7 @@ def test_localization_with_the_calibrated_model_is_as_good_as_with_the_true_one(
     truth = simulate(real, t, q, dq, ddq, pushes).truth
 
     def errors(m):
-        report, tt, qq, *_ = locate_input(log, m, DetectionOptions(), LocateOptions(draws=0))
+        report, *_ = locate_input(log, m, DetectionOptions(), LocateOptions(draws=0))
         assert len(report["events"]) == 3
         out = []
         for e, tr in zip(report["events"], truth, strict=True):

@@ -51,7 +51,7 @@ def static_recording(model, seed, n_contacts=6):
     return simulate(model, t, q, zeros, zeros, contacts, with_dq=True, with_ddq=True), contacts
 
 
-def link_frame_errors(model, report, truth, q, t):
+def link_frame_errors(report, truth):
     """Per true contact: the matched event and its point's distance from the truth, in the link's frame."""
     errors = []
     for tr in truth:
@@ -73,10 +73,10 @@ def test_static_step_forces_are_found_on_the_right_link_within_half_a_millimetre
     rec, contacts = static_recording(model, seed)
     assert len(contacts) >= 4
     log = write_log(tmp_path / "static.parquet", rec.columns)
-    report, t, q, *_ = locate_input(log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0),
-                                    CompensationOptions(stages=("gravity", "inertia")))
+    report, *_ = locate_input(log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0),
+                              CompensationOptions(stages=("gravity", "inertia")))
     assert len(report["events"]) == len(contacts)
-    errors = link_frame_errors(model, report, rec.truth, q, t)
+    errors = link_frame_errors(report, rec.truth)
     assert all(err is not None and err <= 5e-4 for err in errors), errors
     # and in B, at the contact's own time (the robot is still): the same
     for e, tr in zip(report["events"], rec.truth, strict=True):
@@ -106,8 +106,8 @@ def moving_recording(model, seed, duration_s, n_contacts, noise=True):
 def test_in_motion_with_sensor_noise_contacts_of_20_n_and_more_are_found_and_located(model, tmp_path):
     rec, contacts = moving_recording(model, seed=7, duration_s=26.0, n_contacts=12)
     log = write_log(tmp_path / "moving.parquet", rec.columns)
-    report, t, q, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0))
-    errors = link_frame_errors(model, report, rec.truth, q, t)
+    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0))
+    errors = link_frame_errors(report, rec.truth)
     found = [e for e in errors if e is not None]
     assert len(found) / len(contacts) >= 0.95
     false_alarms = [e for e in report["events"]
@@ -217,15 +217,16 @@ def test_cli_locate_writes_a_schema_valid_deterministic_report(tmp_path):
 def test_report_links_match_the_link_frame_point(model, tmp_path):
     rec, _ = static_recording(model, 3, n_contacts=3)
     log = write_log(tmp_path / "s.parquet", rec.columns)
-    report, t, q, residual, detection, located = locate_input(
+    report, timeline, detection, located = locate_input(
         log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0), CompensationOptions(stages=("gravity",)))
-    again = build_report(model, q, t, detection, located, report["source"], DetectionOptions(threshold_n=2.0),
+    again = build_report(model, timeline, detection, located, report["source"], DetectionOptions(threshold_n=2.0),
                          LocateOptions(draws=0))
     assert again == report
     for e in report["events"]:
         b = model.body_index(e["link"])
-        i = int(np.searchsorted(t, e["t_peak"]))
-        R, o = forward_kinematics(model, q[:, i][None])
+        i = int(np.searchsorted(rec.columns["t"], e["t_peak"]))
+        np.testing.assert_allclose(e["q_peak"], [rec.columns[f"q{k + 1}"][i] for k in range(model.n_joints)])
+        R, o = forward_kinematics(model, np.asarray(e["q_peak"])[None])
         np.testing.assert_allclose(R[0, b] @ e["point_link"] + o[0, b], e["point"], atol=1e-12)
 
 

@@ -1,0 +1,88 @@
+"""Streaming detection and localization: any chunking gives exactly the whole-log events."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from simlog import write_log
+from test_locate import moving_recording
+
+from pipeline.compensate import compensate_log
+from pipeline.detect import DetectionOptions, StreamingDetector, detect_events, noise_of, sample_period
+from pipeline.events import build_report
+from pipeline.ingest import read_log
+from pipeline.locate import LocateOptions, locate_events, locate_input
+from pipeline.model import load_model
+from pipeline.stream import Timeline
+
+MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(MODEL)
+
+
+@pytest.fixture(scope="module")
+def residual(model, tmp_path_factory):
+    """A MuJoCo recording with pushes (some merged by the gap rule), compensated once."""
+    tmp = tmp_path_factory.mktemp("stream")
+    rec, contacts = moving_recording(model, seed=21, duration_s=14.0, n_contacts=6)
+    log = write_log(tmp / "log.parquet", rec.columns)
+    compensate_log(log, model, out=tmp / "residual.parquet")
+    return tmp / "residual.parquet", len(contacts)
+
+
+def whole_log_report(model, path, detect, locate):
+    chunk = read_log(path, model)
+    detection = detect_events(chunk.t, chunk.wrench, detect)
+    located = locate_events(model, chunk.t, chunk.q, chunk.wrench, detection, locate)
+    timeline = Timeline()
+    timeline.add(chunk.t, chunk.wrench)
+    return build_report(model, timeline, detection, located, {"input": str(path), "model": model.source,
+                                                               "kind": "residual"}, detect, locate)
+
+
+@pytest.mark.parametrize("rows", [97, 1000, 4099, 1 << 20])
+def test_any_chunk_size_gives_the_whole_log_events(model, residual, rows):
+    path, n_contacts = residual
+    detect, locate = DetectionOptions(), LocateOptions(draws=20)
+    reference = whole_log_report(model, path, detect, locate)
+    assert len(reference["events"]) >= n_contacts - 1
+    streamed, *_ = locate_input(path, model, detect, locate, chunk_rows=rows)
+    assert streamed["events"] == reference["events"]  # bit for bit, Monte Carlo draws included
+    assert streamed["noise"] == reference["noise"] and streamed["summary"] == reference["summary"]
+
+
+def test_the_streaming_detector_matches_on_runs_merged_across_chunk_borders():
+    """Synthetic |f|: bursts shorter than the merge gap apart, a burst too short to count, chunks of 7."""
+    rng = np.random.default_rng(3)
+    t = np.arange(6000) / 1000.0
+    f = np.abs(rng.normal(0, 0.1, t.size))
+    for a, b, level in ((1000, 1100, 5.0), (1120, 1300, 9.0), (2000, 2003, 9.0), (3000, 3500, 2.5),
+                        (3520, 3530, 7.0), (5990, 6000, 8.0)):
+        f[a:b] = level + rng.normal(0, 0.05, b - a)
+    residual = np.vstack([f, np.zeros((5, t.size))])
+    options = DetectionOptions(threshold_n=3.0, threshold_off_n=2.0, min_duration_s=0.005)
+    noise = noise_of(options, t, residual, "x")
+    whole = detect_events(t, residual, options, noise)
+    det = StreamingDetector(options, noise, sample_period(t))
+    events = []
+    for lo in range(0, t.size, 7):
+        events += det.feed(t[lo:lo + 7], residual[:, lo:lo + 7])
+    events += det.finish()
+    assert events == whole.events and len(events) == 3  # the 3-sample burst is too short
+
+
+def test_the_timeline_does_not_depend_on_the_chunking():
+    t = np.arange(200_000) / 1000.0
+    w = np.random.default_rng(1).normal(size=(6, t.size))
+    a, b = Timeline(capacity=500), Timeline(capacity=500)
+    a.add(t, w)
+    for lo in range(0, t.size, 3331):
+        b.add(t[lo:lo + 3331], w[:, lo:lo + 3331])
+    for x, y in zip(a.series(), b.series(), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert a.series()[0].size <= 1000
+    assert a.series()[1].max() == np.sqrt((w[:3] ** 2).sum(axis=0)).max()
