@@ -16,7 +16,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev,sim]'
+	$(BIN)/pip install --quiet -e '.[dev,sim,cluster]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -6,7 +6,8 @@ Prints:
    wrench extraction) and Pinocchio's C++ batch ``rneaInParallel`` (joint
    torques only, one thread), with ratios;
 2. end to end, ``compensate_log`` on a Parquet log of 1e6 samples, start-up excluded;
-3. peak memory of compensating a 1e7-sample log (in a child process);
+3. peak memory of compensating a 1e7-sample log (in a child process), and a synthetic
+   24-hour 1 kHz stream through compensation, detection and localization (rate, memory);
 4. the derivative window's accuracy/lag trade-off on a quantized-encoder trajectory;
 5. detection and localization on MuJoCo recordings: false alarms in contact-free
    motion, recall and position errors, beside the paper's single-sample method;
@@ -34,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 from pipeline import kernels  # noqa: E402
 from pipeline.compensate import CompensationOptions, compensate_log  # noqa: E402
 from pipeline.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
+from pipeline.detect import DetectionOptions  # noqa: E402
 from pipeline.dynamics import base_wrench_parts  # noqa: E402
 from pipeline.model import load_model  # noqa: E402
 
@@ -159,6 +161,84 @@ def bench_memory(N: int, tmp: Path) -> None:
           f"peak RSS (VmHWM) {int(rss_kb) / 1024:.0f} MiB (log on disk {log.stat().st_size / 2**20:.0f} MiB)")
 
 
+def bench_fleet_stream(hours: float) -> None:
+    """A synthetic day at 1 kHz streamed through compensation, detection and localization (child process)."""
+    n = int(hours * 3600 * 1000)
+    print(f"\n## Streaming a synthetic {hours:g} h log at 1 kHz ({n:,} samples, generated on the fly, never on "
+          "disk) through compensation, detection and localization (child process)")
+    code = (
+        "import sys; sys.path.insert(0, {!r}); sys.path.insert(0, {!r})\n"
+        "import run; print(*run.stream_day({!r}))\n"
+    ).format(str(ROOT), str(ROOT / "bench"), n)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    samples, events, pushes, found, total_s, gen_rate, hwm_kb = res.stdout.split()
+    samples, total_s, gen_rate = int(samples), float(total_s), float(gen_rate)
+    print(f"  {samples:,} samples in {total_s:.1f} s: {samples / total_s / 1e6:.2f} M samples/s end to end, "
+          f"generating the data included (generating alone, same process: {gen_rate / 1e6:.2f} M/s)")
+    print(f"  peak RSS (VmHWM) {int(hwm_kb) / 1024:.0f} MiB; {events} events, {found} of the {pushes} pushes "
+          "found on the right link within 10 mm")
+
+
+def stream_day(n: int, chunk: int = 1 << 17, seed: int = 4):
+    """Generate ``n`` samples of sines with a 40 N push every 10 minutes and run the streaming pipeline."""
+    from pipeline.compensate import CompensationStream
+    from pipeline.dynamics import to_sensor_frame
+    from pipeline.ingest import LogChunk
+    from pipeline.kinematics import forward_kinematics
+    from pipeline.locate import LocateOptions
+    from pipeline.simulate import surface_point
+    from pipeline.stream import EventStream
+
+    model = load_model(MODEL_PATH)
+    rng = np.random.default_rng(seed)
+    w = np.array([0.7, 1.1, 0.9, 1.7, 2.1, 2.9]) * 0.5
+    body = model.body_index("upperArm_Link")
+    point, inward = surface_point(model, "upperArm_Link", 0, 0.3, 0.6)
+    every, length = 600_000, 300  # samples: a push every 10 minutes, 0.3 s long
+    pushes = []
+
+    sigma = np.array([0.2, 0.2, 0.2, 0.02, 0.02, 0.02])[:, None]
+
+    def chunks(limit=n, record=True):
+        for lo in range(0, limit, chunk):
+            i = np.arange(lo, min(limit, lo + chunk))
+            t = i / 1000.0
+            phase = np.outer(w, t)  # axis-major throughout, as the kernels read it
+            s, c = np.sin(phase), np.cos(phase)
+            q, dq, ddq = 0.6 * s + 0.3, 0.6 * w[:, None] * c, -0.6 * (w**2)[:, None] * s
+            g, iner = kernels.base_wrench_joint_major(model, q, dq, ddq)
+            wrench = g + iner + rng.standard_normal((6, t.size)) * sigma
+            on = ((i % every) >= every // 2) & ((i % every) < every // 2 + length)
+            if on.any():
+                R, o = forward_kinematics(model, q[:, on].T)
+                f = 40.0 * (R[:, body] @ inward)
+                p = R[:, body] @ point + o[:, body]
+                wrench[:, on] += to_sensor_frame(model, np.concatenate([f, np.cross(p, f)], axis=1)).T
+                if record:
+                    pushes.extend(t[np.flatnonzero(np.diff(np.r_[0, on.astype(int)]) == 1)])
+            yield LogChunk(t, q, dq, None, wrench, int(lo))
+
+    t0 = time.perf_counter()
+    sample = min(n, 3_600_000)
+    for _ in chunks(sample, record=False):
+        pass
+    gen_rate = sample / (time.perf_counter() - t0)
+    start = time.perf_counter()
+    stream = EventStream(model, DetectionOptions(), LocateOptions(draws=0), "synthetic day")
+    for piece in CompensationStream(chunks(), model, CompensationOptions(bias=(0.0,) * 6)):
+        stream.feed(piece["t"], piece["q"], piece["residual"])
+    _, located = stream.finish()
+    total = time.perf_counter() - start
+    found = 0
+    for t_push in pushes:  # compared in the link's frame: the point moves with the arm
+        hit = [loc for loc in located if loc.point is not None and abs(loc.event.t_onset - t_push) < 0.1]
+        if hit and hit[0].link == "upperArm_Link":
+            R, o = forward_kinematics(model, hit[0].q_peak[None])
+            found += np.linalg.norm(R[0, body].T @ (hit[0].point - o[0, body]) - point) < 0.01
+    hwm = [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM")][0]
+    return n, len(located), len(pushes), found, total, gen_rate, hwm
+
+
 def bench_derivatives(model) -> None:
     print("\n## Derivative window: accuracy vs noise (1 kHz, 19-bit encoder quantization, AUBO-i5 sines)")
     t = np.arange(20_000) / 1000.0
@@ -195,6 +275,7 @@ def main() -> None:
         bench_kernels(model, N)
         bench_end_to_end(model, N, tmp)
         bench_memory(200_000 if args.quick else 10_000_000, tmp)
+    bench_fleet_stream(0.25 if args.quick else 24.0)
     bench_derivatives(model)
     bench_localization(model, args.quick)
     bench_mcap(model, args.quick)

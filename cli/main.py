@@ -339,7 +339,7 @@ def run(
         compensation, detection, locate_options = _stage_options(
             threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
             contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
-        with progress_bar("compensating", True) as update:
+        with progress_bar("compensating and locating", True) as update:
             result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options, angles=angles,
                                   mcap=not no_mcap, progress=update, model_path=str(model),
                                   mcap_options=_streams(joint_topic, wrench_topic, joint_delay, wrench_file))
@@ -347,6 +347,96 @@ def run(
         err.print(f"warning: {w}", markup=False, highlight=False)
     _print_summary(result.report)
     out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json, events.mcap)")
+
+
+@app.command()
+def batch(
+    inputs: Annotated[list[str], typer.Argument(help="Logs: files, folders (searched recursively) or glob patterns.")],
+    model: ModelOpt,
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder: one folder per log, and fleet/.")],
+    scheduler: Annotated[str | None, typer.Option(help="Address of a running Dask scheduler (tcp://host:8786); "
+                                                       "default: a local cluster.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Worker processes of the local cluster (default: cores).")
+                       ] = None,
+    sequential: Annotated[bool, typer.Option("--sequential", help="One log after another in this process.")
+                          ] = False,
+    keep_residual: Annotated[bool, typer.Option("--residual", help="Keep each log's residual.parquet "
+                                                "(about 250 bytes per sample).")] = False,
+    with_mcap: Annotated[bool, typer.Option("--mcap", help="Write each log's events.mcap.")] = False,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    angles: AnglesOpt = "rad",
+    threshold: ThresholdOpt = None,
+    threshold_off: ThresholdOffOpt = None,
+    k_on: KOnOpt = 8.0,
+    k_off: KOffOpt = 4.0,
+    moment_threshold: MomentThresholdOpt = None,
+    min_duration: MinDurationOpt = 0.005,
+    merge_gap: MergeGapOpt = 0.05,
+    quiet_window: QuietWindowOpt = 0.5,
+    noise: NoiseOpt = None,
+    contact: ContactOpt = "push",
+    plateau: PlateauOpt = 0.7,
+    min_force: MinForceOpt = 3.0,
+    max_pitch: MaxPitchOpt = 0.05,
+    miss_tolerance: MissToleranceOpt = 0.02,
+    draws: DrawsOpt = 200,
+    bias_window: BiasWindowOpt = 0.5,
+    deriv_window: DerivWindowOpt = 0.05,
+    joint_topic: JointTopicOpt = None,
+    wrench_topic: WrenchTopicOpt = None,
+    joint_delay: JointDelayOpt = 0.0,
+) -> None:
+    """Process many logs as `collide run` would, in parallel on Dask, and write a fleet table and report.
+
+    A rerun skips logs already done with the same options (keyed by content
+    hash). A log that fails is reported with its message; the others finish,
+    and the exit status is then 1. Without Dask (the optional `cluster` extra)
+    the logs run one by one.
+
+    Example:
+
+        collide batch logs/ 'archive/2026-*/**/*.mcap' -m samples/models/aubo_i5.toml --out fleet-out
+    """
+    from pipeline.batch import BatchOptions, run_batch
+
+    with user_errors():
+        robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
+        compensation, detection, locate_options = _stage_options(
+            threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
+            contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
+        options = BatchOptions(compensation, detection, locate_options, angles, keep_residual, with_mcap,
+                               _streams(joint_topic, wrench_topic, joint_delay, None))
+        with log_progress() as update:
+            result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
+    err.print(f"ran: {result.mode}", markup=False, highlight=False)
+    table = Table(title=f"{len(result.logs)} logs", title_justify="left")
+    for col in ("log", "status", "events", "note"):
+        table.add_column(col, overflow="fold")
+    for r in result.logs:
+        table.add_row(Path(r.log).name, r.status, "-" if r.status == "failed" else str(r.events), r.message)
+    out.print(table)
+    out.print(f"fleet: {result.fleet / 'report.html'} (events in {result.fleet / 'events'}/, logs.csv, "
+              "summary.json)")
+    if result.failed:
+        raise typer.Exit(1)
+
+
+@contextmanager
+def log_progress():
+    """A Rich progress bar over logs on a terminal; nothing when piped."""
+    if not err.is_terminal:
+        yield lambda done, total, name: None
+        return
+    with Progress(TextColumn("logs"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.description}"), TimeRemainingColumn(), console=err, transient=True) as bar:
+        task = bar.add_task("", total=None)
+
+        def update(done: int, total: int, name: str) -> None:
+            bar.update(task, completed=done, total=total, description=name)
+
+        yield update
 
 
 @app.command()

@@ -17,7 +17,9 @@ is that of the whole log at once.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import contextlib
+import itertools
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -172,7 +174,7 @@ class _Pieces:
         self.half_width: int | None = None
         self.step: float | None = None
 
-    def margin(self, reader: LogReader, first: LogChunk) -> int:
+    def margin(self, reader, first: LogChunk) -> int:
         """Context each piece needs; fixes the derivative window for the whole log."""
         if first.dq is not None and first.ddq is not None:
             return 0
@@ -224,7 +226,7 @@ def _prefetched(chunks: Iterator[LogChunk]) -> Iterator[LogChunk]:
             yield chunk
 
 
-def _iter_pieces(reader: LogReader, pieces: _Pieces, prefetch: bool = False) -> Iterator[tuple]:
+def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = False) -> Iterator[tuple]:
     it = _prefetched(reader) if prefetch else iter(reader)
     try:
         first = next(it)
@@ -280,8 +282,10 @@ def estimate_bias(
 class CompensationStream:
     """Staged compensation of a log, one piece at a time (the core of `compensate_log`).
 
-    Iterating yields, per piece, ``{"t": (N,), "q": (n, N), "residual": (6, N), "parts":
-    {stage: (6, N) or (6, 1)}}`` (residual in S, contract sign); when the iteration is
+    ``path`` is a log file, or an iterator of `LogChunk` (then the bias must be given
+    in ``options.bias`` or the stage left out). Iterating yields, per piece,
+    ``{"t": (N,), "q": (n, N), "residual": (6, N), "parts": {stage: (6, N) or (6, 1)}}``
+    (residual in S, contract sign); when the iteration is
     over, ``result`` holds what the run measured. The log is read twice when the bias
     is estimated (its rest window first), each time in chunks.
     """
@@ -298,6 +302,8 @@ class CompensationStream:
         stages = tuple(s for s in STAGES if s in options.stages)
         warnings: list[str] = []
         if "bias" in stages:
+            if options.bias is None and not isinstance(self.path, str | Path):
+                raise ValueError("a stream of chunks needs a given bias (options.bias) or no bias stage")
             if options.bias is not None:
                 bias, bias_source = np.asarray(options.bias, dtype=float), "given"
             else:
@@ -309,12 +315,20 @@ class CompensationStream:
         stats = StageStats(("raw", *stages))
         t_start = t_end = float("nan")
         pieces = _Pieces(model, options)
-        with LogReader(self.path, model, self.angles, self.chunk_rows, mcap=self.mcap) as reader:
-            estimated = reader.columns.ddq is None
-            if reader.mcap_log is not None:
-                warnings += reader.mcap_log.notes
-            total = reader.n_rows
-            for t, q, _dq, reading, grav, iner in _iter_pieces(reader, pieces, prefetch=True):
+        with contextlib.ExitStack() as stack:
+            if isinstance(self.path, str | Path):
+                reader = stack.enter_context(LogReader(self.path, model, self.angles, self.chunk_rows,
+                                                       mcap=self.mcap))
+                estimated = reader.columns.ddq is None
+                if reader.mcap_log is not None:
+                    warnings += reader.mcap_log.notes
+                total, source = reader.n_rows, reader
+            else:  # chunks from memory (a live stream, a generator)
+                chunks = iter(self.path)
+                first = next(chunks)
+                estimated, total = first.ddq is None, None
+                source = itertools.chain([first], chunks)
+            for t, q, _dq, reading, grav, iner in _iter_pieces(source, pieces, prefetch=True):
                 if stats.count == 0:
                     t_start = float(t[0])
                 t_end = float(t[-1])

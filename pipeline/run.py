@@ -14,12 +14,22 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .compensate import CompensationOptions, CompensationResult, compensate_log
+from .compensate import (
+    CompensationOptions,
+    CompensationResult,
+    CompensationStream,
+    _maybe,
+    _table_writer,
+    residual_table,
+)
 from .detect import DetectionOptions
 from .evaluate import evaluate, read_truth
-from .locate import LocateOptions, locate_input
+from .events import build_report
+from .ingest import DEFAULT_CHUNK_ROWS
+from .locate import LocateOptions
 from .model import RobotModel
 from .report import write_outputs
+from .stream import stream_events
 
 
 @dataclass
@@ -42,8 +52,15 @@ def run_pipeline(
     progress: Callable[..., None] | None = None,
     model_path: str | None = None,
     mcap_options=None,
+    keep_residual: bool = True,
+    chunk_rows: int = DEFAULT_CHUNK_ROWS,
 ) -> RunResult:
-    """Run every stage on ``log`` and write the report folder ``out_dir``.
+    """Run every stage on ``log`` in one streaming pass and write the report folder ``out_dir``.
+
+    Compensation, detection and localization run chunk by chunk, so memory
+    stays bounded whatever the log's length. ``keep_residual=False`` writes no
+    ``residual.parquet`` (on a day-long log it is the largest output by far;
+    events.mcap then has no residual channel).
 
     Raises:
         InputError: bad log, model, truth or options; ``out_dir`` is then left as it was.
@@ -54,19 +71,28 @@ def run_pipeline(
     staging = Path(tempfile.mkdtemp(dir=out, prefix=".collide-staging-"))
     try:
         residual_path = staging / "residual.parquet"
-        result = compensate_log(log, model, compensation, out=residual_path, angles=angles, progress=progress,
-                                mcap=mcap_options)
-        if progress is not None:  # the stages after compensation: the bar says which one runs
-            progress(result.samples, result.samples, "detecting and locating")
-        report, timeline, *_ = locate_input(residual_path, model, detection, locate)
-        report["source"] = {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"}
+        stream = CompensationStream(log, model, compensation, angles, chunk_rows, mcap_options, progress)
+
+        def chunks():
+            with _maybe(_table_writer(residual_path) if keep_residual else None) as write:
+                for piece in stream:
+                    if write is not None:
+                        write(residual_table(piece))
+                    yield piece["t"], piece["q"], piece["residual"]
+
+        found, located, timeline = stream_events(chunks(), model, detection, locate, source=str(log))
+        result = stream.result
+        report = build_report(model, timeline, found, located,
+                              {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"},
+                              detection, locate)
         if truth_table is not None:
             evaluate(report, truth_table, model)
         if progress is not None:
             progress(result.samples, result.samples, "writing the report")
-        staged = [residual_path, *write_outputs(staging, report, model, timeline,
-                                                truth_table.rows if truth_table is not None else None, mcap=mcap,
-                                                residual_path=residual_path)]
+        kept = [residual_path] if keep_residual else []
+        staged = [*kept, *write_outputs(staging, report, model, timeline,
+                                        truth_table.rows if truth_table is not None else None, mcap=mcap,
+                                        residual_path=residual_path if keep_residual else None)]
         files = []
         for f in staged:
             os.replace(f, out / f.name)

@@ -164,9 +164,9 @@ def test_a_run_failing_after_compensation_leaves_the_folder_as_it_was(tmp_path, 
     (out / "keep.txt").write_text("earlier file")
 
     def broken(*args, **kwargs):
-        raise InputError("x", "", "a working locate stage")
+        raise InputError("x", "", "a working report stage")
 
-    monkeypatch.setattr(run_module, "locate_input", broken)
+    monkeypatch.setattr(run_module, "write_outputs", broken)
     result = runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--out", str(out)])
     assert result.exit_code == 2
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]

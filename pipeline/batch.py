@@ -1,0 +1,378 @@
+"""`collide batch`: many logs, each as `collide run` would process it, in parallel on Dask.
+
+Logs are found from files, folders (searched recursively for ``.csv``,
+``.parquet``, ``.mcap``) and glob patterns. Each gets its own folder
+``OUT/<stem>-<key>``, the key hashing the file's content and the options, so
+a rerun skips logs already done with the same options (renamed or moved
+files too) and redoes those whose content or options changed. One log's
+failure is recorded with its message and does not stop the others.
+
+On a ``dask.distributed`` cluster (a local one sized to the machine, or an
+existing one at ``scheduler``), one task per log; without Dask the logs run
+one by one in this process. Then the fleet outputs are rebuilt from every
+log folder: ``OUT/fleet/events/`` (a Parquet dataset, one file per log, every
+event with the log it came from), ``OUT/fleet/logs.csv`` (status per log) and
+``OUT/fleet/summary.json`` / ``report.html`` (counts per log, link and day).
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .atomic import write_text_atomic
+from .compensate import CompensationOptions
+from .detect import DetectionOptions
+from .errors import CollideError, InputError
+from .locate import LocateOptions
+from .model import RobotModel, model_to_dict
+
+LOG_SUFFIXES = (".csv", ".parquet", ".pq", ".mcap")
+DONE = "batch.json"
+FLEET = "fleet"
+
+
+@dataclass(frozen=True)
+class BatchOptions:
+    """How every log of a batch is processed (all of it goes into the skip key)."""
+
+    compensation: CompensationOptions = field(default_factory=CompensationOptions)
+    detection: DetectionOptions = field(default_factory=DetectionOptions)
+    locate: LocateOptions = field(default_factory=LocateOptions)
+    angles: str = "rad"
+    keep_residual: bool = False
+    mcap: bool = False
+    mcap_options: object = None
+
+
+@dataclass
+class LogResult:
+    log: str
+    folder: str
+    key: str
+    status: str  # "done", "skipped" (done before) or "failed"
+    message: str = ""
+    events: int = 0
+    duration_s: float = 0.0
+
+
+def find_logs(inputs: Iterable[str | Path], out: Path | None = None) -> list[Path]:
+    """Every log named by ``inputs`` (files, folders searched recursively, glob patterns), sorted, once each.
+
+    Raises:
+        InputError: an input that names no log.
+    """
+    found: dict[Path, None] = {}
+    out_resolved = out.resolve() if out is not None else None
+    for item in inputs:
+        item = str(item)
+        p = Path(item)
+        if p.is_dir():
+            matches = [f for f in sorted(p.rglob("*")) if f.suffix.lower() in LOG_SUFFIXES and f.is_file()]
+            matches = [f for f in matches if out_resolved is None or out_resolved not in f.resolve().parents]
+        elif p.is_file():
+            matches = [p]
+        else:
+            matches = [Path(m) for m in sorted(glob.glob(item, recursive=True))
+                       if Path(m).is_file() and Path(m).suffix.lower() in LOG_SUFFIXES]
+        if not matches:
+            raise InputError(item, "", "a log file, a folder holding logs (.csv, .parquet, .mcap) or a glob "
+                             "pattern matching some")
+        for m in matches:
+            found.setdefault(m.resolve(), None)
+    return list(found)
+
+
+def options_digest(model: RobotModel, options: BatchOptions) -> str:
+    """A hash of everything that changes a log's outputs except the log itself."""
+    doc = {"model": model_to_dict(model), "options": {k: _plain(v) for k, v in asdict(options).items()},
+           "format": 1}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    return v if isinstance(v, int | float | str | bool | type(None)) else str(v)
+
+
+def content_key(path: Path, digest: str) -> str:
+    """Hash of the file's bytes and the options digest (16 hex digits)."""
+    h = hashlib.sha256(digest.encode())
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def _folder_name(path: Path, key: str) -> str:
+    return f"{path.stem}-{path.suffix.lstrip('.').lower()}-{key[:10]}"
+
+
+def process_log(log: str, model: RobotModel, options: BatchOptions, folder: str, key: str) -> LogResult:
+    """One log, as `collide run` would; runs on a Dask worker or in this process. Never raises."""
+    from .run import run_pipeline
+
+    target = Path(folder)
+    try:
+        result = run_pipeline(log, model, target, None, options.compensation, options.detection, options.locate,
+                              angles=options.angles, mcap=options.mcap, mcap_options=options.mcap_options,
+                              keep_residual=options.keep_residual)
+    except CollideError as exc:
+        return _failed(log, folder, key, str(exc))
+    except Exception as exc:  # noqa: BLE001 - one bad log must not stop a fleet; its message is kept
+        return _failed(log, folder, key, f"{type(exc).__name__}: {exc}")
+    done = LogResult(log, folder, key, "done", "", len(result.report["events"]), result.compensation.duration_s)
+    write_text_atomic(target / DONE, json.dumps(asdict(done), indent=2) + "\n")
+    return done
+
+
+def _failed(log: str, folder: str, key: str, message: str) -> LogResult:
+    target = Path(folder)
+    if target.is_dir() and not any(target.iterdir()):  # the run left it empty: leave no trace
+        target.rmdir()
+    return LogResult(log, folder, key, "failed", message)
+
+
+def _already_done(folder: Path, key: str) -> LogResult | None:
+    try:
+        doc = json.loads((folder / DONE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if doc.get("key") != key or doc.get("status") != "done":
+        return None
+    return LogResult(**{**doc, "status": "skipped"})
+
+
+@dataclass
+class BatchResult:
+    logs: list[LogResult]
+    mode: str  # how the logs ran: "dask (...)" or "sequential (...)"
+    fleet: Path
+
+    @property
+    def failed(self) -> list[LogResult]:
+        return [r for r in self.logs if r.status == "failed"]
+
+
+def run_batch(
+    inputs: Iterable[str | Path],
+    model: RobotModel,
+    out: str | Path,
+    options: BatchOptions = BatchOptions(),
+    scheduler: str | None = None,
+    workers: int | None = None,
+    use_dask: bool = True,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> BatchResult:
+    """Process every log of ``inputs`` into ``out`` and rebuild the fleet outputs.
+
+    Args:
+        scheduler: address of a running Dask scheduler; a local cluster when None.
+        workers: worker processes of the local cluster (default: the machine's cores).
+        use_dask: False runs the logs one by one in this process.
+        progress: called with (logs finished, logs in all, the last log's name).
+
+    Raises:
+        InputError: an input naming no log, or a scheduler that cannot be reached.
+    """
+    out = Path(out)
+    logs = find_logs(inputs, out)
+    digest = options_digest(model, options)
+    results: list[LogResult] = []
+    todo = []
+    for path in logs:
+        key = content_key(path, digest)
+        folder = out / _folder_name(path, key)
+        skipped = _already_done(folder, key)
+        if skipped is not None:
+            skipped.log = str(path)
+            results.append(skipped)
+        else:
+            todo.append((str(path), str(folder), key))
+    total = len(logs)
+    if progress is not None:
+        progress(len(results), total, "")
+    mode = "nothing to do: every log was done before with these options"
+    if todo:
+        runner = _dask_runner(scheduler, workers, len(todo)) if use_dask else None
+        if runner is None:
+            why = "Dask is not installed (pip install 'collide[cluster]')" if use_dask else "asked for"
+            mode = f"sequential in this process ({why})"
+            for log, folder, key in todo:
+                results.append(process_log(log, model, options, folder, key))
+                if progress is not None:
+                    progress(len(results), total, Path(log).name)
+        else:
+            client, mode, close = runner
+            try:
+                from dask.distributed import as_completed
+
+                futures = [client.submit(process_log, log, model, options, folder, key, pure=False)
+                           for log, folder, key in todo]
+                for future in as_completed(futures):
+                    r = future.result()
+                    results.append(r)
+                    if progress is not None:
+                        progress(len(results), total, Path(r.log).name)
+            finally:
+                close()
+    results.sort(key=lambda r: r.log)
+    fleet = write_fleet(out, results)
+    return BatchResult(results, mode, fleet)
+
+
+def _dask_runner(scheduler: str | None, workers: int | None, n_tasks: int):
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        return None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError("--scheduler", scheduler, f"a reachable Dask scheduler ({exc})") from None
+        return client, f"dask, scheduler {scheduler}", client.close
+    n = max(1, min(workers or os.cpu_count() or 1, n_tasks))
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(cluster)
+
+    def close():
+        client.close()
+        cluster.close()
+
+    return client, f"dask, local cluster of {n} worker process{'es' if n > 1 else ''}", close
+
+
+def write_fleet(out: Path, results: list[LogResult]) -> Path:
+    """The fleet outputs from every log folder: events dataset, logs.csv, summary.json, report.html."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .atomic import atomic_path
+
+    fleet = out / FLEET
+    events_dir = fleet / "events"
+    events_dir.mkdir(parents=True, exist_ok=True)
+    wanted = set()
+    rows_all = []
+    for r in results:
+        if r.status == "failed":
+            continue
+        doc = json.loads((Path(r.folder) / "events.json").read_text(encoding="utf-8"))
+        rows = [_event_row(r, e) for e in doc["events"]]
+        rows_all += rows
+        name = f"{Path(r.folder).name}.parquet"
+        wanted.add(name)
+        if not (events_dir / name).exists():
+            with atomic_path(events_dir / name) as tmp:
+                pq.write_table(pa.Table.from_pylist(rows, schema=EVENT_SCHEMA), tmp)
+    for stale in events_dir.glob("*.parquet"):  # logs no longer in the batch, or redone under a new key
+        if stale.name not in wanted:
+            stale.unlink()
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["log", "status", "events", "duration_s", "folder", "key", "message"])
+    for r in results:
+        w.writerow([r.log, r.status, r.events, repr(r.duration_s), r.folder, r.key, r.message])
+    write_text_atomic(fleet / "logs.csv", buf.getvalue())
+    summary = fleet_summary(results, rows_all)
+    write_text_atomic(fleet / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(fleet / "report.html", fleet_html(summary, results))
+    return fleet
+
+
+def _day(t: float) -> str:
+    """UTC date of an epoch time; logs in their own (non-epoch) time base have no day."""
+    import datetime
+
+    if t < 946684800:  # before 2000-01-01: not an epoch stamp
+        return "log time"
+    return datetime.datetime.fromtimestamp(t, datetime.UTC).date().isoformat()
+
+
+def _event_row(r: LogResult, e: dict) -> dict:
+    p = e.get("point") or [None, None, None]
+    f = e.get("force") or [None, None, None]
+    return {"log": r.log, "log_key": r.key, "id": e["id"], "t_onset": e["t_onset"], "t_peak": e["t_peak"],
+            "t_end": e["t_end"], "day": _day(e["t_onset"]), "peak_force": e["peak_force"], "link": e["link"],
+            "case": e["case"], "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],
+            "uncertainty_m": e.get("uncertainty_m"), "reason": e.get("reason")}
+
+
+def _event_schema():
+    import pyarrow as pa
+
+    num, text = pa.float64(), pa.string()
+    return pa.schema([("log", text), ("log_key", text), ("id", text), ("t_onset", num), ("t_peak", num),
+                      ("t_end", num), ("day", text), ("peak_force", num), ("link", text), ("case", text),
+                      ("x", num), ("y", num), ("z", num), ("fx", num), ("fy", num), ("fz", num),
+                      ("uncertainty_m", num), ("reason", text)])
+
+
+EVENT_SCHEMA = _event_schema()
+
+
+def fleet_summary(results: list[LogResult], rows: list[dict]) -> dict:
+    def count(key):
+        c: dict[str, int] = {}
+        for row in rows:
+            k = row[key] if row[key] is not None else "none"
+            c[k] = c.get(k, 0) + 1
+        return dict(sorted(c.items()))
+
+    hours = sum(r.duration_s for r in results if r.status != "failed") / 3600.0
+    return {
+        "logs": len(results),
+        "done": sum(r.status == "done" for r in results),
+        "skipped": sum(r.status == "skipped" for r in results),
+        "failed": [{"log": r.log, "message": r.message} for r in results if r.status == "failed"],
+        "events": len(rows),
+        "hours": hours,
+        "events_per_hour": len(rows) / hours if hours > 0 else None,
+        "per_log": {r.log: r.events for r in results if r.status != "failed"},
+        "per_link": count("link"),
+        "per_day": count("day"),
+    }
+
+
+def fleet_html(summary: dict, results: list[LogResult]) -> str:
+    import html
+
+    esc = html.escape
+
+    def table(head, rows):
+        return ("<table><tr>" + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>"
+                + "".join("<tr>" + "".join(f"<td>{esc(str(c))}</td>" for c in row) + "</tr>" for row in rows)
+                + "</table>")
+
+    rate = summary["events_per_hour"]
+    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'><title>collide fleet report</title>",
+             "<style>body{font-family:system-ui,sans-serif;margin:2em;max-width:1150px;color:#222}"
+             "table{border-collapse:collapse;margin:1em 0;font-size:14px}td,th{border:1px solid #ccc;"
+             "padding:4px 8px;text-align:left}th{background:#f2f2f2}.bad{color:#b03a2e}</style></head><body>",
+             "<h1>collide fleet report</h1>",
+             f"<p>{summary['logs']} logs ({summary['done']} processed now, {summary['skipped']} done before, "
+             f"{len(summary['failed'])} failed); {summary['events']} events in {summary['hours']:.2f} h of logs"
+             + (f" ({rate:.2f} per hour)" if rate is not None else "") + ".</p>",
+             "<h2>Per log</h2>",
+             table(["log", "status", "events", "duration s", "folder"],
+                   [(r.log, r.status, r.events if r.status != "failed" else "–", f"{r.duration_s:.1f}",
+                     Path(r.folder).name) for r in results]),
+             "<h2>Per link</h2>", table(["link", "events"], summary["per_link"].items()),
+             "<h2>Per day (UTC)</h2>", table(["day", "events"], summary["per_day"].items())]
+    if summary["failed"]:
+        parts += ["<h2 class='bad'>Failed logs</h2>",
+                  table(["log", "message"], [(f["log"], f["message"]) for f in summary["failed"]])]
+    parts.append("</body></html>")
+    return "\n".join(parts)

@@ -1,0 +1,99 @@
+"""`collide batch`: many logs on a local Dask cluster, the same events as `collide run`, failures kept apart."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pyarrow.parquet as pq
+import pytest
+from conftest import ROOT
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.batch import BatchOptions, find_logs, run_batch
+from pipeline.errors import InputError
+from pipeline.model import load_model
+from pipeline.run import run_pipeline
+
+MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+LOGS = ROOT / "samples" / "logs"
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    """Two good logs (the demo as Parquet and as MCAP) and a truncated CSV, in nested folders."""
+    root = tmp_path_factory.mktemp("fleet")
+    (root / "cell-a").mkdir()
+    (root / "cell-b" / "day2").mkdir(parents=True)
+    shutil.copy(LOGS / "demo.parquet", root / "cell-a" / "arm1.parquet")
+    shutil.copy(LOGS / "demo.mcap", root / "cell-b" / "day2" / "arm2.mcap")
+    (root / "cell-b" / "broken.csv").write_bytes((LOGS / "demo.csv").read_bytes()[:3000])
+    return root
+
+
+@pytest.fixture(scope="module")
+def batched(fleet, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    result = run_batch([fleet], load_model(MODEL), out, BatchOptions(), workers=2)
+    return out, result
+
+
+def test_a_local_cluster_of_two_workers_runs_every_log(batched):
+    _, result = batched
+    assert result.mode == "dask, local cluster of 2 worker processes"
+    assert {r.log.split("/")[-1]: r.status for r in result.logs} == {
+        "arm1.parquet": "done", "arm2.mcap": "done", "broken.csv": "failed"}
+
+
+def test_each_log_has_the_events_of_a_sequential_collide_run(batched, fleet, tmp_path):
+    _, result = batched
+    model = load_model(MODEL)
+    for r in (r for r in result.logs if r.status == "done"):
+        alone = run_pipeline(r.log, model, tmp_path / "alone", mcap=False).report
+        batch_doc = json.loads((ROOT / r.folder / "events.json").read_text())
+        assert batch_doc["events"] == alone["events"] and len(alone["events"]) == 4
+
+
+def test_a_corrupt_log_is_reported_with_its_message_and_leaves_no_folder(batched):
+    out, result = batched
+    [bad] = result.failed
+    assert "broken.csv" in bad.message and "line" in bad.message
+    summary = json.loads((out / "fleet" / "summary.json").read_text())
+    assert summary["failed"] == [{"log": bad.log, "message": bad.message}]
+    assert not (out / bad.folder).exists()
+
+
+def test_the_fleet_table_holds_every_event_with_its_log(batched):
+    out, result = batched
+    table = pq.read_table(out / "fleet" / "events").to_pandas()
+    assert len(table) == 8 and set(table["log"]) == {r.log for r in result.logs if r.status == "done"}
+    summary = json.loads((out / "fleet" / "summary.json").read_text())
+    assert sum(summary["per_link"].values()) == 8 and summary["per_day"] == {"log time": 8}
+    assert "Failed logs" in (out / "fleet" / "report.html").read_text()
+
+
+def test_a_rerun_skips_the_logs_already_done_and_retries_the_failed(batched, fleet):
+    out, _ = batched
+    again = run_batch([fleet], load_model(MODEL), out, BatchOptions(), use_dask=False)
+    assert sorted(r.status for r in again.logs) == ["failed", "skipped", "skipped"]
+    assert len(pq.read_table(out / "fleet" / "events")) == 8
+
+
+def test_other_options_are_not_skipped(batched, fleet):
+    out, _ = batched
+    again = run_batch([fleet / "cell-a"], load_model(MODEL), out, BatchOptions(keep_residual=True), use_dask=False)
+    assert again.mode.startswith("sequential") and [r.status for r in again.logs] == ["done"]
+    assert (out / again.logs[0].folder / "residual.parquet").exists()
+
+
+def test_the_command_exits_1_when_a_log_failed_and_names_it(fleet, tmp_path):
+    result = CliRunner().invoke(app, ["batch", str(fleet / "cell-b" / "*.csv"), str(fleet / "cell-a"), "-m",
+                                      str(MODEL), "--out", str(tmp_path / "o"), "--sequential"])
+    assert result.exit_code == 1
+    assert "broken.csv" in result.stdout and "sequential" in result.stderr
+
+
+def test_an_input_naming_no_log_is_an_input_error(tmp_path):
+    with pytest.raises(InputError, match="a log file, a folder holding logs"):
+        find_logs([tmp_path / "nothing-*.mcap"])
