@@ -79,8 +79,12 @@ Do not edit: regenerated whenever the model or the generator changes.
 import numpy as np
 from numba import njit, prange
 
-# Reassociation is left out on purpose: it would undo the Cody-Waite reduction.
-FASTMATH = {{"nnan", "ninf", "nsz", "arcp", "contract", "afn"}}
+# Reassociation is left out on purpose: it would undo the Cody-Waite reduction. So is FMA
+# contraction: where LLVM fuses depends on how the code was compiled, and a process that
+# compiled the kernel got other last bits than every later one loading it from the cache
+# (measured: 3.6e-15 N apart), so a first run's report differed from a rerun's. Without it
+# the kernel is 15-20 % slower here, and every run gives the same bytes.
+FASTMATH = {{"nnan", "ninf", "nsz", "arcp", "afn"}}
 '''
 
 

@@ -68,3 +68,26 @@ def test_generated_source_is_cached_per_model(aubo, offset_sensor, tmp_path, mon
     assert len(files) == 2 and files[0] != files[1]
     kernels._load.cache_clear()
     kernels._MODULES.clear()
+
+
+def test_a_process_that_compiles_the_kernel_gets_the_bits_of_one_that_loads_it_from_the_cache(tmp_path):
+    """The first run after an install must give the same bytes as every rerun."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    code = (f"import sys, hashlib; sys.path.insert(0, {str(ROOT)!r})\n"
+            "import numpy as np\n"
+            "from pipeline.model import load_model\n"
+            "from pipeline.kernels import base_wrench_joint_major\n"
+            f"m = load_model({str(ROOT / 'samples' / 'models' / 'aubo_i5.toml')!r})\n"
+            "x = np.random.default_rng(0).uniform(-2, 2, (18, 4096))\n"
+            "g, i = base_wrench_joint_major(m, x[:6], x[6:12], x[12:])\n"
+            "print(hashlib.sha256(g.tobytes() + i.tobytes()).hexdigest())\n")
+    env = dict(os.environ, COLLIDE_CACHE_DIR=str(tmp_path / "collide"), NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+            for _ in range(2)]
+    assert len(list((tmp_path / "numba").rglob("*.nbi"))) >= 1  # the second run did load from the cache
+    assert runs[0] == runs[1]
