@@ -131,10 +131,11 @@ def bench_end_to_end(model, N: int, tmp: Path) -> None:
     print(f"\n## collide compensate end to end, Parquet log of {N:,} samples (q only: dq, ddq estimated)")
     log = tmp / "e2e.parquet"
     synthetic_log(log, N)
-    out = tmp / "e2e_residual.parquet"
-    compensate_log(log, model, out=out)  # warm (kernel cache, imports)
+    for threads in (1, 2):  # warm: kernel cache, imports, the threaded kernel's compilation
+        compensate_log(log, model, CompensationOptions(threads=threads), out=tmp / f"warm{threads}.parquet")
     for threads in (1, 2):
         opts = CompensationOptions(threads=threads)
+        out = tmp / f"e2e_residual_{threads}.parquet"  # a new file: replacing a large one costs the filesystem
         t0 = time.perf_counter()
         result = compensate_log(log, model, opts, out=out)
         dt = time.perf_counter() - t0
