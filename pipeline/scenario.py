@@ -26,11 +26,14 @@ Example::
     [sensor]
     bias = [3.0, -2.0, 10.0, 0.3, -0.2, 0.1]
     noise = [0.2, 0.2, 0.2, 0.02, 0.02, 0.02]
-    resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]
+    resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]   # or resolution_fs = 0.0003 (of full_scale)
+    full_scale = [2000, 2000, 4000, 200, 200, 200]    # readings saturate there (optional)
+    latency_s = 0.001                                 # reading stamped t = wrench at t - latency
 
     [encoders]
     bits = 19
     rate_hz = 250.0
+    noise = 0.0                                       # rad, before quantization
 
     [[contacts]]
     link = "upperArm_Link"
@@ -60,6 +63,7 @@ from .simulate import (
     Contact,
     Recording,
     SensorModel,
+    encoder_reading,
     fourier_excitation,
     rectangle_motion,
     simulate,
@@ -95,6 +99,7 @@ class Scenario:
     joint_rate_hz: float
     contacts: tuple[Contact, ...]
     source: str
+    encoder_noise: float = 0.0
 
 
 def _vec(d: dict, key: str, n: int, source: str, place: str, default=None) -> tuple[float, ...]:
@@ -144,11 +149,24 @@ def load_scenario(path: str | Path) -> Scenario:
     if motion.get("kind") == "static":
         motion["q"] = _vec(motion, "q", model.n_joints, source, "motion")
     s = data.get("sensor", {})
+    full_scale = _vec(s, "full_scale", 6, source, "sensor") if "full_scale" in s else None
+    if full_scale is not None and min(full_scale) <= 0:
+        raise InputError(source, "sensor full_scale", "six ranges above 0 (N, N·m)")
+    if "resolution_fs" in s and "resolution" not in s:
+        if full_scale is None:
+            raise InputError(source, "sensor resolution_fs", "a full_scale to take the fraction of")
+        resolution = tuple(float(x) * _num(s, "resolution_fs", source, "sensor", positive=True) for x in full_scale)
+    else:
+        resolution = _vec(s, "resolution", 6, source, "sensor", (0.0,) * 6)
+    latency = _num(s, "latency_s", source, "sensor", 0.0)
+    if latency < 0:
+        raise InputError(source, "sensor latency_s", f"a latency of 0 s or more, got {latency:g}")
     sensor = SensorModel(bias=_vec(s, "bias", 6, source, "sensor", (0.0,) * 6),
                          noise=_vec(s, "noise", 6, source, "sensor", (0.0,) * 6),
-                         resolution=_vec(s, "resolution", 6, source, "sensor", (0.0,) * 6))
+                         resolution=resolution, full_scale=full_scale, latency_s=latency)
     enc = data.get("encoders", {})
     bits = int(enc.get("bits", 0))
+    encoder_noise = _num(enc, "noise", source, "encoders", 0.0)
     joint_rate = _num(enc, "rate_hz", source, "encoders", rate, positive=True)
     contacts = []
     for i, c in enumerate(data.get("contacts", [])):
@@ -177,7 +195,7 @@ def load_scenario(path: str | Path) -> Scenario:
         contacts.append(Contact(str(c.get("id", f"c{i + 1}")), link, tuple(point), direction,
                                 _num(c, "force_n", source, place, positive=True), t0, t1, frame, profile))
     return Scenario(model, str(model_path), duration, rate, seed, motion, sensor, bits, joint_rate,
-                    tuple(contacts), source)
+                    tuple(contacts), source, encoder_noise)
 
 
 def motion(sc: Scenario, t: np.ndarray):
@@ -208,7 +226,8 @@ def run_scenario(sc: Scenario, engine: str = "mujoco") -> Recording:
     rng = np.random.default_rng(sc.seed)
     step = 2 * np.pi / 2**sc.encoder_bits if sc.encoder_bits > 0 else 0.0
     if engine == "mujoco":
-        return simulate(sc.model, t, q, dq, ddq, list(sc.contacts), sc.sensor, rng, encoder_step=step)
+        return simulate(sc.model, t, q, dq, ddq, list(sc.contacts), sc.sensor, rng, encoder_step=step,
+                        encoder_noise=sc.encoder_noise)
     if engine != "kane":
         raise InputError("--engine", "", f"mujoco or kane, got {engine!r}")
     return _simulate_kane(sc, t, q, dq, ddq, rng, step)
@@ -241,8 +260,8 @@ def _simulate_kane(sc, t, q, dq, ddq, rng, step) -> Recording:
                       "fz": f[mid, 2], "t_point": float(t[on[mid]]), "x_link": c.point_link[0],
                       "y_link": c.point_link[1], "z_link": c.point_link[2]})
     wrench = to_sensor_frame(model, wrench_b)
-    reading = model.sensor.sign * sc.sensor.read(wrench, rng)
-    q_log = np.round(q / step) * step if step > 0 else q
+    reading = model.sensor.sign * sc.sensor.read(wrench, rng, t)
+    q_log = encoder_reading(q, rng, step, sc.encoder_noise)
     cols = {"t": t} | {f"q{k + 1}": q_log[:, k] for k in range(model.n_joints)}
     cols |= {f"dq{k + 1}": dq[:, k] for k in range(model.n_joints)}
     cols |= {c: reading[:, i] for i, c in enumerate(AXES)}

@@ -29,16 +29,29 @@ AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
 @dataclass(frozen=True)
 class SensorModel:
-    """What the F/T sensor adds to the true wrench: bias, noise σ and quantization step per axis."""
+    """What the F/T sensor does to the true wrench, per axis: bias, noise σ, quantization step,
+    saturation at ``±full_scale`` (None: none) and a latency (the reading stamped ``t`` is the
+    wrench at ``t − latency_s``, linearly interpolated; held at the first sample before it)."""
 
     bias: tuple[float, ...] = (0.0,) * 6
     noise: tuple[float, ...] = (0.0,) * 6
     resolution: tuple[float, ...] = (0.0,) * 6
+    full_scale: tuple[float, ...] | None = None
+    latency_s: float = 0.0
 
-    def read(self, wrench: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def read(self, wrench: np.ndarray, rng: np.random.Generator, t: np.ndarray | None = None) -> np.ndarray:
+        """Readings (N, 6) of the true wrench (N, 6) at times ``t`` (needed for a latency)."""
+        if self.latency_s > 0:
+            if t is None:
+                raise ValueError("a sensor latency needs the sample times")
+            wrench = np.stack([np.interp(t - self.latency_s, t, wrench[:, k]) for k in range(6)], axis=1)
         out = wrench + np.asarray(self.bias) + rng.normal(size=wrench.shape) * np.asarray(self.noise)
         step = np.asarray(self.resolution, dtype=float)
-        return np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
+        out = np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
+        if self.full_scale is not None:
+            fs = np.asarray(self.full_scale, dtype=float)
+            out = np.clip(out, -fs, fs)
+        return out
 
 
 @dataclass(frozen=True)
@@ -187,6 +200,7 @@ def simulate(
     encoder_step: float = 0.0,
     with_dq: bool = True,
     with_ddq: bool = False,
+    encoder_noise: float = 0.0,
 ) -> Recording:
     """Simulate a recording with MuJoCo.
 
@@ -196,6 +210,7 @@ def simulate(
         contacts: forces on links (they must not overlap in time).
         sensor: bias, noise, quantization of the readings.
         encoder_step: quantization of the logged joint positions (rad), 0 for none.
+        encoder_noise: σ of white noise on the logged joint positions (rad), before quantization.
         with_dq, with_ddq: whether the log carries velocities / accelerations.
     """
     import mujoco
@@ -230,8 +245,8 @@ def simulate(
                 ext_force[i] = scale[i] * (R @ d_body)
     wrench = robot.base_wrench(q, dq, ddq, ext_body=ext_body, ext_point=ext_point, ext_force=ext_force)
     points = robot.last_points
-    reading = model.sensor.sign * sensor.read(wrench, rng)
-    q_log = np.round(q / encoder_step) * encoder_step if encoder_step > 0 else q
+    reading = model.sensor.sign * sensor.read(wrench, rng, t)
+    q_log = encoder_reading(q, rng, encoder_step, encoder_noise)
     cols: dict[str, np.ndarray] = {"t": t}
     cols |= {f"q{k + 1}": q_log[:, k] for k in range(model.n_joints)}
     if with_dq:
@@ -252,6 +267,13 @@ def simulate(
                       "t_point": float(t[mid]), "x_link": c.point_link[0], "y_link": c.point_link[1],
                       "z_link": c.point_link[2]})
     return Recording(cols, truth, wrench, index)
+
+
+def encoder_reading(q: np.ndarray, rng: np.random.Generator, step: float = 0.0, noise: float = 0.0) -> np.ndarray:
+    """Logged joint positions: white noise of σ ``noise`` (rad), then quantization to ``step`` (rad)."""
+    if noise > 0:
+        q = q + rng.normal(size=q.shape) * noise
+    return np.round(q / step) * step if step > 0 else q
 
 
 def first_material_along(model: RobotModel, q_pose: np.ndarray, point_b: np.ndarray, direction_b: np.ndarray,

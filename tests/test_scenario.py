@@ -85,13 +85,12 @@ def test_bad_scenarios_name_the_field(tmp_path, change, words):
         run_scenario(load_scenario(path), "kane")
 
 
-def test_a_rectangle_scenario_drives_the_end_point_around_the_rectangle(tmp_path):
+def test_a_rectangle_scenario_drives_the_end_point_around_the_rectangle():
     from pipeline.kinematics import forward_kinematics
     from pipeline.scenario import motion
 
-    path = tmp_path / "rect.toml"
-    path.write_text(f'model = "{MODEL}"\nduration_s = 9.0\n[motion]\nkind = "rectangle"\nspeed = "fast"\n')
-    sc = load_scenario(path)
+    sc = load_scenario(ROOT / "samples" / "scenarios" / "rectangle.toml")
+    assert sc.motion["speed"] == "fast" and sc.sensor.latency_s == 0.001
     t = np.arange(9000) / 1000.0
     q, dq, ddq = motion(sc, t)
     _, o = forward_kinematics(sc.model, q)
@@ -101,3 +100,32 @@ def test_a_rectangle_scenario_drives_the_end_point_around_the_rectangle(tmp_path
     # q̇ and q̈ are the exact derivatives of q (central differences agree to their own O(h²) error)
     assert np.abs(np.gradient(q, t, axis=0) - dq)[2:-2].max() < 1e-4
     assert np.abs(np.gradient(dq, t, axis=0) - ddq)[2:-2].max() < 0.05 * np.abs(ddq).max()
+
+
+def test_the_sensor_model_delays_saturates_and_quantizes():
+    from pipeline.simulate import SensorModel
+
+    t = np.arange(1000) / 1000.0
+    wrench = np.outer(np.sin(2 * np.pi * t), [100.0, 50.0, 3000.0, 5.0, 1.0, 250.0])
+    sensor = SensorModel(resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06), full_scale=(2000, 2000, 2000, 200, 200, 200),
+                         latency_s=0.003)
+    reading = sensor.read(wrench, np.random.default_rng(0), t)
+    np.testing.assert_allclose(reading[3:, 0], wrench[:-3, 0], atol=0.3)  # three samples late, within a step
+    assert np.abs(reading[:, 2]).max() == 2000.0 and np.abs(reading[:, 5]).max() == 200.0  # saturated
+    assert np.allclose(reading[:, 0] / 0.6, np.round(reading[:, 0] / 0.6))
+
+
+def test_a_scenario_takes_full_scale_resolution_latency_and_encoder_noise(tmp_path):
+    path = tmp_path / "s.toml"
+    text = SCENARIO.read_text().replace('"../models/aubo_i5.toml"', f'"{MODEL}"')
+    text = text.replace("resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]",
+                        "full_scale = [2000, 2000, 4000, 200, 200, 200]\nresolution_fs = 0.0003\nlatency_s = 0.002")
+    text = text.replace("bits = 19", "bits = 19\nnoise = 1e-4")
+    path.write_text(text)
+    sc = load_scenario(path)
+    np.testing.assert_allclose(sc.sensor.resolution, [0.6, 0.6, 1.2, 0.06, 0.06, 0.06])
+    assert sc.sensor.latency_s == 0.002 and sc.encoder_noise == 1e-4
+    rec = run_scenario(sc, "kane")
+    q_true = run_scenario(load_scenario(SCENARIO), "kane").columns["q1"]  # the same motion, 19 bits, no noise
+    spread = np.std(rec.columns["q1"] - q_true)
+    assert 5e-5 < spread < 2e-4
