@@ -215,10 +215,13 @@ def run_batch(
             try:
                 from dask.distributed import as_completed
 
-                futures = [client.submit(process_log, log, model, options, folder, key, pure=False)
-                           for log, folder, key in todo]
+                futures = {client.submit(process_log, log, model, options, folder, key, pure=False): (log, folder, key)
+                           for log, folder, key in todo}
                 for future in as_completed(futures):
-                    r = future.result()
+                    try:
+                        r = future.result()
+                    except Exception as exc:  # noqa: BLE001 - a worker that died (memory, a crash) fails one log
+                        r = _failed(*futures[future], f"the worker running it failed: {type(exc).__name__}: {exc}")
                     results.append(r)
                     if progress is not None:
                         progress(len(results), total, Path(r.log).name)
