@@ -5,8 +5,9 @@ where it rises above the *off* level and reaches the *on* level, and ends
 where it falls back below *off*. Runs separated by less than the merge gap
 are one event; an event must stay above *on* for a minimum duration. Levels
 are absolute (N) or ``k·σ_F``, with ``σ_F`` the noise of ``|f|`` measured on a
-contact-free window by the median absolute deviation (robust against a
-stray contact in it). The onset is then refined back to where ``|f|`` left
+contact-free window at the start by a standard deviation with the largest
+1 % of deviations left out (robust against spikes; the median absolute
+deviation collapses on a coarsely quantized sensor). The onset is then refined back to where ``|f|`` left
 the noise band. Optionally the moment norm (about S's origin) triggers too.
 
 All of it is vectorized over samples: boolean run edges, no per-sample loop.
