@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 from run import best_rate, states  # noqa: E402
 
 from pipeline import kernels  # noqa: E402
-from pipeline.dynamics import from_sensor_frame, kane_joint_torques, to_sensor_frame  # noqa: E402
+from pipeline.dynamics import base_wrench, from_sensor_frame, kane_joint_torques, to_sensor_frame  # noqa: E402
 from pipeline.geometry import intersect_cylinder, line_of_action, signed_distance  # noqa: E402
 from pipeline.kinematics import forward_kinematics  # noqa: E402
 from pipeline.model import RobotModel, load_model  # noqa: E402
@@ -316,7 +316,8 @@ def force_comparison(model: RobotModel, speed: str, tmp: Path) -> dict:
     th = np.stack([r[f"gravity_{a}"] + r[f"inertia_{a}"] for a in AXES], axis=1)
     bias = np.array([r[f"bias_{a}"][0] for a in AXES])
     exp = np.stack([experiment.columns[a] for a in AXES], axis=1) - bias
-    return {"t": t, "sim": sim, "exp": exp, "th": th, "lap": t >= REST_S}
+    planned = base_wrench(model, q, dq, ddq)  # the paper's theory: the planned motion's exact derivatives
+    return {"t": t, "sim": sim, "exp": exp, "th": th, "planned": planned, "lap": t >= REST_S}
 
 
 def _loaded(sim: np.ndarray, exp: np.ndarray, peak: np.ndarray) -> np.ndarray:
@@ -340,13 +341,16 @@ def table4(model: RobotModel, out: Path, tmp: Path) -> tuple[pd.DataFrame, dict]
         sim, exp, th = run["sim"][lap], run["exp"][lap], run["th"][lap]
         peak = np.abs(th).max(axis=0)
         measures = {}
+        planned = run["planned"][lap]
         for name, (s_, e_, t_) in (("δ max, 1 kHz samples, where loaded", (sim, exp, th)),
                                    ("δ max, the paper's 400 steps (20 ms means), where loaded",
-                                    (_steps(sim, step), _steps(exp, step), _steps(th, step)))):
+                                    (_steps(sim, step), _steps(exp, step), _steps(th, step))),
+                                   ("δ max, 1 kHz, theory from the planned motion (exact q̇, q̈)",
+                                    (sim, exp, planned))):
             delta, loaded = relative_error(s_, e_, t_), _loaded(s_, e_, peak)
             measures[name] = [float(np.max(delta[loaded[:, k], k])) if loaded[:, k].any() else float("nan")
                               for k in range(6)]
-            if "1 kHz" in name:
+            if name.startswith("δ max, 1 kHz samples"):
                 share = loaded.mean(axis=0)
         measures["peak |F_exp − F_th| / peak |F_th|"] = list(np.abs(exp - th).max(axis=0) / peak)
         measures["share of the lap where loaded"] = list(share)
@@ -373,11 +377,13 @@ def table4(model: RobotModel, out: Path, tmp: Path) -> tuple[pd.DataFrame, dict]
         f"the {LAP_S:g} s lap. Where an axis passes through zero δ is noise over noise, so it is taken where "
         f"|F_sim| + |F_exp| is at least {LOADED:.0%} of twice the axis's peak (the share of the lap kept is a row "
         "of its own); the peak-error row needs no such choice. The z-moment is left out of δ, as in the paper. "
-        "The 400-step rows compare 20 ms means, as the paper's 8 s / 400-step simulation output would be.",
+        "The 400-step rows compare 20 ms means, as the paper's 8 s / 400-step simulation output would be. "
+        "The planned-motion rows take the theory from the exact q̇ and q̈ of the planned motion, as the paper's "
+        "theory does, instead of estimating them from the logged positions.",
         f"Against the paper's {PAPER_FORCE_ERROR:.1%}: fz, mx and my meet it at every speed. fx and fy do not: "
         "on this 9.9 kg model arm their dynamic load peaks at a few newtons (see the peak row), a few steps of "
-        "the sensor's resolution, so the sensor noise and the derivative filter's lag on the fast profile "
-        "(theory against simulation alone: a few tenths of a newton) are a large share of it."])
+        "the sensor's resolution, and the sensor's noise is a large share of it: with the planned motion's "
+        "exact derivatives (its own row) δ barely changes, so the model is not what sets it."])
     return frame, runs
 
 
