@@ -204,8 +204,8 @@ def run_batch(
     if todo:
         runner = _dask_runner(scheduler, workers, len(todo)) if use_dask else None
         if runner is None:
-            why = "Dask is not installed (pip install 'collide[cluster]')" if use_dask else "asked for"
-            mode = f"sequential in this process ({why})"
+            why = ": Dask is not installed (pip install 'collide[cluster]')" if use_dask else ", as asked"
+            mode = f"sequential in this process{why}"
             for log, folder, key in todo:
                 results.append(process_log(log, model, options, folder, key))
                 if progress is not None:

@@ -97,3 +97,12 @@ def test_the_command_exits_1_when_a_log_failed_and_names_it(fleet, tmp_path):
 def test_an_input_naming_no_log_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="a log file, a folder holding logs"):
         find_logs([tmp_path / "nothing-*.mcap"])
+
+
+def test_without_dask_the_logs_run_one_by_one_and_it_says_so(fleet, tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # as if the cluster extra were not installed
+    result = run_batch([fleet / "cell-a"], load_model(MODEL), tmp_path, BatchOptions())
+    assert result.mode == "sequential in this process: Dask is not installed (pip install 'collide[cluster]')"
+    assert [r.status for r in result.logs] == ["done"]
