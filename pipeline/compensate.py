@@ -448,10 +448,11 @@ class _table_writer:
     def _write(self, batch: pa.Table) -> None:
         if self._writer is None:
             if self.kind == "parquet":
-                dictionary = [n for n in batch.column_names if n.startswith("bias_")]
-                # statistics only where a reader filters (time); snappy measured fastest here
+                # statistics only where a reader filters (time); snappy measured fastest here; no
+                # dictionaries, not even for the constant bias columns: hashing each value cost the
+                # writer thread a third more than plain pages, which snappy shrinks as well
                 self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression="snappy",
-                                                use_dictionary=dictionary or False, write_statistics=["t"])
+                                                use_dictionary=False, write_statistics=["t"])
             else:
                 self._writer = pacsv.CSVWriter(self._tmp, batch.schema)
         self._writer.write_table(batch)
