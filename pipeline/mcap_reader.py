@@ -159,17 +159,18 @@ def _read_definition(buf: np.ndarray, at: int, length: int):
     return ("channel", cid, sid, topic, encoding)
 
 
-def _decompress(chunk, source: str) -> bytes:
+def _decompress(chunk, data, source: str) -> bytes:
+    """The records of ``chunk``, whose (compressed) bytes are ``data``."""
     if chunk.compression in ("", None):
-        return chunk.data
+        return bytes(data)
     if chunk.compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=chunk.uncompressed_size)
     if chunk.compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(chunk.data)
+        return lz4.frame.decompress(data)
     raise InputError(source, "chunk", f"zstd, lz4 or no compression, got '{chunk.compression}'")
 
 
@@ -179,8 +180,11 @@ OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 
 @dataclass
 class _ChunkRecord:
+    """A chunk's compression and where its records lie in the file (read only when decompressed)."""
+
     compression: str
-    data: bytes
+    start: int
+    end: int
     uncompressed_size: int
 
 
@@ -232,7 +236,8 @@ def _top_level(mm) -> tuple[list, str | None]:
                 records_len = struct.unpack_from("<Q", body, q)[0]
                 if q + 8 + records_len > len(body):
                     raise ValueError("chunk records past the end of the chunk")
-                out.append(("chunk", _ChunkRecord(compression, bytes(body[q + 8:q + 8 + records_len]), size)))
+                at = p + 9 + q + 8
+                out.append(("chunk", _ChunkRecord(compression, at, at + records_len, size)))
             elif op == OP_MESSAGE:
                 cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", body, 0)
                 out.append(("message", cid, log_time, bytes(body[22:])))
@@ -303,7 +308,7 @@ def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
             else:
                 chunk = rec[1]
                 try:
-                    data = np.frombuffer(_decompress(chunk, source), dtype=np.uint8)
+                    data = np.frombuffer(_decompress(chunk, mm[chunk.start:chunk.end], source), dtype=np.uint8)
                 except InputError:
                     raise
                 except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
