@@ -320,8 +320,6 @@ class CompensationStream:
                 reader = stack.enter_context(LogReader(self.path, model, self.angles, self.chunk_rows,
                                                        mcap=self.mcap))
                 estimated = reader.columns.ddq is None
-                if reader.mcap_log is not None:
-                    warnings += reader.mcap_log.notes
                 total, source = reader.n_rows, reader
             else:  # chunks from memory (a live stream, a generator)
                 chunks = iter(self.path)
@@ -342,6 +340,8 @@ class CompensationStream:
                 yield {"t": t, "q": q, "residual": residual, "parts": {st: parts[st] for st in stages}}
                 if self.progress is not None:
                     self.progress(stats.count, total)
+            if isinstance(self.path, str | Path) and reader.mcap_log is not None:
+                warnings += reader.mcap_log.notes  # known once the recording has been read
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings)
 
 

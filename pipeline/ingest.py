@@ -190,19 +190,22 @@ class LogReader:
         if self.path.stat().st_size == 0:
             raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
         if self.kind == "mcap" or self.mcap_options.wrench_file is not None:
-            from .mcap_reader import load_mcap
+            from .mcap_reader import McapStream
 
             o = self.mcap_options
             if o.wrench_file is not None:
-                self.mcap_log = _load_split(self.path, Path(o.wrench_file), self.model, o.joint_delay_s)
-            else:
-                self.mcap_log = load_mcap(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
-            m = self.mcap_log
-            self._mcap_cols = {"t": m.t} | {f"q{k + 1}": m.q[k] for k in range(m.q.shape[0])}
-            if m.dq is not None:
-                self._mcap_cols |= {f"dq{k + 1}": m.dq[k] for k in range(m.dq.shape[0])}
-            self._mcap_cols |= {c: m.wrench[i] for i, c in enumerate(WRENCH_COLUMNS)}
-            self.columns = resolve_columns(list(self._mcap_cols), self.model, self.source)
+                log = _load_split(self.path, Path(o.wrench_file), self.model, o.joint_delay_s)
+                self.mcap_log = log
+                self._pieces = iter([(log.t, log.q, log.dq, log.wrench)])
+            else:  # streamed: one group of chunks at a time
+                self.mcap_log = McapStream(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
+                self._pieces = iter(self.mcap_log)
+            self._first_piece = next(self._pieces)  # its velocities decide the columns
+            n = self.model.n_joints
+            names = ["t", *(f"q{k + 1}" for k in range(n))]
+            if self._first_piece[2] is not None:
+                names += [f"dq{k + 1}" for k in range(n)]
+            self.columns = resolve_columns([*names, *WRENCH_COLUMNS], self.model, self.source)
             return
         try:
             if self.kind == "parquet":
@@ -250,12 +253,14 @@ class LogReader:
     def close(self) -> None:
         self._parquet = None
         self._csv = None
+        if hasattr(self.mcap_log, "close"):
+            self.mcap_log.close()
 
     @property
     def n_rows(self) -> int | None:
-        """Number of samples when the format says so up front (Parquet, MCAP), else None."""
+        """Number of samples when the format says so up front (Parquet, split files), else None."""
         if self.mcap_log is not None:
-            return int(self.mcap_log.t.size)
+            return int(self.mcap_log.t.size) if hasattr(self.mcap_log, "t") else None
         return self._parquet.metadata.num_rows if self._parquet is not None else None
 
     def place(self, row: int) -> str:
@@ -267,9 +272,7 @@ class LogReader:
     # -- iteration --------------------------------------------------------
     def _batches(self) -> Iterator[pa.RecordBatch]:
         if self.mcap_log is not None:
-            n = self.mcap_log.t.size
-            for lo in range(0, n, self.chunk_rows):
-                yield pa.record_batch({k: v[lo:lo + self.chunk_rows] for k, v in self._mcap_cols.items()})
+            yield from self._aligned_batches()
             return
         try:
             if self._parquet is not None:
@@ -294,6 +297,34 @@ class LogReader:
                 self._raise_csv_problem()
             raise InputError(self.source, f"after {self.place(self._rows)}",
                              f"numbers in every column ({_arrow_message(exc)})") from None
+
+    def _aligned_batches(self) -> Iterator[pa.RecordBatch]:
+        """Record batches of ``chunk_rows`` from the aligned pieces of an MCAP stream or split files."""
+        n = self.model.n_joints
+        with_dq = self._first_piece[2] is not None
+        held: list[dict[str, np.ndarray]] = []
+        count = 0
+        pieces = [self._first_piece]
+        self._first_piece = None
+        for piece in _chain(pieces, self._pieces):
+            t, q, dq, w = piece
+            if with_dq and dq is None:
+                raise InputError(self.source, f"near t = {t[0]:.9f} s",
+                                 "velocities in every JointState message, as in the first ones")
+            cols = {"t": t} | {f"q{k + 1}": q[k] for k in range(n)}
+            if with_dq:
+                cols |= {f"dq{k + 1}": dq[k] for k in range(n)}
+            cols |= {c: w[i] for i, c in enumerate(WRENCH_COLUMNS)}
+            held.append(cols)
+            count += t.size
+            while count >= self.chunk_rows:
+                joined = {k: np.concatenate([h[k] for h in held]) for k in held[0]}
+                yield pa.record_batch({k: v[:self.chunk_rows] for k, v in joined.items()})
+                rest = {k: v[self.chunk_rows:] for k, v in joined.items()}
+                count -= self.chunk_rows
+                held = [rest] if count else []
+        if held:
+            yield pa.record_batch({k: np.concatenate([h[k] for h in held]) for k in held[0]})
 
     def __iter__(self) -> Iterator[LogChunk]:
         if self.columns is None:
@@ -429,6 +460,11 @@ def _read_table(path: Path, required: list[str], model: RobotModel | None = None
             place = f"line {r + 2}" if path.suffix.lower() == ".csv" else f"row {r + 1}"
             raise InputError(source, f"{place} column {c}", "a finite number")
     return out
+
+
+def _chain(first: list, rest: Iterator) -> Iterator:
+    yield from first
+    yield from rest
 
 
 def _load_split(joints: Path, wrench: Path, model: RobotModel, delay_s: float):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import mmap
+import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,6 +187,7 @@ class _ChunkRecord:
     start: int
     end: int
     uncompressed_size: int
+    first_ns: int = 0  # the log time of its first message (the chunk header's message_start_time)
 
 
 def _string(body, p: int) -> tuple[str, int]:
@@ -231,13 +233,13 @@ def _top_level(mm) -> tuple[list, str | None]:
                 encoding, q = _string(body, q)
                 out.append(("channel", cid, sid, topic, encoding))
             elif op == OP_CHUNK:
-                _start, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
+                first_ns, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
                 compression, q = _string(body, 28)
                 records_len = struct.unpack_from("<Q", body, q)[0]
                 if q + 8 + records_len > len(body):
                     raise ValueError("chunk records past the end of the chunk")
                 at = p + 9 + q + 8
-                out.append(("chunk", _ChunkRecord(compression, at, at + records_len, size)))
+                out.append(("chunk", _ChunkRecord(compression, at, at + records_len, size, first_ns)))
             elif op == OP_MESSAGE:
                 cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", body, 0)
                 out.append(("message", cid, log_time, bytes(body[22:])))
@@ -626,61 +628,21 @@ def load_mcap(
     joint_delay_s: float = 0.0,
     gap_factor: float = 5.0,
 ) -> McapLog:
-    """Read joints and wrench from an MCAP file and bring the joints onto the wrench timestamps.
+    """Read joints and wrench from an MCAP file and bring the joints onto the wrench timestamps, whole.
 
-    Joint positions (and velocities, when recorded) are interpolated with a
-    cubic spline, smooth to differentiate afterwards. A joint dropout longer
-    than ``gap_factor`` joint periods is not interpolated across: wrench
-    samples inside it are dropped and the gap reported. ``joint_delay_s``
-    says how late the joint timestamps are against the wrench's.
+    The same as `McapStream`, its pieces joined (for small files, tests and `collide inspect`).
 
     Raises:
         InputError: no usable channels, missing joint names, duplicate times, bad values.
     """
-    source = str(path)
-    data = scan(path)
-    jc = _pick(data.channels, "joint", joint_topic, source, "--joint-topic")
-    wc = _pick(data.channels, "wrench", wrench_topic, source, "--wrench-topic")
-    notes = []
-    if data.truncated:
-        notes.append(f"truncated file: {data.truncated}; kept the {data.messages} complete messages before it")
-    rj = data.raw.get(jc.id, _Raw())
-    rw = data.raw.get(wc.id, _Raw())
-    if jc.message_encoding == "json":
-        docs = decode_json(rj, source, jc.topic)
-        if not docs:
-            raise InputError(source, f"topic {jc.topic}", "at least one joint message")
-        keys = docs[0]
-        cols = tuple(f"q{k + 1}" for k in range(model.n_joints))
-        if cols[0] not in keys:
-            cols = tuple(f"q_{j}" for j in model.joint_names)
-        tj, qj = _json_stream(docs, cols, source, jc.topic)
-        vj = None
-    else:
-        sj, lj, qj, vj = decode_joint_state(rj, source, jc.topic, model.joint_names)
-        tj = np.where(sj > 0, _seconds(sj), _seconds(lj))
-    if wc.message_encoding == "json":
-        docs = decode_json(rw, source, wc.topic)
-        tw, ww = _json_stream(docs, AXES, source, wc.topic)
-    else:
-        sw, lw, ww = decode_wrench(rw, source, wc.topic)
-        tw = np.where(sw > 0, _seconds(sw), _seconds(lw))  # header.stamp, falling back to log time
-    if tj.size < 2 or tw.size < 2:
-        raise InputError(source, "", f"at least 2 messages on {jc.topic} and on {wc.topic} "
-                         f"(found {tj.size} and {tw.size})")
-    for name, arr, topic in (("joint", qj, jc.topic), ("wrench", ww, wc.topic)):
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            k = int(np.argmax(bad.any(axis=1)))
-            shown = ", ".join(f"{v:.6g}" for v in arr[k])
-            raise InputError(source, f"topic {topic} message {k + 1}", f"finite {name} values, got [{shown}]")
-    oj = _strictly_increasing(tj, source, jc.topic)
-    ow = _strictly_increasing(tw, source, wc.topic)
-    vj = vj[oj] if vj is not None else None
-    t, q, dq, w, gaps, dropped, align_notes = align_streams(tj[oj] - joint_delay_s, qj[oj], vj, tw[ow], ww[ow],
-                                                            gap_factor)
-    return McapLog(t, q, dq, w, jc.topic, wc.topic, 1.0 / float(np.median(np.diff(tj[oj]))),
-                   1.0 / float(np.median(np.diff(tw[ow]))), gaps, dropped, notes + align_notes)
+    with McapStream(path, model, joint_topic, wrench_topic, joint_delay_s, gap_factor) as stream:
+        pieces = list(stream)
+    t = np.concatenate([p[0] for p in pieces])
+    q = np.concatenate([p[1] for p in pieces], axis=1)
+    dq = np.concatenate([p[2] for p in pieces], axis=1) if pieces[0][2] is not None else None
+    w = np.concatenate([p[3] for p in pieces], axis=1)
+    return McapLog(t, q, dq, w, stream.joint_topic, stream.wrench_topic, stream.joint_rate_hz,
+                   stream.wrench_rate_hz, stream.gaps, stream.dropped, stream.notes)
 
 
 def align_streams(tj, qj, vj, tw, ww, gap_factor: float = 5.0):
@@ -720,3 +682,378 @@ def align_streams(tj, qj, vj, tw, ww, gap_factor: float = 5.0):
     t = tw[keep]
     return (t, np.ascontiguousarray(q[keep].T), None if dq is None else np.ascontiguousarray(dq[keep].T),
             np.ascontiguousarray(ww[keep].T), gaps, dropped, notes)
+
+
+# ---------------------------------------------------------------------------
+# Streaming: a recording of any length in bounded memory
+# ---------------------------------------------------------------------------
+SLACK_S = 1.0  # how far a header stamp may fall behind the log time of later chunks' messages
+OVERLAP_KNOTS = 40  # joint samples kept beyond each end of an interpolation window
+GROUP_BYTES = 16 << 20  # decompressed bytes decoded together
+
+
+class _Ordered:
+    """One stream's samples put in time order across groups of chunks, then handed on."""
+
+    def __init__(self, source: str, topic: str) -> None:
+        self.source, self.topic = source, topic
+        self.t = np.zeros(0)
+        self.values: list[np.ndarray] | None = None
+        self.last = -np.inf
+        self.count = 0
+
+    def push(self, t: np.ndarray, values: list[np.ndarray]) -> None:
+        self.count += t.size
+        if self.values is not None:
+            t = np.concatenate([self.t, t])
+            values = [np.concatenate([a, b]) for a, b in zip(self.values, values, strict=True)]
+        order = np.argsort(t, kind="stable")
+        self.t, self.values = t[order], [v[order] for v in values]
+        dup = np.flatnonzero(np.diff(self.t) <= 0)
+        if dup.size:
+            raise InputError(self.source, f"topic {self.topic} at t = {self.t[dup[0]]:.9f} s",
+                             f"distinct timestamps, got a duplicate of {self.t[dup[0]]:.9f} s")
+        if self.t.size and self.t[0] <= self.last:
+            raise InputError(self.source, f"topic {self.topic} at t = {self.t[0]:.9f} s",
+                             f"messages within {SLACK_S:g} s of time order (it comes after t = {self.last:.9f} s)")
+
+    def pop(self, before: float | None):
+        """The samples before ``before`` (all when None), in order."""
+        if self.values is None:
+            return np.zeros(0), None
+        k = self.t.size if before is None else int(np.searchsorted(self.t, before))
+        out_t, out_v = self.t[:k], [v[:k] for v in self.values]
+        self.t, self.values = self.t[k:], [v[k:] for v in self.values]
+        if k:
+            self.last = float(out_t[-1])
+        return out_t, out_v
+
+
+class _Aligner:
+    """Joints onto wrench times by cubic splines per stretch between dropouts, window by window.
+
+    A window's spline reaches `OVERLAP_KNOTS` joint samples beyond the wrench samples it
+    serves on both sides, where the end conditions' influence has decayed (by about
+    0.27 per knot) below round-off: the whole-stretch spline's values, to rounding.
+    """
+
+    def __init__(self, n: int, gap_factor: float) -> None:
+        self.gap_factor = gap_factor
+        self.tj = np.zeros(0)
+        self.qj = np.zeros((0, n))
+        self.vj: np.ndarray | None = None
+        self.has_vel: bool | None = None
+        self.tw = np.zeros(0)
+        self.ww = np.zeros((0, 6))
+        self.dt_j: float | None = None
+        self.gaps: list[tuple[float, float]] = []
+        self.dropped = 0
+        self.joint_times: list[np.ndarray] = []  # the first ones, for the joint period
+
+    def add(self, tj, joint_values, tw, wrench_values) -> None:
+        if tj.size:
+            q, v = joint_values
+            has_vel = bool(np.isfinite(v).all()) if v is not None else False
+            self.has_vel = has_vel if self.has_vel is None else (self.has_vel and has_vel)
+            self.tj = np.concatenate([self.tj, tj])
+            self.qj = np.concatenate([self.qj, q])
+            self.vj = v if self.vj is None else np.concatenate([self.vj, v]) if v is not None else None
+            if sum(x.size for x in self.joint_times) <= 1000:
+                self.joint_times.append(tj)
+        if tw.size:
+            self.tw = np.concatenate([self.tw, tw])
+            self.ww = np.concatenate([self.ww, wrench_values[0]])
+
+    def emit(self, final: bool):
+        """Aligned ``(t, q (n, N), dq or None, wrench (6, N))`` for the wrench samples that can be served now."""
+        from scipy.interpolate import CubicSpline
+
+        if self.tj.size < 2 or self.tw.size == 0:
+            if final:
+                self.dropped += self.tw.size
+                self.tw = self.tw[:0]
+            return None
+        if self.dt_j is None:
+            first = np.concatenate(self.joint_times)
+            if first.size <= 1000 and not final:
+                return None
+            self.dt_j = float(np.median(np.diff(first[:1001])))
+        limit = np.inf if final else (self.tj[-OVERLAP_KNOTS - 1] if self.tj.size > OVERLAP_KNOTS + 1 else -np.inf)
+        m = int(np.searchsorted(self.tw, limit, side="right"))
+        if m == 0:
+            return None
+        tw, ww = self.tw[:m], self.ww[:m]
+        breaks = np.flatnonzero(np.diff(self.tj) > self.gap_factor * self.dt_j)
+        for k in breaks:
+            gap = (float(self.tj[k]), float(self.tj[k + 1]))
+            if not self.gaps or gap[0] > self.gaps[-1][0]:
+                self.gaps.append(gap)
+        bounds = np.r_[0, breaks + 1, self.tj.size]
+        keep = np.zeros(m, dtype=bool)
+        n = self.qj.shape[1]
+        q = np.empty((m, n))
+        use_vel = self.vj is not None and self.has_vel
+        dq = np.empty((m, n)) if use_vel else None
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            if hi - lo < 2:
+                continue
+            seg = (tw >= self.tj[lo]) & (tw <= self.tj[hi - 1])
+            if not seg.any():
+                continue
+            keep |= seg
+            first = int(np.searchsorted(self.tj, tw[seg][0]))
+            last = int(np.searchsorted(self.tj, tw[seg][-1]))
+            a, b = max(lo, first - OVERLAP_KNOTS), min(hi, last + OVERLAP_KNOTS + 1)
+            q[seg] = CubicSpline(self.tj[a:b], self.qj[a:b], axis=0)(tw[seg])
+            if dq is not None:
+                dq[seg] = CubicSpline(self.tj[a:b], self.vj[a:b], axis=0)(tw[seg])
+        self.dropped += int((~keep).sum())
+        self.tw, self.ww = self.tw[m:], self.ww[m:]
+        # the joint samples any later wrench sample can still need
+        nxt = self.tw[0] if self.tw.size else (self.tj[-1] if final else limit)
+        cut = max(0, int(np.searchsorted(self.tj, nxt)) - OVERLAP_KNOTS - 2)
+        self.tj, self.qj = self.tj[cut:], self.qj[cut:]
+        if self.vj is not None:
+            self.vj = self.vj[cut:]
+        if not keep.any():
+            return None
+        return (tw[keep], np.ascontiguousarray(q[keep].T), None if dq is None else np.ascontiguousarray(dq[keep].T),
+                np.ascontiguousarray(ww[keep].T))
+
+
+class McapStream:
+    """Joints and wrench of an MCAP recording brought onto the wrench timestamps, in pieces.
+
+    Chunks are decompressed and decoded a group at a time (`GROUP_BYTES`); each
+    stream is put in time order with `SLACK_S` of slack across groups; joint
+    positions (and velocities, when every message has them) are interpolated
+    with cubic splines, smooth to differentiate afterwards. A joint dropout
+    longer than ``gap_factor`` joint periods is not interpolated across: wrench
+    samples inside it are dropped and the gap reported. ``joint_delay_s`` says
+    how late the joint timestamps are against the wrench's. Memory is one group
+    of chunks and the samples waiting for their neighbours, whatever the length.
+
+    After iterating: ``notes`` (truncation, dropouts, dropped samples), ``gaps``,
+    ``dropped``, ``joint_rate_hz``, ``wrench_rate_hz``.
+
+    Raises:
+        InputError: not an MCAP file, no usable channels, missing joint names,
+            duplicate times, bad values, fewer than 2 messages on a stream.
+    """
+
+    def __init__(self, path: str | Path, model, joint_topic: str | None = None, wrench_topic: str | None = None,
+                 joint_delay_s: float = 0.0, gap_factor: float = 5.0) -> None:
+        path = check_input_file(path, "an MCAP recording")
+        self.source = str(path)
+        self.model = model
+        self.joint_delay_s = joint_delay_s
+        self.gap_factor = gap_factor
+        self.notes: list[str] = []
+        self.gaps: list[tuple[float, float]] = []
+        self.dropped = 0
+        self.joint_rate_hz = self.wrench_rate_hz = float("nan")
+        self._fh = open(path, "rb")  # noqa: SIM115 - closed by close()
+        try:
+            self._mm = mmap.mmap(self._fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except ValueError:
+            self._fh.close()
+            raise InputError(self.source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
+        try:
+            self._open(joint_topic, wrench_topic)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, joint_topic, wrench_topic) -> None:
+        try:
+            self.records, self.truncated = _top_level(self._mm)
+        except InputError:
+            raise InputError(self.source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
+        self.channels: dict[int, ChannelInfo] = {}
+        self._schemas: dict[int, tuple[str, str]] = {}
+        for rec in self.records:
+            if rec[0] in ("schema", "channel"):
+                self._define(rec)
+        self.lost_chunks = 0
+        if not self._usable():  # definitions only inside the chunks (a file cut before its summary)
+            for rec in self.records:
+                if rec[0] == "chunk":
+                    data = self._decompressed(rec[1])
+                    if data is not None:
+                        for at, length in zip(*_definition_records(data), strict=True):
+                            try:
+                                self._define(_read_definition(data, at, length))
+                            except (struct.error, UnicodeDecodeError, ValueError):
+                                continue
+            self.lost_chunks = 0  # counted again when the chunks are read for their messages
+        if not self.channels:
+            extra = f" ({self.truncated})" if self.truncated else ""
+            raise InputError(self.source, "", "an MCAP recording with channels" + extra)
+        self.jc = _pick(self.channels, "joint", joint_topic, self.source, "--joint-topic")
+        self.wc = _pick(self.channels, "wrench", wrench_topic, self.source, "--wrench-topic")
+        self.joint_topic, self.wrench_topic = self.jc.topic, self.wc.topic
+
+    def _usable(self) -> bool:
+        try:
+            _pick(self.channels, "joint", None, self.source, "")
+            _pick(self.channels, "wrench", None, self.source, "")
+        except InputError:
+            return False
+        return True
+
+    def _define(self, d) -> None:
+        if d[0] == "schema":
+            self._schemas[d[1]] = (d[2], d[3])
+        else:
+            name, enc = self._schemas.get(d[2], ("", ""))
+            self.channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
+
+    def _decompressed(self, chunk) -> np.ndarray | None:
+        # pread, not a slice of the map: mapped pages would count into this process's memory
+        data = os.pread(self._fh.fileno(), chunk.end - chunk.start, chunk.start)
+        try:
+            return np.frombuffer(_decompress(chunk, data, self.source), dtype=np.uint8)
+        except InputError:
+            raise
+        except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
+            self.lost_chunks += 1
+            return None
+
+    def __enter__(self) -> McapStream:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if getattr(self, "_mm", None) is not None:
+            self._mm.close()
+            self._mm = None
+        if not self._fh.closed:
+            self._fh.close()
+
+    def _groups(self):
+        """Groups of records (chunks and loose messages) in file order, with the first log time after them."""
+        items = [r for r in self.records if r[0] in ("chunk", "message")]
+        starts = np.array([r[1].first_ns if r[0] == "chunk" else r[2] for r in items], dtype=np.float64)
+        # the earliest log time still to come after item k
+        later = np.minimum.accumulate(starts[::-1])[::-1] if items else starts
+        group, size = [], 0
+        for k, rec in enumerate(items):
+            group.append(rec)
+            size += rec[1].uncompressed_size if rec[0] == "chunk" else len(rec[3])
+            if size >= GROUP_BYTES:
+                yield group, (later[k + 1] if k + 1 < len(items) else None)
+                group, size = [], 0
+        yield group, None
+
+    def _raw(self, group, want: np.ndarray) -> dict[int, _Raw]:
+        raw: dict[int, _Raw] = {}
+        for rec in group:
+            if rec[0] == "message":
+                if rec[1] in want:
+                    raw.setdefault(rec[1], _Raw()).loose.append((rec[3], rec[2]))
+                continue
+            data = self._decompressed(rec[1])
+            if data is None:
+                continue
+            chan, times, offs, lens = _frame(data, want)
+            for cid in np.unique(chan):
+                sel = chan == cid
+                r = raw.setdefault(int(cid), _Raw())
+                r.buffers.append(data)
+                r.offsets.append(offs[sel])
+                r.lengths.append(lens[sel])
+                r.log_times.append(times[sel])
+        return raw
+
+    def _decode(self, raw: dict[int, _Raw], counts: dict[str, int]):
+        jc, wc, source = self.jc, self.wc, self.source
+        rj, rw = raw.get(jc.id, _Raw()), raw.get(wc.id, _Raw())
+        if jc.message_encoding == "json":
+            docs = decode_json(rj, source, jc.topic)
+            vj = None
+            if docs:
+                cols = tuple(f"q{k + 1}" for k in range(self.model.n_joints))
+                if cols[0] not in docs[0]:
+                    cols = tuple(f"q_{j}" for j in self.model.joint_names)
+                tj, qj = _json_stream(docs, cols, source, jc.topic)
+            else:
+                tj, qj = np.zeros(0), np.zeros((0, self.model.n_joints))
+        else:
+            sj, lj, qj, vj = decode_joint_state(rj, source, jc.topic, self.model.joint_names)
+            tj = np.where(sj > 0, _seconds(sj), _seconds(lj))
+            if vj is None and tj.size:
+                vj = np.full_like(qj, np.nan)  # this group has messages without velocities
+        if wc.message_encoding == "json":
+            tw, ww = _json_stream(decode_json(rw, source, wc.topic), AXES, source, wc.topic)
+        else:
+            sw, lw, ww = decode_wrench(rw, source, wc.topic)
+            tw = np.where(sw > 0, _seconds(sw), _seconds(lw))  # header.stamp, falling back to log time
+        for name, arr, topic, seen in (("joint", qj, jc.topic, counts["joint"]),
+                                       ("wrench", ww, wc.topic, counts["wrench"])):
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                k = int(np.argmax(bad.any(axis=1)))
+                shown = ", ".join(f"{v:.6g}" for v in arr[k])
+                raise InputError(source, f"topic {topic} message {seen + k + 1}",
+                                 f"finite {name} values, got [{shown}]")
+        return tj - self.joint_delay_s, qj, vj, tw, ww
+
+    def __iter__(self):
+        n = self.model.n_joints
+        joints = _Ordered(self.source, self.jc.topic)
+        wrench = _Ordered(self.source, self.wc.topic)
+        aligner = _Aligner(n, self.gap_factor)
+        want = np.array(sorted({self.jc.id, self.wc.id}), dtype=np.int64)
+        wrench_times: list[np.ndarray] = []
+        counts = {"joint": 0, "wrench": 0}
+        pending = []
+        for group, later_ns in self._groups():
+            tj, qj, vj, tw, ww = self._decode(self._raw(group, want), counts)
+            counts["joint"] += tj.size
+            counts["wrench"] += tw.size
+            joints.push(tj, [qj, vj if vj is not None else np.full_like(qj, np.nan)])
+            wrench.push(tw, [ww])
+            before = None if later_ns is None else later_ns * 1e-9 - SLACK_S
+            tj_out, jv = joints.pop(None if before is None else before - self.joint_delay_s)
+            tw_out, wv = wrench.pop(before)
+            if sum(x.size for x in wrench_times) <= 1000:
+                wrench_times.append(tw_out)
+            aligner.add(tj_out, jv, tw_out, wv)
+            final = later_ns is None
+            if final and (joints.count < 2 or wrench.count < 2):
+                raise InputError(self.source, "", f"at least 2 messages on {self.jc.topic} and on {self.wc.topic} "
+                                 f"(found {joints.count} and {wrench.count})")
+            piece = aligner.emit(final)
+            if piece is not None:
+                pending.append(piece)
+            # hold back one piece so that the velocity decision (every message has them) holds for all pieces
+            while len(pending) > 1:
+                yield self._shape(pending.pop(0), aligner)
+        self._finish(aligner, wrench_times)
+        for piece in pending:
+            yield self._shape(piece, aligner)
+
+    def _shape(self, piece, aligner):
+        t, q, dq, w = piece
+        return t, q, dq if aligner.has_vel else None, w
+
+    def _finish(self, aligner: _Aligner, wrench_times) -> None:
+        self.gaps, self.dropped = aligner.gaps, aligner.dropped
+        if aligner.dt_j:
+            self.joint_rate_hz = 1.0 / aligner.dt_j
+        tw = np.concatenate(wrench_times) if wrench_times else np.zeros(0)
+        if tw.size > 1:
+            self.wrench_rate_hz = 1.0 / float(np.median(np.diff(tw[:1001])))
+        truncated = self.truncated
+        if self.lost_chunks:
+            lost = f"{self.lost_chunks} chunk(s) could not be decompressed"
+            truncated = f"{truncated}; {lost}" if truncated else lost
+        if truncated:
+            self.notes.append(f"truncated file: {truncated}; kept every complete message before it")
+        if self.gaps:
+            self.notes.append(f"{len(self.gaps)} joint dropout(s) longer than {self.gap_factor:g} periods: not "
+                              f"interpolated, {self.dropped} wrench samples outside joint coverage dropped")
+        elif self.dropped:
+            self.notes.append(f"{self.dropped} wrench samples outside the joint stream's time span dropped")

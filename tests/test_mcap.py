@@ -244,3 +244,28 @@ def test_collide_run_on_a_bag_from_the_command_line(model, tmp_path):
 
     events = json.loads((tmp_path / "out" / "events.json").read_text())["events"]
     assert len(events) == 1 and events[0]["link"] == "upperArm_Link"
+
+
+def test_a_bag_read_one_chunk_at_a_time_gives_the_whole_file_result(model, tmp_path, monkeypatch):
+    """Chunk by chunk (held back across chunks for order, splines in overlapping windows) = all at once."""
+    import pipeline.mcap_reader as mr
+
+    t = np.arange(10_000) / 1000.0
+    q, dq, ddq = sine_motion(t, model.n_joints, speed=1.0, rest_s=0.6)
+    rec = simulate(model, t, q, dq, ddq, [], SensorModel(noise=(0.2,) * 3 + (0.02,) * 3), np.random.default_rng(1))
+    joints, wrenches = streams_from_columns(rec.columns, model.joint_names, joint_every=4)  # 250 Hz
+    path = write_plain(tmp_path / "p.mcap", joints, wrenches)
+    with mr.McapStream(path, model) as stream:
+        assert sum(r[0] == "chunk" for r in stream.records) >= 8
+    whole = load_mcap(path, model)  # every chunk in one group
+    monkeypatch.setattr(mr, "GROUP_BYTES", 1)
+    with mr.McapStream(path, model) as stream:
+        pieces = list(stream)
+    assert len(pieces) >= 3
+    t = np.concatenate([p[0] for p in pieces])
+    q = np.concatenate([p[1] for p in pieces], axis=1)
+    w = np.concatenate([p[3] for p in pieces], axis=1)
+    np.testing.assert_array_equal(t, whole.t)
+    np.testing.assert_array_equal(w, whole.wrench)
+    assert np.abs(q - whole.q).max() <= 1e-12
+    assert stream.dropped == whole.dropped and stream.notes == whole.notes
