@@ -193,13 +193,12 @@ class LogReader:
             from .mcap_reader import McapStream
 
             o = self.mcap_options
-            if o.wrench_file is not None:
-                log = _load_split(self.path, Path(o.wrench_file), self.model, o.joint_delay_s)
-                self.mcap_log = log
-                self._pieces = iter([(log.t, log.q, log.dq, log.wrench)])
+            if o.wrench_file is not None:  # both files streamed in chunks
+                self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, o.joint_delay_s,
+                                            self.chunk_rows)
             else:  # streamed: one group of chunks at a time
                 self.mcap_log = McapStream(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
-                self._pieces = iter(self.mcap_log)
+            self._pieces = iter(self.mcap_log)
             self._first_piece = next(self._pieces)  # its velocities decide the columns
             n = self.model.n_joints
             names = ["t", *(f"q{k + 1}" for k in range(n))]
@@ -437,56 +436,111 @@ def column_names(path: str | Path) -> list[str]:
         raise InputError(source, "", f"a readable log ({_arrow_message(exc)})") from None
 
 
-def _read_table(path: Path, required: list[str], model: RobotModel | None = None) -> dict[str, np.ndarray]:
-    """A whole small CSV/Parquet table as float columns, checked for the required ones."""
-    source = str(check_input_file(path, "a table with a header and rows"))
-    try:
-        table = pq.read_table(path) if path.suffix.lower() in (".parquet", ".pq") else pacsv.read_csv(path)
-    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
-        raise InputError(source, "", f"a readable table ({_arrow_message(exc)})") from None
-    missing = [c for c in required if c not in table.column_names]
-    if missing:
-        raise InputError(source, "header", f"columns {', '.join(required)}; missing {', '.join(missing)}")
-    out = {}
-    for c in table.column_names:
-        try:
-            out[c] = table.column(c).to_numpy(zero_copy_only=False).astype(float)
-        except (pa.ArrowInvalid, ValueError, TypeError):
-            continue
-    for c in required:
-        bad = ~np.isfinite(out[c])
-        if bad.any():
-            r = int(np.argmax(bad))
-            place = f"line {r + 2}" if path.suffix.lower() == ".csv" else f"row {r + 1}"
-            raise InputError(source, f"{place} column {c}", "a finite number")
-    return out
-
-
 def _chain(first: list, rest: Iterator) -> Iterator:
     yield from first
     yield from rest
 
 
-def _load_split(joints: Path, wrench: Path, model: RobotModel, delay_s: float):
-    """A joint log and a wrench log at their own rates, joints brought onto the wrench times.
+def _table_chunks(path: Path, columns: list[str], rows: int) -> Iterator[dict[str, np.ndarray]]:
+    """A CSV or Parquet table's ``columns`` in chunks of about ``rows``: finite, ``t`` strictly increasing.
 
-    Units are converted later, with every other log, in `LogReader._validate`.
+    Raises:
+        InputError: unreadable, a column missing, a value not finite, time not increasing.
     """
-    from .mcap_reader import McapLog, _strictly_increasing, align_streams
+    source = str(check_input_file(path, "a table with a header and rows"))
+    csv_file = path.suffix.lower() == ".csv"
+    try:
+        if csv_file:
+            names = column_names(path)
+        else:
+            parquet = pq.ParquetFile(path)
+            names = parquet.schema_arrow.names
+    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+        raise InputError(source, "", f"a readable table ({_arrow_message(exc)})") from None
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise InputError(source, "header", f"columns {', '.join(columns)}; missing {', '.join(missing)}")
+    if csv_file:
+        batches = pacsv.open_csv(path, read_options=pacsv.ReadOptions(block_size=1 << 22),
+                                 convert_options=pacsv.ConvertOptions(
+                                     column_types={c: pa.float64() for c in columns}, include_columns=columns))
+    else:
+        batches = parquet.iter_batches(batch_size=rows, columns=columns)
+    done, last_t = 0, None
+    try:
+        for batch in batches:
+            cols = {c: batch.column(c).to_numpy(zero_copy_only=False).astype(float) for c in columns}
+            place = (lambda r: f"line {r + 2}") if csv_file else (lambda r: f"row {r + 1}")  # noqa: E731
+            for c in columns:
+                bad = ~np.isfinite(cols[c])
+                if bad.any():
+                    raise InputError(source, f"{place(done + int(np.argmax(bad)))} column {c}", "a finite number")
+            t = cols["t"]
+            steps = np.diff(np.r_[last_t, t]) if last_t is not None else np.diff(t)
+            if np.any(steps <= 0):
+                k = int(np.argmax(steps <= 0)) + (0 if last_t is not None else 1)
+                raise InputError(source, f"{place(done + k)} column t", "time strictly increasing")
+            if t.size:
+                last_t = float(t[-1])
+                done += t.size
+                yield cols
+    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+        raise InputError(source, f"after {place(done) if done else 'the header'}",
+                         f"numbers in every column ({_arrow_message(exc)})") from None
 
-    head = column_names(joints)
-    cm = resolve_columns([*head, *WRENCH_COLUMNS], model, str(joints))
-    jt = _read_table(joints, ["t", *cm.q])
-    wt = _read_table(wrench, ["t", *WRENCH_COLUMNS])
-    tj, tw = jt["t"], wt["t"]
-    oj = _strictly_increasing(tj, str(joints), "t")
-    ow = _strictly_increasing(tw, str(wrench), "t")
-    qj = np.column_stack([jt[c] for c in cm.q])
-    vj = np.column_stack([jt[c] for c in cm.dq]) if cm.dq else None
-    ww = np.column_stack([wt[c] for c in WRENCH_COLUMNS])
-    if tj.size < 2 or tw.size < 2:
-        raise InputError(str(joints), "", "at least 2 joint samples and 2 wrench samples")
-    t, q, dq, w, gaps, dropped, notes = align_streams(tj[oj] - delay_s, qj[oj], None if vj is None else vj[oj],
-                                                      tw[ow], ww[ow])
-    return McapLog(t, q, dq, w, str(joints), str(wrench), 1.0 / float(np.median(np.diff(tj[oj]))),
-                   1.0 / float(np.median(np.diff(tw[ow]))), gaps, dropped, notes)
+
+class SplitStream:
+    """A joint log and a wrench log at their own rates, joints brought onto the wrench times, in pieces.
+
+    Both files are read in chunks; the alignment is that of MCAP recordings (cubic
+    splines per stretch between dropouts, in windows). Units are converted later,
+    with every other log, in `LogReader._validate`. After iterating, ``notes``.
+    """
+
+    def __init__(self, joints: Path, wrench: Path, model: RobotModel, delay_s: float, rows: int = DEFAULT_CHUNK_ROWS,
+                 gap_factor: float = 5.0) -> None:
+        head = column_names(joints)
+        self.cm = resolve_columns([*head, *WRENCH_COLUMNS], model, str(joints))
+        self.joints, self.wrench, self.model, self.delay_s = joints, wrench, model, delay_s
+        self.rows, self.gap_factor = rows, gap_factor
+        self.notes: list[str] = []
+
+    def close(self) -> None:
+        pass
+
+    def __iter__(self):
+        from .mcap_reader import OVERLAP_KNOTS, _Aligner
+
+        cm, n = self.cm, self.model.n_joints
+        jit = _table_chunks(self.joints, ["t", *cm.q, *(cm.dq or [])], self.rows)
+        aligner = _Aligner(n, self.gap_factor)
+        counts = [0, 0]
+        joints_left = True
+        no_wrench = (np.zeros(0), [np.zeros((0, 6))])
+        for wc in _table_chunks(self.wrench, ["t", *WRENCH_COLUMNS], self.rows):
+            # joints until they reach past this wrench chunk by the spline's overlap, or run out
+            while joints_left and (aligner.tj.size <= OVERLAP_KNOTS + 1
+                                   or aligner.tj[-OVERLAP_KNOTS - 1] < wc["t"][-1]):
+                jc = next(jit, None)
+                if jc is None:
+                    joints_left = False
+                    break
+                counts[0] += jc["t"].size
+                q = np.column_stack([jc[c] for c in cm.q])
+                v = np.column_stack([jc[c] for c in cm.dq]) if cm.dq else None
+                aligner.add(jc["t"] - self.delay_s, [q, v], *no_wrench)
+            counts[1] += wc["t"].size
+            aligner.add(np.zeros(0), None, wc["t"], [np.column_stack([wc[c] for c in WRENCH_COLUMNS])])
+            piece = aligner.emit(final=False)
+            if piece is not None:
+                yield piece
+        if counts[0] < 2 or counts[1] < 2:
+            raise InputError(str(self.joints), "", "at least 2 joint samples and 2 wrench samples")
+        piece = aligner.emit(final=True)
+        if piece is not None:
+            yield piece
+        if aligner.gaps:
+            self.notes.append(f"{len(aligner.gaps)} joint dropout(s) longer than {self.gap_factor:g} periods: not "
+                              f"interpolated, {aligner.dropped} wrench samples outside joint coverage dropped")
+        elif aligner.dropped:
+            self.notes.append(f"{aligner.dropped} wrench samples outside the joint stream's time span dropped")

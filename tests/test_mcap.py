@@ -195,6 +195,10 @@ def test_separate_joint_and_wrench_files_at_their_own_rates(model, recording, tm
     r_bag = compensate_log(write_rosbags(tmp_path / "bag", jj, ww), model, keep=True).residual
     np.testing.assert_allclose(r_split["fx"], r_bag["fx"], atol=1e-9)
     np.testing.assert_allclose(r_split["t"], r_bag["t"], atol=1e-9)
+    # both files streamed in small chunks: the same residual
+    r_small = compensate_log(joints, model, keep=True, chunk_rows=97, mcap=StreamOptions(wrench_file=wrench)).residual
+    np.testing.assert_array_equal(r_small["t"], r_split["t"])
+    assert np.abs(r_small["fx"] - r_split["fx"]).max() <= 1e-9
 
 
 def test_joint_delay_shifts_the_joint_stamps(model, recording, tmp_path):
