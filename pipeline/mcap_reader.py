@@ -255,6 +255,21 @@ def _top_level(mm) -> tuple[list, str | None]:
     return out, problem
 
 
+def _add_framed(raw: dict[int, _Raw], data: np.ndarray, want: np.ndarray) -> dict[int, int]:
+    """Frame a decompressed chunk's messages of the ``want`` channels into ``raw``; their count per channel."""
+    chan, times, offs, lens = _frame(data, want)
+    counts = {}
+    for cid in np.unique(chan):
+        sel = chan == cid
+        r = raw.setdefault(int(cid), _Raw())
+        r.buffers.append(data)
+        r.offsets.append(offs[sel])
+        r.lengths.append(lens[sel])
+        r.log_times.append(times[sel])
+        counts[int(cid)] = int(sel.sum())
+    return counts
+
+
 def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
     """Read an MCAP file's channels and the raw messages of the chosen topics (all when None).
 
@@ -273,16 +288,10 @@ def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
 
     def take_chunk(data: np.ndarray) -> int:
         want = np.array([cid for cid in channels if wanted(cid)], dtype=np.int64)
-        chan, times, offs, lens = _frame(data, want)
-        for cid in np.unique(chan):
-            sel = chan == cid
-            r = raw.setdefault(int(cid), _Raw())
-            r.buffers.append(data)
-            r.offsets.append(offs[sel])
-            r.lengths.append(lens[sel])
-            r.log_times.append(times[sel])
-            channels[int(cid)].count += int(sel.sum())
-        return int(chan.size)
+        counts = _add_framed(raw, data, want)
+        for cid, count in counts.items():
+            channels[cid].count += count
+        return sum(counts.values())
 
     def define(d) -> None:
         if d[0] == "schema":
@@ -955,16 +964,8 @@ class McapStream:
                     raw.setdefault(rec[1], _Raw()).loose.append((rec[3], rec[2]))
                 continue
             data = self._decompressed(rec[1])
-            if data is None:
-                continue
-            chan, times, offs, lens = _frame(data, want)
-            for cid in np.unique(chan):
-                sel = chan == cid
-                r = raw.setdefault(int(cid), _Raw())
-                r.buffers.append(data)
-                r.offsets.append(offs[sel])
-                r.lengths.append(lens[sel])
-                r.log_times.append(times[sel])
+            if data is not None:
+                _add_framed(raw, data, want)
         return raw
 
     def _decode(self, raw: dict[int, _Raw], counts: dict[str, int]):
