@@ -874,10 +874,16 @@ class McapStream:
             raise
 
     def _open(self, joint_topic, wrench_topic) -> None:
+        # The walk touches one page per record header: without readahead, and with those pages
+        # let go afterwards, the map adds nothing that grows with the file to this process's memory.
+        if hasattr(mmap, "MADV_RANDOM"):
+            self._mm.madvise(mmap.MADV_RANDOM)
         try:
             self.records, self.truncated = _top_level(self._mm)
         except InputError:
             raise InputError(self.source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
+        if hasattr(mmap, "MADV_DONTNEED"):
+            self._mm.madvise(mmap.MADV_DONTNEED)
         self.channels: dict[int, ChannelInfo] = {}
         self._schemas: dict[int, tuple[str, str]] = {}
         for rec in self.records:
