@@ -11,7 +11,8 @@ Prints:
 4. the derivative window's accuracy/lag trade-off on a quantized-encoder trajectory;
 5. detection and localization on MuJoCo recordings: false alarms in contact-free
    motion, recall and position errors, beside the paper's single-sample method;
-6. MCAP decoding messages/s, file to aligned arrays, beside mcap-ros2-support's decoder.
+6. MCAP decoding messages/s, file to aligned arrays, beside mcap-ros2-support's decoder,
+   and the peak memory of compensating bags of growing length (flat: MCAP streams).
 
 Run from the repository root: ``python bench/run.py [--quick]``.
 """
@@ -240,6 +241,43 @@ def stream_day(n: int, chunk: int = 1 << 17, seed: int = 4):
     return n, len(located), len(pushes), found, total, gen_rate, hwm
 
 
+def bench_mcap_stream(minutes: tuple[float, ...]) -> None:
+    """Peak memory of compensating ROS 2 bags of growing length (child processes): flat if MCAP streams."""
+    print("\n## Compensating ROS 2 MCAP bags of growing length (WrenchStamped 1 kHz, JointState 250 Hz; "
+          "child processes, peak RSS)")
+    with tempfile.TemporaryDirectory() as d:
+        for m in minutes:
+            path = Path(d) / f"bag-{m:g}min.mcap"
+            synthetic_bag(path, int(m * 60_000))
+            code = (
+                f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
+                "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
+                f"m = load_model({str(MODEL_PATH)!r}); t0 = time.perf_counter(); r = compensate_log({str(path)!r}, m)\n"
+                "hwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]\n"
+                "print(r.samples, time.perf_counter() - t0, hwm)\n"
+            )
+            res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+            samples, seconds, hwm = res.stdout.split()
+            print(f"  {m:6g} min ({path.stat().st_size / 2**20:6.0f} MiB): {int(samples) / float(seconds) / 1e6:.2f} "
+                  f"M samples/s, peak RSS (VmHWM) {int(hwm) / 1024:.0f} MiB")
+
+
+def synthetic_bag(path: Path, n: int) -> None:
+    """A contact-free ROS 2 bag of ``n`` wrench samples at 1 kHz, joints at 250 Hz (our model's wrench + noise)."""
+    from pipeline.scenario import write_mcap
+    from pipeline.simulate import Recording
+
+    model = load_model(MODEL_PATH)
+    t = np.arange(n) / 1000.0
+    w = np.array([0.7, 1.1, 0.9, 1.7, 2.1, 2.9]) * 0.5
+    q = 0.6 * np.sin(np.outer(t, w)) + 0.3
+    g, i = kernels.base_wrench_fast(model, q, 0.6 * w * np.cos(np.outer(t, w)), -0.6 * w**2 * np.sin(np.outer(t, w)))
+    wrench = g + i + np.random.default_rng(0).normal(size=(n, 6)) * [0.2, 0.2, 0.2, 0.02, 0.02, 0.02]
+    cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(6)}
+    cols |= {c: wrench[:, j] for j, c in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))}
+    write_mcap(path, Recording(cols, [], wrench, None), model, 250.0)
+
+
 def bench_derivatives(model) -> None:
     print("\n## Derivative window: accuracy vs noise (1 kHz, 19-bit encoder quantization, AUBO-i5 sines)")
     t = np.arange(20_000) / 1000.0
@@ -280,6 +318,7 @@ def main() -> None:
     bench_derivatives(model)
     bench_localization(model, args.quick)
     bench_mcap(model, args.quick)
+    bench_mcap_stream((5.0, 15.0) if args.quick else (10.0, 60.0))
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
