@@ -199,7 +199,10 @@ class LogReader:
             else:  # streamed: one group of chunks at a time
                 self.mcap_log = McapStream(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
             self._pieces = iter(self.mcap_log)
-            self._first_piece = next(self._pieces)  # its velocities decide the columns
+            self._first_piece = next(self._pieces, None)  # its velocities decide the columns
+            if self._first_piece is None:
+                raise InputError(self.source, "", "wrench samples within the joint stream's time span "
+                                 "(the two streams do not overlap in time)")
             n = self.model.n_joints
             names = ["t", *(f"q{k + 1}" for k in range(n))]
             if self._first_piece[2] is not None:

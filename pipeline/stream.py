@@ -20,7 +20,7 @@ that double in width as the log grows (at most ``2 × capacity`` bins).
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -81,10 +81,7 @@ class _Buffer:
     """Samples from global index ``start`` on, as a list of pieces (joined only when an event is located)."""
 
     start: int = 0
-    pieces: list = None
-
-    def __post_init__(self) -> None:
-        self.pieces = []
+    pieces: list = field(default_factory=list)
 
     def append(self, t, q, w) -> None:
         self.pieces.append((t, q, w))

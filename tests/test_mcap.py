@@ -273,3 +273,12 @@ def test_a_bag_read_one_chunk_at_a_time_gives_the_whole_file_result(model, tmp_p
     np.testing.assert_array_equal(w, whole.wrench)
     assert np.abs(q - whole.q).max() <= 1e-12
     assert stream.dropped == whole.dropped and stream.notes == whole.notes
+
+
+def test_streams_that_do_not_overlap_in_time_are_one_clear_error(model, tmp_path):
+    names = list(model.joint_names)
+    joints = [(t, names, np.zeros(6), None) for t in np.arange(0, 1, 0.004)]
+    wrenches = [(t, np.ones(6)) for t in np.arange(5, 6, 0.001)]
+    path = write_plain(tmp_path / "apart.mcap", joints, wrenches)
+    with pytest.raises(InputError, match="do not overlap in time"):
+        compensate_log(path, model)
