@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline import kernels  # noqa: E402
-from pipeline.compensate import CompensationOptions, compensate_log  # noqa: E402
+from pipeline.compensate import CompensationOptions  # noqa: E402
 from pipeline.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
 from pipeline.detect import DetectionOptions  # noqa: E402
 from pipeline.dynamics import base_wrench_parts  # noqa: E402
@@ -128,20 +128,46 @@ def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 <<
     writer.close()
 
 
+_E2E_CHILD = """
+import resource, sys, time; sys.path.insert(0, {root!r})
+from pathlib import Path
+from pipeline.model import load_model
+from pipeline.compensate import CompensationOptions, compensate_log
+from pipeline.memory import retain_freed_memory
+if {retain}:
+    retain_freed_memory()
+m, log, tmp = load_model({model!r}), {log!r}, Path({tmp!r})
+for threads in (1, 2):  # warm: kernel cache, imports, the threaded kernel, the process's memory
+    compensate_log(log, m, CompensationOptions(threads=threads), out=tmp / "warm.parquet")
+for threads in (1, 2):
+    for rep in range(3):
+        out = tmp / f"e2e_{{threads}}_{{rep}}.parquet"  # a new file each time, as a user's run writes
+        r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+        n = compensate_log(log, m, CompensationOptions(threads=threads), out=out).samples
+        dt, r1 = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF)
+        print(threads, n, dt, r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime, flush=True)
+        out.unlink()
+"""
+
+
 def bench_end_to_end(model, N: int, tmp: Path) -> None:
     print(f"\n## collide compensate end to end, Parquet log of {N:,} samples (q only: dq, ddq estimated)")
+    print("  read + derivatives + dynamics + residual table written to a new Parquet file; start-up")
+    print("  excluded (two warm runs first); in child processes, as `collide` runs and without its memory setting")
     log = tmp / "e2e.parquet"
     synthetic_log(log, N)
-    for threads in (1, 2):  # warm: kernel cache, imports, the threaded kernel's compilation
-        compensate_log(log, model, CompensationOptions(threads=threads), out=tmp / f"warm{threads}.parquet")
-    for threads in (1, 2):
-        opts = CompensationOptions(threads=threads)
-        out = tmp / f"e2e_residual_{threads}.parquet"  # a new file: replacing a large one costs the filesystem
-        t0 = time.perf_counter()
-        result = compensate_log(log, model, opts, out=out)
-        dt = time.perf_counter() - t0
-        print(f"  {threads} thread(s): {result.samples / dt / 1e6:.2f} M samples/s "
-              f"({dt:.2f} s for {result.samples:,} samples, read + derivatives + dynamics + write)")
+    for retain, label in ((True, "as collide runs (freed memory kept, pipeline.memory)"),
+                          (False, "baseline: glibc's default, freed chunks returned to the kernel")):
+        code = _E2E_CHILD.format(root=str(ROOT), retain=retain, model=str(MODEL_PATH), log=str(log), tmp=str(tmp))
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        rows = [line.split() for line in res.stdout.splitlines()]
+        print(f"  {label}:")
+        for threads in ("1", "2"):
+            runs = sorted((float(dt), float(u), float(s_)) for th, n, dt, u, s_ in rows if th == threads)
+            n = int(rows[0][1])
+            dt, user, system = runs[len(runs) // 2]
+            print(f"    {threads} kernel thread(s): median of 3 {n / dt / 1e6:.2f} M samples/s "
+                  f"(best {n / runs[0][0] / 1e6:.2f}; {dt:.2f} s wall, CPU {user:.2f} s user + {system:.2f} s system)")
 
 
 def bench_memory(N: int, tmp: Path) -> None:
@@ -151,6 +177,7 @@ def bench_memory(N: int, tmp: Path) -> None:
     code = (
         "import sys, time; sys.path.insert(0, {!r})\n"
         "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
+        "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
         "m = load_model({!r}); t0 = time.perf_counter()\n"
         "r = compensate_log({!r}, m, out={!r})\n"
         # VmHWM, not ru_maxrss: ru_maxrss survives execve and would report the parent's peak
@@ -170,6 +197,7 @@ def bench_fleet_stream(hours: float) -> None:
           "disk) through compensation, detection and localization (child process)")
     code = (
         "import sys; sys.path.insert(0, {!r}); sys.path.insert(0, {!r})\n"
+        "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
         "import run; print(*run.stream_day({!r}))\n"
     ).format(str(ROOT), str(ROOT / "bench"), n)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -252,6 +280,7 @@ def bench_mcap_stream(minutes: tuple[float, ...]) -> None:
             code = (
                 f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
                 "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
+                "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
                 f"m = load_model({str(MODEL_PATH)!r}); t0 = time.perf_counter(); r = compensate_log({str(path)!r}, m)\n"
                 "hwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]\n"
                 "print(r.samples, time.perf_counter() - t0, hwm)\n"

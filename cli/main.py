@@ -23,6 +23,7 @@ from pipeline.compensate import CompensationOptions, compensate_log
 from pipeline.derivatives import DerivativeOptions
 from pipeline.errors import CollideError
 from pipeline.ingest import WRENCH_COLUMNS
+from pipeline.memory import retain_freed_memory
 from pipeline.model import RobotModel, load_model
 
 app = typer.Typer(
@@ -152,6 +153,7 @@ def main(
                                           help="Print the version and exit.")] = False,
 ) -> None:
     """collide: force compensation and collision localization from a base F/T sensor."""
+    retain_freed_memory()  # chunk buffers are reused, not faulted in afresh for every chunk
 
 
 @app.command()

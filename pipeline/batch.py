@@ -118,8 +118,10 @@ def _folder_name(path: Path, key: str) -> str:
 
 def process_log(log: str, model: RobotModel, options: BatchOptions, folder: str, key: str) -> LogResult:
     """One log, as `collide run` would; runs on a Dask worker or in this process. Never raises."""
+    from .memory import retain_freed_memory
     from .run import run_pipeline
 
+    retain_freed_memory()  # once per worker process
     target = Path(folder)
     try:
         result = run_pipeline(log, model, target, None, options.compensation, options.detection, options.locate,
