@@ -417,12 +417,28 @@ class _maybe:
         return None if self.cm is None else self.cm.__exit__(*exc)
 
 
+def _compression(batch: pa.Table) -> dict[str, str]:
+    """Snappy for the columns that compress, none for the rest, decided on the first chunk.
+
+    Measured residual floats (poses, residuals, inertial predictions) shrink
+    by under 1 % and cost the writer thread a third of its time; constant
+    columns (the bias stage, the gravity force, which is ``M g`` in any pose)
+    and the evenly spaced ``t`` shrink 2-20 times, nearly for free.
+    """
+    choice = {}
+    for name in batch.column_names:
+        x = batch.column(name).to_numpy()
+        constant = x.size == 0 or bool(np.all(x == x[0]))
+        choice[name] = "snappy" if constant or name == "t" else "none"
+    return choice
+
+
 class _table_writer:
     """Streams tables into a Parquet or CSV file that appears only when complete.
 
     Writing runs on a background thread (pyarrow releases the GIL), so the
-    next chunk is computed while the previous one is encoded. Parquet uses
-    snappy, no dictionary encoding except for the constant bias columns, and
+    next chunk is computed while the previous one is encoded. Parquet has no
+    dictionary encoding, snappy only for the columns that compress, and
     statistics for ``t`` only: float residuals do not compress, and trying
     (zstd with dictionaries, the default) cost more than the whole pipeline.
     """
@@ -448,11 +464,13 @@ class _table_writer:
     def _write(self, batch: pa.Table) -> None:
         if self._writer is None:
             if self.kind == "parquet":
-                # statistics only where a reader filters (time); snappy measured fastest here; no
-                # dictionaries, not even for the constant bias columns: hashing each value cost the
-                # writer thread a third more than plain pages, which snappy shrinks as well
-                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression="snappy",
-                                                use_dictionary=False, write_statistics=["t"])
+                # statistics only where a reader filters (time); no dictionaries, not even for the
+                # constant bias columns: hashing each value cost the writer thread a third more than
+                # plain pages. Snappy only where it pays (see _compression). Values handed to the
+                # encoder 64 Ki at a time instead of 1 Ki: 15 % less writer time, pages still ~1 MB.
+                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression=_compression(batch),
+                                                use_dictionary=False, write_statistics=["t"],
+                                                write_batch_size=1 << 16)
             else:
                 self._writer = pacsv.CSVWriter(self._tmp, batch.schema)
         self._writer.write_table(batch)

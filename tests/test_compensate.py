@@ -151,3 +151,18 @@ def test_residual_rows_satisfy_the_schema(aubo, tmp_path):
     bad = dict(rows[0], extra=1.0)
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(bad, schema)
+
+
+def test_parquet_output_compresses_only_the_columns_that_compress(aubo, tmp_path):
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet")
+    out = tmp_path / "residual.parquet"
+    result = compensate_log(path, aubo, out=out, keep=True)
+    meta = pq.ParquetFile(out).metadata.row_group(0)
+    codec = {meta.column(i).path_in_schema: meta.column(i).compression for i in range(meta.num_columns)}
+    # the bias and the gravity force (M g in any pose) are constant; t is evenly spaced
+    snappy = {"t", *(f"bias_{c}" for c in COLUMNS), "gravity_fx", "gravity_fy", "gravity_fz"}
+    assert {c for c, v in codec.items() if v == "SNAPPY"} >= snappy
+    assert all(codec[c] == "UNCOMPRESSED" for c in ("fx", "q2", "inertia_mx", "gravity_mx"))
+    table = pq.read_table(out)
+    for name, values in result.residual.items():
+        assert np.array_equal(table.column(name).to_numpy(), np.broadcast_to(values, (result.samples,)))
