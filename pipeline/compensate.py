@@ -201,7 +201,7 @@ class _Pieces:
             grav, iner = predict(self.model, q, dq, ddq, self.options)
         else:
             grav, iner = predict(self.model, q, None, None, self.options)
-        reading = piece.wrench[:, s] * float(self.model.sensor.sign)
+        reading = piece.wrench[:, s] * float(self.model.sensor.sign)  # a new array, the caller's to change
         return piece.t[s], q, dq, reading, grav, iner
 
 
@@ -331,7 +331,7 @@ class CompensationStream:
                     t_start = float(t[0])
                 t_end = float(t[-1])
                 stats.count += len(t)
-                residual = reading.copy()
+                residual = reading  # a new array (`_Pieces.evaluate`): subtracted from in place
                 stats.add(0, residual)
                 parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
                 for k, stage in enumerate(stages, start=1):
