@@ -81,17 +81,13 @@ def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:
     if data.truncated:
         info["findings"].append(f"damaged file: {data.truncated}; {data.messages} complete messages readable")
     for cid, ch in sorted(data.channels.items()):
-        r = data.raw.get(cid)
-        times = np.zeros(0)
-        if r is not None:
-            loose = np.array([lt for _, lt in r.loose], dtype=np.int64)
-            times = np.sort(np.concatenate([*r.log_times, loose])) * 1e-9
+        r = data.times.get(cid)
+        times = r.times_s() if r is not None else np.zeros(0)
         entry = {"name": ch.topic, "type": ch.schema_name or f"({ch.message_encoding}, no schema)",
                  "encoding": ch.message_encoding, "schema_encoding": ch.schema_encoding, "count": int(times.size),
                  **_timing(times)}
-        if ch.schema_name in (JOINT_STATE, "sensor_msgs/JointState") and r and r.buffers:
-            o, L = int(r.offsets[0][0]), int(r.lengths[0][0])
-            names = _parse_joint_state(r.buffers[0][o:o + L].tobytes(), str(path), ch.topic)["names"]
+        if ch.schema_name in (JOINT_STATE, "sensor_msgs/JointState") and r is not None and r.first is not None:
+            names = _parse_joint_state(r.first, str(path), ch.topic)["names"]
             entry["joint_names"] = names
             if model is not None:
                 missing = [j for j in model.joint_names if j not in names]

@@ -62,9 +62,21 @@ class _Raw:
 
 
 @dataclass
+class ChannelTimes:
+    """What `scan` keeps of one channel: its messages' log times and its first payload."""
+
+    log_times: list[np.ndarray] = field(default_factory=list)  # ns, per chunk, in file order
+    first: bytes | None = None
+
+    def times_s(self) -> np.ndarray:
+        """All log times in s, sorted."""
+        return np.sort(np.concatenate(self.log_times)) * 1e-9 if self.log_times else np.zeros(0)
+
+
+@dataclass
 class Scan:
     channels: dict[int, ChannelInfo]
-    raw: dict[int, _Raw]
+    times: dict[int, ChannelTimes]
     truncated: str | None  # what was lost, when the file ends early
     messages: int
 
@@ -270,8 +282,11 @@ def _add_framed(raw: dict[int, _Raw], data: np.ndarray, want: np.ndarray) -> dic
     return counts
 
 
-def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
-    """Read an MCAP file's channels and the raw messages of the chosen topics (all when None).
+def scan(path: str | Path) -> Scan:
+    """An MCAP file's channels, with each message's log time and each channel's first payload.
+
+    One chunk is decompressed at a time and only 8 bytes per message are
+    kept, so a long bag is described in memory far below its size.
 
     Raises:
         InputError: not an MCAP file, or empty.
@@ -279,19 +294,9 @@ def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
     path = check_input_file(path, "an MCAP recording")
     source = str(path)
     channels: dict[int, ChannelInfo] = {}
-    raw: dict[int, _Raw] = {}
+    times: dict[int, ChannelTimes] = {}
     schema_names: dict[int, tuple[str, str]] = {}
     messages = 0
-
-    def wanted(cid: int) -> bool:
-        return cid in channels and (topics is None or channels[cid].topic in topics)
-
-    def take_chunk(data: np.ndarray) -> int:
-        want = np.array([cid for cid in channels if wanted(cid)], dtype=np.int64)
-        counts = _add_framed(raw, data, want)
-        for cid, count in counts.items():
-            channels[cid].count += count
-        return sum(counts.values())
 
     def define(d) -> None:
         if d[0] == "schema":
@@ -300,50 +305,60 @@ def scan(path: str | Path, topics: set[str] | None = None) -> Scan:
             name, enc = schema_names.get(d[2], ("", ""))
             channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
 
+    def take(cid: int, log_times: np.ndarray, first: bytes) -> None:
+        entry = times.setdefault(cid, ChannelTimes())
+        entry.log_times.append(log_times)
+        if entry.first is None:
+            entry.first = first
+        channels[cid].count += log_times.size
+
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        if hasattr(mmap, "MADV_RANDOM"):  # as in McapStream: the walk maps no more than it reads
+            mm.madvise(mmap.MADV_RANDOM)
         try:
             records, truncated = _top_level(mm)
         except InputError:
             raise InputError(source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
-        # Chunks carry their own Schema and Channel records (a truncated file has no summary
-        # to repeat them): register those first, then frame the messages. A chunk that fails
-        # to decompress is damaged: keep the others.
+        if hasattr(mmap, "MADV_DONTNEED"):
+            mm.madvise(mmap.MADV_DONTNEED)
+        # A channel is defined before its first message, in its chunk or earlier (a truncated
+        # file has no summary to repeat the definitions). A chunk that fails to decompress is
+        # damaged: keep the others.
         lost_chunks = 0
-        decompressed = []
-        loose = []
         for rec in records:
             if rec[0] in ("schema", "channel"):
                 define(rec)
-            elif rec[0] == "message":
-                loose.append(rec)
-            else:
-                chunk = rec[1]
-                try:
-                    data = np.frombuffer(_decompress(chunk, mm[chunk.start:chunk.end], source), dtype=np.uint8)
-                except InputError:
-                    raise
-                except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
-                    lost_chunks += 1
-                    continue
-                decompressed.append(data)
-                for at, length in zip(*_definition_records(data), strict=True):
-                    try:
-                        define(_read_definition(data, at, length))
-                    except (struct.error, UnicodeDecodeError, ValueError):
-                        continue
-        for data in decompressed:
-            messages += take_chunk(data)
-        for _, cid, log_time, data in loose:
-            if cid in channels:
-                channels[cid].count += 1
-                if wanted(cid):
-                    raw.setdefault(cid, _Raw()).loose.append((data, log_time))
+                continue
+            if rec[0] == "message":
+                if rec[1] in channels:
+                    take(rec[1], np.array([rec[2]], dtype=np.int64), rec[3])
                     messages += 1
+                continue
+            chunk = rec[1]
+            try:
+                compressed = os.pread(fh.fileno(), chunk.end - chunk.start, chunk.start)  # not the map's pages
+                data = np.frombuffer(_decompress(chunk, compressed, source), dtype=np.uint8)
+            except InputError:
+                raise
+            except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
+                lost_chunks += 1
+                continue
+            for at, length in zip(*_definition_records(data), strict=True):
+                try:
+                    define(_read_definition(data, at, length))
+                except (struct.error, UnicodeDecodeError, ValueError):
+                    continue
+            chan, log_times, offs, lens = _frame(data, np.array(list(channels), dtype=np.int64))
+            for cid in np.unique(chan):
+                sel = np.flatnonzero(chan == cid)
+                o, n = int(offs[sel[0]]), int(lens[sel[0]])
+                take(int(cid), log_times[sel], data[o:o + n].tobytes())
+            messages += chan.size
     if lost_chunks:
         truncated = (truncated + "; " if truncated else "") + f"{lost_chunks} chunk(s) could not be decompressed"
     if not channels:
         raise InputError(source, "", "an MCAP recording with channels" + (f" ({truncated})" if truncated else ""))
-    return Scan(channels, raw, truncated, messages)
+    return Scan(channels, times, truncated, messages)
 
 
 # ---------------------------------------------------------------------------
