@@ -6,9 +6,11 @@ one line on stderr with exit status 2; nothing else is caught.
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from contextlib import contextmanager
+from inspect import Parameter, signature
 from pathlib import Path
 from typing import Annotated
 
@@ -22,7 +24,7 @@ from pipeline import __version__
 from pipeline.compensate import CompensationOptions, compensate_log
 from pipeline.derivatives import DerivativeOptions
 from pipeline.errors import CollideError
-from pipeline.ingest import WRENCH_COLUMNS
+from pipeline.ingest import WRENCH_COLUMNS, StreamOptions
 from pipeline.memory import retain_freed_memory
 from pipeline.model import RobotModel, load_model
 
@@ -99,26 +101,79 @@ JointDelayOpt = Annotated[float, typer.Option(help="How late the joint timestamp
 WrenchFileOpt = Annotated[Path | None, typer.Option(help="Separate wrench log (t, fx..mz); LOG is then the joint log.")]
 
 
-def _streams(joint_topic, wrench_topic, joint_delay, wrench_file):
-    from pipeline.ingest import StreamOptions
+# name, type (with its Typer option), default: the same in `locate`, `run` and `batch`
+STAGE_PARAMETERS = (
+    ("angles", AnglesOpt, "rad"),
+    ("threshold", ThresholdOpt, None),
+    ("threshold_off", ThresholdOffOpt, None),
+    ("k_on", KOnOpt, 8.0),
+    ("k_off", KOffOpt, 4.0),
+    ("moment_threshold", MomentThresholdOpt, None),
+    ("min_duration", MinDurationOpt, 0.005),
+    ("merge_gap", MergeGapOpt, 0.05),
+    ("quiet_window", QuietWindowOpt, 0.5),
+    ("noise", NoiseOpt, None),
+    ("contact", ContactOpt, "push"),
+    ("plateau", PlateauOpt, 0.7),
+    ("min_force", MinForceOpt, 3.0),
+    ("max_pitch", MaxPitchOpt, 0.05),
+    ("miss_tolerance", MissToleranceOpt, 0.02),
+    ("draws", DrawsOpt, 200),
+    ("bias_window", BiasWindowOpt, 0.5),
+    ("deriv_window", DerivWindowOpt, 0.05),
+    ("joint_topic", JointTopicOpt, None),
+    ("wrench_topic", WrenchTopicOpt, None),
+    ("joint_delay", JointDelayOpt, 0.0),
+)
 
-    return StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file)
+
+class StageArgs:
+    """The shared stage options of one command line, turned into the pipeline's option objects."""
+
+    def __init__(self, **values) -> None:
+        self.__dict__.update(values)
+
+    def options(self):
+        """``(CompensationOptions, DetectionOptions, LocateOptions)``."""
+        from pipeline.detect import DetectionOptions
+        from pipeline.locate import LocateOptions
+
+        return (
+            CompensationOptions(bias_window_s=self.bias_window, derivatives=DerivativeOptions(self.deriv_window)),
+            DetectionOptions(threshold_n=self.threshold, threshold_off_n=self.threshold_off, k_on=self.k_on,
+                             k_off=self.k_off, moment_threshold_nm=self.moment_threshold,
+                             min_duration_s=self.min_duration, merge_gap_s=self.merge_gap,
+                             quiet_window_s=self.quiet_window, noise=self.noise),
+            LocateOptions(contact=self.contact, plateau=self.plateau, min_force_n=self.min_force,
+                          max_pitch_m=self.max_pitch, miss_tolerance_m=self.miss_tolerance, draws=self.draws),
+        )
+
+    def streams(self, wrench_file: Path | None = None) -> StreamOptions:
+        return StreamOptions(self.joint_topic, self.wrench_topic, self.joint_delay, wrench_file)
 
 
-def _stage_options(threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window,
-                   noise, contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window):
-    """The option objects of compensation, detection and localization from the shared CLI options."""
-    from pipeline.detect import DetectionOptions
-    from pipeline.locate import LocateOptions
+def with_stage_options(command):
+    """Give ``command`` the shared stage options; it receives them as one `StageArgs` named ``shared``.
 
-    return (
-        CompensationOptions(bias_window_s=bias_window, derivatives=DerivativeOptions(deriv_window)),
-        DetectionOptions(threshold_n=threshold, threshold_off_n=threshold_off, k_on=k_on, k_off=k_off,
-                         moment_threshold_nm=moment_threshold, min_duration_s=min_duration, merge_gap_s=merge_gap,
-                         quiet_window_s=quiet_window, noise=noise),
-        LocateOptions(contact=contact, plateau=plateau, min_force_n=min_force, max_pitch_m=max_pitch,
-                      miss_tolerance_m=miss_tolerance, draws=draws),
-    )
+    Typer reads a command's options from its signature and annotations, so
+    the wrapper presents the command's own parameters followed by the
+    shared ones, declared once in `STAGE_PARAMETERS`.
+    """
+    sig = signature(command, eval_str=True)  # annotations as objects: a given __signature__ is not evaluated
+    own = [p for name, p in sig.parameters.items() if name != "shared"]
+    shared = [Parameter(name, Parameter.KEYWORD_ONLY, annotation=kind, default=default)
+              for name, kind, default in STAGE_PARAMETERS]
+
+    @functools.wraps(command)
+    def wrapper(**values):
+        shared = StageArgs(**{name: values.pop(name) for name, _, _ in STAGE_PARAMETERS})
+        return command(**values, shared=shared)
+
+    wrapper.__signature__ = sig.replace(parameters=[*own, *shared])
+    annotations = {k: v for k, v in command.__annotations__.items() if k != "shared"}
+    wrapper.__annotations__ = annotations | {name: kind for name, kind, _ in STAGE_PARAMETERS}
+    del wrapper.__wrapped__  # Typer must see the wrapper's signature, not the command's
+    return wrapper
 
 
 def _model(model: Path, sensor_pose, sensor_mount, sensor_sign) -> RobotModel:
@@ -195,7 +250,7 @@ def compensate(
         )
         with progress_bar("compensating", not as_json) as update:
             result = compensate_log(log, robot, options, out=output, angles=angles, progress=update,
-                                    mcap=_streams(joint_topic, wrench_topic, joint_delay, wrench_file))
+                                    mcap=StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file))
     for w in result.warnings:
         err.print(f"warning: {w}", markup=False, highlight=False)
     if as_json:
@@ -223,6 +278,7 @@ def compensate(
 
 
 @app.command()
+@with_stage_options
 def locate(
     log: Annotated[Path, typer.Argument(help="Residual table of `collide compensate`, or a raw log.")],
     model: ModelOpt,
@@ -230,29 +286,9 @@ def locate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    angles: AnglesOpt = "rad",
-    threshold: ThresholdOpt = None,
-    threshold_off: ThresholdOffOpt = None,
-    k_on: KOnOpt = 8.0,
-    k_off: KOffOpt = 4.0,
-    moment_threshold: MomentThresholdOpt = None,
-    min_duration: MinDurationOpt = 0.005,
-    merge_gap: MergeGapOpt = 0.05,
-    quiet_window: QuietWindowOpt = 0.5,
-    noise: NoiseOpt = None,
-    contact: ContactOpt = "push",
-    plateau: PlateauOpt = 0.7,
-    min_force: MinForceOpt = 3.0,
-    max_pitch: MaxPitchOpt = 0.05,
-    miss_tolerance: MissToleranceOpt = 0.02,
-    draws: DrawsOpt = 200,
-    bias_window: BiasWindowOpt = 0.5,
-    deriv_window: DerivWindowOpt = 0.05,
-    joint_topic: JointTopicOpt = None,
-    wrench_topic: WrenchTopicOpt = None,
-    joint_delay: JointDelayOpt = 0.0,
     wrench_file: WrenchFileOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
+    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
 ) -> None:
     """Detect collision events and locate each contact point on the link surfaces.
 
@@ -265,11 +301,9 @@ def locate(
 
     with user_errors():
         robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
-        compensation, detect_options, locate_options = _stage_options(
-            threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
-            contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
-        report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=angles,
-                                  mcap=_streams(joint_topic, wrench_topic, joint_delay, wrench_file))
+        compensation, detect_options, locate_options = shared.options()
+        report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=shared.angles,
+                                  mcap=shared.streams(wrench_file))
         write_report(report, output, output.with_suffix(".csv"))
     if as_json:
         print(json.dumps(report, indent=2))
@@ -292,6 +326,7 @@ def locate(
 
 
 @app.command()
+@with_stage_options
 def run(
     log: Annotated[Path, typer.Argument(help="Log with t, q1..qN, fx..mz (CSV or Parquet).")],
     model: ModelOpt,
@@ -300,29 +335,9 @@ def run(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    angles: AnglesOpt = "rad",
-    threshold: ThresholdOpt = None,
-    threshold_off: ThresholdOffOpt = None,
-    k_on: KOnOpt = 8.0,
-    k_off: KOffOpt = 4.0,
-    moment_threshold: MomentThresholdOpt = None,
-    min_duration: MinDurationOpt = 0.005,
-    merge_gap: MergeGapOpt = 0.05,
-    quiet_window: QuietWindowOpt = 0.5,
-    noise: NoiseOpt = None,
-    contact: ContactOpt = "push",
-    plateau: PlateauOpt = 0.7,
-    min_force: MinForceOpt = 3.0,
-    max_pitch: MaxPitchOpt = 0.05,
-    miss_tolerance: MissToleranceOpt = 0.02,
-    draws: DrawsOpt = 200,
-    bias_window: BiasWindowOpt = 0.5,
-    deriv_window: DerivWindowOpt = 0.05,
-    joint_topic: JointTopicOpt = None,
-    wrench_topic: WrenchTopicOpt = None,
-    joint_delay: JointDelayOpt = 0.0,
     wrench_file: WrenchFileOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
 ) -> None:
     """The whole pipeline: compensate, detect, locate, evaluate, report.
 
@@ -338,13 +353,11 @@ def run(
 
     with user_errors():
         robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
-        compensation, detection, locate_options = _stage_options(
-            threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
-            contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
+        compensation, detection, locate_options = shared.options()
         with progress_bar("compensating and locating", True) as update:
-            result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options, angles=angles,
-                                  mcap=not no_mcap, progress=update, model_path=str(model),
-                                  mcap_options=_streams(joint_topic, wrench_topic, joint_delay, wrench_file))
+            result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options,
+                                  angles=shared.angles, mcap=not no_mcap, progress=update, model_path=str(model),
+                                  mcap_options=shared.streams(wrench_file))
     for w in result.compensation.warnings:
         err.print(f"warning: {w}", markup=False, highlight=False)
     _print_summary(result.report)
@@ -352,6 +365,7 @@ def run(
 
 
 @app.command()
+@with_stage_options
 def batch(
     inputs: Annotated[list[str], typer.Argument(help="Logs: files, folders (searched recursively) or glob patterns.")],
     model: ModelOpt,
@@ -368,27 +382,7 @@ def batch(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    angles: AnglesOpt = "rad",
-    threshold: ThresholdOpt = None,
-    threshold_off: ThresholdOffOpt = None,
-    k_on: KOnOpt = 8.0,
-    k_off: KOffOpt = 4.0,
-    moment_threshold: MomentThresholdOpt = None,
-    min_duration: MinDurationOpt = 0.005,
-    merge_gap: MergeGapOpt = 0.05,
-    quiet_window: QuietWindowOpt = 0.5,
-    noise: NoiseOpt = None,
-    contact: ContactOpt = "push",
-    plateau: PlateauOpt = 0.7,
-    min_force: MinForceOpt = 3.0,
-    max_pitch: MaxPitchOpt = 0.05,
-    miss_tolerance: MissToleranceOpt = 0.02,
-    draws: DrawsOpt = 200,
-    bias_window: BiasWindowOpt = 0.5,
-    deriv_window: DerivWindowOpt = 0.05,
-    joint_topic: JointTopicOpt = None,
-    wrench_topic: WrenchTopicOpt = None,
-    joint_delay: JointDelayOpt = 0.0,
+    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
 ) -> None:
     """Process many logs as `collide run` would, in parallel on Dask, and write a fleet table and report.
 
@@ -405,11 +399,9 @@ def batch(
 
     with user_errors():
         robot = _model(model, sensor_pose, sensor_mount, sensor_sign)
-        compensation, detection, locate_options = _stage_options(
-            threshold, threshold_off, k_on, k_off, moment_threshold, min_duration, merge_gap, quiet_window, noise,
-            contact, plateau, min_force, max_pitch, miss_tolerance, draws, bias_window, deriv_window)
-        options = BatchOptions(compensation, detection, locate_options, angles, keep_residual, with_mcap,
-                               _streams(joint_topic, wrench_topic, joint_delay, None))
+        compensation, detection, locate_options = shared.options()
+        options = BatchOptions(compensation, detection, locate_options, shared.angles, keep_residual, with_mcap,
+                               shared.streams())
         with log_progress() as update:
             result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
     err.print(f"ran: {result.mode}", markup=False, highlight=False)

@@ -19,11 +19,38 @@ DEMO = ROOT / "samples" / "logs" / "demo.parquet"
 DEMO_MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 
 
-@pytest.mark.parametrize("command", ["compensate", "model"])
+COMMANDS = ["compensate", "locate", "run", "batch", "report", "inspect", "calibrate", "excite", "simulate", "model"]
+
+
+def test_the_command_list_is_complete():
+    import typer.main
+
+    assert sorted(typer.main.get_command(app).commands) == sorted(COMMANDS)
+
+
+@pytest.mark.parametrize("command", COMMANDS)
 def test_every_command_has_help_with_an_example(command):
-    result = runner.invoke(app, [command, "--help"])
+    result = runner.invoke(app, [command, "--help"], env={"COLUMNS": "200"})
     assert result.exit_code == 0
     assert "Example" in result.stdout and f"collide {command}" in result.stdout
+
+
+def test_locate_run_and_batch_take_the_same_stage_options(tmp_path):
+    import typer.main
+
+    from cli.main import STAGE_PARAMETERS
+
+    commands = typer.main.get_command(app).commands
+    for name in ("locate", "run", "batch"):
+        params = {p.name: p for p in commands[name].params}
+        for option, _, default in STAGE_PARAMETERS:
+            assert option in params, (name, option)
+            assert params[option].default == default, (name, option)
+    # and they reach the pipeline: an on-level no push reaches finds nothing
+    result = runner.invoke(app, ["locate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(tmp_path / "e.json"), "--json",
+                                 "--threshold", "1e6", "--draws", "0"])
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert json.loads(result.stdout)["events"] == []
 
 
 def test_compensate_writes_the_residual_and_prints_stage_figures(tmp_path):
