@@ -456,12 +456,12 @@ def report(
         doc = _read_events(events)
         robot = load_model(model or doc["source"]["model"])
         source = residual or Path(doc["source"]["input"])
-        timeline, residual_file = residual_timeline(source, robot)
+        timeline = residual_timeline(source, robot)
         truth_table = read_truth(truth, robot) if truth is not None else None
         if truth_table is not None:
             evaluate(doc, truth_table, robot)
         write_outputs(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
-                      residual_path=residual_file)
+                      residual_path=source)
     _print_summary(doc)
     out.print(f"report: {out_dir / 'report.html'}")
 

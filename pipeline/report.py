@@ -314,8 +314,25 @@ def _residual_chunks(path: Path):
         yield (batch.column(0).to_numpy(), np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
 
 
-def write_mcap(path: Path, report: dict, residual_path: Path | None) -> None:
-    """events.mcap: residual wrench (read back from ``residual_path`` in chunks), events, scene markers."""
+def _residual_source(residual_path: Path | None, model: RobotModel | None):
+    """``(t, residual)`` chunks of a residual table (Parquet read directly), or of a raw log compensated again."""
+    if residual_path is None:
+        return ()
+    from .stream import is_residual_table, residual_chunks
+
+    if Path(residual_path).suffix.lower() in (".parquet", ".pq") and is_residual_table(residual_path):
+        return _residual_chunks(residual_path)
+    if model is None:
+        raise ValueError("a raw log or CSV residual table needs the model to be read")
+    return ((t, w) for t, _q, w in residual_chunks(residual_path, model))
+
+
+def write_mcap(path: Path, report: dict, residual_path: Path | None, model: RobotModel | None = None) -> None:
+    """events.mcap: the residual wrench (streamed from ``residual_path``), events, scene markers.
+
+    ``residual_path`` is a residual table or a raw log (compensated again with the default options, with
+    ``model``); None leaves the residual channel empty.
+    """
     from mcap.writer import Writer
 
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -328,7 +345,7 @@ def write_mcap(path: Path, report: dict, residual_path: Path | None) -> None:
         ch_w = w.register_channel("/collide/residual", "json", wrench_schema)
         ch_e = w.register_channel("/collide/events", "json", event_schema)
         ch_s = w.register_channel("/collide/markers", "json", scene_schema)
-        for t, residual_s in (_residual_chunks(residual_path) if residual_path is not None else ()):
+        for t, residual_s in _residual_source(residual_path, model):
             for i in range(t.size):
                 ns = int(round(t[i] * 1e9))
                 r = residual_s[:, i].tolist()
@@ -373,7 +390,7 @@ def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline
 
     Args:
         timeline: the log's `pipeline.stream.Timeline` (the residual's envelope over time).
-        residual_path: the residual table, streamed into events.mcap's residual channel.
+        residual_path: the residual table or the raw log, streamed into events.mcap's residual channel.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -401,6 +418,6 @@ def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline
     text("report.html", html_document(report, figures))
     text("annotations.csv", annotations_csv(report))
     if mcap:
-        write_mcap(out / "events.mcap", report, residual_path)
+        write_mcap(out / "events.mcap", report, residual_path, model)
         written.append(out / "events.mcap")
     return written

@@ -209,12 +209,9 @@ def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "r
             yield piece["t"], piece["q"], piece["residual"]
 
 
-def residual_timeline(path, model: RobotModel):
-    """The `Timeline` of a residual table or raw log, and the residual table's path when it is a Parquet one."""
+def residual_timeline(path, model: RobotModel) -> Timeline:
+    """The `Timeline` of a residual table or raw log."""
     timeline = Timeline()
     for t, _q, w in residual_chunks(path, model):
         timeline.add(t, w)
-    from pathlib import Path
-
-    parquet = Path(path) if is_residual_table(path) and Path(path).suffix.lower() in (".parquet", ".pq") else None
-    return timeline, parquet
+    return timeline

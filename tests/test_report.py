@@ -141,6 +141,22 @@ def test_report_command_evaluates_a_locate_output(tmp_path):
     assert summary["recall"] == 1.0 and not (tmp_path / "rep" / "events.mcap").exists()
 
 
+def test_report_from_a_raw_log_replays_the_same_residual_as_the_run(run_dir, tmp_path):
+    events = tmp_path / "events.json"  # located straight from the raw log: no residual table anywhere
+    assert runner.invoke(app, ["locate", str(DEMO), "-m", str(MODEL), "-o", str(events)]).exit_code == 0
+    result = runner.invoke(app, ["report", str(events), "--truth", str(TRUTH), "--out", str(tmp_path / "rep")])
+    assert result.exit_code == 0, result.stderr
+
+    def residual(path):
+        with open(path, "rb") as fh:
+            return [(m.log_time, m.data) for _, ch, m in make_reader(fh).iter_messages()
+                    if ch.topic == "/collide/residual"]
+
+    replayed = residual(tmp_path / "rep" / "events.mcap")
+    assert len(replayed) == 10_000
+    assert replayed == residual(run_dir / "events.mcap")
+
+
 def test_a_failing_run_leaves_no_half_report(tmp_path):
     bad_truth = tmp_path / "truth.csv"
     bad_truth.write_text("event_id,t_start\n")
