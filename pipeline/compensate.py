@@ -420,10 +420,11 @@ class _maybe:
 def _compression(batch: pa.Table) -> dict[str, str]:
     """Snappy for the columns that compress, none for the rest, decided on the first chunk.
 
-    Measured residual floats (poses, residuals, inertial predictions) shrink
-    by under 1 % and cost the writer thread a third of its time; constant
-    columns (the bias stage, the gravity force, which is ``M g`` in any pose)
-    and the evenly spaced ``t`` shrink 2-20 times, nearly for free.
+    Measured floats (poses, residuals, inertial predictions) shrank by 1.5-4 %
+    (a 1e6-row file: 164 MB all snappy, 168 MB so) for a third of the writer
+    thread's time; constant columns (the bias stage, the gravity force, which
+    is ``M g`` in any pose) and the evenly spaced ``t`` shrink 2-20 times,
+    nearly for free.
     """
     choice = {}
     for name in batch.column_names:
