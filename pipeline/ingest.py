@@ -211,7 +211,7 @@ class LogReader:
             return
         try:
             if self.kind == "parquet":
-                self._parquet = pq.ParquetFile(self.path)
+                self._parquet = pq.ParquetFile(self.path, pre_buffer=False, buffer_size=1 << 20)
                 names = self._parquet.schema_arrow.names
             else:
                 names = self._open_csv()
