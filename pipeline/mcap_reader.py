@@ -66,11 +66,12 @@ class ChannelTimes:
     """What `scan` keeps of one channel: its messages' log times and its first payload."""
 
     log_times: list[np.ndarray] = field(default_factory=list)  # ns, per chunk, in file order
+    loose: list[int] = field(default_factory=list)  # ns, of messages outside chunks
     first: bytes | None = None
 
     def times_s(self) -> np.ndarray:
         """All log times in s, sorted."""
-        return np.sort(np.concatenate(self.log_times)) * 1e-9 if self.log_times else np.zeros(0)
+        return np.sort(np.concatenate([*self.log_times, np.array(self.loose, dtype=np.int64)])) * 1e-9
 
 
 @dataclass
@@ -305,12 +306,11 @@ def scan(path: str | Path) -> Scan:
             name, enc = schema_names.get(d[2], ("", ""))
             channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
 
-    def take(cid: int, log_times: np.ndarray, first: bytes) -> None:
-        entry = times.setdefault(cid, ChannelTimes())
-        entry.log_times.append(log_times)
-        if entry.first is None:
-            entry.first = first
-        channels[cid].count += log_times.size
+    def entry(cid: int, payload) -> ChannelTimes:  # payload: bytes or a view, copied for the first only
+        e = times.setdefault(cid, ChannelTimes())
+        if e.first is None:
+            e.first = bytes(payload)
+        return e
 
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         if hasattr(mmap, "MADV_RANDOM"):  # as in McapStream: the walk maps no more than it reads
@@ -331,7 +331,8 @@ def scan(path: str | Path) -> Scan:
                 continue
             if rec[0] == "message":
                 if rec[1] in channels:
-                    take(rec[1], np.array([rec[2]], dtype=np.int64), rec[3])
+                    entry(rec[1], rec[3]).loose.append(rec[2])
+                    channels[rec[1]].count += 1
                     messages += 1
                 continue
             chunk = rec[1]
@@ -349,10 +350,11 @@ def scan(path: str | Path) -> Scan:
                 except (struct.error, UnicodeDecodeError, ValueError):
                     continue
             chan, log_times, offs, lens = _frame(data, np.array(list(channels), dtype=np.int64))
-            for cid in np.unique(chan):
+            for cid in map(int, np.unique(chan)):
                 sel = np.flatnonzero(chan == cid)
                 o, n = int(offs[sel[0]]), int(lens[sel[0]])
-                take(int(cid), log_times[sel], data[o:o + n].tobytes())
+                entry(cid, data[o:o + n]).log_times.append(log_times[sel])
+                channels[cid].count += sel.size
             messages += chan.size
     if lost_chunks:
         truncated = (truncated + "; " if truncated else "") + f"{lost_chunks} chunk(s) could not be decompressed"

@@ -98,13 +98,16 @@ def write_mcap_ros2(path: Path, joints, wrenches) -> Path:
 
 
 def write_plain(path: Path, joints, wrenches, encoding: str = "cdr", schema_encoding: str = "ros2idl",
-                compression: str = "zstd") -> Path:
-    """Plain mcap writer: CDR with an IDL-only (here: unparseable) schema, or none; or JSON channels."""
+                compression: str = "zstd", chunked: bool = True) -> Path:
+    """Plain mcap writer: CDR with an IDL-only (here: unparseable) schema, or none; or JSON channels.
+
+    ``chunked=False`` writes every message as a top-level record, outside any chunk.
+    """
     from mcap.writer import CompressionType, Writer
 
     comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
     with open(path, "wb") as fh:
-        w = Writer(fh, compression=comp, chunk_size=64 * 1024)
+        w = Writer(fh, compression=comp, chunk_size=64 * 1024, use_chunking=chunked)
         w.start()
         if encoding == "json":
             sj = w.register_schema("collide/Joints", "jsonschema", b'{"type": "object"}')

@@ -228,6 +228,17 @@ def test_inspect_lists_topics_rates_gaps_and_joint_names(model, recording, tmp_p
     assert any("cover the model" in f for f in info["findings"])
 
 
+def test_inspect_reads_messages_outside_chunks_as_it_reads_chunks(model, recording, tmp_path):
+    from pipeline.inspect import inspect_log
+
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names, joint_every=4)
+    infos = [inspect_log(write_plain(tmp_path / f"{kind}.mcap", joints, wrenches, chunked=kind == "chunked"), model)
+             for kind in ("chunked", "loose")]
+    assert infos[0]["streams"] == infos[1]["streams"]
+    assert {s["name"]: s["count"] for s in infos[1]["streams"]} == {"/joint_states": 750, "/wrench": 3000}
+    assert sorted(infos[1]["streams"][0]["joint_names"]) == sorted(model.joint_names)
+
+
 def test_collide_run_on_a_bag_from_the_command_line(model, tmp_path):
     from typer.testing import CliRunner
 
