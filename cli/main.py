@@ -697,14 +697,20 @@ def show_model(
                   title_justify="left")
     for col in ("body", "joint", "type", "mass [kg]", "surfaces"):
         table.add_column(col)
+    notes = []
     for i, body in enumerate(robot.bodies):
         joint = robot.joints[i - 1] if i else None
-        kinds = ", ".join(s.kind for s in body.surfaces) or "-"
-        if body.meshes:
-            kinds += f" (+{len(body.meshes)} mesh, not usable for localization)"
+        kinds = ", ".join(s.kind + ("*" if s.note else "") for s in body.surfaces) or "-"
+        unusable = [m for m in body.meshes if m.problem]
+        if unusable:
+            kinds += f" (+{len(unusable)} mesh not usable for localization)"
+        notes += [f"{body.name}: * {s.note}" for s in body.surfaces if s.note]
+        notes += [f"{body.name}: mesh {m.filename}: {m.problem}" for m in unusable]
         table.add_row(body.name, joint.name if joint else "(base)", joint.kind if joint else "fixed",
                       f"{body.mass:.4f}", kinds)
     out.print(table)
+    for note in notes:
+        out.print(note, markup=False, highlight=False)
     T = np.asarray(robot.sensor.T_B_S)
     out.print(f"sensor: origin {T[:3, 3].round(4).tolist()} in B, sign {robot.sensor.sign:+d}; "
               f"gravity {np.asarray(robot.gravity).tolist()}")

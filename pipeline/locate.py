@@ -231,7 +231,8 @@ def check_surfaces(model: RobotModel) -> list[int]:
     bodies = [b for b, body in enumerate(model.bodies) if body.surfaces]
     if not bodies:
         raise InputError(model.source or model.name, "", "links with surface primitives (cylinder, capsule, "
-                         "sphere, box) to locate contacts on; this model has only meshes or none")
+                         "sphere, box, or STL/OBJ meshes) to locate contacts on; this model has none usable "
+                         "(`collide model` says why)")
     return bodies
 
 

@@ -9,7 +9,8 @@ into that body's frame.
 
 Loaders:
 - `load_urdf`: the format robot vendors ship (inertials, ``<collision>``
-  primitives; ``<mesh>`` collisions are kept as references).
+  primitives; a link with only ``<mesh>`` collisions gets their bounding
+  primitives, `pipeline.meshes`).
 - `load_model_file`: the project's own TOML/JSON file (``schemas/model.schema.json``),
   kinematics as URDF-style origins, or standard / modified D-H parameters,
   and the sensor mount.
@@ -56,7 +57,8 @@ class Surface:
     Axial primitives (cylinder, capsule) run along the pose's local z and are
     centred on its origin, as URDF's ``<cylinder>``; ``length`` is the
     cylinder's length (for a capsule, that of its straight part). ``size`` is
-    a box's full extent along its local x, y, z.
+    a box's full extent along its local x, y, z. ``note`` says where a
+    primitive that the model did not state came from (a mesh's bounding one).
     """
 
     kind: str
@@ -64,6 +66,7 @@ class Surface:
     radius: float = 0.0
     length: float = 0.0
     size: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    note: str = ""
 
     def moved(self, T: np.ndarray) -> Surface:
         """The same primitive with its pose premultiplied by ``T``."""
@@ -72,11 +75,17 @@ class Surface:
 
 @dataclass(frozen=True, eq=False)
 class MeshRef:
-    """A ``<mesh>`` collision element: kept, but not usable for localization yet."""
+    """A ``<mesh>`` collision element, kept as the URDF names it.
+
+    Localization uses a mesh through its bounding primitive (`pipeline.meshes`)
+    when the link states no primitives; ``problem`` says why a mesh could not
+    be used (not found, unsupported format).
+    """
 
     filename: str
     pose: np.ndarray
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    problem: str = ""
 
     def moved(self, T: np.ndarray) -> MeshRef:
         return dataclasses.replace(self, pose=_frozen(T @ self.pose))
@@ -195,7 +204,7 @@ class RobotModel:
         return dataclasses.replace(self, gravity=_frozen(gravity, (3,)))
 
     def unusable_surfaces(self) -> list[str]:
-        """Links whose only collision geometry is meshes (not usable for localization yet)."""
+        """Links whose only collision geometry is meshes that could not be used (see `MeshRef.problem`)."""
         return [b.name for b in self.bodies if b.meshes and not b.surfaces]
 
     def fingerprint(self) -> str:
@@ -428,9 +437,36 @@ def _urdf_link(el: ET.Element, source: str) -> Link:
             surfaces.append(item)
         elif isinstance(item, MeshRef):
             meshes.append(item)
+    if meshes and not surfaces:
+        surfaces, meshes = _mesh_primitives(meshes, source)
     link = Link(name, float(mass), _frozen(com), _frozen(inertia), tuple(surfaces), tuple(meshes))
     _check_link(source, link, place)
     return link
+
+
+def _mesh_primitives(meshes: list[MeshRef], source: str) -> tuple[list[Surface], list[MeshRef]]:
+    """The bounding primitive of each usable mesh, and the meshes with what kept the others out."""
+    from .meshes import MeshError, bounding_primitive, read_mesh, resolve_mesh
+
+    surfaces, kept = [], []
+    for mesh in meshes:
+        path = resolve_mesh(mesh.filename, Path(source))
+        if path is None:
+            kept.append(dataclasses.replace(mesh, problem="file not found"))
+            continue
+        try:
+            triangles = read_mesh(path) * np.asarray(mesh.scale)
+        except (MeshError, OSError) as exc:
+            kept.append(dataclasses.replace(mesh, problem=f"expected {exc}" if isinstance(exc, MeshError)
+                                            else f"unreadable ({exc.__class__.__name__})"))
+            continue
+        in_link = triangles @ mesh.pose[:3, :3].T + mesh.pose[:3, 3]
+        fit = bounding_primitive(in_link)
+        note = (f"bounding {fit.kind} of {mesh.filename}: its surface is within {1000 * fit.gap_median:.2f} mm "
+                f"of the mesh's (median; 95 %: {1000 * fit.gap_p95:.2f} mm)")
+        surfaces.append(Surface(fit.kind, _frozen(fit.pose), radius=fit.radius, length=fit.length, note=note))
+        kept.append(mesh)
+    return surfaces, kept
 
 
 def _urdf_joint(el: ET.Element, source: str) -> _RawJoint:

@@ -1,0 +1,176 @@
+"""Mesh collision geometry: STL/OBJ readers, bounding primitives, URDFs whose links are meshes only."""
+
+from __future__ import annotations
+
+import re
+import struct
+
+import numpy as np
+import pytest
+from conftest import AUBO_URDF, ROOT
+from simlog import write_log
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.compensate import CompensationOptions
+from pipeline.detect import DetectionOptions
+from pipeline.geometry import signed_distance
+from pipeline.locate import LocateOptions, locate_input
+from pipeline.meshes import bounding_primitive, read_mesh
+from pipeline.model import load_model
+
+
+def cylinder_mesh(r: float, length: float, n: int = 128) -> np.ndarray:
+    """A closed cylinder along z, centred on the origin, as triangles (vertices on the true surface)."""
+    th = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    ring = np.column_stack([r * np.cos(th), r * np.sin(th), np.zeros(n)])
+    lo, hi = ring - [0, 0, length / 2], ring + [0, 0, length / 2]
+    tris = []
+    for i in range(n):
+        j = (i + 1) % n
+        tris += [[lo[i], lo[j], hi[j]], [lo[i], hi[j], hi[i]],
+                 [[0, 0, -length / 2], lo[j], lo[i]], [[0, 0, length / 2], hi[i], hi[j]]]
+    return np.array(tris)
+
+
+def capsule_mesh(r: float, length: float, n: int = 64, m: int = 16) -> np.ndarray:
+    """A closed capsule along z: a tube with two tessellated hemispheres."""
+    th = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    phi = np.linspace(0.0, np.pi / 2, m + 1)  # from the equator to a pole
+    rows = []
+    for sign in (-1.0, 1.0):
+        for p in phi:
+            rows.append(np.column_stack([r * np.cos(p) * np.cos(th), r * np.cos(p) * np.sin(th),
+                                         np.full(n, sign * (length / 2 + r * np.sin(p)))]))
+    bottom, top = rows[: m + 1][::-1], rows[m + 1:]
+    rings = [*bottom, *top]  # from the bottom pole to the top pole
+    tris = []
+    for a, b in zip(rings[:-1], rings[1:], strict=True):
+        for i in range(n):
+            j = (i + 1) % n
+            tris += [[a[i], a[j], b[j]], [a[i], b[j], b[i]]]
+    return np.array(tris)
+
+
+def write_stl(path, tris, binary=True):
+    if binary:
+        body = b"".join(struct.pack("<3f9fH", 0, 0, 0, *t.ravel(), 0) for t in np.asarray(tris, np.float32))
+        path.write_bytes(b"made by the collide tests".ljust(80, b" ") + struct.pack("<I", len(tris)) + body)
+    else:
+        vertex = "  vertex {!r} {!r} {!r}\n"
+        facets = "".join("facet normal 0 0 0\n outer loop\n" + "".join(vertex.format(*v) for v in t.tolist())
+                         + " endloop\nendfacet\n" for t in tris)
+        path.write_text(f"solid test\n{facets}endsolid test\n")
+    return path
+
+
+def write_obj(path, tris):
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in tris.reshape(-1, 3).tolist()]
+    lines += [f"f {3 * k + 1} {3 * k + 2} {3 * k + 3}" for k in range(len(tris))]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_stl_binary_ascii_and_obj_give_the_same_triangles(tmp_path):
+    tris = cylinder_mesh(0.05, 0.3, n=24)
+    binary = read_mesh(write_stl(tmp_path / "b.stl", tris))
+    ascii_ = read_mesh(write_stl(tmp_path / "a.stl", tris, binary=False))
+    obj = read_mesh(write_obj(tmp_path / "m.obj", tris))
+    np.testing.assert_allclose(binary, tris, atol=1e-7)  # float32 in binary STL
+    np.testing.assert_array_equal(ascii_, tris)
+    np.testing.assert_array_equal(obj, tris)
+
+
+@pytest.mark.parametrize("kind", ["cylinder", "capsule"])
+@pytest.mark.parametrize("r, length", [(0.05, 0.4), (0.04, 0.04)])  # long, and squat (its axis is not the longest)
+def test_the_bounding_primitive_of_a_tessellated_primitive_is_that_primitive(kind, r, length):
+    tris = (cylinder_mesh if kind == "cylinder" else capsule_mesh)(r, length)
+    R = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    moved = tris @ R.T + [0.1, -0.2, 0.3]
+    fit = bounding_primitive(moved)
+    assert fit.kind == kind
+    assert fit.radius == pytest.approx(r, rel=1e-9)
+    assert fit.length == pytest.approx(length, rel=1e-6)
+    assert abs(fit.pose[:3, 2] @ [1.0, 0.0, 0.0]) == pytest.approx(1.0)
+    np.testing.assert_allclose(fit.pose[:3, 3], [0.1, -0.2, 0.3], atol=1e-9)
+    local = (moved.reshape(-1, 3) - fit.pose[:3, 3]) @ fit.pose[:3, :3]
+    assert signed_distance(kind, local, radius=fit.radius, length=fit.length).max() <= 1e-9  # holds every vertex
+    assert fit.gap_median < 0.005
+
+
+def mesh_aubo(tmp_path, fmt="stl"):
+    """The bundled AUBO-i5 URDF with every collision cylinder replaced by a mesh of it, in a ROS package layout."""
+    pkg = tmp_path / "aubo_meshes"
+    (pkg / "urdf").mkdir(parents=True)
+    (pkg / "meshes").mkdir()
+    count = 0
+
+    def replace(match):
+        nonlocal count
+        count += 1
+        r, length = float(match.group(1)), float(match.group(2))
+        name = f"link{count}.{fmt}"
+        if fmt == "stl":
+            write_stl(pkg / "meshes" / name, cylinder_mesh(r, length))
+        elif fmt == "obj":
+            write_obj(pkg / "meshes" / name, cylinder_mesh(r, length))
+        else:
+            (pkg / "meshes" / name).write_text("<COLLADA/>")
+        return f'<mesh filename="package://aubo_meshes/meshes/{name}"/>'
+
+    text = re.sub(r'<cylinder radius="([0-9.]+)" length="([0-9.]+)"/>', replace, AUBO_URDF.read_text())
+    urdf = pkg / "urdf" / "aubo_i5_meshes.urdf"
+    urdf.write_text(text)
+    return urdf
+
+
+def test_a_urdf_with_mesh_collisions_gets_their_bounding_primitives(aubo, tmp_path):
+    model = load_model(mesh_aubo(tmp_path))
+    assert model.unusable_surfaces() == []
+    for body, ref in zip(model.bodies, aubo.bodies, strict=True):
+        assert len(body.surfaces) == len(ref.surfaces)
+        for s, s_ref in zip(body.surfaces, ref.surfaces, strict=True):
+            assert s.kind == "cylinder" and "bounding cylinder of package://aubo_meshes" in s.note
+            assert s.radius == pytest.approx(s_ref.radius, rel=1e-6)
+            assert s.length == pytest.approx(s_ref.length, rel=1e-6)
+            np.testing.assert_allclose(s.pose[:3, 3], s_ref.pose[:3, 3], atol=1e-7)
+            assert abs(s.pose[:3, 2] @ s_ref.pose[:3, 2]) == pytest.approx(1.0, abs=1e-9)
+    # the fitted primitives export as plain ones in the project's model file
+    import json
+
+    import jsonschema
+
+    from pipeline.model import model_to_dict
+
+    jsonschema.validate(model_to_dict(model), json.loads((ROOT / "schemas" / "model.schema.json").read_text()))
+    result = CliRunner().invoke(app, ["model", "-m", str(mesh_aubo(tmp_path / "cli"))], env={"COLUMNS": "200"})
+    assert result.exit_code == 0 and "bounding cylinder of package://aubo_meshes" in result.stdout
+
+
+def test_meshes_that_cannot_be_used_leave_the_link_without_surfaces_and_say_why(tmp_path):
+    model = load_model(mesh_aubo(tmp_path, fmt="dae"))
+    assert len(model.unusable_surfaces()) == len(model.bodies)
+    assert all("expected an STL or OBJ mesh" in m.problem for b in model.bodies for m in b.meshes)
+    missing = mesh_aubo(tmp_path / "gone")
+    for f in (missing.parent.parent / "meshes").iterdir():
+        f.unlink()
+    assert all(m.problem == "file not found" for b in load_model(missing).bodies for m in b.meshes)
+
+
+def test_contacts_are_located_on_the_bounding_primitives_as_on_the_stated_ones(aubo, tmp_path):
+    from test_locate import link_frame_errors, static_recording
+
+    rec, contacts = static_recording(aubo, seed=1)
+    log = write_log(tmp_path / "static.parquet", rec.columns)
+    meshed = load_model(mesh_aubo(tmp_path, fmt="obj"))
+    report, *_ = locate_input(log, meshed, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0),
+                              CompensationOptions(stages=("gravity", "inertia")))
+    assert len(report["events"]) == len(contacts) >= 4
+    errors = link_frame_errors(report, rec.truth)
+    # the facets of 128-sided prisms lie 0.015 mm inside the cylinders at most
+    assert all(err is not None and err <= 5e-4 for err in errors), errors
+
+
+def test_bundled_models_are_unchanged_by_mesh_support():
+    model = load_model(ROOT / "samples" / "models" / "aubo_i5.urdf")
+    assert all(not s.note for b in model.bodies for s in b.surfaces)
