@@ -26,6 +26,7 @@ import numpy as np
 
 SURFACE_SAMPLES = 4000  # points on the primitive for its gap to the mesh
 NEAREST = 32  # mesh samples whose triangles are measured exactly, per point
+FIT_VERSION = "1"  # part of the fit cache's key: change it when the fit changes
 
 
 class MeshError(ValueError):
@@ -54,10 +55,17 @@ def read_mesh(path: Path) -> np.ndarray:
     Raises:
         MeshError: an unsupported format, or a file that is not a mesh of that format.
     """
+    return _parse(_supported(path), path.read_bytes())
+
+
+def _supported(path: Path) -> str:
     suffix = path.suffix.lower()
     if suffix not in (".stl", ".obj"):
         raise MeshError(f"an STL or OBJ mesh, got {suffix or 'no suffix'} (convert it, e.g. with meshlab)")
-    data = path.read_bytes()
+    return suffix
+
+
+def _parse(suffix: str, data: bytes) -> np.ndarray:
     tris = _stl(data) if suffix == ".stl" else _obj(data.decode("utf-8", errors="replace"))
     if tris.shape[0] == 0:
         raise MeshError("a mesh with at least one triangle")
@@ -106,6 +114,54 @@ def _obj(text: str) -> np.ndarray:
     if f.size and (f.min() < 0 or f.max() >= len(v)):
         raise MeshError("OBJ face indices within the vertex list")
     return v[f]
+
+
+def fit_mesh(path: Path, scale, pose: np.ndarray) -> PrimitiveFit:
+    """The bounding primitive of a mesh file, scaled then posed in its link's frame.
+
+    Fits are cached by the file's content, the scale and the pose (under the
+    cache folder of `pipeline.kernels.cache_dir`), so a large mesh costs its
+    fit once, not at every model load.
+
+    Raises:
+        MeshError, OSError: the file cannot be used.
+    """
+    import hashlib
+    import json
+
+    suffix = _supported(path)
+    data = path.read_bytes()
+    scale = np.asarray(scale, dtype=float)
+    pose = np.asarray(pose, dtype=float)
+    key = hashlib.sha256(FIT_VERSION.encode() + data + scale.tobytes() + pose.tobytes()).hexdigest()[:24]
+    cached = _cache_folder() / f"{key}.json"
+    try:
+        d = json.loads(cached.read_text())
+        return PrimitiveFit(d["kind"], np.array(d["pose"]), d["radius"], d["length"], d["gap_median"], d["gap_p95"])
+    except (OSError, ValueError, KeyError):
+        pass
+    triangles = _parse(suffix, data) * scale
+    fit = bounding_primitive(triangles @ pose[:3, :3].T + pose[:3, 3])
+    doc = {"kind": fit.kind, "pose": fit.pose.tolist(), "radius": fit.radius, "length": fit.length,
+           "gap_median": fit.gap_median, "gap_p95": fit.gap_p95}
+    try:
+        tmp = cached.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(doc))
+        os.replace(tmp, cached)
+    except OSError:  # a read-only cache: fit again next time
+        pass
+    return fit
+
+
+def _cache_folder() -> Path:
+    from .kernels import cache_dir
+
+    folder = cache_dir() / "meshes"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        pass
+    return folder
 
 
 @dataclass(frozen=True)

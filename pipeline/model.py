@@ -446,7 +446,7 @@ def _urdf_link(el: ET.Element, source: str) -> Link:
 
 def _mesh_primitives(meshes: list[MeshRef], source: str) -> tuple[list[Surface], list[MeshRef]]:
     """The bounding primitive of each usable mesh, and the meshes with what kept the others out."""
-    from .meshes import MeshError, bounding_primitive, read_mesh, resolve_mesh
+    from .meshes import MeshError, fit_mesh, resolve_mesh
 
     surfaces, kept = [], []
     for mesh in meshes:
@@ -455,13 +455,11 @@ def _mesh_primitives(meshes: list[MeshRef], source: str) -> tuple[list[Surface],
             kept.append(dataclasses.replace(mesh, problem="file not found"))
             continue
         try:
-            triangles = read_mesh(path) * np.asarray(mesh.scale)
+            fit = fit_mesh(path, mesh.scale, mesh.pose)
         except (MeshError, OSError) as exc:
             kept.append(dataclasses.replace(mesh, problem=f"expected {exc}" if isinstance(exc, MeshError)
                                             else f"unreadable ({exc.__class__.__name__})"))
             continue
-        in_link = triangles @ mesh.pose[:3, :3].T + mesh.pose[:3, 3]
-        fit = bounding_primitive(in_link)
         note = (f"bounding {fit.kind} of {mesh.filename}: its surface is within {1000 * fit.gap_median:.2f} mm "
                 f"of the mesh's (median; 95 %: {1000 * fit.gap_p95:.2f} mm)")
         surfaces.append(Surface(fit.kind, _frozen(fit.pose), radius=fit.radius, length=fit.length, note=note))

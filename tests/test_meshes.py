@@ -174,3 +174,27 @@ def test_contacts_are_located_on_the_bounding_primitives_as_on_the_stated_ones(a
 def test_bundled_models_are_unchanged_by_mesh_support():
     model = load_model(ROOT / "samples" / "models" / "aubo_i5.urdf")
     assert all(not s.note for b in model.bodies for s in b.surfaces)
+
+
+def test_mesh_fits_are_cached_by_content(tmp_path, monkeypatch):
+    import pipeline.meshes as meshes
+
+    monkeypatch.setenv("COLLIDE_CACHE_DIR", str(tmp_path / "cache"))
+    urdf = mesh_aubo(tmp_path)
+    first = load_model(urdf)
+    assert len(list((tmp_path / "cache" / "meshes").glob("*.json"))) == 8
+
+    def no_fitting(_):
+        raise AssertionError("fitted again")
+
+    monkeypatch.setattr(meshes, "bounding_primitive", no_fitting)
+    again = load_model(urdf)
+    for a, b in zip(first.bodies, again.bodies, strict=True):
+        for s, t in zip(a.surfaces, b.surfaces, strict=True):
+            assert (s.kind, s.radius, s.length, s.note) == (t.kind, t.radius, t.length, t.note)
+            np.testing.assert_array_equal(s.pose, t.pose)
+    # a changed mesh is fitted afresh
+    (urdf.parent.parent / "meshes" / "link4.stl").write_bytes(write_stl(tmp_path / "x.stl", cylinder_mesh(0.07, 0.3))
+                                                             .read_bytes())
+    with pytest.raises(AssertionError, match="fitted again"):
+        load_model(urdf)
