@@ -1,11 +1,12 @@
-"""Mesh collision geometry of a URDF: reading it, and the bounding capsule localization uses.
+"""Mesh collision geometry of a URDF: reading it, and the bounding primitive localization uses.
 
 Most vendors' URDFs describe collision geometry as ``<mesh>`` files only.
 Localization intersects lines with primitives, so each readable mesh of a
-link without primitives is replaced by the smallest capsule along the
-mesh's principal axis that contains every vertex. The capsule is an outer
-approximation: a contact point found on it lies at most the capsule's gap
-off the mesh's surface, and `CapsuleFit` states that gap.
+link without primitives is replaced by the capsule or cylinder of least
+volume, along one of the mesh's principal axes, that contains every vertex
+(`bounding_primitive`). It is an outer approximation: a contact point found
+on it lies off the mesh's surface by about the primitive's gap to the mesh,
+which `PrimitiveFit` states. Fits are cached by content (`fit_mesh`).
 
 Readers: STL (binary and ASCII) and Wavefront OBJ (``v`` and ``f`` lines).
 A mesh file is found from ``package://PKG/rest`` by looking for a folder
