@@ -33,12 +33,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline import kernels  # noqa: E402
-from pipeline.compensate import CompensationOptions  # noqa: E402
-from pipeline.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
-from pipeline.detect import DetectionOptions  # noqa: E402
-from pipeline.dynamics import base_wrench_parts  # noqa: E402
-from pipeline.model import load_model  # noqa: E402
+from pipeline.robot import kernels  # noqa: E402
+from pipeline.robot.dynamics import base_wrench_parts  # noqa: E402
+from pipeline.robot.load import load_model  # noqa: E402
+from pipeline.stages.compensate import CompensationOptions  # noqa: E402
+from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
+from pipeline.stages.detect import DetectionOptions  # noqa: E402
 
 MODEL_PATH = ROOT / "samples" / "models" / "aubo_i5.toml"
 
@@ -131,8 +131,8 @@ def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 <<
 _E2E_CHILD = """
 import resource, sys, time; sys.path.insert(0, {root!r})
 from pathlib import Path
-from pipeline.model import load_model
-from pipeline.compensate import CompensationOptions, compensate_log
+from pipeline.robot.load import load_model
+from pipeline.stages.compensate import CompensationOptions, compensate_log
 from pipeline.memory import retain_freed_memory
 if {retain}:
     retain_freed_memory()
@@ -176,7 +176,7 @@ def bench_memory(N: int, tmp: Path) -> None:
     synthetic_log(log, N)
     code = (
         "import sys, time; sys.path.insert(0, {!r})\n"
-        "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
+        "from pipeline.robot.load import load_model; from pipeline.stages.compensate import compensate_log\n"
         "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
         "m = load_model({!r}); t0 = time.perf_counter()\n"
         "r = compensate_log({!r}, m, out={!r})\n"
@@ -211,13 +211,13 @@ def bench_fleet_stream(hours: float) -> None:
 
 def stream_day(n: int, chunk: int = 1 << 17, seed: int = 4):
     """Generate ``n`` samples of sines with a 40 N push every 10 minutes and run the streaming pipeline."""
-    from pipeline.compensate import CompensationStream
-    from pipeline.dynamics import to_sensor_frame
-    from pipeline.ingest import LogChunk
-    from pipeline.kinematics import forward_kinematics
-    from pipeline.locate import LocateOptions
-    from pipeline.simulate import surface_point
-    from pipeline.stream import EventStream
+    from pipeline.io.logs import LogChunk
+    from pipeline.robot.dynamics import to_sensor_frame
+    from pipeline.robot.kinematics import forward_kinematics
+    from pipeline.sim.simulate import surface_point
+    from pipeline.stages.compensate import CompensationStream
+    from pipeline.stages.locate import LocateOptions
+    from pipeline.stages.stream import EventStream
 
     model = load_model(MODEL_PATH)
     rng = np.random.default_rng(seed)
@@ -279,7 +279,7 @@ def bench_mcap_stream(minutes: tuple[float, ...]) -> None:
             synthetic_bag(path, int(m * 60_000))
             code = (
                 f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
-                "from pipeline.model import load_model; from pipeline.compensate import compensate_log\n"
+                "from pipeline.robot.load import load_model; from pipeline.stages.compensate import compensate_log\n"
                 "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
                 f"m = load_model({str(MODEL_PATH)!r}); t0 = time.perf_counter(); r = compensate_log({str(path)!r}, m)\n"
                 "hwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]\n"
@@ -293,8 +293,8 @@ def bench_mcap_stream(minutes: tuple[float, ...]) -> None:
 
 def synthetic_bag(path: Path, n: int) -> None:
     """A contact-free ROS 2 bag of ``n`` wrench samples at 1 kHz, joints at 250 Hz (our model's wrench + noise)."""
-    from pipeline.scenario import write_mcap
-    from pipeline.simulate import Recording
+    from pipeline.sim.scenario import write_mcap
+    from pipeline.sim.simulate import Recording
 
     model = load_model(MODEL_PATH)
     t = np.arange(n) / 1000.0
@@ -357,9 +357,10 @@ def bench_localization(model, quick: bool) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from pipeline.detect import DetectionOptions
-    from pipeline.locate import LocateOptions, locate_input
-    from pipeline.simulate import Contact, SensorModel, exposed_contacts, simulate, sine_motion
+    from pipeline.run import locate_input
+    from pipeline.sim.simulate import Contact, SensorModel, exposed_contacts, simulate, sine_motion
+    from pipeline.stages.detect import DetectionOptions
+    from pipeline.stages.locate import LocateOptions
 
     sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02),
                          resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06))
@@ -411,7 +412,7 @@ def bench_localization(model, quick: bool) -> None:
 
 
 def _score(model, report, truth) -> dict:
-    from pipeline.kinematics import forward_kinematics
+    from pipeline.robot.kinematics import forward_kinematics
 
     errors, rel, on_link, found = [], [], 0, 0
     for tr in truth:
@@ -441,7 +442,7 @@ def bench_mcap(model, quick: bool) -> None:
     from mcap_ros2.decoder import DecoderFactory
     from mcaplogs import write_mcap_ros2
 
-    from pipeline.mcap_reader import load_mcap
+    from pipeline.io.mcap import load_mcap
 
     seconds = 30.0 if quick else 300.0
     t = np.arange(int(seconds * 1000)) / 1000.0

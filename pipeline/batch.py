@@ -26,11 +26,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .atomic import write_text_atomic
-from .compensate import CompensationOptions
-from .detect import DetectionOptions
 from .errors import CollideError, InputError
-from .locate import LocateOptions
-from .model import RobotModel, model_to_dict
+from .robot.model import RobotModel
+from .robot.modelfile import model_to_dict
+from .stages.compensate import CompensationOptions
+from .stages.detect import DetectionOptions
+from .stages.locate import LocateOptions
 
 LOG_SUFFIXES = (".csv", ".parquet", ".pq", ".mcap")
 DONE = "batch.json"

@@ -14,7 +14,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .compensate import (
+from .io.logs import DEFAULT_CHUNK_ROWS
+from .report.evaluate import evaluate, read_truth
+from .report.folder import write_outputs
+from .robot.model import RobotModel
+from .stages.compensate import (
     CompensationOptions,
     CompensationResult,
     CompensationStream,
@@ -22,14 +26,10 @@ from .compensate import (
     _table_writer,
     residual_table,
 )
-from .detect import DetectionOptions
-from .evaluate import evaluate, read_truth
-from .events import build_report
-from .ingest import DEFAULT_CHUNK_ROWS
-from .locate import LocateOptions
-from .model import RobotModel
-from .report import write_outputs
-from .stream import stream_events
+from .stages.detect import DetectionOptions
+from .stages.events import build_report
+from .stages.locate import LocateOptions
+from .stages.stream import is_residual_table, residual_chunks, stream_events
 
 
 @dataclass
@@ -100,3 +100,30 @@ def run_pipeline(
         return RunResult(report, result, files)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def locate_input(
+    path,
+    model: RobotModel,
+    detect_options,
+    locate_options: LocateOptions = LocateOptions(),
+    compensation=None,
+    angles: str = "rad",
+    mcap=None,
+    chunk_rows: int | None = None,
+):
+    """Detect and locate the events of a residual table or a raw log (compensated first), streaming it.
+
+    A table with stage columns (``gravity_fx`` …) is taken as a residual of
+    `collide compensate`; anything else as a raw log, compensated chunk by
+    chunk on the way. Memory stays bounded whatever the log's length.
+
+    Returns:
+        ``(report, timeline, detection, located)``; ``report`` is the events.json document.
+    """
+    is_residual = is_residual_table(path)
+    chunks = residual_chunks(path, model, compensation, angles, mcap, chunk_rows)
+    detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path))
+    source = {"input": str(path), "model": model.source or model.name, "kind": "residual" if is_residual else "log"}
+    report = build_report(model, timeline, detection, located, source, detect_options, locate_options)
+    return report, timeline, detection, located

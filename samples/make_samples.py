@@ -27,9 +27,9 @@ import pyarrow.parquet as pq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.model import load_model  # noqa: E402
-from pipeline.scenario import write_mcap  # noqa: E402
-from pipeline.simulate import Contact, SensorModel, simulate, surface_point  # noqa: E402
+from pipeline.robot.load import load_model  # noqa: E402
+from pipeline.sim.scenario import write_mcap  # noqa: E402
+from pipeline.sim.simulate import Contact, SensorModel, simulate, surface_point  # noqa: E402
 
 RATE_HZ = 1000.0
 DURATION_S = 10.0

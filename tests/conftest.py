@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.model import RobotModel, SensorMount, load_urdf
+from pipeline.robot.model import RobotModel, SensorMount
+from pipeline.robot.urdf import load_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.batch import BatchOptions, find_logs, run_batch
 from pipeline.errors import InputError
-from pipeline.model import load_model
+from pipeline.robot.load import load_model
 from pipeline.run import run_pipeline
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"

@@ -38,7 +38,7 @@ def test_every_command_has_help_with_an_example(command):
 def test_locate_run_and_batch_take_the_same_stage_options(tmp_path):
     import typer.main
 
-    from cli.main import STAGE_PARAMETERS
+    from cli.options import STAGE_PARAMETERS
 
     commands = typer.main.get_command(app).commands
     for name in ("locate", "run", "batch"):
@@ -74,7 +74,7 @@ def test_compensate_json_is_machine_readable(tmp_path):
 
 @pytest.fixture(scope="module")
 def good_columns(tmp_path_factory):
-    from pipeline.model import load_urdf
+    from pipeline.robot.urdf import load_urdf
 
     path, *_ = simulated_log(load_urdf(AUBO_URDF), tmp_path_factory.mktemp("good") / "good.parquet",
                              duration_s=1.0)

@@ -9,8 +9,8 @@ import pyarrow.parquet as pq
 import pytest
 from simlog import COLUMNS, simulated_log, write_log
 
-from pipeline.compensate import CompensationOptions, compensate_log
 from pipeline.errors import InputError
+from pipeline.stages.compensate import CompensationOptions, compensate_log
 
 BIAS = np.array([4.0, -2.5, 11.0, 0.4, -0.3, 0.06])
 
@@ -86,7 +86,7 @@ def test_csv_and_parquet_logs_give_the_same_residual(aubo, tmp_path):
 
 
 def test_a_sensor_reporting_the_opposite_sign_is_handled_by_the_model(aubo, tmp_path):
-    from pipeline.model import SensorMount
+    from pipeline.robot.model import SensorMount
 
     plain, *_ = simulated_log(aubo, tmp_path / "plain.parquet", bias=BIAS)
     flipped, *_ = simulated_log(aubo, tmp_path / "flipped.parquet", bias=BIAS, sign=-1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.derivatives import DerivativeOptions, savgol_derivatives
+from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives
 
 
 def analytic(t):
@@ -39,7 +39,7 @@ def test_a_cubic_is_differentiated_exactly_even_at_the_ends():
 
 
 def test_jittered_path_agrees_with_savgol_on_uniform_times():
-    from pipeline.derivatives import _nonuniform
+    from pipeline.stages.derivatives import _nonuniform
 
     t = np.arange(400) * 1e-3
     q, _, _ = analytic(t)

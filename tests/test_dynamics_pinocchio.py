@@ -7,9 +7,9 @@ import pinocchio as pin
 import pytest
 from conftest import AUBO_URDF, BRANCHY_URDF, random_states, rel_err
 
-from pipeline.dynamics import base_wrench, kane_joint_torques
-from pipeline.kernels import base_wrench_fast
-from pipeline.model import load_urdf
+from pipeline.robot.dynamics import base_wrench, kane_joint_torques
+from pipeline.robot.kernels import base_wrench_fast
+from pipeline.robot.urdf import load_urdf
 
 G = 9.80665
 

@@ -10,9 +10,13 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import ROOT, random_states, rel_err
 
-from pipeline.compensate import compensate_log
-from pipeline.dynamics import base_wrench
-from pipeline.identify import (
+from pipeline.robot.dynamics import base_wrench
+from pipeline.robot.load import load_model
+from pipeline.robot.model import frozen
+from pipeline.robot.modelfile import load_model_file
+from pipeline.sim.simulate import Contact, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
+from pipeline.stages.compensate import compensate_log
+from pipeline.stages.identify import (
     CalibrationOptions,
     calibrate_logs,
     calibrated_model_text,
@@ -20,8 +24,6 @@ from pipeline.identify import (
     nominal_parameters,
     regressor,
 )
-from pipeline.model import _frozen, load_model, load_model_file
-from pipeline.simulate import Contact, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 NOISE = (0.2, 0.2, 0.2, 0.02, 0.02, 0.02)
@@ -64,8 +66,8 @@ def heavy_robot():
     """The 'real' arm: 2.4x the nominal masses and inertias, centres of mass shifted by up to 2 cm."""
     nominal = load_model(MODEL)
     rng = np.random.default_rng(0)
-    bodies = [dataclasses.replace(b, mass=2.4 * b.mass, com=_frozen(np.asarray(b.com) + rng.uniform(-0.02, 0.02, 3)),
-                                  inertia=_frozen(2.4 * np.asarray(b.inertia))) for b in nominal.bodies]
+    bodies = [dataclasses.replace(b, mass=2.4 * b.mass, com=frozen(np.asarray(b.com) + rng.uniform(-0.02, 0.02, 3)),
+                                  inertia=frozen(2.4 * np.asarray(b.inertia))) for b in nominal.bodies]
     return nominal, dataclasses.replace(nominal, base=bodies[0], links=tuple(bodies[1:]))
 
 
@@ -113,8 +115,9 @@ def test_calibration_on_one_log_brings_another_logs_residual_to_the_sensor_noise
 
 
 def test_localization_with_the_calibrated_model_is_as_good_as_with_the_true_one(heavy_robot, calibrated, tmp_path):
-    from pipeline.detect import DetectionOptions
-    from pipeline.locate import LocateOptions, locate_input
+    from pipeline.run import locate_input
+    from pipeline.stages.detect import DetectionOptions
+    from pipeline.stages.locate import LocateOptions
 
     nominal, real = heavy_robot
     _, model = calibrated

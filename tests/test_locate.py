@@ -12,13 +12,14 @@ from simlog import exposed_contacts, sine_motion, write_log
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.compensate import CompensationOptions, compensate_log
-from pipeline.detect import DetectionOptions, detect_events
-from pipeline.events import build_report
-from pipeline.kinematics import forward_kinematics
-from pipeline.locate import LocateOptions, locate_events, locate_input
-from pipeline.model import load_model
-from pipeline.simulate import Contact, SensorModel, simulate
+from pipeline.robot.kinematics import forward_kinematics
+from pipeline.robot.load import load_model
+from pipeline.run import locate_input
+from pipeline.sim.simulate import Contact, SensorModel, simulate
+from pipeline.stages.compensate import CompensationOptions, compensate_log
+from pipeline.stages.detect import DetectionOptions, detect_events
+from pipeline.stages.events import build_report
+from pipeline.stages.locate import LocateOptions, locate_events
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 SCHEMA = json.loads((ROOT / "schemas" / "events.schema.json").read_text())

@@ -12,12 +12,13 @@ from simlog import write_log
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.compensate import CompensationOptions
-from pipeline.detect import DetectionOptions
-from pipeline.geometry import signed_distance
-from pipeline.locate import LocateOptions, locate_input
-from pipeline.meshes import bounding_primitive, read_mesh
-from pipeline.model import load_model
+from pipeline.robot.load import load_model
+from pipeline.robot.meshes import bounding_primitive, read_mesh
+from pipeline.run import locate_input
+from pipeline.stages.compensate import CompensationOptions
+from pipeline.stages.detect import DetectionOptions
+from pipeline.stages.geometry import signed_distance
+from pipeline.stages.locate import LocateOptions
 
 
 def cylinder_mesh(r: float, length: float, n: int = 128) -> np.ndarray:
@@ -140,7 +141,7 @@ def test_a_urdf_with_mesh_collisions_gets_their_bounding_primitives(aubo, tmp_pa
 
     import jsonschema
 
-    from pipeline.model import model_to_dict
+    from pipeline.robot.modelfile import model_to_dict
 
     jsonschema.validate(model_to_dict(model), json.loads((ROOT / "schemas" / "model.schema.json").read_text()))
     result = CliRunner().invoke(app, ["model", "-m", str(mesh_aubo(tmp_path / "cli"))], env={"COLUMNS": "200"})
@@ -177,7 +178,7 @@ def test_bundled_models_are_unchanged_by_mesh_support():
 
 
 def test_mesh_fits_are_cached_by_content(tmp_path, monkeypatch):
-    import pipeline.meshes as meshes
+    import pipeline.robot.meshes as meshes
 
     monkeypatch.setenv("COLLIDE_CACHE_DIR", str(tmp_path / "cache"))
     urdf = mesh_aubo(tmp_path)

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipeline.errors import InputError
-from pipeline.evaluate import Truth, evaluate, match_events, read_truth
+from pipeline.report.evaluate import Truth, evaluate, match_events, read_truth
 
 runner = CliRunner()
 DEMO = ROOT / "samples" / "logs" / "demo.parquet"
@@ -72,7 +72,7 @@ def test_rel_error_is_null_where_the_true_coordinate_is_zero():
     ("", "the file is empty"),
 ])
 def test_bad_truth_tables_are_refused_with_the_place(tmp_path, text, words):
-    from pipeline.model import load_model
+    from pipeline.robot.load import load_model
 
     path = tmp_path / "truth.csv"
     path.write_text(text)

@@ -8,13 +8,14 @@ from conftest import ROOT
 from simlog import write_log
 from test_locate import moving_recording
 
-from pipeline.compensate import compensate_log
-from pipeline.detect import DetectionOptions, StreamingDetector, detect_events, noise_of, sample_period
-from pipeline.events import build_report
-from pipeline.ingest import read_log
-from pipeline.locate import LocateOptions, locate_events, locate_input
-from pipeline.model import load_model
-from pipeline.stream import Timeline
+from pipeline.io.logs import read_log
+from pipeline.robot.load import load_model
+from pipeline.run import locate_input
+from pipeline.stages.compensate import compensate_log
+from pipeline.stages.detect import DetectionOptions, StreamingDetector, detect_events, noise_of, sample_period
+from pipeline.stages.events import build_report
+from pipeline.stages.locate import LocateOptions, locate_events
+from pipeline.stages.stream import Timeline
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 

@@ -20,8 +20,8 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from .errors import InputError, check_input_file
-from .model import RobotModel
+from ..errors import InputError, check_input_file
+from ..robot.model import RobotModel
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 DEFAULT_CHUNK_ROWS = 1 << 17
@@ -190,7 +190,7 @@ class LogReader:
         if self.path.stat().st_size == 0:
             raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
         if self.kind == "mcap" or self.mcap_options.wrench_file is not None:
-            from .mcap_reader import McapStream
+            from .mcap import McapStream
 
             o = self.mcap_options
             if o.wrench_file is not None:  # both files streamed in chunks
@@ -512,11 +512,11 @@ class SplitStream:
         pass
 
     def __iter__(self):
-        from .mcap_reader import OVERLAP_KNOTS, _Aligner
+        from .mcap import OVERLAP_KNOTS, Aligner
 
         cm, n = self.cm, self.model.n_joints
         jit = _table_chunks(self.joints, ["t", *cm.q, *(cm.dq or [])], self.rows)
-        aligner = _Aligner(n, self.gap_factor)
+        aligner = Aligner(n, self.gap_factor)
         counts = [0, 0]
         joints_left = True
         no_wrench = (np.zeros(0), [np.zeros((0, 6))])

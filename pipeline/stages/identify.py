@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kinematics import LinkMotion, _as_batch, link_motion
-from .model import RobotModel
-from .spatial import skew
+from ..robot.kinematics import LinkMotion, _as_batch, link_motion
+from ..robot.model import RobotModel
+from ..robot.spatial import skew
 
 PARAM_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
 BIAS_NAMES = ("bias_fx", "bias_fy", "bias_fz", "bias_mx", "bias_my", "bias_mz")
@@ -221,7 +221,7 @@ def model_with_parameters(model: RobotModel, params: np.ndarray) -> RobotModel:
     """A copy of ``model`` whose bodies carry ``params`` (inertia given about each origin)."""
     import dataclasses
 
-    from .model import _frozen
+    from ..robot.model import frozen
 
     bodies = []
     for k, b in enumerate(model.bodies):
@@ -230,7 +230,7 @@ def model_with_parameters(model: RobotModel, params: np.ndarray) -> RobotModel:
         c = p[1:4] / m if abs(m) > 1e-12 else np.zeros(3)
         I_o = np.array([[p[4], p[5], p[6]], [p[5], p[7], p[8]], [p[6], p[8], p[9]]])
         I_c = I_o - m * (c @ c * np.eye(3) - np.outer(c, c))
-        bodies.append(dataclasses.replace(b, mass=m, com=_frozen(c), inertia=_frozen(0.5 * (I_c + I_c.T))))
+        bodies.append(dataclasses.replace(b, mass=m, com=frozen(c), inertia=frozen(0.5 * (I_c + I_c.T))))
     return dataclasses.replace(model, base=bodies[0], links=tuple(bodies[1:]))
 
 
@@ -471,8 +471,8 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
 def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = CalibrationOptions(),
                    derivative_window_s: float = 0.05, streams=None, angles: str = "rad") -> Calibration:
     """Read contact-free logs, estimate their derivatives, and `fit`."""
+    from ..io.logs import read_log
     from .derivatives import DerivativeOptions, savgol_derivatives
-    from .ingest import read_log
 
     data = []
     for p in paths:
@@ -529,7 +529,7 @@ def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list
     Args:
         holdout: ``(log, rms with the nominal model, rms with the calibrated one)`` when checked.
     """
-    from .model import model_to_dict
+    from ..robot.modelfile import model_to_dict
 
     doc = model_to_dict(cal.model)
     doc["name"] = f"{source_model.name} (calibrated)"

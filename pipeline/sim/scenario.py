@@ -55,8 +55,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, check_input_file, finite_vector
-from .model import RobotModel, load_model
+from ..errors import InputError, check_input_file, finite_vector
+from ..robot.load import load_model
+from ..robot.model import RobotModel
 from .simulate import (
     RECTANGLE_Q0,
     RECTANGLE_SPEEDS,
@@ -234,8 +235,8 @@ def run_scenario(sc: Scenario, engine: str = "mujoco") -> Recording:
 
 
 def _simulate_kane(sc, t, q, dq, ddq, rng, step) -> Recording:
-    from .dynamics import base_wrench, to_sensor_frame
-    from .kinematics import forward_kinematics
+    from ..robot.dynamics import base_wrench, to_sensor_frame
+    from ..robot.kinematics import forward_kinematics
 
     model = sc.model
     wrench_b = base_wrench(model, q, dq, ddq, frame="base")
@@ -335,7 +336,7 @@ def write_mcap(path: Path, rec: Recording, model: RobotModel, joint_rate_hz: flo
     """The recording as ROS 2 MCAP: JointState at the encoder rate, WrenchStamped at the sensor rate."""
     from mcap.writer import CompressionType, Writer
 
-    from .atomic import atomic_path
+    from ..atomic import atomic_path
 
     t = rec.columns["t"]
     n = model.n_joints
@@ -365,7 +366,7 @@ def write_recording(out_dir: str | Path, sc: Scenario, rec: Recording) -> list[P
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from .atomic import atomic_path
+    from ..atomic import atomic_path
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

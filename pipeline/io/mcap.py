@@ -1,574 +1,40 @@
-"""ROS 2 and JSON MCAP recordings: joint states and base wrench, decoded in bulk.
+"""ROS 2 and JSON MCAP recordings: joint states and base wrench, as one aligned log or a stream of chunks.
 
 Channels are found by schema name: ``sensor_msgs/msg/JointState`` and
 ``geometry_msgs/msg/WrenchStamped`` (CDR encoded, as ``ros2 bag record``
 writes them), or JSON channels carrying the canonical field names (``t``,
 ``q1…`` or ``q_<joint>``, ``fx…mz``). ``joint_topic`` / ``wrench_topic``
-choose when several match.
-
-Speed: chunk records come from the `mcap` library's record-level reader and
-are decompressed here; a small numba pass frames the records; the two ROS
-message types have a near-fixed CDR layout, so messages of one length are
-decoded together with numpy once the layout-defining bytes (string
-lengths, joint names, array counts) are checked equal to a reference
-message's. Anything else takes a per-message parser. No schema text is
-needed for these two types, so bags with IDL-only schemas or without
-embedded definitions read the same way.
-
-A truncated file yields every complete message before the damage, and the
-reader says what was lost.
+choose when several match. The file's records are read by
+`pipeline.io.mcap_records`, the messages decoded by `pipeline.io.cdr`; here
+the joint stream is brought onto the wrench timestamps.
 """
 
 from __future__ import annotations
 
-import json
 import mmap
 import os
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
-from .errors import InputError, check_input_file
+from ..errors import InputError, check_input_file
+from .cdr import decode_joint_state, decode_json, decode_wrench
+from .mcap_records import (
+    AXES,
+    JOINT_STATE,
+    WRENCH_STAMPED,
+    ChannelInfo,
+    RawMessages,
+    add_framed,
+    decompress,
+    definition_records,
+    read_definition,
+    top_level,
+)
 
-JOINT_STATE = "sensor_msgs/msg/JointState"
-WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
-AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
-
-@dataclass
-class ChannelInfo:
-    id: int
-    topic: str
-    schema_name: str
-    schema_encoding: str
-    message_encoding: str
-    count: int = 0
-    first_ns: int | None = None
-    last_ns: int | None = None
-
-
-@dataclass
-class _Raw:
-    """Messages of one channel: the bytes of their payloads, and their log times."""
-
-    buffers: list[np.ndarray] = field(default_factory=list)  # (chunk bytes, offsets, lengths, log times)
-    offsets: list[np.ndarray] = field(default_factory=list)
-    lengths: list[np.ndarray] = field(default_factory=list)
-    log_times: list[np.ndarray] = field(default_factory=list)
-    loose: list[tuple[bytes, int]] = field(default_factory=list)  # messages outside chunks
-
-
-@dataclass
-class ChannelTimes:
-    """What `scan` keeps of one channel: its messages' log times and its first payload."""
-
-    log_times: list[np.ndarray] = field(default_factory=list)  # ns, per chunk, in file order
-    loose: list[int] = field(default_factory=list)  # ns, of messages outside chunks
-    first: bytes | None = None
-
-    def times_s(self) -> np.ndarray:
-        """All log times in s, sorted."""
-        return np.sort(np.concatenate([*self.log_times, np.array(self.loose, dtype=np.int64)])) * 1e-9
-
-
-@dataclass
-class Scan:
-    channels: dict[int, ChannelInfo]
-    times: dict[int, ChannelTimes]
-    truncated: str | None  # what was lost, when the file ends early
-    messages: int
-
-
-@njit(cache=True, inline="always")
-def _record_length(buf, p, n):  # pragma: no cover - compiled
-    """Length of the record at ``p``, or -1 where a damaged length (negative, past the end) ends framing."""
-    length = np.int64(0)
-    for k in range(8):
-        length |= np.int64(buf[p + 1 + k]) << (8 * k)
-    if length < 0 or length > n - p - 9:
-        return -1
-    return length
-
-
-@njit(cache=True)
-def _frame(buf, want):  # pragma: no cover - compiled
-    """Message records of a decompressed chunk: channel, log time, payload offset and length."""
-    n = buf.shape[0]
-    p = 0
-    count = 0
-    # first pass: count, so the outputs are allocated once
-    while p + 9 <= n:
-        length = _record_length(buf, p, n)
-        if length < 0:
-            break
-        if buf[p] == 5 and length >= 22:
-            count += 1
-        p += 9 + length
-    chan = np.empty(count, np.int64)
-    times = np.empty(count, np.int64)
-    offs = np.empty(count, np.int64)
-    lens = np.empty(count, np.int64)
-    p = 0
-    i = 0
-    while p + 9 <= n and i < count:
-        length = _record_length(buf, p, n)
-        if length < 0:
-            break
-        if buf[p] == 5 and length >= 22:
-            c = np.int64(buf[p + 9]) | (np.int64(buf[p + 10]) << 8)
-            t = np.int64(0)
-            for k in range(8):
-                t |= np.int64(buf[p + 15 + k]) << (8 * k)
-            chan[i] = c
-            times[i] = t
-            offs[i] = p + 31
-            lens[i] = length - 22
-            i += 1
-        p += 9 + length
-    keep = np.zeros(count, np.bool_)
-    for j in range(count):
-        for w in want:
-            if chan[j] == w:
-                keep[j] = True
-    return chan[keep], times[keep], offs[keep], lens[keep]
-
-
-@njit(cache=True)
-def _definition_records(buf):  # pragma: no cover - compiled
-    """Offsets and lengths of the Schema (0x03) and Channel (0x04) records inside a chunk."""
-    n = buf.shape[0]
-    p = 0
-    out_o = []
-    out_l = []
-    while p + 9 <= n:
-        length = _record_length(buf, p, n)
-        if length < 0:
-            break
-        if buf[p] == 3 or buf[p] == 4:
-            out_o.append(p)
-            out_l.append(length)
-        p += 9 + length
-    return out_o, out_l
-
-
-def _read_definition(buf: np.ndarray, at: int, length: int):
-    """Parse one Schema or Channel record found inside a chunk: ('schema', id, name, encoding) or ('channel', ...)."""
-    body = buf[at + 9:at + 9 + length].tobytes()
-
-    def string(p):
-        n = struct.unpack_from("<I", body, p)[0]
-        return body[p + 4:p + 4 + n].decode("utf-8", errors="replace"), p + 4 + n
-
-    if buf[at] == 3:
-        sid = struct.unpack_from("<H", body, 0)[0]
-        name, p = string(2)
-        encoding, p = string(p)
-        return ("schema", sid, name, encoding)
-    cid, sid = struct.unpack_from("<HH", body, 0)
-    topic, p = string(4)
-    encoding, p = string(p)
-    return ("channel", cid, sid, topic, encoding)
-
-
-def _decompress(chunk, data, source: str) -> bytes:
-    """The records of ``chunk``, whose (compressed) bytes are ``data``."""
-    if chunk.compression in ("", None):
-        return bytes(data)
-    if chunk.compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=chunk.uncompressed_size)
-    if chunk.compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    raise InputError(source, "chunk", f"zstd, lz4 or no compression, got '{chunk.compression}'")
-
-
-MAGIC = b"\x89MCAP0\r\n"
-OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
-
-
-@dataclass
-class _ChunkRecord:
-    """A chunk's compression and where its records lie in the file (read only when decompressed)."""
-
-    compression: str
-    start: int
-    end: int
-    uncompressed_size: int
-    first_ns: int = 0  # the log time of its first message (the chunk header's message_start_time)
-
-
-def _string(body, p: int) -> tuple[str, int]:
-    n = struct.unpack_from("<I", body, p)[0]
-    if p + 4 + n > len(body):
-        raise ValueError("string past the end of its record")
-    return bytes(body[p + 4:p + 4 + n]).decode("utf-8", errors="replace"), p + 4 + n
-
-
-def _top_level(mm) -> tuple[list, str | None]:
-    """The top-level records that matter (Schema, Channel, Chunk, Message), skipping the rest by length.
-
-    mcap's StreamReader parses every record, the message indexes after each
-    chunk included, in Python: most of the reading time for a file of small
-    messages. The layout is simple enough to walk directly.
-    """
-    n = len(mm)
-    if n < 8 or mm[:8] != MAGIC:
-        raise InputError("", "", "")
-    p = 8
-    out: list = []
-    problem = None
-    view = memoryview(mm)
-    while p < n:
-        if p + 9 > n:
-            problem = f"the file ends inside a record header at byte {p}"
-            break
-        op = mm[p]
-        length = struct.unpack_from("<Q", mm, p + 1)[0]
-        if length > n - p - 9:
-            problem = f"a record at byte {p} runs past the end of the file (truncated or damaged)"
-            break
-        body = view[p + 9:p + 9 + length]
-        try:
-            if op == OP_SCHEMA:
-                sid = struct.unpack_from("<H", body, 0)[0]
-                name, q = _string(body, 2)
-                encoding, q = _string(body, q)
-                out.append(("schema", sid, name, encoding))
-            elif op == OP_CHANNEL:
-                cid, sid = struct.unpack_from("<HH", body, 0)
-                topic, q = _string(body, 4)
-                encoding, q = _string(body, q)
-                out.append(("channel", cid, sid, topic, encoding))
-            elif op == OP_CHUNK:
-                first_ns, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
-                compression, q = _string(body, 28)
-                records_len = struct.unpack_from("<Q", body, q)[0]
-                if q + 8 + records_len > len(body):
-                    raise ValueError("chunk records past the end of the chunk")
-                at = p + 9 + q + 8
-                out.append(("chunk", _ChunkRecord(compression, at, at + records_len, size, first_ns)))
-            elif op == OP_MESSAGE:
-                cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", body, 0)
-                out.append(("message", cid, log_time, bytes(body[22:])))
-            elif op == 0x02:  # footer: the end
-                break
-        except (struct.error, ValueError) as exc:
-            problem = f"a damaged record at byte {p} ({exc})"
-            break
-        finally:
-            body.release()
-        p += 9 + length
-    view.release()  # the map can only close once no view of it is left
-    return out, problem
-
-
-def _add_framed(raw: dict[int, _Raw], data: np.ndarray, want: np.ndarray) -> dict[int, int]:
-    """Frame a decompressed chunk's messages of the ``want`` channels into ``raw``; their count per channel."""
-    chan, times, offs, lens = _frame(data, want)
-    counts = {}
-    for cid in np.unique(chan):
-        sel = chan == cid
-        r = raw.setdefault(int(cid), _Raw())
-        r.buffers.append(data)
-        r.offsets.append(offs[sel])
-        r.lengths.append(lens[sel])
-        r.log_times.append(times[sel])
-        counts[int(cid)] = int(sel.sum())
-    return counts
-
-
-def scan(path: str | Path) -> Scan:
-    """An MCAP file's channels, with each message's log time and each channel's first payload.
-
-    One chunk is decompressed at a time and only 8 bytes per message are
-    kept, so a long bag is described in memory far below its size.
-
-    Raises:
-        InputError: not an MCAP file, or empty.
-    """
-    path = check_input_file(path, "an MCAP recording")
-    source = str(path)
-    channels: dict[int, ChannelInfo] = {}
-    times: dict[int, ChannelTimes] = {}
-    schema_names: dict[int, tuple[str, str]] = {}
-    messages = 0
-
-    def define(d) -> None:
-        if d[0] == "schema":
-            schema_names[d[1]] = (d[2], d[3])
-        else:
-            name, enc = schema_names.get(d[2], ("", ""))
-            channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
-
-    def entry(cid: int, payload) -> ChannelTimes:  # payload: bytes or a view, copied for the first only
-        e = times.setdefault(cid, ChannelTimes())
-        if e.first is None:
-            e.first = bytes(payload)
-        return e
-
-    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-        if hasattr(mmap, "MADV_RANDOM"):  # as in McapStream: the walk maps no more than it reads
-            mm.madvise(mmap.MADV_RANDOM)
-        try:
-            records, truncated = _top_level(mm)
-        except InputError:
-            raise InputError(source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
-        if hasattr(mmap, "MADV_DONTNEED"):
-            mm.madvise(mmap.MADV_DONTNEED)
-        # A channel is defined before its first message, in its chunk or earlier (a truncated
-        # file has no summary to repeat the definitions). A chunk that fails to decompress is
-        # damaged: keep the others.
-        lost_chunks = 0
-        for rec in records:
-            if rec[0] in ("schema", "channel"):
-                define(rec)
-                continue
-            if rec[0] == "message":
-                if rec[1] in channels:
-                    entry(rec[1], rec[3]).loose.append(rec[2])
-                    channels[rec[1]].count += 1
-                    messages += 1
-                continue
-            chunk = rec[1]
-            try:
-                compressed = os.pread(fh.fileno(), chunk.end - chunk.start, chunk.start)  # not the map's pages
-                data = np.frombuffer(_decompress(chunk, compressed, source), dtype=np.uint8)
-            except InputError:
-                raise
-            except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
-                lost_chunks += 1
-                continue
-            for at, length in zip(*_definition_records(data), strict=True):
-                try:
-                    define(_read_definition(data, at, length))
-                except (struct.error, UnicodeDecodeError, ValueError):
-                    continue
-            chan, log_times, offs, lens = _frame(data, np.array(list(channels), dtype=np.int64))
-            for cid in map(int, np.unique(chan)):
-                sel = np.flatnonzero(chan == cid)
-                o, n = int(offs[sel[0]]), int(lens[sel[0]])
-                entry(cid, data[o:o + n]).log_times.append(log_times[sel])
-                channels[cid].count += sel.size
-            messages += chan.size
-    if lost_chunks:
-        truncated = (truncated + "; " if truncated else "") + f"{lost_chunks} chunk(s) could not be decompressed"
-    if not channels:
-        raise InputError(source, "", "an MCAP recording with channels" + (f" ({truncated})" if truncated else ""))
-    return Scan(channels, times, truncated, messages)
-
-
-# ---------------------------------------------------------------------------
-# CDR decoding
-# ---------------------------------------------------------------------------
-def _gather(r: _Raw, length: int, sel_per_chunk) -> np.ndarray:
-    """(M, length) bytes of the selected messages (all of one length)."""
-    rows = []
-    for buf, offs, sel in zip(r.buffers, r.offsets, sel_per_chunk, strict=True):
-        if sel.any():
-            o = offs[sel]
-            rows.append(buf[o[:, None] + np.arange(length)])
-    return np.concatenate(rows) if rows else np.zeros((0, length), np.uint8)
-
-
-def _align(off: int, n: int) -> int:
-    return (off + n - 1) & ~(n - 1)
-
-
-class _Cdr:
-    """A little-endian CDR reader over one message payload (after the 4-byte encapsulation header)."""
-
-    def __init__(self, data: bytes, source: str, topic: str) -> None:
-        if len(data) < 4 or data[1] not in (0, 1):
-            raise InputError(source, f"topic {topic}", "CDR-encoded messages")
-        self.little = data[1] == 1
-        self.d = memoryview(data)[4:]
-        self.p = 0
-        self.source, self.topic = source, topic
-
-    def _take(self, fmt: str, size: int, align: int):
-        self.p = _align(self.p, align)
-        if self.p + size > len(self.d):
-            raise InputError(self.source, f"topic {self.topic}", "complete messages (one is cut short)")
-        v = struct.unpack_from(("<" if self.little else ">") + fmt, self.d, self.p)
-        self.p += size
-        return v
-
-    def u32(self) -> int:
-        return self._take("I", 4, 4)[0]
-
-    def i32(self) -> int:
-        return self._take("i", 4, 4)[0]
-
-    def string(self) -> str:
-        n = self.u32()
-        if self.p + n > len(self.d):
-            raise InputError(self.source, f"topic {self.topic}", "complete messages (a string is cut short)")
-        s = bytes(self.d[self.p:self.p + n]).rstrip(b"\x00").decode("utf-8", errors="replace")
-        self.p += n
-        return s
-
-    def doubles(self, n: int) -> np.ndarray:
-        self.p = _align(self.p, 8) if n else self.p
-        if self.p + 8 * n > len(self.d):
-            raise InputError(self.source, f"topic {self.topic}", "complete messages (an array is cut short)")
-        v = np.frombuffer(self.d[self.p:self.p + 8 * n], dtype="<f8" if self.little else ">f8").copy()
-        self.p += 8 * n
-        return v
-
-
-def _parse_joint_state(data: bytes, source: str, topic: str) -> dict:
-    """Decode one JointState and note where its layout-defining fields sit (message offsets)."""
-    c = _Cdr(data, source, topic)
-    sec, nsec = c.i32(), c.u32()
-    layout = [(c.p + 4, 4)]  # the frame_id length field
-    c.string()
-    names_start = c.p
-    n_names = c.u32()
-    names = [c.string() for _ in range(n_names)]
-    layout.append((_align(names_start, 4) + 4, c.p - _align(names_start, 4)))  # names count and names
-    arrays, offsets = {}, {}
-    for key in ("position", "velocity", "effort"):
-        n = c.u32()
-        layout.append((c.p, 4))  # the array's count field (message offset)
-        arrays[key] = c.doubles(n)
-        offsets[key] = (c.p + 4 - 8 * n, n)
-    return {"stamp_ns": sec * 1_000_000_000 + nsec, "names": names, "arrays": arrays, "offsets": offsets,
-            "layout": layout}
-
-
-def _parse_wrench(data: bytes, source: str, topic: str) -> tuple[int, np.ndarray, int]:
-    c = _Cdr(data, source, topic)
-    sec, nsec = c.i32(), c.u32()
-    c.string()
-    w = c.doubles(6)
-    return sec * 1_000_000_000 + nsec, w, c.p + 4 - 48
-
-
-def _by_length(r: _Raw):
-    lengths = np.concatenate(r.lengths) if r.lengths else np.zeros(0, np.int64)
-    return lengths, np.unique(lengths)
-
-
-def decode_wrench(r: _Raw, source: str, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stamps (ns), log times (ns) and wrenches (M, 6) of a WrenchStamped channel."""
-    stamps, logs, wrench = [], [], []
-    lengths_all, unique = _by_length(r)
-    for L in unique:
-        sel = [lens == L for lens in r.lengths]
-        first = next((buf[o[s][0]:o[s][0] + L] for buf, o, s in zip(r.buffers, r.offsets, sel, strict=True)
-                      if s.any()))
-        _, _, w_at = _parse_wrench(first.tobytes(), source, topic)
-        rows = _gather(r, int(L), sel)
-        if rows[:, 1].min() != 1 or rows[:, 1].max() != 1:
-            raise InputError(source, f"topic {topic}", "little-endian CDR messages")
-        sec = rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
-        nsec = rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
-        stamps.append(sec * 1_000_000_000 + nsec)
-        wrench.append(rows[:, w_at:w_at + 48].copy().view("<f8"))
-        logs.append(np.concatenate([t[s] for t, s in zip(r.log_times, sel, strict=True)]))
-    for data, log_time in r.loose:
-        stamp, w, _ = _parse_wrench(data, source, topic)
-        stamps.append(np.array([stamp]))
-        wrench.append(w[None])
-        logs.append(np.array([log_time]))
-    if not stamps:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 6))
-    return np.concatenate(stamps), np.concatenate(logs), np.concatenate(wrench)
-
-
-def decode_joint_state(r: _Raw, source: str, topic: str, joint_names: tuple[str, ...]):
-    """Stamps, log times, positions (M, n) and velocities (or None) in the model's joint order."""
-    stamps, logs, pos, vel = [], [], [], []
-    has_vel = True
-    n = len(joint_names)
-
-    def reorder(names: list[str], place: str) -> np.ndarray:
-        missing = [j for j in joint_names if j not in names]
-        if missing:
-            raise InputError(source, place, f"JointState names including {', '.join(missing)} "
-                             f"(the message has {', '.join(names) or 'no names'})")
-        return np.array([names.index(j) for j in joint_names])
-
-    def slow(data: bytes, log_time: int, place: str) -> None:
-        nonlocal has_vel
-        m = _parse_joint_state(data, source, topic)
-        idx = reorder(m["names"], place)
-        p = m["arrays"]["position"]
-        if p.size != len(m["names"]):
-            raise InputError(source, place, f"one position per joint name ({len(m['names'])}), got {p.size}")
-        v = m["arrays"]["velocity"]
-        has_vel &= v.size == p.size
-        stamps.append(np.array([m["stamp_ns"]]))
-        logs.append(np.array([log_time]))
-        pos.append(p[idx][None])
-        vel.append(v[idx][None] if v.size == p.size else np.full((1, n), np.nan))
-
-    _, unique = _by_length(r)
-    for L in unique:
-        sel = [lens == L for lens in r.lengths]
-        ref_chunk = next(k for k, s in enumerate(sel) if s.any())
-        o0 = int(r.offsets[ref_chunk][sel[ref_chunk]][0])
-        ref = r.buffers[ref_chunk][o0:o0 + L].tobytes()
-        m = _parse_joint_state(ref, source, topic)
-        idx = reorder(m["names"], f"topic {topic}")
-        rows = _gather(r, int(L), sel)
-        t_all = np.concatenate([t[s] for t, s in zip(r.log_times, sel, strict=True)])
-        # same length and same layout-defining bytes (frame_id length, names, array counts): same layout
-        layout = np.concatenate([np.arange(at, at + size) for at, size in m["layout"]])
-        same = (rows[:, 1] == 1) & np.all(rows[:, layout] == np.frombuffer(ref, np.uint8)[layout], axis=1)
-        p_at, np_ = m["offsets"]["position"]
-        v_at, nv = m["offsets"]["velocity"]
-        if np_ != len(m["names"]):
-            raise InputError(source, f"topic {topic}", f"one position per joint name ({len(m['names'])}), got {np_}")
-        good = np.flatnonzero(same)
-        sec = rows[good, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
-        nsec = rows[good, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
-        stamps.append(sec * 1_000_000_000 + nsec)
-        logs.append(t_all[good])
-        pos.append(rows[good, p_at:p_at + 8 * np_].copy().view("<f8")[:, idx])
-        if nv == np_:
-            vel.append(rows[good, v_at:v_at + 8 * nv].copy().view("<f8")[:, idx])
-        else:
-            has_vel = False
-            vel.append(np.full((good.size, n), np.nan))
-        for k in np.flatnonzero(~same):
-            slow(rows[k].tobytes(), int(t_all[k]), f"topic {topic}")
-    for data, log_time in r.loose:
-        slow(data, log_time, f"topic {topic}")
-    if not stamps:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n)), None
-    velocities = np.concatenate(vel) if has_vel else None
-    return np.concatenate(stamps), np.concatenate(logs), np.concatenate(pos), velocities
-
-
-def decode_json(r: _Raw, source: str, topic: str) -> list[dict]:
-    out = []
-    for buf, offs, lens, times in zip(r.buffers, r.offsets, r.lengths, r.log_times, strict=True):
-        for o, L, t in zip(offs, lens, times, strict=True):
-            out.append((bytes(buf[o:o + L]), int(t)))
-    out += r.loose
-    docs = []
-    for k, (data, t) in enumerate(out):
-        try:
-            d = json.loads(data)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            raise InputError(source, f"topic {topic} message {k + 1}", "a JSON object") from None
-        if not isinstance(d, dict):
-            raise InputError(source, f"topic {topic} message {k + 1}", "a JSON object")
-        d.setdefault("_log_time_ns", t)
-        docs.append(d)
-    return docs
-
-
-# ---------------------------------------------------------------------------
-# streams → one aligned log
-# ---------------------------------------------------------------------------
 @dataclass
 class McapLog:
     """Joints brought onto the wrench timestamps, axis-major, plus what was found on the way."""
@@ -755,7 +221,7 @@ class _Ordered:
         return out_t, out_v
 
 
-class _Aligner:
+class Aligner:
     """Joints onto wrench times by cubic splines per stretch between dropouts, window by window.
 
     A window's spline reaches `OVERLAP_KNOTS` joint samples beyond the wrench samples it
@@ -896,7 +362,7 @@ class McapStream:
         if hasattr(mmap, "MADV_RANDOM"):
             self._mm.madvise(mmap.MADV_RANDOM)
         try:
-            self.records, self.truncated = _top_level(self._mm)
+            self.records, self.truncated = top_level(self._mm)
         except InputError:
             raise InputError(self.source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
         if hasattr(mmap, "MADV_DONTNEED"):
@@ -912,9 +378,9 @@ class McapStream:
                 if rec[0] == "chunk":
                     data = self._decompressed(rec[1])
                     if data is not None:
-                        for at, length in zip(*_definition_records(data), strict=True):
+                        for at, length in zip(*definition_records(data), strict=True):
                             try:
-                                self._define(_read_definition(data, at, length))
+                                self._define(read_definition(data, at, length))
                             except (struct.error, UnicodeDecodeError, ValueError):
                                 continue
             self.lost_chunks = 0  # counted again when the chunks are read for their messages
@@ -944,7 +410,7 @@ class McapStream:
         # pread, not a slice of the map: mapped pages would count into this process's memory
         data = os.pread(self._fh.fileno(), chunk.end - chunk.start, chunk.start)
         try:
-            return np.frombuffer(_decompress(chunk, data, self.source), dtype=np.uint8)
+            return np.frombuffer(decompress(chunk, data, self.source), dtype=np.uint8)
         except InputError:
             raise
         except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
@@ -979,21 +445,21 @@ class McapStream:
                 group, size = [], 0
         yield group, None
 
-    def _raw(self, group, want: np.ndarray) -> dict[int, _Raw]:
-        raw: dict[int, _Raw] = {}
+    def _raw(self, group, want: np.ndarray) -> dict[int, RawMessages]:
+        raw: dict[int, RawMessages] = {}
         for rec in group:
             if rec[0] == "message":
                 if rec[1] in want:
-                    raw.setdefault(rec[1], _Raw()).loose.append((rec[3], rec[2]))
+                    raw.setdefault(rec[1], RawMessages()).loose.append((rec[3], rec[2]))
                 continue
             data = self._decompressed(rec[1])
             if data is not None:
-                _add_framed(raw, data, want)
+                add_framed(raw, data, want)
         return raw
 
-    def _decode(self, raw: dict[int, _Raw], counts: dict[str, int]):
+    def _decode(self, raw: dict[int, RawMessages], counts: dict[str, int]):
         jc, wc, source = self.jc, self.wc, self.source
-        rj, rw = raw.get(jc.id, _Raw()), raw.get(wc.id, _Raw())
+        rj, rw = raw.get(jc.id, RawMessages()), raw.get(wc.id, RawMessages())
         if jc.message_encoding == "json":
             docs = decode_json(rj, source, jc.topic)
             vj = None
@@ -1028,7 +494,7 @@ class McapStream:
         n = self.model.n_joints
         joints = _Ordered(self.source, self.jc.topic)
         wrench = _Ordered(self.source, self.wc.topic)
-        aligner = _Aligner(n, self.gap_factor)
+        aligner = Aligner(n, self.gap_factor)
         want = np.array(sorted({self.jc.id, self.wc.id}), dtype=np.int64)
         wrench_times: list[np.ndarray] = []
         counts = {"joint": 0, "wrench": 0}
@@ -1063,7 +529,7 @@ class McapStream:
         t, q, dq, w = piece
         return t, q, dq if aligner.has_vel else None, w
 
-    def _finish(self, aligner: _Aligner, wrench_times) -> None:
+    def _finish(self, aligner: Aligner, wrench_times) -> None:
         self.gaps, self.dropped = aligner.gaps, aligner.dropped
         if aligner.dt_j:
             self.joint_rate_hz = 1.0 / aligner.dt_j

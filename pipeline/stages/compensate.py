@@ -28,13 +28,13 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from . import kernels
-from .atomic import atomic_path
+from ..atomic import atomic_path
+from ..errors import InputError
+from ..io.logs import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, StreamOptions
+from ..robot import kernels
+from ..robot.dynamics import base_wrench_parts
+from ..robot.model import RobotModel
 from .derivatives import DerivativeOptions, savgol_derivatives
-from .dynamics import base_wrench_parts
-from .errors import InputError
-from .ingest import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, StreamOptions
-from .model import RobotModel
 
 STAGES = ("bias", "gravity", "inertia")
 REST_SPEED = 0.05  # rad/s: above this in the bias window, the robot is not at rest

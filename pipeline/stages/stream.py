@@ -24,10 +24,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..errors import InputError
+from ..robot.model import RobotModel
 from .detect import PERIOD_SAMPLES, Detection, DetectionOptions, Event, StreamingDetector, noise_of, sample_period
-from .errors import InputError
 from .locate import Located, LocateOptions, check_surfaces, locate_one
-from .model import RobotModel
 
 BASE_BIN_S = 1e-3
 
@@ -186,7 +186,7 @@ def stream_events(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], m
 
 def is_residual_table(path) -> bool:
     """Whether a table is a residual of `collide compensate` (it has stage columns such as ``gravity_fx``)."""
-    from .ingest import WRENCH_COLUMNS, column_names
+    from ..io.logs import WRENCH_COLUMNS, column_names
 
     return any(n.split("_")[0] in ("bias", "gravity", "inertia") and n.endswith(WRENCH_COLUMNS)
                for n in column_names(path))
@@ -195,8 +195,8 @@ def is_residual_table(path) -> bool:
 def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "rad", mcap=None,
                     chunk_rows: int | None = None):
     """``(t, q, residual)`` chunks of a residual table, or of a raw log compensated on the way."""
+    from ..io.logs import DEFAULT_CHUNK_ROWS, LogReader
     from .compensate import CompensationOptions, compensate_chunks
-    from .ingest import DEFAULT_CHUNK_ROWS, LogReader
 
     rows = chunk_rows or DEFAULT_CHUNK_ROWS
     if is_residual_table(path):

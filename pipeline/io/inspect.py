@@ -14,9 +14,9 @@ import numpy as np
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from .errors import InputError
-from .ingest import WRENCH_COLUMNS, column_names, resolve_columns
-from .model import RobotModel
+from ..errors import InputError
+from ..robot.model import RobotModel
+from .logs import WRENCH_COLUMNS, column_names, resolve_columns
 
 GAP_FACTOR = 5.0
 
@@ -74,7 +74,8 @@ def inspect_log(path: str | Path, model: RobotModel | None = None) -> dict:
 
 
 def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:
-    from .mcap_reader import JOINT_STATE, WRENCH_STAMPED, _parse_joint_state, scan
+    from .cdr import parse_joint_state
+    from .mcap_records import JOINT_STATE, WRENCH_STAMPED, scan
 
     info["format"] = "mcap"
     data = scan(path)
@@ -87,7 +88,7 @@ def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:
                  "encoding": ch.message_encoding, "schema_encoding": ch.schema_encoding, "count": int(times.size),
                  **_timing(times)}
         if ch.schema_name in (JOINT_STATE, "sensor_msgs/JointState") and r is not None and r.first is not None:
-            names = _parse_joint_state(r.first, str(path), ch.topic)["names"]
+            names = parse_joint_state(r.first, str(path), ch.topic)["names"]
             entry["joint_names"] = names
             if model is not None:
                 missing = [j for j in model.joint_names if j not in names]

@@ -8,7 +8,7 @@ alarms, unpaired contacts misses.
 
 Position errors compare like with like. The robot moves during a contact,
 so a point in B depends on when it is taken: when the truth gives the point
-in its link's frame (``x_link y_link z_link``, as `pipeline.simulate`
+in its link's frame (``x_link y_link z_link``, as `pipeline.sim.simulate`
 writes), it is moved into B at the event's peak, the instant the estimate
 is reported at; otherwise the truth's ``x y z`` are used as they are.
 
@@ -31,9 +31,9 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 from scipy.optimize import linear_sum_assignment
 
-from .errors import InputError, check_input_file
-from .kinematics import forward_kinematics
-from .model import RobotModel
+from ..errors import InputError, check_input_file
+from ..robot.kinematics import forward_kinematics
+from ..robot.model import RobotModel
 
 REQUIRED = ("event_id", "t_start", "t_end", "x", "y", "z")
 FORCE_BINS_N = (0.0, 10.0, 20.0, 40.0, 80.0, np.inf)

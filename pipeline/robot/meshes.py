@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cache import cache_dir
+
 SURFACE_SAMPLES = 4000  # points on the primitive for its gap to the mesh
 NEAREST = 32  # mesh samples whose triangles are measured exactly, per point
 FIT_VERSION = "1"  # part of the fit cache's key: change it when the fit changes
@@ -121,7 +123,7 @@ def fit_mesh(path: Path, scale, pose: np.ndarray) -> PrimitiveFit:
     """The bounding primitive of a mesh file, scaled then posed in its link's frame.
 
     Fits are cached by the file's content, the scale and the pose (under the
-    cache folder of `pipeline.kernels.cache_dir`), so a large mesh costs its
+    cache folder of `pipeline.cache.cache_dir`), so a large mesh costs its
     fit once, not at every model load.
 
     Raises:
@@ -155,8 +157,6 @@ def fit_mesh(path: Path, scale, pose: np.ndarray) -> PrimitiveFit:
 
 
 def _cache_folder() -> Path:
-    from .kernels import cache_dir
-
     folder = cache_dir() / "meshes"
     try:
         folder.mkdir(parents=True, exist_ok=True)

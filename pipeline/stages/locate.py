@@ -12,7 +12,7 @@ Per event:
    at the cut.
 2. **Line and surfaces.** The averaged wrench's line of action, in each
    link's frame, is intersected with that link's surface primitives
-   (`pipeline.geometry`). A push enters the surface along the force, so the
+   (`pipeline.stages.geometry`). A push enters the surface along the force, so the
    contact is the first entry along ``+e`` over all links; a pull (the
    paper's hanging weights) is the last exit. Points are reported in B at
    the event's peak.
@@ -36,12 +36,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import InputError
+from ..robot.dynamics import from_sensor_frame
+from ..robot.kinematics import forward_kinematics
+from ..robot.model import RobotModel
 from .detect import Detection, Event
-from .dynamics import from_sensor_frame
-from .errors import InputError
 from .geometry import closest_surface_point, intersect, line_of_action, nearest_approach
-from .kinematics import forward_kinematics
-from .model import RobotModel
 
 TRIM = 0.01  # share of samples cut from each end before averaging
 
@@ -309,32 +309,3 @@ def _uncertainty(model, located: Located, wrench_body, T_peak, detection: Detect
         probs["none"] = float(np.mean(~ok))
     located.link_probability = dict(sorted(probs.items(), key=lambda kv: -kv[1]))
 
-
-def locate_input(
-    path,
-    model: RobotModel,
-    detect_options,
-    locate_options: LocateOptions = LocateOptions(),
-    compensation=None,
-    angles: str = "rad",
-    mcap=None,
-    chunk_rows: int | None = None,
-):
-    """Detect and locate the events of a residual table or a raw log (compensated first), streaming it.
-
-    A table with stage columns (``gravity_fx`` …) is taken as a residual of
-    `collide compensate`; anything else as a raw log, compensated chunk by
-    chunk on the way. Memory stays bounded whatever the log's length.
-
-    Returns:
-        ``(report, timeline, detection, located)``; ``report`` is the events.json document.
-    """
-    from .events import build_report
-    from .stream import is_residual_table, residual_chunks, stream_events
-
-    is_residual = is_residual_table(path)
-    chunks = residual_chunks(path, model, compensation, angles, mcap, chunk_rows)
-    detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path))
-    source = {"input": str(path), "model": model.source or model.name, "kind": "residual" if is_residual else "log"}
-    report = build_report(model, timeline, detection, located, source, detect_options, locate_options)
-    return report, timeline, detection, located

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import signed_distance
-from .kinematics import forward_kinematics
-from .model import RobotModel
+from ..robot.kinematics import forward_kinematics
+from ..robot.model import RobotModel
+from ..stages.geometry import signed_distance
 from .mujoco_engine import MujocoRobot
 
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -145,7 +145,7 @@ def rectangle_motion(model: RobotModel, t: np.ndarray, speed: str = "medium", si
     Inverse kinematics from the start pose ``q0``; then ``q̇ = J⁻¹ [v; 0]`` and
     ``q̈ = J⁻¹ ([a; 0] − J̇ q̇)`` from the same Jacobian, so the three agree exactly.
     """
-    from .kinematics import inverse_kinematics, jacobian
+    from ..robot.kinematics import inverse_kinematics, jacobian
 
     q0 = np.asarray(q0, dtype=float)[: model.n_joints]
     R0, o0 = forward_kinematics(model, q0[None])
@@ -330,7 +330,7 @@ def fourier_excitation(model: RobotModel, t: np.ndarray, harmonics: int = 4, bas
     range, the one whose base-wrench regressor has the lowest condition number
     (identifiable part) is returned, as exact ``q, dq, ddq``.
     """
-    from .identify import _column_scale, regressor
+    from ..stages.identify import _column_scale, regressor
 
     rng = np.random.default_rng(seed)
     n = model.n_joints

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .dynamics import to_sensor_frame
-from .errors import CollideError
-from .model import RobotModel
+from ..errors import CollideError
+from ..robot.dynamics import to_sensor_frame
+from ..robot.model import RobotModel
 
 try:  # optional
     import mujoco

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_text_atomic
+from ..atomic import write_text_atomic
+from ..robot.kinematics import forward_kinematics
+from ..robot.model import RobotModel
 from .detect import Detection, DetectionOptions
-from .kinematics import forward_kinematics
 from .locate import Located, LocateOptions
-from .model import RobotModel
 
 FORMAT = "collide-events/1"
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")

@@ -1,0 +1,294 @@
+"""The pipeline's commands: `compensate`, `locate`, `run`, `batch` and `report`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from pipeline.io.logs import WRENCH_COLUMNS, StreamOptions
+from pipeline.robot.load import load_model
+from pipeline.stages.compensate import CompensationOptions, compensate_log
+from pipeline.stages.derivatives import DerivativeOptions
+
+from .app import app, err, log_progress, out, progress_bar, user_errors
+from .options import (
+    JointDelayOpt,
+    JointTopicOpt,
+    ModelOpt,
+    SensorMountOpt,
+    SensorPoseOpt,
+    SensorSignOpt,
+    StageArgs,
+    WrenchFileOpt,
+    WrenchTopicOpt,
+    robot_from_options,
+    with_stage_options,
+)
+
+
+@app.command()
+def compensate(
+    log: Annotated[Path, typer.Argument(help="Log with t, q1..qN, fx..mz (CSV or Parquet).")],
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Residual table (.parquet or .csv).")],
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    angles: Annotated[str, typer.Option(help="Unit of the joint columns: rad or deg.")] = "rad",
+    stages: Annotated[str, typer.Option(help="Stages to subtract, comma-separated.")] = "bias,gravity,inertia",
+    bias: Annotated[
+        tuple[float, float, float, float, float, float] | None,
+        typer.Option(metavar="FX FY FZ MX MY MZ", help="Known sensor offset (N, N·m); estimated when absent."),
+    ] = None,
+    bias_window: Annotated[float, typer.Option(help="Rest window at the start for the bias (s).")] = 0.5,
+    deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.05,
+    deriv_order: Annotated[int, typer.Option(help="Savitzky-Golay polynomial order.")] = 3,
+    threads: Annotated[int, typer.Option(help="Threads for the dynamics kernel.")] = 1,
+    joint_topic: JointTopicOpt = None,
+    wrench_topic: WrenchTopicOpt = None,
+    joint_delay: JointDelayOpt = 0.0,
+    wrench_file: WrenchFileOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
+) -> None:
+    """Subtract sensor bias, gravity and inertia from a log; write the residual table.
+
+    Example:
+
+        collide compensate samples/logs/demo.parquet -m samples/models/aubo_i5.urdf -o residual.parquet
+    """
+    with user_errors():
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        options = CompensationOptions(
+            stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
+            bias=bias, bias_window_s=bias_window,
+            derivatives=DerivativeOptions(deriv_window, deriv_order), threads=threads,
+        )
+        with progress_bar("compensating", not as_json) as update:
+            result = compensate_log(log, robot, options, out=output, angles=angles, progress=update,
+                                    mcap=StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file))
+    for w in result.warnings:
+        err.print(f"warning: {w}", markup=False, highlight=False)
+    if as_json:
+        print(json.dumps({
+            "output": str(output), "samples": result.samples, "duration_s": result.duration_s,
+            "bias": dict(zip(WRENCH_COLUMNS, map(float, result.bias), strict=True)),
+            "bias_source": result.bias_source, "derivatives_estimated": result.derivatives_estimated,
+            "stages": result.stats.as_dict(),
+        }, indent=2))
+        return
+    table = Table(title=f"Residual after each stage — {result.samples:,} samples, "
+                  f"{result.duration_s:.2f} s", title_justify="left")
+    table.add_column("after")
+    table.add_column("")
+    for c in WRENCH_COLUMNS:
+        table.add_column(f"{c} [{'N' if c[0] == 'f' else 'N·m'}]", justify="right")
+    for k, name in enumerate(result.stats.names):
+        for label, values in (("rms", result.stats.rms[k]), ("peak", result.stats.peak[k])):
+            table.add_row(name if label == "rms" else "", label, *(f"{v:.3f}" for v in values))
+    out.print(table)
+    out.print(f"bias ({result.bias_source}): " + " ".join(f"{v:+.3f}" for v in result.bias))
+    if result.derivatives_estimated:
+        out.print(f"dq/ddq estimated from q (Savitzky-Golay, {deriv_window:g} s, order {deriv_order})")
+    out.print(f"wrote {output}")
+
+
+@app.command()
+@with_stage_options
+def locate(
+    log: Annotated[Path, typer.Argument(help="Residual table of `collide compensate`, or a raw log.")],
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Event report (events.json); events.csv beside it.")],
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    wrench_file: WrenchFileOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
+    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
+) -> None:
+    """Detect collision events and locate each contact point on the link surfaces.
+
+    Example:
+
+        collide locate residual.parquet -m samples/models/aubo_i5.toml -o out/events.json
+    """
+    from pipeline.run import locate_input
+    from pipeline.stages.events import write_report
+
+    with user_errors():
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        compensation, detect_options, locate_options = shared.options()
+        report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=shared.angles,
+                                  mcap=shared.streams(wrench_file))
+        write_report(report, output, output.with_suffix(".csv"))
+    if as_json:
+        print(json.dumps(report, indent=2))
+        return
+    table = Table(title=f"{len(report['events'])} events — thresholds on {report['thresholds']['on_n']:.2f} N, "
+                  f"off {report['thresholds']['off_n']:.2f} N", title_justify="left")
+    notes = [e["reason"] or (f"missed by {1000 * e['line_miss']:.1f} mm" if e["line_miss"] else "")
+             for e in report["events"]]
+    for col in ("id", "onset s", "peak N", "link", "case", "point in B [m]", "1σ mm"):
+        table.add_column(col, no_wrap=True)
+    if any(notes):
+        table.add_column("note")
+    for e, note in zip(report["events"], notes, strict=True):
+        point = "-" if e["point"] is None else " ".join(f"{v:+.3f}" for v in e["point"])
+        unc = "-" if e["uncertainty_m"] is None else f"{1000 * e['uncertainty_m']:.1f}"
+        row = [e["id"], f"{e['t_onset']:.3f}", f"{e['peak_force']:.1f}", e["link"] or "-", e["case"], point, unc]
+        table.add_row(*row, *([note] if any(notes) else []))
+    out.print(table)
+    out.print(f"wrote {output} and {output.with_suffix('.csv')}")
+
+
+@app.command()
+@with_stage_options
+def run(
+    log: Annotated[Path, typer.Argument(help="Log with t, q1..qN, fx..mz (CSV or Parquet).")],
+    model: ModelOpt,
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    wrench_file: WrenchFileOpt = None,
+    no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
+) -> None:
+    """The whole pipeline: compensate, detect, locate, evaluate, report.
+
+    Writes DIR/residual.parquet, events.json, events.csv, summary.json, report.md,
+    report.html, annotations.csv and events.mcap.
+
+    Example:
+
+        collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml \
+            --truth samples/logs/demo_truth.csv --out out
+    """
+    from pipeline.run import run_pipeline
+
+    with user_errors():
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        compensation, detection, locate_options = shared.options()
+        with progress_bar("compensating and locating", True) as update:
+            result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options,
+                                  angles=shared.angles, mcap=not no_mcap, progress=update, model_path=str(model),
+                                  mcap_options=shared.streams(wrench_file))
+    for w in result.compensation.warnings:
+        err.print(f"warning: {w}", markup=False, highlight=False)
+    _print_summary(result.report)
+    out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json, events.mcap)")
+
+
+@app.command()
+@with_stage_options
+def batch(
+    inputs: Annotated[list[str], typer.Argument(help="Logs: files, folders (searched recursively) or glob patterns.")],
+    model: ModelOpt,
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder: one folder per log, and fleet/.")],
+    scheduler: Annotated[str | None, typer.Option(help="Address of a running Dask scheduler (tcp://host:8786); "
+                                                       "default: a local cluster.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Worker processes of the local cluster (default: cores).")
+                       ] = None,
+    sequential: Annotated[bool, typer.Option("--sequential", help="One log after another in this process.")
+                          ] = False,
+    keep_residual: Annotated[bool, typer.Option("--residual", help="Keep each log's residual.parquet "
+                                                "(about 250 bytes per sample).")] = False,
+    with_mcap: Annotated[bool, typer.Option("--mcap", help="Write each log's events.mcap.")] = False,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
+) -> None:
+    """Process many logs as `collide run` would, in parallel on Dask, and write a fleet table and report.
+
+    A rerun skips logs already done with the same options (keyed by content
+    hash). A log that fails is reported with its message; the others finish,
+    and the exit status is then 1. Without Dask (the optional `cluster` extra)
+    the logs run one by one.
+
+    Example:
+
+        collide batch logs/ 'archive/2026-*/**/*.mcap' -m samples/models/aubo_i5.toml --out fleet-out
+    """
+    from pipeline.batch import BatchOptions, run_batch
+
+    with user_errors():
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        compensation, detection, locate_options = shared.options()
+        options = BatchOptions(compensation, detection, locate_options, shared.angles, keep_residual, with_mcap,
+                               shared.streams())
+        with log_progress() as update:
+            result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
+    err.print(f"ran: {result.mode}", markup=False, highlight=False)
+    table = Table(title=f"{len(result.logs)} logs", title_justify="left")
+    for col in ("log", "status", "events", "note"):
+        table.add_column(col, overflow="fold")
+    for r in result.logs:
+        table.add_row(Path(r.log).name, r.status, "-" if r.status == "failed" else str(r.events), r.message)
+    out.print(table)
+    out.print(f"fleet: {result.fleet / 'report.html'} (events in {result.fleet / 'events'}/, logs.csv, "
+              "summary.json)")
+    if result.failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    events: Annotated[Path, typer.Argument(help="events.json from `collide locate`.")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
+    model: Annotated[Path | None, typer.Option("--model", "-m", help="Model (default: events.json's).")] = None,
+    residual: Annotated[Path | None, typer.Option(help="Residual table or log (default: events.json's input).")] = None,
+    no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+) -> None:
+    """Evaluate an event report against ground truth and write the report folder.
+
+    Example:
+
+        collide report out/events.json --truth samples/logs/demo_truth.csv --out out/report
+    """
+    from pipeline.report.evaluate import evaluate, read_truth
+    from pipeline.report.folder import write_outputs
+    from pipeline.stages.stream import residual_timeline
+
+    with user_errors():
+        doc = _read_events(events)
+        robot = load_model(model or doc["source"]["model"])
+        source = residual or Path(doc["source"]["input"])
+        timeline = residual_timeline(source, robot)
+        truth_table = read_truth(truth, robot) if truth is not None else None
+        if truth_table is not None:
+            evaluate(doc, truth_table, robot)
+        write_outputs(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
+                      residual_path=source)
+    _print_summary(doc)
+    out.print(f"report: {out_dir / 'report.html'}")
+
+
+def _read_events(path: Path) -> dict:
+    from pipeline.errors import InputError
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "", "an existing events.json") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"line {getattr(exc, 'lineno', '?')}", "valid JSON (an events.json)") from None
+    if not isinstance(doc, dict) or doc.get("format") != "collide-events/1":
+        raise InputError(path, "format", "an events.json written by collide (format collide-events/1)")
+    return doc
+
+
+def _print_summary(report: dict) -> None:
+    from pipeline.report.documents import summary_rows
+
+    table = Table(title="Summary", title_justify="left", show_header=False)
+    table.add_column("figure")
+    table.add_column("value")
+    for k, v in summary_rows(report["summary"]):
+        table.add_row(k, v)
+    out.print(table)

@@ -1,0 +1,93 @@
+"""The `collide` Typer app, its consoles, and the one place user errors become a line on stderr.
+
+Every error a user can cause arrives here as a `CollideError` and leaves as
+one line on stderr with exit status 2; nothing else is caught.
+"""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from pipeline import __version__
+from pipeline.errors import CollideError
+from pipeline.memory import retain_freed_memory
+
+app = typer.Typer(
+    name="collide",
+    help="Collision detection and contact localization for robot arms on a base-mounted "
+    "six-axis force/torque sensor.\n\nExample: collide compensate log.parquet "
+    "--model samples/models/aubo_i5.urdf -o residual.parquet",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+# Piped output is read by programs and people alike: give tables room instead of
+# Rich's 80-column default, so nothing is truncated.
+out = Console(width=None if sys.stdout.isatty() else 160)
+err = Console(stderr=True)
+
+
+def fail(exc: CollideError) -> None:
+    err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+@contextmanager
+def user_errors():
+    try:
+        yield
+    except CollideError as exc:
+        fail(exc)
+
+
+@contextmanager
+def progress_bar(label: str, enabled: bool):
+    """A Rich progress bar on a terminal; nothing when piped."""
+    if not (enabled and err.is_terminal):
+        yield lambda done, total, stage=None: None
+        return
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f} samples"),
+                  TimeRemainingColumn(), console=err, transient=True) as bar:
+        task = bar.add_task(label, total=None)
+
+        def update(done: int, total: int | None, stage: str | None = None) -> None:
+            bar.update(task, completed=done, total=total, **({"description": stage} if stage else {}))
+
+        yield update
+
+
+@contextmanager
+def log_progress():
+    """A Rich progress bar over logs on a terminal; nothing when piped."""
+    if not err.is_terminal:
+        yield lambda done, total, name: None
+        return
+    with Progress(TextColumn("logs"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.description}"), TimeRemainingColumn(), console=err, transient=True) as bar:
+        task = bar.add_task("", total=None)
+
+        def update(done: int, total: int, name: str) -> None:
+            bar.update(task, completed=done, total=total, description=name)
+
+        yield update
+
+
+def version_callback(value: bool) -> None:
+    if value:
+        out.print(f"collide {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[bool, typer.Option("--version", callback=version_callback, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """collide: force compensation and collision localization from a base F/T sensor."""
+    retain_freed_memory()  # chunk buffers are reused, not faulted in afresh for every chunk

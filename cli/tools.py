@@ -1,0 +1,253 @@
+"""The commands around the pipeline: `inspect`, `calibrate`, `excite`, `simulate` and `model`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from pipeline.errors import CollideError
+from pipeline.io.logs import WRENCH_COLUMNS
+from pipeline.robot.load import load_model
+from pipeline.stages.compensate import CompensationOptions, compensate_log
+from pipeline.stages.derivatives import DerivativeOptions
+
+from .app import app, out, user_errors
+from .options import (
+    AnglesOpt,
+    DerivWindowOpt,
+    ModelOpt,
+    SensorMountOpt,
+    SensorPoseOpt,
+    SensorSignOpt,
+    robot_from_options,
+)
+
+
+@app.command()
+def inspect(
+    log: Annotated[Path, typer.Argument(help="A log: MCAP, CSV or Parquet.")],
+    model: Annotated[Path | None, typer.Option("--model", "-m", help="Check joint names and columns.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the findings as JSON.")] = False,
+) -> None:
+    """What is in a log: topics or columns, counts, rates, duration, gaps, joint names.
+
+    Example:
+
+        collide inspect recording.mcap -m samples/models/aubo_i5.toml
+    """
+    from pipeline.io.inspect import inspect_log
+
+    with user_errors():
+        robot = load_model(model) if model is not None else None
+        info = inspect_log(log, robot)
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    out.print(f"[bold]{info['file']}[/bold] ({info['format']}, {info['size_bytes']:,} bytes)")
+    table = Table(show_header=True)
+    for col in ("stream", "type", "count", "rate [Hz]", "duration [s]", "gaps"):
+        table.add_column(col)
+    for st in info["streams"]:
+        table.add_row(st["name"], st["type"], f"{st['count']:,}", _fmt_num(st["rate_hz"]),
+                      _fmt_num(st["duration_s"]), str(len(st["gaps"])))
+    out.print(table)
+    for line in info["findings"]:
+        out.print(f"- {line}", markup=False, highlight=False)
+
+
+def _fmt_num(v) -> str:
+    return "–" if v is None else f"{v:.3f}"
+
+
+@app.command()
+def calibrate(
+    logs: Annotated[list[Path], typer.Argument(help="Contact-free logs (CSV, Parquet or MCAP).")],
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Calibrated model file (.toml).")],
+    holdout: Annotated[Path | None, typer.Option(help="A further log to check the fit on (not fitted).")] = None,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    angles: AnglesOpt = "rad",
+    deriv_window: DerivWindowOpt = 0.05,
+    regularization: Annotated[float, typer.Option(help="Ridge toward the nominal model (relative).")] = 1e-9,
+    outlier_k: Annotated[float, typer.Option(help="Reject samples beyond this many σ.")] = 5.0,
+    stride: Annotated[int, typer.Option(help="Use every k-th sample.")] = 5,
+    show_combinations: Annotated[bool, typer.Option(help="List the identifiable parameter combinations.")] = False,
+) -> None:
+    """Fit the robot's inertial parameters and the sensor bias to contact-free logs.
+
+    Writes a model file every command takes, with a header saying what it was fitted on.
+
+    Example:
+
+        collide calibrate excitation.parquet -m samples/models/aubo_i5.toml -o calibrated.toml
+    """
+    from pipeline.atomic import write_text_atomic
+    from pipeline.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
+
+    with user_errors():
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        if output.suffix.lower() != ".toml":
+            raise CollideError(f"{output}: a model file ending in .toml")
+        options = CalibrationOptions(regularization=regularization, outlier_k=outlier_k, stride=stride)
+        cal = calibrate_logs(robot, logs, options, deriv_window, angles=angles)
+        names = [str(p) for p in logs]
+        write_text_atomic(output, calibrated_model_text(cal, robot, names))
+        held = None
+        if holdout is not None:
+            comp = CompensationOptions(derivatives=DerivativeOptions(deriv_window))
+            before = compensate_log(holdout, robot, comp)
+            after = compensate_log(holdout, load_model(output), comp)
+            held = (before.stats.rms[-1], after.stats.rms[-1])
+            write_text_atomic(output, calibrated_model_text(cal, robot, names, (str(holdout), *held)))
+    table = Table(title=f"Calibration: {cal.rank} identifiable combinations, condition number "
+                  f"{cal.condition_number:.1f}, {cal.samples_used:,} samples", title_justify="left")
+    table.add_column("residual RMS")
+    for c in WRENCH_COLUMNS:
+        table.add_column(c, justify="right")
+    table.add_row("fit log, nominal", *(f"{v:.3f}" for v in cal.rms_before))
+    table.add_row("fit log, calibrated", *(f"{v:.3f}" for v in cal.rms_after))
+    if held is not None:
+        table.add_row("held-out, nominal", *(f"{v:.3f}" for v in held[0]))
+        table.add_row("held-out, calibrated", *(f"{v:.3f}" for v in held[1]))
+    out.print(table)
+    out.print("masses [kg]: " + ", ".join(f"{b.name} {b.mass:.3f}" for b in cal.model.bodies))
+    for note in cal.notes:
+        out.print(f"note: {note}", markup=False, highlight=False)
+    if show_combinations:
+        out.print(f"{cal.rank} identifiable combinations (weights relative to the largest):")
+        for k, combo in enumerate(cal.combinations, start=1):
+            out.print(f"  {k:2d}. " + " ".join(f"{w:+.2f}·{name}" for name, w in combo.items()), markup=False,
+                      highlight=False)
+    out.print(f"wrote {output}")
+
+
+@app.command()
+def excite(
+    model: ModelOpt,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Trajectory to execute (.csv or .parquet).")],
+    duration: Annotated[float, typer.Option(help="Length of the trajectory (s).")] = 120.0,
+    rate: Annotated[float, typer.Option(help="Sample rate of the trajectory (Hz).")] = 250.0,
+    harmonics: Annotated[int, typer.Option(help="Harmonics of the Fourier series.")] = 5,
+    base_hz: Annotated[float, typer.Option(help="Fundamental frequency (Hz).")] = 0.1,
+    amplitude: Annotated[float, typer.Option(help="Fraction of each joint's half range.")] = 1.2,
+    candidates: Annotated[int, typer.Option(help="Random candidates; the best conditioned is kept.")] = 30,
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same trajectory).")] = 0,
+    max_speed: Annotated[float, typer.Option(help="Largest joint speed allowed (rad/s).")] = 1.5,
+) -> None:
+    """Write an excitation trajectory for `collide calibrate`: what to have the robot run and record.
+
+    A finite Fourier series per joint, within the joint limits, at rest for the first second
+    (so the bias shows), chosen among candidates for the lowest condition number of the
+    base-wrench regressor. Check it against your cell's workspace before running it.
+
+    Example:
+
+        collide excite -m samples/models/aubo_i5.toml -o excitation.csv --duration 120
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    from pipeline.atomic import atomic_path
+    from pipeline.sim.simulate import fourier_excitation
+
+    with user_errors():
+        robot = load_model(model)
+        if output.suffix.lower() not in (".csv", ".parquet"):
+            raise CollideError(f"{output}: an output ending in .csv or .parquet")
+        if duration <= 2.0 or rate <= 0:
+            raise CollideError("--duration: more than 2 s (1 s at rest and a fade-in), --rate above 0")
+        t = np.arange(int(duration * rate)) / rate
+        q, dq, ddq, cond = fourier_excitation(robot, t, harmonics, base_hz, candidates, seed, amplitude)
+        for _ in range(8):  # too fast for the robot: the same shapes, slower
+            over = np.abs(dq).max() / max_speed
+            if over <= 1.0:
+                break
+            base_hz /= over * 1.02
+            q, dq, ddq, cond = fourier_excitation(robot, t, harmonics, base_hz, candidates, seed, amplitude)
+        cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(robot.n_joints)}
+        cols |= {f"dq{k + 1}": dq[:, k] for k in range(robot.n_joints)}
+        cols |= {f"ddq{k + 1}": ddq[:, k] for k in range(robot.n_joints)}
+        with atomic_path(output) as tmp:
+            table = pa.table(cols)
+            pq.write_table(table, tmp) if output.suffix.lower() == ".parquet" else pacsv.write_csv(table, tmp)
+    span = np.ptp(q, axis=0)
+    out.print(f"wrote {output}: {t.size:,} samples over {duration:g} s, regressor condition number {cond:.1f}")
+    out.print("joint ranges covered [rad]: " + ", ".join(f"{j} {r:.2f}" for j, r in zip(robot.joint_names, span,
+                                                                                      strict=True)), markup=False)
+    out.print(f"peak speed {np.abs(dq).max():.2f} rad/s, peak acceleration {np.abs(ddq).max():.2f} rad/s²")
+
+
+@app.command()
+def simulate(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (.toml).")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    engine: Annotated[str, typer.Option(help="mujoco (independent physics) or kane (ours).")] = "mujoco",
+) -> None:
+    """Simulate a recording with known contacts: log.csv, log.parquet, log.mcap and truth.csv.
+
+    Example:
+
+        collide simulate samples/scenarios/pushes.toml --out sim
+    """
+    from pipeline.sim.scenario import load_scenario, run_scenario, write_recording
+
+    with user_errors():
+        sc = load_scenario(scenario)
+        rec = run_scenario(sc, engine)
+        files = write_recording(out_dir, sc, rec)
+    out.print(f"simulated {rec.columns['t'].size:,} samples ({sc.duration_s:g} s at {sc.rate_hz:g} Hz, engine "
+              f"{engine}) with {len(rec.truth)} contacts")
+    for f in files:
+        out.print(f"wrote {f}")
+
+
+@app.command("model")
+def show_model(
+    model: ModelOpt,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the model as the project's JSON model file.")] = False,
+) -> None:
+    """Describe a robot model: joints, bodies, masses, surfaces, sensor mount.
+
+    Example:
+
+        collide model -m samples/models/aubo_i5.urdf
+    """
+    from pipeline.robot.modelfile import model_to_dict
+
+    with user_errors():
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+    if as_json:
+        print(json.dumps(model_to_dict(robot), indent=2))
+        return
+    table = Table(title=f"{robot.name}: {robot.n_joints} joints, {robot.total_mass:.3f} kg",
+                  title_justify="left")
+    for col in ("body", "joint", "type", "mass [kg]", "surfaces"):
+        table.add_column(col)
+    notes = []
+    for i, body in enumerate(robot.bodies):
+        joint = robot.joints[i - 1] if i else None
+        kinds = ", ".join(s.kind + ("*" if s.note else "") for s in body.surfaces) or "-"
+        unusable = [m for m in body.meshes if m.problem]
+        if unusable:
+            kinds += f" (+{len(unusable)} mesh not usable for localization)"
+        notes += [f"{body.name}: * {s.note}" for s in body.surfaces if s.note]
+        notes += [f"{body.name}: mesh {m.filename}: {m.problem}" for m in unusable]
+        table.add_row(body.name, joint.name if joint else "(base)", joint.kind if joint else "fixed",
+                      f"{body.mass:.4f}", kinds)
+    out.print(table)
+    for note in notes:
+        out.print(note, markup=False, highlight=False)
+    T = np.asarray(robot.sensor.T_B_S)
+    out.print(f"sensor: origin {T[:3, 3].round(4).tolist()} in B, sign {robot.sensor.sign:+d}; "
+              f"gravity {np.asarray(robot.gravity).tolist()}")

@@ -1,0 +1,351 @@
+"""The MCAP file itself: its records, chunks and channels, read in bulk.
+
+Chunk records come from the `mcap` library's record-level reader and are
+decompressed here; a small numba pass frames the records of a chunk into
+per-channel payload offsets (`RawMessages`), which `pipeline.io.cdr` decodes.
+`scan` walks a whole file one chunk at a time for `collide inspect`. A
+truncated file yields every complete message before the damage, and the
+reader says what was lost.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from ..errors import InputError, check_input_file
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+@dataclass
+class ChannelInfo:
+    id: int
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    message_encoding: str
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+
+@dataclass
+class RawMessages:
+    """Messages of one channel: the bytes of their payloads, and their log times."""
+
+    buffers: list[np.ndarray] = field(default_factory=list)  # (chunk bytes, offsets, lengths, log times)
+    offsets: list[np.ndarray] = field(default_factory=list)
+    lengths: list[np.ndarray] = field(default_factory=list)
+    log_times: list[np.ndarray] = field(default_factory=list)
+    loose: list[tuple[bytes, int]] = field(default_factory=list)  # messages outside chunks
+
+
+@dataclass
+class ChannelTimes:
+    """What `scan` keeps of one channel: its messages' log times and its first payload."""
+
+    log_times: list[np.ndarray] = field(default_factory=list)  # ns, per chunk, in file order
+    loose: list[int] = field(default_factory=list)  # ns, of messages outside chunks
+    first: bytes | None = None
+
+    def times_s(self) -> np.ndarray:
+        """All log times in s, sorted."""
+        return np.sort(np.concatenate([*self.log_times, np.array(self.loose, dtype=np.int64)])) * 1e-9
+
+
+@dataclass
+class Scan:
+    channels: dict[int, ChannelInfo]
+    times: dict[int, ChannelTimes]
+    truncated: str | None  # what was lost, when the file ends early
+    messages: int
+
+
+@njit(cache=True, inline="always")
+def _record_length(buf, p, n):  # pragma: no cover - compiled
+    """Length of the record at ``p``, or -1 where a damaged length (negative, past the end) ends framing."""
+    length = np.int64(0)
+    for k in range(8):
+        length |= np.int64(buf[p + 1 + k]) << (8 * k)
+    if length < 0 or length > n - p - 9:
+        return -1
+    return length
+
+
+@njit(cache=True)
+def _frame(buf, want):  # pragma: no cover - compiled
+    """Message records of a decompressed chunk: channel, log time, payload offset and length."""
+    n = buf.shape[0]
+    p = 0
+    count = 0
+    # first pass: count, so the outputs are allocated once
+    while p + 9 <= n:
+        length = _record_length(buf, p, n)
+        if length < 0:
+            break
+        if buf[p] == 5 and length >= 22:
+            count += 1
+        p += 9 + length
+    chan = np.empty(count, np.int64)
+    times = np.empty(count, np.int64)
+    offs = np.empty(count, np.int64)
+    lens = np.empty(count, np.int64)
+    p = 0
+    i = 0
+    while p + 9 <= n and i < count:
+        length = _record_length(buf, p, n)
+        if length < 0:
+            break
+        if buf[p] == 5 and length >= 22:
+            c = np.int64(buf[p + 9]) | (np.int64(buf[p + 10]) << 8)
+            t = np.int64(0)
+            for k in range(8):
+                t |= np.int64(buf[p + 15 + k]) << (8 * k)
+            chan[i] = c
+            times[i] = t
+            offs[i] = p + 31
+            lens[i] = length - 22
+            i += 1
+        p += 9 + length
+    keep = np.zeros(count, np.bool_)
+    for j in range(count):
+        for w in want:
+            if chan[j] == w:
+                keep[j] = True
+    return chan[keep], times[keep], offs[keep], lens[keep]
+
+
+@njit(cache=True)
+def definition_records(buf):  # pragma: no cover - compiled
+    """Offsets and lengths of the Schema (0x03) and Channel (0x04) records inside a chunk."""
+    n = buf.shape[0]
+    p = 0
+    out_o = []
+    out_l = []
+    while p + 9 <= n:
+        length = _record_length(buf, p, n)
+        if length < 0:
+            break
+        if buf[p] == 3 or buf[p] == 4:
+            out_o.append(p)
+            out_l.append(length)
+        p += 9 + length
+    return out_o, out_l
+
+
+def read_definition(buf: np.ndarray, at: int, length: int):
+    """Parse one Schema or Channel record found inside a chunk: ('schema', id, name, encoding) or ('channel', ...)."""
+    body = buf[at + 9:at + 9 + length].tobytes()
+
+    def string(p):
+        n = struct.unpack_from("<I", body, p)[0]
+        return body[p + 4:p + 4 + n].decode("utf-8", errors="replace"), p + 4 + n
+
+    if buf[at] == 3:
+        sid = struct.unpack_from("<H", body, 0)[0]
+        name, p = string(2)
+        encoding, p = string(p)
+        return ("schema", sid, name, encoding)
+    cid, sid = struct.unpack_from("<HH", body, 0)
+    topic, p = string(4)
+    encoding, p = string(p)
+    return ("channel", cid, sid, topic, encoding)
+
+
+def decompress(chunk, data, source: str) -> bytes:
+    """The records of ``chunk``, whose (compressed) bytes are ``data``."""
+    if chunk.compression in ("", None):
+        return bytes(data)
+    if chunk.compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=chunk.uncompressed_size)
+    if chunk.compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    raise InputError(source, "chunk", f"zstd, lz4 or no compression, got '{chunk.compression}'")
+
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
+
+
+@dataclass
+class _ChunkRecord:
+    """A chunk's compression and where its records lie in the file (read only when decompressed)."""
+
+    compression: str
+    start: int
+    end: int
+    uncompressed_size: int
+    first_ns: int = 0  # the log time of its first message (the chunk header's message_start_time)
+
+
+def _string(body, p: int) -> tuple[str, int]:
+    n = struct.unpack_from("<I", body, p)[0]
+    if p + 4 + n > len(body):
+        raise ValueError("string past the end of its record")
+    return bytes(body[p + 4:p + 4 + n]).decode("utf-8", errors="replace"), p + 4 + n
+
+
+def top_level(mm) -> tuple[list, str | None]:
+    """The top-level records that matter (Schema, Channel, Chunk, Message), skipping the rest by length.
+
+    mcap's StreamReader parses every record, the message indexes after each
+    chunk included, in Python: most of the reading time for a file of small
+    messages. The layout is simple enough to walk directly.
+    """
+    n = len(mm)
+    if n < 8 or mm[:8] != MAGIC:
+        raise InputError("", "", "")
+    p = 8
+    out: list = []
+    problem = None
+    view = memoryview(mm)
+    while p < n:
+        if p + 9 > n:
+            problem = f"the file ends inside a record header at byte {p}"
+            break
+        op = mm[p]
+        length = struct.unpack_from("<Q", mm, p + 1)[0]
+        if length > n - p - 9:
+            problem = f"a record at byte {p} runs past the end of the file (truncated or damaged)"
+            break
+        body = view[p + 9:p + 9 + length]
+        try:
+            if op == OP_SCHEMA:
+                sid = struct.unpack_from("<H", body, 0)[0]
+                name, q = _string(body, 2)
+                encoding, q = _string(body, q)
+                out.append(("schema", sid, name, encoding))
+            elif op == OP_CHANNEL:
+                cid, sid = struct.unpack_from("<HH", body, 0)
+                topic, q = _string(body, 4)
+                encoding, q = _string(body, q)
+                out.append(("channel", cid, sid, topic, encoding))
+            elif op == OP_CHUNK:
+                first_ns, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
+                compression, q = _string(body, 28)
+                records_len = struct.unpack_from("<Q", body, q)[0]
+                if q + 8 + records_len > len(body):
+                    raise ValueError("chunk records past the end of the chunk")
+                at = p + 9 + q + 8
+                out.append(("chunk", _ChunkRecord(compression, at, at + records_len, size, first_ns)))
+            elif op == OP_MESSAGE:
+                cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", body, 0)
+                out.append(("message", cid, log_time, bytes(body[22:])))
+            elif op == 0x02:  # footer: the end
+                break
+        except (struct.error, ValueError) as exc:
+            problem = f"a damaged record at byte {p} ({exc})"
+            break
+        finally:
+            body.release()
+        p += 9 + length
+    view.release()  # the map can only close once no view of it is left
+    return out, problem
+
+
+def add_framed(raw: dict[int, RawMessages], data: np.ndarray, want: np.ndarray) -> dict[int, int]:
+    """Frame a decompressed chunk's messages of the ``want`` channels into ``raw``; their count per channel."""
+    chan, times, offs, lens = _frame(data, want)
+    counts = {}
+    for cid in np.unique(chan):
+        sel = chan == cid
+        r = raw.setdefault(int(cid), RawMessages())
+        r.buffers.append(data)
+        r.offsets.append(offs[sel])
+        r.lengths.append(lens[sel])
+        r.log_times.append(times[sel])
+        counts[int(cid)] = int(sel.sum())
+    return counts
+
+
+def scan(path: str | Path) -> Scan:
+    """An MCAP file's channels, with each message's log time and each channel's first payload.
+
+    One chunk is decompressed at a time and only 8 bytes per message are
+    kept, so a long bag is described in memory far below its size.
+
+    Raises:
+        InputError: not an MCAP file, or empty.
+    """
+    path = check_input_file(path, "an MCAP recording")
+    source = str(path)
+    channels: dict[int, ChannelInfo] = {}
+    times: dict[int, ChannelTimes] = {}
+    schema_names: dict[int, tuple[str, str]] = {}
+    messages = 0
+
+    def define(d) -> None:
+        if d[0] == "schema":
+            schema_names[d[1]] = (d[2], d[3])
+        else:
+            name, enc = schema_names.get(d[2], ("", ""))
+            channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
+
+    def entry(cid: int, payload) -> ChannelTimes:  # payload: bytes or a view, copied for the first only
+        e = times.setdefault(cid, ChannelTimes())
+        if e.first is None:
+            e.first = bytes(payload)
+        return e
+
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        if hasattr(mmap, "MADV_RANDOM"):  # as in McapStream: the walk maps no more than it reads
+            mm.madvise(mmap.MADV_RANDOM)
+        try:
+            records, truncated = top_level(mm)
+        except InputError:
+            raise InputError(source, "", "an MCAP file (it does not start with the MCAP magic bytes)") from None
+        if hasattr(mmap, "MADV_DONTNEED"):
+            mm.madvise(mmap.MADV_DONTNEED)
+        # A channel is defined before its first message, in its chunk or earlier (a truncated
+        # file has no summary to repeat the definitions). A chunk that fails to decompress is
+        # damaged: keep the others.
+        lost_chunks = 0
+        for rec in records:
+            if rec[0] in ("schema", "channel"):
+                define(rec)
+                continue
+            if rec[0] == "message":
+                if rec[1] in channels:
+                    entry(rec[1], rec[3]).loose.append(rec[2])
+                    channels[rec[1]].count += 1
+                    messages += 1
+                continue
+            chunk = rec[1]
+            try:
+                compressed = os.pread(fh.fileno(), chunk.end - chunk.start, chunk.start)  # not the map's pages
+                data = np.frombuffer(decompress(chunk, compressed, source), dtype=np.uint8)
+            except InputError:
+                raise
+            except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
+                lost_chunks += 1
+                continue
+            for at, length in zip(*definition_records(data), strict=True):
+                try:
+                    define(read_definition(data, at, length))
+                except (struct.error, UnicodeDecodeError, ValueError):
+                    continue
+            chan, log_times, offs, lens = _frame(data, np.array(list(channels), dtype=np.int64))
+            for cid in map(int, np.unique(chan)):
+                sel = np.flatnonzero(chan == cid)
+                o, n = int(offs[sel[0]]), int(lens[sel[0]])
+                entry(cid, data[o:o + n]).log_times.append(log_times[sel])
+                channels[cid].count += sel.size
+            messages += chan.size
+    if lost_chunks:
+        truncated = (truncated + "; " if truncated else "") + f"{lost_chunks} chunk(s) could not be decompressed"
+    if not channels:
+        raise InputError(source, "", "an MCAP recording with channels" + (f" ({truncated})" if truncated else ""))
+    return Scan(channels, times, truncated, messages)

@@ -1,0 +1,98 @@
+"""events.mcap: the residual wrench as a channel, each event as a Foxglove Event, and scene markers.
+
+It replays beside the original bag: the contact point and the line of action
+appear at each event's peak, in the base frame.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path
+from ..robot.model import RobotModel
+
+
+def _stamp(t: float) -> dict:
+    ns = int(round(t * 1e9))
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _residual_chunks(path: Path):
+    import pyarrow.parquet as pq
+
+    from ..io.logs import WRENCH_COLUMNS
+
+    for batch in pq.ParquetFile(path).iter_batches(batch_size=65536, columns=["t", *WRENCH_COLUMNS]):
+        yield (batch.column(0).to_numpy(), np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
+
+
+def _residual_source(residual_path: Path | None, model: RobotModel | None):
+    """``(t, residual)`` chunks of a residual table (Parquet read directly), or of a raw log compensated again."""
+    if residual_path is None:
+        return ()
+    from ..stages.stream import is_residual_table, residual_chunks
+
+    if Path(residual_path).suffix.lower() in (".parquet", ".pq") and is_residual_table(residual_path):
+        return _residual_chunks(residual_path)
+    if model is None:
+        raise ValueError("a raw log or CSV residual table needs the model to be read")
+    return ((t, w) for t, _q, w in residual_chunks(residual_path, model))
+
+
+def write_mcap(path: Path, report: dict, residual_path: Path | None, model: RobotModel | None = None) -> None:
+    """events.mcap: the residual wrench (streamed from ``residual_path``), events, scene markers.
+
+    ``residual_path`` is a residual table or a raw log (compensated again with the default options, with
+    ``model``); None leaves the residual channel empty.
+    """
+    from mcap.writer import Writer
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="collide")
+        obj = json.dumps({"type": "object"}).encode()
+        wrench_schema = w.register_schema("collide.WrenchStamped", "jsonschema", obj)
+        event_schema = w.register_schema("foxglove.Event", "jsonschema", obj)
+        scene_schema = w.register_schema("foxglove.SceneUpdate", "jsonschema", obj)
+        ch_w = w.register_channel("/collide/residual", "json", wrench_schema)
+        ch_e = w.register_channel("/collide/events", "json", event_schema)
+        ch_s = w.register_channel("/collide/markers", "json", scene_schema)
+        for t, residual_s in _residual_source(residual_path, model):
+            for i in range(t.size):
+                ns = int(round(t[i] * 1e9))
+                r = residual_s[:, i].tolist()
+                msg = {"header": {"stamp": _stamp(t[i]), "frame_id": "sensor"},
+                       "wrench": {"force": {"x": r[0], "y": r[1], "z": r[2]},
+                                  "torque": {"x": r[3], "y": r[4], "z": r[5]}}}
+                w.add_message(ch_w, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
+        for e in report["events"]:
+            ns = int(round(e["t_onset"] * 1e9))
+            meta = {k: str(e.get(k)) for k in ("id", "link", "case", "peak_force", "truth_id", "distance_error")}
+            w.add_message(ch_e, log_time=ns, publish_time=ns, data=json.dumps(
+                {"start": _stamp(e["t_onset"]), "end": _stamp(e["t_end"]), "metadata": meta}).encode())
+            if e["point"] is None:
+                continue
+            p = e["point"]
+            f = np.asarray(e["force"])
+            direction = f / max(np.linalg.norm(f), 1e-300)
+            a, b = np.asarray(p) - 0.3 * direction, np.asarray(p) + 0.1 * direction
+            pose = {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
+            entity = {
+                "timestamp": _stamp(e["t_peak"]), "frame_id": "base", "id": e["id"],
+                "lifetime": _stamp(max(e["t_end"] - e["t_peak"], 0.5)), "frame_locked": False, "metadata": [],
+                "spheres": [{"pose": pose, "size": {"x": 0.02, "y": 0.02, "z": 0.02},
+                             "color": {"r": 1.0, "g": 0.5, "b": 0.0, "a": 1.0}}],
+                "lines": [{"type": 0, "pose": {"position": {"x": 0, "y": 0, "z": 0},
+                                               "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
+                           "thickness": 0.004, "scale_invariant": False,
+                           "points": [{"x": a[0], "y": a[1], "z": a[2]}, {"x": b[0], "y": b[1], "z": b[2]}],
+                           "color": {"r": 0.16, "g": 0.45, "b": 0.65, "a": 1.0}, "colors": [], "indices": []}],
+                "arrows": [], "cubes": [], "cylinders": [], "triangles": [], "texts": [], "models": [],
+            }
+            ns_peak = int(round(e["t_peak"] * 1e9))
+            w.add_message(ch_s, log_time=ns_peak, publish_time=ns_peak,
+                          data=json.dumps({"deletions": [], "entities": [entity]}).encode())
+        w.finish()

@@ -1,0 +1,150 @@
+"""The report's figures: the residual over time, each event in the robot's pose, the error distributions.
+
+Each returns PNG bytes; matplotlib is imported when a figure is drawn, not before.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from ..robot.kinematics import forward_kinematics
+from ..robot.model import RobotModel
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def timeline_figure(timeline, report: dict, truth_rows: list[dict] | None) -> bytes:
+    """The residual's |f| and |m| over the log (largest per time bin) with the levels and events."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, fnorm, mnorm = timeline.series()
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
+    ax1.plot(t, fnorm, lw=0.6, color="#1f4e79", label="|f| residual")
+    th = report["thresholds"]
+    ax1.axhline(th["on_n"], color="#c0392b", lw=0.8, ls="--", label=f"on {th['on_n']:.2f} N")
+    ax1.axhline(th["off_n"], color="#e67e22", lw=0.8, ls=":", label=f"off {th['off_n']:.2f} N")
+    ax2.plot(t, mnorm, lw=0.6, color="#145a32", label="|m| residual (about S)")
+    for ax in (ax1, ax2):
+        for e in report["events"]:
+            ax.axvspan(e["t_onset"], e["t_end"], color="#f5b041", alpha=0.35, lw=0)
+        for tr in truth_rows or []:
+            ax.axvspan(tr["t_start"], tr["t_end"], ymin=0, ymax=0.06, color="#7d3c98", alpha=0.8, lw=0)
+    ax1.set_ylabel("force [N]")
+    ax2.set_ylabel("moment [N·m]")
+    ax2.set_xlabel("t [s] (log time base)")
+    ax1.legend(loc="upper right", fontsize=8)
+    ax2.legend(loc="upper right", fontsize=8)
+    ax1.set_title("Residual after compensation; detected events shaded" +
+                  ("; true contacts as purple bars" if truth_rows else ""), fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _cylinder_mesh(s, T_B_body, n=16):
+    """Wireframe lines of an axial primitive (or a box / sphere outline) in B."""
+    lines = []
+    R = T_B_body[:3, :3] @ s.pose[:3, :3]
+    o = T_B_body[:3, :3] @ s.pose[:3, 3] + T_B_body[:3, 3]
+    a = np.linspace(0, 2 * np.pi, n + 1)
+    if s.kind in ("cylinder", "capsule"):
+        for z in (-0.5 * s.length, 0.5 * s.length):
+            ring = np.column_stack([s.radius * np.cos(a), s.radius * np.sin(a), np.full(a.size, z)])
+            lines.append(ring @ R.T + o)
+        for ang in a[:-1:2]:
+            seg = np.array([[s.radius * np.cos(ang), s.radius * np.sin(ang), -0.5 * s.length],
+                            [s.radius * np.cos(ang), s.radius * np.sin(ang), 0.5 * s.length]])
+            lines.append(seg @ R.T + o)
+    elif s.kind == "sphere":
+        for plane in range(3):
+            ring = np.zeros((a.size, 3))
+            ring[:, plane] = s.radius * np.cos(a)
+            ring[:, (plane + 1) % 3] = s.radius * np.sin(a)
+            lines.append(ring @ R.T + o)
+    else:
+        hx, hy, hz = 0.5 * np.asarray(s.size)
+        corners = np.array([[x, y, z] for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)])
+        for i in range(8):
+            for j in range(i + 1, 8):
+                if np.sum(np.abs(corners[i] - corners[j]) > 1e-12) == 1:
+                    lines.append(corners[[i, j]] @ R.T + o)
+    return lines
+
+
+def event_figure(model: RobotModel, q_peak: np.ndarray, event: dict, true_point) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    R, o = forward_kinematics(model, q_peak[None])
+    fig = plt.figure(figsize=(5.2, 5.0))
+    ax = fig.add_subplot(111, projection="3d")
+    wires: dict[str, list[np.ndarray]] = {"#c0392b": [], "#7f8c8d": []}
+    for b, body in enumerate(model.bodies):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R[0, b], o[0, b]
+        color = "#c0392b" if body.name == event["link"] else "#7f8c8d"
+        wires[color] += [seg for s in body.surfaces for seg in _cylinder_mesh(s, T)]
+    for color, segs in wires.items():  # one collection per colour: far faster than a plot call per segment
+        if segs:
+            ax.add_collection3d(Line3DCollection(segs, colors=color, linewidths=0.6))
+    f, m = np.asarray(event["force"]), np.asarray(event["moment"])
+    if np.linalg.norm(f) > 0:
+        e = f / np.linalg.norm(f)
+        r0 = np.cross(f, m) / (f @ f)
+        centre = np.asarray(event["point"]) if event["point"] is not None else r0
+        line = centre + np.array([-0.5, 0.5])[:, None] * e
+        ax.plot(line[:, 0], line[:, 1], line[:, 2], color="#2874a6", lw=1.2, label="line of action")
+        ax.quiver(*(centre - 0.15 * e), *(0.12 * e), color="#2874a6", arrow_length_ratio=0.3)
+    if event["point"] is not None:
+        ax.scatter(*event["point"], color="#e67e22", s=40, label="estimated point", depthshade=False)
+    if true_point is not None:
+        ax.scatter(*true_point, color="#7d3c98", s=40, marker="x", label="true point", depthshade=False)
+    allp = o[0]
+    span = max(0.35, float(np.ptp(allp, axis=0).max()) * 0.7)
+    mid = allp.mean(axis=0)
+    ax.set_xlim(mid[0] - span, mid[0] + span)
+    ax.set_ylim(mid[1] - span, mid[1] + span)
+    ax.set_zlim(max(-0.05, mid[2] - span), mid[2] + span)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(f"{event['id']} at t = {event['t_peak']:.3f} s: {event['link'] or 'no point'}", fontsize=9)
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def error_figure(report: dict) -> bytes | None:
+    errs = [e["distance_error"] for e in report["events"] if e.get("distance_error") is not None]
+    lat = [e["latency_s"] for e in report["events"] if e.get("latency_s") is not None]
+    if not errs and not lat:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.2))
+    if errs:
+        a1.hist(np.asarray(errs) * 1000, bins=min(30, max(5, len(errs))), color="#1f4e79")
+    a1.set_xlabel("position error [mm] (Euclidean)")
+    a1.set_ylabel("events")
+    if lat:
+        a2.hist(np.asarray(lat) * 1000, bins=min(30, max(5, len(lat))), color="#145a32")
+    a2.set_xlabel("detection latency [ms] (onset − true start)")
+    fig.tight_layout()
+    return _png(fig)

@@ -1,0 +1,68 @@
+"""The output folder of `collide run` / `collide report`: what a safety engineer hands to a customer.
+
+- ``events.json`` / ``events.csv``: the event report (with truth fields when a truth table is given);
+- ``summary.json``: the detection and error figures (also embedded in events.json);
+- ``report.md`` and a self-contained ``report.html`` (figures embedded as PNG, no network);
+- ``annotations.csv``: start, end, label per event, for plotting tools;
+- ``events.mcap``: the residual wrench as a channel, each event as a record shaped like
+  Foxglove's Event (start, end, metadata) and scene markers (contact point, line of
+  action), to replay beside the original bag.
+
+Every file is written whole (temporary name, then rename); the same inputs
+give the same bytes (no timestamps, seeded randomness, fixed key order).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_text_atomic
+from ..robot.model import RobotModel
+from ..stages.events import to_csv
+from .documents import annotations_csv, html_document, markdown
+from .evaluate import true_point_at_peak
+from .events_mcap import write_mcap
+from .figures import error_figure, event_figure, timeline_figure
+
+MAX_EVENT_FIGURES = 12
+
+
+def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline,
+                  truth_rows: list[dict] | None = None, mcap: bool = True,
+                  residual_path: Path | None = None) -> list[Path]:
+    """Write the report folder; returns the files written.
+
+    Args:
+        timeline: the log's `pipeline.stages.stream.Timeline` (the residual's envelope over time).
+        residual_path: the residual table or the raw log, streamed into events.mcap's residual channel.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = [("timeline", timeline_figure(timeline, report, truth_rows))]
+    truth_by_id = {tr["event_id"]: tr for tr in truth_rows or []}
+    for e in report["events"][:MAX_EVENT_FIGURES]:
+        tr = truth_by_id.get(e.get("truth_id"))
+        true_p = true_point_at_peak(model, e, tr) if tr else None
+        figures.append((e["id"], event_figure(model, np.asarray(e["q_peak"]), e, true_p)))
+    err_png = error_figure(report)
+    if err_png is not None:
+        figures.append(("errors", err_png))
+    written = []
+
+    def text(name: str, content: str) -> None:
+        write_text_atomic(out / name, content)
+        written.append(out / name)
+
+    text("events.json", json.dumps(report, indent=2, allow_nan=False) + "\n")
+    text("events.csv", to_csv(report))
+    text("summary.json", json.dumps(report["summary"], indent=2, allow_nan=False) + "\n")
+    text("report.md", markdown(report))
+    text("report.html", html_document(report, figures))
+    text("annotations.csv", annotations_csv(report))
+    if mcap:
+        write_mcap(out / "events.mcap", report, residual_path, model)
+        written.append(out / "events.mcap")
+    return written

@@ -1,0 +1,336 @@
+"""The robot description every stage shares: `RobotModel` and the parts it is made of.
+
+A model is built once and never mutated (STYLE: model and data are separate).
+Its moving bodies are numbered as the dynamics kernels use them: body 0 is the
+base (fixed to frame B, it contributes its weight only), body ``k + 1`` is the
+child of actuated joint ``k``; links joined by fixed joints are merged into
+the body they hang from, their inertias combined and their surfaces moved
+into that body's frame.
+
+Loaders build it through `assemble` (a tree of links and joints, fixed
+joints merged): `pipeline.robot.urdf` (the format robot vendors ship),
+`pipeline.robot.modelfile` (the project's own TOML/JSON file) and
+`pipeline.robot.load` (either, by file extension, with the sensor options).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import ModelError, UnknownLinkError
+from .spatial import transform_xyz_rpy
+
+STANDARD_GRAVITY = 9.80665
+DEFAULT_GRAVITY = (0.0, 0.0, -STANDARD_GRAVITY)
+SURFACE_KINDS = ("cylinder", "capsule", "sphere", "box")
+MOVABLE_JOINTS = ("revolute", "continuous", "prismatic")
+
+
+def frozen(a: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    arr = np.array(a, dtype=float)
+    if shape is not None:
+        arr = arr.reshape(shape)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """An outer-surface primitive of a link, posed in the link's frame.
+
+    Axial primitives (cylinder, capsule) run along the pose's local z and are
+    centred on its origin, as URDF's ``<cylinder>``; ``length`` is the
+    cylinder's length (for a capsule, that of its straight part). ``size`` is
+    a box's full extent along its local x, y, z. ``note`` says where a
+    primitive that the model did not state came from (a mesh's bounding one).
+    """
+
+    kind: str
+    pose: np.ndarray
+    radius: float = 0.0
+    length: float = 0.0
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    note: str = ""
+
+    def moved(self, T: np.ndarray) -> Surface:
+        """The same primitive with its pose premultiplied by ``T``."""
+        return dataclasses.replace(self, pose=frozen(T @ self.pose))
+
+
+@dataclass(frozen=True, eq=False)
+class MeshRef:
+    """A ``<mesh>`` collision element, kept as the URDF names it.
+
+    Localization uses a mesh through its bounding primitive (`pipeline.robot.meshes`)
+    when the link states no primitives; ``problem`` says why a mesh could not
+    be used (not found, unsupported format).
+    """
+
+    filename: str
+    pose: np.ndarray
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    problem: str = ""
+
+    def moved(self, T: np.ndarray) -> MeshRef:
+        return dataclasses.replace(self, pose=frozen(T @ self.pose))
+
+
+@dataclass(frozen=True, eq=False)
+class Link:
+    """A rigid body: mass (kg), centre of mass (m) and inertia about it (kg·m²), in its frame."""
+
+    name: str
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+    surfaces: tuple[Surface, ...] = ()
+    meshes: tuple[MeshRef, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class Joint:
+    """An actuated joint.
+
+    ``origin`` is the pose of the child body's frame at zero joint position in
+    the parent body's frame (fixed joints already folded in); the joint then
+    rotates (or slides) the child about ``axis``, a unit vector in the child
+    frame.
+    """
+
+    name: str
+    kind: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray
+    lower: float | None = None
+    upper: float | None = None
+    velocity: float | None = None
+    effort: float | None = None
+
+    @property
+    def is_prismatic(self) -> bool:
+        return self.kind == "prismatic"
+
+
+@dataclass(frozen=True, eq=False)
+class SensorMount:
+    """Where the F/T sensor sits: ``T_B_S`` (pose of S in B) and the sign it reports with."""
+
+    T_B_S: np.ndarray = field(default_factory=lambda: frozen(np.eye(4)))
+    sign: int = 1
+
+    @classmethod
+    def from_pose(cls, xyz: Sequence[float], rpy: Sequence[float], sign: int = 1) -> SensorMount:
+        return cls(T_B_S=frozen(transform_xyz_rpy(xyz, rpy)), sign=sign)
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """A fixed-base robot: base body, one body per actuated joint, sensor, gravity.
+
+    ``links[k]`` is the body moved by ``joints[k]``; ``parents[k]`` is the
+    body index (0 = base, ``j + 1`` = child of joint ``j``) that joint ``k``
+    hangs from, always smaller than ``k + 1``. ``frames`` maps every link
+    name of the source file, merged ones included, to ``(body index, pose of
+    the link in that body's frame)``.
+    """
+
+    name: str
+    base: Link
+    links: tuple[Link, ...]
+    joints: tuple[Joint, ...]
+    parents: tuple[int, ...]
+    gravity: np.ndarray
+    sensor: SensorMount
+    frames: Mapping[str, tuple[int, np.ndarray]]
+    source: str = ""
+
+    # -- structure ---------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def bodies(self) -> tuple[Link, ...]:
+        """Base first, then the moving bodies in joint order."""
+        return (self.base, *self.links)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        return tuple(b.name for b in self.bodies)
+
+    @property
+    def total_mass(self) -> float:
+        return float(sum(b.mass for b in self.bodies))
+
+    def body_index(self, link: str) -> int:
+        """Index of the body a link belongs to (merged links map to their body)."""
+        try:
+            return self.frames[link][0]
+        except KeyError:
+            raise UnknownLinkError(link, sorted(self.frames)) from None
+
+    def joint_index(self, name: str) -> int:
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise UnknownLinkError(name, list(self.joint_names), what="joint") from None
+
+    def with_sensor(self, sensor: SensorMount) -> RobotModel:
+        return dataclasses.replace(self, sensor=sensor)
+
+    def with_gravity(self, gravity: Sequence[float]) -> RobotModel:
+        return dataclasses.replace(self, gravity=frozen(gravity, (3,)))
+
+    def unusable_surfaces(self) -> list[str]:
+        """Links whose only collision geometry is meshes that could not be used (see `MeshRef.problem`)."""
+        return [b.name for b in self.bodies if b.meshes and not b.surfaces]
+
+    def fingerprint(self) -> str:
+        """A hash of everything the dynamics depend on (keys compiled-kernel caches)."""
+        h = hashlib.sha256()
+        for b in self.bodies:
+            h.update(np.array([b.mass, *b.com, *b.inertia.ravel()]).tobytes())
+        for j, p in zip(self.joints, self.parents, strict=True):
+            h.update(j.kind.encode())
+            h.update(np.array([p, *j.origin.ravel(), *j.axis]).tobytes())
+        h.update(np.asarray(self.gravity).tobytes())
+        h.update(np.asarray(self.sensor.T_B_S).tobytes() + bytes([self.sensor.sign & 0xFF]))
+        return h.hexdigest()[:16]
+
+
+# ---------------------------------------------------------------------------
+# building a model from a tree of links and joints (shared by the loaders)
+# ---------------------------------------------------------------------------
+@dataclass
+class RawJoint:
+    name: str
+    kind: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray
+    limits: dict[str, float | None]
+    place: str
+
+
+def combine(name: str, parts: list[tuple[Link, np.ndarray]]) -> Link:
+    """Merge links rigidly fixed to one body (pose of each in the body frame) into one Link."""
+    mass = sum(link.mass for link, _ in parts)
+    if mass > 0.0:
+        com = sum(link.mass * (T[:3, :3] @ link.com + T[:3, 3]) for link, T in parts) / mass
+    else:
+        com = np.zeros(3)
+    inertia = np.zeros((3, 3))
+    for link, T in parts:
+        R = T[:3, :3]
+        d = R @ link.com + T[:3, 3] - com
+        # rotate to the body axes, then the parallel-axis theorem
+        inertia += R @ link.inertia @ R.T + link.mass * (d @ d * np.eye(3) - np.outer(d, d))
+    surfaces = tuple(s.moved(T) for link, T in parts for s in link.surfaces)
+    meshes = tuple(m.moved(T) for link, T in parts for m in link.meshes)
+    return Link(name, float(mass), frozen(com), frozen(inertia), surfaces, meshes)
+
+
+def assemble(
+    name: str,
+    links: dict[str, Link],
+    joints: list[RawJoint],
+    source: str,
+    gravity: Sequence[float] = DEFAULT_GRAVITY,
+    sensor: SensorMount | None = None,
+) -> RobotModel:
+    """Turn a tree of links and joints into a `RobotModel`, merging fixed joints."""
+    children: dict[str, list[RawJoint]] = {}
+    child_of: dict[str, RawJoint] = {}
+    for j in joints:
+        for end in (j.parent, j.child):
+            if end not in links:
+                raise ModelError(source, j.place, f"a link named '{end}' (the joint refers to it)")
+        if j.child in child_of:
+            raise ModelError(source, j.place, f"link '{j.child}' to have one parent joint, not two")
+        child_of[j.child] = j
+        children.setdefault(j.parent, []).append(j)
+    roots = [n for n in links if n not in child_of]
+    if len(roots) != 1:
+        what = "no root (the joints form a loop)" if not roots else f"roots {roots}"
+        raise ModelError(source, "", f"one root link in the tree, found {what}")
+
+    # Depth-first from the root, children in file order: bodies are numbered as
+    # they are visited (the order Pinocchio uses), each collecting the links
+    # rigidly attached to it.
+    body_parts: list[list[tuple[Link, np.ndarray]]] = [[]]
+    body_names: list[str] = [roots[0]]
+    frames: dict[str, tuple[int, np.ndarray]] = {}
+    out_joints: list[Joint] = []
+    parents: list[int] = []
+    stack: list[tuple[str, int, np.ndarray, RawJoint | None]] = [(roots[0], 0, np.eye(4), None)]
+    visited = 0
+    while stack:
+        link_name, body, T_body_parent, j = stack.pop()
+        visited += 1
+        if j is None:
+            T_body_link = np.eye(4)
+        elif j.kind == "fixed":
+            T_body_link = T_body_parent @ j.origin
+        else:
+            lim = j.limits
+            out_joints.append(
+                Joint(
+                    j.name, j.kind, body_names[body], j.child,
+                    frozen(T_body_parent @ j.origin), frozen(j.axis),
+                    lim.get("lower"), lim.get("upper"), lim.get("velocity"), lim.get("effort"),
+                )
+            )
+            parents.append(body)
+            body = len(body_names)
+            body_names.append(link_name)
+            body_parts.append([])
+            T_body_link = np.eye(4)
+        frames[link_name] = (body, frozen(T_body_link))
+        body_parts[body].append((links[link_name], T_body_link))
+        for child in reversed(children.get(link_name, [])):
+            stack.append((child.child, body, T_body_link, child))
+    if visited != len(links):
+        raise ModelError(source, "", "every link connected to the root by joints")
+    bodies = [combine(n, parts) for n, parts in zip(body_names, body_parts, strict=True)]
+    return RobotModel(
+        name=name,
+        base=bodies[0],
+        links=tuple(bodies[1:]),
+        joints=tuple(out_joints),
+        parents=tuple(parents),
+        gravity=frozen(gravity, (3,)),
+        sensor=sensor or SensorMount(),
+        frames=frames,
+        source=source,
+    )
+
+
+def check_link(source: str, link: Link, place: str, physical: bool = True) -> None:
+    values = np.r_[link.mass, link.com, link.inertia.ravel()]
+    if not np.all(np.isfinite(values)):
+        raise ModelError(source, place, "finite mass, centre of mass and inertia")
+    if not physical:  # a fitted model that says so: linear in its parameters, fine for compensation
+        return
+    if link.mass < 0:
+        raise ModelError(source, place, f"a mass >= 0 kg, got {link.mass}")
+    if link.mass > 0:
+        eig = np.linalg.eigvalsh(link.inertia)
+        tol = 1e-12 * max(1.0, float(np.abs(eig).max()))
+        if eig.min() < -tol:
+            raise ModelError(source, place, "a positive semi-definite inertia matrix")
+
+
+__all__ = ["DEFAULT_GRAVITY", "Joint", "Link", "MeshRef", "RobotModel", "SensorMount", "Surface"]
