@@ -14,6 +14,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
 AUBO_URDF = ROOT / "samples" / "models" / "aubo_i5.urdf"
 BRANCHY_URDF = DATA / "branchy.urdf"
+ROBOTS = ROOT / "samples" / "robots"
+UR5E_URDF = ROBOTS / "ur5e" / "ur_description" / "urdf" / "ur5e.urdf"
+PANDA_URDF = ROBOTS / "panda" / "example-robot-data" / "robots" / "panda_description" / "urdf" / "panda.urdf"
 
 
 @pytest.fixture(scope="session")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import AUBO_URDF, BRANCHY_URDF, random_states, rel_err
+from conftest import AUBO_URDF, BRANCHY_URDF, PANDA_URDF, UR5E_URDF, random_states, rel_err
 
 from pipeline.robot.dynamics import base_wrench, kane_joint_torques
 from pipeline.robot.kernels import base_wrench_fast
@@ -53,7 +53,7 @@ class PinocchioRobot:
         return tau, w
 
 
-@pytest.mark.parametrize("path", [AUBO_URDF, BRANCHY_URDF], ids=["aubo_i5", "branchy"])
+@pytest.mark.parametrize("path", [AUBO_URDF, BRANCHY_URDF, UR5E_URDF], ids=["aubo_i5", "branchy", "ur5e"])
 def test_joint_torques_and_base_wrench_agree_with_pinocchio_on_1000_random_states(path):
     model = load_urdf(path)
     ref = PinocchioRobot(path, model.joint_names)
@@ -85,3 +85,30 @@ def test_static_torques_are_pinocchios_generalized_gravity(branchy):
         g = pin.computeGeneralizedGravity(ref.m, ref.d, qp)
         expected = np.array([g[ref.m.idx_vs[i]] for i in ref.ids])
         np.testing.assert_allclose(tau[k], expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+def _panda_with_mimic(tmp_path, multiplier: str, offset: str):
+    text = PANDA_URDF.read_text().replace('<mimic joint="panda_finger_joint1"/>',
+                                          f'<mimic joint="panda_finger_joint1" multiplier="{multiplier}" '
+                                          f'offset="{offset}"/>')
+    path = tmp_path / "panda.urdf"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("mimic", [None, ("-0.5", "0.01")], ids=["as-shipped", "multiplier-offset"])
+def test_panda_with_its_mimic_finger_agrees_with_pinocchio_expanded_by_hand(mimic, tmp_path):
+    path = PANDA_URDF if mimic is None else _panda_with_mimic(tmp_path, *mimic)
+    multiplier, offset = (1.0, 0.0) if mimic is None else map(float, mimic)
+    model = load_urdf(path)
+    assert model.n_joints == 9 and model.coordinate_names[-1] == "panda_finger_joint1"
+    ref = PinocchioRobot(path, model.joint_names)  # Pinocchio takes the mimic joint as a joint of its own
+    rng = np.random.default_rng(4)
+    n = 500
+    q = np.column_stack([rng.uniform(-2.5, 2.5, (n, 7)), rng.uniform(0.0, 0.04, n)])
+    dq, ddq = rng.uniform(-2.0, 2.0, (n, 8)), rng.uniform(-6.0, 6.0, (n, 8))
+    ours = base_wrench(model, model.expand(q.T).T, model.expand(dq.T, rates=True).T,
+                       model.expand(ddq.T, rates=True).T, frame="base")
+    by_hand = [np.column_stack([v, multiplier * v[:, 7] + c]) for v, c in ((q, offset), (dq, 0.0), (ddq, 0.0))]
+    w_ref = np.array([ref.torques_and_base_wrench(*s)[1] for s in zip(*by_hand, strict=True)])
+    assert rel_err(ours, w_ref) <= 1e-9

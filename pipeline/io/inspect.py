@@ -62,7 +62,7 @@ def inspect_log(path: str | Path, model: RobotModel | None = None) -> dict:
         try:
             cm = resolve_columns(names, model, str(path))
             extra = "with" if cm.dq else "without"
-            info["findings"].append(f"joint columns match the model's {model.n_joints} joints ({extra} dq)")
+            info["findings"].append(f"joint columns match the model's {model.n_coordinates} joints ({extra} dq)")
         except InputError as exc:
             info["findings"].append(f"does not match the model: {exc.expected}")
     for st in info["streams"]:
@@ -91,7 +91,7 @@ def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:
             names = parse_joint_state(r.first, str(path), ch.topic)["names"]
             entry["joint_names"] = names
             if model is not None:
-                missing = [j for j in model.joint_names if j not in names]
+                missing = [j for j in model.coordinate_names if j not in names]
                 info["findings"].append(f"{ch.topic}: " + ("joint names cover the model" if not missing else
                                                            f"missing model joints {', '.join(missing)}"))
         info["streams"].append(entry)

@@ -89,14 +89,15 @@ def resolve_columns(names: list[str], model: RobotModel, source: str) -> ColumnM
 
     Joint columns are ``q1…qN`` in the model's joint order, or named after
     the joints (``q_shoulder_joint``); derivatives likewise, all or none.
+    Mimic joints have no column: they follow their leaders (`RobotModel.expand`).
     """
     present = set(names)
     if "t" not in present:
         raise InputError(source, "header", f"a column 't' (time, s); found {_shown(names)}")
 
     def group(prefix: str, required: bool) -> tuple[str, ...] | None:
-        numbered = tuple(f"{prefix}{k + 1}" for k in range(model.n_joints))
-        named = tuple(f"{prefix}_{j}" for j in model.joint_names)
+        numbered = tuple(f"{prefix}{k + 1}" for k in range(model.n_coordinates))
+        named = tuple(f"{prefix}_{j}" for j in model.coordinate_names)
         for option in (numbered, named):
             have = [c in present for c in option]
             if all(have):
@@ -104,7 +105,7 @@ def resolve_columns(names: list[str], model: RobotModel, source: str) -> ColumnM
             if any(have) and (required or prefix != "q"):
                 missing = [c for c, ok in zip(option, have, strict=True) if not ok]
                 raise InputError(source, "header", f"all of {', '.join(option)} "
-                                 f"(the model has {model.n_joints} joints); missing {', '.join(missing)}")
+                                 f"(the model has {model.n_coordinates} joints); missing {', '.join(missing)}")
         if required:
             raise InputError(source, "header", f"joint columns {numbered[0]}…{numbered[-1]} or "
                              f"{named[0]}…; found {_shown(names)}")
@@ -203,7 +204,7 @@ class LogReader:
             if self._first_piece is None:
                 raise InputError(self.source, "", "wrench samples within the joint stream's time span "
                                  "(the two streams do not overlap in time)")
-            n = self.model.n_joints
+            n = self.model.n_coordinates
             names = ["t", *(f"q{k + 1}" for k in range(n))]
             if self._first_piece[2] is not None:
                 names += [f"dq{k + 1}" for k in range(n)]
@@ -302,7 +303,7 @@ class LogReader:
 
     def _aligned_batches(self) -> Iterator[pa.RecordBatch]:
         """Record batches of ``chunk_rows`` from the aligned pieces of an MCAP stream or split files."""
-        n = self.model.n_joints
+        n = self.model.n_coordinates
         with_dq = self._first_piece[2] is not None
         held: list[dict[str, np.ndarray]] = []
         count = 0
@@ -373,10 +374,12 @@ class LogReader:
         dq = np.stack([cols[c] for c in cm.dq]) * scale if cm.dq else None
         ddq = np.stack([cols[c] for c in cm.ddq]) * scale if cm.ddq else None
         wrench = np.stack([cols[c] for c in cm.wrench])
-        return LogChunk(t, q, dq, ddq, wrench, first)
+        m = self.model  # mimic joints follow their leaders; without any, the arrays pass as they are
+        return LogChunk(t, m.expand(q), None if dq is None else m.expand(dq, rates=True),
+                        None if ddq is None else m.expand(ddq, rates=True), wrench, first)
 
     def _check_angles(self, q: np.ndarray, cols, cm: ColumnMap, first: int) -> None:
-        for k, joint in enumerate(self.model.joints):
+        for k, joint in enumerate(self.model.joints[i] for i in self.model.coordinates):
             if joint.is_prismatic:
                 continue
             lo = joint.lower if joint.lower is not None else -2 * math.pi
@@ -514,7 +517,7 @@ class SplitStream:
     def __iter__(self):
         from .mcap import OVERLAP_KNOTS, Aligner
 
-        cm, n = self.cm, self.model.n_joints
+        cm, n = self.cm, self.model.n_coordinates
         jit = _table_chunks(self.joints, ["t", *cm.q, *(cm.dq or [])], self.rows)
         aligner = Aligner(n, self.gap_factor)
         counts = [0, 0]

@@ -464,14 +464,14 @@ class McapStream:
             docs = decode_json(rj, source, jc.topic)
             vj = None
             if docs:
-                cols = tuple(f"q{k + 1}" for k in range(self.model.n_joints))
+                cols = tuple(f"q{k + 1}" for k in range(self.model.n_coordinates))
                 if cols[0] not in docs[0]:
-                    cols = tuple(f"q_{j}" for j in self.model.joint_names)
+                    cols = tuple(f"q_{j}" for j in self.model.coordinate_names)
                 tj, qj = _json_stream(docs, cols, source, jc.topic)
             else:
-                tj, qj = np.zeros(0), np.zeros((0, self.model.n_joints))
+                tj, qj = np.zeros(0), np.zeros((0, self.model.n_coordinates))
         else:
-            sj, lj, qj, vj = decode_joint_state(rj, source, jc.topic, self.model.joint_names)
+            sj, lj, qj, vj = decode_joint_state(rj, source, jc.topic, self.model.coordinate_names)
             tj = np.where(sj > 0, _seconds(sj), _seconds(lj))
             if vj is None and tj.size:
                 vj = np.full_like(qj, np.nan)  # this group has messages without velocities
@@ -491,7 +491,7 @@ class McapStream:
         return tj - self.joint_delay_s, qj, vj, tw, ww
 
     def __iter__(self):
-        n = self.model.n_joints
+        n = self.model.n_coordinates
         joints = _Ordered(self.source, self.jc.topic)
         wrench = _Ordered(self.source, self.wc.topic)
         aligner = Aligner(n, self.gap_factor)

@@ -1,14 +1,19 @@
-"""Mesh collision geometry of a URDF: reading it, and the bounding primitive localization uses.
+"""Collision meshes of a URDF: finding and reading them, their box tree, and their bounding primitive.
 
 Most vendors' URDFs describe collision geometry as ``<mesh>`` files only.
-Localization intersects lines with primitives, so each readable mesh of a
-link without primitives is replaced by the capsule or cylinder of least
-volume, along one of the mesh's principal axes, that contains every vertex
-(`bounding_primitive`). It is an outer approximation: a contact point found
-on it lies off the mesh's surface by about the primitive's gap to the mesh,
-which `PrimitiveFit` states. Fits are cached by content (`fit_mesh`).
+Localization meets lines of action with the mesh's own triangles, through
+the box tree of `pipeline.robot.bvh`. Each mesh also gets the capsule or
+cylinder of least volume, along one of its principal axes, that holds every
+vertex (`bounding_primitive`), with its gap to the mesh (`PrimitiveFit`):
+`collide model` shows it, and it tells how far a primitive stand-in for the
+mesh would be off.
 
-Readers: STL (binary and ASCII) and Wavefront OBJ (``v`` and ``f`` lines).
+Reading is trimesh's (STL, OBJ, and Collada through pycollada, its units
+applied; the scene graph of a Collada file is flattened with its node
+transforms). A prepared mesh (triangles, box tree, bounding primitive) is
+cached by the file's content and scale under `pipeline.cache.cache_dir`, so
+a cached load neither parses the file nor imports trimesh.
+
 A mesh file is found from ``package://PKG/rest`` by looking for a folder
 named PKG above the URDF, then in ``$ROS_PACKAGE_PATH`` and
 ``$COLLIDE_PACKAGE_PATH`` (each a ``:``-separated list of folders that hold
@@ -18,18 +23,21 @@ relative names are taken as paths (relative to the URDF's folder).
 
 from __future__ import annotations
 
+import hashlib
 import os
-import struct
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..cache import cache_dir
+from .bvh import Bvh, build_bvh
 
 SURFACE_SAMPLES = 4000  # points on the primitive for its gap to the mesh
 NEAREST = 32  # mesh samples whose triangles are measured exactly, per point
-FIT_VERSION = "1"  # part of the fit cache's key: change it when the fit changes
+CACHE_VERSION = "2"  # part of the cache key: change it when the preparation changes
+FORMATS = (".stl", ".obj", ".dae")
 
 
 class MeshError(ValueError):
@@ -53,23 +61,28 @@ def resolve_mesh(filename: str, urdf_path: Path) -> Path | None:
 
 
 def read_mesh(path: Path) -> np.ndarray:
-    """Triangles of an STL or OBJ file, (m, 3, 3) in the file's units.
+    """Triangles of an STL, OBJ or Collada file, (m, 3, 3), in metres for Collada (its ``<unit>``), else as stored.
 
     Raises:
         MeshError: an unsupported format, or a file that is not a mesh of that format.
     """
-    return _parse(_supported(path), path.read_bytes())
+    suffix = _supported(path)
+    import trimesh
 
-
-def _supported(path: Path) -> str:
-    suffix = path.suffix.lower()
-    if suffix not in (".stl", ".obj"):
-        raise MeshError(f"an STL or OBJ mesh, got {suffix or 'no suffix'} (convert it, e.g. with meshlab)")
-    return suffix
-
-
-def _parse(suffix: str, data: bytes) -> np.ndarray:
-    tris = _stl(data) if suffix == ".stl" else _obj(data.decode("utf-8", errors="replace"))
+    try:
+        loaded = trimesh.load(str(path), file_type=suffix[1:], force="scene")
+    except Exception as exc:  # trimesh raises what its parsers raise: every one means "not such a mesh"
+        raise MeshError(f"a readable {suffix[1:].upper()} mesh ({exc.__class__.__name__})") from None
+    units = getattr(loaded, "units", None)
+    if suffix == ".dae" and units not in (None, "meters", "m"):
+        try:
+            loaded = loaded.convert_units("meters")
+        except Exception:
+            raise MeshError(f"a Collada unit collide can convert to metres, got {units!r}") from None
+    parts = [g.triangles @ T[:3, :3].T + T[:3, 3] for name in loaded.graph.nodes_geometry
+             for T, g in [(loaded.graph[name][0], loaded.geometry[loaded.graph[name][1]])]
+             if hasattr(g, "triangles")]
+    tris = np.concatenate(parts).astype(float) if parts else np.zeros((0, 3, 3))
     if tris.shape[0] == 0:
         raise MeshError("a mesh with at least one triangle")
     if not np.all(np.isfinite(tris)):
@@ -77,83 +90,57 @@ def _parse(suffix: str, data: bytes) -> np.ndarray:
     return tris
 
 
-def _stl(data: bytes) -> np.ndarray:
-    if len(data) >= 84:
-        (count,) = struct.unpack_from("<I", data, 80)
-        if len(data) == 84 + 50 * count:  # binary: the size says so, whatever the header's first bytes
-            rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
-                                count=count, offset=84)
-            return rec["v"].astype(float)
-    text = data.decode("ascii", errors="replace")
-    if not text.lstrip().startswith("solid"):
-        raise MeshError("a binary STL (84 + 50 bytes per triangle) or an ASCII STL ('solid ...')")
-    coords = [line.split()[1:4] for line in text.splitlines() if line.strip().startswith("vertex")]
-    try:
-        v = np.array(coords, dtype=float)
-    except ValueError:
-        raise MeshError("three numbers on every ASCII STL 'vertex' line") from None
-    if v.shape[0] % 3:
-        raise MeshError("three vertices per ASCII STL facet")
-    return v.reshape(-1, 3, 3)
+def _supported(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise MeshError(f"an STL, OBJ or Collada (.dae) mesh, got {suffix or 'no suffix'} (convert it, e.g. with "
+                        "meshlab)")
+    return suffix
 
 
-def _obj(text: str) -> np.ndarray:
-    vertices, faces = [], []
-    for line in text.splitlines():
-        parts = line.split()
-        if not parts:
-            continue
-        if parts[0] == "v":
-            vertices.append(parts[1:4])
-        elif parts[0] == "f":
-            idx = [int(p.split("/")[0]) for p in parts[1:]]
-            faces += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]  # fan of a polygon
-    try:
-        v = np.array(vertices, dtype=float).reshape(-1, 3)
-        f = np.array(faces, dtype=np.int64).reshape(-1, 3)
-    except ValueError:
-        raise MeshError("'v x y z' and 'f i j k' lines in the OBJ file") from None
-    f = np.where(f < 0, f + len(v), f - 1)  # 1-based, negative counts from the end
-    if f.size and (f.min() < 0 or f.max() >= len(v)):
-        raise MeshError("OBJ face indices within the vertex list")
-    return v[f]
+@dataclass(frozen=True, eq=False)
+class CollisionMesh:
+    """A mesh ready for localization, in its own frame (scale applied): box tree and bounding primitive."""
+
+    bvh: Bvh
+    bound: PrimitiveFit
+
+    @property
+    def triangles(self) -> np.ndarray:
+        return self.bvh.triangles
 
 
-def fit_mesh(path: Path, scale, pose: np.ndarray) -> PrimitiveFit:
-    """The bounding primitive of a mesh file, scaled then posed in its link's frame.
-
-    Fits are cached by the file's content, the scale and the pose (under the
-    cache folder of `pipeline.cache.cache_dir`), so a large mesh costs its
-    fit once, not at every model load.
+def load_collision_mesh(path: Path, scale=(1.0, 1.0, 1.0)) -> CollisionMesh:
+    """A mesh file, scaled, with its box tree and bounding primitive; cached by content and scale.
 
     Raises:
         MeshError, OSError: the file cannot be used.
     """
-    import hashlib
-    import json
-
-    suffix = _supported(path)
+    _supported(path)
     data = path.read_bytes()
     scale = np.asarray(scale, dtype=float)
-    pose = np.asarray(pose, dtype=float)
-    key = hashlib.sha256(FIT_VERSION.encode() + data + scale.tobytes() + pose.tobytes()).hexdigest()[:24]
-    cached = _cache_folder() / f"{key}.json"
+    key = hashlib.sha256(CACHE_VERSION.encode() + path.suffix.lower().encode() + data + scale.tobytes()
+                         ).hexdigest()[:24]
+    cached = _cache_folder() / f"{key}.npz"
     try:
-        d = json.loads(cached.read_text())
-        return PrimitiveFit(d["kind"], np.array(d["pose"]), d["radius"], d["length"], d["gap_median"], d["gap_p95"])
-    except (OSError, ValueError, KeyError):
+        with np.load(cached) as z:
+            bvh = Bvh(**{k: z[k] for k in ("triangles", "lo", "hi", "left", "right", "start", "count")})
+            bound = PrimitiveFit(str(z["kind"]), z["pose"], *map(float, z["fit"]))
+        return CollisionMesh(bvh, bound)
+    except (OSError, ValueError, KeyError, TypeError):
         pass
-    triangles = _parse(suffix, data) * scale
-    fit = bounding_primitive(triangles @ pose[:3, :3].T + pose[:3, 3])
-    doc = {"kind": fit.kind, "pose": fit.pose.tolist(), "radius": fit.radius, "length": fit.length,
-           "gap_median": fit.gap_median, "gap_p95": fit.gap_p95}
+    triangles = read_mesh(path) * scale
+    mesh = CollisionMesh(build_bvh(triangles), bounding_primitive(triangles))
+    b = mesh.bound
     try:
-        tmp = cached.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(doc))
+        fd, tmp = tempfile.mkstemp(dir=cached.parent, suffix=".npz.tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **mesh.bvh.arrays(), kind=b.kind, pose=b.pose,
+                     fit=np.array([b.radius, b.length, b.gap_median, b.gap_p95]))
         os.replace(tmp, cached)
-    except OSError:  # a read-only cache: fit again next time
+    except OSError:  # a read-only cache: prepare it again next time
         pass
-    return fit
+    return mesh
 
 
 def _cache_folder() -> Path:
@@ -161,8 +148,24 @@ def _cache_folder() -> Path:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
-        pass
+        folder = Path(tempfile.gettempdir()) / "collide-meshes"
+        folder.mkdir(parents=True, exist_ok=True)
     return folder
+
+
+def decimate(triangles: np.ndarray, cell_m: float) -> np.ndarray:
+    """A light copy of a mesh for drawing: vertices clustered on a ``cell_m`` grid, collapsed triangles dropped."""
+    v = triangles.reshape(-1, 3)
+    keys = np.floor(v / cell_m).astype(np.int64)
+    _, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    centre = np.zeros((inverse.max() + 1, 3))
+    np.add.at(centre, inverse, v)
+    centre /= np.bincount(inverse)[:, None]
+    f = inverse.reshape(-1, 3)
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    f = np.unique(np.sort(f[keep], axis=1), axis=0)
+    return centre[f]
 
 
 @dataclass(frozen=True)

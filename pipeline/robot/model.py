@@ -19,12 +19,15 @@ import dataclasses
 import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import ModelError, UnknownLinkError
 from .spatial import transform_xyz_rpy
+
+if TYPE_CHECKING:
+    from .meshes import CollisionMesh
 
 STANDARD_GRAVITY = 9.80665
 DEFAULT_GRAVITY = (0.0, 0.0, -STANDARD_GRAVITY)
@@ -48,7 +51,7 @@ class Surface:
     centred on its origin, as URDF's ``<cylinder>``; ``length`` is the
     cylinder's length (for a capsule, that of its straight part). ``size`` is
     a box's full extent along its local x, y, z. ``note`` says where a
-    primitive that the model did not state came from (a mesh's bounding one).
+    primitive that the model did not state came from.
     """
 
     kind: str
@@ -65,17 +68,20 @@ class Surface:
 
 @dataclass(frozen=True, eq=False)
 class MeshRef:
-    """A ``<mesh>`` collision element, kept as the URDF names it.
+    """A ``<mesh>`` collision element: the file as the URDF names it, its pose in the link, and its triangles.
 
-    Localization uses a mesh through its bounding primitive (`pipeline.robot.meshes`)
-    when the link states no primitives; ``problem`` says why a mesh could not
-    be used (not found, unsupported format).
+    ``mesh`` holds the triangles in the mesh's own frame (scale applied) with
+    their box tree and bounding primitive (`pipeline.robot.meshes`);
+    localization meets lines with those triangles. ``problem`` says why a
+    mesh could not be used (not found, unsupported format); ``mesh`` is then
+    None.
     """
 
     filename: str
     pose: np.ndarray
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     problem: str = ""
+    mesh: CollisionMesh | None = None
 
     def moved(self, T: np.ndarray) -> MeshRef:
         return dataclasses.replace(self, pose=frozen(T @ self.pose))
@@ -92,6 +98,15 @@ class Link:
     surfaces: tuple[Surface, ...] = ()
     meshes: tuple[MeshRef, ...] = ()
 
+    @property
+    def collision_meshes(self) -> tuple[MeshRef, ...]:
+        """The meshes localization can use (read, with their triangles)."""
+        return tuple(m for m in self.meshes if m.mesh is not None)
+
+    @property
+    def has_geometry(self) -> bool:
+        return bool(self.surfaces or self.collision_meshes)
+
 
 @dataclass(frozen=True, eq=False)
 class Joint:
@@ -100,7 +115,9 @@ class Joint:
     ``origin`` is the pose of the child body's frame at zero joint position in
     the parent body's frame (fixed joints already folded in); the joint then
     rotates (or slides) the child about ``axis``, a unit vector in the child
-    frame.
+    frame. A mimic joint (URDF ``<mimic>``) has no coordinate of its own: it
+    moves as ``multiplier × q[leader] + offset``, ``mimic`` holding
+    ``(leader joint index, multiplier, offset)``.
     """
 
     name: str
@@ -113,6 +130,7 @@ class Joint:
     upper: float | None = None
     velocity: float | None = None
     effort: float | None = None
+    mimic: tuple[int, float, float] | None = None
 
     @property
     def is_prismatic(self) -> bool:
@@ -166,6 +184,38 @@ class RobotModel:
     def joint_names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints)
 
+    # -- coordinates: the joints a log carries (mimic joints follow their leaders) --
+    @property
+    def coordinates(self) -> tuple[int, ...]:
+        """Indices of the joints with a coordinate of their own (every joint but the mimic ones)."""
+        return tuple(k for k, j in enumerate(self.joints) if j.mimic is None)
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        return tuple(self.joints[k].name for k in self.coordinates)
+
+    @property
+    def n_coordinates(self) -> int:
+        return len(self.coordinates)
+
+    def expand(self, q: np.ndarray, rates: bool = False) -> np.ndarray:
+        """Joint values (n_joints, N) from coordinate values (n_coordinates, N).
+
+        A mimic joint gets ``multiplier × leader + offset`` (``rates``: no
+        offset, for velocities and accelerations). Without mimic joints ``q``
+        is returned as it is.
+        """
+        if self.n_coordinates == self.n_joints:
+            return q
+        q = np.asarray(q, dtype=float)
+        out = np.empty((self.n_joints, *q.shape[1:]))
+        out[list(self.coordinates)] = q
+        for k, j in enumerate(self.joints):
+            if j.mimic is not None:
+                leader, multiplier, offset = j.mimic
+                out[k] = multiplier * out[leader] + (0.0 if rates else offset)
+        return out
+
     @property
     def link_names(self) -> tuple[str, ...]:
         return tuple(b.name for b in self.bodies)
@@ -195,7 +245,7 @@ class RobotModel:
 
     def unusable_surfaces(self) -> list[str]:
         """Links whose only collision geometry is meshes that could not be used (see `MeshRef.problem`)."""
-        return [b.name for b in self.bodies if b.meshes and not b.surfaces]
+        return [b.name for b in self.bodies if b.meshes and not b.surfaces and not any(m.mesh for m in b.meshes)]
 
     def fingerprint(self) -> str:
         """A hash of everything the dynamics depend on (keys compiled-kernel caches)."""
@@ -223,6 +273,7 @@ class RawJoint:
     axis: np.ndarray
     limits: dict[str, float | None]
     place: str
+    mimic: tuple[str, float, float] | None = None  # leader joint name, multiplier, offset
 
 
 def combine(name: str, parts: list[tuple[Link, np.ndarray]]) -> Link:
@@ -274,6 +325,7 @@ def assemble(
     body_names: list[str] = [roots[0]]
     frames: dict[str, tuple[int, np.ndarray]] = {}
     out_joints: list[Joint] = []
+    mimics: list[RawJoint] = []  # the raw joint of each actuated joint, in order
     parents: list[int] = []
     stack: list[tuple[str, int, np.ndarray, RawJoint | None]] = [(roots[0], 0, np.eye(4), None)]
     visited = 0
@@ -294,6 +346,7 @@ def assemble(
                 )
             )
             parents.append(body)
+            mimics.append(j)
             body = len(body_names)
             body_names.append(link_name)
             body_parts.append([])
@@ -305,6 +358,7 @@ def assemble(
     if visited != len(links):
         raise ModelError(source, "", "every link connected to the root by joints")
     bodies = [combine(n, parts) for n, parts in zip(body_names, body_parts, strict=True)]
+    out_joints = _resolve_mimics(out_joints, mimics, source)
     return RobotModel(
         name=name,
         base=bodies[0],
@@ -316,6 +370,23 @@ def assemble(
         frames=frames,
         source=source,
     )
+
+
+def _resolve_mimics(joints: list[Joint], raw: list[RawJoint], source: str) -> list[Joint]:
+    """Give each mimic joint its leader's index; a leader must be an actuated joint that is no mimic itself."""
+    index = {j.name: k for k, j in enumerate(joints)}
+    out = []
+    for joint, r in zip(joints, raw, strict=True):
+        if r.mimic is None:
+            out.append(joint)
+            continue
+        leader, multiplier, offset = r.mimic
+        k = index.get(leader)
+        if k is None or raw[k].mimic is not None:
+            raise ModelError(source, f"{r.place} <mimic joint='{leader}'>",
+                             "the name of an actuated joint that is not a mimic joint itself")
+        out.append(dataclasses.replace(joint, mimic=(k, float(multiplier), float(offset))))
+    return out
 
 
 def check_link(source: str, link: Link, place: str, physical: bool = True) -> None:

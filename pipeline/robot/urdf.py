@@ -1,7 +1,7 @@
 """Reading a URDF: links, inertials, collision geometry, joints, into a `RobotModel`.
 
-A link whose collision geometry is ``<mesh>`` files only gets their bounding
-primitives (`pipeline.robot.meshes`); xacro must be expanded first.
+Collision ``<mesh>`` files are read with their triangles (`pipeline.robot.meshes`);
+xacro must be expanded first (a ``xmlns:xacro`` declaration alone is fine).
 """
 
 from __future__ import annotations
@@ -28,6 +28,20 @@ from .model import (
 from .spatial import inertia_matrix, transform_xyz_rpy
 
 XACRO_NS = "http://www.ros.org/wiki/xacro"
+XACRO_HINT = "plain URDF, found xacro: expand the file first (xacro robot.urdf.xacro > robot.urdf)"
+
+
+def _refuse_xacro(root: ET.Element, source: str) -> None:
+    """Real xacro (its elements, ``${...}`` or ``$(...)``) is refused; a ``xmlns:xacro`` declaration alone is not."""
+    for el in root.iter():
+        tag = el.tag if isinstance(el.tag, str) else ""
+        if tag.startswith("{" + XACRO_NS + "}"):
+            raise ModelError(source, f"<xacro:{tag.split('}', 1)[1]}>", XACRO_HINT)
+        for key, value in el.attrib.items():
+            if "${" in value or "$(" in value:
+                raise ModelError(source, f"<{tag} {key}='{value}'>", XACRO_HINT)
+        if el.text and ("${" in el.text or "$(" in el.text):
+            raise ModelError(source, f"<{tag}>", XACRO_HINT)
 
 
 def _floats(text: str | None, n: int, source: str, place: str, default=None) -> np.ndarray:
@@ -118,34 +132,30 @@ def _urdf_link(el: ET.Element, source: str) -> Link:
             surfaces.append(item)
         elif isinstance(item, MeshRef):
             meshes.append(item)
-    if meshes and not surfaces:
-        surfaces, meshes = _mesh_primitives(meshes, source)
+    meshes = _load_meshes(meshes, source)
     link = Link(name, float(mass), frozen(com), frozen(inertia), tuple(surfaces), tuple(meshes))
     check_link(source, link, place)
     return link
 
 
-def _mesh_primitives(meshes: list[MeshRef], source: str) -> tuple[list[Surface], list[MeshRef]]:
-    """The bounding primitive of each usable mesh, and the meshes with what kept the others out."""
-    from .meshes import MeshError, fit_mesh, resolve_mesh
+def _load_meshes(meshes: list[MeshRef], source: str) -> list[MeshRef]:
+    """Each mesh with its triangles, or with what kept it out (`MeshRef.problem`)."""
+    from .meshes import MeshError, load_collision_mesh, resolve_mesh
 
-    surfaces, kept = [], []
+    loaded = []
     for mesh in meshes:
         path = resolve_mesh(mesh.filename, Path(source))
         if path is None:
-            kept.append(dataclasses.replace(mesh, problem="file not found"))
+            loaded.append(dataclasses.replace(mesh, problem="file not found"))
             continue
         try:
-            fit = fit_mesh(path, mesh.scale, mesh.pose)
+            geometry = load_collision_mesh(path, mesh.scale)
         except (MeshError, OSError) as exc:
-            kept.append(dataclasses.replace(mesh, problem=f"expected {exc}" if isinstance(exc, MeshError)
-                                            else f"unreadable ({exc.__class__.__name__})"))
+            loaded.append(dataclasses.replace(mesh, problem=f"expected {exc}" if isinstance(exc, MeshError)
+                                              else f"unreadable ({exc.__class__.__name__})"))
             continue
-        note = (f"bounding {fit.kind} of {mesh.filename}: its surface is within {1000 * fit.gap_median:.2f} mm "
-                f"of the mesh's (median; 95 %: {1000 * fit.gap_p95:.2f} mm)")
-        surfaces.append(Surface(fit.kind, frozen(fit.pose), radius=fit.radius, length=fit.length, note=note))
-        kept.append(mesh)
-    return surfaces, kept
+        loaded.append(dataclasses.replace(mesh, mesh=geometry))
+    return loaded
 
 
 def _urdf_joint(el: ET.Element, source: str) -> RawJoint:
@@ -154,8 +164,13 @@ def _urdf_joint(el: ET.Element, source: str) -> RawJoint:
     place = f"<joint name='{name}'>"
     if kind not in (*MOVABLE_JOINTS, "fixed"):
         raise ModelError(source, place, f"type revolute, continuous, prismatic or fixed, got '{kind}'")
-    if el.find("mimic") is not None:
-        raise ModelError(source, place, "independent joints (mimic joints are not supported)")
+    mimic = None
+    m_el = el.find("mimic")
+    if m_el is not None:
+        if kind == "fixed" or not m_el.get("joint"):
+            raise ModelError(source, f"{place} <mimic>", "a joint='...' leader on a movable joint")
+        mimic = (m_el.get("joint"), _float_attr(m_el, "multiplier", source, f"{place} <mimic>", default=1.0),
+                 _float_attr(m_el, "offset", source, f"{place} <mimic>", default=0.0))
     parent, child = el.find("parent"), el.find("child")
     if parent is None or child is None or not parent.get("link") or not child.get("link"):
         raise ModelError(source, place, "<parent link=...> and <child link=...>")
@@ -176,7 +191,7 @@ def _urdf_joint(el: ET.Element, source: str) -> RawJoint:
         limits.pop("upper", None)
     return RawJoint(name, kind, parent.get("link"), child.get("link"),
                      _origin(el.find("origin"), source, place),
-                     axis / norm if norm > 0 else axis, limits, place)
+                     axis / norm if norm > 0 else axis, limits, place, mimic)
 
 
 def load_urdf(path: str | Path, sensor: SensorMount | None = None) -> RobotModel:
@@ -195,14 +210,14 @@ def load_urdf(path: str | Path, sensor: SensorMount | None = None) -> RobotModel
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ModelError(source, "", f"a readable UTF-8 URDF file ({exc.__class__.__name__})") from None
-    if XACRO_NS in text or "<xacro:" in text:
-        raise ModelError(source, "", "plain URDF, found xacro macros: expand the file first "
-                         "(xacro robot.urdf.xacro > robot.urdf)")
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
         line, col = exc.position
+        if "<xacro:" in text:  # a xacro prefix used without its declaration
+            raise ModelError(source, f"line {line} column {col}", XACRO_HINT) from None
         raise ModelError(source, f"line {line} column {col}", "well-formed XML") from None
+    _refuse_xacro(root, source)
     if root.tag != "robot":
         raise ModelError(source, f"<{root.tag}>", "a <robot> root element")
     links: dict[str, Link] = {}
