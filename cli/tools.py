@@ -209,6 +209,13 @@ def simulate(
         out.print(f"wrote {f}")
 
 
+def _mesh_note(body: str, ref) -> str:
+    b = ref.mesh.bound
+    return (f"{body}: mesh {ref.filename}: contacts are located on its triangles; its bounding {b.kind} "
+            f"(r {1000 * b.radius:.1f} mm, {1000 * b.length:.1f} mm long) lies {1000 * b.gap_median:.1f} mm off it "
+            f"(median; 95 %: {1000 * b.gap_p95:.1f} mm)")
+
+
 @app.command("model")
 def show_model(
     model: ModelOpt,
@@ -237,13 +244,17 @@ def show_model(
     notes = []
     for i, body in enumerate(robot.bodies):
         joint = robot.joints[i - 1] if i else None
-        kinds = ", ".join(s.kind + ("*" if s.note else "") for s in body.surfaces) or "-"
+        parts = [s.kind + ("*" if s.note else "") for s in body.surfaces]
+        parts += [f"mesh ({m.mesh.triangles.shape[0]:,} triangles)" for m in body.collision_meshes]
         unusable = [m for m in body.meshes if m.problem]
+        kinds = ", ".join(parts) or "-"
         if unusable:
             kinds += f" (+{len(unusable)} mesh not usable for localization)"
         notes += [f"{body.name}: * {s.note}" for s in body.surfaces if s.note]
+        notes += [_mesh_note(body.name, m) for m in body.collision_meshes]
         notes += [f"{body.name}: mesh {m.filename}: {m.problem}" for m in unusable]
-        table.add_row(body.name, joint.name if joint else "(base)", joint.kind if joint else "fixed",
+        mimic = f" (mimics {robot.joints[joint.mimic[0]].name})" if joint is not None and joint.mimic else ""
+        table.add_row(body.name, (joint.name + mimic) if joint else "(base)", joint.kind if joint else "fixed",
                       f"{body.mass:.4f}", kinds)
     out.print(table)
     for note in notes:

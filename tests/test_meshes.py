@@ -72,14 +72,34 @@ def write_obj(path, tris):
     return path
 
 
-def test_stl_binary_ascii_and_obj_give_the_same_triangles(tmp_path):
+def write_dae(path, tris, unit_m: float = 1.0):
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices=tris.reshape(-1, 3) / unit_m, faces=np.arange(tris.shape[0] * 3).reshape(-1, 3),
+                           process=False)
+    text = mesh.export(file_type="dae")
+    text = text.decode() if isinstance(text, bytes) else text
+    if unit_m != 1.0:
+        text = text.replace("<asset>", f'<asset><unit meter="{unit_m}" name="custom"/>', 1)
+    path.write_text(text)
+    return path
+
+
+def test_stl_binary_ascii_obj_and_collada_give_the_same_triangles(tmp_path):
     tris = cylinder_mesh(0.05, 0.3, n=24)
     binary = read_mesh(write_stl(tmp_path / "b.stl", tris))
     ascii_ = read_mesh(write_stl(tmp_path / "a.stl", tris, binary=False))
     obj = read_mesh(write_obj(tmp_path / "m.obj", tris))
+    dae = read_mesh(write_dae(tmp_path / "m.dae", tris))
     np.testing.assert_allclose(binary, tris, atol=1e-7)  # float32 in binary STL
-    np.testing.assert_array_equal(ascii_, tris)
-    np.testing.assert_array_equal(obj, tris)
+    for other in (ascii_, obj):
+        np.testing.assert_allclose(other, tris, atol=1e-12)
+    np.testing.assert_allclose(dae, tris, atol=1e-8)  # Collada's text keeps about nine digits
+
+
+def test_a_collada_mesh_in_millimetres_is_read_in_metres(tmp_path):
+    tris = cylinder_mesh(0.05, 0.3, n=24)
+    np.testing.assert_allclose(read_mesh(write_dae(tmp_path / "mm.dae", tris, unit_m=0.001)), tris, atol=1e-8)
 
 
 @pytest.mark.parametrize("kind", ["cylinder", "capsule"])
@@ -125,40 +145,50 @@ def mesh_aubo(tmp_path, fmt="stl"):
     return urdf
 
 
-def test_a_urdf_with_mesh_collisions_gets_their_bounding_primitives(aubo, tmp_path):
+def test_a_urdf_with_mesh_collisions_keeps_their_triangles_and_bounding_primitives(aubo, tmp_path):
     model = load_model(mesh_aubo(tmp_path))
     assert model.unusable_surfaces() == []
     for body, ref in zip(model.bodies, aubo.bodies, strict=True):
-        assert len(body.surfaces) == len(ref.surfaces)
-        for s, s_ref in zip(body.surfaces, ref.surfaces, strict=True):
-            assert s.kind == "cylinder" and "bounding cylinder of package://aubo_meshes" in s.note
-            assert s.radius == pytest.approx(s_ref.radius, rel=1e-6)
-            assert s.length == pytest.approx(s_ref.length, rel=1e-6)
-            np.testing.assert_allclose(s.pose[:3, 3], s_ref.pose[:3, 3], atol=1e-7)
-            assert abs(s.pose[:3, 2] @ s_ref.pose[:3, 2]) == pytest.approx(1.0, abs=1e-9)
-    # the fitted primitives export as plain ones in the project's model file
+        assert body.surfaces == () and len(body.collision_meshes) == len(ref.surfaces)
+        for m, s_ref in zip(body.collision_meshes, ref.surfaces, strict=True):
+            assert m.mesh.triangles.shape == (4 * 128, 3, 3)
+            bound = m.pose @ m.mesh.bound.pose  # in the link frame
+            assert m.mesh.bound.kind == "cylinder"
+            assert m.mesh.bound.radius == pytest.approx(s_ref.radius, rel=1e-6)
+            assert m.mesh.bound.length == pytest.approx(s_ref.length, rel=1e-6)
+            np.testing.assert_allclose(bound[:3, 3], s_ref.pose[:3, 3], atol=1e-7)
+            assert abs(bound[:3, 2] @ s_ref.pose[:3, 2]) == pytest.approx(1.0, abs=1e-9)
+    # the project's model file keeps the meshes, and loads them again
     import json
 
     import jsonschema
 
-    from pipeline.robot.modelfile import model_to_dict
+    from pipeline.robot.modelfile import load_model_file, model_to_dict
 
-    jsonschema.validate(model_to_dict(model), json.loads((ROOT / "schemas" / "model.schema.json").read_text()))
+    doc = model_to_dict(model)
+    jsonschema.validate(doc, json.loads((ROOT / "schemas" / "model.schema.json").read_text()))
+    (tmp_path / "meshed.json").write_text(json.dumps(doc))
+    again = load_model_file(tmp_path / "meshed.json")
+    for a, b in zip(model.bodies, again.bodies, strict=True):
+        for m, n in zip(a.collision_meshes, b.collision_meshes, strict=True):
+            np.testing.assert_allclose(n.pose, m.pose, atol=1e-12)
+            np.testing.assert_array_equal(n.mesh.triangles, m.mesh.triangles)
     result = CliRunner().invoke(app, ["model", "-m", str(mesh_aubo(tmp_path / "cli"))], env={"COLUMNS": "200"})
-    assert result.exit_code == 0 and "bounding cylinder of package://aubo_meshes" in result.stdout
+    assert result.exit_code == 0 and "mesh (512 triangles)" in result.stdout
+    assert "contacts are located on its triangles; its bounding cylinder" in result.stdout
 
 
 def test_meshes_that_cannot_be_used_leave_the_link_without_surfaces_and_say_why(tmp_path):
     model = load_model(mesh_aubo(tmp_path, fmt="dae"))
     assert len(model.unusable_surfaces()) == len(model.bodies)
-    assert all("expected an STL or OBJ mesh" in m.problem for b in model.bodies for m in b.meshes)
+    assert all("expected a readable DAE mesh" in m.problem for b in model.bodies for m in b.meshes)
     missing = mesh_aubo(tmp_path / "gone")
     for f in (missing.parent.parent / "meshes").iterdir():
         f.unlink()
     assert all(m.problem == "file not found" for b in load_model(missing).bodies for m in b.meshes)
 
 
-def test_contacts_are_located_on_the_bounding_primitives_as_on_the_stated_ones(aubo, tmp_path):
+def test_contacts_are_located_on_mesh_triangles_as_on_the_stated_cylinders(aubo, tmp_path):
     from test_locate import link_frame_errors, static_recording
 
     rec, contacts = static_recording(aubo, seed=1)
@@ -177,25 +207,27 @@ def test_bundled_models_are_unchanged_by_mesh_support():
     assert all(not s.note for b in model.bodies for s in b.surfaces)
 
 
-def test_mesh_fits_are_cached_by_content(tmp_path, monkeypatch):
+def test_prepared_meshes_are_cached_by_content(tmp_path, monkeypatch):
     import pipeline.robot.meshes as meshes
 
     monkeypatch.setenv("COLLIDE_CACHE_DIR", str(tmp_path / "cache"))
     urdf = mesh_aubo(tmp_path)
     first = load_model(urdf)
-    assert len(list((tmp_path / "cache" / "meshes").glob("*.json"))) == 8
+    assert len(list((tmp_path / "cache" / "meshes").glob("*.npz"))) == 8
 
-    def no_fitting(_):
-        raise AssertionError("fitted again")
+    def no_reading(_):
+        raise AssertionError("read again")
 
-    monkeypatch.setattr(meshes, "bounding_primitive", no_fitting)
+    monkeypatch.setattr(meshes, "read_mesh", no_reading)
     again = load_model(urdf)
     for a, b in zip(first.bodies, again.bodies, strict=True):
-        for s, t in zip(a.surfaces, b.surfaces, strict=True):
-            assert (s.kind, s.radius, s.length, s.note) == (t.kind, t.radius, t.length, t.note)
-            np.testing.assert_array_equal(s.pose, t.pose)
-    # a changed mesh is fitted afresh
+        for m, n in zip(a.collision_meshes, b.collision_meshes, strict=True):
+            np.testing.assert_array_equal(m.mesh.triangles, n.mesh.triangles)
+            np.testing.assert_array_equal(m.mesh.bvh.lo, n.mesh.bvh.lo)
+            assert (m.mesh.bound.kind, m.mesh.bound.radius, m.mesh.bound.gap_p95) == \
+                (n.mesh.bound.kind, n.mesh.bound.radius, n.mesh.bound.gap_p95)
+    # a changed mesh is read afresh
     (urdf.parent.parent / "meshes" / "link4.stl").write_bytes(write_stl(tmp_path / "x.stl", cylinder_mesh(0.07, 0.3))
                                                              .read_bytes())
-    with pytest.raises(AssertionError, match="fitted again"):
+    with pytest.raises(AssertionError, match="read again"):
         load_model(urdf)

@@ -58,6 +58,19 @@ def event_rows(report: dict) -> tuple[list[str], list[list[str]]]:
     return head, body
 
 
+def geometry_sentence(report: dict) -> str:
+    """Which links' contacts were located on mesh triangles and which on primitives."""
+    g = report.get("geometry") or {}
+    parts = []
+    if g.get("meshes"):
+        parts.append("on their collision meshes' triangles: " + ", ".join(
+            f"{name} ({n:,} triangles)" for name, n in g["meshes"].items()))
+    if g.get("primitives"):
+        parts.append("on surface primitives: " + ", ".join(
+            f"{name} ({', '.join(kinds)})" for name, kinds in g["primitives"].items()))
+    return ("Contacts are located " + "; ".join(parts) + ".") if parts else ""
+
+
 def markdown(report: dict) -> str:
     s = report["summary"]
     lines = ["# collide report", "",
@@ -82,7 +95,7 @@ def markdown(report: dict) -> str:
               f"Thresholds on |f|: on {th['on_n']:.3f} N, off {th['off_n']:.3f} N (noise: {noise['source']}). "
               "Positions are in the base frame B at each event's peak; errors are Euclidean, and the per-axis "
               "relative error |Δ|/|x_true| is given because the paper uses it (it is undefined near a zero "
-              "coordinate).", ""]
+              "coordinate).", "", geometry_sentence(report), ""]
     return "\n".join(lines)
 
 
@@ -118,6 +131,8 @@ def html_document(report: dict, figures: list[tuple[str, bytes]]) -> str:
         parts += [f"<img alt='{esc(n)}' src='data:image/png;base64,{base64.b64encode(p).decode()}'>"
                   for n, p in others]
         parts.append("</div>")
+    if geometry_sentence(report):
+        parts.append(f"<p>{esc(geometry_sentence(report))}</p>")
     parts.append("<p style='color:#777;font-size:12px'>Positions in the base frame B at each event's peak. "
                  "Errors are Euclidean; the per-axis relative error is the paper's measure and is undefined "
                  "near a zero coordinate.</p></body></html>")

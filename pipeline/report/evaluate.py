@@ -129,6 +129,18 @@ def _stats(values) -> dict:
     return {"median": float(np.median(v)), "p95": float(np.quantile(v, 0.95)), "max": float(v.max())}
 
 
+def body_name(model: RobotModel | None, link: str | None) -> str | None:
+    """The body a link belongs to: links that fixed joints join into one body count as that body."""
+    if model is None or not link or link not in model.frames:
+        return link
+    return model.bodies[model.frames[link][0]].name
+
+
+def same_body(model: RobotModel | None, a: str | None, b: str | None) -> bool:
+    """Whether two link names are the same rigid body (e.g. ``panda_hand`` and ``panda_link7``)."""
+    return a is not None and b is not None and body_name(model, a) == body_name(model, b)
+
+
 def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1) -> dict:
     """Add truth fields to each event of ``report`` and return the summary (CONVENTIONS summary.json).
 
@@ -162,7 +174,7 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
             e["force_direction_error_deg"] = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
         if tr.get("link"):
             with_link += 1
-            e["on_true_link"] = e["link"] == tr["link"]
+            e["on_true_link"] = same_body(model, e["link"], tr["link"])
             on_link += bool(e["on_true_link"])
         if e["point"] is None:
             continue
@@ -176,7 +188,7 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
         e["distance_error_rel_range"] = float(np.linalg.norm(d) / max(np.linalg.norm(p_true - sensor_origin), 1e-9))
         dist.append(e["distance_error"])
         rel_rows.append(rel)
-        key = tr.get("link") or e["link"] or "?"
+        key = body_name(model, tr.get("link")) or e["link"] or "?"
         per_link.setdefault(key, []).append(e["distance_error"])
         mag = np.linalg.norm(true_f) if true_f is not None else e["peak_force"]
         k = int(np.searchsorted(FORCE_BINS_N, mag, side="right") - 1)

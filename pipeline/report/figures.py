@@ -6,6 +6,7 @@ Each returns PNG bytes; matplotlib is imported when a figure is drawn, not befor
 from __future__ import annotations
 
 import io
+from functools import lru_cache
 
 import numpy as np
 
@@ -82,12 +83,24 @@ def _cylinder_mesh(s, T_B_body, n=16):
     return lines
 
 
+DRAWN_CELL_M = 0.01  # meshes are drawn clustered on a grid this fine: light figures, shapes still plain
+
+
+@lru_cache(maxsize=256)
+def _drawn(mesh) -> np.ndarray:
+    """A light copy of a collision mesh for drawing (its own frame)."""
+    from ..robot.meshes import decimate
+
+    tris = mesh.triangles
+    return tris if tris.shape[0] <= 400 else decimate(tris, DRAWN_CELL_M)
+
+
 def event_figure(model: RobotModel, q_peak: np.ndarray, event: dict, true_point) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     R, o = forward_kinematics(model, q_peak[None])
     fig = plt.figure(figsize=(5.2, 5.0))
@@ -101,6 +114,16 @@ def event_figure(model: RobotModel, q_peak: np.ndarray, event: dict, true_point)
     for color, segs in wires.items():  # one collection per colour: far faster than a plot call per segment
         if segs:
             ax.add_collection3d(Line3DCollection(segs, colors=color, linewidths=0.6))
+    faces: dict[str, list[np.ndarray]] = {"#c0392b": [], "#7f8c8d": []}
+    for b, body in enumerate(model.bodies):
+        color = "#c0392b" if body.name == event["link"] else "#7f8c8d"
+        for ref in body.collision_meshes:
+            tris = _drawn(ref.mesh) @ ref.pose[:3, :3].T + ref.pose[:3, 3]
+            faces[color].append(tris @ R[0, b].T + o[0, b])
+    for color, parts in faces.items():
+        if parts:
+            ax.add_collection3d(Poly3DCollection(np.concatenate(parts), facecolors=color, edgecolors=color,
+                                                 linewidths=0.1, alpha=0.12))
     f, m = np.asarray(event["force"]), np.asarray(event["moment"])
     if np.linalg.norm(f) > 0:
         e = f / np.linalg.norm(f)

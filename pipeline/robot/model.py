@@ -82,6 +82,7 @@ class MeshRef:
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     problem: str = ""
     mesh: CollisionMesh | None = None
+    path: str = ""  # the file it was read from
 
     def moved(self, T: np.ndarray) -> MeshRef:
         return dataclasses.replace(self, pose=frozen(T @ self.pose))

@@ -22,6 +22,7 @@ from .model import (
     MOVABLE_JOINTS,
     SURFACE_KINDS,
     Link,
+    MeshRef,
     RawJoint,
     RobotModel,
     SensorMount,
@@ -32,7 +33,7 @@ from .model import (
     frozen,
 )
 from .spatial import inertia_matrix, matrix_to_rpy, rot_x, rot_z, transform, transform_xyz_rpy
-from .urdf import load_urdf
+from .urdf import load_meshes, load_urdf
 
 
 def _get(d: Mapping, key: str, source: str, place: str, n: int | None = None, default=None):
@@ -64,6 +65,25 @@ def _file_surface(d: Mapping, source: str, place: str) -> Surface:
     return Surface(kind, frozen(pose), radius=radius, length=length)
 
 
+def _file_mesh(d: Mapping, source: str, place: str) -> MeshRef:
+    name = d.get("filename")
+    if not isinstance(name, str) or not name:
+        raise ModelError(source, place, "a filename")
+    pose = transform_xyz_rpy(_get(d, "xyz", source, place, 3, (0, 0, 0)), _get(d, "rpy", source, place, 3, (0, 0, 0)))
+    scale = _get(d, "scale", source, place, 3, (1, 1, 1))
+    return MeshRef(name, frozen(pose), tuple(float(v) for v in scale))
+
+
+def _mimic(j: Mapping, source: str, place: str) -> tuple[str, float, float] | None:
+    m = j.get("mimic")
+    if m is None:
+        return None
+    if not isinstance(m, Mapping) or not isinstance(m.get("joint"), str):
+        raise ModelError(source, f"{place} mimic", "a table with the leader's name as 'joint'")
+    return (m["joint"], float(_get(m, "multiplier", source, f"{place} mimic", 1, (1.0,))[0]),
+            float(_get(m, "offset", source, f"{place} mimic", 1, (0.0,))[0]))
+
+
 def _file_link(d: Mapping, source: str, index: int, physical: bool = True) -> Link:
     place = f"links[{index}]"
     name = d.get("name")
@@ -75,7 +95,9 @@ def _file_link(d: Mapping, source: str, index: int, physical: bool = True) -> Li
     ii = _get(d, "inertia", source, place, 6, (0, 0, 0, 0, 0, 0))
     surfaces = tuple(_file_surface(s, source, f"{place} surfaces[{i}]")
                      for i, s in enumerate(d.get("surfaces", [])))
-    link = Link(name, mass, frozen(com), frozen(inertia_matrix(*ii)), surfaces)
+    refs = [_file_mesh(m, source, f"{place} meshes[{i}]") for i, m in enumerate(d.get("meshes", []))]
+    meshes = tuple(load_meshes(refs, source))
+    link = Link(name, mass, frozen(com), frozen(inertia_matrix(*ii)), surfaces, meshes)
     check_link(source, link, place, physical)
     return link
 
@@ -192,7 +214,7 @@ def load_model_file(path: str | Path) -> RobotModel:
                 _get(j, "child", source, place),
                 transform_xyz_rpy(_get(j, "xyz", source, place, 3, (0, 0, 0)),
                                   _get(j, "rpy", source, place, 3, (0, 0, 0))),
-                axis / max(np.linalg.norm(axis), 1e-300), limits, place))
+                axis / max(np.linalg.norm(axis), 1e-300), limits, place, _mimic(j, source, place)))
         link_map = {lk.name: lk for lk in links}
     else:
         raw, moved = _dh_joints(joint_specs, links, kinematics == "mdh", source)
@@ -218,6 +240,8 @@ def model_to_dict(model: RobotModel) -> dict:
         }
         if link.surfaces:
             d["surfaces"] = [_surface_dict(s) for s in link.surfaces]
+        if link.meshes:
+            d["meshes"] = [_mesh_dict(m) for m in link.meshes]
         return d
 
     def xyz_rpy(T: np.ndarray) -> tuple[list[float], list[float]]:
@@ -231,6 +255,9 @@ def model_to_dict(model: RobotModel) -> dict:
         for k in ("lower", "upper", "velocity", "effort"):
             if getattr(j, k) is not None:
                 jd[k] = getattr(j, k)
+        if j.mimic is not None:
+            leader, multiplier, offset = j.mimic
+            jd["mimic"] = {"joint": model.joints[leader].name, "multiplier": multiplier, "offset": offset}
         joints.append(jd)
     sxyz, srpy = xyz_rpy(np.asarray(model.sensor.T_B_S))
     return {
@@ -253,4 +280,23 @@ def _surface_dict(s: Surface) -> dict:
         d["radius"] = s.radius
         if s.kind != "sphere":
             d["length"] = s.length
+    return d
+
+
+def _mesh_dict(m: MeshRef) -> dict:
+    """A collision mesh: the file it was read from (so the model file finds it again), its pose and scale,
+    and, for reading, its triangle count and bounding primitive (in the link frame) with its gap."""
+    xyz, rpy = [float(v) for v in m.pose[:3, 3]], [float(v) for v in matrix_to_rpy(m.pose[:3, :3])]
+    d: dict[str, Any] = {"filename": m.path or m.filename, "xyz": xyz, "rpy": rpy, "scale": [float(v) for v in m.scale]}
+    if m.path and m.path != m.filename:
+        d["source"] = m.filename
+    if m.mesh is not None:
+        b = m.mesh.bound
+        T = m.pose @ b.pose
+        d["triangles"] = int(m.mesh.triangles.shape[0])
+        d["bound"] = {"type": b.kind, "xyz": [float(v) for v in T[:3, 3]],
+                      "rpy": [float(v) for v in matrix_to_rpy(T[:3, :3])], "radius": b.radius, "length": b.length,
+                      "gap_median_m": b.gap_median, "gap_p95_m": b.gap_p95}
+    if m.problem:
+        d["problem"] = m.problem
     return d

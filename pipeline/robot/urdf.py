@@ -132,14 +132,14 @@ def _urdf_link(el: ET.Element, source: str) -> Link:
             surfaces.append(item)
         elif isinstance(item, MeshRef):
             meshes.append(item)
-    meshes = _load_meshes(meshes, source)
+    meshes = load_meshes(meshes, source)
     link = Link(name, float(mass), frozen(com), frozen(inertia), tuple(surfaces), tuple(meshes))
     check_link(source, link, place)
     return link
 
 
-def _load_meshes(meshes: list[MeshRef], source: str) -> list[MeshRef]:
-    """Each mesh with its triangles, or with what kept it out (`MeshRef.problem`)."""
+def load_meshes(meshes: list[MeshRef], source: str) -> list[MeshRef]:
+    """Each mesh with its triangles, or with what kept it out (`MeshRef.problem`); names resolve against ``source``."""
     from .meshes import MeshError, load_collision_mesh, resolve_mesh
 
     loaded = []
@@ -154,7 +154,7 @@ def _load_meshes(meshes: list[MeshRef], source: str) -> list[MeshRef]:
             loaded.append(dataclasses.replace(mesh, problem=f"expected {exc}" if isinstance(exc, MeshError)
                                               else f"unreadable ({exc.__class__.__name__})"))
             continue
-        loaded.append(dataclasses.replace(mesh, mesh=geometry))
+        loaded.append(dataclasses.replace(mesh, mesh=geometry, path=str(path)))
     return loaded
 
 

@@ -55,6 +55,20 @@ def _geom(surface, index: int) -> str:
             f'contype="0" conaffinity="0" group="1"/>')
 
 
+def _mesh_asset(ref, name: str) -> str:
+    """A collision mesh as an MJCF asset: MuJoCo reads STL and OBJ files itself, anything else inline."""
+    if ref.path.lower().endswith((".stl", ".obj")):
+        return f'<mesh name="{name}" file="{ref.path}" scale="{_num(ref.scale)}" inertia="shell"/>'
+    tris = ref.mesh.triangles
+    return (f'<mesh name="{name}" vertex="{_num(tris.reshape(-1, 3))}" '
+            f'face="{_num(np.arange(tris.shape[0] * 3))}" inertia="shell"/>').replace(".0 ", " ")
+
+
+def _mesh_geom(ref, name: str) -> str:
+    return (f'<geom name="{name}" type="mesh" mesh="{name}" pos="{_num(ref.pose[:3, 3])}" '
+            f'quat="{_num(_quat_wxyz(ref.pose[:3, :3]))}" contype="0" conaffinity="0" group="2"/>')
+
+
 def body_name(name: str) -> str:
     """MJCF body name of a link (MuJoCo reserves 'world')."""
     return "world_link" if name == "world" else name
@@ -73,6 +87,7 @@ def to_mjcf(model: RobotModel) -> str:
     for k, p in enumerate(model.parents):
         children.setdefault(p, []).append(k)
     counter = iter(range(10**6))
+    assets: list[str] = []
 
     def body_xml(index: int, depth: int) -> str:
         pad = "  " * depth
@@ -92,19 +107,25 @@ def to_mjcf(model: RobotModel) -> str:
         lines.append(f"{pad}  {_inertial(link)}")
         for s in link.surfaces:
             lines.append(f"{pad}  {_geom(s, next(counter))}")
+        for ref in link.collision_meshes:
+            name = f"m{len(assets)}"
+            assets.append(_mesh_asset(ref, name))
+            lines.append(f"{pad}  {_mesh_geom(ref, name)}")
         for k in children.get(index, []):
             lines.append(body_xml(k + 1, depth + 1))
         lines.append(f"{pad}</body>")
         return "\n".join(lines)
 
     g = _num(model.gravity)
+    tree = body_xml(0, 2)
+    asset = "  <asset>\n" + "".join(f"    {a}\n" for a in assets) + "  </asset>\n" if assets else ""
     return f"""<mujoco model="{model.name}">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false" balanceinertia="false"/>
   <option gravity="{g}" timestep="0.001" integrator="RK4">
     <flag contact="disable" energy="disable"/>
   </option>
-  <worldbody>
-{body_xml(0, 2)}
+{asset}  <worldbody>
+{tree}
   </worldbody>
   <sensor>
     <force name="ft_force" site="ft_sensor"/>
@@ -127,6 +148,23 @@ class MujocoRobot:
         self.vadr = np.array([self.m.jnt_dofadr[mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]
                               for j in model.joints])
         self.body_ids = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, body_name(b.name)) for b in model.bodies]
+
+    def first_hit(self, q: np.ndarray, point: np.ndarray, direction: np.ndarray, back_m: float = 3.0):
+        """MuJoCo's own ray cast from ``back_m`` upstream of ``point`` along ``direction`` (unit, in B), pose ``q``.
+
+        Returns ``(body index, hit point in B)`` of the first geom the ray meets
+        (its meshes' triangles, its primitives), or ``(-1, None)``.
+        """
+        m, d = self.m, self.d
+        d.qpos[self.qadr] = q
+        mujoco.mj_kinematics(m, d)
+        start = np.asarray(point, dtype=float) - back_m * np.asarray(direction, dtype=float)
+        geom = np.zeros(1, np.int32)
+        dist = mujoco.mj_ray(m, d, start, np.asarray(direction, dtype=float), None, 1, -1, geom)
+        if dist < 0:
+            return -1, None
+        body = int(m.geom_bodyid[geom[0]])
+        return self.body_ids.index(body) if body in self.body_ids else -1, start + dist * np.asarray(direction)
 
     def base_wrench(
         self,

@@ -247,12 +247,12 @@ def simulate(
     points = robot.last_points
     reading = model.sensor.sign * sensor.read(wrench, rng, t)
     q_log = encoder_reading(q, rng, encoder_step, encoder_noise)
-    cols: dict[str, np.ndarray] = {"t": t}
-    cols |= {f"q{k + 1}": q_log[:, k] for k in range(model.n_joints)}
+    cols: dict[str, np.ndarray] = {"t": t}  # the coordinates: mimic joints follow their leaders
+    cols |= {f"q{i + 1}": q_log[:, k] for i, k in enumerate(model.coordinates)}
     if with_dq:
-        cols |= {f"dq{k + 1}": dq[:, k] for k in range(model.n_joints)}
+        cols |= {f"dq{i + 1}": dq[:, k] for i, k in enumerate(model.coordinates)}
     if with_ddq:
-        cols |= {f"ddq{k + 1}": ddq[:, k] for k in range(model.n_joints)}
+        cols |= {f"ddq{i + 1}": ddq[:, k] for i, k in enumerate(model.coordinates)}
     cols |= {c: reading[:, i] for i, c in enumerate(AXES)}
     truth = []
     for k, c in enumerate(contacts):
@@ -316,6 +316,65 @@ def exposed_contacts(model: RobotModel, q_pose: np.ndarray, rng: np.random.Gener
             continue
         k = len(out)
         out.append(Contact(f"c{k + 1}", link, tuple(point), tuple(d), float(rng.uniform(*magnitudes)),
+                           t0 + k * spacing, t0 + k * spacing + duration))
+    return out
+
+
+def mesh_contacts(model: RobotModel, poses: np.ndarray, rng: np.random.Generator, n: int, t0: float,
+                  spacing: float, duration: float, magnitudes=(20.0, 80.0), tilt: float = 0.3) -> list[Contact]:
+    """Random pushes on the links' collision meshes that MuJoCo's own ray cast finds first along their line.
+
+    A point is drawn on a random triangle (by area) of a random mesh, pushed
+    along one of its normals tilted by up to ``tilt``; it is kept only when
+    MuJoCo's ray from far upstream meets that body at that point (within
+    0.1 mm) in every pose the push spans.
+
+    Args:
+        poses: one pose (n_joints,) for a robot at rest, or (n, P, n_joints): the P poses contact ``k``
+            spans (e.g. at its start, middle and end).
+    """
+    from .mujoco_engine import MujocoRobot
+
+    robot = MujocoRobot(model)
+    meshes = [(b, ref) for b, body in enumerate(model.bodies) for ref in body.collision_meshes if b > 0]
+    areas = [0.5 * np.linalg.norm(np.cross(r.mesh.triangles[:, 1] - r.mesh.triangles[:, 0],
+                                            r.mesh.triangles[:, 2] - r.mesh.triangles[:, 0]), axis=1)
+             for _, r in meshes]
+    total = np.array([a.sum() for a in areas])
+    out, tries = [], 0
+    while len(out) < n and tries < 200 * n:
+        tries += 1
+        k = len(out)
+        pose_set = poses[k] if poses.ndim == 3 else poses[None]
+        i = rng.choice(len(meshes), p=total / total.sum())
+        b, ref = meshes[i]
+        j = rng.choice(len(areas[i]), p=areas[i] / areas[i].sum())
+        u, w = rng.uniform(size=2)
+        if u + w > 1:
+            u, w = 1 - u, 1 - w
+        tri = ref.mesh.triangles[j]
+        p_mesh = tri[0] + u * (tri[1] - tri[0]) + w * (tri[2] - tri[0])
+        normal = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+        normal /= max(np.linalg.norm(normal), 1e-300)
+        side = rng.choice([-1.0, 1.0])  # which side is outside is for MuJoCo's ray to tell, not the winding
+        d_mesh = side * normal + tilt * rng.uniform(-1, 1, 3) * 0.5
+        d_mesh /= np.linalg.norm(d_mesh)
+        if abs(d_mesh @ normal) < 0.8:
+            continue
+        p_body = ref.pose[:3, :3] @ p_mesh + ref.pose[:3, 3]
+        d_body = ref.pose[:3, :3] @ d_mesh
+        ok = True
+        for q in pose_set:
+            R, o = forward_kinematics(model, q[None])
+            p_b, d_b = R[0, b] @ p_body + o[0, b], R[0, b] @ d_body
+            hit_body, hit = robot.first_hit(q, p_b, d_b)
+            if hit_body != b or np.linalg.norm(hit - p_b) > 1e-4:
+                ok = False
+                break
+        if not ok:
+            continue
+        link = model.bodies[b].name
+        out.append(Contact(f"c{k + 1}", link, tuple(p_body), tuple(d_body), float(rng.uniform(*magnitudes)),
                            t0 + k * spacing, t0 + k * spacing + duration))
     return out
 

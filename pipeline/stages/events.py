@@ -86,6 +86,7 @@ def build_report(
         "noise": {"sigma": dict(zip(AXES, map(float, detection.noise.sigma), strict=True)),
                   "source": detection.noise.source},
         "thresholds": {"on_n": detection.on_n, "off_n": detection.off_n, "band_n": detection.band_n},
+        "geometry": surface_geometry(model),
         "events": events,
         "summary": {
             "detected": len(events),
@@ -94,6 +95,14 @@ def build_report(
             "t_start": timeline.t0,
         },
     }
+
+
+def surface_geometry(model: RobotModel) -> dict:
+    """What each link is located on: mesh triangles (their count) or primitives (their kinds)."""
+    meshes = {b.name: sum(int(m.mesh.triangles.shape[0]) for m in b.collision_meshes)
+              for b in model.bodies if b.collision_meshes}
+    primitives = {b.name: [s.kind for s in b.surfaces] for b in model.bodies if b.surfaces}
+    return {"meshes": meshes, "primitives": primitives}
 
 
 def _options(opts) -> dict:

@@ -12,7 +12,8 @@ Per event:
    at the cut.
 2. **Line and surfaces.** The averaged wrench's line of action, in each
    link's frame, is intersected with that link's surface primitives
-   (`pipeline.stages.geometry`). A push enters the surface along the force, so the
+   (`pipeline.stages.geometry`) and mesh triangles (`pipeline.robot.bvh`). A push
+   enters the surface along the force, so the
    contact is the first entry along ``+e`` over all links; a pull (the
    paper's hanging weights) is the last exit. Points are reported in B at
    the event's peak.
@@ -37,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..robot.bvh import line_crossings, line_nearest, triangle_normals
 from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
@@ -122,9 +124,16 @@ def _body_frame(R: np.ndarray, o: np.ndarray, f: np.ndarray, m: np.ndarray):
     return fb, mb
 
 
+MESH_CASES = {"push": "mesh-entry", "pull": "mesh-exit"}
+
+
 def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak: tuple[np.ndarray, np.ndarray],
                    contact: str, miss_tolerance_m: float) -> Choice:
-    """Pick the contact over all surfaces for M wrenches given in each body's frame.
+    """Pick the contact over all surfaces and meshes for M wrenches given in each body's frame.
+
+    A push is the first crossing along the force over every link (primitives
+    and mesh triangles alike), a pull the last; a line that crosses nothing
+    gets the nearest surface or mesh point within ``miss_tolerance_m``.
 
     Args:
         wrench_body: body index → (M, 6) wrench in that body's frame (about its origin).
@@ -141,10 +150,25 @@ def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak
     near_p = np.full((M, 3), np.nan)
     near_n = np.full((M, 3), np.nan)
     near_b = np.full(M, -1)
+    near_case = np.full(M, "nearest", dtype=object)
     sign = 1.0 if contact == "push" else -1.0
+    lines = {}
+
+    def keep(b, e_B, hit, p_body, n_body, label):
+        """Keep the crossings of one surface of body b that come first (push) or last (pull) along the force in B."""
+        p_B = p_body @ R[b].T + o[b]
+        along = sign * np.einsum("ij,ij->i", p_B, e_B)
+        better = hit & (along < best_s)
+        best_s[better] = along[better]
+        point[better] = p_B[better]
+        normal[better] = (n_body @ R[b].T)[better]
+        body_of[better] = b
+        case[better] = label[better] if isinstance(label, np.ndarray) else label
+
     for b, w in wrench_body.items():
         line = line_of_action(w[:, :3], w[:, 3:])
         e_B = line.direction @ R[b].T
+        lines[b] = line
         for s in model.bodies[b].surfaces:
             Rs, ts = s.pose[:3, :3], s.pose[:3, 3]
             p0 = (line.point - ts) @ Rs
@@ -154,33 +178,59 @@ def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak
             h = c.h_in if contact == "push" else c.h_out
             n_local = c.normal_in if contact == "push" else c.normal_out
             p_local = p0 + np.where(c.hit, h, 0.0)[:, None] * e
-            p_body = p_local @ Rs.T + ts
-            p_B = p_body @ R[b].T + o[b]
-            # order along the force direction in B: first entry for a push, last exit for a pull
-            along = sign * np.einsum("ij,ij->i", p_B, e_B)
-            better = c.hit & (along < best_s)
-            best_s = np.where(better, along, best_s)
-            point[better] = p_B[better]
-            normal[better] = (n_local @ Rs.T @ R[b].T)[better]
-            body_of[better] = b
-            case[better] = c.case[better]
-            # nearest approach, for lines that miss everything
-            reach = 2.0 + float(np.abs(p0).max())
-            hh, dist = nearest_approach(s.kind, p0, e, reach=reach, **params)
-            closer = ~c.hit & (dist < near_d)
-            if closer.any():
-                q_local, n_l = closest_surface_point(s.kind, p0[closer] + hh[closer, None] * e[closer], **params)
-                near_d[closer] = dist[closer]
-                near_p[closer] = (q_local @ Rs.T + ts) @ R[b].T + o[b]
-                near_n[closer] = n_l @ Rs.T @ R[b].T
-                near_b[closer] = b
-    miss = np.zeros(M)
+            keep(b, e_B, c.hit, p_local @ Rs.T + ts, n_local @ Rs.T, c.case)
+        for ref in model.bodies[b].collision_meshes:
+            Rm, tm = ref.pose[:3, :3], ref.pose[:3, 3]
+            p0, e = (line.point - tm) @ Rm, line.direction @ Rm
+            cr = line_crossings(ref.mesh.bvh, p0, e)
+            h, tri = (cr.h_first, cr.tri_first) if contact == "push" else (cr.h_last, cr.tri_last)
+            hit = tri >= 0
+            n_local = triangle_normals(ref.mesh.triangles[np.where(hit, tri, 0)])
+            # outward at an entry faces the force, at an exit goes with it: whatever the triangles' winding
+            n_local *= np.where(sign * np.einsum("ij,ij->i", n_local, e) > 0, -1.0, 1.0)[:, None]
+            p_local = p0 + np.where(hit, h, 0.0)[:, None] * e
+            keep(b, e_B, hit, p_local @ Rm.T + tm, n_local @ Rm.T, MESH_CASES[contact])
     none = body_of < 0
+    if none.any():  # the nearest surface or mesh point, for lines that cross nothing at all
+        rows = np.flatnonzero(none)
+        for b, line in lines.items():
+            for s in model.bodies[b].surfaces:
+                Rs, ts = s.pose[:3, :3], s.pose[:3, 3]
+                p0, e = (line.point[rows] - ts) @ Rs, line.direction[rows] @ Rs
+                params = dict(radius=s.radius, length=s.length, size=s.size)
+                hh, dist = nearest_approach(s.kind, p0, e, reach=2.0 + float(np.abs(p0).max()), **params)
+                closer = dist < near_d[rows]
+                if closer.any():
+                    r = rows[closer]
+                    q_local, n_l = closest_surface_point(s.kind, p0[closer] + hh[closer, None] * e[closer], **params)
+                    near_d[r] = dist[closer]
+                    near_p[r] = (q_local @ Rs.T + ts) @ R[b].T + o[b]
+                    near_n[r] = n_l @ Rs.T @ R[b].T
+                    near_b[r] = b
+                    near_case[r] = "nearest"
+            for ref in model.bodies[b].collision_meshes:
+                Rm, tm = ref.pose[:3, :3], ref.pose[:3, 3]
+                p0, e = (line.point[rows] - tm) @ Rm, line.direction[rows] @ Rm
+                dist, p_local, tri = line_nearest(ref.mesh.bvh, p0, e, min(miss_tolerance_m, 1.0))
+                closer = dist < near_d[rows]
+                if not closer.any():
+                    continue
+                r = rows[closer]
+                n_local = triangle_normals(ref.mesh.triangles[tri[closer]])
+                towards = p0[closer] + np.einsum("ij,ij->i", p_local[closer] - p0[closer], e[closer])[:, None] \
+                    * e[closer] - p_local[closer]  # from the mesh point to the line
+                n_local *= np.where(np.einsum("ij,ij->i", n_local, towards) < 0, -1.0, 1.0)[:, None]
+                near_d[r] = dist[closer]
+                near_p[r] = (p_local[closer] @ Rm.T + tm) @ R[b].T + o[b]
+                near_n[r] = n_local @ Rm.T @ R[b].T
+                near_b[r] = b
+                near_case[r] = "mesh-nearest"
+    miss = np.zeros(M)
     use_near = none & (near_d <= miss_tolerance_m)
     point[use_near] = near_p[use_near]
     normal[use_near] = near_n[use_near]
     body_of[use_near] = near_b[use_near]
-    case[use_near] = "nearest"
+    case[use_near] = near_case[use_near]
     miss[none] = near_d[none]
     return Choice(point, normal, body_of, case, miss)
 
@@ -223,15 +273,15 @@ def locate_events(
 
 
 def check_surfaces(model: RobotModel) -> list[int]:
-    """The bodies with surface primitives.
+    """The bodies with surface primitives or usable collision meshes.
 
     Raises:
         InputError: the model has none to locate contacts on.
     """
-    bodies = [b for b, body in enumerate(model.bodies) if body.surfaces]
+    bodies = [b for b, body in enumerate(model.bodies) if body.has_geometry]
     if not bodies:
         raise InputError(model.source or model.name, "", "links with surface primitives (cylinder, capsule, "
-                         "sphere, box, or STL/OBJ meshes) to locate contacts on; this model has none usable "
+                         "sphere, box, or STL/OBJ/Collada meshes) to locate contacts on; this model has none usable "
                          "(`collide model` says why)")
     return bodies
 

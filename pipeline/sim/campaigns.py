@@ -1,0 +1,117 @@
+"""Accuracy campaigns on any robot: MuJoCo recordings of pushes on its collision meshes, with their truth.
+
+Two kinds, as a safety engineer validating a cell would record them:
+
+- `static_pushes`: the robot held in a random pose per contact, a step push
+  of 20–80 N on the surface of a random link's mesh;
+- `moving_contacts`: the robot moving (joint sines, within its limits) while
+  pushes (steps) and impacts (half-sines) of 20–80 N land on its meshes.
+
+Contact points are drawn on the mesh triangles and kept only where MuJoCo's
+own ray cast finds them to be the first material along the force's line
+(`pipeline.sim.simulate.mesh_contacts`), in every pose the contact spans;
+the base wrench comes from MuJoCo's dynamics, through the sensor model
+(bias, noise, quantization). Nothing here uses `collide`'s own localization.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..robot.model import RobotModel
+from .simulate import Contact, Recording, SensorModel, mesh_contacts, simulate
+
+RATE_HZ = 1000.0
+SENSOR = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02),
+                     resolution=(0.05, 0.05, 0.1, 0.005, 0.005, 0.005))
+ENCODER_STEP = 2 * np.pi / 2**19
+
+
+def _limits(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    """Per coordinate: a range to draw poses from (the joint's limits, else ±1.5 rad; prismatic: its limits)."""
+    lo, hi = [], []
+    for k in model.coordinates:
+        j = model.joints[k]
+        a = j.lower if j.lower is not None else -1.5
+        b = j.upper if j.upper is not None else 1.5
+        if not j.is_prismatic:
+            a, b = max(a, -2.8), min(b, 2.8)
+        lo.append(a)
+        hi.append(b)
+    return np.array(lo), np.array(hi)
+
+
+def static_pushes(model: RobotModel, n: int, seed: int = 0, sensor: SensorModel = SENSOR,
+                  hold_s: float = 0.6, magnitudes=(20.0, 80.0), lead_s: float = 1.0) -> tuple[Recording, list[Contact]]:
+    """``n`` step pushes, each in its own random pose held still for ``hold_s`` (the push from 0.15 to 0.45 s).
+
+    The first pose is held ``lead_s`` longer, contact-free, for the bias and
+    noise windows; the log carries the exact ``dq = ddq = 0`` (the poses
+    change from one sample to the next, which no derivative filter could
+    follow).
+    """
+    rng = np.random.default_rng(seed)
+    lo, hi = _limits(model)
+    steps = int(round(hold_s * RATE_HZ))
+    ts, qs, contacts = [], [], []
+    while len(contacts) < n:
+        q_pose = model.expand(rng.uniform(lo, hi)[:, None])[:, 0]
+        k = len(contacts)
+        t0 = lead_s + k * hold_s
+        found = mesh_contacts(model, q_pose, rng, 1, t0 + 0.15, hold_s, 0.3, magnitudes)
+        if not found:
+            continue
+        c = found[0]
+        contacts.append(Contact(f"c{k + 1}", c.link, c.point_link, c.direction, c.magnitude_n, c.t_start, c.t_end))
+        first = k == 0
+        ts.append((0.0 if first else t0) + np.arange(steps + (int(round(lead_s * RATE_HZ)) if first else 0))
+                  / RATE_HZ)
+        qs.append(np.tile(q_pose, (ts[-1].size, 1)))
+    t, q = np.concatenate(ts), np.concatenate(qs)
+    zeros = np.zeros_like(q)
+    rec = simulate(model, t, q, zeros, zeros, contacts, sensor, rng, encoder_step=ENCODER_STEP, with_ddq=True)
+    return rec, contacts
+
+
+def joint_sines(model: RobotModel, t: np.ndarray, seed: int = 0, amplitude: float = 0.35, rest_s: float = 1.0):
+    """Exact q, dq, ddq (N, n_joints): sines about a random mid-range pose, faded in after ``rest_s`` at rest."""
+    rng = np.random.default_rng(seed)
+    lo, hi = _limits(model)
+    mid = 0.5 * (lo + hi) + 0.25 * (hi - lo) * rng.uniform(-1, 1, lo.size)
+    amp = amplitude * np.minimum(0.5 * (hi - lo), 1.0)
+    w = rng.uniform(0.5, 1.6, lo.size)
+    phase = rng.uniform(0, 2 * np.pi, lo.size)
+    tt = np.clip(t - rest_s, 0.0, None)
+    env, denv = 1.0 - np.exp(-(tt**2)), 2 * tt * np.exp(-(tt**2))
+    ddenv = (2 - 4 * tt**2) * np.exp(-(tt**2)) * (t > rest_s)
+    s, c = np.sin(np.outer(tt, w) + phase) - np.sin(phase), np.cos(np.outer(tt, w) + phase)
+    q = mid + amp * env[:, None] * s
+    dq = amp * (denv[:, None] * s + env[:, None] * w * c)
+    ddq = amp * (ddenv[:, None] * s + 2 * denv[:, None] * w * c - env[:, None] * w**2 * (s + np.sin(phase)))
+    q = np.clip(q, lo, hi)  # the fade keeps it inside; the clip only guards the limits' edges
+    return model.expand(q.T).T, model.expand(dq.T, rates=True).T, model.expand(ddq.T, rates=True).T
+
+
+def moving_contacts(model: RobotModel, n: int, seed: int = 0, sensor: SensorModel = SENSOR,
+                    spacing_s: float = 1.0, magnitudes=(20.0, 80.0)) -> tuple[Recording, list[Contact]]:
+    """``n`` contacts while the robot moves: steps of 0.3 s and half-sine impacts of 60 ms, alternating."""
+    rng = np.random.default_rng(seed)
+    t0 = 1.5  # after the rest window (bias, noise) and the fade-in
+    t = np.arange(int((t0 + n * spacing_s + 0.5) * RATE_HZ)) / RATE_HZ
+    q, dq, ddq = joint_sines(model, t, seed)
+    contacts: list[Contact] = []
+    tries = 0
+    while len(contacts) < n and tries < 20 * n:
+        tries += 1
+        k = len(contacts)
+        impact = k % 2 == 1
+        start = t0 + k * spacing_s + 0.2
+        duration = 0.06 if impact else 0.3
+        idx = np.searchsorted(t, [start, start + duration / 2, start + duration - 1e-3])
+        found = mesh_contacts(model, q[idx][None], rng, 1, start, spacing_s, duration, magnitudes)
+        if found:
+            c = found[0]
+            contacts.append(Contact(f"c{k + 1}", c.link, c.point_link, c.direction, c.magnitude_n, start,
+                                    start + duration, profile="half-sine" if impact else "step"))
+    rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=ENCODER_STEP, with_dq=False)
+    return rec, contacts
