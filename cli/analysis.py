@@ -10,11 +10,10 @@ import typer
 from rich.table import Table
 
 from pipeline.io.logs import WRENCH_COLUMNS, StreamOptions
-from pipeline.robot.load import load_model
 from pipeline.stages.compensate import CompensationOptions, compensate_log
 from pipeline.stages.derivatives import DerivativeOptions
 
-from .app import app, err, log_progress, out, progress_bar, user_errors
+from .app import app, err, log_progress, out, progress_bar, user_errors, warn
 from .options import (
     JointDelayOpt,
     JointTopicOpt,
@@ -71,7 +70,7 @@ def compensate(
             result = compensate_log(log, robot, options, out=output, angles=angles, progress=update,
                                     mcap=StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file))
     for w in result.warnings:
-        err.print(f"warning: {w}", markup=False, highlight=False)
+        warn(w)
     if as_json:
         print(json.dumps({
             "output": str(output), "samples": result.samples, "duration_s": result.duration_s,
@@ -178,7 +177,7 @@ def run(
                                   angles=shared.angles, mcap=not no_mcap, progress=update, model_path=str(model),
                                   mcap_options=shared.streams(wrench_file))
     for w in result.compensation.warnings:
-        err.print(f"warning: {w}", markup=False, highlight=False)
+        warn(w)
     _print_summary(result.report)
     out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json, events.mcap)")
 
@@ -257,7 +256,7 @@ def report(
 
     with user_errors():
         doc = _read_events(events)
-        robot = load_model(model or doc["source"]["model"])
+        robot = robot_from_options(model or Path(doc["source"]["model"]))
         source = residual or Path(doc["source"]["input"])
         timeline = residual_timeline(source, robot)
         truth_table = read_truth(truth, robot) if truth is not None else None

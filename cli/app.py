@@ -38,12 +38,28 @@ def fail(exc: CollideError) -> None:
     raise typer.Exit(2)
 
 
+def warn(message: str) -> None:
+    """One line on stderr, never styled: warnings are read by people and scripts alike."""
+    err.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+
+
+_pending: list[str] = []
+
+
+def warn_later(message: str) -> None:
+    """A warning printed once the command's work has succeeded (a failing command prints its error alone)."""
+    _pending.append(message)
+
+
 @contextmanager
 def user_errors():
     try:
         yield
     except CollideError as exc:
+        _pending.clear()
         fail(exc)
+    while _pending:
+        warn(_pending.pop(0))
 
 
 @contextmanager

@@ -135,5 +135,11 @@ def with_stage_options(command):
     return wrapper
 
 
-def robot_from_options(model: Path, sensor_pose, sensor_mount, sensor_sign) -> RobotModel:
-    return load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
+def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None) -> RobotModel:
+    """The model with the sensor options applied; says so on stderr when nothing states the sensor mount."""
+    from .app import warn_later
+
+    robot = load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
+    if robot.mount_warning():
+        warn_later(robot.mount_warning())
+    return robot

@@ -18,6 +18,7 @@ from .io.logs import DEFAULT_CHUNK_ROWS
 from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
 from .robot.model import RobotModel
+from .stages.baseline import BaselineOptions
 from .stages.compensate import (
     CompensationOptions,
     CompensationResult,
@@ -29,7 +30,7 @@ from .stages.compensate import (
 from .stages.detect import DetectionOptions
 from .stages.events import build_report
 from .stages.locate import LocateOptions
-from .stages.stream import is_residual_table, residual_chunks, stream_events
+from .stages.stream import is_residual_table, residual_chunks, stream_events, table_bias
 
 
 @dataclass
@@ -54,6 +55,7 @@ def run_pipeline(
     mcap_options=None,
     keep_residual: bool = True,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    baseline: BaselineOptions = BaselineOptions(),
 ) -> RunResult:
     """Run every stage on ``log`` in one streaming pass and write the report folder ``out_dir``.
 
@@ -78,13 +80,14 @@ def run_pipeline(
                 for piece in stream:
                     if write is not None:
                         write(residual_table(piece))
-                    yield piece["t"], piece["q"], piece["residual"]
+                    yield piece["t"], piece["q"], piece["residual"], piece["dq"], piece["ddq"]
 
-        found, located, timeline = stream_events(chunks(), model, detection, locate, source=str(log))
+        found, located, timeline = stream_events(chunks(), model, detection, locate, source=str(log),
+                                                 baseline=baseline)
         result = stream.result
         report = build_report(model, timeline, found, located,
                               {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"},
-                              detection, locate)
+                              detection, locate, start_bias=result.bias)
         if truth_table is not None:
             evaluate(report, truth_table, model)
         if progress is not None:
@@ -111,6 +114,7 @@ def locate_input(
     angles: str = "rad",
     mcap=None,
     chunk_rows: int | None = None,
+    baseline: BaselineOptions = BaselineOptions(),
 ):
     """Detect and locate the events of a residual table or a raw log (compensated first), streaming it.
 
@@ -122,8 +126,16 @@ def locate_input(
         ``(report, timeline, detection, located)``; ``report`` is the events.json document.
     """
     is_residual = is_residual_table(path)
-    chunks = residual_chunks(path, model, compensation, angles, mcap, chunk_rows)
-    detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path))
+    if is_residual:
+        chunks, start_bias = residual_chunks(path, model, chunk_rows=chunk_rows), table_bias(path)
+    else:
+        stream = CompensationStream(path, model, compensation or CompensationOptions(), angles,
+                                    chunk_rows or DEFAULT_CHUNK_ROWS, mcap)
+        chunks = ((p["t"], p["q"], p["residual"], p["dq"], p["ddq"]) for p in stream)
+    detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path),
+                                                 baseline=baseline)
+    if not is_residual:
+        start_bias = stream.result.bias
     source = {"input": str(path), "model": model.source or model.name, "kind": "residual" if is_residual else "log"}
-    report = build_report(model, timeline, detection, located, source, detect_options, locate_options)
+    report = build_report(model, timeline, detection, located, source, detect_options, locate_options, start_bias)
     return report, timeline, detection, located

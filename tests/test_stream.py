@@ -11,11 +11,19 @@ from test_locate import moving_recording
 from pipeline.io.logs import read_log
 from pipeline.robot.load import load_model
 from pipeline.run import locate_input
+from pipeline.stages.baseline import BaselineOptions
 from pipeline.stages.compensate import compensate_log
-from pipeline.stages.detect import DetectionOptions, StreamingDetector, detect_events, noise_of, sample_period
+from pipeline.stages.detect import (
+    DetectionOptions,
+    StreamingDetector,
+    detect_events,
+    noise_floor,
+    noise_of,
+    sample_period,
+)
 from pipeline.stages.events import build_report
 from pipeline.stages.locate import LocateOptions, locate_events
-from pipeline.stages.stream import Timeline
+from pipeline.stages.stream import Timeline, table_bias
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 
@@ -37,12 +45,15 @@ def residual(model, tmp_path_factory):
 
 def whole_log_report(model, path, detect, locate):
     chunk = read_log(path, model)
-    detection = detect_events(chunk.t, chunk.wrench, detect)
+    detection = detect_events(chunk.t, chunk.wrench, detect,
+                              floor=noise_floor(model.total_mass * np.linalg.norm(model.gravity)))
     located = locate_events(model, chunk.t, chunk.q, chunk.wrench, detection, locate)
+    for loc in located:  # a constant baseline: the bias of the start throughout
+        loc.baseline = np.zeros(6)
     timeline = Timeline()
     timeline.add(chunk.t, chunk.wrench)
     return build_report(model, timeline, detection, located, {"input": str(path), "model": model.source,
-                                                               "kind": "residual"}, detect, locate)
+                                                               "kind": "residual"}, detect, locate, table_bias(path))
 
 
 @pytest.mark.parametrize("rows", [97, 1000, 4099, 1 << 20])
@@ -51,9 +62,18 @@ def test_any_chunk_size_gives_the_whole_log_events(model, residual, rows):
     detect, locate = DetectionOptions(), LocateOptions(draws=20)
     reference = whole_log_report(model, path, detect, locate)
     assert len(reference["events"]) >= n_contacts - 1
-    streamed, *_ = locate_input(path, model, detect, locate, chunk_rows=rows)
+    streamed, *_ = locate_input(path, model, detect, locate, chunk_rows=rows, baseline=BaselineOptions("constant"))
     assert streamed["events"] == reference["events"]  # bit for bit, Monte Carlo draws included
     assert streamed["noise"] == reference["noise"] and streamed["summary"] == reference["summary"]
+
+
+def test_a_tracked_baseline_gives_the_same_events_for_any_chunking(model, residual):
+    path, _ = residual
+    detect, locate = DetectionOptions(), LocateOptions(draws=20)
+    reports = [locate_input(path, model, detect, locate, chunk_rows=rows)[0] for rows in (97, 1000, 1 << 20)]
+    assert reports[0]["baseline"]["mode"] == "track" and len(reports[0]["events"]) >= 5
+    assert reports[0]["events"] == reports[1]["events"] == reports[2]["events"]
+    assert reports[0]["baseline"] == reports[1]["baseline"] == reports[2]["baseline"]
 
 
 def test_the_streaming_detector_matches_on_runs_merged_across_chunk_borders():

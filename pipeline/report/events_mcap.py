@@ -39,7 +39,7 @@ def _residual_source(residual_path: Path | None, model: RobotModel | None):
         return _residual_chunks(residual_path)
     if model is None:
         raise ValueError("a raw log or CSV residual table needs the model to be read")
-    return ((t, w) for t, _q, w in residual_chunks(residual_path, model))
+    return ((t, w) for t, _q, w, _dq, _ddq in residual_chunks(residual_path, model))
 
 
 def write_mcap(path: Path, report: dict, residual_path: Path | None, model: RobotModel | None = None) -> None:

@@ -140,14 +140,19 @@ class Joint:
 
 @dataclass(frozen=True, eq=False)
 class SensorMount:
-    """Where the F/T sensor sits: ``T_B_S`` (pose of S in B) and the sign it reports with."""
+    """Where the F/T sensor sits: ``T_B_S`` (pose of S in B) and the sign it reports with.
+
+    ``stated`` says whether a model file or an option gave the pose; when
+    not, S = B is assumed, and the commands say so.
+    """
 
     T_B_S: np.ndarray = field(default_factory=lambda: frozen(np.eye(4)))
     sign: int = 1
+    stated: bool = False
 
     @classmethod
     def from_pose(cls, xyz: Sequence[float], rpy: Sequence[float], sign: int = 1) -> SensorMount:
-        return cls(T_B_S=frozen(transform_xyz_rpy(xyz, rpy)), sign=sign)
+        return cls(T_B_S=frozen(transform_xyz_rpy(xyz, rpy)), sign=sign, stated=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,6 +248,14 @@ class RobotModel:
 
     def with_gravity(self, gravity: Sequence[float]) -> RobotModel:
         return dataclasses.replace(self, gravity=frozen(gravity, (3,)))
+
+    def mount_warning(self) -> str | None:
+        """A line for the user when nothing stated where the sensor sits (S = B assumed), else None."""
+        if self.sensor.stated:
+            return None
+        return (f"{self.source or self.name} states no sensor mount: S = B is assumed (the sensor's origin at the "
+                f"base link's, axes aligned); if the sensor sits elsewhere (under the base flange, say), give "
+                "--sensor-pose X Y Z ROLL PITCH YAW or --sensor-mount FILE, or a model file with a [sensor] table")
 
     def unusable_surfaces(self) -> list[str]:
         """Links whose only collision geometry is meshes that could not be used (see `MeshRef.problem`)."""

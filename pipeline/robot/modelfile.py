@@ -178,7 +178,7 @@ def load_model_file(path: str | Path) -> RobotModel:
     source = str(path)
     data = _read_structured(path)
     gravity = _get(data, "gravity", source, "", 3, DEFAULT_GRAVITY)
-    sensor = _sensor_from_dict(data.get("sensor", {}), source, "sensor")
+    sensor = _sensor_from_dict(data["sensor"], source, "sensor") if "sensor" in data else SensorMount()
     kinematics = data.get("kinematics", "urdf")
     if "urdf" in data and kinematics == "urdf":
         urdf_path = (path.parent / str(data["urdf"])).resolve()

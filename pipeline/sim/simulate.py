@@ -31,27 +31,90 @@ AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 class SensorModel:
     """What the F/T sensor does to the true wrench, per axis: bias, noise σ, quantization step,
     saturation at ``±full_scale`` (None: none) and a latency (the reading stamped ``t`` is the
-    wrench at ``t − latency_s``, linearly interpolated; held at the first sample before it)."""
+    wrench at ``t − latency_s``, linearly interpolated; held at the first sample before it).
+
+    A real strain-gauge sensor's offset also moves (`drift`): a warm-up
+    ``warmup × (1 − exp(−t / warmup_tau_s))`` from the log's start, a wander
+    (a random walk pulled back to zero with time constant ``wander_tau_s``,
+    of stationary σ ``wander`` per axis), and steps (``steps``: ``(t, six
+    values)`` pairs added from ``t`` on: a cable pulled tight, a sensor that
+    jumps).
+    """
 
     bias: tuple[float, ...] = (0.0,) * 6
     noise: tuple[float, ...] = (0.0,) * 6
     resolution: tuple[float, ...] = (0.0,) * 6
     full_scale: tuple[float, ...] | None = None
     latency_s: float = 0.0
+    warmup: tuple[float, ...] = (0.0,) * 6
+    warmup_tau_s: float = 180.0
+    wander: tuple[float, ...] = (0.0,) * 6
+    wander_tau_s: float = 120.0
+    steps: tuple = ()
+
+    def drift(self, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The offset's motion (N, 6) at times ``t`` (warm-up, wander and steps; zeros when there are none)."""
+        out = np.zeros((t.size, 6))
+        u = t - t[0]
+        if any(self.warmup):
+            out += np.outer(1.0 - np.exp(-u / self.warmup_tau_s), self.warmup)
+        if any(self.wander):
+            from scipy.signal import lfilter
+
+            dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+            a = np.exp(-dt / self.wander_tau_s)
+            white = rng.normal(size=(t.size, 6))
+            out += lfilter([np.sqrt(1.0 - a * a)], [1.0, -a], white, axis=0) * np.asarray(self.wander)
+        for t_step, values in self.steps:
+            out[t >= t_step] += np.asarray(values, dtype=float)
+        return out
 
     def read(self, wrench: np.ndarray, rng: np.random.Generator, t: np.ndarray | None = None) -> np.ndarray:
-        """Readings (N, 6) of the true wrench (N, 6) at times ``t`` (needed for a latency)."""
+        """Readings (N, 6) of the true wrench (N, 6) at times ``t`` (needed for a latency or a drift)."""
+        moving = any(self.warmup) or any(self.wander) or bool(self.steps)
+        if (self.latency_s > 0 or moving) and t is None:
+            raise ValueError("a sensor latency or drift needs the sample times")
         if self.latency_s > 0:
-            if t is None:
-                raise ValueError("a sensor latency needs the sample times")
             wrench = np.stack([np.interp(t - self.latency_s, t, wrench[:, k]) for k in range(6)], axis=1)
         out = wrench + np.asarray(self.bias) + rng.normal(size=wrench.shape) * np.asarray(self.noise)
+        if moving:
+            out += self.drift(t, rng)
         step = np.asarray(self.resolution, dtype=float)
         out = np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
         if self.full_scale is not None:
             fs = np.asarray(self.full_scale, dtype=float)
             out = np.clip(out, -fs, fs)
         return out
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid part taken up on ``link`` at ``t_pick`` and put down at ``t_place`` (its weight and inertia ride
+    on the link in between): mass (kg), centre of mass (m, link frame), inertia about it (kg·m², link axes)."""
+
+    link: str
+    mass_kg: float
+    com_m: tuple[float, float, float]
+    t_pick: float
+    t_place: float = np.inf
+    inertia: tuple[float, ...] = (0.0,) * 6  # ixx ixy ixz iyy iyz izz
+
+    def on(self, model: RobotModel) -> RobotModel:
+        """The robot carrying the payload."""
+        import dataclasses
+
+        from ..robot.model import Link, combine, frozen
+        from ..robot.spatial import inertia_matrix
+
+        b = model.body_index(self.link)
+        T = np.asarray(model.frames[self.link][1])  # the link in its body's frame
+        part = Link("payload", self.mass_kg, frozen(self.com_m), frozen(inertia_matrix(*self.inertia)))
+        body = model.bodies[b]
+        carried = dataclasses.replace(combine(body.name, [(body, np.eye(4)), (part, T)]), surfaces=body.surfaces,
+                                      meshes=body.meshes)
+        bodies = list(model.bodies)
+        bodies[b] = carried
+        return dataclasses.replace(model, base=bodies[0], links=tuple(bodies[1:]))
 
 
 @dataclass(frozen=True)
@@ -201,6 +264,7 @@ def simulate(
     with_dq: bool = True,
     with_ddq: bool = False,
     encoder_noise: float = 0.0,
+    payloads: tuple[Payload, ...] = (),
 ) -> Recording:
     """Simulate a recording with MuJoCo.
 
@@ -212,6 +276,7 @@ def simulate(
         encoder_step: quantization of the logged joint positions (rad), 0 for none.
         encoder_noise: σ of white noise on the logged joint positions (rad), before quantization.
         with_dq, with_ddq: whether the log carries velocities / accelerations.
+        payloads: parts carried between two times (MuJoCo simulates the robot carrying each then).
     """
     import mujoco
 
@@ -245,6 +310,11 @@ def simulate(
                 ext_force[i] = scale[i] * (R @ d_body)
     wrench = robot.base_wrench(q, dq, ddq, ext_body=ext_body, ext_point=ext_point, ext_force=ext_force)
     points = robot.last_points
+    for p in payloads:  # the same motion and contacts, with the part on the link
+        held = np.flatnonzero((t >= p.t_pick) & (t < p.t_place))
+        if held.size:
+            wrench[held] = MujocoRobot(p.on(model)).base_wrench(q[held], dq[held], ddq[held], ext_body=ext_body[held],
+                                                                ext_point=ext_point[held], ext_force=ext_force[held])
     reading = model.sensor.sign * sensor.read(wrench, rng, t)
     q_log = encoder_reading(q, rng, encoder_step, encoder_noise)
     cols: dict[str, np.ndarray] = {"t": t}  # the coordinates: mimic joints follow their leaders

@@ -184,7 +184,7 @@ class _Pieces:
         return self.half_width + 1
 
     def evaluate(self, piece: LogChunk, lo: int, hi: int):
-        """Times, joints, velocities, reading and the two predictions of ``piece[lo:hi]``, axis-major."""
+        """Times, joints, velocities, reading, the two predictions and accelerations of ``piece[lo:hi]``."""
         if piece.dq is not None and piece.ddq is not None:
             dq, ddq = piece.dq, piece.ddq
         elif len(piece) < 3:
@@ -202,7 +202,7 @@ class _Pieces:
         else:
             grav, iner = predict(self.model, q, None, None, self.options)
         reading = piece.wrench[:, s] * float(self.model.sensor.sign)  # a new array, the caller's to change
-        return piece.t[s], q, dq, reading, grav, iner
+        return piece.t[s], q, dq, reading, grav, iner, ddq
 
 
 def _prefetched(chunks: Iterator[LogChunk]) -> Iterator[LogChunk]:
@@ -254,17 +254,19 @@ def estimate_bias(
     pieces = _Pieces(model, options)
     warnings: list[str] = []
     acc = np.zeros(6)
+    acc_model = np.zeros(6)
     count = 0
     t0 = None
     fast = 0.0
     covered = False
     with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader:
-        for t, _q, dq, reading, grav, iner in _iter_pieces(reader, pieces):
+        for t, _q, dq, reading, grav, iner, _ddq in _iter_pieces(reader, pieces):
             t0 = t[0] if t0 is None else t0
             inside = t < t0 + options.bias_window_s
             model_part = (grav if "gravity" in options.stages else 0) + \
                 (iner if "inertia" in options.stages else 0)
             acc += (reading - model_part)[:, inside].sum(axis=1)
+            acc_model += (grav + iner)[:, inside].sum(axis=1)
             count += int(inside.sum())
             fast = max(fast, float(np.abs(dq[:, inside]).max()) if inside.any() else 0.0)
             if not inside[-1]:
@@ -276,7 +278,31 @@ def estimate_bias(
     if fast > REST_SPEED:
         warnings.append(f"the robot moves during the bias window (|dq| up to {fast:.3g} rad/s): "
                         "the bias absorbs any model error of that motion")
-    return acc / max(count, 1), warnings
+    bias, predicted = acc / max(count, 1), acc_model / max(count, 1)
+    _check_sign(path, model, bias, predicted, options)
+    return bias, warnings
+
+
+def _check_sign(path, model: RobotModel, bias: np.ndarray, predicted: np.ndarray, options) -> None:
+    """A reading whose sign is the model's opposite gives a 'bias' of twice the robot's weight: say so.
+
+    With the other sign the reading fits the model within a small offset, as
+    a real sensor's does (a few per cent of the weight), so the fit tells the
+    two apart at rest, in any pose.
+    """
+    weight = model.total_mass * float(np.linalg.norm(model.gravity))
+    if weight <= 0 or "gravity" not in options.stages:
+        return
+    reading = bias + predicted  # the mean reading, in the contract's sign as the model's sign makes it
+    flipped = -reading - predicted
+    if np.linalg.norm(bias[:3]) > 0.5 * weight and np.linalg.norm(flipped[:3]) < 0.25 * np.linalg.norm(bias[:3]):
+        other = -model.sensor.sign
+        raise InputError(path, f"the first {options.bias_window_s:g} s (robot at rest)",
+                         f"a reading that fits the robot's weight: the force reads "
+                         f"({reading[0]:+.1f}, {reading[1]:+.1f}, {reading[2]:+.1f}) N where the model gives "
+                         f"({predicted[0]:+.1f}, {predicted[1]:+.1f}, {predicted[2]:+.1f}) N, which fits sign "
+                         f"{other:+d} within {np.linalg.norm(flipped[:3]):.1f} N: the sensor reports the opposite "
+                         f"sign; pass --sensor-sign {other}")
 
 
 class CompensationStream:
@@ -284,7 +310,7 @@ class CompensationStream:
 
     ``path`` is a log file, or an iterator of `LogChunk` (then the bias must be given
     in ``options.bias`` or the stage left out). Iterating yields, per piece,
-    ``{"t": (N,), "q": (n, N), "residual": (6, N), "parts": {stage: (6, N) or (6, 1)}}``
+    ``{"t": (N,), "q", "dq", "ddq": (n, N), "residual": (6, N), "parts": {stage: (6, N) or (6, 1)}}``
     (residual in S, contract sign); when the iteration is
     over, ``result`` holds what the run measured. The log is read twice when the bias
     is estimated (its rest window first), each time in chunks.
@@ -326,7 +352,7 @@ class CompensationStream:
                 first = next(chunks)
                 estimated, total = first.ddq is None, None
                 source = itertools.chain([first], chunks)
-            for t, q, _dq, reading, grav, iner in _iter_pieces(source, pieces, prefetch=True):
+            for t, q, dq, reading, grav, iner, ddq in _iter_pieces(source, pieces, prefetch=True):
                 if stats.count == 0:
                     t_start = float(t[0])
                 t_end = float(t[-1])
@@ -337,7 +363,8 @@ class CompensationStream:
                 for k, stage in enumerate(stages, start=1):
                     residual -= parts[stage]
                     stats.add(k, residual)
-                yield {"t": t, "q": q, "residual": residual, "parts": {st: parts[st] for st in stages}}
+                yield {"t": t, "q": q, "dq": dq, "ddq": ddq, "residual": residual,
+                       "parts": {st: parts[st] for st in stages}}
                 if self.progress is not None:
                     self.progress(stats.count, total)
             if isinstance(self.path, str | Path) and reader.mcap_log is not None:

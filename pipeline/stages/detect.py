@@ -18,7 +18,7 @@ any length run in bounded memory.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -98,14 +98,42 @@ class Detection:
     on_n: float
     off_n: float
     band_n: float
+    shifts: list = field(default_factory=list)  # baseline shifts and payload changes (`pipeline.stages.baseline`)
+    baseline_mode: str = "constant"
 
 
-def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source: str = "log") -> Noise:
-    """Per-axis σ from the median absolute deviation over the first ``window_s`` seconds.
+NOISE_FLOOR_REL = 2e-4  # of the robot's weight (N) and of its weight times 0.1 m (N·m): the least σ taken
+ONSET_LOOKBACK_S = 0.5  # an onset is refined back at most this far, and never into the previous event
+
+
+def noise_floor(weight_n: float) -> np.ndarray:
+    """The least per-axis σ (N, N·m) for a robot of this weight: a noise-free log must not give σ ≈ 0."""
+    return np.r_[np.full(3, NOISE_FLOOR_REL * weight_n), np.full(3, NOISE_FLOOR_REL * 0.1 * weight_n)]
+
+
+def quantization_step(w: np.ndarray) -> np.ndarray:
+    """Per axis, the step of a quantized signal (its smallest gap between distinct levels), else 0."""
+    steps = np.zeros(w.shape[0])
+    for k in range(w.shape[0]):
+        levels = np.unique(w[k])
+        if 1 < levels.size <= max(2, w.shape[1] // 4):  # few distinct levels: quantized
+            steps[k] = float(np.min(np.diff(levels)))
+    return steps
+
+
+def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source: str = "log",
+                   floor: np.ndarray | None = None) -> Noise:
+    """Per-axis σ from a trimmed standard deviation over the first ``window_s`` seconds, floored.
+
+    The floor is the larger of a quantization step's σ (step / √12, when the
+    window shows one) and ``floor`` (`noise_floor`): a simulation without
+    noise, or a sensor quieter than its own resolution, would otherwise give
+    σ ≈ 0 and levels no real log can stay under.
 
     Args:
         t: (N,) times.
         residual: (6, N) residual wrench.
+        floor: the least σ per axis (N, N·m).
 
     Raises:
         InputError: fewer than 20 samples in the window.
@@ -123,7 +151,14 @@ def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source:
     cut = np.quantile(np.abs(dev), 0.99, axis=1, keepdims=True)
     kept = np.where(np.abs(dev) <= cut, dev, np.nan)
     sigma = np.sqrt(np.nanmean(kept**2, axis=1)) / 0.9697
-    return Noise(sigma, f"trimmed standard deviation over the first {window_s:g} s")
+    least = quantization_step(w) / np.sqrt(12.0)
+    if floor is not None:
+        least = np.maximum(least, floor)
+    source = f"trimmed standard deviation over the first {window_s:g} s"
+    if np.any(sigma < least):
+        source += f" (floored on {int(np.sum(sigma < least))} axes: quantization step or {NOISE_FLOOR_REL:g} of the " \
+                  "robot's weight)"
+    return Noise(np.maximum(sigma, least), source)
 
 
 PERIOD_SAMPLES = 1000  # the sample period is the median step over the log's first samples
@@ -148,11 +183,12 @@ def levels(options: DetectionOptions, noise: Noise) -> tuple[float, float, float
     return float(on), float(off), float(min(options.band_k * sf, off))
 
 
-def noise_of(options: DetectionOptions, t: np.ndarray, residual: np.ndarray, source: str) -> Noise:
-    """The given noise, or the one measured on the quiet window at the start of ``t``."""
+def noise_of(options: DetectionOptions, t: np.ndarray, residual: np.ndarray, source: str,
+             floor: np.ndarray | None = None) -> Noise:
+    """The given noise, or the one measured (and floored) on the quiet window at the start of ``t``."""
     if options.noise is not None:
         return Noise(np.asarray(options.noise, dtype=float), "given")
-    return estimate_noise(t, residual, options.quiet_window_s, source)
+    return estimate_noise(t, residual, options.quiet_window_s, source, floor)
 
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -162,7 +198,7 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def detect_events(t: np.ndarray, residual: np.ndarray, options: DetectionOptions = DetectionOptions(),
-                  noise: Noise | None = None, source: str = "log") -> Detection:
+                  noise: Noise | None = None, source: str = "log", floor: np.ndarray | None = None) -> Detection:
     """Find collision events in a residual wrench.
 
     Args:
@@ -170,12 +206,13 @@ def detect_events(t: np.ndarray, residual: np.ndarray, options: DetectionOptions
         residual: (6, N) residual wrench (fx..mz), any frame (the force norm is frame-free).
         options: levels, durations, windows.
         noise: the residual's noise; measured on the quiet window when None.
+        floor: the least σ per axis when measured (`noise_floor`).
 
     Returns:
         The events in time order, with the noise and levels used.
     """
     if noise is None:
-        noise = noise_of(options, t, residual, source)
+        noise = noise_of(options, t, residual, source, floor)
     on, off, band = levels(options, noise)
     fnorm, above_off, above_on = _masks(residual, options, on, off)
     starts, ends = _runs(above_off)
@@ -192,10 +229,14 @@ def detect_events(t: np.ndarray, residual: np.ndarray, options: DetectionOptions
     on_count = cum[m_ends] - np.r_[0, cum][m_starts]
     valid = on_count * dt >= options.min_duration_s - 1e-12
     m_starts, m_ends = m_starts[valid], m_ends[valid]
-    # onset: back to the last sample inside the noise band before the rise
+    # onset: back to the last sample inside the noise band before the rise, bounded by the look-back
+    # and by the previous event's end
     quiet = np.flatnonzero(fnorm <= band)
     pos = np.searchsorted(quiet, m_starts) - 1
     onsets = np.where(pos >= 0, quiet[np.maximum(pos, 0)] + 1, 0) if quiet.size else np.zeros_like(m_starts)
+    lookback = int(round(ONSET_LOOKBACK_S / dt))
+    onsets = np.maximum(onsets, m_starts - lookback)
+    onsets = np.maximum(onsets, np.r_[0, m_ends[:-1] + 1])
     events = []
     for s, e, o in zip(m_starts, m_ends, onsets, strict=True):
         p = s + int(np.argmax(fnorm[s:e + 1]))
@@ -255,6 +296,9 @@ class StreamingDetector:
         self.last_quiet = -1  # index of the last sample inside the noise band
         self.t_after_quiet: float | None = None  # the time of the sample after it
         self.current: _Open | None = None
+        self.previous_end = -1  # index of the last sample of the last event kept
+        self.lookback = int(round(ONSET_LOOKBACK_S / dt))
+        self.tail_t = np.zeros(0)  # the times of the last `lookback` samples before this chunk
 
     @property
     def detection(self) -> Detection:
@@ -263,7 +307,9 @@ class StreamingDetector:
 
     @property
     def keep_from(self) -> int:
-        return self.current.onset if self.current is not None else self.last_quiet + 1
+        if self.current is not None:
+            return self.current.onset
+        return max(self.last_quiet + 1, self.seen - self.lookback - 1, self.previous_end + 1)
 
     def feed(self, t: np.ndarray, residual: np.ndarray) -> list[Event]:
         n0 = self.seen
@@ -296,6 +342,10 @@ class StreamingDetector:
                         onset, t_onset = self.last_quiet + 1, self.t_after_quiet
                     else:
                         onset, t_onset = 0, self.t_first
+                    least = max(n0 + s - self.lookback, self.previous_end + 1)
+                    if onset < least:  # the look-back bound, and never into the previous event
+                        onset = least
+                        t_onset = float(t[least - n0]) if least >= n0 else self._time_of(least)
                     self.current = cur = _Open(onset, t_onset, 0, 0.0, -1, 0.0, -np.inf, 0, True)
             p = s + int(np.argmax(fnorm[s:e + 1]))
             if fnorm[p] > cur.peak_force:  # ties keep the earlier sample, as argmax does
@@ -305,6 +355,7 @@ class StreamingDetector:
         if quiet.size:
             self.last_quiet = n0 + int(quiet[-1])
             self.t_after_quiet = float(t[quiet[-1] + 1]) if quiet[-1] + 1 < N else None
+        self.tail_t = np.r_[self.tail_t, t][-(self.lookback + 1):]
         self.seen += N
         self.t_last = float(t[-1])
         cur = self.current
@@ -313,11 +364,23 @@ class StreamingDetector:
             self.current = None
         return done
 
+    def drop_current(self) -> None:
+        """Forget the event being built (it was a baseline shift, not a contact); later onsets stop here."""
+        self.current = None
+        self.last_quiet = self.seen - 1
+        self.t_after_quiet = None
+        self.previous_end = self.seen - 1
+
     def finish(self) -> list[Event]:
         cur, self.current = self.current, None
         return self._close(cur) if cur is not None else []
 
+    def _time_of(self, index: int) -> float:
+        """The time of a sample of an earlier chunk, within the look-back."""
+        return float(self.tail_t[index - (self.seen - self.tail_t.size)])
+
     def _close(self, cur: _Open) -> list[Event]:
         if cur.on_count * self.dt < self.options.min_duration_s - 1e-12:
             return []
+        self.previous_end = max(self.previous_end, cur.end)
         return [Event(cur.onset, cur.peak, cur.end, cur.t_onset, cur.t_peak, cur.t_end, cur.peak_force)]

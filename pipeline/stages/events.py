@@ -34,8 +34,13 @@ def _num(x) -> float | None:
     return None if x is None else float(x)
 
 
-def event_record(model: RobotModel, index: int, loc: Located) -> dict:
-    """One entry of ``events`` (CONVENTIONS "Event report")."""
+def event_record(model: RobotModel, index: int, loc: Located, start_bias=None) -> dict:
+    """One entry of ``events`` (CONVENTIONS "Event report").
+
+    ``baseline`` is the tracked sensor baseline at the onset, relative to the
+    bias taken at the start; ``bias`` is the sensor bias the event was
+    computed with (start bias plus baseline), when the start bias is known.
+    """
     ev = loc.event
     point_link = None
     if loc.point is not None and loc.link is not None:
@@ -65,6 +70,8 @@ def event_record(model: RobotModel, index: int, loc: Located) -> dict:
         "uncertainty_m": _num(loc.uncertainty_m),
         "link_probability": {k: float(v) for k, v in loc.link_probability.items()},
         "q_peak": _vec(loc.q_peak),
+        "baseline": _vec(loc.baseline),
+        "bias": None if start_bias is None or loc.baseline is None else _vec(np.asarray(start_bias) + loc.baseline),
     }
 
 
@@ -76,9 +83,13 @@ def build_report(
     source: dict,
     detect_options: DetectionOptions,
     locate_options: LocateOptions,
+    start_bias=None,
 ) -> dict:
-    """The whole ``events.json`` document (``timeline``: the log's `Timeline`, for its span)."""
-    events = [event_record(model, i, loc) for i, loc in enumerate(located)]
+    """The whole ``events.json`` document (``timeline``: the log's `Timeline`, for its span).
+
+    ``start_bias``: the sensor bias compensation started from (S), when known.
+    """
+    events = [event_record(model, i, loc, start_bias) for i, loc in enumerate(located)]
     return {
         "format": FORMAT,
         "source": source,
@@ -87,6 +98,9 @@ def build_report(
                   "source": detection.noise.source},
         "thresholds": {"on_n": detection.on_n, "off_n": detection.off_n, "band_n": detection.band_n},
         "geometry": surface_geometry(model),
+        "baseline": {"mode": detection.baseline_mode,
+                     "start_bias": _vec(None if start_bias is None else np.asarray(start_bias)),
+                     "shifts": [sh.as_dict() for sh in detection.shifts]},
         "events": events,
         "summary": {
             "detected": len(events),

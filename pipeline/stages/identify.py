@@ -78,16 +78,19 @@ def _origin_acceleration(model: RobotModel, motion: LinkMotion) -> np.ndarray:
     return motion.acc_com - np.cross(motion.alpha, r) - np.cross(motion.omega, np.cross(motion.omega, r))
 
 
-def regressor(model: RobotModel, q, dq=None, ddq=None, frame: str = "sensor") -> np.ndarray:
-    """Y with ``w = Y π + b``: (N, 6, nb · 10); rows fx..mz of the robot-on-sensor wrench."""
+def regressor(model: RobotModel, q, dq=None, ddq=None, frame: str = "sensor", bodies=None) -> np.ndarray:
+    """Y with ``w = Y π + b``: (N, 6, nb · 10); rows fx..mz of the robot-on-sensor wrench.
+
+    ``bodies``: only these bodies' ten columns each, in that order (all bodies when None).
+    """
     q = _as_batch(q, model.n_joints)
     N = q.shape[0]
     motion = link_motion(model, q, dq, ddq)
     a_o = _origin_acceleration(model, motion)
     g = np.asarray(model.gravity)
-    nb = model.n_joints + 1
-    Y = np.zeros((N, 6, nb * 10))
-    for i in range(nb):
+    chosen = list(range(model.n_joints + 1)) if bodies is None else list(bodies)
+    Y = np.zeros((N, 6, len(chosen) * 10))
+    for col, i in enumerate(chosen):
         R = motion.R[:, i]
         o = motion.origin[:, i]
         ga = g[None, :] - a_o[:, i]
@@ -99,7 +102,7 @@ def regressor(model: RobotModel, q, dq=None, ddq=None, frame: str = "sensor") ->
         Lw = _inertia_map(w_b)
         E = _inertia_map(a_b) + _cross_mat(w_b) @ Lw  # I α_b + ω_b × I ω_b = E · (I params)
         Ox = _cross_mat(o)
-        cols = slice(10 * i, 10 * i + 10)
+        cols = slice(10 * col, 10 * col + 10)
         block = np.zeros((N, 6, 10))
         block[:, :3, 0] = ga
         block[:, :3, 1:4] = K

@@ -115,6 +115,7 @@ class Located:
     lsq_conditioning: float | None = None
     uncertainty_m: float | None = None
     link_probability: dict[str, float] = field(default_factory=dict)
+    baseline: np.ndarray | None = None  # the tracked sensor baseline at the onset (S), relative to the start bias
 
 
 def _body_frame(R: np.ndarray, o: np.ndarray, f: np.ndarray, m: np.ndarray):

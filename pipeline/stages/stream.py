@@ -26,10 +26,21 @@ import numpy as np
 
 from ..errors import InputError
 from ..robot.model import RobotModel
-from .detect import PERIOD_SAMPLES, Detection, DetectionOptions, Event, StreamingDetector, noise_of, sample_period
+from .baseline import BaselineOptions, BaselineTracker
+from .detect import (
+    PERIOD_SAMPLES,
+    Detection,
+    DetectionOptions,
+    Event,
+    StreamingDetector,
+    noise_floor,
+    noise_of,
+    sample_period,
+)
 from .locate import Located, LocateOptions, check_surfaces, locate_one
 
 BASE_BIN_S = 1e-3
+SIDE_WINDOW_S = 0.5  # each event is located on the residual less the mean of this much before and after it
 
 
 class Timeline:
@@ -43,8 +54,9 @@ class Timeline:
         self.samples = 0
         self.f = np.full(self.size, -np.inf)
         self.m = np.full(self.size, -np.inf)
+        self.b = np.full((self.size, 6), np.nan)  # the tracked baseline at each bin's first sample
 
-    def add(self, t: np.ndarray, residual: np.ndarray) -> None:
+    def add(self, t: np.ndarray, residual: np.ndarray, baseline: np.ndarray | None = None) -> None:
         if t.size == 0:
             return
         if self.t0 is None:
@@ -56,6 +68,8 @@ class Timeline:
             empty = np.full(self.size // 2, -np.inf)
             self.f = np.r_[np.maximum(self.f[0::2], self.f[1::2]), empty]
             self.m = np.r_[np.maximum(self.m[0::2], self.m[1::2]), empty]
+            first = np.where(np.isnan(self.b[0::2]), self.b[1::2], self.b[0::2])
+            self.b = np.r_[first, np.full((self.size // 2, 6), np.nan)]
             self.width *= 2
             j = np.floor((t - self.t0) / self.width).astype(np.int64)
         fn = np.sqrt(np.einsum("ij,ij->j", residual[:3], residual[:3]))
@@ -64,12 +78,20 @@ class Timeline:
         bins = j[cuts]
         self.f[bins] = np.maximum(self.f[bins], np.maximum.reduceat(fn, cuts))
         self.m[bins] = np.maximum(self.m[bins], np.maximum.reduceat(mn, cuts))
+        if baseline is not None:
+            fresh = np.isnan(self.b[bins, 0])
+            self.b[bins[fresh]] = baseline[:, cuts[fresh]].T
 
     def series(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bin centre times and the two envelopes, empty bins left out."""
         used = np.isfinite(self.f)
         t = (self.t0 or 0.0) + (np.flatnonzero(used) + 0.5) * self.width
         return t, self.f[used], self.m[used]
+
+    def baseline(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bin start times and the tracked baseline (6 axes) there, bins without one left out."""
+        used = ~np.isnan(self.b[:, 0])
+        return (self.t0 or 0.0) + np.flatnonzero(used) * self.width, self.b[used]
 
     @property
     def duration_s(self) -> float:
@@ -78,13 +100,13 @@ class Timeline:
 
 @dataclass
 class _Buffer:
-    """Samples from global index ``start`` on, as a list of pieces (joined only when an event is located)."""
+    """Samples from global index ``start`` on: pieces of (t, q, w, baseline, dq, ddq), joined when needed."""
 
     start: int = 0
     pieces: list = field(default_factory=list)
 
-    def append(self, t, q, w) -> None:
-        self.pieces.append((t, q, w))
+    def append(self, *arrays) -> None:
+        self.pieces.append(arrays)
 
     def drop_before(self, index: int) -> None:
         while self.pieces and self.start + self.pieces[0][0].size <= index:
@@ -93,10 +115,17 @@ class _Buffer:
 
     def arrays(self):
         if len(self.pieces) > 1:
-            self.pieces = [(np.concatenate([p[0] for p in self.pieces]),
-                            np.concatenate([p[1] for p in self.pieces], axis=1),
-                            np.concatenate([p[2] for p in self.pieces], axis=1))]
+            joined = []
+            for k, first in enumerate(self.pieces[0]):
+                parts = [p[k] for p in self.pieces]
+                joined.append(None if first is None or any(x is None for x in parts)
+                              else np.concatenate(parts, axis=-1))
+            self.pieces = [tuple(joined)]
         return self.pieces[0]
+
+
+def _cut(x, a: int, b: int):
+    return None if x is None else x[..., a:b]
 
 
 class EventStream:
@@ -104,82 +133,162 @@ class EventStream:
 
     Args:
         model: the robot; detect_options, locate_options: as for the whole-log functions;
-        source: the log's name for error messages.
+        source: the log's name for error messages; baseline: how the sensor's baseline is followed
+        (`pipeline.stages.baseline`).
 
     Raises:
         InputError: from the noise estimate (a log shorter than the quiet window) or a model without surfaces.
     """
 
     def __init__(self, model: RobotModel, detect_options: DetectionOptions = DetectionOptions(),
-                 locate_options: LocateOptions = LocateOptions(), source: str = "log") -> None:
+                 locate_options: LocateOptions = LocateOptions(), source: str = "log",
+                 baseline: BaselineOptions = BaselineOptions()) -> None:
         self.model = model
         self.detect_options = detect_options
         self.locate_options = locate_options
+        self.baseline_options = baseline
         self.source = source
         self.bodies = check_surfaces(model)
         self.rng = np.random.default_rng(locate_options.seed)
         self.detector: StreamingDetector | None = None
+        self.tracker: BaselineTracker | None = None
         self.prefix: list = []
         self.buffer = _Buffer()
         self.timeline = Timeline()
         self.located: list[Located] = []
 
-    def feed(self, t: np.ndarray, q: np.ndarray, residual: np.ndarray) -> None:
-        """One chunk: (N,) times, (n, N) joint positions (rad), (6, N) residual in S."""
-        self.timeline.add(t, residual)
+    def feed(self, t: np.ndarray, q: np.ndarray, residual: np.ndarray, dq: np.ndarray | None = None,
+             ddq: np.ndarray | None = None) -> None:
+        """One chunk: (N,) times, (n, N) joint positions (rad), (6, N) residual in S; velocities and
+        accelerations when known (a payload's inertia is then compensated too)."""
         if self.detector is None:
-            self.prefix.append((t, q, residual))
+            self.prefix.append((t, q, residual, dq, ddq))
             t_all = np.concatenate([p[0] for p in self.prefix])
             if t_all[-1] < t_all[0] + self.detect_options.quiet_window_s or t_all.size <= PERIOD_SAMPLES:
                 return
             self._start()
             return
-        self._feed(t, q, residual)
+        self._feed(t, q, residual, dq, ddq)
 
     def _start(self) -> None:
         t = np.concatenate([p[0] for p in self.prefix])
         w = np.concatenate([p[2] for p in self.prefix], axis=1)
-        noise = noise_of(self.detect_options, t, w, self.source)
-        self.detector = StreamingDetector(self.detect_options, noise, sample_period(t))
+        weight = self.model.total_mass * float(np.linalg.norm(self.model.gravity))
+        noise = noise_of(self.detect_options, t, w, self.source, noise_floor(weight))
+        dt = sample_period(t)
+        self.detector = StreamingDetector(self.detect_options, noise, dt)
+        self.tracker = BaselineTracker(self.model, self.baseline_options, noise.sigma, self.detector.off)
+        self.keep_samples = int(np.ceil(self.baseline_options.max_contact_s / dt)) + 2
+        self.side_n = int(round(SIDE_WINDOW_S / dt))  # samples of each local-baseline window
+        self.hold_n = int(round(self.baseline_options.hold_s / dt))
+        self.pending: list[Event] = []  # final events waiting for the samples after them
+        self.last_end = -1  # the last sample of the last event located
         prefix, self.prefix = self.prefix, []
         for piece in prefix:
             self._feed(*piece)
 
-    def _feed(self, t, q, residual) -> None:
-        self.buffer.append(t, q, residual)
-        self._locate(self.detector.feed(t, residual))
-        self.buffer.drop_before(self.detector.keep_from)
+    def _feed(self, t, q, residual, dq, ddq) -> None:
+        for a, b, w, base in self.tracker.correct(t, q, residual, dq, ddq):
+            piece = (t[a:b], q[:, a:b], w, base, _cut(dq, a, b), _cut(ddq, a, b))
+            self.timeline.add(piece[0], w, base)
+            self.buffer.append(*piece)
+            self.pending += self.detector.feed(piece[0], w)
+            if self.tracker.due:
+                self._resolve()
+            self._locate_ready()
+            # what a long stretch, a pending event (with the window before it) or a later event may still need
+            keep = min(self.detector.keep_from, self.detector.seen - self.keep_samples)
+            if self.pending:
+                keep = min(keep, self.pending[0].onset - self.side_n - 1)
+            self.buffer.drop_before(keep)
 
-    def _locate(self, events: list[Event]) -> None:
-        if not events:
-            return
-        t, q, w = self.buffer.arrays()
+    def _resolve(self) -> None:
+        """A stretch outside the band has lasted `max_contact_s`: a baseline shift, a payload, or a contact."""
+        t, q, w, _base, dq, ddq = self.buffer.arrays()
+        t_now = float(t[-1])
+        since = t >= t_now - self.baseline_options.max_contact_s
+        current = self.detector.current
+        t_onset = current.t_onset if current is not None else float(t[since][0])
+        keep = t >= min(t_onset, float(t[since][0]))
+        shift = self.tracker.resolve(t[keep], q[:, keep], w[:, keep], t_onset,
+                                     None if dq is None else dq[:, keep], None if ddq is None else ddq[:, keep])
+        if shift is not None:
+            self.detector.drop_current()
+
+    def _locate_ready(self, final: bool = False) -> None:
+        """Locate the pending events whose window after them is complete (all of them at the end)."""
+        while self.pending:
+            ev = self.pending[0]
+            if not final and self.detector.seen <= ev.end + self.hold_n + self.side_n:
+                return
+            self.pending.pop(0)
+            self._locate(ev)
+
+    def _locate(self, ev: Event) -> None:
+        """Locate one event on the residual less its local baseline (see `_local_baseline`)."""
+        t, q, w, base, _dq, _ddq = self.buffer.arrays()
         s = self.buffer.start
-        detection = self.detector.detection
-        for ev in events:
-            local = replace(ev, onset=ev.onset - s, peak=ev.peak - s, end=ev.end - s)
-            loc = locate_one(self.model, t, q, w, local, detection, self.locate_options, self.bodies, self.rng)
-            loc.event = ev
-            self.located.append(loc)
+        raw = w + base  # the residual before the tracked baseline came off
+        local = replace(ev, onset=ev.onset - s, peak=ev.peak - s, end=ev.end - s)
+        b_event = self._local_baseline(t, raw, base, local)
+        seg = slice(local.onset, local.end + 1)
+        w_event = raw[:, seg] - b_event
+        ev_seg = replace(local, onset=0, peak=local.peak - local.onset, end=local.end - local.onset)
+        loc = locate_one(self.model, t[seg], q[:, seg], w_event, ev_seg, self.detector.detection,
+                         self.locate_options, self.bodies, self.rng)
+        loc.event = ev
+        loc.baseline = b_event[:, ev_seg.peak].copy()
+        self.located.append(loc)
+        self.last_end = ev.end
+
+    def _local_baseline(self, t, raw, base, ev: Event) -> np.ndarray:
+        """The sensor baseline across an event (6, its samples): two-sided, from the residual around it.
+
+        The mean residual over `SIDE_WINDOW_S` before the onset and over as
+        long after the end (past ``hold_s``, stopping at the next event), joined
+        by a straight line in time. A side with too few contact-free samples
+        takes the tracked baseline there. In ``constant`` mode, the start bias
+        throughout (moved only by the baseline shifts found).
+        """
+        if self.baseline_options.mode == "constant":  # the start bias, moved only by the steps found
+            return base[:, ev.onset:ev.end + 1]
+        s = self.buffer.start
+        lo = max(ev.onset - self.side_n, self.last_end + self.hold_n + 1 - s, 0)
+        nxt = [p.onset - s for p in self.pending]
+        if self.detector.current is not None:
+            nxt.append(self.detector.current.onset - s)
+        hi_end = min([ev.end + self.hold_n + 1 + self.side_n, raw.shape[1], *nxt])
+        a, b = lo, ev.onset
+        c, d = ev.end + self.hold_n + 1, hi_end
+        enough = max(10, self.side_n // 5)
+        pre = raw[:, a:b].mean(axis=1) if b - a >= enough else base[:, ev.onset]
+        post = raw[:, c:d].mean(axis=1) if d - c >= enough else base[:, ev.end]
+        t_pre = 0.5 * (t[a] + t[b - 1]) if b - a >= enough else t[ev.onset]
+        t_post = 0.5 * (t[c] + t[d - 1]) if d - c >= enough else t[ev.end]
+        u = (t[ev.onset:ev.end + 1] - t_pre) / max(t_post - t_pre, 1e-9)
+        return pre[:, None] + np.outer(post - pre, np.clip(u, 0.0, 1.0))
 
     def finish(self) -> tuple[Detection, list[Located]]:
-        """The detection (noise, levels, events) and the located events, in time order."""
+        """The detection (noise, levels, events, baseline shifts) and the located events, in time order."""
         if self.detector is None:
             if not self.prefix:
                 raise InputError(self.source, "", "a residual with samples; there are none")
             self._start()
-        self._locate(self.detector.finish())
+        self.pending += self.detector.finish()
+        self._locate_ready(final=True)
         d = self.detector.detection
-        return Detection([loc.event for loc in self.located], d.noise, d.on_n, d.off_n, d.band_n), self.located
+        return Detection([loc.event for loc in self.located], d.noise, d.on_n, d.off_n, d.band_n,
+                         list(self.tracker.shifts), self.baseline_options.mode), self.located
 
 
-def stream_events(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], model: RobotModel,
+def stream_events(chunks: Iterable[tuple], model: RobotModel,
                   detect_options: DetectionOptions = DetectionOptions(),
-                  locate_options: LocateOptions = LocateOptions(), source: str = "log"):
-    """Run an `EventStream` over ``(t, q, residual)`` chunks; returns ``(detection, located, timeline)``."""
-    stream = EventStream(model, detect_options, locate_options, source)
-    for t, q, w in chunks:
-        stream.feed(t, q, w)
+                  locate_options: LocateOptions = LocateOptions(), source: str = "log",
+                  baseline: BaselineOptions = BaselineOptions()):
+    """Run an `EventStream` over ``(t, q, residual[, dq, ddq])`` chunks; returns ``(detection, located, timeline)``."""
+    stream = EventStream(model, detect_options, locate_options, source, baseline)
+    for chunk in chunks:
+        stream.feed(*chunk)
     detection, located = stream.finish()
     return detection, located, stream.timeline
 
@@ -194,7 +303,8 @@ def is_residual_table(path) -> bool:
 
 def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "rad", mcap=None,
                     chunk_rows: int | None = None):
-    """``(t, q, residual)`` chunks of a residual table, or of a raw log compensated on the way."""
+    """``(t, q, residual, dq, ddq)`` chunks of a residual table (no derivatives: None), or of a raw log
+    compensated on the way."""
     from ..io.logs import DEFAULT_CHUNK_ROWS, LogReader
     from .compensate import CompensationOptions, compensate_chunks
 
@@ -202,16 +312,34 @@ def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "r
     if is_residual_table(path):
         with LogReader(path, model, "rad", rows) as reader:
             for c in reader:
-                yield c.t, c.q, c.wrench
+                yield c.t, c.q, c.wrench, None, None
     else:
         for piece in compensate_chunks(path, model, compensation or CompensationOptions(), angles=angles,
                                        chunk_rows=rows, mcap=mcap):
-            yield piece["t"], piece["q"], piece["residual"]
+            yield piece["t"], piece["q"], piece["residual"], piece["dq"], piece["ddq"]
+
+
+def table_bias(path) -> np.ndarray | None:
+    """The sensor bias a residual table was compensated with (its ``bias_fx`` … columns), when it has them."""
+    import pyarrow.parquet as pq
+
+    from ..io.logs import WRENCH_COLUMNS, column_names
+
+    names = [f"bias_{c}" for c in WRENCH_COLUMNS]
+    if not set(names) <= set(column_names(path)):
+        return None
+    if str(path).lower().endswith((".parquet", ".pq")):
+        first = next(pq.ParquetFile(path).iter_batches(batch_size=1, columns=names))
+        return np.array([first.column(k)[0].as_py() for k in range(6)], dtype=float)
+    import pyarrow.csv as pacsv
+
+    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(include_columns=names))
+    return np.array([table.column(n)[0].as_py() for n in names], dtype=float)
 
 
 def residual_timeline(path, model: RobotModel) -> Timeline:
     """The `Timeline` of a residual table or raw log."""
     timeline = Timeline()
-    for t, _q, w in residual_chunks(path, model):
+    for t, _q, w, _dq, _ddq in residual_chunks(path, model):
         timeline.add(t, w)
     return timeline

@@ -1,0 +1,282 @@
+"""The sensor's baseline through the log: drift tracked, steps and payloads told from contacts.
+
+A real strain-gauge sensor's offset drifts (a warm-up of a few newtons over
+minutes, then a slow wander), a cable or a sensor can step, and a robot can
+take up a payload. None of these is a collision, and a constant bias taken
+at the start of the log turns each into an event that never ends.
+
+**Tracking.** After compensation, the residual's baseline ``b`` and its
+rate of change are followed by a critically damped level-and-slope tracker
+(time constant ``tau_s``, 2 s by default), fed only with contact-free
+samples: those whose force and moment deviations from ``b`` lie within
+``k`` noise σ of it (the force band never wider than the detector's
+off-level), and only once the residual has been back inside that band for
+``hold_s``. A contact therefore never feeds the baseline; while one lasts,
+the baseline goes on along its slope, so a steady drift is followed without
+lag, during contacts too. What detection and localization see is the
+residual minus ``b``; each event records the ``b`` it was computed with.
+
+**Long stretches.** A stretch outside the band that lasts ``max_contact_s``
+(10 s by default, longer than a contact or the paper's hung weights, which
+last a few seconds) is looked at as a whole (`resolve`):
+
+- a *steady* stretch (its last seconds scatter about their mean no more
+  than the noise does) is a **baseline shift**: ``b`` jumps to the new level,
+  a record says when and by how much, and detection goes on;
+- a stretch that follows the arm's pose is a **payload change**: the wrench
+  of a rigid body on the payload link (mass, first and second moments: the
+  ten inertial parameters of the calibration regressor) plus a constant is
+  fitted to it; when that explains it within the noise and the arm moved
+  enough to tell, the payload is compensated from then on and a record gives
+  its mass and centre of mass. A payload taken up at rest looks like a step
+  until the arm moves; the fit then takes the earlier step in, and the two
+  records become one.
+- anything else stays an event (a long contact) and is looked at again
+  ``max_contact_s`` later.
+
+The per-sample loop is compiled, and its state carries over between chunks,
+so the result is the same for any chunking.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from ..robot.model import RobotModel
+
+BASELINE_MODES = ("track", "constant")
+STEADY_K = 3.0  # a stretch is steady when its per-axis scatter is within this many σ
+PAYLOAD_FIT_K = 3.0  # a payload explains a stretch when the fit's per-axis RMS is within this many σ
+PAYLOAD_MIN_MOTION_RAD = 0.1  # the arm must move this much within the stretch for a payload to be told apart
+PAYLOAD_MIN_MASS_KG = 0.05
+FIT_SAMPLES = 4000  # samples of a stretch the payload is fitted on (evenly spread)
+
+
+@dataclass(frozen=True)
+class BaselineOptions:
+    """How the baseline is followed.
+
+    Attributes:
+        mode: ``"track"`` (follow the drift, tell steps and payloads from contacts) or ``"constant"``
+            (the bias of the start holds for the whole log).
+        tau_s: time constant of the tracking average.
+        k: the contact-free band, in noise σ of the force and moment norms.
+        hold_s: how long the residual must be back inside the band before it feeds the average again.
+        max_contact_s: a stretch outside the band this long is looked at as a step or a payload.
+        payload_link: the link a payload rides on (default: the last revolute joint's child).
+    """
+
+    mode: str = "track"
+    tau_s: float = 2.0
+    k: float = 3.0
+    hold_s: float = 0.25
+    max_contact_s: float = 10.0
+    payload_link: str | None = None
+
+    def __post_init__(self) -> None:
+        from ..errors import InputError
+
+        if self.mode not in BASELINE_MODES:
+            raise InputError("--bias-mode", "", f"one of {', '.join(BASELINE_MODES)}, got {self.mode!r}")
+        for name, value in (("--bias-tau", self.tau_s), ("--max-contact", self.max_contact_s)):
+            if not np.isfinite(value) or value <= 0:
+                raise InputError(name, "", f"a duration above 0 s, got {value!r}")
+
+
+@njit(cache=True)
+def _track(t, r, b, slope, state, gate_f, gate_m, tau, hold, max_out, track, out, base):  # pragma: no cover
+    """Follow the baseline over samples; stop early at a stretch ``max_out`` long (returns its index, else N).
+
+    A critically damped level-and-slope tracker (time constant ``tau``): a
+    steady drift is followed without lag, and while the baseline is held (a
+    contact, a long stretch) it goes on along its slope.
+
+    ``state``: [time of the previous sample, time of the last out-of-band sample, start of the current
+    out-of-band stretch (NaN when none), 1 when the loop stopped at a stretch that is due].
+    """
+    state[3] = 0.0
+    N = t.shape[0]
+    for i in range(N):
+        dt = t[i] - state[0] if state[0] == state[0] else 0.0
+        if track:
+            for a in range(6):
+                b[a] += slope[a] * dt
+        df = 0.0
+        for a in range(3):
+            d = r[a, i] - b[a]
+            df += d * d
+        dm = 0.0
+        for a in range(3, 6):
+            d = r[a, i] - b[a]
+            dm += d * d
+        if df > gate_f * gate_f or dm > gate_m * gate_m:
+            if np.isnan(state[2]) or t[i] - state[1] >= hold:
+                state[2] = t[i]
+            state[1] = t[i]
+        elif track and t[i] - state[1] >= hold and dt > 0:
+            gain_level = min(2.0 * dt / tau, 1.0)
+            gain_slope = dt / (tau * tau)
+            for a in range(6):
+                e = r[a, i] - b[a]
+                b[a] += gain_level * e
+                slope[a] += gain_slope * e
+        if not np.isnan(state[2]) and t[i] - state[1] >= hold:
+            state[2] = np.nan  # the stretch ended: back in the band long enough
+        state[0] = t[i]
+        for a in range(6):
+            out[a, i] = r[a, i] - b[a]
+            base[a, i] = b[a]
+        if not np.isnan(state[2]) and t[i] - state[2] >= max_out:
+            state[2] = t[i]  # looked at now; again max_out later if it goes on
+            state[3] = 1.0
+            return i + 1
+    return N
+
+
+@dataclass
+class Shift:
+    """A persistent wrench change that is no contact: a baseline shift or a payload change."""
+
+    kind: str  # "baseline-shift" or "payload"
+    t_start: float
+    t_detected: float
+    delta: np.ndarray  # the baseline's change (S, N and N·m); for a payload, the constant part
+    mass_kg: float | None = None
+    com_m: np.ndarray | None = None  # in the payload link's frame
+    link: str | None = None
+    fit_rms: np.ndarray | None = None
+
+    def as_dict(self) -> dict:
+        d = {"kind": self.kind, "t_start": self.t_start, "t_detected": self.t_detected,
+             "delta": [float(v) for v in self.delta]}
+        if self.kind == "payload":
+            d |= {"link": self.link, "mass_kg": self.mass_kg, "com_m": [float(v) for v in self.com_m],
+                  "fit_rms": [float(v) for v in self.fit_rms]}
+        return d
+
+
+def payload_body(model: RobotModel, link: str | None = None) -> int:
+    """The body a payload rides on: ``link``'s, else the child of the last revolute joint."""
+    if link is not None:
+        return model.body_index(link)
+    revolute = [k for k, j in enumerate(model.joints) if not j.is_prismatic]
+    return (revolute[-1] if revolute else model.n_joints - 1) + 1
+
+
+@dataclass
+class BaselineTracker:
+    """The tracking state across chunks (see the module docstring)."""
+
+    model: RobotModel
+    options: BaselineOptions
+    sigma: np.ndarray  # per-axis noise σ of the residual
+    off_n: float = np.inf  # the detector's off-level: the force band never reaches past it
+    b: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    slope: np.ndarray = field(default_factory=lambda: np.zeros(6))  # per second
+    state: np.ndarray = field(default_factory=lambda: np.array([np.nan, -np.inf, np.nan, 0.0]))
+    payload: np.ndarray = field(default_factory=lambda: np.zeros(10))  # inertial parameters of the payload
+    shifts: list[Shift] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.gate_f = min(self.options.k * float(np.sqrt(np.sum(self.sigma[:3] ** 2))), self.off_n)
+        self.gate_m = self.options.k * float(np.sqrt(np.sum(self.sigma[3:] ** 2)))
+        self.body = payload_body(self.model, self.options.payload_link)
+
+    def correct(self, t, q, residual, dq=None, ddq=None):
+        """Pieces ``(start, stop, corrected residual, baseline)`` of a chunk, split where a stretch is due.
+
+        The caller hands each piece to detection and, at a split, calls `resolve` before the next.
+        """
+        N = t.shape[0]
+        out = np.empty((6, N))
+        base = np.empty((6, N))
+        start = 0
+        t = np.ascontiguousarray(t, dtype=float)
+        while start < N:
+            r = residual[:, start:]
+            if np.any(self.payload):  # the payload as it stands now: a change at a split applies from there
+                r = r - self.payload_wrench(q[:, start:], None if dq is None else dq[:, start:],
+                                            None if ddq is None else ddq[:, start:])
+            r = np.ascontiguousarray(r, dtype=float)
+            stop = start + _track(t[start:], r, self.b, self.slope, self.state, self.gate_f, self.gate_m,
+                                  self.options.tau_s, self.options.hold_s, self.options.max_contact_s,
+                                  self.options.mode == "track", out[:, start:], base[:, start:])
+            yield start, stop, out[:, start:stop], base[:, start:stop]
+            start = stop
+
+    @property
+    def due(self) -> bool:
+        """Whether the last piece ended where a long stretch is to be looked at."""
+        return bool(self.state[3])
+
+    def payload_wrench(self, q, dq=None, ddq=None) -> np.ndarray:
+        """The payload's wrench on the sensor (S, contract sign), (6, N), from joints (n, N)."""
+        from .identify import regressor
+
+        zeros = np.zeros_like(q)
+        Y = regressor(self.model, q.T, (zeros if dq is None else dq).T, (zeros if ddq is None else ddq).T,
+                      bodies=[self.body])
+        return (Y @ self.payload).T
+
+    def resolve(self, t, q, w, t_onset: float, dq=None, ddq=None) -> Shift | None:
+        """Look at a long stretch (its samples ``t``, ``q``, corrected residual ``w`` from its onset on).
+
+        Returns the shift or payload change it was (and applies it), or None for a long contact.
+        """
+        sigma = self.sigma
+        t_now = float(t[-1])
+        settle = t >= t_now - min(2.0, 0.5 * self.options.max_contact_s)
+        mean = w[:, settle].mean(axis=1)
+        scatter = np.sqrt(np.mean((w[:, settle] - mean[:, None]) ** 2, axis=1))
+        steady = bool(np.all(scatter <= STEADY_K * sigma))
+        moved = float(np.ptp(q, axis=1).max()) if q.shape[1] else 0.0
+        if moved >= PAYLOAD_MIN_MOTION_RAD and not steady:
+            shift = self._payload(t, q, w, t_onset, t_now, dq, ddq)
+            if shift is not None:
+                return shift
+        if steady:
+            self.b = self.b + mean
+            shift = Shift("baseline-shift", t_onset, t_now, mean)
+            self.shifts.append(shift)
+            return shift
+        return None
+
+    def _payload(self, t, q, w, t_onset, t_now, dq, ddq) -> Shift | None:
+        from .derivatives import DerivativeOptions, savgol_derivatives
+        from .identify import regressor
+
+        if dq is None or ddq is None:
+            dq, ddq = savgol_derivatives(t, q, DerivativeOptions(), axis=-1)
+        pick = np.unique(np.linspace(0, t.size - 1, min(FIT_SAMPLES, t.size)).astype(int))
+        Y = regressor(self.model, q[:, pick].T, dq[:, pick].T, ddq[:, pick].T, bodies=[self.body])
+        K = pick.size
+        A = np.concatenate([Y, np.broadcast_to(np.eye(6), (K, 6, 6))], axis=2).reshape(6 * K, 16)
+        y = w[:, pick].T.reshape(-1)
+        scale = 1.0 / np.repeat(self.sigma[None], K, axis=0).reshape(-1)  # each axis in units of its noise
+        x, *_ = np.linalg.lstsq(A * scale[:, None], y * scale, rcond=None)
+        fit_rms = np.sqrt(np.mean((y - A @ x).reshape(K, 6) ** 2, axis=0))
+        mass = float(x[0])
+        if abs(mass) < PAYLOAD_MIN_MASS_KG or np.any(fit_rms > PAYLOAD_FIT_K * self.sigma):
+            return None
+        self.payload = self.payload + x[:10]
+        constant = x[10:]
+        link = self.model.bodies[self.body].name
+        previous = self.shifts[-1] if self.shifts else None
+        start = t_onset
+        if previous is not None and previous.kind == "baseline-shift" and \
+                np.all(np.abs(previous.delta + constant) <= 5 * self.sigma + 0.05 * np.abs(previous.delta)):
+            # the step before was this payload, taken up at rest: one record from its start
+            self.shifts.pop()
+            start = previous.t_start
+            constant = constant + previous.delta
+            self.b = self.b - previous.delta
+        else:
+            self.b = self.b + constant
+        total_mass = float(self.payload[0])
+        com = self.payload[1:4] / total_mass if abs(total_mass) > 1e-9 else np.zeros(3)
+        shift = Shift("payload", start, t_now, constant, total_mass, com, link, fit_rms)
+        self.shifts.append(shift)
+        return shift
