@@ -347,6 +347,7 @@ def main() -> None:
     bench_derivatives(model)
     bench_localization(model, args.quick)
     bench_mesh_localization(args.quick)
+    bench_real_sensors(args.quick)
     bench_mcap(model, args.quick)
     bench_mcap_stream((5.0, 15.0) if args.quick else (10.0, 60.0))
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
@@ -498,6 +499,63 @@ def bench_mesh_localization(quick: bool) -> None:
                         per.append((time.perf_counter() - t0) / len(detection.events))
                     print(f"  Panda, one event with 200 Monte Carlo draws, on {label}: {1000 * min(per):.1f} ms "
                           "(one core, best of 3)")
+
+
+def bench_real_sensors(quick: bool) -> None:
+    """A drifting sensor, a payload, a noise-free log: MuJoCo recordings, tracked against a constant bias."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_baseline import NOISY, moving_pushes, run, write
+
+    from pipeline.sim.campaigns import payload_recording
+    from pipeline.sim.simulate import SensorModel
+
+    model = load_model(ROOT / "samples/models/aubo_i5.toml")
+    minutes = 5.0 if quick else 30.0
+    n = int(minutes)
+    print(f"\n## Real sensors (AUBO-i5 in motion, MuJoCo; noise 0.2 N / 0.02 N·m, quantization, bias; {n} pushes "
+          f"of 20-80 N over {minutes:g} min)")
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        drift = SensorModel(**NOISY, warmup=(4.0, -3.0, 5.0, 0.3, -0.2, 0.1), warmup_tau_s=180.0,
+                            wander=(0.3,) * 3 + (0.02,) * 3, wander_tau_s=300.0)
+        rows = {}
+        for name, sensor in (("constant sensor bias", SensorModel(**NOISY)),
+                             ("warm-up 4 N / 0.3 N·m over 10 min + wander", drift)):
+            rec, _ = moving_pushes(model, 60.0 * minutes, n, sensor, seed=5)
+            log, truth = write(tmp, rec, "log")
+            for mode in ("track", "constant"):
+                report, s = run(model, log, truth, mode=mode)
+                rows[(name, mode)] = s
+                e = s["distance_error_m"]
+                print(f"  {name:<44} --bias-mode {mode:<8} recall {100 * s['recall']:5.1f} %  false alarms "
+                      f"{s['false_alarms']:3d}  error median {1000 * (e['median'] or np.nan):5.2f} mm  p95 "
+                      f"{1000 * (e['p95'] or np.nan):6.2f} mm  records {len(report['baseline']['shifts'])}")
+        ref = rows[("constant sensor bias", "track")]["distance_error_m"]
+        got = rows[("warm-up 4 N / 0.3 N·m over 10 min + wander", "track")]["distance_error_m"]
+        print(f"  drift against constant bias (both tracked): median x{got['median'] / ref['median']:.2f}, "
+              f"p95 x{got['p95'] / ref['p95']:.2f}")
+
+        payload_minutes = 2.0 if quick else 10.0
+        com = np.array([0.01, 0.02, 0.08])
+        rec, contacts, part = payload_recording(model, 60.0 * payload_minutes, 2.0, com, 150.0 if not quick else 40.0,
+                                                20 if not quick else 8, seed=2)
+        log, truth = write(tmp, rec, "payload")
+        report, s = run(model, log, truth)
+        shifts = report["baseline"]["shifts"]
+        t_pick = part.t_pick
+        before = [e["distance_error"] for e in report["events"] if e.get("distance_error") is not None
+                  and e["t_onset"] < t_pick]
+        after = [e["distance_error"] for e in report["events"] if e.get("distance_error") is not None
+                 and e["t_onset"] > t_pick]
+        print(f"  2 kg payload taken up at rest at {t_pick:g} s, carried for {payload_minutes * 60 - t_pick:.0f} s: "
+              f"records {[sh['kind'] for sh in shifts]}")
+        for sh in shifts:
+            if sh["kind"] == "payload":
+                print(f"    mass {sh['mass_kg']:.4f} kg ({100 * (sh['mass_kg'] / 2.0 - 1):+.2f} %), centre of mass "
+                      f"{1000 * np.linalg.norm(np.array(sh['com_m']) - com):.2f} mm from the truth, recognized "
+                      f"{sh['t_detected'] - sh['t_start']:.1f} s after the pick")
+        print(f"    recall {100 * s['recall']:.1f} %, false alarms {s['false_alarms']}; error median before the pick "
+              f"{1000 * np.median(before):.2f} mm, after {1000 * np.median(after):.2f} mm")
 
 
 def _score(model, report, truth) -> dict:

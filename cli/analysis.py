@@ -121,7 +121,7 @@ def locate(
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
         compensation, detect_options, locate_options = shared.options()
         report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=shared.angles,
-                                  mcap=shared.streams(wrench_file))
+                                  mcap=shared.streams(wrench_file), baseline=shared.baseline())
         write_report(report, output, output.with_suffix(".csv"))
     if as_json:
         print(json.dumps(report, indent=2))
@@ -175,7 +175,7 @@ def run(
         with progress_bar("compensating and locating", True) as update:
             result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options,
                                   angles=shared.angles, mcap=not no_mcap, progress=update, model_path=str(model),
-                                  mcap_options=shared.streams(wrench_file))
+                                  mcap_options=shared.streams(wrench_file), baseline=shared.baseline())
     for w in result.compensation.warnings:
         warn(w)
     _print_summary(result.report)
@@ -219,7 +219,7 @@ def batch(
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
         compensation, detection, locate_options = shared.options()
         options = BatchOptions(compensation, detection, locate_options, shared.angles, keep_residual, with_mcap,
-                               shared.streams())
+                               shared.streams(), shared.baseline())
         with log_progress() as update:
             result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
     err.print(f"ran: {result.mode}", markup=False, highlight=False)

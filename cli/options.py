@@ -54,6 +54,14 @@ BiasWindowOpt = Annotated[float, typer.Option(help="Rest window at the start for
 DerivWindowOpt = Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")]
 
 
+BiasModeOpt = Annotated[str, typer.Option(help="track: follow the sensor's drift, tell steps and payloads from "
+                                          "contacts; constant: the bias of the start throughout.")]
+MaxContactOpt = Annotated[float, typer.Option(help="A change lasting this long is a baseline shift or a payload, "
+                                              "not a contact (s).")]
+PayloadLinkOpt = Annotated[str | None, typer.Option(help="The link a payload rides on (default: the last "
+                                                    "revolute joint's child).")]
+
+
 JointTopicOpt = Annotated[str | None, typer.Option(help="MCAP topic of the joint states (default: by schema).")]
 WrenchTopicOpt = Annotated[str | None, typer.Option(help="MCAP topic of the wrench (default: by schema).")]
 JointDelayOpt = Annotated[float, typer.Option(help="How late the joint timestamps are against the wrench's (s).")]
@@ -80,6 +88,9 @@ STAGE_PARAMETERS = (
     ("draws", DrawsOpt, 200),
     ("bias_window", BiasWindowOpt, 0.5),
     ("deriv_window", DerivWindowOpt, 0.05),
+    ("bias_mode", BiasModeOpt, "track"),
+    ("max_contact", MaxContactOpt, 10.0),
+    ("payload_link", PayloadLinkOpt, None),
     ("joint_topic", JointTopicOpt, None),
     ("wrench_topic", WrenchTopicOpt, None),
     ("joint_delay", JointDelayOpt, 0.0),
@@ -106,6 +117,12 @@ class StageArgs:
             LocateOptions(contact=self.contact, plateau=self.plateau, min_force_n=self.min_force,
                           max_pitch_m=self.max_pitch, miss_tolerance_m=self.miss_tolerance, draws=self.draws),
         )
+
+    def baseline(self):
+        """The `BaselineOptions` of these options."""
+        from pipeline.stages.baseline import BaselineOptions
+
+        return BaselineOptions(mode=self.bias_mode, max_contact_s=self.max_contact, payload_link=self.payload_link)
 
     def streams(self, wrench_file: Path | None = None) -> StreamOptions:
         return StreamOptions(self.joint_topic, self.wrench_topic, self.joint_delay, wrench_file)

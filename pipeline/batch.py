@@ -29,6 +29,7 @@ from .atomic import write_text_atomic
 from .errors import CollideError, InputError
 from .robot.model import RobotModel
 from .robot.modelfile import model_to_dict
+from .stages.baseline import BaselineOptions
 from .stages.compensate import CompensationOptions
 from .stages.detect import DetectionOptions
 from .stages.locate import LocateOptions
@@ -49,6 +50,7 @@ class BatchOptions:
     keep_residual: bool = False
     mcap: bool = False
     mcap_options: object = None
+    baseline: BaselineOptions = field(default_factory=BaselineOptions)
 
 
 @dataclass
@@ -127,7 +129,7 @@ def process_log(log: str, model: RobotModel, options: BatchOptions, folder: str,
     try:
         result = run_pipeline(log, model, target, None, options.compensation, options.detection, options.locate,
                               angles=options.angles, mcap=options.mcap, mcap_options=options.mcap_options,
-                              keep_residual=options.keep_residual)
+                              keep_residual=options.keep_residual, baseline=options.baseline)
     except CollideError as exc:
         return _failed(log, folder, key, str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop a fleet; its message is kept

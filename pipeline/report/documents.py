@@ -58,6 +58,23 @@ def event_rows(report: dict) -> tuple[list[str], list[list[str]]]:
     return head, body
 
 
+def baseline_rows(report: dict) -> tuple[list[str], list[list[str]]]:
+    """The baseline shifts and payload changes, as a table."""
+    head = ["kind", "from [s]", "recognized [s]", "what"]
+    rows = []
+    for sh in (report.get("baseline") or {}).get("shifts", []):
+        if sh["kind"] == "payload":
+            com = ", ".join(f"{1000 * v:.1f}" for v in sh["com_m"])
+            what = (f"{'taken up' if sh['mass_kg'] > 0 else 'put down'}: {abs(sh['mass_kg']):.3f} kg on {sh['link']}, "
+                    f"centre of mass ({com}) mm; carried after: {sh['carried_kg']:.3f} kg")
+        else:
+            d = sh["delta"]
+            what = (f"force ({d[0]:+.2f}, {d[1]:+.2f}, {d[2]:+.2f}) N, moment ({d[3]:+.3f}, {d[4]:+.3f}, "
+                    f"{d[5]:+.3f}) N·m")
+        rows.append([sh["kind"], f"{sh['t_start']:.3f}", f"{sh['t_detected']:.3f}", what])
+    return head, rows
+
+
 def geometry_sentence(report: dict) -> str:
     """Which links' contacts were located on mesh triangles and which on primitives."""
     g = report.get("geometry") or {}
@@ -84,6 +101,11 @@ def markdown(report: dict) -> str:
     lines += ["| " + " | ".join(r) + " |" for r in body]
     if s.get("missed_ids"):
         lines += ["", "Missed true contacts: " + ", ".join(s["missed_ids"])]
+    head, rows = baseline_rows(report)
+    if rows:
+        lines += ["", "## Baseline shifts and payloads (not collisions)", "", "| " + " | ".join(head) + " |",
+                  "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
     for name, key in (("By link", "by_link"), ("By force", "by_force")):
         if s.get(key):
             lines += ["", f"## Position error {name.lower()}", "", "| | n | median [mm] | p95 [mm] | max [mm] |",
@@ -118,6 +140,12 @@ def html_document(report: dict, figures: list[tuple[str, bytes]]) -> str:
     parts.append("<h2>Events</h2><table><tr>" + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>")
     parts += ["<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in body]
     parts.append("</table>")
+    head, rows = baseline_rows(report)
+    if rows:
+        parts.append("<h2>Baseline shifts and payloads (not collisions)</h2><table><tr>"
+                     + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>")
+        parts += ["<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows]
+        parts.append("</table>")
     timeline = [f for f in figures if f[0] == "timeline"]
     others = [f for f in figures if f[0] not in ("timeline", "errors")]
     errors = [f for f in figures if f[0] == "errors"]

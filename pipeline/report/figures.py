@@ -31,7 +31,23 @@ def timeline_figure(timeline, report: dict, truth_rows: list[dict] | None) -> by
     import matplotlib.pyplot as plt
 
     t, fnorm, mnorm = timeline.series()
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
+    tb, b = timeline.baseline() if hasattr(timeline, "baseline") else (np.zeros(0), np.zeros((0, 6)))
+    baseline = report.get("baseline") or {}
+    moving = tb.size > 1 and (np.ptp(b[:, :3], axis=0).max() > 1e-6 or baseline.get("shifts"))
+    if moving:
+        fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True,
+                                            gridspec_kw={"height_ratios": [3, 3, 2]})
+        for k, (axis, color) in enumerate(zip(("fx", "fy", "fz"), ("#1f4e79", "#7d3c98", "#145a32"), strict=True)):
+            ax3.plot(tb, b[:, k], lw=0.8, color=color, label=f"{axis} baseline")
+        for sh in baseline.get("shifts", []):
+            ax3.axvline(sh["t_start"], color="#c0392b", lw=0.8, ls="--")
+            label = "payload" if sh["kind"] == "payload" else "shift"
+            ax3.annotate(label, (sh["t_start"], 1.0), xycoords=("data", "axes fraction"), fontsize=7,
+                         color="#c0392b", va="top")
+        ax3.set_ylabel("tracked bias [N]")
+        ax3.legend(loc="upper right", fontsize=8)
+    else:
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
     ax1.plot(t, fnorm, lw=0.6, color="#1f4e79", label="|f| residual")
     th = report["thresholds"]
     ax1.axhline(th["on_n"], color="#c0392b", lw=0.8, ls="--", label=f"on {th['on_n']:.2f} N")
@@ -44,7 +60,7 @@ def timeline_figure(timeline, report: dict, truth_rows: list[dict] | None) -> by
             ax.axvspan(tr["t_start"], tr["t_end"], ymin=0, ymax=0.06, color="#7d3c98", alpha=0.8, lw=0)
     ax1.set_ylabel("force [N]")
     ax2.set_ylabel("moment [N·m]")
-    ax2.set_xlabel("t [s] (log time base)")
+    (ax3 if moving else ax2).set_xlabel("t [s] (log time base)")
     ax1.legend(loc="upper right", fontsize=8)
     ax2.legend(loc="upper right", fontsize=8)
     ax1.set_title("Residual after compensation; detected events shaded" +

@@ -115,3 +115,72 @@ def moving_contacts(model: RobotModel, n: int, seed: int = 0, sensor: SensorMode
                                     start + duration, profile="half-sine" if impact else "step"))
     rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=ENCODER_STEP, with_dq=False)
     return rec, contacts
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * u * (10 - 15 * u + 6 * u * u)
+
+
+def sines_with_rests(model: RobotModel, t: np.ndarray, rests=(), seed: int = 0, amplitude: float = 0.35,
+                     rest_s: float = 1.0, ramp_s: float = 1.5):
+    """Joint sines that slow to a stop for each ``(t0, t1)`` of ``rests`` and pick up again.
+
+    The sines run on a warped clock whose rate falls smoothly to zero over
+    ``ramp_s`` before each rest and rises after it; ``dq`` and ``ddq`` are
+    the central differences of ``q`` on the sample grid (``q`` is smooth, so
+    they are accurate to about ``dt²``).
+    """
+    rate = np.ones_like(t)
+    for t0, t1 in rests:
+        rate *= 1.0 - _smoothstep((t - (t0 - ramp_s)) / ramp_s) + _smoothstep((t - t1) / ramp_s)
+    clock = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))]) + t[0]
+    q, _, _ = joint_sines(model, clock, seed, amplitude, rest_s)
+    dt = float(np.median(np.diff(t)))
+    dq = np.gradient(q, dt, axis=0)
+    ddq = np.gradient(dq, dt, axis=0)
+    return q, dq, ddq
+
+
+def payload_recording(model: RobotModel, duration_s: float, mass_kg: float, com_m, t_pick: float,
+                      n_contacts: int, seed: int = 0, sensor: SensorModel = SENSOR, rest_s: float = 6.0,
+                      t_place: float | None = None, magnitudes=(20.0, 80.0)):
+    """The robot moving, at rest around ``t_pick`` (and ``t_place``) where it takes up (puts down) a part on its
+    payload link; contacts (0.3 s steps) spread over the rest of the log."""
+    from ..stages.baseline import payload_body
+    from .simulate import Payload
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration_s * RATE_HZ)) / RATE_HZ
+    rests = [(t_pick - rest_s / 2, t_pick + rest_s / 2)]
+    if t_place is not None:
+        rests.append((t_place - rest_s / 2, t_place + rest_s / 2))
+    q, dq, ddq = sines_with_rests(model, t, rests, seed)
+    link = model.bodies[payload_body(model)].name
+    part = Payload(link, mass_kg, tuple(com_m), t_pick, np.inf if t_place is None else t_place)
+    busy = [(a - 2.0, b + 3.0) for a, b in rests]
+    contacts: list[Contact] = []
+    slots = np.linspace(3.0, duration_s - 2.0, 3 * n_contacts)
+    for start in slots:
+        if len(contacts) >= n_contacts:
+            break
+        if any(a <= start <= b for a, b in busy):
+            continue
+        idx = np.searchsorted(t, [start, start + 0.15, start + 0.299])
+        found = mesh_or_surface_contacts(model, q[idx], rng, start)
+        if found is not None:
+            contacts.append(Contact(f"c{len(contacts) + 1}", found.link, found.point_link, found.direction,
+                                    float(rng.uniform(*magnitudes)), start, start + 0.3))
+    rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=ENCODER_STEP, payloads=(part,))
+    return rec, contacts, part
+
+
+def mesh_or_surface_contacts(model: RobotModel, poses: np.ndarray, rng, start: float):
+    """One exposed push for the poses a contact spans: on meshes where the model has them, else on primitives."""
+    from .simulate import exposed_contacts
+
+    if any(b.collision_meshes for b in model.bodies):
+        found = mesh_contacts(model, poses[None], rng, 1, start, 1.0, 0.3)
+    else:
+        found = exposed_contacts(model, poses[1], rng, 1, t0=start, spacing=0, duration=0.3)
+    return found[0] if found else None

@@ -29,6 +29,11 @@ Example::
     resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]   # or resolution_fs = 0.0003 (of full_scale)
     full_scale = [2000, 2000, 4000, 200, 200, 200]    # readings saturate there (optional)
     latency_s = 0.001                                 # reading stamped t = wrench at t - latency
+    warmup = [4.0, -3.0, 5.0, 0.3, -0.2, 0.1]         # the offset's warm-up: this much ...
+    warmup_tau_s = 180.0                              # ... with this time constant
+    wander = [0.3, 0.3, 0.3, 0.02, 0.02, 0.02]        # a slow random wander of this σ ...
+    wander_tau_s = 300.0                              # ... and time constant
+    steps = [{t = 120.0, wrench = [2.0, 0, 0, 0, 0.1, 0]}]  # the offset jumps (a cable, a sensor step)
 
     [encoders]
     bits = 19
@@ -44,6 +49,16 @@ Example::
     t_start = 2.0
     t_end = 2.4
     profile = "step"     # step, half-sine, ramp, cut
+
+    [[payloads]]         # a part taken up on a link (and put down): its weight and inertia ride on the link
+    link = "wrist3_Link"
+    mass_kg = 2.0
+    com_m = [0.01, 0.02, 0.08]
+    t_pick = 150.0
+    t_place = 400.0      # optional
+
+For a payload taken up at rest, give the sines rests: ``rests = [[147.0, 153.0]]``
+in ``[motion]`` (the arm slows to a stop there and picks up again).
 """
 
 from __future__ import annotations
@@ -62,6 +77,7 @@ from .simulate import (
     RECTANGLE_Q0,
     RECTANGLE_SPEEDS,
     Contact,
+    Payload,
     Recording,
     SensorModel,
     encoder_reading,
@@ -101,6 +117,7 @@ class Scenario:
     contacts: tuple[Contact, ...]
     source: str
     encoder_noise: float = 0.0
+    payloads: tuple[Payload, ...] = ()
 
 
 def _vec(d: dict, key: str, n: int, source: str, place: str, default=None) -> tuple[float, ...]:
@@ -162,9 +179,33 @@ def load_scenario(path: str | Path) -> Scenario:
     latency = _num(s, "latency_s", source, "sensor", 0.0)
     if latency < 0:
         raise InputError(source, "sensor latency_s", f"a latency of 0 s or more, got {latency:g}")
+    steps = []
+    for i, st in enumerate(s.get("steps", [])):
+        if not isinstance(st, dict):
+            raise InputError(source, f"sensor steps[{i}]", "a table {t = ..., wrench = [6 numbers]}")
+        steps.append((_num(st, "t", source, f"sensor steps[{i}]"), _vec(st, "wrench", 6, source, f"sensor steps[{i}]")))
     sensor = SensorModel(bias=_vec(s, "bias", 6, source, "sensor", (0.0,) * 6),
                          noise=_vec(s, "noise", 6, source, "sensor", (0.0,) * 6),
-                         resolution=resolution, full_scale=full_scale, latency_s=latency)
+                         resolution=resolution, full_scale=full_scale, latency_s=latency,
+                         warmup=_vec(s, "warmup", 6, source, "sensor", (0.0,) * 6),
+                         warmup_tau_s=_num(s, "warmup_tau_s", source, "sensor", 180.0, positive=True),
+                         wander=_vec(s, "wander", 6, source, "sensor", (0.0,) * 6),
+                         wander_tau_s=_num(s, "wander_tau_s", source, "sensor", 120.0, positive=True),
+                         steps=tuple(steps))
+    payloads = []
+    for i, pl in enumerate(data.get("payloads", [])):
+        place = f"payloads[{i}]"
+        if not isinstance(pl, dict) or pl.get("link") not in model.frames:
+            raise InputError(source, f"{place} link", f"a link of the model ({', '.join(sorted(model.frames))})")
+        t_place = _num(pl, "t_place", source, place, np.inf) if "t_place" in pl else np.inf
+        payloads.append(Payload(pl["link"], _num(pl, "mass_kg", source, place, positive=True),
+                                _vec(pl, "com_m", 3, source, place, (0.0, 0.0, 0.0)), _num(pl, "t_pick", source, place),
+                                t_place, _vec(pl, "inertia", 6, source, place, (0.0,) * 6)))
+    if "rests" in motion:
+        rests = motion["rests"]
+        if not isinstance(rests, list) or not all(isinstance(r, list) and len(r) == 2 for r in rests):
+            raise InputError(source, "motion rests", "a list of [t_start, t_end] pairs (s)")
+        motion["rests"] = [tuple(float(v) for v in r) for r in rests]
     enc = data.get("encoders", {})
     bits = int(enc.get("bits", 0))
     encoder_noise = _num(enc, "noise", source, "encoders", 0.0)
@@ -196,7 +237,7 @@ def load_scenario(path: str | Path) -> Scenario:
         contacts.append(Contact(str(c.get("id", f"c{i + 1}")), link, tuple(point), direction,
                                 _num(c, "force_n", source, place, positive=True), t0, t1, frame, profile))
     return Scenario(model, str(model_path), duration, rate, seed, motion, sensor, bits, joint_rate,
-                    tuple(contacts), source, encoder_noise)
+                    tuple(contacts), source, encoder_noise, tuple(payloads))
 
 
 def motion(sc: Scenario, t: np.ndarray):
@@ -216,6 +257,11 @@ def motion(sc: Scenario, t: np.ndarray):
                                     float(m.get("rest_s", 1.0)), m["q0"])
         except ValueError as exc:
             raise InputError(sc.source, "motion", f"a rectangle the arm can reach ({exc})") from None
+    if m.get("rests"):
+        from .campaigns import sines_with_rests
+
+        return sines_with_rests(sc.model, t, m["rests"], sc.seed, float(m.get("amplitude", 0.35)),
+                                float(m.get("rest_s", 1.0)))
     return sine_motion(t, n, amp=float(m.get("amplitude", 0.6)), speed=float(m.get("speed", 1.0)),
                        rest_s=float(m.get("rest_s", 1.0)))
 
@@ -228,9 +274,11 @@ def run_scenario(sc: Scenario, engine: str = "mujoco") -> Recording:
     step = 2 * np.pi / 2**sc.encoder_bits if sc.encoder_bits > 0 else 0.0
     if engine == "mujoco":
         return simulate(sc.model, t, q, dq, ddq, list(sc.contacts), sc.sensor, rng, encoder_step=step,
-                        encoder_noise=sc.encoder_noise)
+                        encoder_noise=sc.encoder_noise, payloads=sc.payloads)
     if engine != "kane":
         raise InputError("--engine", "", f"mujoco or kane, got {engine!r}")
+    if sc.payloads:
+        raise InputError(sc.source, "payloads", "the mujoco engine (--engine mujoco) for a scenario with payloads")
     return _simulate_kane(sc, t, q, dq, ddq, rng, step)
 
 

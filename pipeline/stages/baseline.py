@@ -53,6 +53,7 @@ PAYLOAD_FIT_K = 3.0  # a payload explains a stretch when the fit's per-axis RMS 
 PAYLOAD_MIN_MOTION_RAD = 0.1  # the arm must move this much within the stretch for a payload to be told apart
 PAYLOAD_MIN_MASS_KG = 0.05
 FIT_SAMPLES = 4000  # samples of a stretch the payload is fitted on (evenly spread)
+PAYLOAD_MIN_INLIERS = 0.8  # share of a stretch's samples the payload fit must explain (the rest: contacts)
 
 
 @dataclass(frozen=True)
@@ -94,8 +95,9 @@ def _track(t, r, b, slope, state, gate_f, gate_m, tau, hold, max_out, track, out
     steady drift is followed without lag, and while the baseline is held (a
     contact, a long stretch) it goes on along its slope.
 
-    ``state``: [time of the previous sample, time of the last out-of-band sample, start of the current
-    out-of-band stretch (NaN when none), 1 when the loop stopped at a stretch that is due].
+    ``state``: [time of the previous sample, time of the last out-of-band sample, when the current
+    out-of-band stretch is next due less ``max_out`` (NaN when none), 1 when the loop stopped at a stretch
+    that is due, when the current stretch began (NaN when none)].
     """
     state[3] = 0.0
     N = t.shape[0]
@@ -115,6 +117,7 @@ def _track(t, r, b, slope, state, gate_f, gate_m, tau, hold, max_out, track, out
         if df > gate_f * gate_f or dm > gate_m * gate_m:
             if np.isnan(state[2]) or t[i] - state[1] >= hold:
                 state[2] = t[i]
+                state[4] = t[i]
             state[1] = t[i]
         elif track and t[i] - state[1] >= hold and dt > 0:
             gain_level = min(2.0 * dt / tau, 1.0)
@@ -125,6 +128,7 @@ def _track(t, r, b, slope, state, gate_f, gate_m, tau, hold, max_out, track, out
                 slope[a] += gain_slope * e
         if not np.isnan(state[2]) and t[i] - state[1] >= hold:
             state[2] = np.nan  # the stretch ended: back in the band long enough
+            state[4] = np.nan
         state[0] = t[i]
         for a in range(6):
             out[a, i] = r[a, i] - b[a]
@@ -148,13 +152,15 @@ class Shift:
     com_m: np.ndarray | None = None  # in the payload link's frame
     link: str | None = None
     fit_rms: np.ndarray | None = None
+    correction: Correction | None = None  # what to take off the samples since the stretch began
+    carried_kg: float | None = None  # the payload carried after the change
 
     def as_dict(self) -> dict:
         d = {"kind": self.kind, "t_start": self.t_start, "t_detected": self.t_detected,
              "delta": [float(v) for v in self.delta]}
         if self.kind == "payload":
             d |= {"link": self.link, "mass_kg": self.mass_kg, "com_m": [float(v) for v in self.com_m],
-                  "fit_rms": [float(v) for v in self.fit_rms]}
+                  "carried_kg": self.carried_kg, "fit_rms": [float(v) for v in self.fit_rms]}
         return d
 
 
@@ -176,7 +182,7 @@ class BaselineTracker:
     off_n: float = np.inf  # the detector's off-level: the force band never reaches past it
     b: np.ndarray = field(default_factory=lambda: np.zeros(6))
     slope: np.ndarray = field(default_factory=lambda: np.zeros(6))  # per second
-    state: np.ndarray = field(default_factory=lambda: np.array([np.nan, -np.inf, np.nan, 0.0]))
+    state: np.ndarray = field(default_factory=lambda: np.array([np.nan, -np.inf, np.nan, 0.0, np.nan]))
     payload: np.ndarray = field(default_factory=lambda: np.zeros(10))  # inertial parameters of the payload
     shifts: list[Shift] = field(default_factory=list)
 
@@ -212,6 +218,11 @@ class BaselineTracker:
         """Whether the last piece ended where a long stretch is to be looked at."""
         return bool(self.state[3])
 
+    @property
+    def stretch_start(self) -> float:
+        """When the current stretch outside the band began (NaN when there is none)."""
+        return float(self.state[4])
+
     def payload_wrench(self, q, dq=None, ddq=None) -> np.ndarray:
         """The payload's wrench on the sensor (S, contract sign), (6, N), from joints (n, N)."""
         from .identify import regressor
@@ -240,6 +251,7 @@ class BaselineTracker:
         if steady:
             self.b = self.b + mean
             shift = Shift("baseline-shift", t_onset, t_now, mean)
+            shift.correction = Correction(t_onset, mean)
             self.shifts.append(shift)
             return shift
         return None
@@ -253,30 +265,58 @@ class BaselineTracker:
         pick = np.unique(np.linspace(0, t.size - 1, min(FIT_SAMPLES, t.size)).astype(int))
         Y = regressor(self.model, q[:, pick].T, dq[:, pick].T, ddq[:, pick].T, bodies=[self.body])
         K = pick.size
-        A = np.concatenate([Y, np.broadcast_to(np.eye(6), (K, 6, 6))], axis=2).reshape(6 * K, 16)
-        y = w[:, pick].T.reshape(-1)
-        scale = 1.0 / np.repeat(self.sigma[None], K, axis=0).reshape(-1)  # each axis in units of its noise
-        x, *_ = np.linalg.lstsq(A * scale[:, None], y * scale, rcond=None)
-        fit_rms = np.sqrt(np.mean((y - A @ x).reshape(K, 6) ** 2, axis=0))
-        mass = float(x[0])
-        if abs(mass) < PAYLOAD_MIN_MASS_KG or np.any(fit_rms > PAYLOAD_FIT_K * self.sigma):
+        A = np.concatenate([Y, np.broadcast_to(np.eye(6), (K, 6, 6))], axis=2)  # (K, 6, 16)
+        y = w[:, pick].T  # (K, 6)
+        x, inliers = _robust_fit(A / self.sigma[None, :, None], y / self.sigma[None, :])
+        if inliers.mean() < PAYLOAD_MIN_INLIERS:
+            return None
+        fit = np.einsum("kij,j->ki", A, x)
+        fit_rms = np.sqrt(np.mean((y - fit)[inliers] ** 2, axis=0))
+        if abs(x[0]) < PAYLOAD_MIN_MASS_KG or np.any(fit_rms > PAYLOAD_FIT_K * self.sigma):
             return None
         self.payload = self.payload + x[:10]
         constant = x[10:]
         link = self.model.bodies[self.body].name
         previous = self.shifts[-1] if self.shifts else None
         start = t_onset
+        correction = Correction(t_onset, constant, x[:10])
         if previous is not None and previous.kind == "baseline-shift" and \
                 np.all(np.abs(previous.delta + constant) <= 5 * self.sigma + 0.05 * np.abs(previous.delta)):
             # the step before was this payload, taken up at rest: one record from its start
             self.shifts.pop()
             start = previous.t_start
             constant = constant + previous.delta
-            self.b = self.b - previous.delta
-        else:
-            self.b = self.b + constant
-        total_mass = float(self.payload[0])
-        com = self.payload[1:4] / total_mass if abs(total_mass) > 1e-9 else np.zeros(3)
-        shift = Shift("payload", start, t_now, constant, total_mass, com, link, fit_rms)
+        # the fitted constant also takes back an earlier step that was this payload's weight (c ≈ −step)
+        self.b = self.b + correction.constant
+        # the change: a part taken up (mass > 0) or put down (< 0), its centre of mass in the link frame
+        com = x[1:4] / x[0]
+        shift = Shift("payload", start, t_now, constant, float(x[0]), com, link, fit_rms,
+                      carried_kg=float(self.payload[0]))
+        shift.correction = correction
         self.shifts.append(shift)
         return shift
+
+
+@dataclass
+class Correction:
+    """What a resolved stretch changes from ``t_start`` on: a constant and a payload increment (10 parameters)."""
+
+    t_start: float
+    constant: np.ndarray
+    payload: np.ndarray | None = None
+
+
+def _robust_fit(A: np.ndarray, y: np.ndarray, k: float = 4.0, rounds: int = 3):
+    """Least squares of (K, 6, p) against (K, 6), both in noise units; samples off by more than ``k`` (their
+    six axes' RMS) are left out and the fit repeated (contacts within the stretch are such samples)."""
+    keep = np.ones(A.shape[0], dtype=bool)
+    x = np.zeros(A.shape[2])
+    for r in range(rounds + 1):
+        x, *_ = np.linalg.lstsq(A[keep].reshape(-1, A.shape[2]), y[keep].reshape(-1), rcond=None)
+        off = np.sqrt(np.mean((y - np.einsum("kij,j->ki", A, x)) ** 2, axis=1))
+        # first the best 70 % (a fit of everything is pulled by the contacts), then within k of the fit
+        new = off <= (np.quantile(off, 0.7) if r == 0 else k)
+        if np.array_equal(new, keep) or new.sum() < A.shape[2]:
+            break
+        keep = new
+    return x, keep

@@ -113,6 +113,7 @@ class CompensationResult:
     stats: StageStats
     warnings: list[str]
     residual: dict[str, np.ndarray] | None = None  # kept only when asked (small logs)
+    sensor_offset: dict | None = None  # what the moment residual says of the sensor's origin (`OffsetFit`)
 
     @property
     def duration_s(self) -> float:
@@ -280,7 +281,69 @@ def estimate_bias(
                         "the bias absorbs any model error of that motion")
     bias, predicted = acc / max(count, 1), acc_model / max(count, 1)
     _check_sign(path, model, bias, predicted, options)
-    return bias, warnings
+    return bias, warnings, predicted
+
+
+OFFSET_GATE_N = 3.0  # samples whose residual force is above this are left out of the offset fit (contacts)
+OFFSET_WARN_M = 0.005  # an offset this large, and well determined, is worth a warning
+
+
+class OffsetFit:
+    """Where the sensor's origin really is, from the moment residual of contact-free motion.
+
+    A sensor whose origin sits at ``d`` from the one the model assumes reads
+    the moment ``m − d × f``; the bias window absorbs ``d × f`` of the rest
+    pose, so the residual moment is ``Δf × d`` with ``Δf`` the model's force
+    minus the rest pose's. Least squares over the samples whose residual
+    force is small (no contact) gives ``d`` and, from the moment noise, its
+    standard error per axis: a robot at rest identifies nothing, the forces
+    of its motion identify the components they are perpendicular to.
+    """
+
+    def __init__(self, f_rest: np.ndarray) -> None:
+        self.f_rest = np.asarray(f_rest, dtype=float)
+        self.normal = np.zeros((3, 3))
+        self.rhs = np.zeros(3)
+        self.mm = 0.0
+        self.n = 0
+
+    def add(self, f_model: np.ndarray, residual: np.ndarray) -> None:
+        quiet = np.einsum("ij,ij->j", residual[:3], residual[:3]) < OFFSET_GATE_N**2
+        df = f_model[:, quiet] - self.f_rest[:, None]
+        m = residual[3:, quiet]
+        self.normal += np.eye(3) * np.einsum("ij,ij->", df, df) - df @ df.T
+        self.rhs += np.cross(m.T, df.T).sum(axis=0)  # Σ (Δf×)ᵀ m = Σ m × Δf
+        self.mm += float(np.einsum("ij,ij->", m, m))
+        self.n += int(quiet.sum())
+
+    def solve(self) -> dict | None:
+        """``{"offset_m", "std_m", "explained"}`` (S axes), or None with too few samples."""
+        if self.n < 100:
+            return None
+        w, v = np.linalg.eigh(self.normal)
+        good = w > 1e-9 * max(w.max(), 1e-300)
+        inv = (v[:, good] / w[good]) @ v[:, good].T
+        d = inv @ self.rhs
+        sigma2 = max((self.mm - float(self.rhs @ d)) / max(3 * self.n - 3, 1), 0.0)
+        std = np.sqrt(np.maximum(np.diag(inv), 0.0) * sigma2)
+        std[np.diag(inv) <= 0] = np.inf
+        explained = float(self.rhs @ d) / self.mm if self.mm > 0 else 0.0
+        return {"offset_m": d.tolist(), "std_m": std.tolist(), "explained": explained}
+
+    def warning(self, model: RobotModel) -> str | None:
+        fit = self.solve()
+        if fit is None:
+            return None
+        d, std = np.asarray(fit["offset_m"]), np.asarray(fit["std_m"])
+        known = std < 0.002
+        if fit["explained"] < 0.5 or not np.any(known & (np.abs(d) > OFFSET_WARN_M) & (np.abs(d) > 5 * std)):
+            return None
+        parts = ", ".join(f"{a} {1000 * d[k]:+.1f} ± {1000 * std[k]:.1f} mm" if known[k] else f"{a} not determined"
+                          for k, a in enumerate("xyz"))
+        T = np.asarray(model.sensor.T_B_S)
+        return (f"the moment residual fits a sensor origin {parts} from the one the model gives "
+                f"({', '.join(f'{1000 * v:.1f}' for v in T[:3, 3])} mm in B; explains {100 * fit['explained']:.0f} % "
+                "of the moment residual): check the sensor mount (--sensor-pose)")
 
 
 def _check_sign(path, model: RobotModel, bias: np.ndarray, predicted: np.ndarray, options) -> None:
@@ -327,14 +390,16 @@ class CompensationStream:
         options, model = self.options, self.model
         stages = tuple(s for s in STAGES if s in options.stages)
         warnings: list[str] = []
+        offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
         if "bias" in stages:
             if options.bias is None and not isinstance(self.path, str | Path):
                 raise ValueError("a stream of chunks needs a given bias (options.bias) or no bias stage")
             if options.bias is not None:
                 bias, bias_source = np.asarray(options.bias, dtype=float), "given"
             else:
-                bias, warnings = estimate_bias(self.path, model, options, self.angles, min(self.chunk_rows, 8192),
-                                               self.mcap)
+                bias, warnings, at_rest = estimate_bias(self.path, model, options, self.angles,
+                                                        min(self.chunk_rows, 8192), self.mcap)
+                offsets = OffsetFit(at_rest[:3])
                 bias_source = f"mean over the first {options.bias_window_s:g} s"
         else:
             bias, bias_source = np.zeros(6), "not subtracted"
@@ -363,13 +428,18 @@ class CompensationStream:
                 for k, stage in enumerate(stages, start=1):
                     residual -= parts[stage]
                     stats.add(k, residual)
+                if offsets is not None:
+                    offsets.add(grav[:3] + iner[:3], residual)
                 yield {"t": t, "q": q, "dq": dq, "ddq": ddq, "residual": residual,
                        "parts": {st: parts[st] for st in stages}}
                 if self.progress is not None:
                     self.progress(stats.count, total)
             if isinstance(self.path, str | Path) and reader.mcap_log is not None:
                 warnings += reader.mcap_log.notes  # known once the recording has been read
-        self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings)
+        if offsets is not None and offsets.warning(model) is not None:
+            warnings.append(offsets.warning(model))
+        self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
+                                         sensor_offset=None if offsets is None else offsets.solve())
 
 
 def residual_table(piece: dict) -> dict[str, np.ndarray]:

@@ -292,7 +292,7 @@ def locate_one(model, t, q, residual_s, ev: Event, detection: Detection, options
     seg = slice(ev.onset, ev.end + 1)
     f_seg = residual_s[:3, seg]
     fnorm = np.sqrt(np.einsum("ij,ij->j", f_seg, f_seg))
-    idx = ev.onset + np.flatnonzero(fnorm >= options.plateau * ev.peak_force_n)
+    idx = ev.onset + np.flatnonzero(fnorm >= options.plateau * fnorm.max())  # of the residual located here
     w_B = from_sensor_frame(model, residual_s[:, idx].T)  # (k, 6) in B
     R, o = forward_kinematics(model, q[:, idx].T)  # (k, nb, 3, 3), (k, nb, 3)
     Rp, op = forward_kinematics(model, q[:, ev.peak][None])

@@ -19,6 +19,7 @@ that double in width as the log grows (at most ``2 × capacity`` bins).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
@@ -40,6 +41,7 @@ from .detect import (
 from .locate import Located, LocateOptions, check_surfaces, locate_one
 
 BASE_BIN_S = 1e-3
+MAX_STRETCH_CONTACTS = 6  # a stretch is fitted on at most this many times max_contact_s before now
 SIDE_WINDOW_S = 0.5  # each event is located on the residual less the mean of this much before and after it
 
 
@@ -182,6 +184,8 @@ class EventStream:
         self.side_n = int(round(SIDE_WINDOW_S / dt))  # samples of each local-baseline window
         self.hold_n = int(round(self.baseline_options.hold_s / dt))
         self.pending: list[Event] = []  # final events waiting for the samples after them
+        self.emitted_end = -1  # the last sample of the last event queued
+        self.snapshot = copy.copy(self.detector)  # the detector before the current stretch (for a rewind)
         self.last_end = -1  # the last sample of the last event located
         prefix, self.prefix = self.prefix, []
         for piece in prefix:
@@ -192,12 +196,16 @@ class EventStream:
             piece = (t[a:b], q[:, a:b], w, base, _cut(dq, a, b), _cut(ddq, a, b))
             self.timeline.add(piece[0], w, base)
             self.buffer.append(*piece)
-            self.pending += self.detector.feed(piece[0], w)
+            if self.detector.current is None and not np.isfinite(self.tracker.stretch_start):
+                self.snapshot = copy.copy(self.detector)  # where detection restarts when a stretch is resolved
+            self._emit(self.detector.feed(piece[0], w))
             if self.tracker.due:
                 self._resolve()
             self._locate_ready()
             # what a long stretch, a pending event (with the window before it) or a later event may still need
-            keep = min(self.detector.keep_from, self.detector.seen - self.keep_samples)
+            keep = min(self.detector.keep_from, self.detector.seen - self.keep_samples, self.snapshot.seen)
+            if np.isfinite(self.tracker.stretch_start):  # a stretch is fitted from its start (within bounds)
+                keep = min(keep, self.detector.seen - MAX_STRETCH_CONTACTS * self.keep_samples)
             if self.pending:
                 keep = min(keep, self.pending[0].onset - self.side_n - 1)
             self.buffer.drop_before(keep)
@@ -206,20 +214,57 @@ class EventStream:
         """A stretch outside the band has lasted `max_contact_s`: a baseline shift, a payload, or a contact."""
         t, q, w, _base, dq, ddq = self.buffer.arrays()
         t_now = float(t[-1])
-        since = t >= t_now - self.baseline_options.max_contact_s
         current = self.detector.current
-        t_onset = current.t_onset if current is not None else float(t[since][0])
-        keep = t >= min(t_onset, float(t[since][0]))
+        begun = self.tracker.stretch_start
+        t_onset = min(current.t_onset if current is not None else np.inf, begun if np.isfinite(begun) else np.inf)
+        t_onset = max(t_onset, t_now - MAX_STRETCH_CONTACTS * self.baseline_options.max_contact_s, float(t[0]))
+        keep = t >= t_onset
         shift = self.tracker.resolve(t[keep], q[:, keep], w[:, keep], t_onset,
                                      None if dq is None else dq[:, keep], None if ddq is None else ddq[:, keep])
         if shift is not None:
-            self.detector.drop_current()
+            self._rewind(shift.correction)
+
+    def _rewind(self, correction) -> None:
+        """Detect again, with the change taken off, the samples since the detector last had no event open.
+
+        The stretch was one long event to the detector; the contacts within it
+        are found now. The detector gives the same events for any split of its
+        input, so this too is independent of the chunking.
+        """
+        snapshot = self.snapshot
+        t, q, w, base, dq, ddq = self.buffer.arrays()
+        s = self.buffer.start
+        after = t >= correction.t_start
+        take = correction.constant[:, None] * np.ones(int(after.sum()))
+        if correction.payload is not None:
+            saved = self.tracker.payload
+            self.tracker.payload = correction.payload
+            take = take + self.tracker.payload_wrench(q[:, after], None if dq is None else dq[:, after],
+                                                      None if ddq is None else ddq[:, after])
+            self.tracker.payload = saved
+        w[:, after] -= take
+        base[:, after] += take if correction.payload is None else correction.constant[:, None]
+        self.detector = copy.copy(snapshot)  # the snapshot stays as it was, for a later rewind
+        first = snapshot.seen - s
+        # pending events the rewind covers come again, corrected; the located ones stay
+        self.pending = [ev for ev in self.pending if ev.onset < snapshot.seen]
+        self.emitted_end = max([self.last_end, *(ev.end for ev in self.pending)])
+        self._emit(self.detector.feed(t[first:], w[:, first:]))  # the events before the stretch come again
+        self.snapshot = copy.copy(self.detector) if self.detector.current is None else self.snapshot
+
+    def _emit(self, events: list[Event]) -> None:
+        """Queue the final events for localization; ones already queued (found again by a rewind) are skipped."""
+        for ev in events:
+            if ev.end > self.emitted_end:
+                self.pending.append(ev)
+                self.emitted_end = ev.end
 
     def _locate_ready(self, final: bool = False) -> None:
         """Locate the pending events whose window after them is complete (all of them at the end)."""
+        begun = self.tracker.stretch_start  # events within an open stretch wait for what it turns out to be
         while self.pending:
             ev = self.pending[0]
-            if not final and self.detector.seen <= ev.end + self.hold_n + self.side_n:
+            if not final and (self.detector.seen <= ev.end + self.hold_n + self.side_n or ev.t_end >= begun):
                 return
             self.pending.pop(0)
             self._locate(ev)
@@ -274,7 +319,7 @@ class EventStream:
             if not self.prefix:
                 raise InputError(self.source, "", "a residual with samples; there are none")
             self._start()
-        self.pending += self.detector.finish()
+        self._emit(self.detector.finish())
         self._locate_ready(final=True)
         d = self.detector.detection
         return Detection([loc.event for loc in self.located], d.noise, d.on_n, d.off_n, d.band_n,
