@@ -79,6 +79,8 @@ def calibrate(
     outlier_k: Annotated[float, typer.Option(help="Reject samples beyond this many σ.")] = 5.0,
     stride: Annotated[int, typer.Option(help="Use every k-th sample.")] = 5,
     show_combinations: Annotated[bool, typer.Option(help="List the identifiable parameter combinations.")] = False,
+    fit_mount: Annotated[bool, typer.Option("--fit-mount", help="Also fit the sensor origin's translation "
+                                            "(the mount), in turn with the inertial parameters.")] = False,
 ) -> None:
     """Fit the robot's inertial parameters and the sensor bias to contact-free logs.
 
@@ -96,7 +98,7 @@ def calibrate(
         if output.suffix.lower() != ".toml":
             raise CollideError(f"{output}: a model file ending in .toml")
         options = CalibrationOptions(regularization=regularization, outlier_k=outlier_k, stride=stride)
-        cal = calibrate_logs(robot, logs, options, deriv_window, angles=angles)
+        cal = calibrate_logs(robot, logs, options, deriv_window, angles=angles, fit_mount=fit_mount)
         names = [str(p) for p in logs]
         write_text_atomic(output, calibrated_model_text(cal, robot, names))
         held = None

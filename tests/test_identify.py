@@ -156,3 +156,19 @@ def test_calibrated_model_file_round_trips(heavy_robot, tmp_path):
     again = load_model(out)
     qs, dqs, ddqs = random_states(nominal, 50, seed=3)
     assert rel_err(base_wrench(again, qs, dqs, ddqs), base_wrench(cal.model, qs, dqs, ddqs)) <= 1e-9
+
+
+def test_calibration_can_fit_the_sensor_mount_with_the_inertial_parameters(heavy_robot, tmp_path):
+    from pipeline.robot.model import SensorMount
+
+    nominal, real = heavy_robot  # the real arm's sensor sits 25.5 mm below B, as its model file says
+    assert real.sensor.T_B_S[2, 3] == pytest.approx(-0.0255)
+    t = np.arange(30_000) / 1000.0
+    q, dq, ddq, _ = fourier_excitation(nominal, t, harmonics=5, candidates=6, amplitude=1.2)
+    log = _log(tmp_path / "excite.parquet", real, t, q, dq, ddq, np.random.default_rng(2))
+    unmounted = nominal.with_sensor(SensorMount())  # S = B assumed
+    plain = calibrate_logs(unmounted, [log], CalibrationOptions())
+    mounted = calibrate_logs(unmounted, [log], CalibrationOptions(), fit_mount=True)
+    np.testing.assert_allclose(mounted.model.sensor.T_B_S[:3, 3], [0.0, 0.0, -0.0255], atol=0.005)
+    assert any("sensor mount fitted" in n for n in mounted.notes)
+    assert np.all(mounted.rms_after[3:] <= plain.rms_after[3:] * 1.001)  # the moments fit better, or as well

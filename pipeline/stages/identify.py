@@ -18,12 +18,13 @@ the nominal model so the directions the data do not see stay nominal.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..robot.kinematics import LinkMotion, _as_batch, link_motion
-from ..robot.model import RobotModel
+from ..robot.model import RobotModel, frozen
 from ..robot.spatial import skew
 
 PARAM_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
@@ -222,10 +223,6 @@ def _physical(p10: np.ndarray) -> tuple[bool, str]:
 
 def model_with_parameters(model: RobotModel, params: np.ndarray) -> RobotModel:
     """A copy of ``model`` whose bodies carry ``params`` (inertia given about each origin)."""
-    import dataclasses
-
-    from ..robot.model import frozen
-
     bodies = []
     for k, b in enumerate(model.bodies):
         p = params[10 * k:10 * k + 10]
@@ -471,9 +468,19 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     return cal
 
 
+MOUNT_ROUNDS = 4  # inertial fit and mount fit in turn, at most this many times
+
+
 def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = CalibrationOptions(),
-                   derivative_window_s: float = 0.05, streams=None, angles: str = "rad") -> Calibration:
-    """Read contact-free logs, estimate their derivatives, and `fit`."""
+                   derivative_window_s: float = 0.05, streams=None, angles: str = "rad",
+                   fit_mount: bool = False) -> Calibration:
+    """Read contact-free logs, estimate their derivatives, and `fit`.
+
+    ``fit_mount``: also fit the sensor origin's translation. The moment
+    residual of a sensor whose origin is off by ``d`` is ``Δf × d``; the
+    inertial fit and the offset fit are made in turn, the model's mount
+    moved each time, until the offset stops changing (0.1 mm).
+    """
     from ..io.logs import read_log
     from .derivatives import DerivativeOptions, savgol_derivatives
 
@@ -488,7 +495,54 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
             if chunk.dq is not None:
                 dq = chunk.dq
         data.append((q.T, dq.T, ddq.T, (chunk.wrench * model.sensor.sign).T))
-    return fit(model, data, options)
+    cal = fit(model, data, options)
+    if not fit_mount:
+        return cal
+    moved = np.zeros(3)
+    for _ in range(MOUNT_ROUNDS):
+        d, std = _mount_offset(cal, data)
+        moved += d
+        shifted = np.asarray(cal.model.sensor.T_B_S).copy()
+        shifted[:3, 3] += shifted[:3, :3] @ d
+        sensor = dataclasses.replace(cal.model.sensor, T_B_S=frozen(shifted), stated=True)
+        cal = fit(model.with_sensor(sensor), data, options)
+        if np.linalg.norm(d) < 1e-4:
+            break
+    cal.notes.append("sensor mount fitted: its origin moved by (" + ", ".join(f"{1000 * v:+.1f}" for v in moved)
+                     + ") mm in S, last step's standard errors (" + ", ".join(f"{1000 * v:.2f}" for v in std)
+                     + ") mm; rotation not fitted")
+    return cal
+
+
+def _mount_offset(cal: Calibration, data, samples: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """One Gauss–Newton step of the sensor-origin offset (S axes) and its standard errors.
+
+    The residual of the calibrated model is fitted by a change of every
+    inertial parameter, of the bias and of the offset together (the offset's
+    columns: ``[f]×`` on the moment rows, ``f`` the model's force): the
+    inertial parameters alone can take up part of an offset, so fitting the
+    offset alone would stop short of it.
+    """
+    rows_A, rows_y = [], []
+    per_log = max(samples // max(len(data), 1), 100)
+    for q, dq, ddq, w in data:
+        pick = np.unique(np.linspace(0, q.shape[0] - 1, min(per_log, q.shape[0])).astype(int))
+        Y = regressor(cal.model, q[pick], dq[pick], ddq[pick])
+        pred = np.einsum("nij,j->ni", Y, cal.parameters[:Y.shape[2]]) + cal.bias  # (the last six: the bias)
+        J = np.zeros((pick.size, 6, 3))
+        J[:, 3:, :] = _cross_mat(pred[:, :3])  # f × d = [f]× d: the moment of a force about an origin moved by −d
+        A = np.concatenate([Y, np.broadcast_to(np.eye(6), (pick.size, 6, 6)), J], axis=2)
+        rows_A.append(A.reshape(-1, A.shape[2]))
+        rows_y.append((w[pick] - pred).reshape(-1))
+    A, y = np.concatenate(rows_A), np.concatenate(rows_y)
+    scale = np.maximum(np.linalg.norm(A, axis=0), 1e-300)
+    x, *_ = np.linalg.lstsq(A / scale, y, rcond=None)
+    x /= scale
+    d = x[-3:]
+    dof = max(y.size - np.linalg.matrix_rank(A / scale), 1)
+    sigma2 = float(np.sum((y - A @ x) ** 2)) / dof
+    cov = np.linalg.pinv((A / scale).T @ (A / scale))[-3:, -3:] / np.outer(scale[-3:], scale[-3:])
+    return d, np.sqrt(np.maximum(np.diag(cov), 0.0) * sigma2)
 
 
 def _toml_value(v) -> str:
