@@ -17,6 +17,7 @@ from .app import app, err, log_progress, out, progress_bar, user_errors, warn
 from .options import (
     JointDelayOpt,
     JointTopicOpt,
+    LogArg,
     ModelOpt,
     SensorMountOpt,
     SensorPoseOpt,
@@ -31,7 +32,7 @@ from .options import (
 
 @app.command()
 def compensate(
-    log: Annotated[Path, typer.Argument(help="Log with t, q1..qN, fx..mz (CSV or Parquet).")],
+    log: LogArg,
     model: ModelOpt,
     output: Annotated[Path, typer.Option("--output", "-o", help="Residual table (.parquet or .csv).")],
     sensor_pose: SensorPoseOpt = None,
@@ -146,7 +147,7 @@ def locate(
 @app.command()
 @with_stage_options
 def run(
-    log: Annotated[Path, typer.Argument(help="Log with t, q1..qN, fx..mz (CSV or Parquet).")],
+    log: LogArg,
     model: ModelOpt,
     out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
     truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
@@ -251,7 +252,7 @@ def report(
         collide report out/events.json --truth samples/logs/demo_truth.csv --out out/report
     """
     from pipeline.report.evaluate import evaluate, read_truth
-    from pipeline.report.folder import write_outputs
+    from pipeline.report.folder import write_report_folder
     from pipeline.stages.stream import residual_timeline
 
     with user_errors():
@@ -262,7 +263,7 @@ def report(
         truth_table = read_truth(truth, robot) if truth is not None else None
         if truth_table is not None:
             evaluate(doc, truth_table, robot)
-        write_outputs(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
+        write_report_folder(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
                       residual_path=source)
     _print_summary(doc)
     out.print(f"report: {out_dir / 'report.html'}")
@@ -274,11 +275,22 @@ def _read_events(path: Path) -> dict:
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise InputError(path, "", "an existing events.json") from None
+        raise InputError(path, "", "an events.json; there is no file by that name (not found)") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(path, f"line {getattr(exc, 'lineno', '?')}", "valid JSON (an events.json)") from None
     if not isinstance(doc, dict) or doc.get("format") != "collide-events/1":
         raise InputError(path, "format", "an events.json written by collide (format collide-events/1)")
+    for key, kind in (("source", dict), ("events", list), ("summary", dict), ("thresholds", dict), ("noise", dict)):
+        if not isinstance(doc.get(key), kind):
+            raise InputError(path, key, f"the '{key}' {'table' if kind is dict else 'list'} of an events.json")
+    for key in ("input", "model"):
+        if not isinstance(doc["source"].get(key), str):
+            raise InputError(path, f"source.{key}", "the name of the file the events came from")
+    required = ("id", "t_onset", "t_peak", "t_end", "peak_force", "force", "moment", "link", "case", "point")
+    for i, e in enumerate(doc["events"]):
+        missing = [k for k in required if not isinstance(e, dict) or k not in e]
+        if missing:
+            raise InputError(path, f"events[{i}]", f"an event with {', '.join(missing)}")
     return doc
 
 

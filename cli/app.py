@@ -58,6 +58,11 @@ def user_errors():
     except CollideError as exc:
         _pending.clear()
         fail(exc)
+    except OSError as exc:  # the machine's answer (a full disk, no permission) on a path the library did not name
+        from pipeline.atomic import OutputError, describe
+
+        _pending.clear()
+        fail(OutputError(exc.filename or "collide", describe(exc)))
     while _pending:
         warn(_pending.pop(0))
 

@@ -15,6 +15,8 @@ from pipeline.robot.model import RobotModel
 from pipeline.stages.compensate import CompensationOptions
 from pipeline.stages.derivatives import DerivativeOptions
 
+LogArg = Annotated[Path, typer.Argument(metavar="LOG", help="Log: CSV or Parquet (t, q1..qN, fx..mz), or a ROS 2 / "
+                                        "JSON MCAP recording.")]
 ModelOpt = Annotated[Path, typer.Option("--model", "-m", help="URDF (.urdf) or collide model file (.toml/.json).")]
 SensorPoseOpt = Annotated[
     tuple[float, float, float, float, float, float] | None,

@@ -16,4 +16,8 @@ Subsystems, each a package that imports only those listed before it:
 
 from __future__ import annotations
 
+from .cache import ensure_numba_cache
+
 __version__ = "0.1.0"
+
+ensure_numba_cache()  # before any module compiles: a read-only install must still run

@@ -53,7 +53,7 @@ def check_input_file(path: str | Path, what: str) -> Path:
     """
     path = Path(path)
     if not path.exists():
-        raise InputError(path, "", f"an existing file ({what})")
+        raise InputError(path, "", f"{what}; there is no file by that name (not found)")
     if path.is_dir():
         raise InputError(path, "", f"{what}, not a folder")
     if path.stat().st_size == 0:
@@ -72,3 +72,29 @@ def finite_vector(value, n: int, source: str | Path, place: str, error: type[Inp
     if arr.size != n or not np.all(np.isfinite(arr)):
         raise error(source, place, f"{n} finite numbers, got {value!r}")
     return arr
+
+
+def check_number(option: str, value, low: float | None = None, high: float | None = None, *,
+                 above: bool = False, integer: bool = False, what: str = "") -> None:
+    """``value`` is a finite number (an integer when asked) within ``[low, high]`` (``(low, …`` when
+    ``above``), or an `InputError` naming the option and what it got, in plain numbers."""
+    import math
+
+    kind = "a whole number" if integer else "a number"
+    bound = ""
+    if low is not None:
+        bound = f" above {low:g}" if above else f" of at least {low:g}"
+    if high is not None:
+        bound += f"{' and' if bound else ''} at most {high:g}"
+    expected = f"{kind}{bound}{f' ({what})' if what else ''}"
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(option, "", f"{expected}, got {value!r}") from None
+    shown = f"{v:g}" if math.isfinite(v) else str(v)
+    if not math.isfinite(v) or (integer and v != int(v)):
+        raise InputError(option, "", f"{expected}, got {shown}")
+    if low is not None and (v <= low if above else v < low):
+        raise InputError(option, "", f"{expected}, got {shown}")
+    if high is not None and v > high:
+        raise InputError(option, "", f"{expected}, got {shown}")

@@ -1,19 +1,17 @@
 """The whole pipeline for one log: compensate → detect → locate → evaluate → report.
 
-Outputs are staged in a hidden folder inside the output folder and moved
-into place only when every stage has succeeded, so a run that fails leaves
-no half report (and no stale mix of old and new files).
+Outputs are staged in a folder beside the output folder (`pipeline.atomic.staged_folder`)
+and moved into place only when every stage has succeeded, so a run that fails
+leaves no half report, and a rerun no stale mix of old and new files.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from .atomic import staged_folder
 from .io.logs import DEFAULT_CHUNK_ROWS
 from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
@@ -25,12 +23,16 @@ from .stages.compensate import (
     CompensationStream,
     _maybe,
     _table_writer,
+    refuse_overwriting_inputs,
     residual_table,
 )
 from .stages.detect import DetectionOptions
 from .stages.events import build_report
 from .stages.locate import LocateOptions
 from .stages.stream import is_residual_table, residual_chunks, stream_events, table_bias
+
+RUN_OUTPUTS = ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
+               "annotations.csv", "events.mcap")
 
 
 @dataclass
@@ -68,10 +70,10 @@ def run_pipeline(
         InputError: bad log, model, truth or options; ``out_dir`` is then left as it was.
     """
     out = Path(out_dir)
+    refuse_overwriting_inputs([out, *(out / n for n in RUN_OUTPUTS)],
+                              [log, truth, getattr(mcap_options, "wrench_file", None)])
     truth_table = read_truth(truth, model) if truth is not None else None
-    out.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(dir=out, prefix=".collide-staging-"))
-    try:
+    with staged_folder(out, RUN_OUTPUTS) as staging:
         residual_path = staging / "residual.parquet"
         stream = CompensationStream(log, model, compensation, angles, chunk_rows, mcap_options, progress)
 
@@ -96,13 +98,7 @@ def run_pipeline(
         staged = [*kept, *write_outputs(staging, report, model, timeline,
                                         truth_table.rows if truth_table is not None else None, mcap=mcap,
                                         residual_path=residual_path if keep_residual else None)]
-        files = []
-        for f in staged:
-            os.replace(f, out / f.name)
-            files.append(out / f.name)
-        return RunResult(report, result, files)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    return RunResult(report, result, [out / f.name for f in staged])
 
 
 def locate_input(

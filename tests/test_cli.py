@@ -160,7 +160,7 @@ def test_bad_log_gets_one_clear_line_exit_2_and_no_output(name, good_columns, tm
 
 
 @pytest.mark.parametrize("args, words", [
-    (["-m", "nope.urdf"], "an existing URDF"),
+    (["-m", "nope.urdf"], "a URDF (.urdf) or model file"),
     (["-m", str(AUBO_URDF), "--stages", "gravity,magic"], "stages among"),
     (["-m", str(AUBO_URDF), "--angles", "grad"], "'rad' or 'deg'"),
     (["-m", str(AUBO_URDF), "--sensor-sign", "3"], "+1 or -1"),
@@ -193,8 +193,10 @@ def test_locate_help_has_an_example():
 
 @pytest.mark.parametrize("args, words", [
     (["--contact", "shove"], "push or pull"),
-    (["--plateau", "1.5"], "a fraction in (0, 1]"),
-    (["--threshold", "-3"], "a threshold above 0 N"),
+    (["--plateau", "1.5"], "at most 1 (a fraction of the peak)"),
+    (["--threshold", "-3"], "--threshold: a number above 0 (N), got -3"),
+    (["--threshold", "nan"], "--threshold: a number above 0 (N), got nan"),
+    (["--draws", "-1"], "--draws: a whole number of at least 0"),
 ])
 def test_locate_bad_options_get_one_clear_line(args, words, tmp_path):
     result = runner.invoke(app, ["locate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(tmp_path / "e.json"), *args])

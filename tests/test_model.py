@@ -182,7 +182,7 @@ def test_broken_model_files_raise_one_clear_model_error(tmp_path, name):
 
 
 def test_missing_model_file_and_xacro_suffix_are_model_errors(tmp_path):
-    with pytest.raises(ModelError, match="an existing URDF"):
+    with pytest.raises(ModelError, match="not found"):
         load_model(tmp_path / "nope.urdf")
     x = tmp_path / "robot.urdf.xacro"
     x.write_text("<robot/>")

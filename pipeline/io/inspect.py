@@ -11,12 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 
-from ..errors import InputError
+from ..errors import InputError, check_input_file
 from ..robot.model import RobotModel
-from .logs import WRENCH_COLUMNS, column_names, resolve_columns
+from .logs import WRENCH_COLUMNS, resolve_columns
+from .tables import TableFile
 
 GAP_FACTOR = 5.0
 
@@ -38,21 +37,22 @@ def inspect_log(path: str | Path, model: RobotModel | None = None) -> dict:
         InputError: the file cannot be read at all.
     """
     path = Path(path)
+    if not path.exists():
+        raise InputError(path, "", "a log file; there is none (not found)")
     if not path.is_file():
-        raise InputError(path, "", "an existing log file")
+        raise InputError(path, "", "a log file, not a folder")
     info = {"file": str(path), "size_bytes": path.stat().st_size, "streams": [], "findings": []}
     if path.suffix.lower() == ".mcap":
         return _inspect_mcap(path, model, info)
     if path.suffix.lower() not in (".csv", ".parquet", ".pq"):
         raise InputError(path, "", "a log ending in .csv, .parquet or .mcap")
     info["format"] = path.suffix.lower().lstrip(".")
-    names = column_names(path)
+    check_input_file(path, "a log with a header and data rows")
+    table = TableFile(path)
+    names = table.names
     if "t" in names:
-        if info["format"] == "csv":
-            table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(include_columns=["t"]))
-        else:
-            table = pq.read_table(path, columns=["t"])
-        t = table.column("t").to_numpy(zero_copy_only=False).astype(float)
+        parts = [c["t"] for c in table.chunks(["t"], 1 << 20)]
+        t = np.concatenate(parts) if parts else np.zeros(0)
         info["streams"].append({"name": "rows", "type": f"{len(names)} columns", "count": int(t.size), **_timing(t)})
     info["columns"] = names
     missing = [c for c in ("t", *WRENCH_COLUMNS) if c not in names]
@@ -84,9 +84,17 @@ def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:
     for cid, ch in sorted(data.channels.items()):
         r = data.times.get(cid)
         times = r.times_s() if r is not None else np.zeros(0)
+        # compensation takes header.stamp where a message has one (else its log time): so does the timing here
+        shown = r.stamp_times_s() if r is not None else None
+        if shown is not None and np.array_equal(shown, times):
+            shown = None  # stamps equal to the log times, or none set: the log times say it
         entry = {"name": ch.topic, "type": ch.schema_name or f"({ch.message_encoding}, no schema)",
                  "encoding": ch.message_encoding, "schema_encoding": ch.schema_encoding, "count": int(times.size),
-                 **_timing(times)}
+                 "time_source": "header.stamp" if shown is not None else "log time",
+                 **_timing(times if shown is None else shown)}
+        if shown is not None and entry.get("non_increasing"):
+            info["findings"].append(f"{ch.topic}: {entry['non_increasing']} header stamps do not increase (in log "
+                                    "time order): compensation drops or refuses those samples")
         if ch.schema_name in (JOINT_STATE, "sensor_msgs/JointState") and r is not None and r.first is not None:
             names = parse_joint_state(r.first, str(path), ch.topic)["names"]
             entry["joint_names"] = names
@@ -97,6 +105,8 @@ def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:
         info["streams"].append(entry)
         if entry["gaps"]:
             info["findings"].append(f"{ch.topic}: {len(entry['gaps'])} gaps longer than {GAP_FACTOR:g} periods")
+    if not data.channels:
+        info["findings"].append("no channels: the recording holds no messages collide could use")
     kinds = {e["type"] for e in info["streams"]}
     if JOINT_STATE not in kinds:
         info["findings"].append("no sensor_msgs/msg/JointState channel (JSON or schema-less channels are matched "

@@ -9,19 +9,16 @@ the file, the row (CSV: its line number) and what was expected.
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 
-from ..errors import InputError, check_input_file
+from ..errors import InputError, check_input_file, check_number
 from ..robot.model import RobotModel
+from .tables import TableFile
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 DEFAULT_CHUNK_ROWS = 1 << 17
@@ -65,6 +62,9 @@ class StreamOptions:
     wrench_topic: str | None = None
     joint_delay_s: float = 0.0
     wrench_file: str | Path | None = None
+
+    def __post_init__(self) -> None:
+        check_number("--joint-delay", self.joint_delay_s, -60.0, 60.0, what="s")
 
 
 @dataclass(frozen=True)
@@ -160,14 +160,13 @@ class LogReader:
         self.chunk_rows = int(chunk_rows)
         self.kind = self._kind()
         self.columns: ColumnMap | None = None
-        self._parquet: pq.ParquetFile | None = None
-        self._csv = None
+        self.table: TableFile | None = None
         self._last_t: float | None = None
         self._rows = 0
 
     def _kind(self) -> str:
         if not self.path.exists():
-            raise InputError(self.source, "", "an existing log file")
+            raise InputError(self.source, "", "a log file; there is none by that name (not found)")
         if self.path.is_dir():
             raise InputError(self.source, "", "a log file, not a folder")
         suffix = self.path.suffix.lower()
@@ -194,6 +193,10 @@ class LogReader:
             from .mcap import McapStream
 
             o = self.mcap_options
+            if o.wrench_file is not None and self.kind == "mcap":
+                raise InputError(self.source, "", "a CSV or Parquet joint log with --wrench-file; an MCAP recording "
+                                 "carries both streams: give it alone (choose topics with --joint-topic and "
+                                 "--wrench-topic)")
             if o.wrench_file is not None:  # both files streamed in chunks
                 self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, o.joint_delay_s,
                                             self.chunk_rows)
@@ -210,52 +213,11 @@ class LogReader:
                 names += [f"dq{k + 1}" for k in range(n)]
             self.columns = resolve_columns([*names, *WRENCH_COLUMNS], self.model, self.source)
             return
-        try:
-            if self.kind == "parquet":
-                self._parquet = pq.ParquetFile(self.path, pre_buffer=False, buffer_size=1 << 20)
-                names = self._parquet.schema_arrow.names
-            else:
-                names = self._open_csv()
-        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
-            if self.kind == "csv":
-                self._raise_csv_problem()
-            raise InputError(self.source, "", f"a readable {self.kind.upper()} file "
-                             f"({_arrow_message(exc)})") from None
-        self.columns = resolve_columns(list(names), self.model, self.source)
-
-    def _raise_csv_problem(self) -> None:
-        """Find the first cell that is not a number (rare path: the fast reader only says 'invalid')."""
-        with open(self.path, newline="", encoding="utf-8", errors="replace") as fh:
-            rows = csv.reader(fh)
-            header = next(rows, [])
-            for line, row in enumerate(rows, start=2):
-                if len(row) != len(header):
-                    raise InputError(self.source, f"line {line}",
-                                     f"{len(header)} comma-separated values as in the header, got {len(row)}")
-                for name, cell in zip(header, row, strict=True):
-                    try:
-                        float(cell)
-                    except ValueError:
-                        raise InputError(self.source, f"line {line} column {name.strip()}",
-                                         f"a number, got {cell!r}") from None
-
-    def _open_csv(self) -> list[str]:
-        with open(self.path, "rb") as fh:
-            header = fh.readline().decode("utf-8", errors="replace").strip()
-        names = [c.strip() for c in next(csv.reader([header]))] if header else []
-        if not header:
-            raise InputError(self.source, "line 1", "a header line naming the columns")
-        numeric = {c: pa.float64() for c in names if c}
-        self._csv = pacsv.open_csv(
-            self.path,
-            read_options=pacsv.ReadOptions(block_size=1 << 22),
-            convert_options=pacsv.ConvertOptions(column_types=numeric),
-        )
-        return names
+        self.table = TableFile(self.path)
+        self.columns = resolve_columns(self.table.names, self.model, self.source)
 
     def close(self) -> None:
-        self._parquet = None
-        self._csv = None
+        self.table = None
         if hasattr(self.mcap_log, "close"):
             self.mcap_log.close()
 
@@ -264,44 +226,22 @@ class LogReader:
         """Number of samples when the format says so up front (Parquet, split files), else None."""
         if self.mcap_log is not None:
             return int(self.mcap_log.t.size) if hasattr(self.mcap_log, "t") else None
-        return self._parquet.metadata.num_rows if self._parquet is not None else None
+        return self.table.rows if self.table is not None else None
 
     def place(self, row: int) -> str:
         """Where 0-based data row ``row`` is, as the user would look it up."""
         if self.mcap_log is not None:
             return f"aligned sample {row + 1}"
-        return f"line {row + 2}" if self.kind == "csv" else f"row {row + 1}"
+        return self.table.place(row)
 
     # -- iteration --------------------------------------------------------
-    def _batches(self) -> Iterator[pa.RecordBatch]:
+    def _chunks(self) -> Iterator[dict[str, np.ndarray]]:
         if self.mcap_log is not None:
             yield from self._aligned_batches()
             return
-        try:
-            if self._parquet is not None:
-                # one row group at a time: iter_batches over the whole file kept earlier
-                # row groups' buffers alive
-                for rg in range(self._parquet.num_row_groups):
-                    yield from self._parquet.iter_batches(batch_size=self.chunk_rows, row_groups=[rg],
-                                                          columns=self.columns.all)
-            else:
-                pending: list[pa.RecordBatch] = []
-                count = 0
-                for batch in self._csv:
-                    pending.append(batch)
-                    count += batch.num_rows
-                    if count >= self.chunk_rows:
-                        yield pa.Table.from_batches(pending).combine_chunks().to_batches()[0]
-                        pending, count = [], 0
-                if pending:
-                    yield pa.Table.from_batches(pending).combine_chunks().to_batches()[0]
-        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
-            if self.kind == "csv":
-                self._raise_csv_problem()
-            raise InputError(self.source, f"after {self.place(self._rows)}",
-                             f"numbers in every column ({_arrow_message(exc)})") from None
+        yield from self.table.chunks(self.columns.all, self.chunk_rows)
 
-    def _aligned_batches(self) -> Iterator[pa.RecordBatch]:
+    def _aligned_batches(self) -> Iterator[dict[str, np.ndarray]]:
         """Record batches of ``chunk_rows`` from the aligned pieces of an MCAP stream or split files."""
         n = self.model.n_coordinates
         with_dq = self._first_piece[2] is not None
@@ -322,24 +262,22 @@ class LogReader:
             count += t.size
             while count >= self.chunk_rows:
                 joined = {k: np.concatenate([h[k] for h in held]) for k in held[0]}
-                yield pa.record_batch({k: v[:self.chunk_rows] for k, v in joined.items()})
+                yield {k: v[:self.chunk_rows] for k, v in joined.items()}
                 rest = {k: v[self.chunk_rows:] for k, v in joined.items()}
                 count -= self.chunk_rows
                 held = [rest] if count else []
         if held:
-            yield pa.record_batch({k: np.concatenate([h[k] for h in held]) for k in held[0]})
+            yield {k: np.concatenate([h[k] for h in held]) for k in held[0]}
 
     def __iter__(self) -> Iterator[LogChunk]:
         if self.columns is None:
             self.open()
         cm = self.columns
         empty = True
-        for batch in self._batches():
-            if batch.num_rows == 0:
+        for cols in self._chunks():
+            if cols["t"].size == 0:
                 continue
             empty = False
-            cols = {name: batch.column(name).to_numpy(zero_copy_only=False).astype(float, copy=False)
-                    for name in cm.all}
             chunk = self._validate(cols, cm)
             self._rows += len(chunk)
             yield chunk
@@ -358,13 +296,13 @@ class LogReader:
         steps = np.diff(t)
         if self._last_t is not None and t[0] <= self._last_t:
             raise InputError(self.source, f"{self.place(first)} column t",
-                             f"time strictly increasing, got {t[0]!r} after {self._last_t!r}")
+                             f"time strictly increasing, got {float(t[0])!r} after {float(self._last_t)!r}")
         if steps.size and np.any(steps <= 0):
             r = first + 1 + int(np.argmax(steps <= 0))
             what = "a duplicate" if steps[r - first - 1] == 0 else "a decrease"
             raise InputError(self.source, f"{self.place(r)} column t",
-                             f"time strictly increasing, got {what} ({t[r - first]!r} after "
-                             f"{t[r - first - 1]!r})")
+                             f"time strictly increasing, got {what} ({float(t[r - first])!r} after "
+                             f"{float(t[r - first - 1])!r})")
         self._last_t = float(t[-1])
         scale = self.angle_scale
         q = np.stack([cols[c] for c in cm.q])
@@ -399,12 +337,7 @@ class LogReader:
                     hint = "; the values look like degrees: pass --angles deg"
             raise InputError(self.source, f"{self.place(first + r)} column {cm.q[k]}",
                              f"an angle in rad within the joint's limits [{lo:.3g}, {hi:.3g}], "
-                             f"got {value!r}{hint}")
-
-
-def _arrow_message(exc: Exception) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else exc.__class__.__name__
+                             f"got {float(value)!r}{hint}")
 
 
 def read_log(path: str | Path, model: RobotModel, angles: str = "rad", mcap: StreamOptions | None = None) -> LogChunk:
@@ -428,18 +361,10 @@ def column_names(path: str | Path) -> list[str]:
         InputError: the file cannot be read as either.
     """
     path = Path(path)
-    source = str(path)
     if path.suffix.lower() == ".mcap":
         return ["t", "q", *WRENCH_COLUMNS]  # a raw recording, never a residual table
     check_input_file(path, "a log with a header and data rows")
-    try:
-        if path.suffix.lower() in (".parquet", ".pq"):
-            return list(pq.read_schema(path).names)
-        with open(path, encoding="utf-8", errors="replace") as fh:
-            line = fh.readline().strip()
-        return [c.strip() for c in next(csv.reader([line]))] if line else []
-    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
-        raise InputError(source, "", f"a readable log ({_arrow_message(exc)})") from None
+    return TableFile(path).names
 
 
 def _chain(first: list, rest: Iterator) -> Iterator:
@@ -453,46 +378,27 @@ def _table_chunks(path: Path, columns: list[str], rows: int) -> Iterator[dict[st
     Raises:
         InputError: unreadable, a column missing, a value not finite, time not increasing.
     """
-    source = str(check_input_file(path, "a table with a header and rows"))
-    csv_file = path.suffix.lower() == ".csv"
-    try:
-        if csv_file:
-            names = column_names(path)
-        else:
-            parquet = pq.ParquetFile(path)
-            names = parquet.schema_arrow.names
-    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
-        raise InputError(source, "", f"a readable table ({_arrow_message(exc)})") from None
-    missing = [c for c in columns if c not in names]
+    check_input_file(path, "a table with a header and rows")
+    table = TableFile(path)
+    source = table.source
+    missing = [c for c in columns if c not in table.names]
     if missing:
         raise InputError(source, "header", f"columns {', '.join(columns)}; missing {', '.join(missing)}")
-    if csv_file:
-        batches = pacsv.open_csv(path, read_options=pacsv.ReadOptions(block_size=1 << 22),
-                                 convert_options=pacsv.ConvertOptions(
-                                     column_types={c: pa.float64() for c in columns}, include_columns=columns))
-    else:
-        batches = parquet.iter_batches(batch_size=rows, columns=columns)
     done, last_t = 0, None
-    try:
-        for batch in batches:
-            cols = {c: batch.column(c).to_numpy(zero_copy_only=False).astype(float) for c in columns}
-            place = (lambda r: f"line {r + 2}") if csv_file else (lambda r: f"row {r + 1}")  # noqa: E731
-            for c in columns:
-                bad = ~np.isfinite(cols[c])
-                if bad.any():
-                    raise InputError(source, f"{place(done + int(np.argmax(bad)))} column {c}", "a finite number")
-            t = cols["t"]
-            steps = np.diff(np.r_[last_t, t]) if last_t is not None else np.diff(t)
-            if np.any(steps <= 0):
-                k = int(np.argmax(steps <= 0)) + (0 if last_t is not None else 1)
-                raise InputError(source, f"{place(done + k)} column t", "time strictly increasing")
-            if t.size:
-                last_t = float(t[-1])
-                done += t.size
-                yield cols
-    except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
-        raise InputError(source, f"after {place(done) if done else 'the header'}",
-                         f"numbers in every column ({_arrow_message(exc)})") from None
+    for cols in table.chunks(columns, rows):
+        for c in columns:
+            bad = ~np.isfinite(cols[c])
+            if bad.any():
+                raise InputError(source, f"{table.place(done + int(np.argmax(bad)))} column {c}", "a finite number")
+        t = cols["t"]
+        steps = np.diff(np.r_[last_t, t]) if last_t is not None else np.diff(t)
+        if np.any(steps <= 0):
+            k = int(np.argmax(steps <= 0)) + (0 if last_t is not None else 1)
+            raise InputError(source, f"{table.place(done + k)} column t", "time strictly increasing")
+        if t.size:
+            last_t = float(t[-1])
+            done += t.size
+            yield cols
 
 
 class SplitStream:

@@ -53,14 +53,20 @@ class McapLog:
 
 
 def _pick(channels: dict[int, ChannelInfo], kind: str, wanted: str | None, source: str, option: str) -> ChannelInfo:
+    for c in channels.values():
+        if c.message_encoding == "ros1" and (wanted is None or c.topic == wanted):
+            raise InputError(source, f"topic {c.topic}", "ROS 2 (CDR) or JSON messages, found ROS 1 messages "
+                             "(message encoding ros1): convert the recording first (e.g. rosbags-convert)")
     if wanted is not None:
         found = [c for c in channels.values() if c.topic == wanted]
         if not found:
             topics = ", ".join(sorted({c.topic for c in channels.values()}))
             raise InputError(source, option, f"a topic '{wanted}' in the file; it has {topics}")
-        return found[0]
+        return _one_channel(found, source)
     ros = JOINT_STATE if kind == "joint" else WRENCH_STAMPED
     names = (ros, ros.replace("/msg/", "/"))
+    # a channel without messages cannot be the one meant
+    channels = {k: c for k, c in channels.items() if c.count or not any(x.count for x in channels.values())}
     found = [c for c in channels.values() if c.schema_name in names]
     if not found:  # JSON channels, and CDR channels recorded without their definitions: by topic name
         found = [c for c in channels.values() if _json_kind(c) == kind
@@ -69,9 +75,18 @@ def _pick(channels: dict[int, ChannelInfo], kind: str, wanted: str | None, sourc
         listing = "; ".join(f"{c.topic} ({c.schema_name or c.message_encoding})" for c in channels.values())
         raise InputError(source, "", f"a {ros} channel (or a JSON channel with the canonical fields); "
                          f"found {listing or 'no channels'}")
-    if len(found) > 1:
-        raise InputError(source, option, f"one {kind} topic, found {', '.join(c.topic for c in found)}: "
+    if len({c.topic for c in found}) > 1:
+        raise InputError(source, option, f"one {kind} topic, found {', '.join(sorted({c.topic for c in found}))}: "
                          f"choose with {option}")
+    return _one_channel(found, source)
+
+
+def _one_channel(found: list[ChannelInfo], source: str) -> ChannelInfo:
+    """The one channel of a topic: two on one topic (two recordings merged) would each hold part of it."""
+    if len(found) > 1:
+        ids = ", ".join(str(c.id) for c in found)
+        raise InputError(source, f"topic {found[0].topic}", f"one channel per topic, found {len(found)} (ids {ids}): "
+                         "split the recording (mcap filter) or merge its channels")
     return found[0]
 
 
@@ -86,7 +101,9 @@ def _json_kind(c: ChannelInfo) -> str | None:
 
 
 def _seconds(ns: np.ndarray) -> np.ndarray:
-    return ns.astype(np.float64) * 1e-9
+    """Nanoseconds (read as signed 64-bit) to seconds; MCAP times are unsigned, so negatives wrap back."""
+    s = ns.astype(np.float64) * 1e-9
+    return np.where(ns < 0, s + 2.0**64 * 1e-9, s)
 
 
 def _strictly_increasing(t: np.ndarray, source: str, topic: str) -> np.ndarray:
@@ -372,18 +389,15 @@ class McapStream:
         for rec in self.records:
             if rec[0] in ("schema", "channel"):
                 self._define(rec)
-        self.lost_chunks = 0
         if not self._usable():  # definitions only inside the chunks (a file cut before its summary)
             for rec in self.records:
                 if rec[0] == "chunk":
                     data = self._decompressed(rec[1])
-                    if data is not None:
-                        for at, length in zip(*definition_records(data), strict=True):
-                            try:
-                                self._define(read_definition(data, at, length))
-                            except (struct.error, UnicodeDecodeError, ValueError):
-                                continue
-            self.lost_chunks = 0  # counted again when the chunks are read for their messages
+                    for at, length in zip(*definition_records(data), strict=True):
+                        try:
+                            self._define(read_definition(data, at, length))
+                        except (struct.error, UnicodeDecodeError, ValueError):
+                            continue
         if not self.channels:
             extra = f" ({self.truncated})" if self.truncated else ""
             raise InputError(self.source, "", "an MCAP recording with channels" + extra)
@@ -406,16 +420,10 @@ class McapStream:
             name, enc = self._schemas.get(d[2], ("", ""))
             self.channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
 
-    def _decompressed(self, chunk) -> np.ndarray | None:
+    def _decompressed(self, chunk) -> np.ndarray:
         # pread, not a slice of the map: mapped pages would count into this process's memory
         data = os.pread(self._fh.fileno(), chunk.end - chunk.start, chunk.start)
-        try:
-            return np.frombuffer(decompress(chunk, data, self.source), dtype=np.uint8)
-        except InputError:
-            raise
-        except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
-            self.lost_chunks += 1
-            return None
+        return np.frombuffer(decompress(chunk, data, self.source), dtype=np.uint8)  # damage: an InputError
 
     def __enter__(self) -> McapStream:
         return self
@@ -452,9 +460,7 @@ class McapStream:
                 if rec[1] in want:
                     raw.setdefault(rec[1], RawMessages()).loose.append((rec[3], rec[2]))
                 continue
-            data = self._decompressed(rec[1])
-            if data is not None:
-                add_framed(raw, data, want)
+            add_framed(raw, self._decompressed(rec[1]), want)
         return raw
 
     def _decode(self, raw: dict[int, RawMessages], counts: dict[str, int]):
@@ -472,6 +478,10 @@ class McapStream:
                 tj, qj = np.zeros(0), np.zeros((0, self.model.n_coordinates))
         else:
             sj, lj, qj, vj = decode_joint_state(rj, source, jc.topic, self.model.coordinate_names)
+            if vj is not None and not np.all(np.isfinite(vj)):
+                k = int(np.argmax(~np.isfinite(vj).all(axis=1)))
+                raise InputError(source, f"topic {jc.topic} message {counts['joint'] + k + 1}",
+                                 f"finite joint velocities, got [{', '.join(f'{v:.6g}' for v in vj[k])}]")
             tj = np.where(sj > 0, _seconds(sj), _seconds(lj))
             if vj is None and tj.size:
                 vj = np.full_like(qj, np.nan)  # this group has messages without velocities
@@ -537,9 +547,6 @@ class McapStream:
         if tw.size > 1:
             self.wrench_rate_hz = 1.0 / float(np.median(np.diff(tw[:1001])))
         truncated = self.truncated
-        if self.lost_chunks:
-            lost = f"{self.lost_chunks} chunk(s) could not be decompressed"
-            truncated = f"{truncated}; {lost}" if truncated else lost
         if truncated:
             self.notes.append(f"truncated file: {truncated}; kept every complete message before it")
         if self.gaps:

@@ -23,6 +23,7 @@ from ..errors import InputError, check_input_file
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+STAMPED = (JOINT_STATE, WRENCH_STAMPED, "sensor_msgs/JointState", "geometry_msgs/WrenchStamped")
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
 
@@ -56,10 +57,44 @@ class ChannelTimes:
     log_times: list[np.ndarray] = field(default_factory=list)  # ns, per chunk, in file order
     loose: list[int] = field(default_factory=list)  # ns, of messages outside chunks
     first: bytes | None = None
+    stamps: list[np.ndarray] = field(default_factory=list)  # ns, header.stamp of CDR messages in chunks
+    loose_stamps: list[int] = field(default_factory=list)
 
     def times_s(self) -> np.ndarray:
         """All log times in s, sorted."""
         return np.sort(np.concatenate([*self.log_times, np.array(self.loose, dtype=np.int64)])) * 1e-9
+
+    def stamp_times_s(self) -> np.ndarray | None:
+        """Each message's time as compensation takes it, ordered by log time: its header.stamp, or its log time
+        where the stamp is 0; None when the channel's messages carry no stamps."""
+        chunked = sum(a.size for a in self.log_times)
+        if sum(a.size for a in self.stamps) != chunked or len(self.loose_stamps) != len(self.loose):
+            return None
+        if chunked + len(self.loose) == 0:
+            return None
+        log = np.concatenate([*self.log_times, np.array(self.loose, dtype=np.int64)])
+        stamp = np.concatenate([*self.stamps, np.array(self.loose_stamps, dtype=np.int64)])
+        order = np.argsort(log, kind="stable")
+        return np.where(stamp > 0, stamp, log)[order].astype(np.float64) * 1e-9
+
+
+def header_stamps(data: np.ndarray, offsets: np.ndarray, lengths: np.ndarray) -> np.ndarray | None:
+    """``header.stamp`` (ns) of CDR messages that start with a std_msgs/Header (JointState, WrenchStamped).
+
+    After the 4-byte encapsulation header come ``int32 sec`` and ``uint32
+    nanosec``, little- or big-endian as the encapsulation says.
+    """
+    if lengths.size == 0 or lengths.min() < 12:
+        return None
+    little = data[offsets + 1] == 1
+    b = data[offsets[:, None] + np.arange(4, 12)].astype(np.int64)
+    le_sec = b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16) | (b[:, 3] << 24)
+    le_ns = b[:, 4] | (b[:, 5] << 8) | (b[:, 6] << 16) | (b[:, 7] << 24)
+    be_sec = b[:, 3] | (b[:, 2] << 8) | (b[:, 1] << 16) | (b[:, 0] << 24)
+    be_ns = b[:, 7] | (b[:, 6] << 8) | (b[:, 5] << 16) | (b[:, 4] << 24)
+    sec = np.where(little, le_sec, be_sec)
+    sec = np.where(sec >= 2**31, sec - 2**32, sec)  # int32
+    return sec * 1_000_000_000 + np.where(little, le_ns, be_ns)
 
 
 @dataclass
@@ -162,18 +197,41 @@ def read_definition(buf: np.ndarray, at: int, length: int):
 
 
 def decompress(chunk, data, source: str) -> bytes:
-    """The records of ``chunk``, whose (compressed) bytes are ``data``."""
-    if chunk.compression in ("", None):
-        return bytes(data)
-    if chunk.compression == "zstd":
-        import zstandard
+    """The records of ``chunk``, whose (compressed) bytes are ``data``, checked against the chunk's CRC.
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=chunk.uncompressed_size)
-    if chunk.compression == "lz4":
-        import lz4.frame
+    Raises:
+        InputError: an unknown compression, bytes that do not decompress, or a CRC that does not match
+            (a damaged file: the official reader refuses it too).
+    """
+    import zlib
 
-        return lz4.frame.decompress(data)
-    raise InputError(source, "chunk", f"zstd, lz4 or no compression, got '{chunk.compression}'")
+    first = getattr(chunk, "first_ns", getattr(chunk, "message_start_time", None))
+    where = f"the chunk whose messages start at log time {first} ns"
+    try:
+        if chunk.compression in ("", None):
+            out = bytes(data)
+        elif chunk.compression == "zstd":
+            import zstandard
+
+            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=chunk.uncompressed_size)
+        elif chunk.compression == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.decompress(data)
+        else:
+            raise InputError(source, "chunk", f"zstd, lz4 or no compression, got '{chunk.compression}'")
+    except InputError:
+        raise
+    except Exception as exc:  # the codecs raise their own types: each means a damaged chunk
+        raise InputError(source, where, f"a chunk that decompresses ({exc.__class__.__name__}): the file is "
+                         "damaged") from None
+    if len(out) != chunk.uncompressed_size:
+        raise InputError(source, where, f"{chunk.uncompressed_size} bytes after decompression, got {len(out)}: "
+                         "the file is damaged")
+    crc = getattr(chunk, "crc", getattr(chunk, "uncompressed_crc", 0))
+    if crc and zlib.crc32(out) != crc:
+        raise InputError(source, where, "a chunk whose bytes match its CRC: the file is damaged")
+    return out
 
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -189,6 +247,7 @@ class _ChunkRecord:
     end: int
     uncompressed_size: int
     first_ns: int = 0  # the log time of its first message (the chunk header's message_start_time)
+    crc: int = 0  # of the uncompressed records; 0: not given
 
 
 def _string(body, p: int) -> tuple[str, int]:
@@ -234,13 +293,13 @@ def top_level(mm) -> tuple[list, str | None]:
                 encoding, q = _string(body, q)
                 out.append(("channel", cid, sid, topic, encoding))
             elif op == OP_CHUNK:
-                first_ns, _end, size, _crc = struct.unpack_from("<QQQI", body, 0)
+                first_ns, _end, size, crc = struct.unpack_from("<QQQI", body, 0)
                 compression, q = _string(body, 28)
                 records_len = struct.unpack_from("<Q", body, q)[0]
                 if q + 8 + records_len > len(body):
                     raise ValueError("chunk records past the end of the chunk")
                 at = p + 9 + q + 8
-                out.append(("chunk", _ChunkRecord(compression, at, at + records_len, size, first_ns)))
+                out.append(("chunk", _ChunkRecord(compression, at, at + records_len, size, first_ns, crc)))
             elif op == OP_MESSAGE:
                 cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", body, 0)
                 out.append(("message", cid, log_time, bytes(body[22:])))
@@ -319,17 +378,22 @@ def scan(path: str | Path) -> Scan:
                 continue
             if rec[0] == "message":
                 if rec[1] in channels:
-                    entry(rec[1], rec[3]).loose.append(rec[2])
-                    channels[rec[1]].count += 1
+                    e = entry(rec[1], rec[3])
+                    e.loose.append(rec[2])
+                    ch = channels[rec[1]]
+                    if ch.message_encoding == "cdr" and ch.schema_name in STAMPED:
+                        payload = np.frombuffer(bytes(rec[3]), dtype=np.uint8)
+                        one = header_stamps(payload, np.zeros(1, np.int64), np.array([payload.size]))
+                        if one is not None:
+                            e.loose_stamps.append(int(one[0]))
+                    ch.count += 1
                     messages += 1
                 continue
             chunk = rec[1]
             try:
                 compressed = os.pread(fh.fileno(), chunk.end - chunk.start, chunk.start)  # not the map's pages
                 data = np.frombuffer(decompress(chunk, compressed, source), dtype=np.uint8)
-            except InputError:
-                raise
-            except Exception:  # noqa: BLE001 - a broken compressed chunk: count it as lost and go on
+            except (InputError, OSError):  # a damaged chunk (its CRC, its compression): say so, describe the rest
                 lost_chunks += 1
                 continue
             for at, length in zip(*definition_records(data), strict=True):
@@ -341,11 +405,15 @@ def scan(path: str | Path) -> Scan:
             for cid in map(int, np.unique(chan)):
                 sel = np.flatnonzero(chan == cid)
                 o, n = int(offs[sel[0]]), int(lens[sel[0]])
-                entry(cid, data[o:o + n]).log_times.append(log_times[sel])
-                channels[cid].count += sel.size
+                e = entry(cid, data[o:o + n])
+                e.log_times.append(log_times[sel])
+                ch = channels[cid]
+                if ch.message_encoding == "cdr" and ch.schema_name in STAMPED:
+                    stamps = header_stamps(data, offs[sel], lens[sel])
+                    if stamps is not None:
+                        e.stamps.append(stamps)
+                ch.count += sel.size
             messages += chan.size
     if lost_chunks:
-        truncated = (truncated + "; " if truncated else "") + f"{lost_chunks} chunk(s) could not be decompressed"
-    if not channels:
-        raise InputError(source, "", "an MCAP recording with channels" + (f" ({truncated})" if truncated else ""))
-    return Scan(channels, times, truncated, messages)
+        truncated = (truncated + "; " if truncated else "") + f"{lost_chunks} chunk(s) damaged (CRC or compression)"
+    return Scan(channels, times, truncated, messages)  # no channels is a valid, if empty, recording

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_text_atomic
+from ..atomic import staged_folder
 from ..robot.model import RobotModel
 from ..stages.events import to_csv
 from .documents import annotations_csv, html_document, markdown
@@ -30,17 +30,29 @@ from .figures import error_figure, event_figure, timeline_figure
 MAX_EVENT_FIGURES = 12
 
 
+REPORT_OUTPUTS = ("events.json", "events.csv", "summary.json", "report.md", "report.html", "annotations.csv",
+                  "events.mcap")
+
+
+def write_report_folder(out_dir: str | Path, report: dict, model: RobotModel, timeline,
+                        truth_rows: list[dict] | None = None, mcap: bool = True,
+                        residual_path: Path | None = None) -> list[Path]:
+    """`write_outputs` into a staged folder: the report folder appears whole, or stays as it was."""
+    with staged_folder(out_dir, REPORT_OUTPUTS) as staging:
+        written = write_outputs(staging, report, model, timeline, truth_rows, mcap, residual_path)
+    return [Path(out_dir) / f.name for f in written]
+
+
 def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline,
                   truth_rows: list[dict] | None = None, mcap: bool = True,
                   residual_path: Path | None = None) -> list[Path]:
-    """Write the report folder; returns the files written.
+    """Write the report's files into ``out_dir`` (a staging folder); returns the files written.
 
     Args:
         timeline: the log's `pipeline.stages.stream.Timeline` (the residual's envelope over time).
         residual_path: the residual table or the raw log, streamed into events.mcap's residual channel.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     figures = [("timeline", timeline_figure(timeline, report, truth_rows))]
     truth_by_id = {tr["event_id"]: tr for tr in truth_rows or []}
     for e in report["events"][:MAX_EVENT_FIGURES]:
@@ -53,7 +65,7 @@ def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline
     written = []
 
     def text(name: str, content: str) -> None:
-        write_text_atomic(out / name, content)
+        (out / name).write_text(content, encoding="utf-8")  # out is a staging folder: see write_report_folder
         written.append(out / name)
 
     text("events.json", json.dumps(report, indent=2, allow_nan=False) + "\n")

@@ -199,9 +199,16 @@ def _const_mat(M) -> list[list[Expr]]:
     return [[_snap(x) for x in row] for row in M]
 
 
+MAX_GENERATED_JOINTS = 16  # compiling grows with the joints (12: 17 s and 0.4 GB; 48: 77 s and 1.2 GB)
+
+
 def supports(model: RobotModel) -> bool:
-    """The generated kernel covers revolute and continuous joints (prismatic: numpy path)."""
-    return all(not j.is_prismatic for j in model.joints)
+    """The generated kernel covers revolute and continuous joints, up to `MAX_GENERATED_JOINTS` of them.
+
+    Other models take the numpy path (`pipeline.robot.dynamics`), whose memory
+    is bounded by the chunk size, not by code generation.
+    """
+    return model.n_joints <= MAX_GENERATED_JOINTS and all(not j.is_prismatic for j in model.joints)
 
 
 def generate_source(model: RobotModel) -> str:

@@ -32,7 +32,8 @@ def load_model(
     """
     path = Path(path)
     if not path.is_file():
-        raise ModelError(path, "", "an existing URDF (.urdf) or model file (.toml, .json)")
+        raise ModelError(path, "", "a URDF (.urdf) or model file (.toml, .json); there is none by that name "
+                         "(not found)")
     if sensor_pose is not None and sensor_mount is not None:
         raise ModelError("--sensor-pose", "", "either --sensor-pose or --sensor-mount, not both")
     suffix = path.suffix.lower()
@@ -47,8 +48,10 @@ def load_model(
     sensor = None
     if sensor_pose is not None:
         vals = list(sensor_pose)
-        if len(vals) != 6 or not all(math.isfinite(v) for v in vals):
-            raise ModelError("--sensor-pose", "", "six finite numbers X Y Z ROLL PITCH YAW (m, rad)")
+        if len(vals) != 6 or not all(math.isfinite(v) for v in vals) or max(map(abs, vals[:3])) > 100.0 \
+                or max(map(abs, vals[3:])) > 100.0:
+            raise ModelError("--sensor-pose", "", "six numbers X Y Z ROLL PITCH YAW: a position within 100 m of "
+                             "the base, angles in rad (at most 100 in size)")
         sensor = SensorMount.from_pose(vals[:3], vals[3:], model.sensor.sign)
     elif sensor_mount is not None:
         sensor = load_sensor_mount(sensor_mount)

@@ -91,6 +91,7 @@ from .simulate import (
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 PROFILES = ("step", "half-sine", "ramp", "cut")
 MOTIONS = ("sines", "static", "excitation", "rectangle")
+MAX_SAMPLES = 100_000_000  # about a day at 1 kHz: the recording is held in memory
 
 # The standard ROS 2 definitions of the two message types, as ros2msg text with dependencies.
 _SEP = "\n" + "=" * 80 + "\n"
@@ -154,7 +155,14 @@ def load_scenario(path: str | Path) -> Scenario:
     model = load_model(model_path)
     duration = _num(data, "duration_s", source, "", 10.0, positive=True)
     rate = _num(data, "rate_hz", source, "", 1000.0, positive=True)
-    seed = int(data.get("seed", 0))
+    seed = data.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise InputError(source, "seed", f"a whole number of 0 or more, got {seed!r}")
+    if duration * rate > MAX_SAMPLES:
+        raise InputError(source, "duration_s", f"at most {MAX_SAMPLES:,} samples (duration_s × rate_hz), got "
+                         f"{duration * rate:.3g}: simulate in parts")
+    if not isinstance(data.get("motion", {}), dict):
+        raise InputError(source, "motion", "a [motion] table")
     motion = dict(data.get("motion", {"kind": "sines"}))
     if motion.get("kind", "sines") not in MOTIONS:
         raise InputError(source, "motion kind", f"one of {', '.join(MOTIONS)}, got {motion.get('kind')!r}")
@@ -409,25 +417,20 @@ def write_mcap(path: Path, rec: Recording, model: RobotModel, joint_rate_hz: flo
 
 
 def write_recording(out_dir: str | Path, sc: Scenario, rec: Recording) -> list[Path]:
-    """log.csv, log.parquet, log.mcap and truth.csv in ``out_dir``, each written whole."""
+    """log.csv, log.parquet, log.mcap and truth.csv in ``out_dir``: the four appear together, or none."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from ..atomic import atomic_path
+    from ..atomic import staged_folder
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    table = pa.table(rec.columns)
-    files = []
-    with atomic_path(out / "log.parquet") as tmp:
-        pq.write_table(table, tmp, compression="zstd")
-    with atomic_path(out / "log.csv") as tmp:
-        pacsv.write_csv(table, tmp)
-    write_mcap(out / "log.mcap", rec, sc.model, sc.joint_rate_hz)
-    truth = pa.Table.from_pylist(rec.truth) if rec.truth else pa.table({k: pa.array([], pa.float64()) for k in (
-        "t_start", "t_end", "x", "y", "z")} | {"event_id": pa.array([], pa.string())})
-    with atomic_path(out / "truth.csv") as tmp:
-        pacsv.write_csv(truth, tmp)
-    files += [out / "log.parquet", out / "log.csv", out / "log.mcap", out / "truth.csv"]
-    return files
+    names = ("log.parquet", "log.csv", "log.mcap", "truth.csv")
+    with staged_folder(out_dir, names) as out:
+        table = pa.table(rec.columns)
+        pq.write_table(table, out / "log.parquet", compression="zstd")
+        pacsv.write_csv(table, out / "log.csv")
+        write_mcap(out / "log.mcap", rec, sc.model, sc.joint_rate_hz)
+        truth = pa.Table.from_pylist(rec.truth) if rec.truth else pa.table({k: pa.array([], pa.float64()) for k in (
+            "t_start", "t_end", "x", "y", "z")} | {"event_id": pa.array([], pa.string())})
+        pacsv.write_csv(truth, out / "truth.csv")
+    return [Path(out_dir) / n for n in names]

@@ -82,9 +82,12 @@ class BaselineOptions:
 
         if self.mode not in BASELINE_MODES:
             raise InputError("--bias-mode", "", f"one of {', '.join(BASELINE_MODES)}, got {self.mode!r}")
-        for name, value in (("--bias-tau", self.tau_s), ("--max-contact", self.max_contact_s)):
-            if not np.isfinite(value) or value <= 0:
-                raise InputError(name, "", f"a duration above 0 s, got {value!r}")
+        from ..errors import check_number
+
+        for name, value in (("--bias-tau", self.tau_s), ("--max-contact", self.max_contact_s),
+                            ("hold_s", self.hold_s)):
+            check_number(name, value, 0.0, above=True, what="s")
+        check_number("k", self.k, 0.0, above=True)
 
 
 @njit(cache=True)

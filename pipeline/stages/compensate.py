@@ -29,7 +29,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from ..atomic import atomic_path
-from ..errors import InputError
+from ..errors import InputError, check_number
 from ..io.logs import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, StreamOptions
 from ..robot import kernels
 from ..robot.dynamics import base_wrench_parts
@@ -66,8 +66,10 @@ class CompensationOptions:
             raise InputError("--stages", "", f"stages among {', '.join(STAGES)}, got {', '.join(unknown)}")
         if self.bias is not None and len(self.bias) != 6:
             raise InputError("--bias", "", "six values FX FY FZ MX MY MZ (N, N·m)")
-        if self.bias_window_s <= 0:
-            raise InputError("--bias-window", "", "a window longer than 0 s")
+        for v in self.bias or ():
+            check_number("--bias", v, what="N, N·m")
+        check_number("--bias-window", self.bias_window_s, 0.0, above=True, what="s")
+        check_number("--threads", self.threads, 1, 256, integer=True)
         if self.backend not in ("auto", "numba", "numpy"):
             raise InputError("--backend", "", "auto, numba or numpy")
 
@@ -383,7 +385,7 @@ class CompensationStream:
                  angles: str = "rad", chunk_rows: int = DEFAULT_CHUNK_ROWS, mcap: StreamOptions | None = None,
                  progress: Callable[[int, int | None], None] | None = None) -> None:
         self.path, self.model, self.options, self.angles = path, model, options, angles
-        self.chunk_rows, self.mcap, self.progress = chunk_rows, mcap, progress
+        self.chunk_rows, self.mcap, self.progress = min(chunk_rows, rows_for(model)), mcap, progress
         self.result: CompensationResult | None = None
 
     def __iter__(self):
@@ -454,6 +456,22 @@ def residual_table(piece: dict) -> dict[str, np.ndarray]:
     return table
 
 
+def rows_for(model: RobotModel) -> int:
+    """Samples per chunk for this model: the default for six joints, fewer for more (memory grows with both)."""
+    return max(1024, DEFAULT_CHUNK_ROWS * 6 // max(model.n_joints, 6))
+
+
+def refuse_overwriting_inputs(outputs, inputs) -> None:
+    """An output that is one of the inputs would replace it: refused before anything is read."""
+    from ..atomic import OutputError
+
+    given = {Path(p).resolve() for p in inputs if p is not None and isinstance(p, str | Path)}
+    for out in outputs:
+        if Path(out).resolve() in given:
+            raise OutputError(out, "this is an input of the same command: writing there would replace it "
+                              "(choose another output)")
+
+
 def compensate_chunks(path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
                       angles: str = "rad", chunk_rows: int = DEFAULT_CHUNK_ROWS, mcap: StreamOptions | None = None):
     """The pieces of a `CompensationStream` (for callers that need no run summary)."""
@@ -486,6 +504,8 @@ def compensate_log(
         InputError: bad log or options (nothing is written).
     """
     stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress)
+    if out is not None:
+        refuse_overwriting_inputs([out], [path, mcap.wrench_file if mcap is not None else None])
     writer_fn = _table_writer(out) if out is not None else None
     kept: list[dict[str, np.ndarray]] = []
     with _maybe(writer_fn) as write:
@@ -580,14 +600,19 @@ class _table_writer:
         self._pending = self._pool.submit(self._write, batch)
 
     def __exit__(self, exc_type, exc, tb):
+        failure = None
         try:
             if self._pending is not None:
                 self._pending.result()
-            if self._writer is not None:
-                self._writer.close()
-        except BaseException as failure:  # a failed write: drop the temporary file, then re-raise
-            self._pool.shutdown(wait=True)
-            self._atomic.__exit__(type(failure), failure, failure.__traceback__)
-            raise
+        except BaseException as error:  # a failed write (a full disk, …)
+            failure = error
+        if self._writer is not None:
+            try:
+                self._writer.close()  # always: an open writer would hold the file (and its disk) after a failure
+            except BaseException as error:
+                failure = failure or error
         self._pool.shutdown(wait=True)
+        if failure is not None:  # drop the temporary file; the error leaves as atomic_path says it (OutputError)
+            self._atomic.__exit__(type(failure), failure, failure.__traceback__)
+            raise failure
         return self._atomic.__exit__(exc_type, exc, tb)

@@ -33,6 +33,12 @@ class DerivativeOptions:
     window_s: float = 0.05
     order: int = 3
 
+    def __post_init__(self) -> None:
+        from ..errors import check_number
+
+        check_number("--deriv-window", self.window_s, 0.0, 60.0, above=True, what="s")
+        check_number("--deriv-order", self.order, 2, 9, integer=True, what="ddq needs a quadratic at least")
+
     def half_width(self, dt: float) -> int:
         """Half the window in samples for a sample period ``dt`` (at least ``order``-wide)."""
         # the small offset keeps a window of exactly 2h+0.5 samples from flipping with round-off

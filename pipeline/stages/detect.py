@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, check_number
 
 
 @dataclass(frozen=True)
@@ -53,12 +53,29 @@ class DetectionOptions:
     noise: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.threshold_n is not None and self.threshold_n <= 0:
-            raise InputError("--threshold", "", "a threshold above 0 N")
-        if self.k_on <= 0 or self.k_off <= 0 or self.k_off > self.k_on:
-            raise InputError("--k-on/--k-off", "", "0 < k_off <= k_on")
-        if self.noise is not None and len(self.noise) != 6:
-            raise InputError("--noise", "", "six standard deviations fx fy fz mx my mz")
+        if self.threshold_n is not None:
+            check_number("--threshold", self.threshold_n, 0.0, above=True, what="N")
+        if self.threshold_off_n is not None:
+            check_number("--threshold-off", self.threshold_off_n, 0.0, above=True, what="N")
+            on = self.threshold_n
+            if on is not None and self.threshold_off_n > on:
+                raise InputError("--threshold-off", "", f"an off-level at most the on-level --threshold {on:g} N, "
+                                 f"got {self.threshold_off_n:g} N")
+        check_number("--k-on", self.k_on, 0.0, above=True)
+        check_number("--k-off", self.k_off, 0.0, above=True)
+        if self.k_off > self.k_on:
+            raise InputError("--k-off", "", f"at most --k-on ({self.k_on:g}), got {self.k_off:g}")
+        check_number("band_k", self.band_k, 0.0, above=True)
+        if self.moment_threshold_nm is not None:
+            check_number("--moment-threshold", self.moment_threshold_nm, 0.0, above=True, what="N·m")
+        check_number("--min-duration", self.min_duration_s, 0.0, what="s")
+        check_number("--merge-gap", self.merge_gap_s, 0.0, what="s")
+        check_number("--quiet-window", self.quiet_window_s, 0.0, above=True, what="s")
+        if self.noise is not None:
+            if len(self.noise) != 6:
+                raise InputError("--noise", "", "six standard deviations fx fy fz mx my mz")
+            for v in self.noise:
+                check_number("--noise", v, 0.0, above=True, what="N, N·m")
 
 
 @dataclass(frozen=True)

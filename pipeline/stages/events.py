@@ -8,6 +8,7 @@ time, no unseeded randomness, keys in a fixed order.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_text_atomic
+from ..atomic import atomic_path
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from .detect import Detection, DetectionOptions
@@ -158,7 +159,11 @@ def to_csv(report: dict) -> str:
 
 
 def write_report(report: dict, json_path: str | Path, csv_path: str | Path | None = None) -> None:
-    """Write events.json (and events.csv), each whole or not at all."""
-    write_text_atomic(json_path, json.dumps(report, indent=2, allow_nan=False) + "\n")
-    if csv_path is not None:
-        write_text_atomic(csv_path, to_csv(report))
+    """Write events.json (and events.csv): both whole, or neither changed (both are renamed once both are written)."""
+    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
+    with contextlib.ExitStack() as stack:
+        j = stack.enter_context(atomic_path(json_path))
+        j.write_text(text, encoding="utf-8")
+        if csv_path is not None:
+            c = stack.enter_context(atomic_path(csv_path))
+            c.write_text(to_csv(report), encoding="utf-8")

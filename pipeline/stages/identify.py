@@ -186,6 +186,13 @@ class CalibrationOptions:
     with_bias: bool = True
     max_rounds: int = 6
 
+    def __post_init__(self) -> None:
+        from ..errors import check_number
+
+        check_number("--regularization", self.regularization, 0.0)
+        check_number("--outlier-k", self.outlier_k, 0.0, above=True)
+        check_number("--stride", self.stride, 1, integer=True)
+
 
 @dataclass
 class Calibration:
@@ -468,6 +475,7 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     return cal
 
 
+MIN_SAMPLES = 100  # a log shorter than this cannot identify anything
 MOUNT_ROUNDS = 4  # inertial fit and mount fit in turn, at most this many times
 
 
@@ -487,6 +495,11 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     data = []
     for p in paths:
         chunk = read_log(p, model, angles, mcap=streams)
+        if len(chunk) < MIN_SAMPLES:
+            from ..errors import InputError
+
+            raise InputError(p, "", f"a contact-free log of at least {MIN_SAMPLES} samples to calibrate on, got "
+                             f"{len(chunk)}")
         q = chunk.q
         if chunk.dq is not None and chunk.ddq is not None:
             dq, ddq = chunk.dq, chunk.ddq

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, check_number
 from ..robot.bvh import line_crossings, line_nearest, triangle_normals
 from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics
@@ -80,8 +80,11 @@ class LocateOptions:
     def __post_init__(self) -> None:
         if self.contact not in ("push", "pull"):
             raise InputError("--contact", "", f"push or pull, got {self.contact!r}")
-        if not 0.0 < self.plateau <= 1.0:
-            raise InputError("--plateau", "", "a fraction in (0, 1]")
+        check_number("--plateau", self.plateau, 0.0, 1.0, above=True, what="a fraction of the peak")
+        check_number("--min-force", self.min_force_n, 0.0, what="N")
+        check_number("--max-pitch", self.max_pitch_m, 0.0, above=True, what="m")
+        check_number("--miss-tolerance", self.miss_tolerance_m, 0.0, what="m")
+        check_number("--draws", self.draws, 0, 100_000, integer=True)
 
 
 @dataclass

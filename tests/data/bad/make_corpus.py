@@ -82,8 +82,89 @@ def main() -> None:
     expected["duplicate_time.mcap"] = "distinct timestamps"
     write_plain(HERE / "no_wrench.mcap", joints, [], compression="none")
     expected["no_wrench.mcap"] = "at least 2 messages"
+
+    # column layouts
+    write_log(HERE / "duplicate_names.csv", cols)
+    text = (HERE / "duplicate_names.csv").read_text().splitlines()
+    text[0] = text[0].replace('"q2"', '"q1"', 1)
+    (HERE / "duplicate_names.csv").write_text("\n".join(text) + "\n")
+    expected["duplicate_names.csv"] = "header: each column named once; q1 appear(s) more than once"
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table(cols)
+    pq.write_table(table.set_column(table.column_names.index("q2"), "q2",
+                                    pa.array([f"{v:.4f}" for v in cols["q2"]])), HERE / "string_column.parquet")
+    expected["string_column.parquet"] = "column q2: numbers, got string values"
+    pq.write_table(table.set_column(table.column_names.index("fz"), "fz",
+                                    pa.array([[float(v)] for v in cols["fz"]])), HERE / "list_column.parquet")
+    expected["list_column.parquet"] = "column fz: numbers, got list<"
+    write_log(HERE / "latin1_header.csv", cols)
+    raw = (HERE / "latin1_header.csv").read_bytes()
+    (HERE / "latin1_header.csv").write_bytes(raw.replace(b'"t"', b'"t\xe9"', 1))
+    expected["latin1_header.csv"] = "a column 't'"
+    write_log(HERE / "semicolons.csv", cols)
+    lines = (HERE / "semicolons.csv").read_text().splitlines()
+    (HERE / "semicolons.csv").write_text("\n".join(ln.replace(",", ";") for ln in lines) + "\n")
+    expected["semicolons.csv"] = "looks semicolon-separated"
+
+    # MCAP damage and kinds it does not read
+    write_plain(HERE / "crc_flip.mcap", joints, wrenches, compression="zstd")
+    data = bytearray((HERE / "crc_flip.mcap").read_bytes())
+    data[len(data) // 3] ^= 0x40  # a byte inside the first zstd chunk's data
+    (HERE / "crc_flip.mcap").write_bytes(bytes(data))
+    expected["crc_flip.mcap"] = "the file is damaged"
+    write_ros1(HERE / "ros1.mcap", joints, wrenches)
+    expected["ros1.mcap"] = "found ROS 1 messages"
+    write_two_channels(HERE / "two_channels.mcap", joints, wrenches)
+    expected["two_channels.mcap"] = "one channel per topic, found 2"
+    bad_velocity = [(tt, names, qq, None if d is None else d.copy()) for tt, names, qq, d in joints]
+    bad_velocity[30][3][2] = np.nan
+    write_plain(HERE / "nan_velocity.mcap", bad_velocity, wrenches, compression="none")
+    expected["nan_velocity.mcap"] = "finite joint velocities"
+    write_plain(HERE.parent / "good_small.mcap", joints, wrenches, compression="zstd")  # the fuzz test's source
     (HERE / "expected.json").write_text(json.dumps(expected, indent=2, sort_keys=True) + "\n")
     print(f"wrote {len(expected)} files to {HERE}")
+
+
+def write_ros1(path: Path, joints, wrenches) -> None:
+    """A valid MCAP whose channels carry ROS 1 messages (the payloads do not matter: they are refused first)."""
+    from mcap.writer import CompressionType, Writer
+
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.NONE)
+        w.start()
+        sj = w.register_schema("sensor_msgs/JointState", "ros1msg", b"")
+        sw = w.register_schema("geometry_msgs/WrenchStamped", "ros1msg", b"")
+        cj = w.register_channel("/joint_states", "ros1", sj)
+        cw = w.register_channel("/wrench", "ros1", sw)
+        for channel, stream in ((cj, joints), (cw, wrenches)):
+            for t, *_ in stream:
+                ns = int(round(t * 1e9))
+                w.add_message(channel, log_time=ns, publish_time=ns, data=b"\x00" * 16)
+        w.finish()
+
+
+def write_two_channels(path: Path, joints, wrenches) -> None:
+    """A bag where the wrench topic has two channels (two recordings merged), each with half the messages."""
+    from mcap.writer import CompressionType, Writer
+    from mcaplogs import JS, TYPESTORE, WS, joint_msg, wrench_msg
+
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.NONE)
+        w.start()
+        sj = w.register_schema(JS, "ros2msg", b"")
+        sw = w.register_schema(WS, "ros2msg", b"")
+        cj = w.register_channel("/joint_states", "cdr", sj)
+        cw = [w.register_channel("/wrench", "cdr", sw) for _ in range(2)]
+        for t, *m in joints:
+            ns = int(round(t * 1e9))
+            w.add_message(cj, log_time=ns, publish_time=ns, data=bytes(TYPESTORE.serialize_cdr(joint_msg(t, *m), JS)))
+        for k, (t, *m) in enumerate(wrenches):
+            ns = int(round(t * 1e9))
+            w.add_message(cw[k % 2], log_time=ns, publish_time=ns,
+                          data=bytes(TYPESTORE.serialize_cdr(wrench_msg(t, *m), WS)))
+        w.finish()
 
 
 if __name__ == "__main__":

@@ -1,0 +1,200 @@
+"""CSV and Parquet tables: one place where a table's header, types and values are checked, then read in chunks.
+
+What `TableFile` holds to, for every table collide reads (logs, split joint
+and wrench files, residual tables):
+
+- the header: names stripped of spaces (``t, q1, …`` is ``t,q1,…``), none
+  empty, none twice; a header line that is not UTF-8 is read with its bytes
+  replaced, so the message can still name the columns;
+- the types: the columns used are numbers (Parquet integers or floats); a
+  ``t`` column may also be a timestamp (Parquet ``timestamp``, CSV ISO 8601
+  text), read as seconds since the Unix epoch; anything else (strings,
+  lists, …) is refused by name and type;
+- the rows: batches are joined to chunks of the requested size across row
+  groups (a Parquet file of 10-row groups reads as one of 100 000-row
+  groups), and a cell that is not a number is found and named by line.
+
+Errors are `InputError`s naming the file, the column and the line or row.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from ..errors import InputError
+
+CSV_BLOCK = 1 << 22
+
+
+def arrow_message(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else exc.__class__.__name__
+
+
+def _numeric(t: pa.DataType) -> bool:
+    return pa.types.is_integer(t) or pa.types.is_floating(t)
+
+
+def _looks_like_time(cell: str) -> bool:
+    import datetime as dt
+
+    try:
+        dt.datetime.fromisoformat(cell.strip().replace("Z", "+00:00"))
+        return True
+    except ValueError:
+        return False
+
+
+class TableFile:
+    """A CSV or Parquet table, its header checked (see the module docstring)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.source = str(self.path)
+        self.kind = "parquet" if self.path.suffix.lower() in (".parquet", ".pq") else "csv"
+        self._parquet: pq.ParquetFile | None = None
+        self._time_is_text = False
+        try:
+            if self.kind == "parquet":
+                self._parquet = pq.ParquetFile(self.path, pre_buffer=False, buffer_size=1 << 20)
+                schema = self._parquet.schema_arrow
+                self.names = list(schema.names)
+                self.types = {f.name: f.type for f in schema}
+            else:
+                self.names = self._csv_header()
+                self.types = {}
+        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+            raise InputError(self.source, "", f"a readable {self.kind.upper()} file ({arrow_message(exc)})") from None
+        if not any(self.names):
+            raise InputError(self.source, "line 1" if self.kind == "csv" else "schema",
+                             "a header naming the columns")
+        blank = [i + 1 for i, n in enumerate(self.names) if not n]
+        if blank:
+            raise InputError(self.source, "header", f"a name for every column; column {blank[0]} has none")
+        seen, twice = set(), []
+        for n in self.names:
+            if n in seen and n not in twice:
+                twice.append(n)
+            seen.add(n)
+        if twice:
+            raise InputError(self.source, "header", f"each column named once; {', '.join(twice)} appear(s) more "
+                             "than once")
+
+    def _csv_header(self) -> list[str]:
+        with open(self.path, "rb") as fh:
+            line = fh.readline().decode("utf-8", errors="replace").strip("\r\n")
+            first = fh.readline().decode("utf-8", errors="replace").strip("\r\n")
+        if not line.strip():
+            return []
+        if ";" in line and "," not in line:
+            raise InputError(self.source, "line 1", "comma-separated columns; this header looks "
+                             "semicolon-separated (convert it: commas between values, points for decimals)")
+        names = [c.strip().strip('"') for c in next(csv.reader([line], skipinitialspace=True))]
+        cells = next(csv.reader([first], skipinitialspace=True)) if first.strip() else []
+        if "t" in names and len(cells) == len(names):
+            cell = cells[names.index("t")]
+            try:
+                float(cell)
+            except ValueError:
+                self._time_is_text = _looks_like_time(cell)
+        return names
+
+    @property
+    def rows(self) -> int | None:
+        return self._parquet.metadata.num_rows if self._parquet is not None else None
+
+    def place(self, row: int) -> str:
+        """Where 0-based data row ``row`` is, as the user would look it up."""
+        return f"line {row + 2}" if self.kind == "csv" else f"row {row + 1}"
+
+    def check_columns(self, columns: list[str]) -> None:
+        """The columns to read are numbers (``t`` may be a timestamp)."""
+        for c in columns:
+            t = self.types.get(c)
+            if t is None or _numeric(t) or (c == "t" and pa.types.is_timestamp(t)):
+                continue
+            raise InputError(self.source, f"column {c}", f"numbers, got {t} values")
+
+    def chunks(self, columns: list[str], rows: int) -> Iterator[dict[str, np.ndarray]]:
+        """The columns as float64 arrays, ``rows`` per chunk (the last one shorter); ``t`` in s."""
+        self.check_columns(columns)
+        self._used = set(columns)
+        pending: list[pa.RecordBatch] = []
+        count = 0
+        done = 0
+        try:
+            for batch in self._batches(columns, rows):
+                if batch.num_rows == 0:
+                    continue
+                pending.append(batch)
+                count += batch.num_rows
+                while count >= rows:
+                    table = pa.Table.from_batches(pending).combine_chunks()
+                    yield self._arrays(table.slice(0, rows), columns, done)
+                    done += rows
+                    rest = table.slice(rows)
+                    pending, count = (rest.to_batches() if rest.num_rows else []), rest.num_rows
+            if count:
+                yield self._arrays(pa.Table.from_batches(pending).combine_chunks(), columns, done)
+        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+            if self.kind == "csv":
+                self._raise_csv_problem()
+            raise InputError(self.source, f"after {self.place(done)}" if done else "",
+                             f"numbers in every column ({arrow_message(exc)})") from None
+
+    def _batches(self, columns: list[str], rows: int) -> Iterator[pa.RecordBatch]:
+        if self._parquet is not None:
+            # one row group at a time: iter_batches over the whole file kept earlier groups' buffers alive
+            for rg in range(self._parquet.num_row_groups):
+                yield from self._parquet.iter_batches(batch_size=rows, row_groups=[rg], columns=columns)
+            return
+        types = {c: pa.float64() for c in columns}
+        if self._time_is_text and "t" in types:
+            types["t"] = pa.timestamp("ns", tz="UTC")
+        reader = pacsv.open_csv(
+            self.path,
+            read_options=pacsv.ReadOptions(block_size=CSV_BLOCK, column_names=self.names, skip_rows=1),
+            convert_options=pacsv.ConvertOptions(column_types=types, include_columns=columns,
+                                                 timestamp_parsers=[pacsv.ISO8601]),
+        )
+        yield from reader
+
+    def _arrays(self, table: pa.Table, columns: list[str], done: int) -> dict[str, np.ndarray]:
+        out = {}
+        for c in columns:
+            col = table.column(c)
+            if pa.types.is_timestamp(col.type):  # a time: seconds since the Unix epoch
+                unit = col.type.unit
+                ns = col.cast(pa.timestamp(unit)).cast(pa.int64()).to_numpy(zero_copy_only=False)
+                out[c] = ns.astype(np.float64) / {"s": 1.0, "ms": 1e3, "us": 1e6, "ns": 1e9}[unit]
+            else:
+                if col.null_count:
+                    r = done + int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
+                    raise InputError(self.source, f"{self.place(r)} column {c}", "a number, found an empty cell")
+                out[c] = col.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+        return out
+
+    def _raise_csv_problem(self) -> None:
+        """Find the first cell that is not a number (rare path: the fast reader only says 'invalid')."""
+        with open(self.path, newline="", encoding="utf-8", errors="replace") as fh:
+            rows = csv.reader(fh)
+            header = [c.strip().strip('"') for c in next(csv.reader([next(fh, "")], skipinitialspace=True), [])]
+            for line, row in enumerate(rows, start=2):
+                if len(row) != len(header):
+                    raise InputError(self.source, f"line {line}",
+                                     f"{len(header)} comma-separated values as in the header, got {len(row)}")
+                for name, cell in zip(header, row, strict=True):
+                    if name not in getattr(self, "_used", header) or (name == "t" and self._time_is_text):
+                        continue
+                    try:
+                        float(cell)
+                    except ValueError:
+                        raise InputError(self.source, f"line {line} column {name}",
+                                         f"a number, got {cell!r}") from None
