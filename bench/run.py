@@ -337,6 +337,7 @@ def main() -> None:
     args = parser.parse_args()
     model = load_model(MODEL_PATH)
     print(f"collide bench on {os.cpu_count()} cores; model {model.name} ({model.total_mass:.2f} kg)")
+    bench_startup()
     N = 100_000 if args.quick else 1_000_000
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -499,6 +500,25 @@ def bench_mesh_localization(quick: bool) -> None:
                         per.append((time.perf_counter() - t0) / len(detection.events))
                     print(f"  Panda, one event with 200 Monte Carlo draws, on {label}: {1000 * min(per):.1f} ms "
                           "(one core, best of 3)")
+
+
+def bench_startup() -> None:
+    """How long `collide --help` and `--version` take from the shell, and what the import costs (fresh processes)."""
+    exe = Path(sys.executable).with_name("collide")
+    print("\n## Start-up (fresh processes, best of 5)")
+    for args in (["--version"], ["--help"], ["run", "--help"]):
+        times = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            subprocess.run([str(exe), *args], capture_output=True, check=True)
+            times.append(time.perf_counter() - t0)
+        print(f"  collide {' '.join(args):<12} {1000 * min(times):6.0f} ms")
+    done = subprocess.run([sys.executable, "-X", "importtime", "-c", "import cli.main"], capture_output=True,
+                          text=True, cwd=ROOT)
+    rows = [ln.split("|") for ln in done.stderr.splitlines() if ln.startswith("import time:") and "|" in ln]
+    total = max(int(r[1]) for r in rows[1:]) / 1000 if len(rows) > 1 else float("nan")
+    print(f"  importing the command line: {total:.0f} ms (python -X importtime; the pipeline's modules are "
+          "imported by the command that runs)")
 
 
 def bench_real_sensors(quick: bool) -> None:

@@ -9,10 +9,6 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from pipeline.io.logs import WRENCH_COLUMNS, StreamOptions
-from pipeline.stages.compensate import CompensationOptions, compensate_log
-from pipeline.stages.derivatives import DerivativeOptions
-
 from .app import app, err, log_progress, out, progress_bar, user_errors, warn
 from .options import (
     JointDelayOpt,
@@ -60,6 +56,10 @@ def compensate(
 
         collide compensate samples/logs/demo.parquet -m samples/models/aubo_i5.urdf -o residual.parquet
     """
+    from pipeline.io.logs import WRENCH_COLUMNS, StreamOptions
+    from pipeline.stages.compensate import CompensationOptions, compensate_log
+    from pipeline.stages.derivatives import DerivativeOptions
+
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
         options = CompensationOptions(

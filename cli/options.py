@@ -5,15 +5,14 @@ from __future__ import annotations
 import functools
 from inspect import Parameter, signature
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from pipeline.io.logs import StreamOptions
-from pipeline.robot.load import load_model
-from pipeline.robot.model import RobotModel
-from pipeline.stages.compensate import CompensationOptions
-from pipeline.stages.derivatives import DerivativeOptions
+if TYPE_CHECKING:
+    from pipeline.io.logs import StreamOptions
+    from pipeline.robot.model import RobotModel
+
 
 LogArg = Annotated[Path, typer.Argument(metavar="LOG", help="Log: CSV or Parquet (t, q1..qN, fx..mz), or a ROS 2 / "
                                         "JSON MCAP recording.")]
@@ -107,6 +106,8 @@ class StageArgs:
 
     def options(self):
         """``(CompensationOptions, DetectionOptions, LocateOptions)``."""
+        from pipeline.stages.compensate import CompensationOptions
+        from pipeline.stages.derivatives import DerivativeOptions
         from pipeline.stages.detect import DetectionOptions
         from pipeline.stages.locate import LocateOptions
 
@@ -127,6 +128,8 @@ class StageArgs:
         return BaselineOptions(mode=self.bias_mode, max_contact_s=self.max_contact, payload_link=self.payload_link)
 
     def streams(self, wrench_file: Path | None = None) -> StreamOptions:
+        from pipeline.io.logs import StreamOptions
+
         return StreamOptions(self.joint_topic, self.wrench_topic, self.joint_delay, wrench_file)
 
 
@@ -156,6 +159,8 @@ def with_stage_options(command):
 
 def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None) -> RobotModel:
     """The model with the sensor options applied; says so on stderr when nothing states the sensor mount."""
+    from pipeline.robot.load import load_model
+
     from .app import warn_later
 
     robot = load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)

@@ -11,10 +11,6 @@ import typer
 from rich.table import Table
 
 from pipeline.errors import CollideError
-from pipeline.io.logs import WRENCH_COLUMNS
-from pipeline.robot.load import load_model
-from pipeline.stages.compensate import CompensationOptions, compensate_log
-from pipeline.stages.derivatives import DerivativeOptions
 
 from .app import app, out, user_errors
 from .options import (
@@ -41,6 +37,7 @@ def inspect(
         collide inspect recording.mcap -m samples/models/aubo_i5.toml
     """
     from pipeline.io.inspect import inspect_log
+    from pipeline.robot.load import load_model
 
     with user_errors():
         robot = load_model(model) if model is not None else None
@@ -91,6 +88,10 @@ def calibrate(
         collide calibrate excitation.parquet -m samples/models/aubo_i5.toml -o calibrated.toml
     """
     from pipeline.atomic import write_text_atomic
+    from pipeline.io.logs import WRENCH_COLUMNS
+    from pipeline.robot.load import load_model
+    from pipeline.stages.compensate import CompensationOptions, compensate_log
+    from pipeline.stages.derivatives import DerivativeOptions
     from pipeline.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
 
     with user_errors():
@@ -158,6 +159,7 @@ def excite(
     import pyarrow.parquet as pq
 
     from pipeline.atomic import atomic_path
+    from pipeline.robot.load import load_model
     from pipeline.sim.simulate import fourier_excitation
 
     with user_errors():
