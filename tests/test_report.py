@@ -107,15 +107,25 @@ def test_html_report_holds_its_figures_and_needs_no_network(run_dir):
     assert "http://" not in page and "https://" not in page and "<script" not in page
 
 
-def test_mcap_output_replays_residual_events_and_markers(run_dir):
+def test_mcap_output_replays_residual_events_and_markers_each_valid_against_its_schema(run_dir):
+    from pipeline.robot.load import load_model
+
+    root = load_model(MODEL).base.name
     with open(run_dir / "events.mcap", "rb") as fh:
         counts: dict[str, int] = {}
+        names = {}
         for schema, channel, message in make_reader(fh).iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            if channel.topic == "/collide/events":
-                doc = json.loads(message.data)
-                assert set(doc) == {"start", "end", "metadata"} and schema.name == "foxglove.Event"
+            names[channel.topic] = schema.name
+            spec = json.loads(schema.data)
+            assert spec["title"] == schema.name and spec["type"] == "object" and spec["required"]  # a real schema
+            if channel.topic != "/collide/residual" or counts[channel.topic] <= 200:
+                jsonschema.validate(json.loads(message.data), spec)
+            if channel.topic == "/collide/markers":
+                assert {e["frame_id"] for e in json.loads(message.data)["entities"]} == {root}
     assert counts == {"/collide/residual": 10_000, "/collide/events": 4, "/collide/markers": 4}
+    assert names == {"/collide/residual": "collide.WrenchStamped", "/collide/events": "collide.Event",
+                     "/collide/markers": "foxglove.SceneUpdate"}
 
 
 def test_annotations_have_start_end_label(run_dir):

@@ -88,6 +88,24 @@ def geometry_sentence(report: dict) -> str:
     return ("Contacts are located " + "; ".join(parts) + ".") if parts else ""
 
 
+def breakdowns(summary: dict) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The position error by link and by force: (title, header, rows) each, when there is truth."""
+    out = []
+    for name, key in (("by link", "by_link"), ("by force", "by_force")):
+        if summary.get(key):
+            rows = [[k, str(v["n"]), _mm(v["median"]), _mm(v["p95"]), _mm(v["max"])] for k, v in summary[key].items()]
+            out.append((f"Position error {name}", ["", "n", "median [mm]", "p95 [mm]", "max [mm]"], rows))
+    return out
+
+
+def method_text(report: dict) -> str:
+    th, noise = report["thresholds"], report["noise"]
+    return (f"Thresholds on |f|: on {th['on_n']:.3f} N, off {th['off_n']:.3f} N (noise: {noise['source']}). "
+            "Positions are in the base frame B at each event's peak; errors are Euclidean, and the per-axis "
+            "relative error |Δ|/|x_true| is given because the paper uses it (it is undefined near a zero "
+            "coordinate).")
+
+
 def markdown(report: dict) -> str:
     s = report["summary"]
     lines = ["# collide report", "",
@@ -106,64 +124,94 @@ def markdown(report: dict) -> str:
         lines += ["", "## Baseline shifts and payloads (not collisions)", "", "| " + " | ".join(head) + " |",
                   "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
-    for name, key in (("By link", "by_link"), ("By force", "by_force")):
-        if s.get(key):
-            lines += ["", f"## Position error {name.lower()}", "", "| | n | median [mm] | p95 [mm] | max [mm] |",
-                      "|---|---|---|---|---|"]
-            lines += [f"| {k} | {v['n']} | {_mm(v['median'])} | {_mm(v['p95'])} | {_mm(v['max'])} |"
-                      for k, v in s[key].items()]
-    th, noise = report["thresholds"], report["noise"]
-    lines += ["", "## Method", "",
-              f"Thresholds on |f|: on {th['on_n']:.3f} N, off {th['off_n']:.3f} N (noise: {noise['source']}). "
-              "Positions are in the base frame B at each event's peak; errors are Euclidean, and the per-axis "
-              "relative error |Δ|/|x_true| is given because the paper uses it (it is undefined near a zero "
-              "coordinate).", "", geometry_sentence(report), ""]
+    for title, head, rows in breakdowns(s):
+        lines += ["", f"## {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines += ["", "## Method", "", method_text(report), "", geometry_sentence(report), ""]
     return "\n".join(lines)
 
 
+STYLE = ("body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:1150px;padding:0 1em;color:#222;"
+         "line-height:1.4}table{border-collapse:collapse;font-size:14px}td,th{border:1px solid #ccc;"
+         "padding:4px 8px;text-align:left;white-space:nowrap}th{background:#f2f2f2}"
+         ".box{overflow-x:auto;max-width:100%;margin:1em 0}.figs{display:flex;flex-wrap:wrap;gap:8px}"
+         "table.wrap th,table.wrap td{white-space:normal}img{display:block}code{overflow-wrap:anywhere}"
+         "@media (max-width:600px){body{margin:.5em auto}h1{font-size:1.5em}}")
+
+
+def _png_size(png: bytes) -> tuple[int, int]:
+    """Pixel width and height of a PNG (its IHDR chunk)."""
+    return int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+
+
+def _table(head: list[str], rows: list[list[str]], th_rows: bool = False) -> str:
+    esc = html.escape
+    out = ["<div class='box'><table class='wrap'>" if th_rows else "<div class='box'><table>"]
+    if head:
+        out.append("<tr>" + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>")
+    for r in rows:
+        first = f"<th>{esc(r[0])}</th>" if th_rows else f"<td>{esc(r[0])}</td>"
+        out.append("<tr>" + first + "".join(f"<td>{esc(c)}</td>" for c in r[1:]) + "</tr>")
+    out.append("</table></div>")
+    return "".join(out)
+
+
+def _figure(png: bytes, alt: str) -> str:
+    """A figure drawn at 2x, shown at its natural size (its text stays legible), scrolling in its box if need be."""
+    w, h = _png_size(png)
+    data = base64.b64encode(png).decode()
+    return (f"<div class='box'><img alt='{html.escape(alt, quote=True)}' width='{w // 2}' height='{h // 2}' "
+            f"src='data:image/png;base64,{data}'></div>")
+
+
 def html_document(report: dict, figures: list[tuple[str, bytes]]) -> str:
+    """The self-contained report.html: what report.md holds, with the figures; readable at 390 px and at 1280 px."""
     s = report["summary"]
     esc = html.escape
-    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'><title>collide report</title>",
-             "<style>body{font-family:system-ui,sans-serif;margin:2em;max-width:1150px;color:#222}"
-             "table{border-collapse:collapse;margin:1em 0;font-size:14px}td,th{border:1px solid #ccc;"
-             "padding:4px 8px;text-align:left}th{background:#f2f2f2}img{max-width:100%}"
-             ".figs{display:flex;flex-wrap:wrap;gap:8px}.figs img{width:360px}</style></head><body>",
+    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>",
+             "<meta name='viewport' content='width=device-width, initial-scale=1'>",
+             f"<title>collide report</title><style>{STYLE}</style></head><body>",
              "<h1>collide report</h1>",
              f"<p>Input <code>{esc(report['source']['input'])}</code> ({esc(report['source']['kind'])}), "
              f"model <code>{esc(report['source']['model'])}</code>"
              + (f", ground truth <code>{esc(s['truth'])}</code>" if s.get("truth") else "") + ".</p>",
-             "<h2>Summary</h2><table>"]
-    parts += [f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in summary_rows(s)]
-    parts.append("</table>")
+             "<h2>Summary</h2>", _table([], [list(r) for r in summary_rows(s)], th_rows=True)]
     head, body = event_rows(report)
-    parts.append("<h2>Events</h2><table><tr>" + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>")
-    parts += ["<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in body]
-    parts.append("</table>")
+    parts += ["<h2>Events</h2>", _table(head, body)]
+    if s.get("missed_ids"):
+        parts.append(f"<p>Missed true contacts: {esc(', '.join(s['missed_ids']))}</p>")
     head, rows = baseline_rows(report)
     if rows:
-        parts.append("<h2>Baseline shifts and payloads (not collisions)</h2><table><tr>"
-                     + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>")
-        parts += ["<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows]
-        parts.append("</table>")
-    timeline = [f for f in figures if f[0] == "timeline"]
-    others = [f for f in figures if f[0] not in ("timeline", "errors")]
-    errors = [f for f in figures if f[0] == "errors"]
-    for name, png in timeline + errors:
-        parts.append(f"<h2>{'Residual over time' if name == 'timeline' else 'Error distributions'}</h2>"
-                     f"<img alt='{name}' src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
+        parts += ["<h2>Baseline shifts and payloads (not collisions)</h2>", _table(head, rows)]
+    for title, head, rows in breakdowns(s):
+        parts += [f"<h2>{esc(title)}</h2>", _table(head, rows)]
+    by_name = dict(figures)
+    if "timeline" in by_name:
+        parts += ["<h2>Residual over time</h2>",
+                  _figure(by_name["timeline"], "The residual force and moment norms over the log, with the on- and "
+                          "off-levels, the detected events shaded and the true contacts marked; below, the tracked "
+                          "sensor bias")]
+    if "errors" in by_name:
+        parts += ["<h2>Error distributions</h2>",
+                  _figure(by_name["errors"], "Histograms of the position errors (mm) and of the detection latencies "
+                          "(ms) of the matched events")]
+    events = {e["id"]: e for e in report["events"]}
+    others = [(n, p) for n, p in figures if n not in ("timeline", "errors")]
     if others:
-        parts.append("<h2>Events in the robot's pose</h2><p>Link surfaces in grey (the located link in red), "
-                     "the line of action in blue, the estimated point orange, the true point purple.</p>"
-                     "<div class='figs'>")
-        parts += [f"<img alt='{esc(n)}' src='data:image/png;base64,{base64.b64encode(p).decode()}'>"
-                  for n, p in others]
+        parts.append("<h2>Events in the robot's pose</h2><p>Link surfaces in grey (the located link in red), the "
+                     "line of action in blue, the estimated point as an orange dot, the true point as a purple "
+                     "cross drawn over it.</p><div class='figs'>")
+        for n, p in others:
+            e = events.get(n, {})
+            alt = (f"Event {n} at t = {e.get('t_peak', 0):.3f} s on {e.get('link') or 'no link'}: the robot in its "
+                   "pose at the peak, the line of action, the estimated point" +
+                   (" and the true point" if e.get("truth_id") else ""))
+            parts.append(_figure(p, alt))
         parts.append("</div>")
+    parts += ["<h2>Method</h2>", f"<p>{esc(method_text(report))}</p>"]
     if geometry_sentence(report):
         parts.append(f"<p>{esc(geometry_sentence(report))}</p>")
-    parts.append("<p style='color:#777;font-size:12px'>Positions in the base frame B at each event's peak. "
-                 "Errors are Euclidean; the per-axis relative error is the paper's measure and is undefined "
-                 "near a zero coordinate.</p></body></html>")
+    parts.append("</body></html>")
     return "\n".join(parts)
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..atomic import atomic_path
 from ..robot.model import RobotModel
+from .mcap_schemas import EVENT, SCENE_UPDATE, WRENCH_STAMPED
 
 
 def _stamp(t: float) -> dict:
@@ -53,10 +54,11 @@ def write_mcap(path: Path, report: dict, residual_path: Path | None, model: Robo
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         w = Writer(fh)
         w.start(profile="", library="collide")
-        obj = json.dumps({"type": "object"}).encode()
-        wrench_schema = w.register_schema("collide.WrenchStamped", "jsonschema", obj)
-        event_schema = w.register_schema("foxglove.Event", "jsonschema", obj)
-        scene_schema = w.register_schema("foxglove.SceneUpdate", "jsonschema", obj)
+        def schema(doc: dict) -> int:
+            return w.register_schema(doc["title"], "jsonschema", json.dumps(doc).encode())
+
+        wrench_schema, event_schema, scene_schema = schema(WRENCH_STAMPED), schema(EVENT), schema(SCENE_UPDATE)
+        frame = model.base.name if model is not None else "base_link"  # B is the model's root link
         ch_w = w.register_channel("/collide/residual", "json", wrench_schema)
         ch_e = w.register_channel("/collide/events", "json", event_schema)
         ch_s = w.register_channel("/collide/markers", "json", scene_schema)
@@ -81,7 +83,7 @@ def write_mcap(path: Path, report: dict, residual_path: Path | None, model: Robo
             a, b = np.asarray(p) - 0.3 * direction, np.asarray(p) + 0.1 * direction
             pose = {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
             entity = {
-                "timestamp": _stamp(e["t_peak"]), "frame_id": "base", "id": e["id"],
+                "timestamp": _stamp(e["t_peak"]), "frame_id": frame, "id": e["id"],
                 "lifetime": _stamp(max(e["t_end"] - e["t_peak"], 0.5)), "frame_locked": False, "metadata": [],
                 "spheres": [{"pose": pose, "size": {"x": 0.02, "y": 0.02, "z": 0.02},
                              "color": {"r": 1.0, "g": 0.5, "b": 0.0, "a": 1.0}}],

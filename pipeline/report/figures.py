@@ -16,7 +16,7 @@ from ..robot.model import RobotModel
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=180, metadata={"Software": None})  # 2x: shown at half size
     import matplotlib.pyplot as plt
 
     plt.close(fig)
@@ -42,10 +42,10 @@ def timeline_figure(timeline, report: dict, truth_rows: list[dict] | None) -> by
         for sh in baseline.get("shifts", []):
             ax3.axvline(sh["t_start"], color="#c0392b", lw=0.8, ls="--")
             label = "payload" if sh["kind"] == "payload" else "shift"
-            ax3.annotate(label, (sh["t_start"], 1.0), xycoords=("data", "axes fraction"), fontsize=7,
+            ax3.annotate(label, (sh["t_start"], 1.0), xycoords=("data", "axes fraction"), fontsize=9,
                          color="#c0392b", va="top")
         ax3.set_ylabel("tracked bias [N]")
-        ax3.legend(loc="upper right", fontsize=8)
+        ax3.legend(loc="upper right", fontsize=9)
     else:
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
     ax1.plot(t, fnorm, lw=0.6, color="#1f4e79", label="|f| residual")
@@ -61,8 +61,8 @@ def timeline_figure(timeline, report: dict, truth_rows: list[dict] | None) -> by
     ax1.set_ylabel("force [N]")
     ax2.set_ylabel("moment [N·m]")
     (ax3 if moving else ax2).set_xlabel("t [s] (log time base)")
-    ax1.legend(loc="upper right", fontsize=8)
-    ax2.legend(loc="upper right", fontsize=8)
+    ax1.legend(loc="upper right", fontsize=9)
+    ax2.legend(loc="upper right", fontsize=9)
     ax1.set_title("Residual after compensation; detected events shaded" +
                   ("; true contacts as purple bars" if truth_rows else ""), fontsize=10)
     fig.tight_layout()
@@ -149,9 +149,10 @@ def event_figure(model: RobotModel, q_peak: np.ndarray, event: dict, true_point)
         ax.plot(line[:, 0], line[:, 1], line[:, 2], color="#2874a6", lw=1.2, label="line of action")
         ax.quiver(*(centre - 0.15 * e), *(0.12 * e), color="#2874a6", arrow_length_ratio=0.3)
     if event["point"] is not None:
-        ax.scatter(*event["point"], color="#e67e22", s=40, label="estimated point", depthshade=False)
-    if true_point is not None:
-        ax.scatter(*true_point, color="#7d3c98", s=40, marker="x", label="true point", depthshade=False)
+        ax.scatter(*event["point"], color="#e67e22", s=60, label="estimated point", depthshade=False, zorder=5)
+    if true_point is not None:  # drawn last and larger: never hidden under the estimate
+        ax.scatter(*true_point, color="#7d3c98", s=110, marker="x", linewidths=2.2, label="true point",
+                   depthshade=False, zorder=6)
     allp = o[0]
     span = max(0.35, float(np.ptp(allp, axis=0).max()) * 0.7)
     mid = allp.mean(axis=0)
@@ -162,7 +163,7 @@ def event_figure(model: RobotModel, q_peak: np.ndarray, event: dict, true_point)
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_title(f"{event['id']} at t = {event['t_peak']:.3f} s: {event['link'] or 'no point'}", fontsize=9)
-    ax.legend(loc="upper left", fontsize=7)
+    ax.legend(loc="upper left", fontsize=9)
     fig.tight_layout()
     return _png(fig)
 
