@@ -84,8 +84,12 @@ def run_pipeline(
                         write(residual_table(piece))
                     yield piece["t"], piece["q"], piece["residual"], piece["dq"], piece["ddq"]
 
-        found, located, timeline = stream_events(chunks(), model, detection, locate, source=str(log),
-                                                 baseline=baseline)
+        pieces = chunks()
+        try:
+            found, located, timeline = stream_events(pieces, model, detection, locate, source=str(log),
+                                                     baseline=baseline)
+        finally:
+            pieces.close()  # now, while the staging folder is there: its residual file is dropped with it
         result = stream.result
         report = build_report(model, timeline, found, located,
                               {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"},

@@ -325,3 +325,12 @@ def test_damaged_logs_give_only_collide_errors_through_every_reader(model, demo_
                 read(path)
             except CollideError:
                 pass
+
+
+def test_a_log_in_milliseconds_is_one_line_saying_so(demo_table, tmp_path):
+    path = tmp_path / "ms.parquet"
+    pq.write_table(demo_table.set_column(0, "t", pa.array(demo_table["t"].to_numpy() * 1000.0)), path)
+    for command in (["run", str(path), "-m", str(MODEL), "--out", str(tmp_path / "out")],
+                    ["locate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "e.json")]):
+        one_line(runner.invoke(app, command), "if t is in milliseconds")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "e.json").exists()

@@ -157,8 +157,11 @@ def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source:
     """
     inside = t < t[0] + window_s
     if inside.sum() < 20:
+        step = float(np.median(np.diff(t[:101]))) if t.size > 1 else 0.0
+        hint = (f"; the samples are {step:g} s apart: if t is in milliseconds, convert it to seconds"
+                if step >= 0.5 * window_s else " (or give --noise)")
         raise InputError(source, "", f"at least 20 samples in the {window_s:g} s quiet window at the start "
-                         "to measure the noise (or give --noise)")
+                         f"to measure the noise{hint}")
     w = residual[:, inside]
     dev = w - np.median(w, axis=1, keepdims=True)
     # A sensor quantized coarser than its noise (0.03 % FS of a large range) puts most
