@@ -30,7 +30,7 @@ from .options import (
 def compensate(
     log: LogArg,
     model: ModelOpt,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Residual table (.parquet or .csv).")],
+    output: Annotated[Path, typer.Option("--output", "-o", "--out", help="Residual table (.parquet or .csv).")],
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
@@ -101,7 +101,8 @@ def compensate(
 def locate(
     log: Annotated[Path, typer.Argument(help="Residual table of `collide compensate`, or a raw log.")],
     model: ModelOpt,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Event report (events.json); events.csv beside it.")],
+    output: Annotated[Path, typer.Option("--output", "-o", "--out",
+                                         help="Event report (events.json); events.csv beside it.")],
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
@@ -149,7 +150,7 @@ def locate(
 def run(
     log: LogArg,
     model: ModelOpt,
-    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder.")],
     truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
@@ -165,8 +166,7 @@ def run(
 
     Example:
 
-        collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml \
-            --truth samples/logs/demo_truth.csv --out out
+        collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml --truth samples/logs/demo_truth.csv -o out
     """
     from pipeline.run import run_pipeline
 
@@ -188,7 +188,8 @@ def run(
 def batch(
     inputs: Annotated[list[str], typer.Argument(help="Logs: files, folders (searched recursively) or glob patterns.")],
     model: ModelOpt,
-    out_dir: Annotated[Path, typer.Option("--out", help="Output folder: one folder per log, and fleet/.")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", "--output",
+                                          help="Output folder: one folder per log, and fleet/.")],
     scheduler: Annotated[str | None, typer.Option(help="Address of a running Dask scheduler (tcp://host:8786); "
                                                        "default: a local cluster.")] = None,
     workers: Annotated[int | None, typer.Option(help="Worker processes of the local cluster (default: cores).")
@@ -212,7 +213,9 @@ def batch(
 
     Example:
 
-        collide batch logs/ 'archive/2026-*/**/*.mcap' -m samples/models/aubo_i5.toml --out fleet-out
+        collide batch samples/logs -m samples/models/aubo_i5.toml --out fleet
+
+    Inputs may also be glob patterns, quoted: 'archive/2026-*/**/*.mcap'.
     """
     from pipeline.batch import BatchOptions, run_batch
 
@@ -224,6 +227,10 @@ def batch(
         with log_progress() as update:
             result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
     err.print(f"ran: {result.mode}", markup=False, highlight=False)
+    if result.ignored:
+        names = ", ".join(p.name for p in result.ignored[:5]) + (", …" if len(result.ignored) > 5 else "")
+        err.print(f"left out {len(result.ignored)} table(s) without wrench moments (mx, my, mz), not logs: {names}",
+                  markup=False, highlight=False)
     table = Table(title=f"{len(result.logs)} logs", title_justify="left")
     for col in ("log", "status", "events", "note"):
         table.add_column(col, overflow="fold")
@@ -239,7 +246,7 @@ def batch(
 @app.command()
 def report(
     events: Annotated[Path, typer.Argument(help="events.json from `collide locate`.")],
-    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder.")],
     truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
     model: Annotated[Path | None, typer.Option("--model", "-m", help="Model (default: events.json's).")] = None,
     residual: Annotated[Path | None, typer.Option(help="Residual table or log (default: events.json's input).")] = None,

@@ -53,6 +53,13 @@ MissToleranceOpt = Annotated[float, typer.Option(help="Largest line-to-surface d
 DrawsOpt = Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")]
 BiasWindowOpt = Annotated[float, typer.Option(help="Rest window at the start for the sensor bias (s).")]
 DerivWindowOpt = Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")]
+DerivOrderOpt = Annotated[int, typer.Option(help="Savitzky-Golay polynomial order.")]
+ThreadsOpt = Annotated[int, typer.Option(help="Threads for the dynamics kernel.")]
+BiasOpt = Annotated[
+    tuple[float, float, float, float, float, float] | None,
+    typer.Option(metavar="FX FY FZ MX MY MZ", help="Known sensor offset at the start (N, N·m); estimated when "
+                 "absent."),
+]
 
 
 BiasModeOpt = Annotated[str, typer.Option(help="track: follow the sensor's drift, tell steps and payloads from "
@@ -89,6 +96,9 @@ STAGE_PARAMETERS = (
     ("draws", DrawsOpt, 200),
     ("bias_window", BiasWindowOpt, 0.5),
     ("deriv_window", DerivWindowOpt, 0.05),
+    ("deriv_order", DerivOrderOpt, 3),
+    ("threads", ThreadsOpt, 1),
+    ("bias", BiasOpt, None),
     ("bias_mode", BiasModeOpt, "track"),
     ("max_contact", MaxContactOpt, 10.0),
     ("payload_link", PayloadLinkOpt, None),
@@ -112,7 +122,8 @@ class StageArgs:
         from pipeline.stages.locate import LocateOptions
 
         return (
-            CompensationOptions(bias_window_s=self.bias_window, derivatives=DerivativeOptions(self.deriv_window)),
+            CompensationOptions(bias=self.bias, bias_window_s=self.bias_window, threads=self.threads,
+                                derivatives=DerivativeOptions(self.deriv_window, self.deriv_order)),
             DetectionOptions(threshold_n=self.threshold, threshold_off_n=self.threshold_off, k_on=self.k_on,
                              k_off=self.k_off, moment_threshold_nm=self.moment_threshold,
                              min_duration_s=self.min_duration, merge_gap_s=self.merge_gap,

@@ -34,7 +34,7 @@ def inspect(
 
     Example:
 
-        collide inspect recording.mcap -m samples/models/aubo_i5.toml
+        collide inspect samples/logs/demo.mcap -m samples/models/aubo_i5.toml
     """
     from pipeline.io.inspect import inspect_log
     from pipeline.robot.load import load_model
@@ -65,7 +65,7 @@ def _fmt_num(v) -> str:
 def calibrate(
     logs: Annotated[list[Path], typer.Argument(help="Contact-free logs (CSV, Parquet or MCAP).")],
     model: ModelOpt,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Calibrated model file (.toml).")],
+    output: Annotated[Path, typer.Option("--output", "-o", "--out", help="Calibrated model file (.toml).")],
     holdout: Annotated[Path | None, typer.Option(help="A further log to check the fit on (not fitted).")] = None,
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
@@ -85,7 +85,7 @@ def calibrate(
 
     Example:
 
-        collide calibrate excitation.parquet -m samples/models/aubo_i5.toml -o calibrated.toml
+        collide calibrate samples/logs/excitation.parquet -m samples/models/aubo_i5.toml -o calibrated.toml
     """
     from pipeline.atomic import write_text_atomic
     from pipeline.io.logs import WRENCH_COLUMNS
@@ -134,7 +134,7 @@ def calibrate(
 @app.command()
 def excite(
     model: ModelOpt,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Trajectory to execute (.csv or .parquet).")],
+    output: Annotated[Path, typer.Option("--output", "-o", "--out", help="Trajectory to execute (.csv or .parquet).")],
     duration: Annotated[float, typer.Option(help="Length of the trajectory (s).")] = 120.0,
     rate: Annotated[float, typer.Option(help="Sample rate of the trajectory (Hz).")] = 250.0,
     harmonics: Annotated[int, typer.Option(help="Harmonics of the Fourier series.")] = 5,
@@ -192,7 +192,7 @@ def excite(
 @app.command()
 def simulate(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (.toml).")],
-    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder.")],
     engine: Annotated[str, typer.Option(help="mujoco (independent physics) or kane (ours).")] = "mujoco",
 ) -> None:
     """Simulate a recording with known contacts: log.csv, log.parquet, log.mcap and truth.csv.

@@ -64,8 +64,31 @@ class LogResult:
     duration_s: float = 0.0
 
 
-def find_logs(inputs: Iterable[str | Path], out: Path | None = None) -> list[Path]:
+def _not_a_log(path: Path) -> bool:
+    """True for a readable table without the wrench's moment columns: a truth table, a trajectory."""
+    try:
+        if path.suffix.lower() == ".csv":
+            with path.open(encoding="utf-8", errors="replace") as f:
+                header = f.readline()
+            names = [c.strip().strip('"').lower() for c in header.replace(";", ",").split(",")]
+        elif path.suffix.lower() in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            names = [n.strip().lower() for n in pq.read_schema(path).names]
+        else:
+            return False
+    except Exception:  # noqa: BLE001 - unreadable: left to the run, which names what is wrong
+        return False
+    return len(names) > 1 and not {"mx", "my", "mz"} <= set(names)  # a truth table has forces, no moments
+
+
+def find_logs(inputs: Iterable[str | Path], out: Path | None = None,
+              ignored: list[Path] | None = None) -> list[Path]:
     """Every log named by ``inputs`` (files, folders searched recursively, glob patterns), sorted, once each.
+
+    A folder or pattern's tables without the moment columns mx, my, mz
+    (truth tables, trajectories) are not logs: they are left out and appended to ``ignored``.
+    A file named on its own is always taken.
 
     Raises:
         InputError: an input that names no log.
@@ -83,6 +106,11 @@ def find_logs(inputs: Iterable[str | Path], out: Path | None = None) -> list[Pat
         else:
             matches = [Path(m) for m in sorted(glob.glob(item, recursive=True))
                        if Path(m).is_file() and Path(m).suffix.lower() in LOG_SUFFIXES]
+        if not p.is_file():
+            tables = [m for m in matches if _not_a_log(m)]
+            matches = [m for m in matches if m not in tables]
+            if ignored is not None:
+                ignored.extend(m.resolve() for m in tables if m.resolve() not in ignored)
         if not matches:
             raise InputError(item, "", "a log file, a folder holding logs (.csv, .parquet, .mcap) or a glob "
                              "pattern matching some")
@@ -161,6 +189,7 @@ class BatchResult:
     logs: list[LogResult]
     mode: str  # how the logs ran: "dask (...)" or "sequential (...)"
     fleet: Path
+    ignored: list[Path] = field(default_factory=list)  # tables in the folders that are not logs
 
     @property
     def failed(self) -> list[LogResult]:
@@ -189,7 +218,8 @@ def run_batch(
         InputError: an input naming no log, or a scheduler that cannot be reached.
     """
     out = Path(out)
-    logs = find_logs(inputs, out)
+    ignored: list[Path] = []
+    logs = find_logs(inputs, out, ignored)
     digest = options_digest(model, options)
     results: list[LogResult] = []
     todo = []
@@ -234,7 +264,7 @@ def run_batch(
                 close()
     results.sort(key=lambda r: r.log)
     fleet = write_fleet(out, results)
-    return BatchResult(results, mode, fleet)
+    return BatchResult(results, mode, fleet, ignored)
 
 
 def _dask_runner(scheduler: str | None, workers: int | None, n_tasks: int):

@@ -106,3 +106,18 @@ def test_without_dask_the_logs_run_one_by_one_and_it_says_so(fleet, tmp_path, mo
     result = run_batch([fleet / "cell-a"], load_model(MODEL), tmp_path, BatchOptions())
     assert result.mode == "sequential in this process: Dask is not installed (pip install 'collide[cluster]')"
     assert [r.status for r in result.logs] == ["done"]
+
+
+def test_tables_beside_the_logs_that_are_not_logs_are_left_out_and_listed(tmp_path):
+    shutil.copy(LOGS / "demo.parquet", tmp_path / "arm.parquet")
+    shutil.copy(LOGS / "demo_truth.csv", tmp_path / "arm_truth.csv")
+    pq.write_table(pq.read_table(LOGS / "excitation.parquet", columns=["t", "q1", "q2", "q3", "q4", "q5", "q6"]),
+                   tmp_path / "trajectory.parquet")
+    (tmp_path / "cut.csv").write_bytes((LOGS / "demo.csv").read_bytes()[:3000])  # a log, damaged: still taken
+    ignored: list = []
+    found = find_logs([tmp_path], ignored=ignored)
+    assert sorted(p.name for p in found) == ["arm.parquet", "cut.csv"]
+    assert sorted(p.name for p in ignored) == ["arm_truth.csv", "trajectory.parquet"]
+    assert [p.name for p in find_logs([tmp_path / "arm_truth.csv"])] == ["arm_truth.csv"]  # named: taken
+    with pytest.raises(InputError, match="a folder holding logs"):
+        find_logs([tmp_path / "*_truth.csv"])

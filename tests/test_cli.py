@@ -35,6 +35,18 @@ def test_every_command_has_help_with_an_example(command):
     assert "Example" in result.stdout and f"collide {command}" in result.stdout
 
 
+def test_every_command_that_writes_takes_o_out_and_output():
+    import typer.main
+
+    commands = typer.main.get_command(app).commands
+    writers = [name for name, cmd in commands.items()
+               if any("--out" in p.opts or "--output" in p.opts for p in cmd.params)]
+    assert {"compensate", "locate", "run", "batch", "report", "calibrate", "excite", "simulate"} <= set(writers)
+    for name in writers:
+        spellings = [set(p.opts) for p in commands[name].params if "--out" in p.opts or "--output" in p.opts]
+        assert spellings == [{"-o", "--out", "--output"}], (name, spellings)
+
+
 def test_locate_run_and_batch_take_the_same_stage_options(tmp_path):
     import typer.main
 
@@ -51,6 +63,16 @@ def test_locate_run_and_batch_take_the_same_stage_options(tmp_path):
                                  "--threshold", "1e6", "--draws", "0"])
     assert result.exit_code == 0, result.stdout + result.stderr
     assert json.loads(result.stdout)["events"] == []
+    # a known offset becomes the baseline's start; a bad thread count is refused by name
+    result = runner.invoke(app, ["locate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(tmp_path / "e.json"), "--json",
+                                 "--draws", "0", "--bias", "1", "2", "3", "0.1", "0.2", "0.3", "--threads", "2",
+                                 "--deriv-order", "2"])
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert json.loads(result.stdout)["baseline"]["start_bias"] == [1, 2, 3, 0.1, 0.2, 0.3]
+    result = runner.invoke(app, ["run", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(tmp_path / "run"),
+                                 "--threads", "0"])
+    assert result.exit_code == 2 and "--threads" in result.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_compensate_writes_the_residual_and_prints_stage_figures(tmp_path):
