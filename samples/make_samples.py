@@ -1,7 +1,8 @@
 """Regenerate the bundled demo recording from MuJoCo (fixed seed: same bytes every run).
 
     python samples/make_samples.py            # writes samples/logs/demo.{csv,parquet,mcap}
-                                              # and samples/logs/demo_truth.csv
+                                              # and samples/logs/demo_truth.csv,
+                                              # and samples/logs/excitation.parquet
 
 The recording is simulated, not measured: the AUBO-i5 sample model
 (aubo_i5.toml: the sensor 25.5 mm below the base) moves through joint-space
@@ -90,8 +91,30 @@ def main() -> None:
     pacsv.write_csv(table, out / "demo.csv")
     write_mcap(out / "demo.mcap", rec, model, joint_rate_hz=250.0)  # ROS 2: joints at 250 Hz, wrench at 1 kHz
     pacsv.write_csv(pa.Table.from_pylist(rec.truth), out / "demo_truth.csv")
+    excitation(model, np.random.default_rng(SEED + 1))  # after the demo: its bytes stay as they were
     print(f"wrote {out}/demo.parquet, demo.csv, demo.mcap ({t.size} samples) and demo_truth.csv "
           f"({len(rec.truth)} contacts)")
+
+
+
+def excitation(model, rng) -> None:
+    """60 s of contact-free excitation for `collide calibrate`, from an arm 1.5x heavier than its URDF says.
+
+    The log carries q only (at 500 Hz), as a user's recording of `collide
+    excite`'s trajectory would; MuJoCo gives the wrench of the heavier arm.
+    """
+    import dataclasses
+
+    from pipeline.robot.model import frozen
+    from pipeline.sim.simulate import fourier_excitation
+
+    t = np.arange(int(60.0 * 500.0)) / 500.0
+    q, dq, ddq, _ = fourier_excitation(model, t, harmonics=5, candidates=8, seed=3, amplitude=1.1)
+    heavy = [dataclasses.replace(b, mass=1.5 * b.mass, inertia=frozen(1.5 * np.asarray(b.inertia)))
+             for b in model.bodies]
+    real = dataclasses.replace(model, base=heavy[0], links=tuple(heavy[1:]))
+    rec = simulate(real, t, q, dq, ddq, [], SENSOR, rng, encoder_step=ENCODER_STEP, with_dq=False)
+    pq.write_table(pa.table(rec.columns), ROOT / "samples" / "logs" / "excitation.parquet", compression="zstd")
 
 
 if __name__ == "__main__":
