@@ -146,13 +146,19 @@ def table1(model: RobotModel, out: Path, quick: bool) -> pd.DataFrame:
          "joint torques (M q̈ + C q̇ + g)", best_rate(lambda: lagrange_loop(tau_lg), n_loop, repeat=2), None),
     ]
     kane = rates[0][3]
-    rows = []
-    for method, impl, computes, rate, agreement in rates:
+    rows, timings = [], []
+    order = sorted(range(len(rates)), key=lambda k: -rates[k][3])
+    for k, (method, impl, computes, rate, agreement) in enumerate(rates):
         if agreement is None:
             agreement = agree(tau_ne if method == "Newton–Euler" else tau_lg)
         rows.append({"method": method, "implementation": impl, "computes": computes,
-                     "us_per_sample": 1e6 / rate, "M_samples_per_s": rate / 1e6,
-                     "Kane_kernel_speedup": kane / rate, "agrees_with_Kane_torques": agreement})
+                     "speed_rank": order.index(k) + 1, "agrees_with_Kane_torques": agreement})
+        timings.append({"method": method, "implementation": impl, "us_per_sample": 1e6 / rate,
+                        "M_samples_per_s": rate / 1e6, "Kane_kernel_speedup": kane / rate})
+    # the timings change with every run: beside the table, not in it (tables/table1_timings.* is not committed)
+    write_table(out, "table1_timings", "Table 1, timings of this run", timings, [
+        "Measured by the `make tables` run that wrote this file, on its machine; not committed, since every run "
+        "differs. Table 1 keeps the ranking, which does not."])
     return write_table(out, "table1", "Table 1. Cost per sample of three formulations of the dynamics", rows, [
         SIMULATED.replace("on simulated data (MuJoCo physics, AUBO-i5 sample model, KWR200X-class sensor model)",
                           "on this machine, one core, AUBO-i5 sample model, random states"),
@@ -161,7 +167,8 @@ def table1(model: RobotModel, out: Path, quick: bool) -> pd.DataFrame:
         "here by timing. The per-sample Python loops pay the interpreter per call, so Newton–Euler and "
         "Lagrange are compared with each other there, and Kane with Newton–Euler between the two batch rows.",
         "The agreement column is the largest torque difference from our Kane torques, relative to the largest "
-        "torque (the kernel computes the base wrench; its torques are the numpy reference's)."])
+        "torque (the kernel computes the base wrench; its torques are the numpy reference's). The timings of the "
+        "run are in table1_timings.md beside this file (speed_rank 1: the fastest)."])
 
 
 # ---------------------------------------------------------------------------------------------- Table 2
