@@ -99,7 +99,7 @@ def compensate(
 @app.command()
 @with_stage_options
 def locate(
-    log: Annotated[Path, typer.Argument(help="Residual table of `collide compensate`, or a raw log.")],
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="Residual table of `collide compensate`, or a raw log.")],
     model: ModelOpt,
     output: Annotated[Path, typer.Option("--output", "-o", "--out",
                                          help="Event report (events.json); events.csv beside it.")],
@@ -186,7 +186,8 @@ def run(
 @app.command()
 @with_stage_options
 def batch(
-    inputs: Annotated[list[str], typer.Argument(help="Logs: files, folders (searched recursively) or glob patterns.")],
+    inputs: Annotated[list[str], typer.Argument(metavar="INPUTS", help="Logs: files, folders (searched recursively) "
+                                                "or glob patterns.")],
     model: ModelOpt,
     out_dir: Annotated[Path, typer.Option("--out", "-o", "--output",
                                           help="Output folder: one folder per log, and fleet/.")],
@@ -245,7 +246,7 @@ def batch(
 
 @app.command()
 def report(
-    events: Annotated[Path, typer.Argument(help="events.json from `collide locate`.")],
+    events: Annotated[Path, typer.Argument(metavar="EVENTS", help="events.json from `collide locate`.")],
     out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder.")],
     truth: Annotated[Path | None, typer.Option(help="Ground-truth table (CSV or Parquet).")] = None,
     model: Annotated[Path | None, typer.Option("--model", "-m", help="Model (default: events.json's).")] = None,

@@ -18,11 +18,36 @@ from pipeline import __version__
 from pipeline.errors import CollideError
 from pipeline.memory import retain_freed_memory
 
+
+def _plain_help_labels() -> None:
+    """Help without Typer's ``<bool>`` beside flags and ``{LOG}`` in the usage line: ``--json`` and ``LOG``.
+
+    Typer draws both from methods of its parameter classes; where a Typer
+    release lacks them there is nothing to change and its own labels stay.
+    """
+    from typer import core
+
+    option_type = getattr(core.TyperOption, "display_type_rich", None)
+    if option_type is not None:
+        def display_type_rich(self, ctx):
+            return None if self.is_flag or self.count else option_type(self, ctx)
+
+        core.TyperOption.display_type_rich = display_type_rich
+    if hasattr(core.TyperArgument, "_usage_display_name"):
+        def usage_name(self) -> str:
+            name = self.display_name_raw.upper()
+            name = name if self.required else f"[{name}]"
+            return name + ("..." if self.nargs != 1 else "")
+
+        core.TyperArgument._usage_display_name = usage_name
+
+
+_plain_help_labels()
 app = typer.Typer(
     name="collide",
     help="Collision detection and contact localization for robot arms on a base-mounted "
-    "six-axis force/torque sensor.\n\nExample: collide compensate log.parquet "
-    "--model samples/models/aubo_i5.urdf -o residual.parquet",
+    "six-axis force/torque sensor.\n\nExample: collide run samples/logs/demo.parquet "
+    "-m samples/models/aubo_i5.toml -o out",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

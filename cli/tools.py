@@ -26,7 +26,7 @@ from .options import (
 
 @app.command()
 def inspect(
-    log: Annotated[Path, typer.Argument(help="A log: MCAP, CSV or Parquet.")],
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="A log: MCAP, CSV or Parquet.")],
     model: Annotated[Path | None, typer.Option("--model", "-m", help="Check joint names and columns.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the findings as JSON.")] = False,
 ) -> None:
@@ -63,7 +63,7 @@ def _fmt_num(v) -> str:
 
 @app.command()
 def calibrate(
-    logs: Annotated[list[Path], typer.Argument(help="Contact-free logs (CSV, Parquet or MCAP).")],
+    logs: Annotated[list[Path], typer.Argument(metavar="LOGS", help="Contact-free logs (CSV, Parquet or MCAP).")],
     model: ModelOpt,
     output: Annotated[Path, typer.Option("--output", "-o", "--out", help="Calibrated model file (.toml).")],
     holdout: Annotated[Path | None, typer.Option(help="A further log to check the fit on (not fitted).")] = None,
@@ -191,7 +191,7 @@ def excite(
 
 @app.command()
 def simulate(
-    scenario: Annotated[Path, typer.Argument(help="Scenario file (.toml).")],
+    scenario: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario file (.toml).")],
     out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder.")],
     engine: Annotated[str, typer.Option(help="mujoco (independent physics) or kane (ours).")] = "mujoco",
 ) -> None:

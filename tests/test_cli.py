@@ -33,6 +33,9 @@ def test_every_command_has_help_with_an_example(command):
     result = runner.invoke(app, [command, "--help"], env={"COLUMNS": "200"})
     assert result.exit_code == 0
     assert "Example" in result.stdout and f"collide {command}" in result.stdout
+    usage = next(line for line in result.stdout.splitlines() if "Usage:" in line)
+    assert "{" not in usage and not any(c.islower() for c in usage.split("[OPTIONS]")[1])  # LOG, not {log}
+    assert "<bool>" not in result.stdout  # a flag takes no value
 
 
 def test_every_command_that_writes_takes_o_out_and_output():
