@@ -105,6 +105,41 @@ def test_an_output_folder_that_is_a_file_or_unwritable_is_one_line(tmp_path):
     one_line(runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--out", "/proc/collide-out"]), "/proc")
 
 
+WRITERS = {  # each command that writes, with OUT where its output goes
+    "compensate": ["compensate", str(DEMO), "-m", str(MODEL), "-o", "OUT/r.parquet"],
+    "locate": ["locate", str(DEMO), "-m", str(MODEL), "-o", "OUT/events.json", "--draws", "0"],
+    "run": ["run", str(DEMO), "-m", str(MODEL), "-o", "OUT", "--draws", "0"],
+    "batch": ["batch", str(DEMO), "-m", str(MODEL), "-o", "OUT", "--sequential", "--draws", "0"],
+    "report": ["report", "EVENTS", "-o", "OUT"],
+    "calibrate": ["calibrate", str(ROOT / "samples" / "logs" / "excitation.parquet"), "-m", str(MODEL),
+                  "-o", "OUT/c.toml"],
+    "excite": ["excite", "-m", str(MODEL), "-o", "OUT/x.csv", "--duration", "10"],
+    "simulate": ["simulate", str(ROOT / "samples" / "scenarios" / "pushes.toml"), "-o", "OUT"],
+}
+
+
+@pytest.fixture(scope="module")
+def events_json(tmp_path_factory):
+    path = tmp_path_factory.mktemp("events") / "events.json"
+    assert runner.invoke(app, ["locate", str(DEMO), "-m", str(MODEL), "-o", str(path), "--draws", "0"]).exit_code == 0
+    return path
+
+
+@pytest.mark.parametrize("place", ["a file", "unwritable"])
+@pytest.mark.parametrize("command", sorted(WRITERS))
+def test_every_command_given_an_impossible_output_says_so_in_one_line(tmp_path, events_json, command, place):
+    if place == "a file":
+        target = tmp_path / "taken"
+        target.write_text("not a folder")
+    else:
+        target = Path("/proc/collide-out")  # not writable, even by root
+    args = [a.replace("OUT", str(target)).replace("EVENTS", str(events_json)) for a in WRITERS[command]]
+    one_line(runner.invoke(app, args), str(target))
+    if place == "a file":
+        assert target.read_text() == "not a folder"
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]  # nothing left beside it
+
+
 def test_a_run_that_fails_leaves_no_folder_and_a_rerun_no_stale_outputs(tmp_path):
     out = tmp_path / "out"
     bad = ROOT / "tests" / "data" / "bad" / "nan.parquet"
