@@ -99,6 +99,7 @@ def test_run_writes_every_output_and_they_satisfy_the_schemas(run_dir):
     assert summary == report["summary"]
     assert summary["matched"] == 4 and summary["false_alarms"] == 0 and summary["link_accuracy"] == 1.0
     assert summary["distance_error_m"]["max"] < 0.005
+    assert "warnings" not in summary
 
 
 def test_html_report_holds_its_figures_and_needs_no_network(run_dir):
@@ -149,6 +150,32 @@ def test_report_command_evaluates_a_locate_output(tmp_path):
     assert result.exit_code == 0, result.stderr
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     assert summary["recall"] == 1.0 and not (tmp_path / "rep" / "events.mcap").exists()
+
+
+@pytest.mark.parametrize("command", ["run", "report"])
+def test_truth_in_another_time_base_than_the_log_is_said_not_silently_scored(tmp_path, command):
+    import pandas as pd
+
+    shifted = pd.read_csv(TRUTH)
+    for col in ("t_start", "t_end", "t_point"):
+        shifted[col] += 1.7e9  # epoch stamps against a log timed from its start
+    epoch = tmp_path / "epoch_truth.csv"
+    shifted.to_csv(epoch, index=False)
+    out = tmp_path / "out"
+    if command == "run":
+        args = ["run", str(DEMO), "-m", str(MODEL), "--truth", str(epoch), "-o", str(out), "--draws", "0"]
+    else:
+        events = tmp_path / "events.json"
+        assert runner.invoke(app, ["locate", str(DEMO), "-m", str(MODEL), "-o", str(events), "--draws", "0"]
+                             ).exit_code == 0
+        args = ["report", str(events), "--truth", str(epoch), "-o", str(out), "--no-mcap"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.stderr
+    assert "none of its 4 true contacts" in result.stderr and "seconds since the epoch" in result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    jsonschema.validate(summary, SCHEMAS["summary"])
+    assert summary["matched"] == 0 and len(summary["warnings"]) == 1
+    assert "none of its 4 true contacts" in (out / "report.md").read_text()
 
 
 def test_report_from_a_raw_log_replays_the_same_residual_as_the_run(run_dir, tmp_path):

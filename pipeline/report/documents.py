@@ -38,6 +38,7 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
              ", ".join("–" if v is None else f"{100 * v:.1f} %" for v in (summary["rel_error_max"] or [None] * 3))),
             ("share of matched events on the true link", _fmt(summary["link_accuracy"])),
         ]
+    rows += [("warning", w) for w in summary.get("warnings", [])]
     return rows
 
 

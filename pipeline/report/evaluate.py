@@ -141,6 +141,30 @@ def same_body(model: RobotModel | None, a: str | None, b: str | None) -> bool:
     return a is not None and b is not None and body_name(model, a) == body_name(model, b)
 
 
+def truth_time_warning(truth: Truth, t_first: float | None, t_last: float | None) -> str | None:
+    """A warning when no true contact falls within the log's time span: the two use different time bases.
+
+    Seconds from the start of a recording against a bag's epoch stamps is the
+    usual cause; every event would otherwise be a false alarm and every
+    contact a miss, without a word.
+    """
+    if not truth.rows or t_first is None or t_last is None:
+        return None
+    starts = [float(r["t_start"]) for r in truth.rows]
+    ends = [float(r["t_end"]) for r in truth.rows]
+    if any(e >= t_first and s <= t_last for s, e in zip(starts, ends, strict=True)):
+        return None
+    hint = ""
+    if t_first > 1e8 > max(ends):
+        hint = ": the log's times look like seconds since the epoch and the truth's like seconds from its start"
+    elif max(ends) > 1e8 > t_first:
+        hint = ": the truth's times look like seconds since the epoch and the log's like seconds from its start"
+    return (f"{truth.source}: none of its {len(truth.rows)} true contacts "
+            f"(t {min(starts):.10g} to {max(ends):.10g} s) falls within the log's time span "
+            f"({t_first:.10g} to {t_last:.10g} s){hint}; every event counts as a false alarm and every contact "
+            "as missed")
+
+
 def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1) -> dict:
     """Add truth fields to each event of ``report`` and return the summary (CONVENTIONS summary.json).
 
