@@ -54,7 +54,8 @@ def compensate(
 
     Example:
 
-        collide compensate samples/logs/demo.parquet -m samples/models/aubo_i5.urdf -o residual.parquet
+        collide compensate samples/logs/demo.parquet \\
+            -m samples/models/aubo_i5.urdf -o residual.parquet
     """
     from pipeline.io.logs import WRENCH_COLUMNS, StreamOptions
     from pipeline.stages.compensate import CompensationOptions, compensate_log
@@ -114,7 +115,8 @@ def locate(
 
     Example:
 
-        collide locate residual.parquet -m samples/models/aubo_i5.toml -o out/events.json
+        collide locate residual.parquet -m samples/models/aubo_i5.toml \\
+            -o out/events.json
     """
     from pipeline.run import locate_input
     from pipeline.stages.events import write_report
@@ -166,7 +168,8 @@ def run(
 
     Example:
 
-        collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml --truth samples/logs/demo_truth.csv -o out
+        collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml \\
+            --truth samples/logs/demo_truth.csv -o out
     """
     from pipeline.run import run_pipeline
 
@@ -257,7 +260,8 @@ def report(
 
     Example:
 
-        collide report out/events.json --truth samples/logs/demo_truth.csv --out out/report
+        collide report out/events.json --truth samples/logs/demo_truth.csv \\
+            --out out/report
     """
     from pipeline.report.evaluate import evaluate, read_truth, truth_time_warning
     from pipeline.report.folder import write_report_folder

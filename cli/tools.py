@@ -85,7 +85,8 @@ def calibrate(
 
     Example:
 
-        collide calibrate samples/logs/excitation.parquet -m samples/models/aubo_i5.toml -o calibrated.toml
+        collide calibrate samples/logs/excitation.parquet \\
+            -m samples/models/aubo_i5.toml -o calibrated.toml
     """
     from pipeline.atomic import write_text_atomic
     from pipeline.io.logs import WRENCH_COLUMNS
@@ -152,7 +153,8 @@ def excite(
 
     Example:
 
-        collide excite -m samples/models/aubo_i5.toml -o excitation.csv --duration 120
+        collide excite -m samples/models/aubo_i5.toml -o excitation.csv \\
+            --duration 120
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv

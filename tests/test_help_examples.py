@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import shlex
 
 import pytest
@@ -16,12 +15,23 @@ runner = CliRunner()
 ORDER = ["model", "inspect", "compensate", "locate", "run", "report", "excite", "calibrate", "simulate", "batch"]
 
 
-def example(command: str) -> list[str]:
-    result = runner.invoke(app, [command, "--help"], env={"COLUMNS": "400"})
+def example(command: str, columns: int = 400) -> list[str]:
+    """The example of ``command --help`` as a shell would read it pasted: ``\\`` continues a line."""
+    result = runner.invoke(app, [command, "--help"], env={"COLUMNS": str(columns)})
     assert result.exit_code == 0
-    lines = [m.group(1) for m in re.finditer(r"^\W*collide (" + command + r" .*?)\W*$", result.stdout, re.M)]
-    assert len(lines) == 1, (command, result.stdout)
-    return shlex.split(lines[0])
+    lines = [line.strip(" │") for line in result.stdout.splitlines()]
+    start = [i for i, line in enumerate(lines) if line.startswith(f"collide {command}")]
+    assert len(start) == 1, (command, result.stdout)
+    text, i = lines[start[0]], start[0]
+    while text.endswith("\\"):
+        i += 1
+        text = text[:-1] + " " + lines[i]
+    return shlex.split(text)[1:]  # without "collide"
+
+
+@pytest.mark.parametrize("command", ORDER)
+def test_each_example_pastes_whole_from_an_80_column_terminal(command):
+    assert example(command, 80) == example(command, 400)  # no line wrapped by the terminal's width
 
 
 def test_the_examples_cover_every_command():
