@@ -30,7 +30,7 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
             ("true contacts matched / missed", f"{summary['matched']} / {summary['missed']}"),
             ("false alarms", f"{summary['false_alarms']} ({_fmt(summary['false_alarms_per_hour'], 1)} per hour)"),
             ("precision / recall", f"{_fmt(summary['precision'])} / {_fmt(summary['recall'])}"),
-            ("detection latency median / p95 / max",
+            ("onset error median / p95 / max (not an alarm latency)",
              f"{_mm(lat['median'])} / {_mm(lat['p95'])} / {_mm(lat['max'])} ms"),
             ("position error median / p95 / max (Euclidean)",
              f"{_mm(dist['median'])} / {_mm(dist['p95'])} / {_mm(dist['max'])} mm"),
@@ -46,7 +46,7 @@ def event_rows(report: dict) -> tuple[list[str], list[list[str]]]:
     truth = any(e.get("truth_id") is not None for e in report["events"])
     head = ["id", "onset [s]", "peak [N]", "link", "case", "point in B [m]", "1σ [mm]"]
     if truth:
-        head += ["truth", "error [mm]", "latency [ms]"]
+        head += ["truth", "error [mm]", "onset error [ms]"]
     body = []
     for e in report["events"]:
         pt = "–" if e["point"] is None else " ".join(f"{v:+.4f}" for v in e["point"])

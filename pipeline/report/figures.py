@@ -185,6 +185,6 @@ def error_figure(report: dict) -> bytes | None:
     a1.set_ylabel("events")
     if lat:
         a2.hist(np.asarray(lat) * 1000, bins=min(30, max(5, len(lat))), color="#145a32")
-    a2.set_xlabel("detection latency [ms] (onset − true start)")
+    a2.set_xlabel("onset error [ms] (refined onset − true start)")
     fig.tight_layout()
     return _png(fig)
