@@ -27,6 +27,7 @@ from pathlib import Path
 
 from .atomic import write_text_atomic
 from .errors import CollideError, InputError
+from .io.tables import TableFile
 from .robot.model import RobotModel
 from .robot.modelfile import model_to_dict
 from .stages.baseline import BaselineOptions
@@ -66,20 +67,13 @@ class LogResult:
 
 def _not_a_log(path: Path) -> bool:
     """True for a readable table without the wrench's moment columns: a truth table, a trajectory."""
-    try:
-        if path.suffix.lower() == ".csv":
-            with path.open(encoding="utf-8", errors="replace") as f:
-                header = f.readline()
-            names = [c.strip().strip('"').lower() for c in header.replace(";", ",").split(",")]
-        elif path.suffix.lower() in (".parquet", ".pq"):
-            import pyarrow.parquet as pq
-
-            names = [n.strip().lower() for n in pq.read_schema(path).names]
-        else:
-            return False
-    except Exception:  # noqa: BLE001 - unreadable: left to the run, which names what is wrong
+    if path.suffix.lower() not in (".csv", ".parquet", ".pq"):
         return False
-    return len(names) > 1 and not {"mx", "my", "mz"} <= set(names)  # a truth table has forces, no moments
+    try:
+        names = TableFile(path).names
+    except CollideError:  # unreadable: left to the run, which names what is wrong
+        return False
+    return not {"mx", "my", "mz"} <= set(names)  # a truth table has forces, no moments
 
 
 def find_logs(inputs: Iterable[str | Path], out: Path | None = None,
