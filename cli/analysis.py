@@ -263,7 +263,7 @@ def report(
         collide report out/events.json --truth samples/logs/demo_truth.csv \\
             --out out/report
     """
-    from pipeline.report.evaluate import evaluate, read_truth, truth_time_warning
+    from pipeline.report.evaluate import evaluate, read_truth
     from pipeline.report.folder import write_report_folder
     from pipeline.stages.stream import residual_timeline
 
@@ -274,11 +274,8 @@ def report(
         timeline = residual_timeline(source, robot)
         truth_table = read_truth(truth, robot) if truth is not None else None
         if truth_table is not None:
-            evaluate(doc, truth_table, robot)
-            mismatch = truth_time_warning(truth_table, timeline.t0, timeline.t_last)
-            if mismatch:
-                warn_later(mismatch)
-                doc["summary"].setdefault("warnings", []).append(mismatch)
+            for w in evaluate(doc, truth_table, robot, span=(timeline.t0, timeline.t_last)).get("warnings", []):
+                warn_later(w)
         write_report_folder(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
                       residual_path=source)
     _print_summary(doc)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .atomic import staged_folder
 from .io.logs import DEFAULT_CHUNK_ROWS
-from .report.evaluate import evaluate, read_truth, truth_time_warning
+from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
 from .robot.model import RobotModel
 from .stages.baseline import BaselineOptions
@@ -95,11 +95,8 @@ def run_pipeline(
                               {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"},
                               detection, locate, start_bias=result.bias)
         if truth_table is not None:
-            evaluate(report, truth_table, model)
-            mismatch = truth_time_warning(truth_table, timeline.t0, timeline.t_last)
-            if mismatch:
-                result.warnings.append(mismatch)
-                report["summary"].setdefault("warnings", []).append(mismatch)
+            evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
+            result.warnings.extend(report["summary"].get("warnings", []))
         if progress is not None:
             progress(result.samples, result.samples, "writing the report")
         kept = [residual_path] if keep_residual else []

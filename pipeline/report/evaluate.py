@@ -165,13 +165,15 @@ def truth_time_warning(truth: Truth, t_first: float | None, t_last: float | None
             "as missed")
 
 
-def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1) -> dict:
+def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1,
+             span: tuple[float | None, float | None] | None = None) -> dict:
     """Add truth fields to each event of ``report`` and return the summary (CONVENTIONS summary.json).
 
     Args:
         report: an events.json document (its events gain truth_id, abs_error, … in place).
         truth: the ground truth.
         model: the robot, to move link-frame truth to each event's peak (its ``q_peak``).
+        span: the log's first and last time; truth outside it gives the summary a warning.
     """
     events = report["events"]
     pairs = match_events(events, truth, tolerance_s)
@@ -245,5 +247,8 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
         "by_force": {k: {"n": len(v), **_stats(v)} for k, v in per_force.items()},
         "missed_ids": [tr["event_id"] for j, tr in enumerate(truth.rows) if j not in matched_truth],
     }
+    mismatch = truth_time_warning(truth, *span) if span is not None else None
+    if mismatch:
+        summary["warnings"] = [mismatch]
     report["summary"] = summary
     return summary
