@@ -45,7 +45,8 @@ def test_jittered_path_agrees_with_savgol_on_uniform_times():
     q, _, _ = analytic(t)
     options = DerivativeOptions(0.021, 3)
     fast = savgol_derivatives(t, q, options)
-    general = _nonuniform(t, q, options.half_width(1e-3), 3)
+    h = options.half_width(1e-3)
+    general = [d.T for d in _nonuniform(t, q.T.copy(), 2 * h + 1, 3, h)]
     np.testing.assert_allclose(general[0], fast[0], atol=1e-8)
     np.testing.assert_allclose(general[1], fast[1], atol=1e-5)
 

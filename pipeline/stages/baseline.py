@@ -260,11 +260,11 @@ class BaselineTracker:
         return None
 
     def _payload(self, t, q, w, t_onset, t_now, dq, ddq) -> Shift | None:
-        from .derivatives import DerivativeOptions, savgol_derivatives
+        from .derivatives import DEFAULT, savgol_derivatives
         from .identify import regressor
 
         if dq is None or ddq is None:
-            dq, ddq = savgol_derivatives(t, q, DerivativeOptions(), axis=-1)
+            dq, ddq = savgol_derivatives(t, q, DEFAULT, axis=-1)
         pick = np.unique(np.linspace(0, t.size - 1, min(FIT_SAMPLES, t.size)).astype(int))
         Y = regressor(self.model, q[:, pick].T, dq[:, pick].T, ddq[:, pick].T, bodies=[self.body])
         K = pick.size

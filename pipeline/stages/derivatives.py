@@ -1,49 +1,110 @@
 """Joint velocities and accelerations from positions, when a log does not carry them.
 
 A local polynomial fit (Savitzky–Golay) over a window given in seconds, so
-the same setting means the same smoothing at any sample rate. On uniformly
-sampled logs it is `scipy.signal.savgol_filter`; where the time steps jitter
-by more than 0.1 %, the polynomial is fitted on the actual sample times.
-At both ends of a log the fit of the first (last) full window is
-evaluated at each end sample, as ``savgol_filter(mode="interp")`` does.
+the same setting means the same smoothing at any sample rate. The fit is
+evaluated at the window's middle (``centred``: it sees half a window of the
+future, the offline default) or at its last sample (``causal``: past samples
+only, what a monitor beside the robot can compute). Where the time steps
+jitter by more than 0.1 %, the polynomial is fitted on the actual sample
+times. Before the first full window (and, centred, after the last one) the
+fit of the first (last) full window is evaluated at each end sample, as
+``savgol_filter(mode="interp")`` does.
+
+The filter weights are computed here on a Legendre basis over the window
+scaled to [-1, 1]: `scipy.signal.savgol_coeffs` fits powers of the raw
+sample offsets, which loses the moments of its weights for long windows of
+high order (its second-derivative weights for 201 samples, order 7, sum to
+1783 where they must sum to 0), and a tuned window can be that long.
 
 The window trades noise for lag-free bias: a polynomial of order ``p`` is
 differentiated exactly, so on smooth motion the error is the residual of
 the fit, growing with window length; encoder noise is amplified by roughly
-``1/window`` for ``dq`` and ``1/window²`` for ``ddq``. `bench/run.py`
-measures it.
+``1/window`` for ``dq`` and ``1/window²`` for ``ddq``. Which window and
+order suit a log is measured on the log itself (`pipeline.stages.tuning`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
-from scipy.signal import savgol_coeffs, savgol_filter
+from numpy.polynomial import legendre
 
 UNIFORM_TOLERANCE = 1e-3
 GAP_FACTOR = 5.0  # a step longer than this many nominal periods is a gap: no filter spans it
+MAX_WINDOW_S = 60.0
 
 
 @dataclass(frozen=True)
 class DerivativeOptions:
-    """Window (s) and polynomial order of the Savitzky–Golay fit."""
+    """Window (s) and polynomial order of the Savitzky–Golay fit; None where the log is to choose.
 
-    window_s: float = 0.05
-    order: int = 3
+    Attributes:
+        window_s: the fit's span (s); None: tuned on the log (`pipeline.stages.tuning`).
+        order: the polynomial's order; None: tuned on the log.
+        causal: fit on past samples only and evaluate at the newest one (no look-ahead).
+    """
+
+    window_s: float | None = None
+    order: int | None = None
+    causal: bool = False
 
     def __post_init__(self) -> None:
         from ..errors import check_number
 
-        check_number("--deriv-window", self.window_s, 0.0, 60.0, above=True, what="s")
-        check_number("--deriv-order", self.order, 2, 9, integer=True, what="ddq needs a quadratic at least")
+        if self.window_s is not None:
+            check_number("--deriv-window", self.window_s, 0.0, MAX_WINDOW_S, above=True, what="s")
+        if self.order is not None:
+            check_number("--deriv-order", self.order, 2, 9, integer=True, what="ddq needs a quadratic at least")
+
+    @property
+    def fixed(self) -> bool:
+        """Whether both the window and the order are given (nothing to tune)."""
+        return self.window_s is not None and self.order is not None
 
     def half_width(self, dt: float) -> int:
-        """Half the window in samples for a sample period ``dt`` (at least ``order``-wide)."""
+        """Half the window in samples for a sample period ``dt`` (at least ``order``-wide).
+
+        Raises:
+            ValueError: the window or the order is still to be tuned.
+        """
+        if not self.fixed:
+            raise ValueError("the derivative window and order are tuned first (pipeline.stages.tuning)")
         # the small offset keeps a window of exactly 2h+0.5 samples from flipping with round-off
         h = int(np.floor(0.5 * self.window_s / dt + 0.5 + 1e-9))
         return max(h, (self.order + 2) // 2)
+
+    def describe(self) -> str:
+        """``"Savitzky-Golay, 0.05 s, order 3"`` (with ``causal`` when it is)."""
+        kind = "causal Savitzky-Golay" if self.causal else "Savitzky-Golay"
+        return f"{kind}, {self.window_s:g} s, order {self.order}"
+
+
+DEFAULT = DerivativeOptions(0.05, 3)  # the fixed setting of earlier versions, and the fallback of tuning
+
+
+@lru_cache(maxsize=256)
+def savgol_weights(W: int, order: int, deriv: int, pos: int, dt: float = 1.0) -> np.ndarray:
+    """Weights that, applied to ``W`` evenly spaced samples, give the fit's ``deriv``-th derivative at
+    sample ``pos`` of the window (0 … W−1), for a sample period ``dt``.
+
+    The least-squares polynomial of ``order`` is fitted on a Legendre basis over
+    the window scaled to [-1, 1], so the weights keep their moments exactly
+    (``Σ w_j x_j^k = d^k/dx^k x^k`` at ``pos``) for any window and order used here.
+    """
+    order = min(order, W - 1)
+    half = 0.5 * (W - 1)
+    x = (np.arange(W) - half) / half
+    V = legendre.legvander(x, order)  # (W, p+1)
+    x0 = (pos - half) / half
+    row = np.array([legendre.legval(x0, legendre.legder(np.eye(order + 1)[k], deriv)) if deriv <= k else 0.0
+                    for k in range(order + 1)])
+    Q, R = np.linalg.qr(V)
+    weights = Q @ np.linalg.solve(R.T, row) / (half * dt) ** deriv  # V (VᵀV)⁻¹ row
+    weights.setflags(write=False)
+    return weights
 
 
 def _uniform(dt: np.ndarray, step: float) -> bool:
@@ -62,7 +123,7 @@ def _fit_at(tau: np.ndarray, y: np.ndarray, order: int, scale: float) -> np.ndar
 def savgol_derivatives(
     t: np.ndarray,
     q: np.ndarray,
-    options: DerivativeOptions = DerivativeOptions(),
+    options: DerivativeOptions = DEFAULT,
     half_width: int | None = None,
     step: float | None = None,
     axis: int = 0,
@@ -73,22 +134,26 @@ def savgol_derivatives(
     Args:
         t: sample times (s), strictly increasing.
         q: (N, n) with ``axis=0``, or (n, N) with ``axis=-1`` (contiguous, faster).
-        options: window (s) and polynomial order.
+        options: window (s), polynomial order, and whether the fit is causal.
         half_width: the window's half-width in samples; by default from
             ``options.window_s`` and the median step. A log read in pieces
             passes the value fixed for the whole log, so every piece filters alike.
         step: the nominal sample period (s), likewise; by default the median step.
-        ends: whether the first / last half-window is wanted; a piece of a
-            longer log skips the end fits where its margins are thrown away
-            (those samples are then left undefined).
+        ends: whether the first / last samples without a full window around
+            (causal: before) them are wanted; a piece of a longer log skips
+            the end fits where its margins are thrown away (those samples are
+            then NaN).
 
     Raises:
-        ValueError: fewer than 3 samples, or an axis other than 0 or -1.
+        ValueError: fewer than 3 samples, an axis other than 0 or -1, or options still to be tuned.
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if axis not in (0, -1):
         raise ValueError("axis is 0 for (N, n) or -1 for (n, N)")
+    if axis == 0:
+        dq, ddq = savgol_derivatives(t, np.ascontiguousarray(q.T), options, half_width, step, -1, ends)
+        return dq.T, ddq.T
     N = t.shape[0]
     if N < 3:
         raise ValueError("at least 3 samples are needed to estimate derivatives")
@@ -96,107 +161,106 @@ def savgol_derivatives(
     dt = float(np.median(dt_all)) if step is None else float(step)
     breaks = np.flatnonzero(dt_all > GAP_FACTOR * dt) + 1
     if breaks.size:
-        return _by_segment(t, q, options, half_width, dt, axis, ends, breaks)
+        return _by_segment(t, q, options, half_width, dt, ends, breaks)
     h = options.half_width(dt) if half_width is None else half_width
     if N < 2 * h + 1:
         h = (N - 1) // 2
     W = 2 * h + 1
     order = min(options.order, W - 1)
+    pos = W - 1 if options.causal else h
     if _uniform(dt_all, dt):
-        if axis == -1 and order >= 2 and N >= 2 * W:
-            return _savgol_rows(q, W, order, dt, ends)
-        dq = savgol_filter(q, W, order, deriv=1, delta=dt, axis=axis, mode="interp")
-        ddq = savgol_filter(q, W, order, deriv=2, delta=dt, axis=axis, mode="interp") if order >= 2 \
-            else np.zeros_like(q)
-        return dq, ddq
-    if axis == -1:
-        dq, ddq = _nonuniform(t, q.T, h, order)
-        return dq.T, ddq.T
-    return _nonuniform(t, q, h, order)
+        return _uniform_rows(q, W, order, pos, dt, ends)
+    return _nonuniform(t, q, W, order, pos, ends)
 
 
-def _by_segment(t, q, options, half_width, dt, axis, ends, breaks):
+def _by_segment(t, q, options, half_width, dt, ends, breaks):
     """Each stretch between gaps filtered on its own, its ends fitted like a log's ends."""
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
     bounds = np.r_[0, breaks, t.size]
     for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
         seg = slice(lo, hi)
-        part = q[:, seg] if axis == -1 else q[seg]
         if hi - lo < 3:
-            d1 = d2 = np.zeros_like(part)
-        else:
-            seg_ends = (ends[0] if k == 0 else True, ends[1] if k == len(bounds) - 2 else True)
-            d1, d2 = savgol_derivatives(t[seg], part, options, half_width, dt, axis, seg_ends)
-        if axis == -1:
-            dq[:, seg], ddq[:, seg] = d1, d2
-        else:
-            dq[seg], ddq[seg] = d1, d2
+            dq[:, seg] = ddq[:, seg] = 0.0
+            continue
+        seg_ends = (ends[0] if k == 0 else True, ends[1] if k == len(bounds) - 2 else True)
+        dq[:, seg], ddq[:, seg] = savgol_derivatives(t[seg], q[:, seg], options, half_width, dt, -1, seg_ends)
     return dq, ddq
 
 
 @njit(cache=True, fastmath=True)
-def _correlate_two(q, c1, c2, d1, d2):  # pragma: no cover - compiled
-    # Both derivative filters in one pass over each contiguous row (the interior only).
+def _correlate_two(q, c1, c2, pos, d1, d2):  # pragma: no cover - compiled
+    # Both derivative filters in one pass over each contiguous row, where the window is whole:
+    # the value at sample i is the fit over samples i - pos … i - pos + W - 1. The sum over the
+    # window is vectorized (fastmath lets it be reordered), but its order depends only on W,
+    # never on where a piece of the log starts: any chunking gives the same bits (tested).
     W = c1.shape[0]
-    h = W // 2
     n, N = q.shape
     for k in range(n):
         row = q[k]
-        for i in range(h, N - h):
+        for i in range(pos, N - (W - 1 - pos)):
             a1 = 0.0
             a2 = 0.0
+            base = i - pos
             for j in range(W):
-                v = row[i - h + j]
+                v = row[base + j]
                 a1 += c1[j] * v
                 a2 += c2[j] * v
             d1[k, i] = a1
             d2[k, i] = a2
 
 
-def _savgol_rows(
-    q: np.ndarray, W: int, order: int, dt: float, ends: tuple[bool, bool] = (True, True)
-) -> tuple[np.ndarray, np.ndarray]:
-    """`savgol_filter(mode="interp")` of both derivatives for (n, N) rows: numba inside, scipy at the ends."""
-    h = W // 2
-    # savgol_coeffs(use="dot") are the weights applied to the window in order
-    c1 = savgol_coeffs(W, order, deriv=1, delta=dt, use="dot")
-    c2 = savgol_coeffs(W, order, deriv=2, delta=dt, use="dot")
+def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
+                  ends: tuple[bool, bool]) -> tuple[np.ndarray, np.ndarray]:
+    """Both derivatives of (n, N) rows sampled every ``dt``, evaluated at window position ``pos``."""
+    c1 = savgol_weights(W, order, 1, pos, dt)
+    c2 = savgol_weights(W, order, 2, pos, dt) if order >= 2 else np.zeros(W)
     q = np.ascontiguousarray(q)
+    N = q.shape[1]
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
-    _correlate_two(q, c1, c2, dq, ddq)
-    N = q.shape[1]
-    for wanted, part, keep in ((ends[0], slice(0, W), slice(0, h)), (ends[1], slice(N - W, N), slice(W - h, W))):
-        if not wanted:
-            dq[:, part][:, keep] = np.nan  # never used: make any use loud
-            ddq[:, part][:, keep] = np.nan
+    _correlate_two(q, c1, c2, pos, dq, ddq)
+    # samples without a whole window at their position: the first (last) window, evaluated there
+    for wanted, first, count in ((ends[0], 0, pos), (ends[1], N - W, W - 1 - pos)):
+        if count == 0:
             continue
-        cols = np.arange(part.start, part.stop)[keep]
-        dq[:, cols] = savgol_filter(q[:, part], W, order, deriv=1, delta=dt, axis=-1, mode="interp")[:, keep]
-        ddq[:, cols] = savgol_filter(q[:, part], W, order, deriv=2, delta=dt, axis=-1, mode="interp")[:, keep]
+        at = np.arange(count) if first == 0 else np.arange(W - count, W)
+        cols = first + at
+        if not wanted:
+            dq[:, cols] = ddq[:, cols] = np.nan  # never used: make any use loud
+            continue
+        window = q[:, first:first + W]
+        dq[:, cols] = window @ np.stack([savgol_weights(W, order, 1, int(p), dt) for p in at], axis=1)
+        ddq[:, cols] = window @ np.stack([savgol_weights(W, order, 2, int(p), dt) for p in at], axis=1) \
+            if order >= 2 else 0.0
     return dq, ddq
 
 
-def _nonuniform(t: np.ndarray, q: np.ndarray, h: int, order: int) -> tuple[np.ndarray, np.ndarray]:
-    N, n = q.shape
-    W = 2 * h + 1
+def _nonuniform(t: np.ndarray, q: np.ndarray, W: int, order: int, pos: int,
+                ends: tuple[bool, bool] = (True, True)) -> tuple[np.ndarray, np.ndarray]:
+    """The fit on the actual sample times, for (n, N) rows, evaluated at window position ``pos``."""
+    n, N = q.shape
     scale = float(t[min(N - 1, W - 1)] - t[0]) or 1.0
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
     step = 65536
     tw = np.lib.stride_tricks.sliding_window_view(t, W)  # (N-W+1, W)
-    qw = np.lib.stride_tricks.sliding_window_view(q, W, axis=0)  # (N-W+1, n, W)
+    qw = np.lib.stride_tricks.sliding_window_view(q, W, axis=1)  # (n, N-W+1, W)
     for lo in range(0, N - W + 1, step):
         hi = min(N - W + 1, lo + step)
-        tau = tw[lo:hi] - t[lo + h:hi + h, None]
-        coef = _fit_at(tau, np.swapaxes(qw[lo:hi], 1, 2), order, scale)
-        dq[lo + h:hi + h] = coef[:, 1] / scale
-        ddq[lo + h:hi + h] = 2.0 * coef[:, 2] / scale**2 if order >= 2 else 0.0
-    # ends: the first / last full window, evaluated at each end sample
-    for idx, window in ((np.arange(h), slice(0, W)), (np.arange(N - h, N), slice(N - W, N))):
+        tau = tw[lo:hi] - t[lo + pos:hi + pos, None]
+        coef = _fit_at(tau, np.moveaxis(qw[:, lo:hi], 0, 2), order, scale)  # (M, p+1, n)
+        dq[:, lo + pos:hi + pos] = coef[:, 1].T / scale
+        ddq[:, lo + pos:hi + pos] = 2.0 * coef[:, 2].T / scale**2 if order >= 2 else 0.0
+    for wanted, idx, window in ((ends[0], np.arange(pos), slice(0, W)),
+                                (ends[1], np.arange(N - (W - 1 - pos), N), slice(N - W, N))):
+        if idx.size == 0:
+            continue
+        if not wanted:
+            dq[:, idx] = ddq[:, idx] = np.nan
+            continue
         tau = t[window][None, :] - t[idx, None]
-        coef = _fit_at(tau, np.broadcast_to(q[window], (idx.size, W, n)), order, scale)
-        dq[idx] = coef[:, 1] / scale
-        ddq[idx] = 2.0 * coef[:, 2] / scale**2 if order >= 2 else 0.0
+        coef = _fit_at(tau, np.broadcast_to(q[:, window].T, (idx.size, W, n)), order, scale)
+        dq[:, idx] = coef[:, 1].T / scale
+        ddq[:, idx] = 2.0 * coef[:, 2].T / scale**2 if order >= 2 else 0.0
     return dq, ddq
