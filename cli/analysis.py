@@ -11,6 +11,9 @@ from rich.table import Table
 
 from .app import app, err, log_progress, out, progress_bar, user_errors, warn, warn_later
 from .options import (
+    CausalOpt,
+    DerivOrderOpt,
+    DerivWindowOpt,
     JointDelayOpt,
     JointTopicOpt,
     LogArg,
@@ -21,6 +24,7 @@ from .options import (
     StageArgs,
     WrenchFileOpt,
     WrenchTopicOpt,
+    derivative_options,
     robot_from_options,
     with_stage_options,
 )
@@ -41,8 +45,9 @@ def compensate(
         typer.Option(metavar="FX FY FZ MX MY MZ", help="Known sensor offset (N, N·m); estimated when absent."),
     ] = None,
     bias_window: Annotated[float, typer.Option(help="Rest window at the start for the bias (s).")] = 0.5,
-    deriv_window: Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")] = 0.05,
-    deriv_order: Annotated[int, typer.Option(help="Savitzky-Golay polynomial order.")] = 3,
+    deriv_window: DerivWindowOpt = "auto",
+    deriv_order: DerivOrderOpt = "auto",
+    causal: CausalOpt = False,
     threads: Annotated[int, typer.Option(help="Threads for the dynamics kernel.")] = 1,
     joint_topic: JointTopicOpt = None,
     wrench_topic: WrenchTopicOpt = None,
@@ -59,14 +64,13 @@ def compensate(
     """
     from pipeline.io.logs import WRENCH_COLUMNS, StreamOptions
     from pipeline.stages.compensate import CompensationOptions, compensate_log
-    from pipeline.stages.derivatives import DerivativeOptions
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
         options = CompensationOptions(
             stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
             bias=bias, bias_window_s=bias_window,
-            derivatives=DerivativeOptions(deriv_window, deriv_order), threads=threads,
+            derivatives=derivative_options(deriv_window, deriv_order, causal), threads=threads,
         )
         with progress_bar("compensating", not as_json) as update:
             result = compensate_log(log, robot, options, out=output, angles=angles, progress=update,
@@ -78,6 +82,7 @@ def compensate(
             "output": str(output), "samples": result.samples, "duration_s": result.duration_s,
             "bias": dict(zip(WRENCH_COLUMNS, map(float, result.bias), strict=True)),
             "bias_source": result.bias_source, "derivatives_estimated": result.derivatives_estimated,
+            "derivatives": result.derivatives,
             "stages": result.stats.as_dict(),
         }, indent=2))
         return
@@ -93,7 +98,7 @@ def compensate(
     out.print(table)
     out.print(f"bias ({result.bias_source}): " + " ".join(f"{v:+.3f}" for v in result.bias))
     if result.derivatives_estimated:
-        out.print(f"dq/ddq estimated from q (Savitzky-Golay, {deriv_window:g} s, order {deriv_order})")
+        out.print(f"dq/ddq estimated from q: {result.derivatives['note']}", markup=False, highlight=False)
     out.print(f"wrote {output}")
 
 

@@ -52,8 +52,13 @@ MaxPitchOpt = Annotated[float, typer.Option(help="Above this |pitch| (m) no poin
 MissToleranceOpt = Annotated[float, typer.Option(help="Largest line-to-surface distance (m) for a point.")]
 DrawsOpt = Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")]
 BiasWindowOpt = Annotated[float, typer.Option(help="Rest window at the start for the sensor bias (s).")]
-DerivWindowOpt = Annotated[float, typer.Option(help="Savitzky-Golay window for dq/ddq from q (s).")]
-DerivOrderOpt = Annotated[int, typer.Option(help="Savitzky-Golay polynomial order.")]
+DerivWindowOpt = Annotated[str, typer.Option(metavar="SECONDS|auto", help="Savitzky-Golay window for dq/ddq from "
+                                             "q (s); auto: the one that leaves the least residual on the log's "
+                                             "motion.")]
+DerivOrderOpt = Annotated[str, typer.Option(metavar="ORDER|auto", help="Savitzky-Golay polynomial order; auto: "
+                                            "tuned with the window.")]
+CausalOpt = Annotated[bool, typer.Option("--causal", help="Past samples only, as a monitor beside the robot: "
+                                         "one-sided derivatives, and each event's alarm time t_alarm.")]
 ThreadsOpt = Annotated[int, typer.Option(help="Threads for the dynamics kernel.")]
 BiasOpt = Annotated[
     tuple[float, float, float, float, float, float] | None,
@@ -95,8 +100,9 @@ STAGE_PARAMETERS = (
     ("miss_tolerance", MissToleranceOpt, 0.02),
     ("draws", DrawsOpt, 200),
     ("bias_window", BiasWindowOpt, 0.5),
-    ("deriv_window", DerivWindowOpt, 0.05),
-    ("deriv_order", DerivOrderOpt, 3),
+    ("deriv_window", DerivWindowOpt, "auto"),
+    ("deriv_order", DerivOrderOpt, "auto"),
+    ("causal", CausalOpt, False),
     ("threads", ThreadsOpt, 1),
     ("bias", BiasOpt, None),
     ("bias_mode", BiasModeOpt, "track"),
@@ -117,13 +123,12 @@ class StageArgs:
     def options(self):
         """``(CompensationOptions, DetectionOptions, LocateOptions)``."""
         from pipeline.stages.compensate import CompensationOptions
-        from pipeline.stages.derivatives import DerivativeOptions
         from pipeline.stages.detect import DetectionOptions
         from pipeline.stages.locate import LocateOptions
 
         return (
             CompensationOptions(bias=self.bias, bias_window_s=self.bias_window, threads=self.threads,
-                                derivatives=DerivativeOptions(self.deriv_window, self.deriv_order)),
+                                derivatives=derivative_options(self.deriv_window, self.deriv_order, self.causal)),
             DetectionOptions(threshold_n=self.threshold, threshold_off_n=self.threshold_off, k_on=self.k_on,
                              k_off=self.k_off, moment_threshold_nm=self.moment_threshold,
                              min_duration_s=self.min_duration, merge_gap_s=self.merge_gap,
@@ -142,6 +147,23 @@ class StageArgs:
         from pipeline.io.logs import StreamOptions
 
         return StreamOptions(self.joint_topic, self.wrench_topic, self.joint_delay, wrench_file)
+
+
+def derivative_options(window: str, order: str = "auto", causal: bool = False):
+    """`DerivativeOptions` from ``--deriv-window``, ``--deriv-order`` (a number or ``auto``) and ``--causal``."""
+    from pipeline.errors import InputError
+    from pipeline.stages.derivatives import DerivativeOptions
+
+    def parse(name: str, text: str, kind, expected: str):
+        if str(text).strip().lower() == "auto":
+            return None
+        try:
+            return kind(text)
+        except ValueError:
+            raise InputError(name, "", f"{expected} or auto, got {text!r}") from None
+
+    return DerivativeOptions(parse("--deriv-window", window, float, "a window in seconds"),
+                             parse("--deriv-order", order, int, "an integer order"), causal)
 
 
 def with_stage_options(command):

@@ -15,11 +15,13 @@ from pipeline.errors import CollideError
 from .app import app, out, user_errors
 from .options import (
     AnglesOpt,
+    DerivOrderOpt,
     DerivWindowOpt,
     ModelOpt,
     SensorMountOpt,
     SensorPoseOpt,
     SensorSignOpt,
+    derivative_options,
     robot_from_options,
 )
 
@@ -71,7 +73,8 @@ def calibrate(
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
     angles: AnglesOpt = "rad",
-    deriv_window: DerivWindowOpt = 0.05,
+    deriv_window: DerivWindowOpt = "auto",
+    deriv_order: DerivOrderOpt = "auto",
     regularization: Annotated[float, typer.Option(help="Ridge toward the nominal model (relative).")] = 1e-9,
     outlier_k: Annotated[float, typer.Option(help="Reject samples beyond this many σ.")] = 5.0,
     stride: Annotated[int, typer.Option(help="Use every k-th sample.")] = 5,
@@ -92,7 +95,6 @@ def calibrate(
     from pipeline.io.logs import WRENCH_COLUMNS
     from pipeline.robot.load import load_model
     from pipeline.stages.compensate import CompensationOptions, compensate_log
-    from pipeline.stages.derivatives import DerivativeOptions
     from pipeline.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
 
     with user_errors():
@@ -100,12 +102,13 @@ def calibrate(
         if output.suffix.lower() != ".toml":
             raise CollideError(f"{output}: a model file ending in .toml")
         options = CalibrationOptions(regularization=regularization, outlier_k=outlier_k, stride=stride)
-        cal = calibrate_logs(robot, logs, options, deriv_window, angles=angles, fit_mount=fit_mount)
+        derivatives = derivative_options(deriv_window, deriv_order)
+        cal = calibrate_logs(robot, logs, options, derivatives, angles=angles, fit_mount=fit_mount)
         names = [str(p) for p in logs]
         write_text_atomic(output, calibrated_model_text(cal, robot, names))
         held = None
         if holdout is not None:
-            comp = CompensationOptions(derivatives=DerivativeOptions(deriv_window))
+            comp = CompensationOptions(derivatives=derivatives)
             before = compensate_log(holdout, robot, comp)
             after = compensate_log(holdout, load_model(output), comp)
             held = (before.stats.rms[-1], after.stats.rms[-1])

@@ -25,6 +25,8 @@ from .stages.compensate import (
     _table_writer,
     refuse_overwriting_inputs,
     residual_table,
+    table_derivatives,
+    table_metadata,
 )
 from .stages.detect import DetectionOptions
 from .stages.events import build_report
@@ -78,7 +80,8 @@ def run_pipeline(
         stream = CompensationStream(log, model, compensation, angles, chunk_rows, mcap_options, progress)
 
         def chunks():
-            with _maybe(_table_writer(residual_path) if keep_residual else None) as write:
+            with _maybe(_table_writer(residual_path, lambda: table_metadata(stream)) if keep_residual else None) \
+                    as write:
                 for piece in stream:
                     if write is not None:
                         write(residual_table(piece))
@@ -93,7 +96,7 @@ def run_pipeline(
         result = stream.result
         report = build_report(model, timeline, found, located,
                               {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"},
-                              detection, locate, start_bias=result.bias)
+                              detection, locate, start_bias=result.bias, derivatives=result.derivatives)
         if truth_table is not None:
             evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
             result.warnings.extend(report["summary"].get("warnings", []))
@@ -135,8 +138,10 @@ def locate_input(
         chunks = ((p["t"], p["q"], p["residual"], p["dq"], p["ddq"]) for p in stream)
     detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path),
                                                  baseline=baseline)
+    derivatives = table_derivatives(path) if is_residual else stream.result.derivatives
     if not is_residual:
         start_bias = stream.result.bias
     source = {"input": str(path), "model": model.source or model.name, "kind": "residual" if is_residual else "log"}
-    report = build_report(model, timeline, detection, located, source, detect_options, locate_options, start_bias)
+    report = build_report(model, timeline, detection, located, source, detect_options, locate_options, start_bias,
+                          derivatives)
     return report, timeline, detection, located

@@ -164,8 +164,8 @@ def test_a_lazy_upward_import_is_caught(tree_with):
 
 
 def test_a_cycle_within_a_package_is_caught(tree_with):
-    root = tree_with("pipeline.stages.derivatives", "from .compensate import CompensationOptions")
-    assert ["pipeline.stages.compensate", "pipeline.stages.derivatives"] in cycles(graph(root), root)
+    root = tree_with("pipeline.stages.locate", "from .stream import EventStream")
+    assert any({"pipeline.stages.locate", "pipeline.stages.stream"} <= set(c) for c in cycles(graph(root), root))
 
 
 def _last_line(path: Path) -> int:

@@ -221,7 +221,7 @@ def test_report_links_match_the_link_frame_point(model, tmp_path):
     report, timeline, detection, located = locate_input(
         log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0), CompensationOptions(stages=("gravity",)))
     again = build_report(model, timeline, detection, located, report["source"], DetectionOptions(threshold_n=2.0),
-                         LocateOptions(draws=0), report["baseline"]["start_bias"])
+                         LocateOptions(draws=0), report["baseline"]["start_bias"], report["derivatives"])
     assert again == report
     for e in report["events"]:
         b = model.body_index(e["link"])

@@ -12,7 +12,7 @@ from pipeline.io.logs import read_log
 from pipeline.robot.load import load_model
 from pipeline.run import locate_input
 from pipeline.stages.baseline import BaselineOptions
-from pipeline.stages.compensate import compensate_log
+from pipeline.stages.compensate import compensate_log, table_derivatives
 from pipeline.stages.detect import (
     DetectionOptions,
     StreamingDetector,
@@ -53,7 +53,8 @@ def whole_log_report(model, path, detect, locate):
     timeline = Timeline()
     timeline.add(chunk.t, chunk.wrench)
     return build_report(model, timeline, detection, located, {"input": str(path), "model": model.source,
-                                                               "kind": "residual"}, detect, locate, table_bias(path))
+                                                               "kind": "residual"}, detect, locate, table_bias(path),
+                        table_derivatives(path))
 
 
 @pytest.mark.parametrize("rows", [97, 1000, 4099, 1 << 20])

@@ -32,12 +32,17 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
             ("precision / recall", f"{_fmt(summary['precision'])} / {_fmt(summary['recall'])}"),
             ("onset error median / p95 / max (not an alarm latency)",
              f"{_mm(lat['median'])} / {_mm(lat['p95'])} / {_mm(lat['max'])} ms"),
+            *([("alarm latency median / p95 / max (causal: t_alarm − true start)",
+                f"{_mm(al['median'])} / {_mm(al['p95'])} / {_mm(al['max'])} ms")]
+              if (al := summary.get("alarm_latency_s")) and summary.get("causal") else []),
             ("position error median / p95 / max (Euclidean)",
              f"{_mm(dist['median'])} / {_mm(dist['p95'])} / {_mm(dist['max'])} mm"),
             ("per-axis relative error max (x, y, z; the paper's measure)",
              ", ".join("–" if v is None else f"{100 * v:.1f} %" for v in (summary["rel_error_max"] or [None] * 3))),
             ("share of matched events on the true link", _fmt(summary["link_accuracy"])),
         ]
+    if summary.get("derivatives"):
+        rows.append(("dq, ddq from q", summary["derivatives"]["note"]))
     rows += [("warning", w) for w in summary.get("warnings", [])]
     return rows
 
@@ -45,16 +50,23 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
 def event_rows(report: dict) -> tuple[list[str], list[list[str]]]:
     truth = any(e.get("truth_id") is not None for e in report["events"])
     head = ["id", "onset [s]", "peak [N]", "link", "case", "point in B [m]", "1σ [mm]"]
+    causal = any("t_alarm" in e for e in report["events"])
+    if causal:
+        head.insert(2, "alarm [s]")
     if truth:
-        head += ["truth", "error [mm]", "onset error [ms]"]
+        head += ["truth", "error [mm]", "onset error [ms]"] + (["alarm latency [ms]"] if causal else [])
     body = []
     for e in report["events"]:
         pt = "–" if e["point"] is None else " ".join(f"{v:+.4f}" for v in e["point"])
         row = [e["id"], f"{e['t_onset']:.3f}", f"{e['peak_force']:.1f}", e["link"] or "–",
                e["case"] + (f" ({e['reason']})" if e.get("reason") else ""), pt, _mm(e["uncertainty_m"])]
+        if causal:
+            row.insert(2, f"{e['t_alarm']:.3f}")
         if truth:
             row += [e.get("truth_id") or "false alarm", _mm(e.get("distance_error")),
                     "–" if e.get("latency_s") is None else f"{1000 * e['latency_s']:.1f}"]
+            if causal:
+                row.append("–" if e.get("alarm_latency_s") is None else f"{1000 * e['alarm_latency_s']:.1f}")
         body.append(row)
     return head, body
 

@@ -181,9 +181,9 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
     sensor_origin = np.asarray(model.sensor.T_B_S)[:3, 3] if model is not None else np.zeros(3)
     for e in events:
         e.update({"truth_id": None, "abs_error": None, "rel_error": None, "distance_error": None,
-                  "distance_error_rel_range": None, "latency_s": None, "force_error_n": None,
+                  "distance_error_rel_range": None, "latency_s": None, "alarm_latency_s": None, "force_error_n": None,
                   "force_direction_error_deg": None, "on_true_link": None})
-    latencies, dist, rel_rows, per_link, per_force = [], [], [], {}, {}
+    latencies, alarms, dist, rel_rows, per_link, per_force = [], [], [], [], {}, {}
     on_link = 0
     with_link = 0
     for i, j in pairs:
@@ -191,6 +191,9 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
         e["truth_id"] = tr["event_id"]
         e["latency_s"] = e["t_onset"] - tr["t_start"]
         latencies.append(e["latency_s"])
+        if e.get("t_alarm") is not None:  # causal runs: when a monitor would have fired
+            e["alarm_latency_s"] = e["t_alarm"] - tr["t_start"]
+            alarms.append(e["alarm_latency_s"])
         true_f = np.array([tr.get("fx"), tr.get("fy"), tr.get("fz")], dtype=float) \
             if all(isinstance(tr.get(k), int | float) for k in ("fx", "fy", "fz")) else None
         if true_f is not None:
@@ -237,16 +240,20 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
         "recall": matched / len(truth) if len(truth) else None,
         "false_alarms_per_hour": (detected - matched) / (duration / 3600.0) if duration > 0 else None,
         "latency_s": _stats(latencies),
+        "alarm_latency_s": _stats(alarms),
         "distance_error_m": _stats(dist),
         "rel_error_max": rel_max,
         "link_accuracy": on_link / with_link if with_link else None,
         "located": sum(e["point"] is not None for e in events),
         "duration_s": duration,
         "truth": truth.source,
+        "causal": bool(report["summary"].get("causal", False)),
         "by_link": {k: {"n": len(v), **_stats(v)} for k, v in sorted(per_link.items())},
         "by_force": {k: {"n": len(v), **_stats(v)} for k, v in per_force.items()},
         "missed_ids": [tr["event_id"] for j, tr in enumerate(truth.rows) if j not in matched_truth],
     }
+    if report.get("derivatives"):
+        summary["derivatives"] = report["derivatives"]
     mismatch = truth_time_warning(truth, *span) if span is not None else None
     if mismatch:
         summary["warnings"] = [mismatch]

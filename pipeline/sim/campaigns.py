@@ -42,8 +42,12 @@ def _limits(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
 
 
 def static_pushes(model: RobotModel, n: int, seed: int = 0, sensor: SensorModel = SENSOR,
-                  hold_s: float = 0.6, magnitudes=(20.0, 80.0), lead_s: float = 1.0) -> tuple[Recording, list[Contact]]:
-    """``n`` step pushes, each in its own random pose held still for ``hold_s`` (the push from 0.15 to 0.45 s).
+                  hold_s: float = 0.6, magnitudes=(20.0, 80.0), lead_s: float = 1.0,
+                  profiles: tuple[str, ...] = ("step",)) -> tuple[Recording, list[Contact]]:
+    """``n`` pushes, each in its own random pose held still for ``hold_s`` (the push from 0.15 to 0.45 s).
+
+    ``profiles`` are taken in turn: ``step`` (full force at once) or ``ramp``
+    (rising linearly to full over the push, as a slow squeeze does).
 
     The first pose is held ``lead_s`` longer, contact-free, for the bias and
     noise windows; the log carries the exact ``dq = ddq = 0`` (the poses
@@ -62,7 +66,8 @@ def static_pushes(model: RobotModel, n: int, seed: int = 0, sensor: SensorModel 
         if not found:
             continue
         c = found[0]
-        contacts.append(Contact(f"c{k + 1}", c.link, c.point_link, c.direction, c.magnitude_n, c.t_start, c.t_end))
+        contacts.append(Contact(f"c{k + 1}", c.link, c.point_link, c.direction, c.magnitude_n, c.t_start, c.t_end,
+                                profile=profiles[k % len(profiles)]))
         first = k == 0
         ts.append((0.0 if first else t0) + np.arange(steps + (int(round(lead_s * RATE_HZ)) if first else 0))
                   / RATE_HZ)

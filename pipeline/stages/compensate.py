@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,8 @@ from ..robot import kernels
 from ..robot.dynamics import base_wrench_parts
 from ..robot.model import RobotModel
 from .derivatives import DerivativeOptions, savgol_derivatives
+from .detect import PERIOD_SAMPLES
+from .tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 
 STAGES = ("bias", "gravity", "inertia")
 REST_SPEED = 0.05  # rad/s: above this in the bias window, the robot is not at rest
@@ -48,7 +50,8 @@ class CompensationOptions:
         stages: which of ``bias``, ``gravity``, ``inertia`` to subtract.
         bias: a known sensor offset (6 values in S, contract sign); estimated when None.
         bias_window_s: length of the rest window at the start used to estimate the bias.
-        derivatives: the Savitzky–Golay window and order for missing ``dq``/``ddq``.
+        derivatives: the Savitzky–Golay window, order and causality for missing ``dq``/``ddq``
+            (a window or order left None is tuned on the log: `pipeline.stages.tuning`).
         backend: ``"auto"`` (compiled kernel where the model allows), ``"numba"`` or ``"numpy"``.
         threads: threads for the compiled kernel.
     """
@@ -114,6 +117,7 @@ class CompensationResult:
     derivatives_estimated: bool
     stats: StageStats
     warnings: list[str]
+    derivatives: dict = field(default_factory=dict)  # the filter used and how it was chosen (`Tuning.as_dict`)
     residual: dict[str, np.ndarray] | None = None  # kept only when asked (small logs)
     sensor_offset: dict | None = None  # what the moment residual says of the sensor's origin (`OffsetFit`)
 
@@ -136,24 +140,22 @@ def _with_margins(chunks: Iterator[LogChunk], margin: int) -> Iterator[tuple[Log
     """Re-cut a stream so each piece carries ``margin`` samples of context on both sides.
 
     Yields ``(piece, lo, hi)``: results are kept for ``piece[lo:hi]``; the
-    pieces' kept ranges tile the log exactly once.
+    pieces' kept ranges tile the log exactly once, whatever the chunk sizes
+    (chunks shorter than the margin are joined until the context is there).
     """
     carry: LogChunk | None = None
-    first = True
+    lo = 0  # index in ``carry`` of its first sample not yet kept
     for chunk in chunks:
         buf = chunk if carry is None else _concat(carry, chunk)
-        lo = 0 if first else margin
         hi = len(buf) - margin
-        if hi <= lo:
+        if hi <= lo or len(buf) < 2 * margin + 1:  # not yet a whole window of context around what is kept
             carry = buf
             continue
         yield buf, lo, hi
-        carry = _slice(buf, hi - margin, len(buf))
-        first = False
-    if carry is not None:
-        lo = 0 if first else margin
-        if len(carry) > lo:
-            yield carry, lo, len(carry)
+        start = max(hi - margin, 0)
+        carry, lo = _slice(buf, start, len(buf)), hi - start
+    if carry is not None and len(carry) > lo:
+        yield carry, lo, len(carry)
 
 
 def _concat(a: LogChunk, b: LogChunk) -> LogChunk:
@@ -177,14 +179,20 @@ class _Pieces:
         self.half_width: int | None = None
         self.step: float | None = None
 
-    def margin(self, reader, first: LogChunk) -> int:
-        """Context each piece needs; fixes the derivative window for the whole log."""
+    def margin(self, first: LogChunk, t_head: np.ndarray) -> int:
+        """Context each piece needs; fixes the derivative window for the whole log.
+
+        The sample period is the median step of the log's first `PERIOD_SAMPLES`
+        steps (``t_head``), not of its first chunk, so that any chunking filters
+        with the same weights.
+        """
         if first.dq is not None and first.ddq is not None:
             return 0
-        dt = float(np.median(np.diff(first.t))) if len(first) > 1 else 1.0
+        dt = float(np.median(np.diff(t_head))) if t_head.size > 1 else 1.0
         self.half_width = self.options.derivatives.half_width(dt)
         self.step = dt
-        return self.half_width + 1
+        # a centred fit needs half a window on each side; a causal one a whole window before
+        return 2 * self.half_width + 1 if self.options.derivatives.causal else self.half_width + 1
 
     def evaluate(self, piece: LogChunk, lo: int, hi: int):
         """Times, joints, velocities, reading, the two predictions and accelerations of ``piece[lo:hi]``."""
@@ -236,12 +244,15 @@ def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = F
     except StopIteration:  # pragma: no cover - the reader raises on empty logs
         return
 
-    def chained():
-        yield first
-        yield from it
-
-    margin = pieces.margin(reader, first)
-    for piece, lo, hi in _with_margins(chained(), margin):
+    head, count = [first], len(first)
+    while count <= PERIOD_SAMPLES:  # the first steps of the log fix its sample period
+        nxt = next(it, None)
+        if nxt is None:
+            break
+        head.append(nxt)
+        count += len(nxt)
+    margin = pieces.margin(first, np.concatenate([c.t for c in head])[:PERIOD_SAMPLES + 1])
+    for piece, lo, hi in _with_margins(itertools.chain(head, it), margin):
         yield pieces.evaluate(piece, lo, hi)
 
 
@@ -256,9 +267,8 @@ def estimate_bias(
     """
     pieces = _Pieces(model, options)
     warnings: list[str] = []
-    acc = np.zeros(6)
-    acc_model = np.zeros(6)
-    count = 0
+    parts: list[np.ndarray] = []  # the window's samples, summed once at the end: the same bits for any chunking
+    model_parts: list[np.ndarray] = []
     t0 = None
     fast = 0.0
     covered = False
@@ -268,9 +278,8 @@ def estimate_bias(
             inside = t < t0 + options.bias_window_s
             model_part = (grav if "gravity" in options.stages else 0) + \
                 (iner if "inertia" in options.stages else 0)
-            acc += (reading - model_part)[:, inside].sum(axis=1)
-            acc_model += (grav + iner)[:, inside].sum(axis=1)
-            count += int(inside.sum())
+            parts.append((reading - model_part)[:, inside])
+            model_parts.append((grav + iner)[:, inside])
             fast = max(fast, float(np.abs(dq[:, inside]).max()) if inside.any() else 0.0)
             if not inside[-1]:
                 covered = True
@@ -281,7 +290,7 @@ def estimate_bias(
     if fast > REST_SPEED:
         warnings.append(f"the robot moves during the bias window (|dq| up to {fast:.3g} rad/s): "
                         "the bias absorbs any model error of that motion")
-    bias, predicted = acc / max(count, 1), acc_model / max(count, 1)
+    bias, predicted = np.concatenate(parts, axis=1).mean(axis=1), np.concatenate(model_parts, axis=1).mean(axis=1)
     _check_sign(path, model, bias, predicted, options)
     return bias, warnings, predicted
 
@@ -387,9 +396,38 @@ class CompensationStream:
         self.path, self.model, self.options, self.angles = path, model, options, angles
         self.chunk_rows, self.mcap, self.progress = min(chunk_rows, rows_for(model)), mcap, progress
         self.result: CompensationResult | None = None
+        self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
+
+    def _tuning(self):
+        """The derivative filter for this log, and the chunks to read when they come from memory.
+
+        A window or order not given is tuned on the log's first minute of motion
+        (`pipeline.stages.tuning`); a log that carries dq and ddq needs no filter.
+        """
+        d, chunks = self.options.derivatives, None
+        if isinstance(self.path, str | Path):
+            with LogReader(self.path, self.model, self.angles, min(self.chunk_rows, 8192), mcap=self.mcap) as reader:
+                if reader.columns.dq is not None and reader.columns.ddq is not None:
+                    return fixed_tuning(d, logged=True), None
+                if d.fixed:
+                    return fixed_tuning(d), None
+                _, stretch = motion_stretch(reader)
+        else:
+            it = iter(self.path)
+            first = next(it)
+            if first.dq is not None and first.ddq is not None:
+                return fixed_tuning(d, logged=True), itertools.chain([first], it)
+            if d.fixed:
+                return fixed_tuning(d), itertools.chain([first], it)
+            read, stretch = motion_stretch(itertools.chain([first], it))
+            chunks = itertools.chain(read, it)
+        if stretch is not None:
+            stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
+        return tune_derivatives(self.model, stretch, d), chunks
 
     def __iter__(self):
-        options, model = self.options, self.model
+        self.tuning, chunks = self._tuning()
+        options, model = replace(self.options, derivatives=self.tuning.options), self.model
         stages = tuple(s for s in STAGES if s in options.stages)
         warnings: list[str] = []
         offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
@@ -415,7 +453,6 @@ class CompensationStream:
                 estimated = reader.columns.ddq is None
                 total, source = reader.n_rows, reader
             else:  # chunks from memory (a live stream, a generator)
-                chunks = iter(self.path)
                 first = next(chunks)
                 estimated, total = first.ddq is None, None
                 source = itertools.chain([first], chunks)
@@ -441,6 +478,7 @@ class CompensationStream:
         if offsets is not None and offsets.warning(model) is not None:
             warnings.append(offsets.warning(model))
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
+                                         derivatives=self.tuning.as_dict(),
                                          sensor_offset=None if offsets is None else offsets.solve())
 
 
@@ -454,6 +492,24 @@ def residual_table(piece: dict) -> dict[str, np.ndarray]:
         part = np.broadcast_to(part, residual.shape)
         table |= {f"{stage}_{c}": part[i] for i, c in enumerate(WRENCH_COLUMNS)}
     return table
+
+
+def table_metadata(stream: CompensationStream) -> dict[str, str]:
+    """The residual table's Parquet metadata: how its derivatives were estimated (``collide.derivatives``, JSON)."""
+    import json
+
+    return {"collide.derivatives": json.dumps(stream.tuning.as_dict())}
+
+
+def table_derivatives(path) -> dict | None:
+    """The derivative record of a residual table written by `compensate_log` (None for CSV or older tables)."""
+    import json
+
+    if not str(path).lower().endswith((".parquet", ".pq")):
+        return None
+    meta = pq.ParquetFile(path).schema_arrow.metadata or {}
+    raw = meta.get(b"collide.derivatives")
+    return None if raw is None else json.loads(raw)
 
 
 def rows_for(model: RobotModel) -> int:
@@ -506,7 +562,7 @@ def compensate_log(
     stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress)
     if out is not None:
         refuse_overwriting_inputs([out], [path, mcap.wrench_file if mcap is not None else None])
-    writer_fn = _table_writer(out) if out is not None else None
+    writer_fn = _table_writer(out, lambda: table_metadata(stream)) if out is not None else None
     kept: list[dict[str, np.ndarray]] = []
     with _maybe(writer_fn) as write:
         for piece in stream:
@@ -561,8 +617,9 @@ class _table_writer:
     (zstd with dictionaries, the default) cost more than the whole pipeline.
     """
 
-    def __init__(self, out: str | Path) -> None:
+    def __init__(self, out: str | Path, metadata: Callable[[], dict[str, str]] | None = None) -> None:
         self.out = Path(out)
+        self.metadata = metadata  # Parquet key-value metadata, asked for at the first write
         suffix = self.out.suffix.lower()
         if suffix not in (".parquet", ".csv"):
             raise InputError(self.out, "", "an output ending in .parquet or .csv")
@@ -580,6 +637,10 @@ class _table_writer:
         return self.write
 
     def _write(self, batch: pa.Table) -> None:
+        if self._writer is None and self.kind == "parquet" and self.metadata is not None:
+            self._schema_metadata = self.metadata()
+        if self.kind == "parquet" and self.metadata is not None:
+            batch = batch.replace_schema_metadata(self._schema_metadata)
         if self._writer is None:
             if self.kind == "parquet":
                 # statistics only where a reader filters (time); no dictionaries, not even for the

@@ -106,6 +106,18 @@ class Event:
     t_peak: float
     t_end: float
     peak_force_n: float
+    alarm: int = -1  # the sample at which a detector seeing only the past fires (see `alarm_count`)
+    t_alarm: float | None = None
+
+
+def alarm_count(options: DetectionOptions, dt: float) -> int:
+    """Samples above the on-level an event needs before it is one: the alarm is raised at the last of them.
+
+    An online monitor fires as soon as the event is certain, i.e. when its time
+    above the on-level first reaches ``min_duration_s``; nothing later (the
+    peak, the end, the refined onset) enters the alarm time.
+    """
+    return max(1, int(np.ceil((options.min_duration_s - 1e-12) / dt - 1e-9)))
 
 
 @dataclass(frozen=True)
@@ -257,10 +269,14 @@ def detect_events(t: np.ndarray, residual: np.ndarray, options: DetectionOptions
     lookback = int(round(ONSET_LOOKBACK_S / dt))
     onsets = np.maximum(onsets, m_starts - lookback)
     onsets = np.maximum(onsets, np.r_[0, m_ends[:-1] + 1])
+    need = alarm_count(options, dt)
+    before = np.r_[0, cum][m_starts]  # samples above the on-level before each event
+    alarms = np.minimum(np.searchsorted(cum, before + need), m_ends)
     events = []
-    for s, e, o in zip(m_starts, m_ends, onsets, strict=True):
+    for s, e, o, a in zip(m_starts, m_ends, onsets, alarms, strict=True):
         p = s + int(np.argmax(fnorm[s:e + 1]))
-        events.append(Event(int(o), int(p), int(e), float(t[o]), float(t[p]), float(t[e]), float(fnorm[p])))
+        events.append(Event(int(o), int(p), int(e), float(t[o]), float(t[p]), float(t[e]), float(fnorm[p]),
+                            int(a), float(t[a])))
     return Detection(events, noise, float(on), float(off), float(band))
 
 
@@ -289,6 +305,8 @@ class _Open:
     peak_force: float
     on_count: int
     open: bool  # its last run reaches the end of the chunk seen last
+    alarm: int = -1
+    t_alarm: float | None = None
 
 
 class StreamingDetector:
@@ -318,6 +336,7 @@ class StreamingDetector:
         self.current: _Open | None = None
         self.previous_end = -1  # index of the last sample of the last event kept
         self.lookback = int(round(ONSET_LOOKBACK_S / dt))
+        self.need = alarm_count(options, dt)
         self.tail_t = np.zeros(0)  # the times of the last `lookback` samples before this chunk
 
     @property
@@ -370,7 +389,11 @@ class StreamingDetector:
             p = s + int(np.argmax(fnorm[s:e + 1]))
             if fnorm[p] > cur.peak_force:  # ties keep the earlier sample, as argmax does
                 cur.peak, cur.t_peak, cur.peak_force = n0 + p, float(t[p]), float(fnorm[p])
-            cur.on_count += int(cum[e + 1] - cum[s])
+            run_on = int(cum[e + 1] - cum[s])
+            if cur.alarm < 0 and cur.on_count + run_on >= self.need:  # the alarm sample is in this run
+                k = s + int(np.searchsorted(cum[s + 1:e + 2] - cum[s], self.need - cur.on_count))
+                cur.alarm, cur.t_alarm = n0 + k, float(t[k])
+            cur.on_count += run_on
             cur.end, cur.t_end, cur.open = n0 + int(e), float(t[e]), bool(e == N - 1)
         if quiet.size:
             self.last_quiet = n0 + int(quiet[-1])
@@ -403,4 +426,6 @@ class StreamingDetector:
         if cur.on_count * self.dt < self.options.min_duration_s - 1e-12:
             return []
         self.previous_end = max(self.previous_end, cur.end)
-        return [Event(cur.onset, cur.peak, cur.end, cur.t_onset, cur.t_peak, cur.t_end, cur.peak_force)]
+        alarm, t_alarm = (cur.alarm, cur.t_alarm) if cur.alarm >= 0 else (cur.end, cur.t_end)
+        return [Event(cur.onset, cur.peak, cur.end, cur.t_onset, cur.t_peak, cur.t_end, cur.peak_force,
+                      alarm, t_alarm)]

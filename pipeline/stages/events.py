@@ -35,7 +35,7 @@ def _num(x) -> float | None:
     return None if x is None else float(x)
 
 
-def event_record(model: RobotModel, index: int, loc: Located, start_bias=None) -> dict:
+def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, causal: bool = False) -> dict:
     """One entry of ``events`` (CONVENTIONS "Event report").
 
     ``baseline`` is the tracked sensor baseline at the onset, relative to the
@@ -48,11 +48,13 @@ def event_record(model: RobotModel, index: int, loc: Located, start_bias=None) -
         b = model.body_index(loc.link)
         R, o = forward_kinematics(model, loc.q_peak[None])
         point_link = R[0, b].T @ (loc.point - o[0, b])
+    alarm = {"t_alarm": ev.t_alarm} if causal else {}  # CONVENTIONS: a causal run adds t_alarm
     return {
         "id": f"e{index + 1}",
         "t_onset": ev.t_onset,
         "t_peak": ev.t_peak,
         "t_end": ev.t_end,
+        **alarm,
         "duration_s": ev.t_end - ev.t_onset,
         "peak_force": ev.peak_force_n,
         "force": _vec(loc.force_b),
@@ -85,16 +87,22 @@ def build_report(
     detect_options: DetectionOptions,
     locate_options: LocateOptions,
     start_bias=None,
+    derivatives: dict | None = None,
 ) -> dict:
     """The whole ``events.json`` document (``timeline``: the log's `Timeline`, for its span).
 
     ``start_bias``: the sensor bias compensation started from (S), when known.
+    ``derivatives``: how dq and ddq were estimated (`Tuning.as_dict`), when the
+    log was compensated here; a causal one gives each event its ``t_alarm``.
     """
-    events = [event_record(model, i, loc, start_bias) for i, loc in enumerate(located)]
+    causal = bool(derivatives and derivatives.get("causal"))
+    events = [event_record(model, i, loc, start_bias, causal) for i, loc in enumerate(located)]
+    extra = {"derivatives": derivatives} if derivatives else {}
     return {
         "format": FORMAT,
         "source": source,
         "options": {"detect": _options(detect_options), "locate": _options(locate_options)},
+        **extra,
         "noise": {"sigma": dict(zip(AXES, map(float, detection.noise.sigma), strict=True)),
                   "source": detection.noise.source},
         "thresholds": {"on_n": detection.on_n, "off_n": detection.off_n, "band_n": detection.band_n},
@@ -108,6 +116,8 @@ def build_report(
             "located": sum(e["point"] is not None for e in events),
             "duration_s": float(timeline.duration_s),
             "t_start": timeline.t0,
+            "causal": causal,
+            **extra,
         },
     }
 
@@ -126,12 +136,12 @@ def _options(opts) -> dict:
 
 
 VECTOR_FIELDS = ("force", "moment", "point", "point_link", "normal", "abs_error")
-CSV_FIELDS = ("id", "t_onset", "t_peak", "t_end", "duration_s", "peak_force", "force", "moment", "pitch",
+CSV_FIELDS = ("id", "t_onset", "t_peak", "t_end", "t_alarm", "duration_s", "peak_force", "force", "moment", "pitch",
               "samples", "link", "case", "point", "point_link", "normal", "line_miss", "uncertainty_m", "reason")
 
 
-TRUTH_FIELDS = ("truth_id", "distance_error", "abs_error", "latency_s", "on_true_link", "force_error_n",
-                "force_direction_error_deg")
+TRUTH_FIELDS = ("truth_id", "distance_error", "abs_error", "latency_s", "alarm_latency_s", "on_true_link",
+                "force_error_n", "force_direction_error_deg")
 
 
 def to_csv(report: dict) -> str:

@@ -210,6 +210,7 @@ class Calibration:
     notes: list[str]
     physical: bool = True
     combinations: list[dict[str, float]] = field(default_factory=list)
+    derivatives: dict = field(default_factory=dict)  # the derivative filter the fit used (`Tuning.as_dict`)
 
 
 def _physical(p10: np.ndarray) -> tuple[bool, str]:
@@ -480,9 +481,16 @@ MOUNT_ROUNDS = 4  # inertial fit and mount fit in turn, at most this many times
 
 
 def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = CalibrationOptions(),
-                   derivative_window_s: float = 0.05, streams=None, angles: str = "rad",
+                   derivatives=None, streams=None, angles: str = "rad",
                    fit_mount: bool = False) -> Calibration:
     """Read contact-free logs, estimate their derivatives, and `fit`.
+
+    ``derivatives``: the `DerivativeOptions` for logs without dq/ddq; a window
+    or order left None is tuned with the fit: the parameters are fitted with
+    the default filter, the filter is tuned on the first log's motion with
+    the fitted model (`pipeline.stages.tuning`; the nominal model's error
+    would hide what the filter does), and the parameters fitted again with it.
+    The choice is ``Calibration.derivatives``.
 
     ``fit_mount``: also fit the sensor origin's translation. The moment
     residual of a sensor whose origin is off by ``d`` is ``Δf × d``; the
@@ -490,9 +498,10 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     moved each time, until the offset stops changing (0.1 mm).
     """
     from ..io.logs import read_log
-    from .derivatives import DerivativeOptions, savgol_derivatives
+    from .derivatives import DEFAULT, DerivativeOptions, savgol_derivatives
+    from .tuning import fixed_tuning, motion_stretch, tune_derivatives
 
-    data = []
+    chunks = []
     for p in paths:
         chunk = read_log(p, model, angles, mcap=streams)
         if len(chunk) < MIN_SAMPLES:
@@ -500,15 +509,39 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
 
             raise InputError(p, "", f"a contact-free log of at least {MIN_SAMPLES} samples to calibrate on, got "
                              f"{len(chunk)}")
-        q = chunk.q
-        if chunk.dq is not None and chunk.ddq is not None:
-            dq, ddq = chunk.dq, chunk.ddq
-        else:
-            dq, ddq = savgol_derivatives(chunk.t, q, DerivativeOptions(derivative_window_s), axis=-1)
-            if chunk.dq is not None:
-                dq = chunk.dq
-        data.append((q.T, dq.T, ddq.T, (chunk.wrench * model.sensor.sign).T))
-    cal = fit(model, data, options)
+        chunks.append(chunk)
+
+    def samples(filter_options):
+        data = []
+        for chunk in chunks:
+            q = chunk.q
+            if chunk.dq is not None and chunk.ddq is not None:
+                dq, ddq = chunk.dq, chunk.ddq
+            else:
+                dq, ddq = savgol_derivatives(chunk.t, q, filter_options, axis=-1)
+                if chunk.dq is not None:
+                    dq = chunk.dq
+            data.append((q.T, dq.T, ddq.T, (chunk.wrench * model.sensor.sign).T))
+        return data
+
+    asked = derivatives if derivatives is not None else DerivativeOptions()
+    logged = all(c.dq is not None and c.ddq is not None for c in chunks)
+    if logged or asked.fixed:
+        tuning = fixed_tuning(asked, logged=logged)
+        data = samples(tuning.options)
+        cal = fit(model, data, options)
+    else:
+        first = DerivativeOptions(asked.window_s or DEFAULT.window_s, asked.order or DEFAULT.order, asked.causal)
+        cal = fit(model, samples(first), options)
+        _, stretch = motion_stretch(iter(chunks[:1]))
+        if stretch is not None:
+            stretch["wrench"] = stretch["wrench"] * float(model.sensor.sign) - cal.bias[:, None]
+        tuning = tune_derivatives(cal.model, stretch, asked)
+        data = samples(tuning.options)
+        cal = fit(model, data, options)
+    note = f"dq, ddq from q: {tuning.note}" if tuning.source != "logged" else tuning.note
+    cal.derivatives = tuning.as_dict()
+    cal.notes.append(note)
     if not fit_mount:
         return cal
     moved = np.zeros(3)
@@ -524,6 +557,8 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     cal.notes.append("sensor mount fitted: its origin moved by (" + ", ".join(f"{1000 * v:+.1f}" for v in moved)
                      + ") mm in S, last step's standard errors (" + ", ".join(f"{1000 * v:.2f}" for v in std)
                      + ") mm; rotation not fitted")
+    cal.derivatives = tuning.as_dict()
+    cal.notes.append(note)
     return cal
 
 

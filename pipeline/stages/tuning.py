@@ -1,0 +1,252 @@
+"""The derivative filter's window and order, chosen on the log itself.
+
+On contact-free motion the compensation's residual is the sensor's noise
+plus what the derivative estimate gets wrong, times the robot's inertia. Too
+short a window passes the encoder's quantization (amplified about ``1/W²``
+in ``ddq``); too long a one, or too low an order, bends the motion. Both
+show in the residual, and which wins depends on the encoder, the rate, the
+motion's bandwidth and the robot's inertia, all of which the log shows. So
+candidates (windows of 10 ms to 0.45 s, orders 2 to 7, centred or causal as
+asked) are tried on a stretch of the log's motion, and the one that leaves
+the least residual is kept.
+
+The stretch is the first `TUNE_S` seconds after the robot starts moving
+(contacts in it are masked out on a first residual); the residual is
+evaluated on an even grid of at most `GRID_POINTS` samples of it, each
+axis scored relative to the best candidate on that axis, so forces and
+moments weigh alike. Without motion in the stretch nothing is measured and
+`DEFAULT` (50 ms, order 3) is used, which the record says.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numba import njit
+
+from ..robot import kernels
+from ..robot.dynamics import base_wrench_parts
+from ..robot.model import RobotModel
+from .derivatives import DEFAULT, GAP_FACTOR, DerivativeOptions, savgol_weights
+
+CANDIDATE_WINDOWS_S = (0.01, 0.014, 0.02, 0.028, 0.04, 0.05, 0.056, 0.08, 0.11, 0.16, 0.22, 0.32, 0.45)
+CANDIDATE_ORDERS = (2, 3, 4, 5, 6, 7)
+TUNE_S = 60.0  # seconds of motion the candidates are tried on
+GRID_POINTS = 4000  # samples of that stretch the residual is evaluated at
+GRID_POINTS_GENERAL = 400  # as many, for a model beyond the compiled kernel (evaluated in numpy, far slower)
+MOVING_RAD_S = 0.05  # a joint faster than this is moving
+CONTACT_K = 8.0  # a residual this many robust σ from its median is a contact (masked, with a margin)
+CONTACT_MARGIN_S = 0.3
+TIE = 1.02  # a candidate within 2 % of the best is no better than the default-nearest one
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """The derivative filter chosen for a log, and how.
+
+    Attributes:
+        options: the window, order and causality used.
+        source: ``"tuned"``, ``"given"``, ``"logged"`` (the log carries dq and ddq) or ``"default"``.
+        note: how it was chosen, in words (printed and recorded).
+        seconds: seconds of motion the candidates were tried on (0 when none were).
+        candidates: ``(window_s, order, score)`` of the best few, best first; the score is the
+            mean over axes of the residual variance relative to the best candidate's on that axis.
+    """
+
+    options: DerivativeOptions
+    source: str
+    note: str
+    seconds: float = 0.0
+    candidates: tuple = field(default_factory=tuple)
+
+    def as_dict(self) -> dict:
+        """The record written to events.json, summary.json and the residual table's metadata."""
+        return {"window_s": self.options.window_s, "order": self.options.order, "causal": self.options.causal,
+                "source": self.source, "note": self.note, "tuned_on_s": self.seconds,
+                "candidates": [{"window_s": w, "order": o, "score": s} for w, o, s in self.candidates]}
+
+
+def fixed_tuning(options: DerivativeOptions, logged: bool = False) -> Tuning:
+    """The record of a filter that is not tuned: given, or not needed (the log carries dq and ddq)."""
+    if logged:
+        return Tuning(options if options.fixed else replace(DEFAULT, causal=options.causal), "logged",
+                      "dq and ddq are logged: no derivative filter")
+    return Tuning(options, "given", f"{options.describe()} (given)")
+
+
+def motion_stretch(chunks: Iterator) -> tuple[list, dict | None]:
+    """Read chunks until `TUNE_S` seconds of motion are seen.
+
+    Returns:
+        ``(read, stretch)``: the chunks read (to be replayed by a caller that
+        cannot read the log twice) and the contiguous stretch as
+        ``{"t", "q", "dq", "wrench"}`` from the first moving sample on (None
+        when the robot never moves in what was read).
+    """
+    read: list = []
+    pieces: list = []
+    start = None
+    last = None  # the previous chunk's last sample: the steps across chunk borders count too
+    for chunk in chunks:
+        read.append(chunk)
+        t, q = chunk.t, chunk.q
+        if start is None and t.size:
+            tt = t if last is None else np.r_[last[0], t]
+            qq = q if last is None else np.concatenate([last[1], q], axis=1)
+            last = (t[-1:], q[:, -1:])
+            if tt.size > 1:
+                speed = np.abs(np.diff(qq, axis=1)).max(axis=0) / np.maximum(np.diff(tt), 1e-12)
+                moving = np.flatnonzero(speed > MOVING_RAD_S) - (tt.size - t.size)  # index of the step's start
+                if moving.size:
+                    start = (len(read) - 1, int(moving[0]))
+                    if start[1] < 0:  # the first moving step began at the previous chunk's last sample
+                        pieces.append((read[-2], len(read[-2].t) - 1))
+        if start is not None:
+            lo = max(start[1], 0) if len(read) - 1 == start[0] else 0
+            pieces.append((chunk, lo))
+            if chunk.t[-1] - pieces[0][0].t[pieces[0][1]] >= TUNE_S:
+                break
+    if start is None:
+        return read, None
+
+    def cat(get):
+        parts = [get(c) for c, _ in pieces]
+        if any(p is None for p in parts):
+            return None
+        return np.concatenate([p[..., lo:] for p, (_, lo) in zip(parts, pieces, strict=True)], axis=-1)
+
+    t = cat(lambda c: c.t)
+    keep = t < t[0] + TUNE_S
+    return read, {"t": t[keep], "q": cat(lambda c: c.q)[:, keep],
+                  "dq": None if cat(lambda c: c.dq) is None else cat(lambda c: c.dq)[:, keep],
+                  "wrench": cat(lambda c: c.wrench)[:, keep]}
+
+
+def _candidates(options: DerivativeOptions, dt: float, n_samples: int) -> list[DerivativeOptions]:
+    windows = (options.window_s,) if options.window_s is not None else CANDIDATE_WINDOWS_S
+    orders = (options.order,) if options.order is not None else CANDIDATE_ORDERS
+    seen, out = set(), []
+    for o in orders:
+        for w in windows:
+            cand = DerivativeOptions(w, o, options.causal)
+            W = 2 * cand.half_width(dt) + 1
+            if W <= o + 1 or W > n_samples // 4 or (W, o) in seen:  # an order needs more samples than terms
+                continue
+            seen.add((W, o))
+            out.append(cand)
+    return out
+
+
+@njit(cache=True, fastmath=True)
+def _filter_at(q, c1, c2, pos, points, d1, d2):  # pragma: no cover - compiled
+    # both filters of (n, N) rows at the given samples only (each with a whole window there)
+    W = c1.shape[0]
+    for k in range(q.shape[0]):
+        row = q[k]
+        for m in range(points.shape[0]):
+            base = points[m] - pos
+            a1 = 0.0
+            a2 = 0.0
+            for j in range(W):
+                v = row[base + j]
+                a1 += c1[j] * v
+                a2 += c2[j] * v
+            d1[k, m] = a1
+            d2[k, m] = a2
+
+
+def _derivatives_at(q: np.ndarray, W: int, order: int, causal: bool, dt: float, points: np.ndarray):
+    """dq and ddq of (n, N) rows at sample indices ``points`` (each with a whole window there)."""
+    pos = W - 1 if causal else W // 2
+    d1 = np.empty((q.shape[0], points.size))
+    d2 = np.empty_like(d1)
+    _filter_at(np.ascontiguousarray(q), savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt),
+               pos, points.astype(np.int64), d1, d2)
+    return d1, d2
+
+
+def _predict(model: RobotModel, q, dq, ddq) -> np.ndarray:
+    if kernels.supports(model):
+        g, i = kernels.base_wrench_joint_major(model, q, dq, ddq)
+        return g + i
+    g, i = base_wrench_parts(model, q.T, dq.T, ddq.T, frame="sensor")
+    return (g + i).T
+
+
+def tune_derivatives(model: RobotModel, stretch: dict | None, options: DerivativeOptions) -> Tuning:
+    """Choose the derivative filter's window and order (those not given) on a stretch of motion.
+
+    Args:
+        model: the robot, as it is to be compensated.
+        stretch: `motion_stretch`'s ``{"t", "q", "dq", "wrench"}`` (wrench in S, contract sign), or None.
+        options: what is fixed already (a given window or order, causality).
+
+    Returns:
+        The choice and its record; `DEFAULT` (with the asked causality) when there is nothing to measure.
+    """
+    if options.fixed:
+        return fixed_tuning(options)
+    fallback = replace(DEFAULT, window_s=options.window_s or DEFAULT.window_s,
+                       order=options.order or DEFAULT.order, causal=options.causal)
+    if stretch is None:
+        return Tuning(fallback, "default", f"{fallback.describe()}: the robot does not move in the part of the "
+                      "log read to tune it")
+    t, q, wrench = stretch["t"], stretch["q"], stretch["wrench"]
+    dt = float(np.median(np.diff(t)))
+    cands = _candidates(options, dt, t.size)
+    gaps = np.diff(t) > GAP_FACTOR * dt
+    if not cands or t.size < 200:
+        return Tuning(fallback, "default", f"{fallback.describe()}: too little motion to tune it "
+                      f"({t[-1] - t[0]:.2f} s)")
+    reach = max(2 * c.half_width(dt) + 1 for c in cands)
+    valid = np.arange(reach, t.size - reach)
+    if gaps.any():  # no window may span a gap in the samples
+        near = np.convolve(np.r_[gaps, False].astype(float), np.ones(2 * reach + 1), mode="same") > 0
+        valid = valid[~near[valid]]
+    if valid.size < 100:
+        return Tuning(fallback, "default", f"{fallback.describe()}: too little gap-free motion to tune it")
+    budget = GRID_POINTS if kernels.supports(model) else GRID_POINTS_GENERAL
+    points = valid[np.unique(np.linspace(0, valid.size - 1, min(budget, valid.size)).astype(int))]
+    q_at = np.ascontiguousarray(q[:, points])
+    logged_dq = None if stretch.get("dq") is None else np.ascontiguousarray(stretch["dq"][:, points])
+    w_at = wrench[:, points]
+    residuals = []
+    for c in cands:
+        W = 2 * c.half_width(dt) + 1
+        dq, ddq = _derivatives_at(q, W, c.order, c.causal, dt, points)
+        dq = logged_dq if logged_dq is not None else dq
+        residuals.append(w_at - _predict(model, q_at, np.ascontiguousarray(dq), np.ascontiguousarray(ddq)))
+    residuals = np.stack(residuals)  # (C, 6, P)
+    # contacts, found on the residual of the candidate nearest the default, are left out (with a margin)
+    near_default = int(np.argmin([abs(np.log(c.window_s / DEFAULT.window_s)) + abs(c.order - DEFAULT.order)
+                                  for c in cands]))
+    ref = residuals[near_default]
+    dev = ref - np.median(ref, axis=1, keepdims=True)
+    sigma = 1.4826 * np.median(np.abs(dev), axis=1, keepdims=True) + 1e-12
+    hit = np.any(np.abs(dev) > CONTACT_K * sigma, axis=0)
+    margin = int(np.ceil(CONTACT_MARGIN_S / dt))
+    hit_t = t[points[hit]]
+    quiet = np.ones(points.size, dtype=bool)
+    if hit_t.size:
+        k = np.searchsorted(hit_t, t[points])
+        before = np.abs(t[points] - hit_t[np.maximum(k - 1, 0)])
+        after = np.abs(hit_t[np.minimum(k, hit_t.size - 1)] - t[points])
+        quiet = np.minimum(before, after) > margin * dt
+    if quiet.sum() < 100:
+        quiet[:] = True
+    r = residuals[:, :, quiet]
+    var = np.var(r, axis=2)  # (C, 6)
+    score = np.mean(var / np.maximum(var.min(axis=0, keepdims=True), 1e-300), axis=1)
+    order = np.argsort(score, kind="stable")
+    if score[near_default] <= TIE * score[order[0]]:  # no measurable gain: keep the familiar setting
+        order = np.r_[near_default, order[order != near_default]]
+    best = cands[int(order[0])]
+    seconds = float(t[-1] - t[0])
+    rms_best = np.sqrt(var[order[0]])
+    note = (f"{best.describe()}: tuned on {seconds:.0f} s of motion ({len(cands)} windows and orders tried; "
+            f"residual rms {', '.join(f'{v:.3g}' for v in rms_best[:3])} N, "
+            f"{', '.join(f'{v:.3g}' for v in rms_best[3:])} N·m)")
+    top = tuple((cands[k].window_s, cands[k].order, float(score[k])) for k in order[:5])
+    return Tuning(best, "tuned", note, seconds, top)
