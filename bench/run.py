@@ -39,6 +39,10 @@ from pipeline.robot.load import load_model  # noqa: E402
 from pipeline.stages.compensate import CompensationOptions  # noqa: E402
 from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
 from pipeline.stages.detect import DetectionOptions  # noqa: E402
+from pipeline.stages.tuning import tune_derivatives  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "bench"))
+from online import bench_causal, bench_tuning  # noqa: E402
 
 MODEL_PATH = ROOT / "samples" / "models" / "aubo_i5.toml"
 
@@ -319,15 +323,20 @@ def bench_derivatives(model) -> None:
     g_true, i_true = base_wrench_parts(model, q, dq, ddq)
     peak = np.abs(i_true).max(axis=0)
     print(f"  peak inertial wrench: force {peak[:3].max():.2f} N, moment {peak[3:].max():.2f} N·m")
-    print("  window   ddq rms err   residual rms (force, moment)   worst axis / its peak")
-    for window in (0.011, 0.025, 0.051, 0.101, 0.201):
-        dq_e, ddq_e = savgol_derivatives(t, q_enc, DerivativeOptions(window, 3))
+    print("  window                     ddq rms err   residual rms (force, moment)   worst axis / its peak")
+    tuned = tune_derivatives(model, {"t": t, "q": q_enc.T.copy(), "dq": None, "wrench": (g_true + i_true).T.copy()},
+                             DerivativeOptions()).options
+    settings = [(0.011, 3, ""), (0.025, 3, ""), (0.051, 3, " (fixed default)"), (0.101, 3, ""), (0.201, 3, ""),
+                (tuned.window_s, tuned.order, f", order {tuned.order} (auto)")]
+    for window, order, note in settings:
+        dq_e, ddq_e = savgol_derivatives(t, q_enc, DerivativeOptions(window, order))
         g, i = base_wrench_parts(model, q_enc, dq_e, ddq_e)
         res = (g + i - g_true - i_true)[200:-200]
         rms = np.sqrt((res**2).mean(axis=0))
         worst = (np.abs(res).max(axis=0) / peak).max()
         ddq_rms = np.sqrt(((ddq_e - ddq)[200:-200] ** 2).mean())
-        print(f"  {window * 1000:5.0f} ms  {ddq_rms:9.4f} rad/s²   {rms[:3].max():8.4f} N  {rms[3:].max():8.4f} N·m"
+        label = f"{window * 1000:5.0f} ms{note}"
+        print(f"  {label:<26} {ddq_rms:9.4f} rad/s²   {rms[:3].max():8.4f} N  {rms[3:].max():8.4f} N·m"
               f"          {100 * worst:6.2f} %")
 
 
@@ -351,6 +360,8 @@ def main() -> None:
     bench_real_sensors(args.quick)
     bench_mcap(model, args.quick)
     bench_mcap_stream((5.0, 15.0) if args.quick else (10.0, 60.0))
+    bench_tuning(args.quick)
+    bench_causal(args.quick)
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
@@ -399,9 +410,12 @@ def bench_localization(model, quick: bool) -> None:
         rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=encoder)
         pq.write_table(pa.table(rec.columns), tmp / "contacts.parquet")
         rows = {}
-        for name, opts in (("collide (plateau mean in the link frame)", LocateOptions(draws=0)),
-                           ("paper's method (one sample, at the peak)", LocateOptions(draws=0, plateau=1.0))):
-            report, *_ = locate_input(tmp / "contacts.parquet", model, DetectionOptions(), opts)
+        fixed = CompensationOptions(derivatives=DerivativeOptions(0.05, 3))
+        for name, opts, comp in (
+                ("collide (plateau mean in the link frame)", LocateOptions(draws=0), None),
+                ("collide, derivative filter fixed at 50 ms", LocateOptions(draws=0), fixed),
+                ("paper's method (one sample, at the peak)", LocateOptions(draws=0, plateau=1.0), None)):
+            report, *_ = locate_input(tmp / "contacts.parquet", model, DetectionOptions(), opts, compensation=comp)
             rows[name] = _score(model, report, rec.truth)
         print(f"  {len(contacts)} pushes of 20-80 N during motion, each 0.3 s:")
         base = rows["paper's method (one sample, at the peak)"]
