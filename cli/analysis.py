@@ -98,7 +98,7 @@ def compensate(
     out.print(table)
     out.print(f"bias ({result.bias_source}): " + " ".join(f"{v:+.3f}" for v in result.bias))
     if result.derivatives_estimated:
-        out.print(f"dq/ddq estimated from q: {result.derivatives['note']}", markup=False, highlight=False)
+        out.print(f"derivatives: {result.derivatives['note']}", markup=False, highlight=False)
     out.print(f"wrote {output}")
 
 
@@ -169,7 +169,9 @@ def run(
     """The whole pipeline: compensate, detect, locate, evaluate, report.
 
     Writes DIR/residual.parquet, events.json, events.csv, summary.json, report.md,
-    report.html, annotations.csv and events.mcap.
+    report.html, annotations.csv and events.mcap. With --causal each event also
+    gets t_alarm, when a monitor seeing only the past would fire, and the summary
+    the alarm latency beside the onset error.
 
     Example:
 

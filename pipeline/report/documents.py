@@ -42,7 +42,7 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
             ("share of matched events on the true link", _fmt(summary["link_accuracy"])),
         ]
     if summary.get("derivatives"):
-        rows.append(("dq, ddq from q", summary["derivatives"]["note"]))
+        rows.append(("derivatives", summary["derivatives"]["note"]))
     rows += [("warning", w) for w in summary.get("warnings", [])]
     return rows
 

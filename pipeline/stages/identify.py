@@ -539,7 +539,7 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
         tuning = tune_derivatives(cal.model, stretch, asked)
         data = samples(tuning.options)
         cal = fit(model, data, options)
-    note = f"dq, ddq from q: {tuning.note}" if tuning.source != "logged" else tuning.note
+    note = tuning.note
     cal.derivatives = tuning.as_dict()
     cal.notes.append(note)
     if not fit_mount:

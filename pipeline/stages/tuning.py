@@ -245,7 +245,8 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     best = cands[int(order[0])]
     seconds = float(t[-1] - t[0])
     rms_best = np.sqrt(var[order[0]])
-    note = (f"{best.describe()}: tuned on {seconds:.0f} s of motion ({len(cands)} windows and orders tried; "
+    which = "ddq from q (dq as logged)" if logged_dq is not None else "dq and ddq from q"
+    note = (f"{which}, {best.describe()}: tuned on {seconds:.0f} s of motion ({len(cands)} windows and orders tried; "
             f"residual rms {', '.join(f'{v:.3g}' for v in rms_best[:3])} N, "
             f"{', '.join(f'{v:.3g}' for v in rms_best[3:])} N·m)")
     top = tuple((cands[k].window_s, cands[k].order, float(score[k])) for k in order[:5])
