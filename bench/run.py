@@ -133,7 +133,7 @@ def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 <<
 
 
 _E2E_CHILD = """
-import resource, sys, time; sys.path.insert(0, {root!r})
+import inspect, json, os, sys, time; sys.path.insert(0, {root!r})
 from pathlib import Path
 from pipeline.robot.load import load_model
 from pipeline.stages.compensate import CompensationOptions, compensate_log
@@ -141,37 +141,105 @@ from pipeline.memory import retain_freed_memory
 if {retain}:
     retain_freed_memory()
 m, log, tmp = load_model({model!r}), {log!r}, Path({tmp!r})
-for threads in (1, 2):  # warm: kernel cache, imports, the threaded kernel, the process's memory
-    compensate_log(log, m, CompensationOptions(threads=threads), out=tmp / "warm.parquet")
-for threads in (1, 2):
-    for rep in range(3):
-        out = tmp / f"e2e_{{threads}}_{{rep}}.parquet"  # a new file each time, as a user's run writes
-        r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
-        n = compensate_log(log, m, CompensationOptions(threads=threads), out=out).samples
-        dt, r1 = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF)
-        print(threads, n, dt, r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime, flush=True)
-        out.unlink()
+settings = {settings!r}
+lean = "stage_columns" in inspect.signature(compensate_log).parameters  # older versions wrote every stage
+
+
+def options(fixed):
+    if not fixed:
+        return CompensationOptions()
+    from pipeline.stages.derivatives import DerivativeOptions
+    return CompensationOptions(derivatives=DerivativeOptions(0.05, 3))
+
+
+def once(label, fixed, stages, rep):
+    out = tmp / f"e2e_{{label}}_{{rep}}.parquet"  # a new file each time, as a user's run writes
+    extra = {{"stage_columns": stages}} if lean else {{}}
+    c0, t0 = os.times(), time.perf_counter()
+    r = compensate_log(log, m, options(fixed), out=out, **extra)
+    dt, c1 = time.perf_counter() - t0, os.times()
+    size = out.stat().st_size
+    out.unlink()
+    timings = r.timings.as_dict() if hasattr(r, "timings") else {{}}
+    print(json.dumps({{"label": label, "n": r.samples, "wall": dt, "cpu": c1.user - c0.user + c1.system - c0.system,
+                      "bytes": size, "timings": timings}}), flush=True)
+
+
+for label, fixed, stages in settings:  # warm: kernel cache, imports, the process's memory
+    once("warm", fixed, stages, 0)
+for rep in range(5):
+    for label, fixed, stages in settings:  # interleaved: a slow spell of the machine hits every setting alike
+        once(label, fixed, stages, rep)
 """
+
+BASELINE_COMMIT = "1abcd93f7d622d664dbfec813abdc444f9e30b9e"  # the code before the lean table and the overlap
+
+
+def _e2e_child(root: Path, retain: bool, log: Path, tmp: Path, settings) -> dict[str, list[dict]]:
+    import json
+
+    code = _E2E_CHILD.format(root=str(root), retain=retain, model=str(MODEL_PATH), log=str(log), tmp=str(tmp),
+                             settings=settings)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
+    runs: dict[str, list[dict]] = {}
+    for line in res.stdout.splitlines():
+        row = json.loads(line)
+        if row["label"] != "warm":
+            runs.setdefault(row["label"], []).append(row)
+    return runs
+
+
+def _baseline_tree(tmp: Path) -> Path | None:
+    """A checkout of `BASELINE_COMMIT` beside this one (a git worktree), or None without the history."""
+    tree = tmp / "baseline"
+    done = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), BASELINE_COMMIT],
+                          capture_output=True, text=True)
+    return tree if done.returncode == 0 else None
 
 
 def bench_end_to_end(model, N: int, tmp: Path) -> None:
+    """`compensate` Parquet to Parquet: the lean table against every stage's columns and against the code before."""
     print(f"\n## collide compensate end to end, Parquet log of {N:,} samples (q only: dq, ddq estimated)")
-    print("  read + derivatives + dynamics + residual table written to a new Parquet file; start-up")
-    print("  excluded (two warm runs first); in child processes, as `collide` runs and without its memory setting")
+    print("  read + derivatives + dynamics + residual table written to a new Parquet file on this disk; start-up")
+    print("  excluded (a warm run of each first); child processes, as `collide` runs; median of 5, interleaved")
     log = tmp / "e2e.parquet"
     synthetic_log(log, N)
-    for retain, label in ((True, "as collide runs (freed memory kept, pipeline.memory)"),
-                          (False, "baseline: glibc's default, freed chunks returned to the kernel")):
-        code = _E2E_CHILD.format(root=str(ROOT), retain=retain, model=str(MODEL_PATH), log=str(log), tmp=str(tmp))
-        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-        rows = [line.split() for line in res.stdout.splitlines()]
-        print(f"  {label}:")
-        for threads in ("1", "2"):
-            runs = sorted((float(dt), float(u), float(s_)) for th, n, dt, u, s_ in rows if th == threads)
-            n = int(rows[0][1])
-            dt, user, system = runs[len(runs) // 2]
-            print(f"    {threads} kernel thread(s): median of 3 {n / dt / 1e6:.2f} M samples/s "
-                  f"(best {n / runs[0][0] / 1e6:.2f}; {dt:.2f} s wall, CPU {user:.2f} s user + {system:.2f} s system)")
+    settings = [("default: lean table, filter tuned (auto)", False, False),
+                ("lean table, filter fixed at 50 ms / 3", True, False),
+                ("--stage-columns, filter fixed at 50 ms / 3", True, True)]
+    runs = _e2e_child(ROOT, True, log, tmp, settings)
+    glibc = _e2e_child(ROOT, False, log, tmp, settings[:1])
+    tree = _baseline_tree(tmp)
+    before = None
+    if tree is not None:
+        try:
+            before = _e2e_child(tree, True, log, tmp, [("before", True, True)])["before"]
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
+
+    def rate(rows):
+        return N / float(np.median([r["wall"] for r in rows])) / 1e6
+
+    base = rate(before) if before else None
+    if before:
+        b = before[len(before) // 2]
+        print(f"  the code before ({BASELINE_COMMIT[:7]}: every stage's columns, 50 ms / 3, no overlap): "
+              f"{base:.2f} M samples/s ({b['bytes'] / N:.0f} bytes per sample)")
+    else:
+        print(f"  the code before ({BASELINE_COMMIT[:7]}) is not in this clone's history: no ratio to it")
+    for label, *_ in settings:
+        rows = runs[label]
+        ratio = f", {rate(rows) / base:.2f}x the code before" if base else ""
+        cores = float(np.median([r["cpu"] / r["wall"] for r in rows]))
+        print(f"  {label:<44} {rate(rows):5.2f} M samples/s{ratio} (CPU {cores:.2f} cores; "
+              f"{rows[0]['bytes'] / N:.0f} bytes per sample)")
+    print(f"  default, glibc's own memory setting instead of collide's: {rate(glibc[settings[0][0]]):.2f} M samples/s")
+    t = runs[settings[1][0]]
+    keys = ("read", "read_wait", "tuning", "bias", "derivatives", "dynamics", "residual", "table", "write",
+            "write_wait")
+    med = {k: float(np.median([r["timings"][k] for r in t])) for k in keys}
+    print("  where the time goes (lean table, 50 ms), ns per sample; reader and writer threads overlap the rest:")
+    print("   " + "  ".join(f"{k} {1e9 * med[k] / N:.0f}" for k in keys))
 
 
 def bench_memory(N: int, tmp: Path) -> None:

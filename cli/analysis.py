@@ -22,6 +22,7 @@ from .options import (
     SensorPoseOpt,
     SensorSignOpt,
     StageArgs,
+    StageColumnsOpt,
     WrenchFileOpt,
     WrenchTopicOpt,
     derivative_options,
@@ -48,6 +49,7 @@ def compensate(
     deriv_window: DerivWindowOpt = "auto",
     deriv_order: DerivOrderOpt = "auto",
     causal: CausalOpt = False,
+    stage_columns: StageColumnsOpt = False,
     threads: Annotated[int, typer.Option(help="Threads for the dynamics kernel.")] = 1,
     joint_topic: JointTopicOpt = None,
     wrench_topic: WrenchTopicOpt = None,
@@ -74,7 +76,8 @@ def compensate(
         )
         with progress_bar("compensating", not as_json) as update:
             result = compensate_log(log, robot, options, out=output, angles=angles, progress=update,
-                                    mcap=StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file))
+                                    mcap=StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file),
+                                    stage_columns=stage_columns)
     for w in result.warnings:
         warn(w)
     if as_json:
@@ -164,6 +167,7 @@ def run(
     sensor_sign: SensorSignOpt = None,
     wrench_file: WrenchFileOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+    stage_columns: StageColumnsOpt = False,
     shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
 ) -> None:
     """The whole pipeline: compensate, detect, locate, evaluate, report.
@@ -186,7 +190,8 @@ def run(
         with progress_bar("compensating and locating", True) as update:
             result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options,
                                   angles=shared.angles, mcap=not no_mcap, progress=update, model_path=str(model),
-                                  mcap_options=shared.streams(wrench_file), baseline=shared.baseline())
+                                  mcap_options=shared.streams(wrench_file), baseline=shared.baseline(),
+                                  stage_columns=stage_columns)
     for w in result.compensation.warnings:
         warn(w)
     _print_summary(result.report)
@@ -208,8 +213,9 @@ def batch(
     sequential: Annotated[bool, typer.Option("--sequential", help="One log after another in this process.")
                           ] = False,
     keep_residual: Annotated[bool, typer.Option("--residual", help="Keep each log's residual.parquet "
-                                                "(about 250 bytes per sample).")] = False,
+                                                "(about 100 bytes per sample for six joints).")] = False,
     with_mcap: Annotated[bool, typer.Option("--mcap", help="Write each log's events.mcap.")] = False,
+    stage_columns: StageColumnsOpt = False,
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
@@ -234,7 +240,7 @@ def batch(
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
         compensation, detection, locate_options = shared.options()
         options = BatchOptions(compensation, detection, locate_options, shared.angles, keep_residual, with_mcap,
-                               shared.streams(), shared.baseline())
+                               shared.streams(), shared.baseline(), stage_columns)
         with log_progress() as update:
             result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
     err.print(f"ran: {result.mode}", markup=False, highlight=False)

@@ -57,6 +57,8 @@ DerivWindowOpt = Annotated[str, typer.Option(metavar="SECONDS|auto", help="Savit
                                              "motion.")]
 DerivOrderOpt = Annotated[str, typer.Option(metavar="ORDER|auto", help="Savitzky-Golay polynomial order; auto: "
                                             "tuned with the window.")]
+StageColumnsOpt = Annotated[bool, typer.Option("--stage-columns", help="Also write each stage's prediction "
+                                               "(gravity_fx … inertia_mz) to the residual table, for diagnosis.")]
 CausalOpt = Annotated[bool, typer.Option("--causal", help="Past samples only, as a monitor beside the robot: "
                                          "one-sided derivatives, and each event's alarm time t_alarm.")]
 ThreadsOpt = Annotated[int, typer.Option(help="Threads for the dynamics kernel.")]

@@ -52,6 +52,7 @@ class BatchOptions:
     mcap: bool = False
     mcap_options: object = None
     baseline: BaselineOptions = field(default_factory=BaselineOptions)
+    stage_columns: bool = False
 
 
 @dataclass
@@ -151,7 +152,8 @@ def process_log(log: str, model: RobotModel, options: BatchOptions, folder: str,
     try:
         result = run_pipeline(log, model, target, None, options.compensation, options.detection, options.locate,
                               angles=options.angles, mcap=options.mcap, mcap_options=options.mcap_options,
-                              keep_residual=options.keep_residual, baseline=options.baseline)
+                              keep_residual=options.keep_residual, baseline=options.baseline,
+                              stage_columns=options.stage_columns)
     except CollideError as exc:
         return _failed(log, folder, key, str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop a fleet; its message is kept

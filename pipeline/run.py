@@ -60,13 +60,15 @@ def run_pipeline(
     keep_residual: bool = True,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
     baseline: BaselineOptions = BaselineOptions(),
+    stage_columns: bool = False,
 ) -> RunResult:
     """Run every stage on ``log`` in one streaming pass and write the report folder ``out_dir``.
 
     Compensation, detection and localization run chunk by chunk, so memory
     stays bounded whatever the log's length. ``keep_residual=False`` writes no
     ``residual.parquet`` (on a day-long log it is the largest output by far;
-    events.mcap then has no residual channel).
+    events.mcap then has no residual channel); ``stage_columns`` adds each
+    stage's prediction to it (`pipeline.stages.compensate.residual_table`).
 
     Raises:
         InputError: bad log, model, truth or options; ``out_dir`` is then left as it was.
@@ -84,7 +86,7 @@ def run_pipeline(
                     as write:
                 for piece in stream:
                     if write is not None:
-                        write(residual_table(piece))
+                        write(residual_table(piece, stage_columns))
                     yield piece["t"], piece["q"], piece["residual"], piece["dq"], piece["ddq"]
 
         pieces = chunks()
@@ -122,7 +124,7 @@ def locate_input(
 ):
     """Detect and locate the events of a residual table or a raw log (compensated first), streaming it.
 
-    A table with stage columns (``gravity_fx`` …) is taken as a residual of
+    A table with stage columns (``bias_fx`` …) is taken as a residual of
     `collide compensate`; anything else as a raw log, compensated chunk by
     chunk on the way. Memory stays bounded whatever the log's length.
 

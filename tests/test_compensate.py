@@ -109,10 +109,10 @@ def test_degrees_are_accepted_only_when_declared(aubo, tmp_path):
     np.testing.assert_allclose(residual(b), residual(a), atol=1e-9)
 
 
-def test_output_table_has_the_contract_columns(aubo, tmp_path):
+def test_with_stage_columns_the_table_has_every_stage_of_the_contract(aubo, tmp_path):
     path, *_ = simulated_log(aubo, tmp_path / "log.parquet")
     out = tmp_path / "out" / "residual.parquet"
-    result = compensate_log(path, aubo, out=out)
+    result = compensate_log(path, aubo, out=out, stage_columns=True)
     table = pq.read_table(out)
     expected = ["t", *(f"q{k}" for k in range(1, 7)), *COLUMNS]
     expected += [f"{s}_{c}" for s in ("bias", "gravity", "inertia") for c in COLUMNS]
@@ -156,7 +156,7 @@ def test_residual_rows_satisfy_the_schema(aubo, tmp_path):
 def test_parquet_output_compresses_only_the_columns_that_compress(aubo, tmp_path):
     path, *_ = simulated_log(aubo, tmp_path / "log.parquet")
     out = tmp_path / "residual.parquet"
-    result = compensate_log(path, aubo, out=out, keep=True)
+    result = compensate_log(path, aubo, out=out, keep=True, stage_columns=True)
     meta = pq.ParquetFile(out).metadata.row_group(0)
     codec = {meta.column(i).path_in_schema: meta.column(i).compression for i in range(meta.num_columns)}
     # the bias and the gravity force (M g in any pose) are constant; t is evenly spaced
@@ -166,3 +166,22 @@ def test_parquet_output_compresses_only_the_columns_that_compress(aubo, tmp_path
     table = pq.read_table(out)
     for name, values in result.residual.items():
         assert np.array_equal(table.column(name).to_numpy(), np.broadcast_to(values, (result.samples,)))
+
+
+def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, tmp_path):
+    from pipeline.stages.stream import is_residual_table, residual_chunks, table_bias
+
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=1.0)
+    for suffix in (".parquet", ".csv"):
+        lean, full = tmp_path / f"lean{suffix}", tmp_path / f"full{suffix}"
+        result = compensate_log(path, aubo, out=lean)
+        compensate_log(path, aubo, out=full, stage_columns=True)
+        names = pq.read_schema(lean).names if suffix == ".parquet" else open(lean).readline().strip().replace('"', "").split(",")
+        assert names == ["t", *(f"q{k + 1}" for k in range(aubo.n_joints)), *COLUMNS, *(f"bias_{c}" for c in COLUMNS)]
+        assert is_residual_table(lean)
+        np.testing.assert_array_equal(table_bias(lean), result.bias)
+        (_, q_lean, w_lean, *_), = list(residual_chunks(lean, aubo, chunk_rows=1 << 20))
+        (_, q_full, w_full, *_), = list(residual_chunks(full, aubo, chunk_rows=1 << 20))
+        np.testing.assert_array_equal(w_lean, w_full)
+        np.testing.assert_array_equal(q_lean, q_full)
+    assert pq.read_schema(tmp_path / "lean.parquet").metadata[b"collide.format"] == b"collide-residual/2"

@@ -37,7 +37,7 @@ from ..cache import cache_dir
 from .model import RobotModel
 from .spatial import skew
 
-GENERATOR_VERSION = "4"
+GENERATOR_VERSION = "5"
 BLOCK = 64
 SNAP = 1e-14
 
@@ -309,7 +309,7 @@ BLOCK = {BLOCK}
 N_JOINTS = {n}
 
 
-@njit(fastmath=FASTMATH, cache=True, boundscheck=False, error_model="numpy")
+@njit(fastmath=FASTMATH, cache=True, boundscheck=False, error_model="numpy", nogil=True)
 def _block(buf):
     # One flat scratch array with rows at constant offsets: the compiler can
     # prove loads and stores apart, so this loop over samples vectorizes.
@@ -317,7 +317,7 @@ def _block(buf):
 {body_src}
 
 
-@njit(cache=True, boundscheck=False)
+@njit(cache=True, boundscheck=False, nogil=True)
 def _run(q, dq, ddq, grav, iner, lo, hi, buf):
     for start in range(lo, hi, BLOCK):
         m = min(BLOCK, hi - start)
@@ -337,7 +337,7 @@ def _run(q, dq, ddq, grav, iner, lo, hi, buf):
                 iner[r, start + l] = buf[(3 * N_JOINTS + 6 + r) * BLOCK + l]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # the GIL released: the reader and writer threads run meanwhile
 def base_wrench_kernel(q, dq, ddq, grav, iner):
     buf = np.empty((3 * N_JOINTS + 12) * BLOCK)
     _run(q, dq, ddq, grav, iner, 0, q.shape[1], buf)

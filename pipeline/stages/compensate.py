@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -27,6 +28,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
+from numba import njit
 
 from ..atomic import atomic_path
 from ..errors import InputError, check_number
@@ -77,6 +79,69 @@ class CompensationOptions:
             raise InputError("--backend", "", "auto, numba or numpy")
 
 
+@njit(cache=True, fastmath=True)
+def _fold_stats(residual, sumsq, peak):  # pragma: no cover - compiled
+    # sum of squares and largest |value| per axis, in one pass over each row
+    for i in range(residual.shape[0]):
+        row = residual[i]
+        s = 0.0
+        m = peak[i]
+        for v in row:
+            s += v * v
+            m = max(m, abs(v))
+        sumsq[i] += s
+        peak[i] = m
+
+
+@njit(cache=True, nogil=True)
+def _subtract_stages(residual, bias, grav, iner, use_bias, use_grav, use_iner, sumsq, peak):  # pragma: no cover
+    # The stages subtracted in order, in place, and each one's running statistics (row 0: the raw
+    # reading) folded in, in one pass over each axis. The same operations in the same order as
+    # subtracting whole arrays: the same bits.
+    for i in range(residual.shape[0]):
+        row = residual[i]
+        b = bias[i]
+        s0 = s1 = s2 = s3 = 0.0
+        m0, m1, m2, m3 = peak[0, i], 0.0, 0.0, 0.0
+        k1 = 1
+        k2 = k1 + (1 if use_bias else 0)
+        k3 = k2 + (1 if use_grav else 0)
+        if use_bias:
+            m1 = peak[k1, i]
+        if use_grav:
+            m2 = peak[k2, i]
+        if use_iner:
+            m3 = peak[k3, i]
+        for j in range(row.shape[0]):
+            v = row[j]
+            s0 += v * v
+            m0 = max(m0, abs(v))
+            if use_bias:
+                v = v - b
+                s1 += v * v
+                m1 = max(m1, abs(v))
+            if use_grav:
+                v = v - grav[i, j]
+                s2 += v * v
+                m2 = max(m2, abs(v))
+            if use_iner:
+                v = v - iner[i, j]
+                s3 += v * v
+                m3 = max(m3, abs(v))
+            row[j] = v
+        sumsq[0, i] += s0
+        peak[0, i] = m0
+        if use_bias:
+            sumsq[k1, i] += s1
+            peak[k1, i] = m1
+        if use_grav:
+            sumsq[k2, i] += s2
+            peak[k2, i] = m2
+        if use_iner:
+            sumsq[k3, i] += s3
+            peak[k3, i] = m3
+
+
 @dataclass
 class StageStats:
     """Running RMS and peak of |residual| per axis after each stage."""
@@ -92,8 +157,7 @@ class StageStats:
 
     def add(self, k: int, residual: np.ndarray) -> None:
         """Fold in an axis-major (6, N) residual after stage ``k``."""
-        self.sumsq[k] += np.einsum("ij,ij->i", residual, residual)
-        self.peak[k] = np.maximum(self.peak[k], np.maximum(residual.max(axis=1), -residual.min(axis=1)))
+        _fold_stats(residual, self.sumsq[k], self.peak[k])
 
     @property
     def rms(self) -> np.ndarray:
@@ -103,6 +167,35 @@ class StageStats:
         return {name: {"rms": dict(zip(WRENCH_COLUMNS, map(float, self.rms[k]), strict=True)),
                        "peak": dict(zip(WRENCH_COLUMNS, map(float, self.peak[k]), strict=True))}
                 for k, name in enumerate(self.names)}
+
+
+@dataclass
+class Timings:
+    """Where a compensation run's time went (s), per stage; threads that overlap are timed on their own.
+
+    ``read`` and ``write`` are the reader and writer threads' CPU time (decoding
+    and checking the log; encoding the table); ``read_wait`` and ``write_wait``
+    the main thread's time spent waiting for them. The rest is the main
+    thread's: ``tuning`` (choosing the derivative filter), ``bias`` (the rest
+    window, read a second time), ``derivatives``, ``dynamics`` (the kernel),
+    ``residual`` (stages subtracted, statistics, the sensor-offset fit),
+    ``table`` (the output's columns). ``wall`` is the whole run.
+    """
+
+    wall: float = 0.0
+    tuning: float = 0.0
+    bias: float = 0.0
+    read: float = 0.0
+    read_wait: float = 0.0
+    derivatives: float = 0.0
+    dynamics: float = 0.0
+    residual: float = 0.0
+    table: float = 0.0
+    write: float = 0.0
+    write_wait: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self.__dict__)
 
 
 @dataclass
@@ -118,6 +211,7 @@ class CompensationResult:
     stats: StageStats
     warnings: list[str]
     derivatives: dict = field(default_factory=dict)  # the filter used and how it was chosen (`Tuning.as_dict`)
+    timings: Timings = field(default_factory=Timings)
     residual: dict[str, np.ndarray] | None = None  # kept only when asked (small logs)
     sensor_offset: dict | None = None  # what the moment residual says of the sensor's origin (`OffsetFit`)
 
@@ -173,11 +267,12 @@ def _slice(c: LogChunk, lo: int, hi: int) -> LogChunk:
 class _Pieces:
     """Compensates the pieces of a stream: derivatives, prediction, residual per stage."""
 
-    def __init__(self, model: RobotModel, options: CompensationOptions) -> None:
+    def __init__(self, model: RobotModel, options: CompensationOptions, timings: Timings | None = None) -> None:
         self.model = model
         self.options = options
         self.half_width: int | None = None
         self.step: float | None = None
+        self.timings = timings if timings is not None else Timings()
 
     def margin(self, first: LogChunk, t_head: np.ndarray) -> int:
         """Context each piece needs; fixes the derivative window for the whole log.
@@ -194,8 +289,9 @@ class _Pieces:
         # a centred fit needs half a window on each side; a causal one a whole window before
         return 2 * self.half_width + 1 if self.options.derivatives.causal else self.half_width + 1
 
-    def evaluate(self, piece: LogChunk, lo: int, hi: int):
-        """Times, joints, velocities, reading, the two predictions and accelerations of ``piece[lo:hi]``."""
+    def derive(self, piece: LogChunk, lo: int, hi: int):
+        """``(piece, lo, hi, dq, ddq)``: the velocities and accelerations of ``piece[lo:hi]`` (logged or estimated)."""
+        clock = time.perf_counter()
         if piece.dq is not None and piece.ddq is not None:
             dq, ddq = piece.dq, piece.ddq
         elif len(piece) < 3:
@@ -207,16 +303,28 @@ class _Pieces:
             if piece.dq is not None:
                 dq = piece.dq
         s = slice(lo, hi)
-        q, dq, ddq = piece.q[:, s], dq[:, s], ddq[:, s]
+        self.timings.derivatives += time.perf_counter() - clock
+        return piece, lo, hi, dq[:, s], ddq[:, s]
+
+    def predict(self, piece: LogChunk, lo: int, hi: int, dq: np.ndarray, ddq: np.ndarray):
+        """Times, joints, velocities, reading, the two predictions and accelerations of ``piece[lo:hi]``."""
+        clock = time.perf_counter()
+        s = slice(lo, hi)
+        q = piece.q[:, s]
         if "inertia" in self.options.stages or "bias" in self.options.stages:
             grav, iner = predict(self.model, q, dq, ddq, self.options)
         else:
             grav, iner = predict(self.model, q, None, None, self.options)
         reading = piece.wrench[:, s] * float(self.model.sensor.sign)  # a new array, the caller's to change
+        self.timings.dynamics += time.perf_counter() - clock
         return piece.t[s], q, dq, reading, grav, iner, ddq
 
+    def evaluate(self, piece: LogChunk, lo: int, hi: int):
+        """`derive` then `predict`, in this thread."""
+        return self.predict(*self.derive(piece, lo, hi))
 
-def _prefetched(chunks: Iterator[LogChunk]) -> Iterator[LogChunk]:
+
+def _prefetched(chunks: Iterator[LogChunk], timings: Timings | None = None) -> Iterator[LogChunk]:
     """Read (and validate) the next chunk on a background thread while this one is computed.
 
     pyarrow releases the GIL while decoding, so on two cores reading overlaps
@@ -227,18 +335,29 @@ def _prefetched(chunks: Iterator[LogChunk]) -> Iterator[LogChunk]:
 
     it = iter(chunks)
     sentinel = object()
+    timings = timings if timings is not None else Timings()
+
+    def read():
+        clock = time.thread_time()
+        try:
+            return next(it, sentinel)
+        finally:
+            timings.read += time.thread_time() - clock
+
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-reader") as pool:
-        future = pool.submit(next, it, sentinel)
+        future = pool.submit(read)
         while True:
+            clock = time.perf_counter()
             chunk = future.result()
+            timings.read_wait += time.perf_counter() - clock
             if chunk is sentinel:
                 return
-            future = pool.submit(next, it, sentinel)
+            future = pool.submit(read)
             yield chunk
 
 
 def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = False) -> Iterator[tuple]:
-    it = _prefetched(reader) if prefetch else iter(reader)
+    it = _prefetched(reader, pieces.timings) if prefetch else iter(reader)
     try:
         first = next(it)
     except StopIteration:  # pragma: no cover - the reader raises on empty logs
@@ -252,8 +371,24 @@ def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = F
         head.append(nxt)
         count += len(nxt)
     margin = pieces.margin(first, np.concatenate([c.t for c in head])[:PERIOD_SAMPLES + 1])
-    for piece, lo, hi in _with_margins(itertools.chain(head, it), margin):
-        yield pieces.evaluate(piece, lo, hi)
+    cut = _with_margins(itertools.chain(head, it), margin)
+    if not prefetch:
+        for piece, lo, hi in cut:
+            yield pieces.evaluate(piece, lo, hi)
+        return
+    # Derivatives of the next piece on a second thread while this one's dynamics run here (both
+    # compiled without the GIL): with the reader's and the writer's threads, both cores work.
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-derivatives") as pool:
+        ahead = None
+        for piece, lo, hi in cut:
+            nxt = pool.submit(pieces.derive, piece, lo, hi)
+            if ahead is not None:
+                yield pieces.predict(*ahead.result())
+            ahead = nxt
+        if ahead is not None:
+            yield pieces.predict(*ahead.result())
 
 
 def estimate_bias(
@@ -297,6 +432,36 @@ def estimate_bias(
 
 OFFSET_GATE_N = 3.0  # samples whose residual force is above this are left out of the offset fit (contacts)
 OFFSET_WARN_M = 0.005  # an offset this large, and well determined, is worth a warning
+OFFSET_STRIDE = 8  # three unknowns: every 8th sample identifies them as well, for an eighth of the time
+
+
+@njit(cache=True, nogil=True)
+def _offset_sums(grav, iner, residual, f_rest, first, stride, gate2, acc):  # pragma: no cover - compiled
+    # Over every stride-th sample whose residual force is below the gate: Σ (|Δf|² I − Δf Δfᵀ),
+    # Σ m × Δf, Σ |m|² and the count (`OffsetFit`), Δf the model's force less the rest pose's.
+    for j in range(first, residual.shape[1], stride):
+        fr = residual[0, j] ** 2 + residual[1, j] ** 2 + residual[2, j] ** 2
+        if fr >= gate2:
+            continue
+        d0 = grav[0, j] + iner[0, j] - f_rest[0]
+        d1 = grav[1, j] + iner[1, j] - f_rest[1]
+        d2 = grav[2, j] + iner[2, j] - f_rest[2]
+        m0, m1, m2 = residual[3, j], residual[4, j], residual[5, j]
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        acc[0] += dd - d0 * d0
+        acc[1] -= d0 * d1
+        acc[2] -= d0 * d2
+        acc[3] -= d1 * d0
+        acc[4] += dd - d1 * d1
+        acc[5] -= d1 * d2
+        acc[6] -= d2 * d0
+        acc[7] -= d2 * d1
+        acc[8] += dd - d2 * d2
+        acc[9] += m1 * d2 - m2 * d1
+        acc[10] += m2 * d0 - m0 * d2
+        acc[11] += m0 * d1 - m1 * d0
+        acc[12] += m0 * m0 + m1 * m1 + m2 * m2
+        acc[13] += 1.0
 
 
 class OffsetFit:
@@ -318,14 +483,17 @@ class OffsetFit:
         self.mm = 0.0
         self.n = 0
 
-    def add(self, f_model: np.ndarray, residual: np.ndarray) -> None:
-        quiet = np.einsum("ij,ij->j", residual[:3], residual[:3]) < OFFSET_GATE_N**2
-        df = f_model[:, quiet] - self.f_rest[:, None]
-        m = residual[3:, quiet]
-        self.normal += np.eye(3) * np.einsum("ij,ij->", df, df) - df @ df.T
-        self.rhs += np.cross(m.T, df.T).sum(axis=0)  # Σ (Δf×)ᵀ m = Σ m × Δf
-        self.mm += float(np.einsum("ij,ij->", m, m))
-        self.n += int(quiet.sum())
+    def add(self, grav: np.ndarray, iner: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
+        """Fold in a piece whose first sample is the log's ``start``-th (its predicted gravity and inertia
+        wrench, its residual): every `OFFSET_STRIDE`-th sample of the log, by its index, so any chunking
+        folds in the same ones."""
+        acc = np.zeros(14)  # normal (9), rhs (3), Σ|m|², count
+        _offset_sums(grav, iner, residual, self.f_rest, (-start) % OFFSET_STRIDE, OFFSET_STRIDE,
+                     OFFSET_GATE_N**2, acc)
+        self.normal += acc[:9].reshape(3, 3)
+        self.rhs += acc[9:12]
+        self.mm += acc[12]
+        self.n += int(acc[13])
 
     def solve(self) -> dict | None:
         """``{"offset_m", "std_m", "explained"}`` (S axes), or None with too few samples."""
@@ -397,6 +565,7 @@ class CompensationStream:
         self.chunk_rows, self.mcap, self.progress = min(chunk_rows, rows_for(model)), mcap, progress
         self.result: CompensationResult | None = None
         self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
+        self.timings = Timings()
 
     def _tuning(self):
         """The derivative filter for this log, and the chunks to read when they come from memory.
@@ -426,7 +595,10 @@ class CompensationStream:
         return tune_derivatives(self.model, stretch, d), chunks
 
     def __iter__(self):
+        timings = self.timings = Timings()
+        began = time.perf_counter()
         self.tuning, chunks = self._tuning()
+        timings.tuning = time.perf_counter() - began
         options, model = replace(self.options, derivatives=self.tuning.options), self.model
         stages = tuple(s for s in STAGES if s in options.stages)
         warnings: list[str] = []
@@ -443,9 +615,10 @@ class CompensationStream:
                 bias_source = f"mean over the first {options.bias_window_s:g} s"
         else:
             bias, bias_source = np.zeros(6), "not subtracted"
+        timings.bias = time.perf_counter() - began - timings.tuning
         stats = StageStats(("raw", *stages))
         t_start = t_end = float("nan")
-        pieces = _Pieces(model, options)
+        pieces = _Pieces(model, options, timings)
         with contextlib.ExitStack() as stack:
             if isinstance(self.path, str | Path):
                 reader = stack.enter_context(LogReader(self.path, model, self.angles, self.chunk_rows,
@@ -457,18 +630,19 @@ class CompensationStream:
                 estimated, total = first.ddq is None, None
                 source = itertools.chain([first], chunks)
             for t, q, dq, reading, grav, iner, ddq in _iter_pieces(source, pieces, prefetch=True):
+                clock = time.perf_counter()
                 if stats.count == 0:
                     t_start = float(t[0])
                 t_end = float(t[-1])
+                start = stats.count
                 stats.count += len(t)
-                residual = reading  # a new array (`_Pieces.evaluate`): subtracted from in place
-                stats.add(0, residual)
+                residual = reading  # a new array (`_Pieces.predict`): subtracted from in place
                 parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
-                for k, stage in enumerate(stages, start=1):
-                    residual -= parts[stage]
-                    stats.add(k, residual)
+                _subtract_stages(residual, bias, grav, iner, "bias" in stages, "gravity" in stages,
+                                 "inertia" in stages, stats.sumsq, stats.peak)
                 if offsets is not None:
-                    offsets.add(grav[:3] + iner[:3], residual)
+                    offsets.add(grav, iner, residual, start)
+                timings.residual += time.perf_counter() - clock
                 yield {"t": t, "q": q, "dq": dq, "ddq": ddq, "residual": residual,
                        "parts": {st: parts[st] for st in stages}}
                 if self.progress is not None:
@@ -477,19 +651,34 @@ class CompensationStream:
                 warnings += reader.mcap_log.notes  # known once the recording has been read
         if offsets is not None and offsets.warning(model) is not None:
             warnings.append(offsets.warning(model))
+        timings.wall = time.perf_counter() - began
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
-                                         derivatives=self.tuning.as_dict(),
+                                         derivatives=self.tuning.as_dict(), timings=timings,
                                          sensor_offset=None if offsets is None else offsets.solve())
 
 
-def residual_table(piece: dict) -> dict[str, np.ndarray]:
-    """The residual table's columns (CONVENTIONS "Residual table") for one piece of a `CompensationStream`."""
+RESIDUAL_FORMAT = "collide-residual/2"  # Parquet metadata ``collide.format`` (schemas/residual.schema.json)
+
+
+def residual_table(piece: dict, stage_columns: bool = False) -> dict[str, np.ndarray]:
+    """The residual table's columns (CONVENTIONS "Residual table") for one piece of a `CompensationStream`.
+
+    By default the lean table: ``t``, the joint positions, the residual, and the
+    bias it was compensated with (``bias_fx`` …, constant: they mark the table
+    as a residual, which a CSV has no other way to say, and cost little). The
+    gravity and inertia predictions, 12 columns of the 31, are for diagnosis:
+    ``stage_columns=True`` adds them.
+    """
     t, q, residual = piece["t"], piece["q"], piece["residual"]
     table: dict[str, np.ndarray] = {"t": t}
     table |= {f"q{k + 1}": q[k] for k in range(q.shape[0])}  # the pose, for localization
     table |= {c: residual[i] for i, c in enumerate(WRENCH_COLUMNS)}
-    for stage, part in piece["parts"].items():
-        part = np.broadcast_to(part, residual.shape)
+    parts = dict(piece["parts"])
+    parts.setdefault("bias", np.zeros((6, 1)))  # not subtracted: zero, still the residual's mark
+    for stage in STAGES:
+        if stage not in parts or (stage != "bias" and not stage_columns):
+            continue
+        part = np.broadcast_to(parts[stage], residual.shape)
         table |= {f"{stage}_{c}": part[i] for i, c in enumerate(WRENCH_COLUMNS)}
     return table
 
@@ -498,7 +687,7 @@ def table_metadata(stream: CompensationStream) -> dict[str, str]:
     """The residual table's Parquet metadata: how its derivatives were estimated (``collide.derivatives``, JSON)."""
     import json
 
-    return {"collide.derivatives": json.dumps(stream.tuning.as_dict())}
+    return {"collide.format": RESIDUAL_FORMAT, "collide.derivatives": json.dumps(stream.tuning.as_dict())}
 
 
 def table_derivatives(path) -> dict | None:
@@ -544,6 +733,7 @@ def compensate_log(
     progress: Callable[[int, int | None], None] | None = None,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
     mcap: StreamOptions | None = None,
+    stage_columns: bool = False,
 ) -> CompensationResult:
     """Compensate a whole log, streaming it, and write the residual table.
 
@@ -553,8 +743,9 @@ def compensate_log(
         options: stages, bias, derivative window, backend.
         out: residual table to write (``.parquet`` or ``.csv``), whole or not at all.
         angles: unit of the joint columns, ``"rad"`` or ``"deg"``.
-        keep: also return the residual table in memory (for small logs).
+        keep: also return the residual table in memory (for small logs), with every stage's columns.
         progress: called with (samples done, total or None) after each chunk.
+        stage_columns: write the gravity and inertia predictions too (`residual_table`).
 
     Raises:
         InputError: bad log or options (nothing is written).
@@ -566,12 +757,17 @@ def compensate_log(
     kept: list[dict[str, np.ndarray]] = []
     with _maybe(writer_fn) as write:
         for piece in stream:
-            table = residual_table(piece)
+            clock = time.perf_counter()
             if write is not None:
-                write(table)
+                write(residual_table(piece, stage_columns))
             if keep:
-                kept.append(table)
+                kept.append(residual_table(piece, stage_columns=True))
+            stream.timings.table += time.perf_counter() - clock
     result = stream.result
+    if writer_fn is not None:  # the writer's share (its wait was counted in the table time: taken out)
+        result.timings.write, result.timings.write_wait = writer_fn.busy, writer_fn.waited
+        result.timings.table -= writer_fn.waited
+        result.timings.wall = max(result.timings.wall, writer_fn.busy)
     if keep and kept:
         result.residual = {k: np.concatenate([np.asarray(p[k]) for p in kept]) for k in kept[0]}
     return result
@@ -628,6 +824,8 @@ class _table_writer:
         self._writer = None
         self._pool = None
         self._pending = None
+        self.busy = 0.0  # the writer thread's CPU time (s)
+        self.waited = 0.0  # the caller's time waiting for it (s)
 
     def __enter__(self):
         from concurrent.futures import ThreadPoolExecutor
@@ -637,6 +835,13 @@ class _table_writer:
         return self.write
 
     def _write(self, batch: pa.Table) -> None:
+        clock = time.thread_time()
+        try:
+            self._write_batch(batch)
+        finally:
+            self.busy += time.thread_time() - clock
+
+    def _write_batch(self, batch: pa.Table) -> None:
         if self._writer is None and self.kind == "parquet" and self.metadata is not None:
             self._schema_metadata = self.metadata()
         if self.kind == "parquet" and self.metadata is not None:
@@ -656,8 +861,10 @@ class _table_writer:
 
     def write(self, table: dict[str, np.ndarray]) -> None:
         batch = pa.table({k: np.ascontiguousarray(v) for k, v in table.items()})
+        clock = time.perf_counter()
         if self._pending is not None:
             self._pending.result()  # one chunk in flight at most: bounded memory
+        self.waited += time.perf_counter() - clock
         self._pending = self._pool.submit(self._write, batch)
 
     def __exit__(self, exc_type, exc, tb):

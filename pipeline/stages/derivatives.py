@@ -188,7 +188,7 @@ def _by_segment(t, q, options, half_width, dt, ends, breaks):
     return dq, ddq
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, nogil=True)
 def _correlate_two(q, c1, c2, pos, d1, d2):  # pragma: no cover - compiled
     # Both derivative filters in one pass over each contiguous row, where the window is whole:
     # the value at sample i is the fit over samples i - pos … i - pos + W - 1. The sum over the

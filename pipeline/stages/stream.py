@@ -339,7 +339,8 @@ def stream_events(chunks: Iterable[tuple], model: RobotModel,
 
 
 def is_residual_table(path) -> bool:
-    """Whether a table is a residual of `collide compensate` (it has stage columns such as ``gravity_fx``)."""
+    """Whether a table is a residual of `collide compensate`: it has stage columns (``bias_fx`` in every
+    version of the table, ``gravity_fx`` … when they were asked for)."""
     from ..io.logs import WRENCH_COLUMNS, column_names
 
     return any(n.split("_")[0] in ("bias", "gravity", "inertia") and n.endswith(WRENCH_COLUMNS)

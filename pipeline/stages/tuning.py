@@ -34,8 +34,8 @@ from .derivatives import DEFAULT, GAP_FACTOR, DerivativeOptions, savgol_weights
 CANDIDATE_WINDOWS_S = (0.01, 0.014, 0.02, 0.028, 0.04, 0.05, 0.056, 0.08, 0.11, 0.16, 0.22, 0.32, 0.45)
 CANDIDATE_ORDERS = (2, 3, 4, 5, 6, 7)
 TUNE_S = 60.0  # seconds of motion the candidates are tried on
-GRID_POINTS = 4000  # samples of that stretch the residual is evaluated at
-GRID_POINTS_GENERAL = 400  # as many, for a model beyond the compiled kernel (evaluated in numpy, far slower)
+GRID_POINTS = 2000  # samples of that stretch the residual is evaluated at
+GRID_POINTS_GENERAL = 300  # as many, for a model beyond the compiled kernel (evaluated in numpy, far slower)
 MOVING_RAD_S = 0.05  # a joint faster than this is moving
 CONTACT_K = 8.0  # a residual this many robust σ from its median is a contact (masked, with a margin)
 CONTACT_MARGIN_S = 0.3
@@ -162,8 +162,7 @@ def _derivatives_at(q: np.ndarray, W: int, order: int, causal: bool, dt: float, 
     pos = W - 1 if causal else W // 2
     d1 = np.empty((q.shape[0], points.size))
     d2 = np.empty_like(d1)
-    _filter_at(np.ascontiguousarray(q), savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt),
-               pos, points.astype(np.int64), d1, d2)
+    _filter_at(q, savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt), pos, points, d1, d2)
     return d1, d2
 
 
@@ -209,6 +208,8 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
         return Tuning(fallback, "default", f"{fallback.describe()}: too little gap-free motion to tune it")
     budget = GRID_POINTS if kernels.supports(model) else GRID_POINTS_GENERAL
     points = valid[np.unique(np.linspace(0, valid.size - 1, min(budget, valid.size)).astype(int))]
+    q = np.ascontiguousarray(q)
+    points = points.astype(np.int64)
     q_at = np.ascontiguousarray(q[:, points])
     logged_dq = None if stretch.get("dq") is None else np.ascontiguousarray(stretch["dq"][:, points])
     w_at = wrench[:, points]
@@ -217,7 +218,7 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
         W = 2 * c.half_width(dt) + 1
         dq, ddq = _derivatives_at(q, W, c.order, c.causal, dt, points)
         dq = logged_dq if logged_dq is not None else dq
-        residuals.append(w_at - _predict(model, q_at, np.ascontiguousarray(dq), np.ascontiguousarray(ddq)))
+        residuals.append(w_at - _predict(model, q_at, dq, ddq))
     residuals = np.stack(residuals)  # (C, 6, P)
     # contacts, found on the residual of the candidate nearest the default, are left out (with a margin)
     near_default = int(np.argmin([abs(np.log(c.window_s / DEFAULT.window_s)) + abs(c.order - DEFAULT.order)
