@@ -111,11 +111,17 @@ def bench_kernels(model, N: int) -> None:
 
 
 def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 << 20) -> None:
-    """A contact-free Parquet log written chunk by chunk (wrench from our own model: speed only)."""
+    """A contact-free Parquet log written chunk by chunk (wrench from our own model: speed only).
+
+    With a real sensor's noise (0.2 N / 0.02 N·m) and 19-bit encoders, so that the
+    derivative filter tuned on it is the one a recorded log would get.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     model = load_model(MODEL_PATH)
+    rng = np.random.default_rng(0)
+    step = 2 * np.pi / 2**19
     writer = None
     w = np.array([0.7, 1.1, 0.9, 1.7, 2.1, 2.9])
     for lo in range(0, N, chunk):
@@ -123,8 +129,9 @@ def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 <<
         q = 0.8 * np.sin(np.outer(t, w))
         g, i = kernels.base_wrench_fast(model, q, 0.8 * w * np.cos(np.outer(t, w)),
                                         -0.8 * w**2 * np.sin(np.outer(t, w)))
-        cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(6)}
-        cols |= {c: (g + i)[:, k] for k, c in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))}
+        wrench = g + i + rng.standard_normal((t.size, 6)) * np.array([0.2, 0.2, 0.2, 0.02, 0.02, 0.02])
+        cols = {"t": t} | {f"q{k + 1}": np.round(q[:, k] / step) * step for k in range(6)}
+        cols |= {c: wrench[:, k] for k, c in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))}
         table = pa.table(cols)
         if writer is None:
             writer = pq.ParquetWriter(path, table.schema)

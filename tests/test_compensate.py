@@ -176,7 +176,8 @@ def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, t
         lean, full = tmp_path / f"lean{suffix}", tmp_path / f"full{suffix}"
         result = compensate_log(path, aubo, out=lean)
         compensate_log(path, aubo, out=full, stage_columns=True)
-        names = pq.read_schema(lean).names if suffix == ".parquet" else open(lean).readline().strip().replace('"', "").split(",")
+        header = open(lean).readline().strip().replace('"', "").split(",")
+        names = pq.read_schema(lean).names if suffix == ".parquet" else header
         assert names == ["t", *(f"q{k + 1}" for k in range(aubo.n_joints)), *COLUMNS, *(f"bias_{c}" for c in COLUMNS)]
         assert is_residual_table(lean)
         np.testing.assert_array_equal(table_bias(lean), result.bias)
