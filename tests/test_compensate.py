@@ -176,8 +176,10 @@ def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, t
         lean, full = tmp_path / f"lean{suffix}", tmp_path / f"full{suffix}"
         result = compensate_log(path, aubo, out=lean)
         compensate_log(path, aubo, out=full, stage_columns=True)
-        header = open(lean).readline().strip().replace('"', "").split(",")
-        names = pq.read_schema(lean).names if suffix == ".parquet" else header
+        if suffix == ".parquet":
+            names = pq.read_schema(lean).names
+        else:
+            names = open(lean).readline().strip().replace('"', "").split(",")
         assert names == ["t", *(f"q{k + 1}" for k in range(aubo.n_joints)), *COLUMNS, *(f"bias_{c}" for c in COLUMNS)]
         assert is_residual_table(lean)
         np.testing.assert_array_equal(table_bias(lean), result.bias)

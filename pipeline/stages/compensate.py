@@ -393,13 +393,30 @@ def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = F
 
 def estimate_bias(
     path: str | Path, model: RobotModel, options: CompensationOptions, angles: str = "rad",
-    chunk_rows: int = 8192, mcap: StreamOptions | None = None,
+    chunk_rows: int = 8192, mcap: StreamOptions | None = None, head: list[LogChunk] | None = None,
 ) -> tuple[np.ndarray, list[str]]:
     """Mean of ``reading − model`` over the rest window at the start of the log.
+
+    ``head``: the log's first chunks, already read (by the filter's tuning);
+    the file is opened again only when they do not cover the window.
 
     Raises:
         InputError: the log is shorter than the window.
     """
+    if head:
+        found = _bias_over(iter(head), path, model, options)
+        if found is not None:
+            return found
+    with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader:
+        found = _bias_over(reader, path, model, options)
+    if found is None:
+        raise InputError(path, "", f"a log longer than the {options.bias_window_s:g} s rest window used "
+                         "to estimate the sensor bias: shorten --bias-window or give --bias")
+    return found
+
+
+def _bias_over(chunks, path, model: RobotModel, options: CompensationOptions):
+    """`estimate_bias` on these chunks: ``(bias, warnings, predicted)``, or None when they end inside the window."""
     pieces = _Pieces(model, options)
     warnings: list[str] = []
     parts: list[np.ndarray] = []  # the window's samples, summed once at the end: the same bits for any chunking
@@ -407,21 +424,19 @@ def estimate_bias(
     t0 = None
     fast = 0.0
     covered = False
-    with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader:
-        for t, _q, dq, reading, grav, iner, _ddq in _iter_pieces(reader, pieces):
-            t0 = t[0] if t0 is None else t0
-            inside = t < t0 + options.bias_window_s
-            model_part = (grav if "gravity" in options.stages else 0) + \
-                (iner if "inertia" in options.stages else 0)
-            parts.append((reading - model_part)[:, inside])
-            model_parts.append((grav + iner)[:, inside])
-            fast = max(fast, float(np.abs(dq[:, inside]).max()) if inside.any() else 0.0)
-            if not inside[-1]:
-                covered = True
-                break
+    for t, _q, dq, reading, grav, iner, _ddq in _iter_pieces(chunks, pieces):
+        t0 = t[0] if t0 is None else t0
+        inside = t < t0 + options.bias_window_s
+        model_part = (grav if "gravity" in options.stages else 0) + \
+            (iner if "inertia" in options.stages else 0)
+        parts.append((reading - model_part)[:, inside])
+        model_parts.append((grav + iner)[:, inside])
+        fast = max(fast, float(np.abs(dq[:, inside]).max()) if inside.any() else 0.0)
+        if not inside[-1]:
+            covered = True
+            break
     if not covered:
-        raise InputError(path, "", f"a log longer than the {options.bias_window_s:g} s rest window used "
-                         "to estimate the sensor bias: shorten --bias-window or give --bias")
+        return None
     if fast > REST_SPEED:
         warnings.append(f"the robot moves during the bias window (|dq| up to {fast:.3g} rad/s): "
                         "the bias absorbs any model error of that motion")
@@ -566,6 +581,7 @@ class CompensationStream:
         self.result: CompensationResult | None = None
         self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
         self.timings = Timings()
+        self.head: list[LogChunk] | None = None  # the log's first chunks, read while tuning the filter
 
     def _tuning(self):
         """The derivative filter for this log, and the chunks to read when they come from memory.
@@ -580,7 +596,8 @@ class CompensationStream:
                     return fixed_tuning(d, logged=True), None
                 if d.fixed:
                     return fixed_tuning(d), None
-                _, stretch = motion_stretch(reader)
+                # the first chunks are kept: the bias window is taken from them, not read again
+                self.head, stretch = motion_stretch(reader, keep_s=self.options.bias_window_s + 1.0)
         else:
             it = iter(self.path)
             first = next(it)
@@ -610,7 +627,8 @@ class CompensationStream:
                 bias, bias_source = np.asarray(options.bias, dtype=float), "given"
             else:
                 bias, warnings, at_rest = estimate_bias(self.path, model, options, self.angles,
-                                                        min(self.chunk_rows, 8192), self.mcap)
+                                                        min(self.chunk_rows, 8192), self.mcap, self.head)
+                self.head = None
                 offsets = OffsetFit(at_rest[:3])
                 bias_source = f"mean over the first {options.bias_window_s:g} s"
         else:

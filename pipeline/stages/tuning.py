@@ -34,6 +34,7 @@ from .derivatives import DEFAULT, GAP_FACTOR, DerivativeOptions, savgol_weights
 CANDIDATE_WINDOWS_S = (0.01, 0.014, 0.02, 0.028, 0.04, 0.05, 0.056, 0.08, 0.11, 0.16, 0.22, 0.32, 0.45)
 CANDIDATE_ORDERS = (2, 3, 4, 5, 6, 7)
 TUNE_S = 60.0  # seconds of motion the candidates are tried on
+SCAN_S = 600.0  # a log still at rest this long after its start is not read further for tuning
 GRID_POINTS = 2000  # samples of that stretch the residual is evaluated at
 GRID_POINTS_GENERAL = 300  # as many, for a model beyond the compiled kernel (evaluated in numpy, far slower)
 MOVING_RAD_S = 0.05  # a joint faster than this is moving
@@ -76,21 +77,31 @@ def fixed_tuning(options: DerivativeOptions, logged: bool = False) -> Tuning:
     return Tuning(options, "given", f"{options.describe()} (given)")
 
 
-def motion_stretch(chunks: Iterator) -> tuple[list, dict | None]:
-    """Read chunks until `TUNE_S` seconds of motion are seen.
+def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list, dict | None]:
+    """Read chunks until `TUNE_S` seconds of motion are seen (or `SCAN_S` seconds without any).
+
+    Args:
+        keep_s: keep only the chunks that begin within this many seconds of the
+            log's start (None: all of them, for a caller that cannot read the log twice).
 
     Returns:
-        ``(read, stretch)``: the chunks read (to be replayed by a caller that
-        cannot read the log twice) and the contiguous stretch as
-        ``{"t", "q", "dq", "wrench"}`` from the first moving sample on (None
-        when the robot never moves in what was read).
+        ``(read, stretch)``: the chunks read and kept (from the log's start) and the
+        contiguous stretch as ``{"t", "q", "dq", "wrench"}`` from the first moving
+        sample on (None when the robot does not move in what was read).
     """
     read: list = []
     pieces: list = []
     start = None
     last = None  # the previous chunk's last sample: the steps across chunk borders count too
+    previous = None
+    t_first = None
     for chunk in chunks:
-        read.append(chunk)
+        if t_first is None and chunk.t.size:
+            t_first = float(chunk.t[0])
+        if keep_s is None or (chunk.t.size and chunk.t[0] - t_first <= keep_s):
+            read.append(chunk)
+        if start is None and t_first is not None and chunk.t.size and chunk.t[-1] - t_first > SCAN_S:
+            break  # a long rest: tuned on nothing rather than read on
         t, q = chunk.t, chunk.q
         if start is None and t.size:
             tt = t if last is None else np.r_[last[0], t]
@@ -100,12 +111,14 @@ def motion_stretch(chunks: Iterator) -> tuple[list, dict | None]:
                 speed = np.abs(np.diff(qq, axis=1)).max(axis=0) / np.maximum(np.diff(tt), 1e-12)
                 moving = np.flatnonzero(speed > MOVING_RAD_S) - (tt.size - t.size)  # index of the step's start
                 if moving.size:
-                    start = (len(read) - 1, int(moving[0]))
-                    if start[1] < 0:  # the first moving step began at the previous chunk's last sample
-                        pieces.append((read[-2], len(read[-2].t) - 1))
+                    start = int(moving[0])
+                    if start < 0:  # the first moving step began at the previous chunk's last sample
+                        pieces.append((previous, len(previous.t) - 1))
+                    pieces.append((chunk, max(start, 0)))
+        elif start is not None:
+            pieces.append((chunk, 0))
+        previous = chunk
         if start is not None:
-            lo = max(start[1], 0) if len(read) - 1 == start[0] else 0
-            pieces.append((chunk, lo))
             if chunk.t[-1] - pieces[0][0].t[pieces[0][1]] >= TUNE_S:
                 break
     if start is None:
@@ -190,8 +203,8 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     fallback = replace(DEFAULT, window_s=options.window_s or DEFAULT.window_s,
                        order=options.order or DEFAULT.order, causal=options.causal)
     if stretch is None:
-        return Tuning(fallback, "default", f"{fallback.describe()}: the robot does not move in the part of the "
-                      "log read to tune it")
+        return Tuning(fallback, "default", f"{fallback.describe()}: the robot does not move in the log's first "
+                      f"{SCAN_S / 60:g} minutes, where the filter is tuned")
     t, q, wrench = stretch["t"], stretch["q"], stretch["wrench"]
     dt = float(np.median(np.diff(t)))
     cands = _candidates(options, dt, t.size)
