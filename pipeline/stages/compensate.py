@@ -175,11 +175,12 @@ class Timings:
 
     ``read`` and ``write`` are the reader and writer threads' CPU time (decoding
     and checking the log; encoding the table); ``read_wait`` and ``write_wait``
-    the main thread's time spent waiting for them. The rest is the main
-    thread's: ``tuning`` (choosing the derivative filter), ``bias`` (the rest
-    window, read a second time), ``derivatives``, ``dynamics`` (the kernel),
-    ``residual`` (stages subtracted, statistics, the sensor-offset fit),
-    ``table`` (the output's columns). ``wall`` is the whole run.
+    the main thread's time spent waiting for them. The rest are wall times:
+    ``tuning`` (opening the log, choosing the derivative filter), ``bias`` (the
+    rest window), ``derivatives`` (on their own thread, a piece ahead),
+    ``dynamics`` (the kernel), ``residual`` (stages subtracted, statistics,
+    the sensor-offset fit), ``table`` (the output's columns); ``wall`` is the
+    whole run.
     """
 
     wall: float = 0.0
@@ -562,6 +563,16 @@ def _check_sign(path, model: RobotModel, bias: np.ndarray, predicted: np.ndarray
                          f"sign; pass --sensor-sign {other}")
 
 
+def _first_seconds(chunks: Iterable[LogChunk], seconds: float) -> list[LogChunk]:
+    """The chunks of a log up to the first that ends ``seconds`` after its start."""
+    head: list[LogChunk] = []
+    for chunk in chunks:
+        head.append(chunk)
+        if chunk.t.size and chunk.t[-1] - head[0].t[0] >= seconds:
+            break
+    return head
+
+
 class CompensationStream:
     """Staged compensation of a log, one piece at a time (the core of `compensate_log`).
 
@@ -591,13 +602,15 @@ class CompensationStream:
         """
         d, chunks = self.options.derivatives, None
         if isinstance(self.path, str | Path):
+            # the first chunks are kept: the bias window is taken from them, not read again (opening
+            # an MCAP file costs a scan of it)
+            keep_s = self.options.bias_window_s + 1.0
             with LogReader(self.path, self.model, self.angles, min(self.chunk_rows, 8192), mcap=self.mcap) as reader:
-                if reader.columns.dq is not None and reader.columns.ddq is not None:
-                    return fixed_tuning(d, logged=True), None
-                if d.fixed:
-                    return fixed_tuning(d), None
-                # the first chunks are kept: the bias window is taken from them, not read again
-                self.head, stretch = motion_stretch(reader, keep_s=self.options.bias_window_s + 1.0)
+                logged = reader.columns.dq is not None and reader.columns.ddq is not None
+                if logged or d.fixed:
+                    self.head = _first_seconds(reader, keep_s)
+                    return fixed_tuning(d, logged=logged), None
+                self.head, stretch = motion_stretch(reader, keep_s=keep_s)
         else:
             it = iter(self.path)
             first = next(it)

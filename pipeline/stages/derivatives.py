@@ -94,15 +94,21 @@ def savgol_weights(W: int, order: int, deriv: int, pos: int, dt: float = 1.0) ->
     the window scaled to [-1, 1], so the weights keep their moments exactly
     (``Σ w_j x_j^k = d^k/dx^k x^k`` at ``pos``) for any window and order used here.
     """
+    return savgol_matrix(W, order, deriv, pos, pos + 1, dt)[0]
+
+
+@lru_cache(maxsize=64)
+def savgol_matrix(W: int, order: int, deriv: int, first: int, stop: int, dt: float = 1.0) -> np.ndarray:
+    """`savgol_weights` for the window positions ``first … stop−1`` at once, one row each (one fit)."""
     order = min(order, W - 1)
     half = 0.5 * (W - 1)
     x = (np.arange(W) - half) / half
     V = legendre.legvander(x, order)  # (W, p+1)
-    x0 = (pos - half) / half
-    row = np.array([legendre.legval(x0, legendre.legder(np.eye(order + 1)[k], deriv)) if deriv <= k else 0.0
-                    for k in range(order + 1)])
+    x0 = (np.arange(first, stop) - half) / half
+    rows = np.stack([legendre.legval(x0, legendre.legder(np.eye(order + 1)[k], deriv)) if deriv <= k
+                     else np.zeros(x0.size) for k in range(order + 1)], axis=1)  # (positions, p+1)
     Q, R = np.linalg.qr(V)
-    weights = Q @ np.linalg.solve(R.T, row) / (half * dt) ** deriv  # V (VᵀV)⁻¹ row
+    weights = (Q @ np.linalg.solve(R.T, rows.T)).T / (half * dt) ** deriv  # each row: V (VᵀV)⁻¹ row
     weights.setflags(write=False)
     return weights
 
@@ -230,9 +236,9 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
             dq[:, cols] = ddq[:, cols] = np.nan  # never used: make any use loud
             continue
         window = q[:, first:first + W]
-        dq[:, cols] = window @ np.stack([savgol_weights(W, order, 1, int(p), dt) for p in at], axis=1)
-        ddq[:, cols] = window @ np.stack([savgol_weights(W, order, 2, int(p), dt) for p in at], axis=1) \
-            if order >= 2 else 0.0
+        lo_p, hi_p = int(at[0]), int(at[-1]) + 1
+        dq[:, cols] = window @ savgol_matrix(W, order, 1, lo_p, hi_p, dt).T
+        ddq[:, cols] = window @ savgol_matrix(W, order, 2, lo_p, hi_p, dt).T if order >= 2 else 0.0
     return dq, ddq
 
 
