@@ -86,6 +86,7 @@ def compensate(
             "bias": dict(zip(WRENCH_COLUMNS, map(float, result.bias), strict=True)),
             "bias_source": result.bias_source, "derivatives_estimated": result.derivatives_estimated,
             "derivatives": result.derivatives,
+            "timings_s": result.timings.as_dict(),
             "stages": result.stats.as_dict(),
         }, indent=2))
         return
