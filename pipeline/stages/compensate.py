@@ -79,20 +79,6 @@ class CompensationOptions:
             raise InputError("--backend", "", "auto, numba or numpy")
 
 
-@njit(cache=True, fastmath=True)
-def _fold_stats(residual, sumsq, peak):  # pragma: no cover - compiled
-    # sum of squares and largest |value| per axis, in one pass over each row
-    for i in range(residual.shape[0]):
-        row = residual[i]
-        s = 0.0
-        m = peak[i]
-        for v in row:
-            s += v * v
-            m = max(m, abs(v))
-        sumsq[i] += s
-        peak[i] = m
-
-
 @njit(cache=True, nogil=True)
 def _subtract_stages(residual, bias, grav, iner, use_bias, use_grav, use_iner, sumsq, peak):  # pragma: no cover
     # The stages subtracted in order, in place, and each one's running statistics (row 0: the raw
@@ -144,7 +130,7 @@ def _subtract_stages(residual, bias, grav, iner, use_bias, use_grav, use_iner, s
 
 @dataclass
 class StageStats:
-    """Running RMS and peak of |residual| per axis after each stage."""
+    """Running RMS and peak of |residual| per axis after each stage (folded in by `_subtract_stages`)."""
 
     names: tuple[str, ...]
     count: int = 0
@@ -154,10 +140,6 @@ class StageStats:
     def __post_init__(self) -> None:
         self.sumsq = np.zeros((len(self.names), 6))
         self.peak = np.zeros((len(self.names), 6))
-
-    def add(self, k: int, residual: np.ndarray) -> None:
-        """Fold in an axis-major (6, N) residual after stage ``k``."""
-        _fold_stats(residual, self.sumsq[k], self.peak[k])
 
     @property
     def rms(self) -> np.ndarray:
