@@ -112,6 +112,18 @@ def test_causal_events_are_identical_for_any_chunking(model, moving_log):
     assert runs[0]["derivatives"] == runs[2]["derivatives"]
 
 
+@pytest.mark.parametrize("causal", [False, True], ids=["tuned", "causal"])
+def test_compensation_gives_the_same_bits_for_any_chunking(model, moving_log, causal):
+    log, *_ = moving_log
+    options = CompensationOptions(derivatives=DerivativeOptions(causal=causal))
+    runs = [compensate_log(log, model, options, keep=True, chunk_rows=rows) for rows in (97, 1000, 1 << 20)]
+    assert runs[0].derivatives["source"] == "tuned"
+    for run in runs[1:]:
+        assert run.derivatives == runs[0].derivatives
+        for key, values in runs[0].residual.items():
+            np.testing.assert_array_equal(run.residual[key], values)
+
+
 def test_causal_alarms_come_within_a_few_samples_of_the_contact_and_never_before_it(model, moving_log):
     from pipeline.report.evaluate import Truth, evaluate
 

@@ -763,6 +763,7 @@ def compensate_log(
     Raises:
         InputError: bad log or options (nothing is written).
     """
+    began = time.perf_counter()
     stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress)
     if out is not None:
         refuse_overwriting_inputs([out], [path, mcap.wrench_file if mcap is not None else None])
@@ -780,7 +781,7 @@ def compensate_log(
     if writer_fn is not None:  # the writer's share (its wait was counted in the table time: taken out)
         result.timings.write, result.timings.write_wait = writer_fn.busy, writer_fn.waited
         result.timings.table -= writer_fn.waited
-        result.timings.wall = max(result.timings.wall, writer_fn.busy)
+    result.timings.wall = time.perf_counter() - began  # the whole call, the last write and the rename included
     if keep and kept:
         result.residual = {k: np.concatenate([np.asarray(p[k]) for p in kept]) for k in kept[0]}
     return result
