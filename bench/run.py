@@ -108,38 +108,41 @@ def bench_kernels(model, N: int) -> None:
     g_ref, i_ref = base_wrench_parts(model, q[:2000], dq[:2000], ddq[:2000])
     err = np.abs(grav[:, :2000].T + iner[:, :2000].T - g_ref - i_ref).max() / np.abs(g_ref + i_ref).max()
     print(f"  kernel vs numpy reference: largest relative difference {err:.1e}")
-    flops, body, per_sincos, n_sincos = kernel_flops(model)
+    flops, instructions, body, per_sincos, n_sincos = kernel_flops(model)
     achieved = base * flops / 1e9
     lanes, ghz = _vector_lanes(), _clock_ghz()
-    print(f"  generated code, counted statically: {flops:,} flops per sample ({body:,} in the dynamics body, "
-          f"{n_sincos} sincos of {per_sincos}); at the kernel's rate at most {achieved:.1f} GFLOP/s")
+    print(f"  generated code, counted statically: {flops:,} flops per sample in {instructions:,} floating-point "
+          f"operations (a fused multiply-add is 2 flops in 1; {body:,} flops in the dynamics body, {n_sincos} sincos "
+          f"of {per_sincos}); at the kernel's rate at most {achieved:.1f} GFLOP/s")
     if lanes and ghz:
-        bound = 2 * lanes * ghz  # two vector ports, one add or multiply each per cycle (FMA contraction is off)
-        print(f"  this core's bound without FMA ({lanes} doubles per vector, 2 ports, {ghz:.2f} GHz): {bound:.1f} "
-              f"GFLOP/s, so {100 * achieved / bound:.0f} % of it ({100 * achieved / (2 * bound):.0f} % of the bound "
-              "with FMA); an upper estimate, as the compiler may fold some of the counted operations")
+        bound = 2 * lanes * ghz * flops / instructions  # two vector ports, one operation each per cycle
+        print(f"  this core's bound for that mix ({lanes} doubles per vector, 2 ports, {ghz:.2f} GHz): {bound:.1f} "
+              f"GFLOP/s, so {100 * achieved / bound:.0f} % of it; an upper estimate, as the compiler may fold some "
+              "of the counted operations")
 
 
 def kernel_flops(model) -> tuple[int, int, int, int]:
     """Floating-point operations per sample of the generated kernel, counted on its source (ast).
 
-    Returns ``(total, dynamics body, per sincos, sincos calls)``; index arithmetic is left out.
+    Returns ``(flops, operations, flops of the dynamics body, flops per sincos, sincos calls)``: a fused
+    multiply-add (``fma``) is two flops in one operation; index arithmetic is left out.
     """
     import ast
 
     tree = ast.parse(kernels.generate_source(model))
     functions = {f.name: f for f in tree.body if isinstance(f, ast.FunctionDef)}
 
-    def count(fn) -> tuple[int, int]:
+    def count(fn) -> tuple[int, int, int]:
         index = {id(x) for n in ast.walk(fn) if isinstance(n, ast.Subscript) for x in ast.walk(n.slice)}
         ops = sum(1 for n in ast.walk(fn) if isinstance(n, ast.BinOp) and id(n) not in index
                   and isinstance(n.op, ast.Add | ast.Sub | ast.Mult | ast.Div))
-        calls = sum(1 for n in ast.walk(fn) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "sincos")
-        return ops, calls
+        called = [getattr(n.func, "id", "") for n in ast.walk(fn) if isinstance(n, ast.Call)]
+        return ops, called.count("fma"), called.count("sincos")
 
-    body, n_sincos = count(functions["_block"])
-    per_sincos, _ = count(functions["sincos"])
-    return body + n_sincos * per_sincos, body, per_sincos, n_sincos
+    ops, fmas, n_sincos = count(functions["_block"])
+    per_sincos, _, _ = count(functions["sincos"])
+    body = ops + 2 * fmas
+    return (body + n_sincos * per_sincos, ops + fmas + n_sincos * per_sincos, body, per_sincos, n_sincos)
 
 
 def _vector_lanes() -> int | None:

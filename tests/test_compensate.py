@@ -159,10 +159,10 @@ def test_parquet_output_compresses_only_the_columns_that_compress(aubo, tmp_path
     result = compensate_log(path, aubo, out=out, keep=True, stage_columns=True)
     meta = pq.ParquetFile(out).metadata.row_group(0)
     codec = {meta.column(i).path_in_schema: meta.column(i).compression for i in range(meta.num_columns)}
-    # the bias and the gravity force (M g in any pose) are constant; t is evenly spaced
-    snappy = {"t", *(f"bias_{c}" for c in COLUMNS), "gravity_fx", "gravity_fy", "gravity_fz"}
+    # the bias and the gravity force (M g in any pose) are constant; t and the rest are left plain
+    snappy = {*(f"bias_{c}" for c in COLUMNS), "gravity_fx", "gravity_fy", "gravity_fz"}
     assert {c for c, v in codec.items() if v == "SNAPPY"} >= snappy
-    assert all(codec[c] == "UNCOMPRESSED" for c in ("fx", "q2", "inertia_mx", "gravity_mx"))
+    assert all(codec[c] == "UNCOMPRESSED" for c in ("t", "fx", "q2", "inertia_mx", "gravity_mx"))
     table = pq.read_table(out)
     for name, values in result.residual.items():
         assert np.array_equal(table.column(name).to_numpy(), np.broadcast_to(values, (result.samples,)))

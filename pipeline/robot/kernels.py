@@ -37,7 +37,7 @@ from ..cache import cache_dir
 from .model import RobotModel
 from .spatial import skew
 
-GENERATOR_VERSION = "5"
+GENERATOR_VERSION = "6"
 BLOCK = 64
 SNAP = 1e-14
 
@@ -80,11 +80,13 @@ Do not edit: regenerated whenever the model or the generator changes.
 import numpy as np
 from numba import njit, prange
 
+from pipeline.fused import fma
+
 # Reassociation is left out on purpose: it would undo the Cody-Waite reduction. So is FMA
 # contraction: where LLVM fuses depends on how the code was compiled, and a process that
 # compiled the kernel got other last bits than every later one loading it from the cache
-# (measured: 3.6e-15 N apart), so a first run's report differed from a rerun's. Without it
-# the kernel is 15-20 % slower here, and every run gives the same bytes.
+# (measured: 3.6e-15 N apart), so a first run's report differed from a rerun's. Products
+# are fused where the generator says so instead (fma: llvm.fma, rounded once in every process).
 FASTMATH = {{"nnan", "ninf", "nsz", "arcp", "afn"}}
 '''
 
@@ -101,6 +103,18 @@ def _snap(x: float) -> float:
 Expr = float | str  # a folded constant, or source text of a scalar expression
 
 
+class _Product(str):
+    """Source of a product ``a * b`` that remembers its factors, so that a sum can fuse it (`_add`)."""
+
+    factors: tuple[str, str]
+
+
+def _product(a: str, b: str) -> _Product:
+    p = _Product(f"({a} * {b})")
+    p.factors = (a, b)
+    return p
+
+
 def _mul(a: Expr, b: Expr) -> Expr:
     if isinstance(a, float) and isinstance(b, float):
         return a * b
@@ -112,12 +126,20 @@ def _mul(a: Expr, b: Expr) -> Expr:
         if b == 1.0:
             return a
         if b == -1.0:
+            if isinstance(a, _Product):  # −(x·y) is (−x)·y to the bit: negation is exact
+                return _product(f"(-{a.factors[0]})", a.factors[1])
             return f"(-{a})"
-        return f"({b!r} * {a})"
-    return f"({a} * {b})"
+        return _product(repr(b), a)
+    return _product(a, b)
 
 
 def _add(*terms: Expr) -> Expr:
+    """A sum, its products fused into it one by one (``fma(x, y, rest)``), in the order given.
+
+    Fused multiply-adds round once where a product and a sum rounded twice: a
+    third fewer floating-point instructions in the kernel, and results nearer the
+    exact ones; the order is the generator's, so the bits are the same in every run.
+    """
     const = 0.0
     parts = []
     for t in terms:
@@ -129,7 +151,17 @@ def _add(*terms: Expr) -> Expr:
         return const
     if const != 0.0:
         parts.append(repr(const))
-    return parts[0] if len(parts) == 1 else "(" + " + ".join(parts) + ")"
+    products = [p for p in parts if isinstance(p, _Product)]
+    others = [p for p in parts if not isinstance(p, _Product)]
+    if len(parts) == 1:
+        return parts[0]
+    if others:
+        acc = others[0] if len(others) == 1 else "(" + " + ".join(others) + ")"
+    else:
+        acc = products.pop(0)
+    for p in products:
+        acc = f"fma({p.factors[0]}, {p.factors[1]}, {acc})"
+    return acc
 
 
 def _src(e: Expr) -> str:

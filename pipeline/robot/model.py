@@ -262,7 +262,10 @@ class RobotModel:
         return [b.name for b in self.bodies if b.meshes and not b.surfaces and not any(m.mesh for m in b.meshes)]
 
     def fingerprint(self) -> str:
-        """A hash of everything the dynamics depend on (keys compiled-kernel caches)."""
+        """A hash of everything the dynamics depend on (keys compiled-kernel caches); computed once per model."""
+        known = self.__dict__.get("_fingerprint")
+        if known is not None:
+            return known
         h = hashlib.sha256()
         for b in self.bodies:
             h.update(np.array([b.mass, *b.com, *b.inertia.ravel()]).tobytes())
@@ -271,7 +274,8 @@ class RobotModel:
             h.update(np.array([p, *j.origin.ravel(), *j.axis]).tobytes())
         h.update(np.asarray(self.gravity).tobytes())
         h.update(np.asarray(self.sensor.T_B_S).tobytes() + bytes([self.sensor.sign & 0xFF]))
-        return h.hexdigest()[:16]
+        object.__setattr__(self, "_fingerprint", h.hexdigest()[:16])  # frozen: the model never changes
+        return self._fingerprint
 
 
 # ---------------------------------------------------------------------------

@@ -801,19 +801,21 @@ class _maybe:
 
 
 def _compression(batch: pa.Table) -> dict[str, str]:
-    """Snappy for the columns that compress, none for the rest, decided on the first chunk.
+    """Snappy for the constant columns, none for the rest, decided on the first chunk.
 
     Measured floats (poses, residuals, inertial predictions) shrank by 1.5-4 %
     (a 1e6-row file: 164 MB all snappy, 168 MB so) for a third of the writer
     thread's time; constant columns (the bias stage, the gravity force, which
-    is ``M g`` in any pose) and the evenly spaced ``t`` shrink 2-20 times,
-    nearly for free.
+    is ``M g`` in any pose) shrink to nearly nothing, nearly for free. The
+    evenly spaced ``t`` shrank by half, 4 bytes a sample, for a fifth of the
+    writer's time on the lean table (measured on this disk: 92 against 113 ns a
+    sample): left plain.
     """
     choice = {}
     for name in batch.column_names:
         x = batch.column(name).to_numpy()
         constant = x.size == 0 or bool(np.all(x == x[0]))
-        choice[name] = "snappy" if constant or name == "t" else "none"
+        choice[name] = "snappy" if constant else "none"
     return choice
 
 

@@ -29,8 +29,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
 from numpy.polynomial import legendre
+
+from .fir import correlate_two
 
 UNIFORM_TOLERANCE = 1e-3
 GAP_FACTOR = 5.0  # a step longer than this many nominal periods is a gap: no filter spans it
@@ -194,28 +195,6 @@ def _by_segment(t, q, options, half_width, dt, ends, breaks):
     return dq, ddq
 
 
-@njit(cache=True, fastmath=True, nogil=True)
-def _correlate_two(q, c1, c2, pos, d1, d2):  # pragma: no cover - compiled
-    # Both derivative filters in one pass over each contiguous row, where the window is whole:
-    # the value at sample i is the fit over samples i - pos … i - pos + W - 1. The sum over the
-    # window is vectorized (fastmath lets it be reordered), but its order depends only on W,
-    # never on where a piece of the log starts: any chunking gives the same bits (tested).
-    W = c1.shape[0]
-    n, N = q.shape
-    for k in range(n):
-        row = q[k]
-        for i in range(pos, N - (W - 1 - pos)):
-            a1 = 0.0
-            a2 = 0.0
-            base = i - pos
-            for j in range(W):
-                v = row[base + j]
-                a1 += c1[j] * v
-                a2 += c2[j] * v
-            d1[k, i] = a1
-            d2[k, i] = a2
-
-
 def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
                   ends: tuple[bool, bool]) -> tuple[np.ndarray, np.ndarray]:
     """Both derivatives of (n, N) rows sampled every ``dt``, evaluated at window position ``pos``."""
@@ -225,7 +204,7 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
     N = q.shape[1]
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
-    _correlate_two(q, c1, c2, pos, dq, ddq)
+    correlate_two(q, c1, c2, pos, dq, ddq)
     # samples without a whole window at their position: the first (last) window, evaluated there
     for wanted, first, count in ((ends[0], 0, pos), (ends[1], N - W, W - 1 - pos)):
         if count == 0:
