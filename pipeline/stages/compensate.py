@@ -387,7 +387,7 @@ def estimate_bias(
         InputError: the log is shorter than the window.
     """
     if head:
-        found = _bias_over(iter(head), path, model, options)
+        found = _bias_over(iter(_window_head(head, options)), path, model, options)
         if found is not None:
             return found
     with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader:
@@ -396,6 +396,20 @@ def estimate_bias(
         raise InputError(path, "", f"a log longer than the {options.bias_window_s:g} s rest window used "
                          "to estimate the sensor bias: shorten --bias-window or give --bias")
     return found
+
+
+def _window_head(head: list[LogChunk], options: CompensationOptions) -> list[LogChunk]:
+    """The first chunks cut to the bias window and a second beyond it, with room for the derivative
+    window: the samples the bias is computed from, no more (a chunk may hold minutes)."""
+    t0 = head[0].t[0]
+    span = options.bias_window_s + 1.0 + 2 * (options.derivatives.window_s or 0.0)
+    out = []
+    for chunk in head:
+        stop = int(np.searchsorted(chunk.t, t0 + span))
+        out.append(chunk if stop == len(chunk) else _slice(chunk, 0, stop))
+        if stop < len(chunk):
+            break
+    return [c for c in out if len(c)]
 
 
 def _bias_over(chunks, path, model: RobotModel, options: CompensationOptions):
@@ -555,6 +569,38 @@ def _first_seconds(chunks: Iterable[LogChunk], seconds: float) -> list[LogChunk]
     return head
 
 
+REPLAY_ROWS = 1 << 19  # samples read while tuning that are kept for the main pass instead of read again
+
+
+class _Recorder:
+    """Iterates a reader's chunks and keeps those it passed on, up to ``limit`` samples, to be replayed."""
+
+    def __init__(self, chunks: Iterable[LogChunk], limit: int) -> None:
+        self.rest = iter(chunks)
+        self.chunks: list[LogChunk] | None = []  # None once more than ``limit`` samples went by
+        self.limit, self.rows = limit, 0
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> LogChunk:
+        chunk = next(self.rest)
+        if self.chunks is not None:
+            self.rows += len(chunk)
+            self.chunks.append(chunk)
+            if self.rows > self.limit:
+                self.chunks = None
+        return chunk
+
+
+def _replayed(kept: list[LogChunk], rest: Iterator[LogChunk]) -> Iterator[LogChunk]:
+    """``kept`` then ``rest``, each kept chunk let go once it is passed on (memory stays bounded)."""
+    kept.reverse()
+    while kept:
+        yield kept.pop()
+    yield from rest
+
+
 class CompensationStream:
     """Staged compensation of a log, one piece at a time (the core of `compensate_log`).
 
@@ -562,8 +608,9 @@ class CompensationStream:
     in ``options.bias`` or the stage left out). Iterating yields, per piece,
     ``{"t": (N,), "q", "dq", "ddq": (n, N), "residual": (6, N), "parts": {stage: (6, N) or (6, 1)}}``
     (residual in S, contract sign); when the iteration is
-    over, ``result`` holds what the run measured. The log is read twice when the bias
-    is estimated (its rest window first), each time in chunks.
+    over, ``result`` holds what the run measured. The chunks read to tune the filter and
+    estimate the bias are kept and the same reader goes on from there; only a log whose
+    first motion comes after more than `REPLAY_ROWS` samples is opened a second time.
     """
 
     def __init__(self, path: str | Path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
@@ -575,6 +622,8 @@ class CompensationStream:
         self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
         self.timings = Timings()
         self.head: list[LogChunk] | None = None  # the log's first chunks, read while tuning the filter
+        self._reader: LogReader | None = None  # the file's reader, open from the tuning to the end
+        self._recorder: _Recorder | None = None
 
     def _tuning(self):
         """The derivative filter for this log, and the chunks to read when they come from memory.
@@ -584,15 +633,17 @@ class CompensationStream:
         """
         d, chunks = self.options.derivatives, None
         if isinstance(self.path, str | Path):
-            # the first chunks are kept: the bias window is taken from them, not read again (opening
-            # an MCAP file costs a scan of it)
+            # the first chunks are kept: the bias window is taken from them and the main pass replays
+            # them (opening an MCAP file costs a scan of it, a Parquet one the decoding of a row group)
             keep_s = self.options.bias_window_s + 1.0
-            with LogReader(self.path, self.model, self.angles, min(self.chunk_rows, 8192), mcap=self.mcap) as reader:
-                logged = reader.columns.dq is not None and reader.columns.ddq is not None
-                if logged or d.fixed:
-                    self.head = _first_seconds(reader, keep_s)
-                    return fixed_tuning(d, logged=logged), None
-                self.head, stretch = motion_stretch(reader, keep_s=keep_s)
+            reader = self._reader = LogReader(self.path, self.model, self.angles, self.chunk_rows, mcap=self.mcap)
+            reader.open()
+            recorder = self._recorder = _Recorder(reader, REPLAY_ROWS)
+            logged = reader.columns.dq is not None and reader.columns.ddq is not None
+            if logged or d.fixed:
+                self.head = _first_seconds(recorder, keep_s)
+                return fixed_tuning(d, logged=logged), None
+            self.head, stretch = motion_stretch(recorder, keep_s=keep_s)
         else:
             it = iter(self.path)
             first = next(it)
@@ -606,10 +657,26 @@ class CompensationStream:
             stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
         return tune_derivatives(self.model, stretch, d), chunks
 
+    def _main_reader(self, stack: contextlib.ExitStack) -> tuple[LogReader, Iterable[LogChunk]]:
+        """The file's reader and its chunks from the first: those read while tuning, then the rest."""
+        reader, recorder = self._reader, self._recorder
+        self._reader = self._recorder = None
+        stack.callback(reader.close)
+        if recorder.chunks is not None:
+            return reader, _replayed(recorder.chunks, recorder.rest)
+        reader.close()  # too much was read to keep it: from the start again
+        reader = stack.enter_context(LogReader(self.path, self.model, self.angles, self.chunk_rows, mcap=self.mcap))
+        return reader, reader
+
     def __iter__(self):
         timings = self.timings = Timings()
         began = time.perf_counter()
-        self.tuning, chunks = self._tuning()
+        try:
+            self.tuning, chunks = self._tuning()
+        except BaseException:
+            if self._reader is not None:
+                self._reader.close()
+            raise
         timings.tuning = time.perf_counter() - began
         options, model = replace(self.options, derivatives=self.tuning.options), self.model
         stages = tuple(s for s in STAGES if s in options.stages)
@@ -621,8 +688,13 @@ class CompensationStream:
             if options.bias is not None:
                 bias, bias_source = np.asarray(options.bias, dtype=float), "given"
             else:
-                bias, warnings, at_rest = estimate_bias(self.path, model, options, self.angles,
-                                                        min(self.chunk_rows, 8192), self.mcap, self.head)
+                try:
+                    bias, warnings, at_rest = estimate_bias(self.path, model, options, self.angles,
+                                                            min(self.chunk_rows, 8192), self.mcap, self.head)
+                except BaseException:
+                    if self._reader is not None:
+                        self._reader.close()
+                    raise
                 self.head = None
                 offsets = OffsetFit(at_rest[:3])
                 bias_source = f"mean over the first {options.bias_window_s:g} s"
@@ -634,10 +706,9 @@ class CompensationStream:
         pieces = _Pieces(model, options, timings)
         with contextlib.ExitStack() as stack:
             if isinstance(self.path, str | Path):
-                reader = stack.enter_context(LogReader(self.path, model, self.angles, self.chunk_rows,
-                                                       mcap=self.mcap))
+                reader, source = self._main_reader(stack)
                 estimated = reader.columns.ddq is None
-                total, source = reader.n_rows, reader
+                total = reader.n_rows
             else:  # chunks from memory (a live stream, a generator)
                 first = next(chunks)
                 estimated, total = first.ddq is None, None

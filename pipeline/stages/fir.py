@@ -16,6 +16,7 @@ ones it has; each lane still computes exactly the scalar fused multiply-add.
 
 from __future__ import annotations
 
+import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
@@ -27,65 +28,145 @@ VECTORS = 4  # vectors per filter in a tile: eight independent chains hide the m
 TILE = LANES * VECTORS  # consecutive outputs computed together
 
 
+def _contiguous(*arrays) -> bool:
+    return all(isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C" and a.dtype == types.float64
+               for a in arrays)
+
+
+def _emit_fir(builder: ir.IRBuilder, x, c1, c2, width, bases: list, stride: int) -> list:
+    """The tap loop: vector ``v`` of each filter sums ``c[j] · x[bases[v] + j · stride … + LANES]`` over j.
+
+    Returns the ``2 · len(bases)`` sums (those of ``c1``, then those of ``c2``), each a vector of LANES.
+    """
+    i64 = ir.IntType(64)
+    vec = ir.VectorType(ir.DoubleType(), LANES)
+    vfma = vector_fma(builder.module, vec)
+    zero = ir.Constant(vec, [0.0] * LANES)
+    count = len(bases)
+
+    entry = builder.basic_block
+    loop = builder.append_basic_block("fir.loop")
+    done = builder.append_basic_block("fir.done")
+    builder.cbranch(builder.icmp_signed(">", width, ir.Constant(i64, 0)), loop, done)
+
+    builder.position_at_end(loop)
+    j = builder.phi(i64)
+    acc = [builder.phi(vec) for _ in range(2 * count)]
+    j.add_incoming(ir.Constant(i64, 0), entry)
+    for a in acc:
+        a.add_incoming(zero, entry)
+    w1 = splat(builder, builder.load(builder.gep(c1, [j])), vec)
+    w2 = splat(builder, builder.load(builder.gep(c2, [j])), vec)
+    step = builder.mul(j, ir.Constant(i64, stride))
+    new = [None] * (2 * count)
+    for v, base in enumerate(bases):
+        p = builder.gep(x, [builder.add(base, step)])
+        xv = builder.load(builder.bitcast(p, vec.as_pointer()), align=8)
+        new[v] = builder.call(vfma, [w1, xv, acc[v]])
+        new[count + v] = builder.call(vfma, [w2, xv, acc[count + v]])
+    j_next = builder.add(j, ir.Constant(i64, 1))
+    body_end = builder.basic_block
+    j.add_incoming(j_next, body_end)
+    for a, n in zip(acc, new, strict=True):
+        a.add_incoming(n, body_end)
+    builder.cbranch(builder.icmp_signed("<", j_next, width), loop, done)
+
+    builder.position_at_end(done)
+    final = [builder.phi(vec) for _ in range(2 * count)]
+    for f, n in zip(final, new, strict=True):
+        f.add_incoming(zero, entry)
+        f.add_incoming(n, body_end)
+    return final
+
+
+def _store(builder: ir.IRBuilder, out, at, value) -> None:
+    p = builder.gep(out, [at])
+    builder.store(value, builder.bitcast(p, ir.VectorType(ir.DoubleType(), LANES).as_pointer()), align=8)
+
+
+def _pointers(context, builder, signature, args, which):
+    return [context.make_array(signature.args[k])(context, builder, args[k]).data for k in which]
+
+
 @intrinsic
 def _fir_tile(typingctx, row, base, c1, c2, out1, out2, at):
     """``out1[at + l] = Σ_j c1[j] x[base + l + j]`` (and ``out2`` with ``c2``) for the `TILE` lanes l."""
-    if any(not isinstance(a, types.Array) or a.ndim != 1 or a.layout != "C" or a.dtype != types.float64
-           for a in (row, c1, c2, out1, out2)):
+    if not _contiguous(row, c1, c2, out1, out2):
         return None  # the pointer arithmetic below assumes contiguous float64 rows
     sig = types.void(row, base, c1, c2, out1, out2, at)
 
     def codegen(context, builder, signature, args):
-        row_v, base_v, c1_v, c2_v, o1_v, o2_v, at_v = args
-        tys = signature.args
-        arrays = [context.make_array(tys[k])(context, builder, v) for k, v in ((0, row_v), (2, c1_v), (3, c2_v),
-                                                                             (4, o1_v), (5, o2_v))]
-        prow, pc1, pc2, po1, po2 = (a.data for a in arrays)
-        width = builder.extract_value(arrays[1].shape, 0)
+        x, pc1, pc2, po1, po2 = _pointers(context, builder, signature, args, (0, 2, 3, 4, 5))
+        width = builder.extract_value(context.make_array(signature.args[2])(context, builder, args[2]).shape, 0)
+        base, at = args[1], args[6]
         i64 = ir.IntType(64)
-        vec = ir.VectorType(ir.DoubleType(), LANES)
-        vfma = vector_fma(builder.module, vec)
-        zero = ir.Constant(vec, [0.0] * LANES)
-
-        entry = builder.basic_block
-        loop = builder.append_basic_block("fir.loop")
-        done = builder.append_basic_block("fir.done")
-        builder.cbranch(builder.icmp_signed(">", width, ir.Constant(i64, 0)), loop, done)
-
-        builder.position_at_end(loop)
-        j = builder.phi(i64)
-        acc = [builder.phi(vec) for _ in range(2 * VECTORS)]
-        j.add_incoming(ir.Constant(i64, 0), entry)
-        for a in acc:
-            a.add_incoming(zero, entry)
-        w1 = splat(builder, builder.load(builder.gep(pc1, [j])), vec)
-        w2 = splat(builder, builder.load(builder.gep(pc2, [j])), vec)
-        start = builder.add(base_v, j)
-        new = [None] * (2 * VECTORS)
+        bases = [builder.add(base, ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
+        final = _emit_fir(builder, x, pc1, pc2, width, bases, 1)
         for v in range(VECTORS):
-            p = builder.gep(prow, [builder.add(start, ir.Constant(i64, v * LANES))])
-            x = builder.load(builder.bitcast(p, vec.as_pointer()), align=8)
-            new[v] = builder.call(vfma, [w1, x, acc[v]])
-            new[VECTORS + v] = builder.call(vfma, [w2, x, acc[VECTORS + v]])
-        j_next = builder.add(j, ir.Constant(i64, 1))
-        body_end = builder.basic_block
-        j.add_incoming(j_next, body_end)
-        for a, n in zip(acc, new, strict=True):
-            a.add_incoming(n, body_end)
-        builder.cbranch(builder.icmp_signed("<", j_next, width), loop, done)
-
-        builder.position_at_end(done)
-        final = [builder.phi(vec) for _ in range(2 * VECTORS)]
-        for f, n in zip(final, new, strict=True):
-            f.add_incoming(zero, entry)
-            f.add_incoming(n, body_end)
-        for v in range(VECTORS):
-            for k, out in ((v, po1), (VECTORS + v, po2)):
-                p = builder.gep(out, [builder.add(at_v, ir.Constant(i64, v * LANES))])
-                builder.store(final[k], builder.bitcast(p, vec.as_pointer()), align=8)
+            place = builder.add(at, ir.Constant(i64, v * LANES))
+            _store(builder, po1, place, final[v])
+            _store(builder, po2, place, final[VECTORS + v])
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+@intrinsic
+def _fir_points(typingctx, x, b0, b1, b2, b3, c1, c2, out1, out2, at):
+    """Four samples of sample-major rows of `LANES` channels (``x[s · LANES + channel]``) at once:
+    ``out1[(at + v) · LANES + channel] = Σ_j c1[j] x[b_v + j · LANES + channel]`` (``out2`` with ``c2``)."""
+    if not _contiguous(x, c1, c2, out1, out2):
+        return None
+    sig = types.void(x, b0, b1, b2, b3, c1, c2, out1, out2, at)
+
+    def codegen(context, builder, signature, args):
+        px, pc1, pc2, po1, po2 = _pointers(context, builder, signature, args, (0, 5, 6, 7, 8))
+        width = builder.extract_value(context.make_array(signature.args[5])(context, builder, args[5]).shape, 0)
+        final = _emit_fir(builder, px, pc1, pc2, width, list(args[1:5]), LANES)
+        i64 = ir.IntType(64)
+        for v in range(4):
+            place = builder.mul(builder.add(args[9], ir.Constant(i64, v)), ir.Constant(i64, LANES))
+            _store(builder, po1, place, final[v])
+            _store(builder, po2, place, final[4 + v])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def sample_major(q: np.ndarray) -> np.ndarray:
+    """(n, N) rows as `correlate_at` reads them: ``(groups, N · LANES)``, a sample of `LANES` joints after another."""
+    n, N = q.shape
+    groups = -(-n // LANES)
+    x = np.zeros((groups, N, LANES))
+    for g in range(groups):
+        part = q[g * LANES:(g + 1) * LANES]
+        x[g, :, :part.shape[0]] = part.T
+    return x.reshape(groups, N * LANES)
+
+
+@njit(cache=True, nogil=True)
+def correlate_at(x, n, c1, c2, pos, points, d1, d2):  # pragma: no cover - compiled
+    """Both filters of ``n`` rows (given `sample_major`) at the samples ``points`` only, each with a whole
+    window there: ``d1[k, m] = Σ_j c1[j] q[k, points[m] − pos + j]`` (``d2`` with ``c2``).
+
+    One vector holds a sample of `LANES` joints, and four points go at a time.
+    """
+    P = points.shape[0]
+    o1 = np.empty(((P + 3) // 4 * 4) * LANES)
+    o2 = np.empty_like(o1)
+    b = np.empty(4, np.int64)
+    for g in range(x.shape[0]):
+        row = x[g]
+        for m in range(0, P, 4):
+            for v in range(4):
+                b[v] = (points[min(m + v, P - 1)] - pos) * LANES
+            _fir_points(row, b[0], b[1], b[2], b[3], c1, c2, o1, o2, m)
+        for m in range(P):
+            for k in range(LANES):
+                joint = g * LANES + k
+                if joint < n:
+                    d1[joint, m] = o1[m * LANES + k]
+                    d2[joint, m] = o2[m * LANES + k]
 
 
 @njit(cache=True, nogil=True)

@@ -24,12 +24,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numba import njit
 
 from ..robot import kernels
 from ..robot.dynamics import base_wrench_parts
 from ..robot.model import RobotModel
 from .derivatives import DEFAULT, GAP_FACTOR, DerivativeOptions, savgol_weights
+from .fir import correlate_at, sample_major
 
 CANDIDATE_WINDOWS_S = (0.01, 0.014, 0.02, 0.028, 0.04, 0.05, 0.056, 0.08, 0.11, 0.16, 0.22, 0.32, 0.45)
 CANDIDATE_ORDERS = (2, 3, 4, 5, 6, 7)
@@ -152,30 +152,13 @@ def _candidates(options: DerivativeOptions, dt: float, n_samples: int) -> list[D
     return out
 
 
-@njit(cache=True, fastmath=True)
-def _filter_at(q, c1, c2, pos, points, d1, d2):  # pragma: no cover - compiled
-    # both filters of (n, N) rows at the given samples only (each with a whole window there)
-    W = c1.shape[0]
-    for k in range(q.shape[0]):
-        row = q[k]
-        for m in range(points.shape[0]):
-            base = points[m] - pos
-            a1 = 0.0
-            a2 = 0.0
-            for j in range(W):
-                v = row[base + j]
-                a1 += c1[j] * v
-                a2 += c2[j] * v
-            d1[k, m] = a1
-            d2[k, m] = a2
-
-
-def _derivatives_at(q: np.ndarray, W: int, order: int, causal: bool, dt: float, points: np.ndarray):
-    """dq and ddq of (n, N) rows at sample indices ``points`` (each with a whole window there)."""
+def _derivatives_at(x: np.ndarray, n: int, W: int, order: int, causal: bool, dt: float, points: np.ndarray):
+    """dq and ddq of ``n`` rows (`fir.sample_major`) at sample indices ``points`` (each with a whole window there)."""
     pos = W - 1 if causal else W // 2
-    d1 = np.empty((q.shape[0], points.size))
+    d1 = np.empty((n, points.size))
     d2 = np.empty_like(d1)
-    _filter_at(q, savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt), pos, points, d1, d2)
+    correlate_at(x, n, savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt), pos, points,
+                 d1, d2)
     return d1, d2
 
 
@@ -227,9 +210,10 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     logged_dq = None if stretch.get("dq") is None else np.ascontiguousarray(stretch["dq"][:, points])
     w_at = wrench[:, points]
     residuals = []
+    x = sample_major(q)
     for c in cands:
         W = 2 * c.half_width(dt) + 1
-        dq, ddq = _derivatives_at(q, W, c.order, c.causal, dt, points)
+        dq, ddq = _derivatives_at(x, q.shape[0], W, c.order, c.causal, dt, points)
         dq = logged_dq if logged_dq is not None else dq
         residuals.append(w_at - _predict(model, q_at, dq, ddq))
     residuals = np.stack(residuals)  # (C, 6, P)
