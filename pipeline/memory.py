@@ -12,7 +12,10 @@ compensation run that is otherwise at 2.2 M samples/s fell to 0.6-1.3 M/s.
 `retain_freed_memory` tells glibc to keep what it frees (a fixed mmap
 threshold of 32 MB, and no trimming below 2 GiB), so a process's footprint is its peak,
 reused from chunk to chunk. Peak memory is unchanged; memory is returned when
-the process ends. It is called by the command line and by batch workers,
+the process ends. It also keeps every thread on one malloc arena: the reader,
+derivative and writer threads each had their own, each kept its own peak,
+and a 1 h stream peaked at 573 MiB where one arena gives 539 MiB, at the
+same speed (a few hundred allocations per chunk do not contend). It is called by the command line and by batch workers,
 not on import: a library should not retune its host process unasked.
 Elsewhere than glibc it does nothing.
 """
@@ -27,6 +30,7 @@ from functools import lru_cache
 # glibc's mallopt parameters (malloc.h)
 M_TRIM_THRESHOLD = -1
 M_MMAP_THRESHOLD = -3
+M_ARENA_MAX = -8
 MMAP_THRESHOLD = 32 << 20  # glibc's ceiling on 64-bit; larger blocks are mapped whatever is asked
 TRIM_THRESHOLD = 2**31 - 1  # mallopt takes an int: trim only above 2 GiB of free heap top
 
@@ -45,4 +49,5 @@ def retain_freed_memory() -> bool:
     mallopt.restype = ctypes.c_int
     ok = mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
     ok &= mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
+    ok &= mallopt(M_ARENA_MAX, 1) == 1  # before the threads start: they would each take an arena
     return bool(ok)

@@ -213,38 +213,112 @@ def predict(model: RobotModel, q, dq, ddq, options: CompensationOptions) -> tupl
     return np.ascontiguousarray(grav.T), np.ascontiguousarray(iner.T)
 
 
-def _with_margins(chunks: Iterator[LogChunk], margin: int) -> Iterator[tuple[LogChunk, int, int]]:
-    """Re-cut a stream so each piece carries ``margin`` samples of context on both sides.
+@dataclass(frozen=True)
+class _Piece:
+    """Samples of the log to compensate, and the context their derivatives need.
 
-    Yields ``(piece, lo, hi)``: results are kept for ``piece[lo:hi]``; the
-    pieces' kept ranges tile the log exactly once, whatever the chunk sizes
-    (chunks shorter than the margin are joined until the context is there).
+    ``t`` and ``q`` span the samples with up to the margins' samples on each
+    side; the samples themselves are ``[lo:hi]`` of them. Their other columns
+    are given for those samples only: ``wrench`` (a new array, the caller's to
+    change), ``dq`` and ``ddq`` as logged (or None).
     """
-    carry: LogChunk | None = None
-    lo = 0  # index in ``carry`` of its first sample not yet kept
-    for chunk in chunks:
-        buf = chunk if carry is None else _concat(carry, chunk)
-        hi = len(buf) - margin
-        if hi <= lo or len(buf) < 2 * margin + 1:  # not yet a whole window of context around what is kept
-            carry = buf
+
+    t: np.ndarray
+    q: np.ndarray
+    lo: int
+    hi: int
+    wrench: np.ndarray
+    dq: np.ndarray | None
+    ddq: np.ndarray | None
+    ends: tuple[bool, bool]  # whether ``t`` begins at the log's first sample, ends at its last
+
+
+def _with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int = 0) -> Iterator[_Piece]:
+    """The log in pieces with ``before`` samples of context ahead of each and ``after`` behind (fewer at its ends).
+
+    A piece is a chunk's samples but its last ``after``, which wait for the next
+    chunk to be their context, with the previous chunk's held samples in front:
+    the pieces tile the log exactly once, whatever the chunk sizes. Only the
+    times and joint positions are copied to join the context on, and the
+    wrench (which becomes the residual); a causal filter needs no context after
+    a sample, so nothing waits. Chunks shorter than ``span`` (a whole filter
+    window) or the context are joined with the following ones first.
+    """
+    it = _coalesced(chunks, max(before, after, span))
+    ctx_t = ctx_q = None  # the ``before`` samples ahead of the held ones (copies: chunks are let go)
+    held: list[LogChunk] = []  # samples received and not yet in a piece: the last ``after`` of a chunk, then it
+    first = True
+    for chunk in it:
+        held.append(chunk)
+        count = sum(len(h) for h in held)
+        if count <= after:
             continue
-        yield buf, lo, hi
-        start = max(hi - margin, 0)
-        carry, lo = _slice(buf, start, len(buf)), hi - start
-    if carry is not None and len(carry) > lo:
-        yield carry, lo, len(carry)
+        piece = _piece(ctx_t, ctx_q, held, count - after, first)
+        yield piece
+        first = False
+        ctx_t, ctx_q = piece.t[piece.hi - before:piece.hi].copy(), piece.q[:, piece.hi - before:piece.hi].copy()
+        rest = count - after
+        if not after:
+            held = []
+        elif len(chunk) >= after:
+            held = [_copy(_slice(chunk, len(chunk) - after, len(chunk)))]
+        else:
+            held = [_copy(_slice(_concat(held), rest, count))]
+    if held:
+        yield _piece(ctx_t, ctx_q, held, sum(len(h) for h in held), first, last=True)
 
 
-def _concat(a: LogChunk, b: LogChunk) -> LogChunk:
-    cat = lambda x, y: None if x is None else np.concatenate([x, y], axis=1)  # noqa: E731
-    return LogChunk(np.concatenate([a.t, b.t]), cat(a.q, b.q), cat(a.dq, b.dq),
-                    cat(a.ddq, b.ddq), cat(a.wrench, b.wrench), a.first_row)
+def _piece(ctx_t, ctx_q, held: list[LogChunk], keep: int, first: bool, last: bool = False) -> _Piece:
+    """The first ``keep`` of the ``held`` samples, with the context before them and the rest of ``held`` after."""
+    lo = 0 if ctx_t is None else len(ctx_t)
+    t = np.concatenate(([] if ctx_t is None else [ctx_t]) + [h.t for h in held])
+    q = np.concatenate(([] if ctx_q is None else [ctx_q]) + [h.q for h in held], axis=1)
+
+    def kept(get):
+        if get(held[0]) is None:
+            return None
+        parts, count = [], 0
+        for h in held:  # cut before joining: a slice of the joined array would keep all of it alive
+            take = min(len(h), keep - count)
+            if take > 0:
+                parts.append(get(h)[:, :take])
+                count += take
+        return np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0].copy()
+
+    wrench = kept(lambda h: h.wrench)
+    return _Piece(t, q, lo, lo + keep, wrench, kept(lambda h: h.dq), kept(lambda h: h.ddq), (first, last))
+
+
+def _coalesced(chunks: Iterator[LogChunk], least: int) -> Iterator[LogChunk]:
+    """The chunks, those shorter than ``least`` samples joined with the ones after them (the last may be short)."""
+    held: list[LogChunk] = []
+    count = 0
+    for chunk in chunks:
+        held.append(chunk)
+        count += len(chunk)
+        if count >= least:
+            yield held[0] if len(held) == 1 else _concat(held)
+            held, count = [], 0
+    if held:
+        yield held[0] if len(held) == 1 else _concat(held)
+
+
+def _concat(parts: list[LogChunk]) -> LogChunk:
+    cat = lambda get: None if get(parts[0]) is None else np.concatenate([get(p) for p in parts], axis=1)  # noqa: E731
+    return LogChunk(np.concatenate([p.t for p in parts]), cat(lambda p: p.q), cat(lambda p: p.dq),
+                    cat(lambda p: p.ddq), cat(lambda p: p.wrench), parts[0].first_row)
 
 
 def _slice(c: LogChunk, lo: int, hi: int) -> LogChunk:
     s = slice(lo, hi)
     cut = lambda x: None if x is None else x[:, s]  # noqa: E731
     return LogChunk(c.t[s], c.q[:, s], cut(c.dq), cut(c.ddq), c.wrench[:, s], c.first_row + lo)
+
+
+def _copy(c: LogChunk) -> LogChunk:
+    """A chunk that holds no view of another's arrays (so that one can be let go)."""
+    own = lambda x: None if x is None else x.copy()  # noqa: E731
+    return LogChunk(c.t.copy(), c.q.copy(), own(c.dq), own(c.ddq), c.wrench.copy(), c.first_row)
 
 
 class _Pieces:
@@ -257,54 +331,60 @@ class _Pieces:
         self.step: float | None = None
         self.timings = timings if timings is not None else Timings()
 
-    def margin(self, first: LogChunk, t_head: np.ndarray) -> int:
-        """Context each piece needs; fixes the derivative window for the whole log.
+    def margin(self, first: LogChunk, t_head: np.ndarray) -> tuple[int, int]:
+        """Context each chunk needs before and after it; fixes the derivative window for the whole log.
 
         The sample period is the median step of the log's first `PERIOD_SAMPLES`
         steps (``t_head``), not of its first chunk, so that any chunking filters
         with the same weights.
         """
         if first.dq is not None and first.ddq is not None:
-            return 0
+            return 0, 0
         dt = float(np.median(np.diff(t_head))) if t_head.size > 1 else 1.0
         self.half_width = self.options.derivatives.half_width(dt)
         self.step = dt
-        # a centred fit needs half a window on each side; a causal one a whole window before
-        return 2 * self.half_width + 1 if self.options.derivatives.causal else self.half_width + 1
+        # a centred fit needs half a window on each side, a causal one a whole window before and nothing
+        # after (no chunk waits for the next); one sample more, for the time step into the window (a gap
+        # there ends the fit)
+        if self.options.derivatives.causal:
+            return 2 * self.half_width + 1, 0
+        return self.half_width + 1, self.half_width + 1
 
-    def derive(self, piece: LogChunk, lo: int, hi: int):
-        """``(piece, lo, hi, dq, ddq)``: the velocities and accelerations of ``piece[lo:hi]`` (logged or estimated)."""
+    def derive(self, piece: _Piece):
+        """``(piece, dq, ddq, reading)``: the piece's velocities and accelerations (logged or estimated), and
+        its reading in the contract's sign (its own array, the caller's to change)."""
         clock = time.perf_counter()
+        lo, hi = piece.lo, piece.hi
         if piece.dq is not None and piece.ddq is not None:
             dq, ddq = piece.dq, piece.ddq
-        elif len(piece) < 3:
-            dq = ddq = np.zeros_like(piece.q)
+        elif len(piece.t) < 3:
+            dq = ddq = np.zeros((piece.q.shape[0], hi - lo))
         else:
             dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives,
-                                         self.half_width, self.step, axis=-1,
-                                         ends=(lo == 0, hi == len(piece)))
+                                         self.half_width, self.step, axis=-1, ends=piece.ends)
+            dq, ddq = dq[:, lo:hi], ddq[:, lo:hi]
             if piece.dq is not None:
                 dq = piece.dq
-        s = slice(lo, hi)
+        reading = piece.wrench
+        if self.model.sensor.sign != 1:
+            reading *= float(self.model.sensor.sign)
         self.timings.derivatives += time.perf_counter() - clock
-        return piece, lo, hi, dq[:, s], ddq[:, s]
+        return piece, dq, ddq, reading
 
-    def predict(self, piece: LogChunk, lo: int, hi: int, dq: np.ndarray, ddq: np.ndarray):
-        """Times, joints, velocities, reading, the two predictions and accelerations of ``piece[lo:hi]``."""
+    def predict(self, piece: _Piece, dq: np.ndarray, ddq: np.ndarray, reading: np.ndarray):
+        """Times, joints, velocities, reading, the two predictions and accelerations of the piece."""
         clock = time.perf_counter()
-        s = slice(lo, hi)
-        q = piece.q[:, s]
+        q = piece.q[:, piece.lo:piece.hi]
         if "inertia" in self.options.stages or "bias" in self.options.stages:
             grav, iner = predict(self.model, q, dq, ddq, self.options)
         else:
             grav, iner = predict(self.model, q, None, None, self.options)
-        reading = piece.wrench[:, s] * float(self.model.sensor.sign)  # a new array, the caller's to change
         self.timings.dynamics += time.perf_counter() - clock
-        return piece.t[s], q, dq, reading, grav, iner, ddq
+        return piece.t[piece.lo:piece.hi], q, dq, reading, grav, iner, ddq
 
-    def evaluate(self, piece: LogChunk, lo: int, hi: int):
+    def evaluate(self, piece: _Piece):
         """`derive` then `predict`, in this thread."""
-        return self.predict(*self.derive(piece, lo, hi))
+        return self.predict(*self.derive(piece))
 
 
 def _prefetched(chunks: Iterator[LogChunk], timings: Timings | None = None) -> Iterator[LogChunk]:
@@ -353,11 +433,12 @@ def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = F
             break
         head.append(nxt)
         count += len(nxt)
-    margin = pieces.margin(first, np.concatenate([c.t for c in head])[:PERIOD_SAMPLES + 1])
-    cut = _with_margins(itertools.chain(head, it), margin)
+    before, after = pieces.margin(first, np.concatenate([c.t for c in head])[:PERIOD_SAMPLES + 1])
+    span = 0 if pieces.half_width is None else 2 * pieces.half_width + 2
+    cut = _with_margins(itertools.chain(head, it), before, after, span)
     if not prefetch:
-        for piece, lo, hi in cut:
-            yield pieces.evaluate(piece, lo, hi)
+        for piece in cut:
+            yield pieces.evaluate(piece)
         return
     # Derivatives of the next piece on a second thread while this one's dynamics run here (both
     # compiled without the GIL): with the reader's and the writer's threads, both cores work.
@@ -365,8 +446,8 @@ def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = F
 
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-derivatives") as pool:
         ahead = None
-        for piece, lo, hi in cut:
-            nxt = pool.submit(pieces.derive, piece, lo, hi)
+        for piece in cut:
+            nxt = pool.submit(pieces.derive, piece)
             if ahead is not None:
                 yield pieces.predict(*ahead.result())
             ahead = nxt

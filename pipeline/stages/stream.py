@@ -115,6 +115,26 @@ class _Buffer:
             self.start += self.pieces[0][0].size
             self.pieces.pop(0)
 
+    @property
+    def stop(self) -> int:
+        """The global index after the last sample held."""
+        return self.start + sum(p[0].size for p in self.pieces)
+
+    def window(self, lo: int, hi: int):
+        """The samples ``lo … hi − 1`` (global indices, within what is held), joined from the pieces they
+        lie in only: the rest of the buffer is not copied."""
+        parts, at = [], self.start
+        for p in self.pieces:
+            n = p[0].size
+            a, b = max(lo - at, 0), min(hi - at, n)
+            if a < b:
+                parts.append(tuple(_cut(x, a, b) for x in p))
+            at += n
+        if len(parts) == 1:
+            return parts[0]
+        return tuple(None if any(x[k] is None for x in parts) else np.concatenate([x[k] for x in parts], axis=-1)
+                     for k in range(len(parts[0])))
+
     def arrays(self):
         if len(self.pieces) > 1:
             joined = []
@@ -271,11 +291,13 @@ class EventStream:
 
     def _locate(self, ev: Event) -> None:
         """Locate one event on the residual less its local baseline (see `_local_baseline`)."""
-        t, q, w, base, _dq, _ddq = self.buffer.arrays()
-        s = self.buffer.start
+        # only the samples the local baseline and the event use are joined (a buffer holds whole chunks)
+        s = max(ev.onset - self.side_n, self.last_end + self.hold_n + 1, self.buffer.start)
+        stop = min(ev.end + self.hold_n + 1 + self.side_n, self.buffer.stop)
+        t, q, w, base, _dq, _ddq = self.buffer.window(s, stop)
         raw = w + base  # the residual before the tracked baseline came off
         local = replace(ev, onset=ev.onset - s, peak=ev.peak - s, end=ev.end - s)
-        b_event = self._local_baseline(t, raw, base, local)
+        b_event = self._local_baseline(t, raw, base, local, s)
         seg = slice(local.onset, local.end + 1)
         w_event = raw[:, seg] - b_event
         ev_seg = replace(local, onset=0, peak=local.peak - local.onset, end=local.end - local.onset)
@@ -286,18 +308,18 @@ class EventStream:
         self.located.append(loc)
         self.last_end = ev.end
 
-    def _local_baseline(self, t, raw, base, ev: Event) -> np.ndarray:
+    def _local_baseline(self, t, raw, base, ev: Event, s: int) -> np.ndarray:
         """The sensor baseline across an event (6, its samples): two-sided, from the residual around it.
 
         The mean residual over `SIDE_WINDOW_S` before the onset and over as
         long after the end (past ``hold_s``, stopping at the next event), joined
         by a straight line in time. A side with too few contact-free samples
         takes the tracked baseline there. In ``constant`` mode, the start bias
-        throughout (moved only by the baseline shifts found).
+        throughout (moved only by the baseline shifts found). The arrays begin at
+        the log's sample ``s``, and ``ev`` counts from there.
         """
         if self.baseline_options.mode == "constant":  # the start bias, moved only by the steps found
             return base[:, ev.onset:ev.end + 1]
-        s = self.buffer.start
         lo = max(ev.onset - self.side_n, self.last_end + self.hold_n + 1 - s, 0)
         nxt = [p.onset - s for p in self.pending]
         if self.detector.current is not None:
