@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from simlog import COLUMNS, simulated_log, write_log
 
 from pipeline.errors import InputError
@@ -188,3 +190,36 @@ def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, t
         np.testing.assert_array_equal(w_lean, w_full)
         np.testing.assert_array_equal(q_lean, q_full)
     assert pq.read_schema(tmp_path / "lean.parquet").metadata[b"collide.format"] == b"collide-residual/2"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 300), min_size=1, max_size=25), st.sampled_from([(0, 0, 0), (26, 26, 52), (51, 0, 52),
+                                                                                 (101, 101, 202)]))
+def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, margins):
+    from pipeline.io.logs import LogChunk
+    from pipeline.stages.compensate import _with_margins
+
+    before, after, span = margins
+    n = sum(sizes)
+    t = np.arange(n) * 1e-3
+    q = np.vstack([t, -t])
+    w = np.vstack([t * k for k in range(6)])
+    bounds = np.cumsum([0, *sizes])
+    chunks = (LogChunk(t[a:b], q[:, a:b], None, None, w[:, a:b], int(a))
+              for a, b in zip(bounds[:-1], bounds[1:], strict=True))
+    done = 0
+    for piece in _with_margins(chunks, before, after, span):
+        kept = piece.t[piece.lo:piece.hi]
+        np.testing.assert_array_equal(kept, t[done:done + kept.size])  # in order, each sample once
+        np.testing.assert_array_equal(piece.wrench, w[:, done:done + kept.size])
+        first = done - piece.lo  # the context is the log's own samples around them
+        np.testing.assert_array_equal(piece.t, t[first:first + piece.t.size])
+        np.testing.assert_array_equal(piece.q, q[:, first:first + piece.t.size])
+        assert piece.lo >= min(before, done) and piece.t.size - piece.hi >= min(after, n - done - kept.size)
+        assert piece.ends[0] == (first == 0)  # the fit at the log's start is wanted where the context begins there
+        assert not piece.ends[1] or first + piece.t.size == n
+        assert piece.t.size >= min(span, n)  # a whole filter window, where the log has one
+        done += kept.size
+        last = piece
+    assert done == n
+    assert last.ends[1] == bool(after)  # the log's last samples are fitted at its end

@@ -69,3 +69,38 @@ def test_no_filter_spans_a_gap_in_the_samples():
     assert np.abs(est_dq - dq)[near].max() <= 2e-2 * np.abs(dq).max()
     whole = savgol_derivatives(t[:1000], q[:1000], DerivativeOptions(0.05, 3))[0]
     np.testing.assert_allclose(est_dq[:1000], whole, atol=1e-12)
+
+
+@pytest.mark.parametrize("W, pos", [(51, 25), (161, 80), (161, 160), (7, 3)])
+def test_every_output_of_the_vector_filter_has_the_bits_of_the_scalar_one(W, pos):
+    from pipeline.stages.derivatives import savgol_weights
+    from pipeline.stages.fir import TILE, correlate_two
+
+    q = np.random.default_rng(3).standard_normal((2, 3000)).cumsum(axis=1)
+    c1, c2 = savgol_weights(W, 3, 1, pos, 1e-3), savgol_weights(W, 3, 2, pos, 1e-3)
+    d1, d2 = np.full_like(q, np.nan), np.full_like(q, np.nan)
+    correlate_two(q, c1, c2, pos, d1, d2)  # tiles of 32 outputs in vector registers
+    for i in range(pos, q.shape[1] - (W - 1 - pos), 97):
+        window = np.ascontiguousarray(q[:, i - pos:i - pos + W + TILE - 2])  # too short for a tile: scalar
+        e1, e2 = np.full_like(window, np.nan), np.full_like(window, np.nan)
+        correlate_two(window, c1, c2, pos, e1, e2)
+        assert np.array_equal(e1[:, pos], d1[:, i]) and np.array_equal(e2[:, pos], d2[:, i])
+    assert np.isnan(d1[:, :pos]).all() and np.isnan(d1[:, q.shape[1] - (W - 1 - pos):]).all()
+    np.testing.assert_allclose(d1[:, pos + 5], q[:, 5:5 + W] @ c1, rtol=1e-12)
+
+
+def test_the_filter_at_chosen_samples_agrees_with_the_dot_product_for_any_joint_count():
+    from pipeline.stages.derivatives import savgol_weights
+    from pipeline.stages.fir import correlate_at, sample_major
+
+    rng = np.random.default_rng(4)
+    W, pos = 101, 50
+    c1, c2 = savgol_weights(W, 4, 1, pos, 1e-3), savgol_weights(W, 4, 2, pos, 1e-3)
+    for n in (1, 6, 9):  # one group of eight joints and part of a second
+        q = rng.standard_normal((n, 2000))
+        points = np.sort(rng.choice(np.arange(pos, 2000 - pos), 37, replace=False)).astype(np.int64)
+        d1, d2 = np.empty((n, 37)), np.empty((n, 37))
+        correlate_at(sample_major(q), n, c1, c2, pos, points, d1, d2)
+        windows = np.stack([q[:, p - pos:p - pos + W] for p in points], axis=1)  # (n, 37, W)
+        np.testing.assert_allclose(d1, windows @ c1, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(d2, windows @ c2, rtol=1e-12, atol=1e-9)

@@ -247,16 +247,17 @@ def _with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int
     it = _coalesced(chunks, max(before, after, span))
     ctx_t = ctx_q = None  # the ``before`` samples ahead of the held ones (copies: chunks are let go)
     held: list[LogChunk] = []  # samples received and not yet in a piece: the last ``after`` of a chunk, then it
-    first = True
+    done = 0  # samples in pieces so far
     for chunk in it:
         held.append(chunk)
         count = sum(len(h) for h in held)
         if count <= after:
             continue
-        piece = _piece(ctx_t, ctx_q, held, count - after, first)
+        piece = _piece(ctx_t, ctx_q, held, count - after, done)
         yield piece
-        first = False
-        ctx_t, ctx_q = piece.t[piece.hi - before:piece.hi].copy(), piece.q[:, piece.hi - before:piece.hi].copy()
+        done += count - after
+        back = max(piece.hi - before, 0)
+        ctx_t, ctx_q = piece.t[back:piece.hi].copy(), piece.q[:, back:piece.hi].copy()
         rest = count - after
         if not after:
             held = []
@@ -265,11 +266,12 @@ def _with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int
         else:
             held = [_copy(_slice(_concat(held), rest, count))]
     if held:
-        yield _piece(ctx_t, ctx_q, held, sum(len(h) for h in held), first, last=True)
+        yield _piece(ctx_t, ctx_q, held, sum(len(h) for h in held), done, last=True)
 
 
-def _piece(ctx_t, ctx_q, held: list[LogChunk], keep: int, first: bool, last: bool = False) -> _Piece:
-    """The first ``keep`` of the ``held`` samples, with the context before them and the rest of ``held`` after."""
+def _piece(ctx_t, ctx_q, held: list[LogChunk], keep: int, done: int, last: bool = False) -> _Piece:
+    """The first ``keep`` of the ``held`` samples (the log's ``done``-th on), with the context before them and
+    the rest of ``held`` after; ``last``: nothing comes after ``held``."""
     lo = 0 if ctx_t is None else len(ctx_t)
     t = np.concatenate(([] if ctx_t is None else [ctx_t]) + [h.t for h in held])
     q = np.concatenate(([] if ctx_q is None else [ctx_q]) + [h.q for h in held], axis=1)
@@ -286,7 +288,7 @@ def _piece(ctx_t, ctx_q, held: list[LogChunk], keep: int, first: bool, last: boo
         return np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0].copy()
 
     wrench = kept(lambda h: h.wrench)
-    return _Piece(t, q, lo, lo + keep, wrench, kept(lambda h: h.dq), kept(lambda h: h.ddq), (first, last))
+    return _Piece(t, q, lo, lo + keep, wrench, kept(lambda h: h.dq), kept(lambda h: h.ddq), (done == lo, last))
 
 
 def _coalesced(chunks: Iterator[LogChunk], least: int) -> Iterator[LogChunk]:
