@@ -108,3 +108,28 @@ def test_the_timeline_does_not_depend_on_the_chunking():
         np.testing.assert_array_equal(x, y)
     assert a.series()[0].size <= 1000
     assert a.series()[1].max() == np.sqrt((w[:3] ** 2).sum(axis=0)).max()
+
+
+def test_an_event_in_the_first_hold_time_of_the_log_is_located_for_any_chunking(model, tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rng = np.random.default_rng(5)
+    n = 8000
+    t = np.arange(n) * 1e-3
+    w = rng.normal(size=(6, n)) * np.array([0.2, 0.2, 0.2, 0.02, 0.02, 0.02])[:, None]
+    for a, b in ((120, 240), (4000, 4200)):  # the first within the hold time after the log's start
+        w[0, a:b] += 30.0
+        w[4, a:b] += 30.0 * 0.4
+    cols = {"t": t} | {f"q{k + 1}": np.full(n, 0.3) for k in range(model.n_joints)}
+    cols |= {c: w[i] for i, c in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))}
+    cols |= {f"bias_{c}": np.zeros(n) for c in ("fx", "fy", "fz", "mx", "my", "mz")}
+    path = tmp_path / "residual.parquet"
+    pq.write_table(pa.table(cols), path)
+    detect = DetectionOptions(noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02))  # known: the first window is not quiet
+    reports = [locate_input(path, model, detect, LocateOptions(draws=0), chunk_rows=rows)[0]
+               for rows in (97, 1000, 1 << 20)]
+    assert len(reports[0]["events"]) == 2
+    for event in reports[0]["events"]:  # located on its own samples: the pushes' force, the first's included
+        np.testing.assert_allclose(event["force"], [30.0, 0.0, 0.0], atol=0.5)
+    assert reports[0]["events"] == reports[1]["events"] == reports[2]["events"]

@@ -292,7 +292,7 @@ class EventStream:
     def _locate(self, ev: Event) -> None:
         """Locate one event on the residual less its local baseline (see `_local_baseline`)."""
         # only the samples the local baseline and the event use are joined (a buffer holds whole chunks)
-        s = max(ev.onset - self.side_n, self.last_end + self.hold_n + 1, self.buffer.start)
+        s = max(min(ev.onset, max(ev.onset - self.side_n, self.last_end + self.hold_n + 1)), self.buffer.start)
         stop = min(ev.end + self.hold_n + 1 + self.side_n, self.buffer.stop)
         t, q, w, base, _dq, _ddq = self.buffer.window(s, stop)
         raw = w + base  # the residual before the tracked baseline came off
