@@ -210,11 +210,27 @@ def options(fixed):
     return CompensationOptions(derivatives=DerivativeOptions(0.05, 3))
 
 
+def io_only(out):
+    # the floor: the same log read and checked, the same lean table written (the wrench as its residual),
+    # with the reader and the writer on their own threads as in compensate, and nothing computed
+    import numpy as np
+    from pipeline.io.logs import LogReader
+    from pipeline.stages.compensate import _ReadAhead, _table_writer
+    names = ("fx", "fy", "fz", "mx", "my", "mz")
+    with LogReader(log, m) as reader, _table_writer(out) as write:
+        ahead = _ReadAhead(reader)
+        for c in ahead:
+            table = {{"t": c.t}} | {{f"q{{k + 1}}": c.q[k] for k in range(c.q.shape[0])}}
+            table |= {{n: c.wrench[i] for i, n in enumerate(names)}}
+            write(table | {{f"bias_{{n}}": np.zeros(len(c)) for n in names}})
+    return type("R", (), {{"samples": reader._rows}})()
+
+
 def once(label, fixed, stages, rep):
     out = tmp / f"e2e_{{label}}_{{rep}}.parquet"  # a new file each time, as a user's run writes
     extra = {{"stage_columns": stages}} if lean else {{}}
     c0, t0 = os.times(), time.perf_counter()
-    r = compensate_log(log, m, options(fixed), out=out, **extra)
+    r = io_only(out) if fixed is None else compensate_log(log, m, options(fixed), out=out, **extra)
     dt, c1 = time.perf_counter() - t0, os.times()
     size = out.stat().st_size
     out.unlink()
@@ -265,7 +281,8 @@ def bench_end_to_end(model, N: int, tmp: Path) -> None:
     settings = [("default: lean table, filter tuned (auto)", False, False),
                 ("lean table, filter fixed at 50 ms / 3", True, False),
                 ("--stage-columns, filter fixed at 50 ms / 3", True, True)]
-    runs = _e2e_child(ROOT, True, log, tmp, settings)
+    floor = ("the floor: read and write only, nothing computed", None, False)
+    runs = _e2e_child(ROOT, True, log, tmp, [*settings, floor])
     glibc = _e2e_child(ROOT, False, log, tmp, settings[:1])
     tree = _baseline_tree(tmp)
     before = None
@@ -291,6 +308,10 @@ def bench_end_to_end(model, N: int, tmp: Path) -> None:
         cores = float(np.median([r["cpu"] / r["wall"] for r in rows]))
         print(f"  {label:<44} {rate(rows):5.2f} M samples/s{ratio} (CPU {cores:.2f} cores; "
               f"{rows[0]['bytes'] / N:.0f} bytes per sample)")
+    rows = runs[floor[0]]
+    cores = float(np.median([r["cpu"] / r["wall"] for r in rows]))
+    print(f"  {floor[0]:<44} {rate(rows):5.2f} M samples/s (CPU {cores:.2f} cores): the default runs at "
+          f"{rate(runs[settings[0][0]]) / rate(rows):.0%} of it")
     print(f"  default, glibc's own memory setting instead of collide's: {rate(glibc[settings[0][0]]):.2f} M samples/s")
     t = runs[settings[1][0]]
     keys = ("read", "read_wait", "tuning", "bias", "derivatives", "dynamics", "residual", "table", "write",

@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "pipeline"
 
 # Each layer may import itself and the layers below it; `report` and `sim` stand side by side.
-GROUND = ("errors", "atomic", "memory", "cache", "__init__")
+GROUND = ("errors", "atomic", "memory", "cache", "fused", "__init__")
 ALLOWED = {
     "ground": set(),
     "robot": {"ground"},

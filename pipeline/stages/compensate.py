@@ -389,40 +389,75 @@ class _Pieces:
         return self.predict(*self.derive(piece))
 
 
-def _prefetched(chunks: Iterator[LogChunk], timings: Timings | None = None) -> Iterator[LogChunk]:
-    """Read (and validate) the next chunk on a background thread while this one is computed.
+class _ReadAhead:
+    """Reads (and validates) the next chunks on a background thread while this one is computed.
 
     pyarrow releases the GIL while decoding, so on two cores reading overlaps
-    with the dynamics. At most one chunk waits: memory stays bounded. Errors
-    raised while reading surface here, in order.
+    with the rest. At most ``depth`` chunks wait: memory stays bounded. Errors
+    raised while reading surface here, in order. Reading starts on creation:
+    a stream creates one before it tunes its filter, so the log is read on
+    meanwhile.
     """
-    from concurrent.futures import ThreadPoolExecutor
 
-    it = iter(chunks)
-    sentinel = object()
-    timings = timings if timings is not None else Timings()
+    _END = object()
 
-    def read():
+    def __init__(self, chunks: Iterable[LogChunk], timings: Timings | None = None, depth: int = 1) -> None:
+        from collections import deque
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._it = iter(chunks)
+        self.timings = timings if timings is not None else Timings()
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-reader")
+        self._pending = deque(self._pool.submit(self._read) for _ in range(depth))
+
+    def _read(self):
         clock = time.thread_time()
         try:
-            return next(it, sentinel)
+            return next(self._it, self._END)
         finally:
-            timings.read += time.thread_time() - clock
+            self.timings.read += time.thread_time() - clock
 
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-reader") as pool:
-        future = pool.submit(read)
-        while True:
-            clock = time.perf_counter()
-            chunk = future.result()
-            timings.read_wait += time.perf_counter() - clock
-            if chunk is sentinel:
-                return
-            future = pool.submit(read)
-            yield chunk
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> LogChunk:
+        if not self._pending:
+            raise StopIteration
+        clock = time.perf_counter()
+        try:
+            chunk = self._pending.popleft().result()
+        except BaseException:
+            self.close()
+            raise
+        self.timings.read_wait += time.perf_counter() - clock
+        if chunk is self._END:
+            self.close()
+            raise StopIteration
+        self._pending.append(self._pool.submit(self._read))
+        return chunk
+
+    def close(self) -> None:
+        """Stop reading (what is being read is finished first); idempotent."""
+        for future in self._pending:
+            future.cancel()
+        self._pending.clear()
+        self._pool.shutdown(wait=True)
 
 
-def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = False) -> Iterator[tuple]:
-    it = _prefetched(reader, pieces.timings) if prefetch else iter(reader)
+def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = False,
+                 read_ahead: bool = True) -> Iterator[tuple]:
+    """The pieces of a stream, compensated; ``prefetch``: derivatives on a second thread, and (with
+    ``read_ahead``) chunks read on a third, unless the caller reads ahead already."""
+    ahead = _ReadAhead(reader, pieces.timings) if prefetch and read_ahead else None
+    try:
+        yield from _pieces_of(ahead if ahead is not None else reader, pieces, prefetch)
+    finally:
+        if ahead is not None:
+            ahead.close()
+
+
+def _pieces_of(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool) -> Iterator[tuple]:
+    it = iter(reader)
     try:
         first = next(it)
     except StopIteration:  # pragma: no cover - the reader raises on empty logs
@@ -653,6 +688,7 @@ def _first_seconds(chunks: Iterable[LogChunk], seconds: float) -> list[LogChunk]
 
 
 REPLAY_ROWS = 1 << 19  # samples read while tuning that are kept for the main pass instead of read again
+READ_AHEAD = 2  # chunks read ahead of the main pass (two: the tuning takes as long as reading one or two)
 
 
 class _Recorder:
@@ -707,6 +743,7 @@ class CompensationStream:
         self.head: list[LogChunk] | None = None  # the log's first chunks, read while tuning the filter
         self._reader: LogReader | None = None  # the file's reader, open from the tuning to the end
         self._recorder: _Recorder | None = None
+        self._ahead: _ReadAhead | None = None  # reading on from the tuning
 
     def _tuning(self):
         """The derivative filter for this log, and the chunks to read when they come from memory.
@@ -725,8 +762,10 @@ class CompensationStream:
             logged = reader.columns.dq is not None and reader.columns.ddq is not None
             if logged or d.fixed:
                 self.head = _first_seconds(recorder, keep_s)
+                self._read_on(recorder)
                 return fixed_tuning(d, logged=logged), None
             self.head, stretch = motion_stretch(recorder, keep_s=keep_s)
+            self._read_on(recorder)  # the log is read on while the filter is tuned and the bias estimated
         else:
             it = iter(self.path)
             first = next(it)
@@ -740,16 +779,31 @@ class CompensationStream:
             stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
         return tune_derivatives(self.model, stretch, d), chunks
 
-    def _main_reader(self, stack: contextlib.ExitStack) -> tuple[LogReader, Iterable[LogChunk]]:
-        """The file's reader and its chunks from the first: those read while tuning, then the rest."""
-        reader, recorder = self._reader, self._recorder
-        self._reader = self._recorder = None
+    def _read_on(self, recorder: _Recorder) -> None:
+        """Go on reading the log, on a background thread, from where the tuning stopped."""
+        if recorder.chunks is not None:  # else the main pass reads the log again from its start
+            self._ahead = recorder.rest = _ReadAhead(recorder.rest, self.timings, depth=READ_AHEAD)
+
+    def _abandon(self) -> None:
+        """Close what the tuning opened (after a failure)."""
+        if self._ahead is not None:
+            self._ahead.close()
+        if self._reader is not None:
+            self._reader.close()
+
+    def _main_reader(self, stack: contextlib.ExitStack) -> tuple[LogReader, Iterable[LogChunk], bool]:
+        """The file's reader, its chunks from the first (those read while tuning, then the rest), and whether
+        they still need reading ahead."""
+        reader, recorder, ahead = self._reader, self._recorder, self._ahead
+        self._reader = self._recorder = self._ahead = None
         stack.callback(reader.close)
+        if ahead is not None:
+            stack.callback(ahead.close)
         if recorder.chunks is not None:
-            return reader, _replayed(recorder.chunks, recorder.rest)
+            return reader, _replayed(recorder.chunks, recorder.rest), ahead is None
         reader.close()  # too much was read to keep it: from the start again
         reader = stack.enter_context(LogReader(self.path, self.model, self.angles, self.chunk_rows, mcap=self.mcap))
-        return reader, reader
+        return reader, reader, True
 
     def __iter__(self):
         timings = self.timings = Timings()
@@ -757,8 +811,7 @@ class CompensationStream:
         try:
             self.tuning, chunks = self._tuning()
         except BaseException:
-            if self._reader is not None:
-                self._reader.close()
+            self._abandon()
             raise
         timings.tuning = time.perf_counter() - began
         options, model = replace(self.options, derivatives=self.tuning.options), self.model
@@ -775,8 +828,7 @@ class CompensationStream:
                     bias, warnings, at_rest = estimate_bias(self.path, model, options, self.angles,
                                                             min(self.chunk_rows, 8192), self.mcap, self.head)
                 except BaseException:
-                    if self._reader is not None:
-                        self._reader.close()
+                    self._abandon()
                     raise
                 self.head = None
                 offsets = OffsetFit(at_rest[:3])
@@ -788,15 +840,17 @@ class CompensationStream:
         t_start = t_end = float("nan")
         pieces = _Pieces(model, options, timings)
         with contextlib.ExitStack() as stack:
+            read_ahead = True
             if isinstance(self.path, str | Path):
-                reader, source = self._main_reader(stack)
+                reader, source, read_ahead = self._main_reader(stack)
                 estimated = reader.columns.ddq is None
                 total = reader.n_rows
             else:  # chunks from memory (a live stream, a generator)
                 first = next(chunks)
                 estimated, total = first.ddq is None, None
                 source = itertools.chain([first], chunks)
-            for t, q, dq, reading, grav, iner, ddq in _iter_pieces(source, pieces, prefetch=True):
+            for t, q, dq, reading, grav, iner, ddq in _iter_pieces(source, pieces, prefetch=True,
+                                                                    read_ahead=read_ahead):
                 clock = time.perf_counter()
                 if stats.count == 0:
                     t_start = float(t[0])
