@@ -71,8 +71,8 @@ def bench_kernels(model, N: int) -> None:
     grav, iner = np.empty((6, N)), np.empty((6, N))
     mod.base_wrench_kernel(qT[:, :64], dqT[:, :64], ddqT[:, :64], grav[:, :64], iner[:, :64])  # warm
     rates = {}
-    rates["collide kernel (numba, model-specialised)"] = best_rate(
-        lambda: mod.base_wrench_kernel(qT, dqT, ddqT, grav, iner), N)
+    rates["collide kernel (numba, model-specialised)"] = best_rate(  # best of 5: this machine's clock wanders
+        lambda: mod.base_wrench_kernel(qT, dqT, ddqT, grav, iner), N, repeat=5)
 
     def numpy_ref():
         for lo in range(0, N, 4096):
@@ -99,7 +99,7 @@ def bench_kernels(model, N: int) -> None:
     tau = np.empty((6, N), order="F")
     qF, dqF, ddqF = (np.asfortranarray(x.T) for x in (q, dq, ddq))
     rates["Pinocchio rneaInParallel, 1 thread (C++ batch, torques only)"] = best_rate(
-        lambda: pin.rneaInParallel(1, pool, qF, dqF, ddqF, tau), N)
+        lambda: pin.rneaInParallel(1, pool, qF, dqF, ddqF, tau), N, repeat=5)
     base = rates["collide kernel (numba, model-specialised)"]
     width = max(map(len, rates))
     for name, r in rates.items():

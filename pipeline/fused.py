@@ -43,3 +43,23 @@ def vector_fma(module: ir.Module, vec: ir.VectorType) -> ir.Function:
     if name in module.globals:
         return module.globals[name]
     return ir.Function(module, ir.FunctionType(vec, [vec, vec, vec]), name)
+
+
+@intrinsic
+def prefer_wide_vectors(typingctx):
+    """Ask LLVM to vectorize the calling function with the widest vectors the core has (512 bits with AVX-512).
+
+    LLVM's default for Intel's server cores is 256 bits, against the clock drop
+    that 512-bit code once cost on them; for the base-wrench kernel the wide
+    vectors are faster on the cores measured (`make bench`), and lanes are
+    independent, so the bits are the same at any width. Called as the first
+    statement of a compiled function; does nothing at run time.
+    """
+    sig = types.void()
+
+    def codegen(context, builder, signature, args):
+        # a string attribute, which llvmlite's checked set does not list: added to the set itself
+        set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return sig, codegen

@@ -37,7 +37,7 @@ from ..cache import cache_dir
 from .model import RobotModel
 from .spatial import skew
 
-GENERATOR_VERSION = "6"
+GENERATOR_VERSION = "7"
 BLOCK = 64
 SNAP = 1e-14
 
@@ -80,7 +80,7 @@ Do not edit: regenerated whenever the model or the generator changes.
 import numpy as np
 from numba import njit, prange
 
-from pipeline.fused import fma
+from pipeline.fused import fma, prefer_wide_vectors
 
 # Reassociation is left out on purpose: it would undo the Cody-Waite reduction. So is FMA
 # contraction: where LLVM fuses depends on how the code was compiled, and a process that
@@ -345,12 +345,14 @@ N_JOINTS = {n}
 def _block(buf):
     # One flat scratch array with rows at constant offsets: the compiler can
     # prove loads and stores apart, so this loop over samples vectorizes.
+    prefer_wide_vectors()
     for l in range(BLOCK):
 {body_src}
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
 def _run(q, dq, ddq, grav, iner, lo, hi, buf):
+    prefer_wide_vectors()
     for start in range(lo, hi, BLOCK):
         m = min(BLOCK, hi - start)
         for k in range(N_JOINTS):
