@@ -58,8 +58,12 @@ def prefer_wide_vectors(typingctx):
     sig = types.void()
 
     def codegen(context, builder, signature, args):
-        # a string attribute, which llvmlite's checked set does not list: added to the set itself
-        set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        # a string attribute, which llvmlite's checked set does not list: added to the set itself (an
+        # llvmlite whose attributes are no set keeps LLVM's default width: slower, the same bits)
+        try:
+            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        except TypeError:
+            pass
         return context.get_dummy_value()
 
     return sig, codegen
