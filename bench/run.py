@@ -114,11 +114,39 @@ def bench_kernels(model, N: int) -> None:
     print(f"  generated code, counted statically: {flops:,} flops per sample in {instructions:,} floating-point "
           f"operations (a fused multiply-add is 2 flops in 1; {body:,} flops in the dynamics body, {n_sincos} sincos "
           f"of {per_sincos}); at the kernel's rate at most {achieved:.1f} GFLOP/s")
+    touch = _traffic_only()
+    touch(qT[:, :64], dqT[:, :64], ddqT[:, :64], grav[:, :64], iner[:, :64])
+    moved = best_rate(lambda: touch(qT, dqT, ddqT, grav, iner), N, repeat=5)
+    n_bytes = 8 * (3 * model.n_joints + 12)
+    print(f"  memory traffic: {n_bytes} bytes per sample ({3 * model.n_joints} input rows, 12 output rows), "
+          f"{base * n_bytes / 1e9:.1f} GB/s at the kernel's rate; the same traffic with next to no arithmetic "
+          f"runs at {moved / 1e6:.1f} M samples/s, so the kernel is {100 * base / moved:.0f} % of the way to "
+          "what memory alone allows")
     if lanes and ghz:
         bound = 2 * lanes * ghz * flops / instructions  # two vector ports, one operation each per cycle
         print(f"  this core's bound for that mix ({lanes} doubles per vector, 2 ports, {ghz:.2f} GHz): {bound:.1f} "
               f"GFLOP/s, so {100 * achieved / bound:.0f} % of it; an upper estimate, as the compiler may fold some "
               "of the counted operations")
+
+
+def _traffic_only():
+    """A compiled pass with the kernel's memory traffic and next to no arithmetic (reads q, dq, ddq; writes
+    12 rows): how fast this core moves those bytes."""
+    from numba import njit
+
+    @njit(cache=False, nogil=True, boundscheck=False)
+    def touch(q, dq, ddq, grav, iner):
+        n, N = q.shape
+        for r in range(6):
+            a, b, c = q[r % n], dq[r % n], ddq[r % n]
+            for j in range(N):
+                grav[r, j] = a[j] + b[j]
+                iner[r, j] = c[j] - a[j]
+        for k in range(6, n):  # the rows of the other joints are read too
+            for j in range(N):
+                grav[0, j] += q[k, j] + dq[k, j] + ddq[k, j]
+
+    return touch
 
 
 def kernel_flops(model) -> tuple[int, int, int, int]:
