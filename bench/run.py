@@ -269,7 +269,7 @@ def once(label, fixed, stages, rep):
 
 for label, fixed, stages in settings:  # warm: kernel cache, imports, the process's memory
     once("warm", fixed, stages, 0)
-for rep in range(5):
+for rep in range({reps}):
     for label, fixed, stages in settings:  # interleaved: a slow spell of the machine hits every setting alike
         once(label, fixed, stages, rep)
 """
@@ -277,11 +277,11 @@ for rep in range(5):
 BASELINE_COMMIT = "1abcd93f7d622d664dbfec813abdc444f9e30b9e"  # the code before the lean table and the overlap
 
 
-def _e2e_child(root: Path, retain: bool, log: Path, tmp: Path, settings) -> dict[str, list[dict]]:
+def _e2e_child(root: Path, retain: bool, log: Path, tmp: Path, settings, reps: int = 5) -> dict[str, list[dict]]:
     import json
 
     code = _E2E_CHILD.format(root=str(root), retain=retain, model=str(MODEL_PATH), log=str(log), tmp=str(tmp),
-                             settings=settings)
+                             settings=settings, reps=reps)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
     runs: dict[str, list[dict]] = {}
     for line in res.stdout.splitlines():
@@ -303,22 +303,32 @@ def bench_end_to_end(model, N: int, tmp: Path) -> None:
     """`compensate` Parquet to Parquet: the lean table against every stage's columns and against the code before."""
     print(f"\n## collide compensate end to end, Parquet log of {N:,} samples (q only: dq, ddq estimated)")
     print("  read + derivatives + dynamics + residual table written to a new Parquet file on this disk; start-up")
-    print("  excluded (a warm run of each first); child processes, as `collide` runs; median of 5, interleaved")
+    print("  excluded (a warm run of each first); child processes, as `collide` runs; median of 6, interleaved,")
+    print("  this code's children and the code before's in turn")
     log = tmp / "e2e.parquet"
     synthetic_log(log, N)
     settings = [("default: lean table, filter tuned (auto)", False, False),
                 ("lean table, filter fixed at 50 ms / 3", True, False),
                 ("--stage-columns, filter fixed at 50 ms / 3", True, True)]
     floor = ("the floor: read and write only, nothing computed", None, False)
-    runs = _e2e_child(ROOT, True, log, tmp, [*settings, floor])
-    glibc = _e2e_child(ROOT, False, log, tmp, settings[:1])
     tree = _baseline_tree(tmp)
-    before = None
-    if tree is not None:
-        try:
-            before = _e2e_child(tree, True, log, tmp, [("before", True, True)])["before"]
-        finally:
+    runs: dict[str, list[dict]] = {}
+    before: list[dict] = []
+    glibc: dict[str, list[dict]] = {}
+    try:
+        # rounds of this code's children and the code before's, in turn: the machine's slow spells (its
+        # clock wanders by ±10 % here) hit both alike, and the ratios hold
+        for _ in range(3):
+            for label, rows in _e2e_child(ROOT, True, log, tmp, [*settings, floor], reps=2).items():
+                runs.setdefault(label, []).extend(rows)
+            if tree is not None:
+                before += _e2e_child(tree, True, log, tmp, [("before", True, True)], reps=2)["before"]
+            for label, rows in _e2e_child(ROOT, False, log, tmp, settings[:1], reps=1).items():
+                glibc.setdefault(label, []).extend(rows)
+    finally:
+        if tree is not None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    before = before or None
 
     def rate(rows):
         return N / float(np.median([r["wall"] for r in rows])) / 1e6
@@ -347,6 +357,9 @@ def bench_end_to_end(model, N: int, tmp: Path) -> None:
     med = {k: float(np.median([r["timings"][k] for r in t])) for k in keys}
     print("  where the time goes (lean table, 50 ms), ns per sample; reader and writer threads overlap the rest:")
     print("   " + "  ".join(f"{k} {1e9 * med[k] / N:.0f}" for k in keys))
+    auto = {k: float(np.median([r["timings"][k] for r in runs[settings[0][0]]])) for k in ("tuning", "derivatives")}
+    print(f"  the default (filter tuned): tuning {1e3 * auto['tuning']:.0f} ms (the log's first chunk read, 78 "
+          f"candidate filters), derivatives {1e9 * auto['derivatives'] / N:.0f} ns per sample")
 
 
 def bench_memory(N: int, tmp: Path) -> None:
