@@ -382,23 +382,38 @@ def bench_memory(N: int, tmp: Path) -> None:
           f"peak RSS (VmHWM) {int(rss_kb) / 1024:.0f} MiB (log on disk {log.stat().st_size / 2**20:.0f} MiB)")
 
 
-def bench_fleet_stream(hours: float) -> None:
-    """A synthetic day at 1 kHz streamed through compensation, detection and localization (child process)."""
+def bench_fleet_stream(hours: float, tmp: Path) -> None:
+    """A synthetic day at 1 kHz streamed through compensation, detection and localization (child processes),
+    this code and the code before in turn."""
     n = int(hours * 3600 * 1000)
     print(f"\n## Streaming a synthetic {hours:g} h log at 1 kHz ({n:,} samples, generated on the fly, never on "
-          "disk) through compensation, detection and localization (child process)")
-    code = (
-        "import sys; sys.path.insert(0, {!r}); sys.path.insert(0, {!r})\n"
-        "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
-        "import run; print(*run.stream_day({!r}))\n"
-    ).format(str(ROOT), str(ROOT / "bench"), n)
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    samples, events, pushes, found, total_s, gen_rate, hwm_kb = res.stdout.split()
-    samples, total_s, gen_rate = int(samples), float(total_s), float(gen_rate)
+          "disk) through compensation, detection and localization (child processes)")
+
+    def day(root: Path) -> tuple:
+        code = (
+            "import sys; sys.path.insert(0, {!r}); sys.path.insert(0, {!r})\n"
+            "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
+            "import run; print(*run.stream_day({!r}))\n"
+        ).format(str(root), str(root / "bench"), n)
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
+        samples, events, pushes, found, total_s, gen_rate, hwm_kb = res.stdout.split()
+        return int(samples), events, pushes, found, float(total_s), float(gen_rate), int(hwm_kb)
+
+    tree = _baseline_tree(tmp)
+    try:
+        samples, events, pushes, found, total_s, gen_rate, hwm_kb = day(ROOT)
+        before = day(tree) if tree is not None else None
+    finally:
+        if tree is not None:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
     print(f"  {samples:,} samples in {total_s:.1f} s: {samples / total_s / 1e6:.2f} M samples/s end to end, "
           f"generating the data included (generating alone, same process: {gen_rate / 1e6:.2f} M/s)")
-    print(f"  peak RSS (VmHWM) {int(hwm_kb) / 1024:.0f} MiB; {events} events, {found} of the {pushes} pushes "
+    print(f"  peak RSS (VmHWM) {hwm_kb / 1024:.0f} MiB; {events} events, {found} of the {pushes} pushes "
           "found on the right link within 10 mm")
+    if before is not None:
+        print(f"  the code before ({BASELINE_COMMIT[:7]}), run next: {before[4]:.1f} s, peak RSS "
+              f"{before[6] / 1024:.0f} MiB, {before[3]} of {before[2]} pushes: this code takes "
+              f"{total_s / before[4]:.2f}x its time")
 
 
 def stream_day(n: int, chunk: int = 1 << 17, seed: int = 4):
@@ -541,7 +556,8 @@ def main() -> None:
         bench_kernels(model, N)
         bench_end_to_end(model, N, tmp)
         bench_memory(200_000 if args.quick else 10_000_000, tmp)
-    bench_fleet_stream(0.25 if args.quick else 24.0)
+    with tempfile.TemporaryDirectory() as d:
+        bench_fleet_stream(0.25 if args.quick else 24.0, Path(d))
     bench_derivatives(model)
     bench_localization(model, args.quick)
     bench_mesh_localization(args.quick)
