@@ -223,3 +223,27 @@ def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, 
         last = piece
     assert done == n
     assert last.ends[1] == bool(after)  # the log's last samples are fitted at its end
+
+
+@pytest.mark.parametrize("causal", [False, True], ids=["centred", "causal"])
+def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunking(aubo, tmp_path, causal):
+    import pyarrow as pa
+
+    from pipeline.stages.derivatives import DerivativeOptions
+
+    rng = np.random.default_rng(2)
+    n = 12000
+    t = np.arange(n) / 1000.0
+    t[5000:] += 0.5  # a dropout
+    late = rng.choice(np.arange(8000, 11000), 40, replace=False)
+    t[late] += 3e-4  # some samples stamped late
+    q = 0.5 * np.sin(np.outer(t, [0.7, 1.1, 0.9, 1.7, 2.1, 2.9]))
+    cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(6)} | {c: rng.normal(size=n) for c in COLUMNS}
+    log = tmp_path / "log.parquet"
+    pq.write_table(pa.table(cols), log)
+    options = CompensationOptions(bias=(0.0,) * 6, derivatives=DerivativeOptions(0.1, 3, causal))
+    runs = [compensate_log(log, aubo, options, keep=True, chunk_rows=rows).residual for rows in (97, 1000, 1 << 20)]
+    assert np.isfinite(runs[0]["fx"]).all()
+    for run in runs[1:]:
+        for key in COLUMNS:
+            np.testing.assert_array_equal(run[key], runs[0][key])

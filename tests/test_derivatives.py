@@ -46,7 +46,7 @@ def test_jittered_path_agrees_with_savgol_on_uniform_times():
     options = DerivativeOptions(0.021, 3)
     fast = savgol_derivatives(t, q, options)
     h = options.half_width(1e-3)
-    general = [d.T for d in _nonuniform(t, q.T.copy(), 2 * h + 1, 3, h)]
+    general = [d.T for d in _nonuniform(t, q.T.copy(), 2 * h + 1, 3, h, 1e-3)]
     np.testing.assert_allclose(general[0], fast[0], atol=1e-8)
     np.testing.assert_allclose(general[1], fast[1], atol=1e-5)
 
@@ -104,3 +104,20 @@ def test_the_filter_at_chosen_samples_agrees_with_the_dot_product_for_any_joint_
         windows = np.stack([q[:, p - pos:p - pos + W] for p in points], axis=1)  # (n, 37, W)
         np.testing.assert_allclose(d1, windows @ c1, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(d2, windows @ c2, rtol=1e-12, atol=1e-9)
+
+
+def test_a_late_timestamp_changes_only_the_windows_it_lies_in():
+    from pipeline.stages.derivatives import _nonuniform
+
+    t = np.arange(4000) * 1e-3
+    t[2000] += 3e-4  # one sample 0.3 ms late: the steps on either side are off the nominal period
+    q, dq, ddq = analytic(t)
+    options = DerivativeOptions(0.05, 3)
+    est_dq, est_ddq = savgol_derivatives(t, q, options)
+    uniform = savgol_derivatives(np.arange(4000) * 1e-3, q, options)[0]
+    fitted = _nonuniform(t, np.ascontiguousarray(q.T), 51, 3, 25, 1e-3)[0].T
+    far = np.r_[0:1974, 2027:4000]  # windows that hold no late step: the weights, bit for bit
+    assert np.array_equal(est_dq[far], uniform[far])
+    near = slice(1975, 2026)  # the others: the fit on the actual times
+    np.testing.assert_allclose(est_dq[near], fitted[near], rtol=1e-9, atol=1e-9)
+    assert np.abs(est_dq - dq)[near].max() < np.abs(uniform - dq)[near].max()  # the late sample is taken as late

@@ -240,9 +240,8 @@ def _with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int
     chunk to be their context, with the previous chunk's held samples in front:
     the pieces tile the log exactly once, whatever the chunk sizes. Only the
     times and joint positions are copied to join the context on, and the
-    wrench (which becomes the residual); a causal filter needs no context after
-    a sample, so nothing waits. Chunks shorter than ``span`` (a whole filter
-    window) or the context are joined with the following ones first.
+    wrench (which becomes the residual). Chunks shorter than ``span`` (a whole
+    filter window) or the context are joined with the following ones first.
     """
     it = _coalesced(chunks, max(before, after, span))
     ctx_t = ctx_q = None  # the ``before`` samples ahead of the held ones (copies: chunks are let go)
@@ -345,12 +344,11 @@ class _Pieces:
         dt = float(np.median(np.diff(t_head))) if t_head.size > 1 else 1.0
         self.half_width = self.options.derivatives.half_width(dt)
         self.step = dt
-        # a centred fit needs half a window on each side, a causal one a whole window before and nothing
-        # after (no chunk waits for the next); one sample more, for the time step into the window (a gap
-        # there ends the fit)
-        if self.options.derivatives.causal:
-            return 2 * self.half_width + 1, 0
-        return self.half_width + 1, self.half_width + 1
+        # a whole window on each side, and one sample more for the step into it: a centred fit needs half
+        # a window each side and a causal one a whole window before, but next to a gap in the samples (and
+        # at a log's ends) the fit is that of the whole window after (or before) the gap, which reaches that
+        # far, the causal one's too
+        return 2 * self.half_width + 1, 2 * self.half_width + 1
 
     def derive(self, piece: _Piece):
         """``(piece, dq, ddq, reading)``: the piece's velocities and accelerations (logged or estimated), and

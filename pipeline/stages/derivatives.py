@@ -4,10 +4,11 @@ A local polynomial fit (Savitzky–Golay) over a window given in seconds, so
 the same setting means the same smoothing at any sample rate. The fit is
 evaluated at the window's middle (``centred``: it sees half a window of the
 future, the offline default) or at its last sample (``causal``: past samples
-only, what a monitor beside the robot can compute). Where the time steps
-jitter by more than 0.1 %, the polynomial is fitted on the actual sample
-times. Before the first full window (and, centred, after the last one) the
-fit of the first (last) full window is evaluated at each end sample, as
+only, what a monitor beside the robot can compute). In a window whose time
+steps stray from the nominal period by more than 0.1 %, the polynomial is
+fitted on the actual sample times (`_mixed`: window by window). Before the
+first full window (and, centred, after the last one) the fit of the first
+(last) full window is evaluated at each end sample, as
 ``savgol_filter(mode="interp")`` does.
 
 The filter weights are computed here on a Legendre basis over the window
@@ -114,10 +115,6 @@ def savgol_matrix(W: int, order: int, deriv: int, first: int, stop: int, dt: flo
     return weights
 
 
-def _uniform(dt: np.ndarray, step: float) -> bool:
-    return bool(np.all(np.abs(dt - step) <= UNIFORM_TOLERANCE * step))
-
-
 def _fit_at(tau: np.ndarray, y: np.ndarray, order: int, scale: float) -> np.ndarray:
     """Least-squares polynomial coefficients for windows tau (M, W), values y (M, W, n)."""
     x = tau / scale
@@ -175,9 +172,34 @@ def savgol_derivatives(
     W = 2 * h + 1
     order = min(options.order, W - 1)
     pos = W - 1 if options.causal else h
-    if _uniform(dt_all, dt):
+    jittered = np.abs(dt_all - dt) > UNIFORM_TOLERANCE * dt  # the steps off the nominal period
+    if not jittered.any():
         return _uniform_rows(q, W, order, pos, dt, ends)
-    return _nonuniform(t, q, W, order, pos, ends)
+    if jittered.all():
+        return _nonuniform(t, q, W, order, pos, dt, ends)
+    return _mixed(t, q, W, order, pos, dt, ends, jittered)
+
+
+def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool], jittered: np.ndarray):
+    """The weights where a window's steps are all nominal, the fit on the actual times where one is not.
+
+    Decided window by window, not for the whole array: a piece of a log then
+    filters each sample as the whole log would, and one late timestamp costs
+    the slow fit only of the windows it lies in.
+    """
+    N = t.size
+    dq, ddq = _uniform_rows(q, W, order, pos, dt, ends)
+    seen = np.r_[0, np.cumsum(jittered)]
+    starts = np.arange(N - W + 1)
+    bad = seen[starts + W - 1] > seen[starts]  # window s (samples s … s + W − 1) holds a jittered step
+    edges = np.diff(np.r_[0, bad.astype(np.int8), 0])
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):  # windows a … b − 1
+        part = slice(a, b - 1 + W)
+        run_ends = (ends[0] and a == 0, ends[1] and b == N - W + 1)  # the log's ends, fitted there too
+        d1, d2 = _nonuniform(t[part], q[:, part], W, order, pos, dt, run_ends)
+        keep = slice(0 if run_ends[0] else pos, d1.shape[1] - (0 if run_ends[1] else W - 1 - pos))
+        dq[:, part][:, keep], ddq[:, part][:, keep] = d1[:, keep], d2[:, keep]
+    return dq, ddq
 
 
 def _by_segment(t, q, options, half_width, dt, ends, breaks):
@@ -221,11 +243,16 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
     return dq, ddq
 
 
-def _nonuniform(t: np.ndarray, q: np.ndarray, W: int, order: int, pos: int,
+def _nonuniform(t: np.ndarray, q: np.ndarray, W: int, order: int, pos: int, dt: float,
                 ends: tuple[bool, bool] = (True, True)) -> tuple[np.ndarray, np.ndarray]:
-    """The fit on the actual sample times, for (n, N) rows, evaluated at window position ``pos``."""
+    """The fit on the actual sample times, for (n, N) rows, evaluated at window position ``pos``.
+
+    The times are scaled by the nominal window span ``(W − 1) · dt``, not by the
+    span of the array's first window: where a piece of the log begins then does
+    not change the fit's rounding.
+    """
     n, N = q.shape
-    scale = float(t[min(N - 1, W - 1)] - t[0]) or 1.0
+    scale = float((W - 1) * dt) or 1.0
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
     step = 65536
