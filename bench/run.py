@@ -149,7 +149,7 @@ def _traffic_only():
     return touch
 
 
-def kernel_flops(model) -> tuple[int, int, int, int]:
+def kernel_flops(model) -> tuple[int, int, int, int, int]:
     """Floating-point operations per sample of the generated kernel, counted on its source (ast).
 
     Returns ``(flops, operations, flops of the dynamics body, flops per sincos, sincos calls)``: a fused

@@ -1014,8 +1014,8 @@ def _compression(batch: pa.Table) -> dict[str, str]:
     thread's time; constant columns (the bias stage, the gravity force, which
     is ``M g`` in any pose) shrink to nearly nothing, nearly for free. The
     evenly spaced ``t`` shrank by half, 4 bytes a sample, for a fifth of the
-    writer's time on the lean table (measured on this disk: 92 against 113 ns a
-    sample): left plain.
+    writer's time (measured on this disk, writing the lean table's columns
+    but the constant bias: 92 against 113 ns a sample): left plain.
     """
     choice = {}
     for name in batch.column_names:
