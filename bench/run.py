@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import platform
 import resource
 import subprocess
 import sys
@@ -180,6 +181,15 @@ def _vector_lanes() -> int | None:
     except (OSError, StopIteration):
         return None
     return 8 if "avx512f" in flags else 4 if "avx2" in flags else 2
+
+
+def _cpu_name() -> str:
+    """This CPU's model name, as /proc/cpuinfo gives it (the figures hold for it only)."""
+    try:
+        line = next(line for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or "an unknown CPU"
+    return line.split(":", 1)[1].strip()
 
 
 def _clock_ghz() -> float | None:
@@ -548,7 +558,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
     args = parser.parse_args()
     model = load_model(MODEL_PATH)
-    print(f"collide bench on {os.cpu_count()} cores; model {model.name} ({model.total_mass:.2f} kg)")
+    print(f"collide bench on {os.cpu_count()} cores of {_cpu_name()} ({_clock_ghz() or 0:.2f} GHz, "
+          f"{_vector_lanes()} doubles a vector); model {model.name} ({model.total_mass:.2f} kg)")
     bench_startup()
     N = 100_000 if args.quick else 1_000_000
     with tempfile.TemporaryDirectory() as d:

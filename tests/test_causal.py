@@ -159,6 +159,24 @@ def test_the_tuned_filter_is_recorded_in_the_residual_table_and_the_reports(mode
     assert located_from_table["derivatives"] == record
 
 
+def test_the_candidates_tried_on_two_threads_score_as_on_one(model, moving_log, monkeypatch):
+    from pipeline.io.logs import LogReader
+    from pipeline.stages import tuning
+
+    log, *_ = moving_log
+    with LogReader(log, model) as reader:
+        _, stretch = tuning.motion_stretch(iter(reader))
+    options = DerivativeOptions()
+    calls = []
+    spread = tuning._on_both_cores
+    monkeypatch.setattr(tuning, "_on_both_cores", lambda fn, items: calls.append(len(items)) or spread(fn, items))
+    both = tuning.tune_derivatives(model, stretch, options)
+    monkeypatch.setattr(tuning, "_on_both_cores", lambda fn, items: [fn(x) for x in items])
+    one = tuning.tune_derivatives(model, stretch, options)
+    assert calls and calls[0] > 2  # the candidates did go through the two-thread loop
+    assert both.source == "tuned" and both == one  # scores to the last bit, and the choice
+
+
 def test_a_given_window_is_used_as_given_and_a_logged_velocity_needs_no_filter(model, moving_log, tmp_path):
     log, rec, _ = moving_log
     given = compensate_log(log, model, CompensationOptions(derivatives=DerivativeOptions(0.07, 4)))

@@ -28,6 +28,7 @@ import importlib.util
 import os
 import sys
 import tempfile
+import threading
 from functools import lru_cache
 from pathlib import Path
 
@@ -420,6 +421,7 @@ def _load(fingerprint: str, source_hash: str, source: str):
 
 
 _MODULES: dict[str, object] = {}
+_LOADING = threading.RLock()
 
 
 def kernel_module(model: RobotModel):
@@ -427,9 +429,12 @@ def kernel_module(model: RobotModel):
     key = model.fingerprint()
     module = _MODULES.get(key)
     if module is None:
-        src = generate_source(model)
-        digest = hashlib.sha256(src.encode()).hexdigest()[:12]
-        module = _MODULES[key] = _load(key, digest, src)
+        with _LOADING:  # threads asking at once (the tuning's two) load it once
+            module = _MODULES.get(key)
+            if module is None:
+                src = generate_source(model)
+                digest = hashlib.sha256(src.encode()).hexdigest()[:12]
+                module = _MODULES[key] = _load(key, digest, src)
     return module
 
 

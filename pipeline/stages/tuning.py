@@ -20,6 +20,7 @@ moments weigh alike. Without motion in the stretch nothing is measured and
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
@@ -162,6 +163,21 @@ def _derivatives_at(x: np.ndarray, n: int, W: int, order: int, causal: bool, dt:
     return d1, d2
 
 
+def _on_both_cores(fn, items: list) -> list:
+    """``[fn(x) for x in items]``, every other item on a second thread (``fn`` spends its time in compiled
+    code without the GIL: the filter and the kernel); each result is the one a single thread gets."""
+    if len(items) < 2 or (os.cpu_count() or 1) < 2:
+        return [fn(x) for x in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-tuning") as pool:
+        odd = pool.submit(lambda: [fn(x) for x in items[1::2]])
+        even = [fn(x) for x in items[0::2]]
+        out = [None] * len(items)
+        out[0::2], out[1::2] = even, odd.result()
+    return out
+
+
 def _predict(model: RobotModel, q, dq, ddq) -> np.ndarray:
     if kernels.supports(model):
         g, i = kernels.base_wrench_joint_major(model, q, dq, ddq)
@@ -209,14 +225,13 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     q_at = np.ascontiguousarray(q[:, points])
     logged_dq = None if stretch.get("dq") is None else np.ascontiguousarray(stretch["dq"][:, points])
     w_at = wrench[:, points]
-    residuals = []
     x = sample_major(q)
-    for c in cands:
-        W = 2 * c.half_width(dt) + 1
-        dq, ddq = _derivatives_at(x, q.shape[0], W, c.order, c.causal, dt, points)
-        dq = logged_dq if logged_dq is not None else dq
-        residuals.append(w_at - _predict(model, q_at, dq, ddq))
-    residuals = np.stack(residuals)  # (C, 6, P)
+
+    def residual(c: DerivativeOptions) -> np.ndarray:
+        dq, ddq = _derivatives_at(x, q.shape[0], 2 * c.half_width(dt) + 1, c.order, c.causal, dt, points)
+        return w_at - _predict(model, q_at, logged_dq if logged_dq is not None else dq, ddq)
+
+    residuals = np.stack(_on_both_cores(residual, cands))  # (C, 6, P)
     # contacts, found on the residual of the candidate nearest the default, are left out (with a margin)
     near_default = int(np.argmin([abs(np.log(c.window_s / DEFAULT.window_s)) + abs(c.order - DEFAULT.order)
                                   for c in cands]))
