@@ -86,6 +86,21 @@ def test_a_csv_header_with_spaces_after_the_commas_is_read(demo_table, model, tm
     np.testing.assert_array_equal(a.wrench, b.wrench)
 
 
+def test_a_csv_with_a_byte_order_mark_and_windows_line_ends_is_read(demo_table, model, tmp_path):
+    pacsv.write_csv(demo_table, tmp_path / "plain.csv")
+    text = (tmp_path / "plain.csv").read_text()
+    (tmp_path / "excel.csv").write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode())  # as Excel saves
+    a, b = read_log(tmp_path / "plain.csv", model), read_log(tmp_path / "excel.csv", model)
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.wrench, b.wrench)
+    lines = text.splitlines()
+    lines[7] = lines[7].replace(",", ",x", 1)  # a damaged cell is still placed right, past the mark
+    (tmp_path / "bad.csv").write_bytes(b"\xef\xbb\xbf" + "\n".join(lines).encode())
+    one_line(runner.invoke(app, ["compensate", str(tmp_path / "bad.csv"), "-m", str(MODEL), "-o",
+                                 str(tmp_path / "r.parquet")]), "line 8 column q1")
+    assert not (tmp_path / "r.parquet").exists()
+
+
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_an_output_equal_to_the_input_is_refused_and_the_input_kept(demo_table, tmp_path, suffix):
     path = tmp_path / f"log{suffix}"

@@ -89,7 +89,7 @@ class TableFile:
 
     def _csv_header(self) -> list[str]:
         with open(self.path, "rb") as fh:
-            line = fh.readline().decode("utf-8", errors="replace").strip("\r\n")
+            line = fh.readline().decode("utf-8-sig", errors="replace").strip("\r\n")
             first = fh.readline().decode("utf-8", errors="replace").strip("\r\n")
         if not line.strip():
             return []
@@ -183,7 +183,7 @@ class TableFile:
 
     def _raise_csv_problem(self) -> None:
         """Find the first cell that is not a number (rare path: the fast reader only says 'invalid')."""
-        with open(self.path, newline="", encoding="utf-8", errors="replace") as fh:
+        with open(self.path, newline="", encoding="utf-8-sig", errors="replace") as fh:
             rows = csv.reader(fh)
             header = [c.strip().strip('"') for c in next(csv.reader([next(fh, "")], skipinitialspace=True), [])]
             for line, row in enumerate(rows, start=2):
