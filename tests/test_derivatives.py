@@ -121,3 +121,35 @@ def test_a_late_timestamp_changes_only_the_windows_it_lies_in():
     near = slice(1975, 2026)  # the others: the fit on the actual times
     np.testing.assert_allclose(est_dq[near], fitted[near], rtol=1e-9, atol=1e-9)
     assert np.abs(est_dq - dq)[near].max() < np.abs(uniform - dq)[near].max()  # the late sample is taken as late
+
+
+def test_the_end_fits_have_the_same_bits_whatever_blas_threads_the_process_has(tmp_path):
+    """OpenBLAS splits a matrix product's sums by its thread count, and Dask's workers run it on one."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    code = ("import hashlib, sys; import numpy as np; sys.path.insert(0, sys.argv[1])\n"
+            "from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives\n"
+            "t = np.arange(3000) * 1e-3; q = np.sin(np.outer(np.arange(1, 7), t)) + 1e-4 * np.cos(t * 37)\n"
+            "dq, ddq = savgol_derivatives(t, q, DerivativeOptions(0.45, 6), axis=-1)\n"
+            "print(hashlib.sha256(dq.tobytes() + ddq.tobytes()).hexdigest())\n")
+    runs = {threads: subprocess.run([sys.executable, "-c", code, str(ROOT)], capture_output=True, text=True,
+                                    check=True, env={**__import__("os").environ, "OPENBLAS_NUM_THREADS": threads,
+                                                     "OMP_NUM_THREADS": threads}).stdout
+            for threads in ("1", "2")}
+    assert runs["1"] == runs["2"] and len(runs["1"].strip()) == 64
+
+
+def test_the_end_fits_agree_with_the_matrix_product():
+    from pipeline.stages.derivatives import savgol_matrix
+    from pipeline.stages.fir import weigh_windows
+
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal((6, 451))
+    m = savgol_matrix(451, 6, 2, 0, 225, 1e-3)
+    out = np.full((6, 300), np.nan)
+    weigh_windows(x, m, out, 10)
+    np.testing.assert_allclose(out[:, 10:235], x @ m.T, rtol=1e-10, atol=1e-6 * np.abs(x @ m.T).max())
+    assert np.isnan(out[:, :10]).all() and np.isnan(out[:, 235:]).all()

@@ -32,7 +32,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import legendre
 
-from .fir import correlate_two
+from .fir import correlate_two, weigh_windows
 
 UNIFORM_TOLERANCE = 1e-3
 GAP_FACTOR = 5.0  # a step longer than this many nominal periods is a gap: no filter spans it
@@ -110,7 +110,8 @@ def savgol_matrix(W: int, order: int, deriv: int, first: int, stop: int, dt: flo
     rows = np.stack([legendre.legval(x0, legendre.legder(np.eye(order + 1)[k], deriv)) if deriv <= k
                      else np.zeros(x0.size) for k in range(order + 1)], axis=1)  # (positions, p+1)
     Q, R = np.linalg.qr(V)
-    weights = (Q @ np.linalg.solve(R.T, rows.T)).T / (half * dt) ** deriv  # each row: V (VᵀV)⁻¹ row
+    # each row: V (VᵀV)⁻¹ row; einsum, not BLAS: its bits do not depend on the thread count (see fir.weigh_windows)
+    weights = np.einsum("wi,ic->cw", Q, np.linalg.solve(R.T, rows.T)) / (half * dt) ** deriv
     weights.setflags(write=False)
     return weights
 
@@ -236,10 +237,13 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
         if not wanted:
             dq[:, cols] = ddq[:, cols] = np.nan  # never used: make any use loud
             continue
-        window = q[:, first:first + W]
+        window = np.ascontiguousarray(q[:, first:first + W])
         lo_p, hi_p = int(at[0]), int(at[-1]) + 1
-        dq[:, cols] = window @ savgol_matrix(W, order, 1, lo_p, hi_p, dt).T
-        ddq[:, cols] = window @ savgol_matrix(W, order, 2, lo_p, hi_p, dt).T if order >= 2 else 0.0
+        weigh_windows(window, savgol_matrix(W, order, 1, lo_p, hi_p, dt), dq, int(cols[0]))
+        if order >= 2:
+            weigh_windows(window, savgol_matrix(W, order, 2, lo_p, hi_p, dt), ddq, int(cols[0]))
+        else:
+            ddq[:, cols] = 0.0
     return dq, ddq
 
 

@@ -203,3 +203,23 @@ def correlate_two(q, c1, c2, pos, d1, d2):  # pragma: no cover - compiled
                     b = fma(c2[j], v, b)
                 o1[i] = a
                 o2[i] = b
+
+
+@njit(cache=True, nogil=True)
+def weigh_windows(x, m, out, first):  # pragma: no cover - compiled
+    """``out[k, first + c] = Σ_j m[c, j] · x[k, j]``, summed in the order of ``j`` with fused multiply-adds.
+
+    The filter's value at window positions without a whole window around them
+    (the ends of a log, the sides of a gap): ``x`` is the (n, W) window, ``m``
+    the (positions, W) weights. Not a matrix product: BLAS splits the sum in
+    ways that depend on its thread count (OpenBLAS gave other last bits with
+    ``OPENBLAS_NUM_THREADS=1``, which Dask's workers set), and the bits must
+    not depend on where the log is run.
+    """
+    n, W = x.shape
+    for k in range(n):
+        for c in range(m.shape[0]):
+            a = 0.0
+            for j in range(W):
+                a = fma(m[c, j], x[k, j], a)
+            out[k, first + c] = a
