@@ -247,3 +247,33 @@ def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunki
     for run in runs[1:]:
         for key in COLUMNS:
             np.testing.assert_array_equal(run[key], runs[0][key])
+
+
+DEMO = __import__("conftest").ROOT / "samples" / "logs" / "demo.parquet"
+
+
+@pytest.mark.parametrize(("column", "factor", "words"), [(None, 1.0, None), ("my", -1.0, "opposite sign"),
+                                                         ("fx", 1000.0, "a unit a thousand times too small"),
+                                                         ("mx", 0.0, "model whose masses")],
+                         ids=["as recorded", "an axis negated", "fx in mN", "a dead channel"])
+def test_an_axis_that_does_not_follow_the_robots_own_wrench_is_said(aubo, tmp_path, column, factor, words):
+    import pyarrow as pa
+
+    table = pq.read_table(DEMO)
+    if column is not None:  # a constant offset too: the bias takes it, the scale is what is judged
+        at = table.schema.get_field_index(column)
+        table = table.set_column(at, column, pa.array(table[column].to_numpy() * factor + 5.0))
+    pq.write_table(table, tmp_path / "log.parquet")
+    runs = [compensate_log(tmp_path / "log.parquet", aubo, chunk_rows=rows) for rows in (997, 1 << 17)]
+    assert runs[0].axis_scale == runs[1].axis_scale  # the same samples for any chunking
+    scale = np.array(runs[0].axis_scale, dtype=float)
+    said = [w for w in runs[0].warnings if "scale far from 1" in w]
+    if column is None:  # the sample's four pushes are left out: each axis follows within 1 %
+        np.testing.assert_allclose(scale, 1.0, atol=0.01)
+        assert said == []
+        return
+    k = COLUMNS.index(column)
+    want = {-1.0: (-1.5, -0.8), 1000.0: (900.0, 3000.0), 0.0: (-0.1, 0.1)}[factor]
+    assert want[0] < scale[k] < want[1]
+    assert np.all(np.abs(np.delete(scale, k) - 1.0) < 0.01)  # the others are not blamed
+    assert len(said) == 1 and column in said[0] and words in said[0]

@@ -197,6 +197,7 @@ class CompensationResult:
     timings: Timings = field(default_factory=Timings)
     residual: dict[str, np.ndarray] | None = None  # kept only when asked (small logs)
     sensor_offset: dict | None = None  # what the moment residual says of the sensor's origin (`OffsetFit`)
+    axis_scale: list | None = None  # per axis, how the reading follows the model's wrench (`ScaleFit`; None: not told)
 
     @property
     def duration_s(self) -> float:
@@ -653,6 +654,87 @@ class OffsetFit:
                 "of the moment residual): check the sensor mount (--sensor-pose)")
 
 
+SCALE_STRIDE = 8  # every 8th sample of the log, by its index (any chunking folds in the same ones)
+SCALE_WARN = 0.5  # an axis whose fitted scale is off 1 by more than this is said
+SCALE_MOTION = (2.0, 2.0, 2.0, 0.2, 0.2, 0.2)  # N, N·m: the model's wrench must vary this much (std) to tell
+SCALE_GATE = (3.0, 3.0, 3.0, 0.3, 0.3, 0.3)  # N, N·m: a residual within this is no contact (see `ScaleFit`)
+
+
+@njit(cache=True, nogil=True)
+def _scale_sums(grav, iner, residual, first, stride, gate, acc):  # pragma: no cover - compiled
+    # per axis, over every stride-th sample, the residual within the gate (0) or not (1): Σp, Σp², Σe, Σe·p
+    # and the count, p the model's wrench, e the residual
+    for i in range(residual.shape[0]):
+        for j in range(first, residual.shape[1], stride):
+            p = grav[i, j] + iner[i, j]
+            e = residual[i, j]
+            g = 0 if abs(e) < gate[i] else 1
+            acc[i, g, 0] += p
+            acc[i, g, 1] += p * p
+            acc[i, g, 2] += e
+            acc[i, g, 3] += e * p
+            acc[i, g, 4] += 1.0
+
+
+class ScaleFit:
+    """How strongly each axis of the reading follows the model's wrench as the robot moves.
+
+    The reading less the bias is fitted, per axis, as ``s · p + c`` with ``p``
+    the model's gravity and inertia wrench; the residual is the rest, so
+    ``s = 1 + cov(residual, p) / var(p)``. A sensor in the contract's units,
+    signs and mount, on a model with the right masses, gives ``s ≈ 1`` on
+    every axis the motion moves; ``−1`` is an axis of the opposite sign, about
+    1000 a unit a thousand times too small (mN, N·mm), 0 a channel that does
+    not follow the robot, and anything far from 1 a model (or a scale) that is
+    off. At rest, or on an axis the motion barely moves, nothing is determined
+    and nothing is said.
+
+    Contacts are left out without knowing where they are: where at least half
+    of an axis's samples have a residual within `SCALE_GATE`, which no contact
+    has, the model fits that axis and it is fitted on those; otherwise the
+    axis is off by far, and all its samples are fitted (a gate would cut off
+    the very samples that show by how much). The gate is fixed and the samples
+    every `SCALE_STRIDE`-th of the log, so any chunking gives the same fit.
+    """
+
+    def __init__(self) -> None:
+        self.acc = np.zeros((6, 2, 5))
+
+    def add(self, grav: np.ndarray, iner: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
+        """Fold in a piece whose first sample is the log's ``start``-th."""
+        _scale_sums(grav, iner, residual, (-start) % SCALE_STRIDE, SCALE_STRIDE, np.asarray(SCALE_GATE),
+                    self.acc)
+
+    def scales(self) -> np.ndarray:
+        """Per axis the fitted scale, NaN where the model's wrench varies too little to tell."""
+        inside, every = self.acc[:, 0], self.acc.sum(axis=1)
+        sums = np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)  # (6, 5)
+        n = np.maximum(sums[:, 4], 1.0)
+        mean_p = sums[:, 0] / n
+        var_p = sums[:, 1] / n - mean_p**2
+        cov = sums[:, 3] / n - mean_p * sums[:, 2] / n
+        moved = (sums[:, 4] >= 100) & (var_p > np.square(SCALE_MOTION))
+        return np.where(moved, 1.0 + cov / np.where(moved, var_p, 1.0), np.nan)
+
+    def warning(self) -> str | None:
+        s = self.scales()
+        off = [k for k in range(6) if np.isfinite(s[k]) and abs(s[k] - 1.0) > SCALE_WARN]
+        if not off:
+            return None
+        axes = ", ".join(f"{WRENCH_COLUMNS[k]} {s[k]:,.0f}×" if abs(s[k]) >= 100 else f"{WRENCH_COLUMNS[k]} {s[k]:.2f}×"
+                         for k in off)
+        hints = []
+        if any(s[k] < -SCALE_WARN for k in off):
+            hints.append("a scale near −1 is an axis of the opposite sign (the sensor's mount, --sensor-pose)")
+        if any(s[k] > 100 for k in off):
+            hints.append("one near 1000 a unit a thousand times too small (mN for N, N·mm for N·m)")
+        if any(-SCALE_WARN <= s[k] <= 100 for k in off):
+            hints.append("others a model whose masses and inertias are off (collide calibrate) or a scaled channel")
+        return (f"the reading follows the model's wrench of the robot's own motion by a scale far from 1 on "
+                f"{axes} (fitted on the log's motion): {'; '.join(hints)}; the residual on those axes is not "
+                "what contacts alone put there")
+
+
 def _check_sign(path, model: RobotModel, bias: np.ndarray, predicted: np.ndarray, options) -> None:
     """A reading whose sign is the model's opposite gives a 'bias' of twice the robot's weight: say so.
 
@@ -816,6 +898,7 @@ class CompensationStream:
         stages = tuple(s for s in STAGES if s in options.stages)
         warnings: list[str] = []
         offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
+        scales = ScaleFit() if {"gravity", "inertia"} <= set(stages) else None
         if "bias" in stages:
             if options.bias is None and not isinstance(self.path, str | Path):
                 raise ValueError("a stream of chunks needs a given bias (options.bias) or no bias stage")
@@ -861,6 +944,8 @@ class CompensationStream:
                                  "inertia" in stages, stats.sumsq, stats.peak)
                 if offsets is not None:
                     offsets.add(grav, iner, residual, start)
+                if scales is not None:
+                    scales.add(grav, iner, residual, start)
                 timings.residual += time.perf_counter() - clock
                 yield {"t": t, "q": q, "dq": dq, "ddq": ddq, "residual": residual,
                        "parts": {st: parts[st] for st in stages}}
@@ -870,10 +955,14 @@ class CompensationStream:
                 warnings += reader.mcap_log.notes  # known once the recording has been read
         if offsets is not None and offsets.warning(model) is not None:
             warnings.append(offsets.warning(model))
+        if scales is not None and scales.warning() is not None:
+            warnings.append(scales.warning())
         timings.wall = time.perf_counter() - began
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
                                          derivatives=self.tuning.as_dict(), timings=timings,
-                                         sensor_offset=None if offsets is None else offsets.solve())
+                                         sensor_offset=None if offsets is None else offsets.solve(),
+                                         axis_scale=None if scales is None else
+                                         [None if not np.isfinite(v) else float(v) for v in scales.scales()])
 
 
 RESIDUAL_FORMAT = "collide-residual/2"  # Parquet metadata ``collide.format`` (schemas/residual.schema.json)
