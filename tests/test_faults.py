@@ -101,6 +101,15 @@ def test_a_csv_with_a_byte_order_mark_and_windows_line_ends_is_read(demo_table, 
     assert not (tmp_path / "r.parquet").exists()
 
 
+def test_joint_columns_beyond_the_models_joints_are_said_other_columns_not(demo_table, model, tmp_path):
+    pq.write_table(demo_table.append_column("q7", demo_table["q1"]), tmp_path / "seven.parquet")
+    pq.write_table(demo_table.append_column("temperature", demo_table["q1"]), tmp_path / "extra.parquet")
+    seven = compensate_log(tmp_path / "seven.parquet", model)
+    extra = compensate_log(tmp_path / "extra.parquet", model)
+    assert [w for w in seven.warnings if "beyond the model's 6 joints (q7)" in w]
+    assert not [w for w in extra.warnings if "beyond the model" in w]
+
+
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_an_output_equal_to_the_input_is_refused_and_the_input_kept(demo_table, tmp_path, suffix):
     path = tmp_path / f"log{suffix}"

@@ -10,6 +10,7 @@ the file, the row (CSV: its line number) and what was expected.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,6 +77,7 @@ class ColumnMap:
     dq: tuple[str, ...] | None
     ddq: tuple[str, ...] | None
     wrench: tuple[str, ...]
+    beyond: tuple[str, ...] = ()  # joint columns numbered past the model's joints (q7 for six): said, not read
 
     @property
     def all(self) -> list[str]:
@@ -119,7 +121,18 @@ def resolve_columns(names: list[str], model: RobotModel, source: str) -> ColumnM
     ddq = group("ddq", False) if dq is not None else None
     if dq is None and group("ddq", False) is not None:
         raise InputError(source, "header", "dq columns alongside the ddq columns")
-    return ColumnMap("t", q, dq, ddq, WRENCH_COLUMNS)
+    n = model.n_coordinates
+    beyond = tuple(c for c in names if re.fullmatch(r"d{0,2}q([0-9]+)", c) and int(c.lstrip("dq")) > n)
+    return ColumnMap("t", q, dq, ddq, WRENCH_COLUMNS, beyond)
+
+
+def beyond_note(columns: ColumnMap, model: RobotModel) -> str | None:
+    """The warning for joint columns numbered past the model's joints (a log of another robot?), or None."""
+    if not columns.beyond:
+        return None
+    return (f"the log has joint columns beyond the model's {model.n_coordinates} joints "
+            f"({', '.join(columns.beyond[:6])}{' …' if len(columns.beyond) > 6 else ''}): they are not read; "
+            "if the log is of another robot, give its model")
 
 
 def _shown(names: list[str]) -> str:

@@ -32,7 +32,7 @@ from numba import njit
 
 from ..atomic import atomic_path
 from ..errors import InputError, check_number
-from ..io.logs import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, StreamOptions
+from ..io.logs import DEFAULT_CHUNK_ROWS, WRENCH_COLUMNS, LogChunk, LogReader, StreamOptions, beyond_note
 from ..robot import kernels
 from ..robot.dynamics import base_wrench_parts
 from ..robot.model import RobotModel
@@ -953,6 +953,8 @@ class CompensationStream:
                     self.progress(stats.count, total)
             if isinstance(self.path, str | Path) and reader.mcap_log is not None:
                 warnings += reader.mcap_log.notes  # known once the recording has been read
+            if isinstance(self.path, str | Path) and beyond_note(reader.columns, model) is not None:
+                warnings.append(beyond_note(reader.columns, model))
         if offsets is not None and offsets.warning(model) is not None:
             warnings.append(offsets.warning(model))
         if scales is not None and scales.warning() is not None:
