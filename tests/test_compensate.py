@@ -254,7 +254,7 @@ DEMO = __import__("conftest").ROOT / "samples" / "logs" / "demo.parquet"
 
 @pytest.mark.parametrize(("column", "factor", "words"), [(None, 1.0, None), ("my", -1.0, "opposite sign"),
                                                          ("fx", 1000.0, "a unit a thousand times too small"),
-                                                         ("mx", 0.0, "model whose masses")],
+                                                         ("mx", 0.0, "does not measure this axis")],
                          ids=["as recorded", "an axis negated", "fx in mN", "a dead channel"])
 def test_an_axis_that_does_not_follow_the_robots_own_wrench_is_said(aubo, tmp_path, column, factor, words):
     import pyarrow as pa

@@ -655,7 +655,7 @@ class OffsetFit:
 
 
 SCALE_STRIDE = 8  # every 8th sample of the log, by its index (any chunking folds in the same ones)
-SCALE_WARN = 0.5  # an axis whose fitted scale is off 1 by more than this is said
+SCALE_OK = (0.5, 3.0)  # an axis whose fitted scale is outside is said (a payload carried gave 1.47)
 SCALE_MOTION = (2.0, 2.0, 2.0, 0.2, 0.2, 0.2)  # N, N·m: the model's wrench must vary this much (std) to tell
 SCALE_GATE = (3.0, 3.0, 3.0, 0.3, 0.3, 0.3)  # N, N·m: a residual within this is no contact (see `ScaleFit`)
 
@@ -686,8 +686,11 @@ class ScaleFit:
     every axis the motion moves; ``−1`` is an axis of the opposite sign, about
     1000 a unit a thousand times too small (mN, N·mm), 0 a channel that does
     not follow the robot, and anything far from 1 a model (or a scale) that is
-    off. At rest, or on an axis the motion barely moves, nothing is determined
-    and nothing is said.
+    off. Between `SCALE_OK`'s bounds nothing is said: a payload the model does
+    not carry (2 kg on this 10 kg arm, held for most of a log, gave up to 1.47)
+    and a model somewhat off are the baseline tracker's and `calibrate`'s to
+    tell. At rest, or on an axis the motion barely moves, nothing is
+    determined and nothing is said.
 
     Contacts are left out without knowing where they are: where at least half
     of an axis's samples have a residual within `SCALE_GATE`, which no contact
@@ -718,18 +721,21 @@ class ScaleFit:
 
     def warning(self) -> str | None:
         s = self.scales()
-        off = [k for k in range(6) if np.isfinite(s[k]) and abs(s[k] - 1.0) > SCALE_WARN]
+        off = [k for k in range(6) if np.isfinite(s[k]) and not SCALE_OK[0] <= s[k] <= SCALE_OK[1]]
         if not off:
             return None
         axes = ", ".join(f"{WRENCH_COLUMNS[k]} {s[k]:,.0f}×" if abs(s[k]) >= 100 else f"{WRENCH_COLUMNS[k]} {s[k]:.2f}×"
                          for k in off)
         hints = []
-        if any(s[k] < -SCALE_WARN for k in off):
-            hints.append("a scale near −1 is an axis of the opposite sign (the sensor's mount, --sensor-pose)")
+        if any(s[k] < -SCALE_OK[0] for k in off):
+            hints.append("near −1 an axis of the opposite sign (the sensor's mount, --sensor-pose)")
+        if any(-SCALE_OK[0] <= s[k] < SCALE_OK[0] for k in off):
+            hints.append("near 0 a channel that does not measure this axis, or a unit larger than N (kgf: 0.10, "
+                         "lbf: 0.22)")
+        if any(SCALE_OK[1] < s[k] <= 100 for k in off):
+            hints.append("a few times 1 a scaled channel or a model far lighter than the robot (collide calibrate)")
         if any(s[k] > 100 for k in off):
-            hints.append("one near 1000 a unit a thousand times too small (mN for N, N·mm for N·m)")
-        if any(-SCALE_WARN <= s[k] <= 100 for k in off):
-            hints.append("others a model whose masses and inertias are off (collide calibrate) or a scaled channel")
+            hints.append("near 1000 a unit a thousand times too small (mN for N, N·mm for N·m)")
         return (f"the reading follows the model's wrench of the robot's own motion by a scale far from 1 on "
                 f"{axes} (fitted on the log's motion): {'; '.join(hints)}; the residual on those axes is not "
                 "what contacts alone put there")
