@@ -277,3 +277,16 @@ def test_an_axis_that_does_not_follow_the_robots_own_wrench_is_said(aubo, tmp_pa
     assert want[0] < scale[k] < want[1]
     assert np.all(np.abs(np.delete(scale, k) - 1.0) < 0.01)  # the others are not blamed
     assert len(said) == 1 and column in said[0] and words in said[0]
+
+
+def test_small_chunks_are_written_in_row_groups_of_a_useful_size_with_the_same_bits(aubo, tmp_path):
+    from pipeline.stages.compensate import GROUP_ROWS
+
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=150.0, noise=(0.2, 0.02))
+    whole = compensate_log(path, aubo, out=tmp_path / "whole.parquet")
+    small = compensate_log(path, aubo, out=tmp_path / "small.parquet", chunk_rows=4096)
+    groups = pq.ParquetFile(tmp_path / "small.parquet").metadata
+    rows = [groups.row_group(k).num_rows for k in range(groups.num_row_groups)]
+    assert sum(rows) == small.samples == whole.samples == 150_000
+    assert len(rows) > 1 and all(r >= GROUP_ROWS // 2 for r in rows[:-1])  # not one group per 4096-row chunk
+    assert pq.read_table(tmp_path / "small.parquet").equals(pq.read_table(tmp_path / "whole.parquet"))

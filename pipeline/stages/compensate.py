@@ -44,6 +44,10 @@ STAGES = ("bias", "gravity", "inertia")
 REST_SPEED = 0.05  # rad/s: above this in the bias window, the robot is not at rest
 
 
+PIECE_ROWS = 1 << 15  # samples a piece of a stream holds at most (chunks are read larger): bounded memory
+GROUP_ROWS = 1 << 17  # rows of `compensate_log`'s pieces; its writer takes at least half as many at once
+
+
 @dataclass(frozen=True)
 class CompensationOptions:
     """How to compensate.
@@ -291,6 +295,18 @@ def _piece(ctx_t, ctx_q, held: list[LogChunk], keep: int, done: int, last: bool 
     return _Piece(t, q, lo, lo + keep, wrench, kept(lambda h: h.dq), kept(lambda h: h.ddq), (done == lo, last))
 
 
+def _split(chunks: Iterable[LogChunk], rows: int) -> Iterator[LogChunk]:
+    """The chunks, each longer than ``rows`` cut into as few parts of equal length (views, not copies)."""
+    for chunk in chunks:
+        parts = -(-len(chunk) // rows)
+        if parts <= 1:
+            yield chunk
+            continue
+        bounds = np.linspace(0, len(chunk), parts + 1).astype(int)
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            yield _slice(chunk, int(lo), int(hi))
+
+
 def _coalesced(chunks: Iterator[LogChunk], least: int) -> Iterator[LogChunk]:
     """The chunks, those shorter than ``least`` samples joined with the ones after them (the last may be short)."""
     held: list[LogChunk] = []
@@ -444,18 +460,18 @@ class _ReadAhead:
 
 
 def _iter_pieces(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool = False,
-                 read_ahead: bool = True) -> Iterator[tuple]:
+                 read_ahead: bool = True, piece_rows: int = PIECE_ROWS) -> Iterator[tuple]:
     """The pieces of a stream, compensated; ``prefetch``: derivatives on a second thread, and (with
     ``read_ahead``) chunks read on a third, unless the caller reads ahead already."""
     ahead = _ReadAhead(reader, pieces.timings) if prefetch and read_ahead else None
     try:
-        yield from _pieces_of(ahead if ahead is not None else reader, pieces, prefetch)
+        yield from _pieces_of(ahead if ahead is not None else reader, pieces, prefetch, piece_rows)
     finally:
         if ahead is not None:
             ahead.close()
 
 
-def _pieces_of(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool) -> Iterator[tuple]:
+def _pieces_of(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool, piece_rows: int) -> Iterator[tuple]:
     it = iter(reader)
     try:
         first = next(it)
@@ -471,7 +487,7 @@ def _pieces_of(reader: Iterable[LogChunk], pieces: _Pieces, prefetch: bool) -> I
         count += len(nxt)
     before, after = pieces.margin(first, np.concatenate([c.t for c in head])[:PERIOD_SAMPLES + 1])
     span = 0 if pieces.half_width is None else 2 * pieces.half_width + 2
-    cut = _with_margins(itertools.chain(head, it), before, after, span)
+    cut = _with_margins(_split(itertools.chain(head, it), piece_rows), before, after, span)
     if not prefetch:
         for piece in cut:
             yield pieces.evaluate(piece)
@@ -820,8 +836,9 @@ class CompensationStream:
 
     def __init__(self, path: str | Path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
                  angles: str = "rad", chunk_rows: int = DEFAULT_CHUNK_ROWS, mcap: StreamOptions | None = None,
-                 progress: Callable[[int, int | None], None] | None = None) -> None:
+                 progress: Callable[[int, int | None], None] | None = None, piece_rows: int = PIECE_ROWS) -> None:
         self.path, self.model, self.options, self.angles = path, model, options, angles
+        self.piece_rows = piece_rows
         self.chunk_rows, self.mcap, self.progress = min(chunk_rows, rows_for(model)), mcap, progress
         self.result: CompensationResult | None = None
         self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
@@ -937,7 +954,8 @@ class CompensationStream:
                 estimated, total = first.ddq is None, None
                 source = itertools.chain([first], chunks)
             for t, q, dq, reading, grav, iner, ddq in _iter_pieces(source, pieces, prefetch=True,
-                                                                    read_ahead=read_ahead):
+                                                                    read_ahead=read_ahead,
+                                                                    piece_rows=self.piece_rows):
                 clock = time.perf_counter()
                 if stats.count == 0:
                     t_start = float(t[0])
@@ -1067,7 +1085,9 @@ def compensate_log(
         InputError: bad log or options (nothing is written).
     """
     began = time.perf_counter()
-    stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress)
+    # pieces as large as the writer's row groups: a piece costs the main thread about half a millisecond
+    # (building its table, handing it on), which a stream to detection saves back and this does not
+    stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress, piece_rows=GROUP_ROWS)
     if out is not None:
         refuse_overwriting_inputs([out], [path, mcap.wrench_file if mcap is not None else None])
     writer_fn = _table_writer(out, lambda: table_metadata(stream)) if out is not None else None
@@ -1143,6 +1163,8 @@ class _table_writer:
         self._writer = None
         self._pool = None
         self._pending = None
+        self._held: list[pa.Table] = []  # tables not yet handed to the writer thread
+        self._held_rows = 0
         self.busy = 0.0  # the writer thread's CPU time (s)
         self.waited = 0.0  # the caller's time waiting for it (s)
 
@@ -1179,16 +1201,29 @@ class _table_writer:
         self._writer.write_table(batch)
 
     def write(self, table: dict[str, np.ndarray]) -> None:
-        batch = pa.table({k: np.ascontiguousarray(v) for k, v in table.items()})
+        self._held.append(pa.table({k: np.ascontiguousarray(v) for k, v in table.items()}))
+        self._held_rows += self._held[-1].num_rows
+        if self._held_rows >= GROUP_ROWS // 2:  # a whole piece of `compensate_log` goes at once: no wait
+            self._hand_over()
+
+    def _hand_over(self, counted: bool = True) -> None:
+        """The tables held, as one row group (their columns chunked, not copied), to the writer thread."""
+        if not self._held:
+            return
+        batch = self._held[0] if len(self._held) == 1 else pa.concat_tables(self._held)
+        self._held, self._held_rows = [], 0
         clock = time.perf_counter()
         if self._pending is not None:
-            self._pending.result()  # one chunk in flight at most: bounded memory
-        self.waited += time.perf_counter() - clock
+            self._pending.result()  # one group in flight at most: bounded memory
+        if counted:
+            self.waited += time.perf_counter() - clock
         self._pending = self._pool.submit(self._write, batch)
 
     def __exit__(self, exc_type, exc, tb):
         failure = None
         try:
+            if exc_type is None:
+                self._hand_over(counted=False)  # the last tables (not the caller's wait: compensate_log's own)
             if self._pending is not None:
                 self._pending.result()
         except BaseException as error:  # a failed write (a full disk, …)
