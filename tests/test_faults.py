@@ -110,6 +110,19 @@ def test_joint_columns_beyond_the_models_joints_are_said_other_columns_not(demo_
     assert not [w for w in extra.warnings if "beyond the model" in w]
 
 
+@pytest.mark.parametrize(("scale", "unit"), [(1e3, "milliseconds"), (1e6, "microseconds"), (1e9, "nanoseconds")])
+def test_times_in_another_unit_than_seconds_are_one_line_naming_the_unit(demo_table, tmp_path, scale, unit):
+    t = demo_table["t"].to_numpy() * scale
+    column = pa.array(t.astype("int64")) if scale > 1e3 else pa.array(t)  # ns and µs stamps are integers
+    pq.write_table(demo_table.set_column(0, "t", column), tmp_path / "log.parquet")
+    for command in ("compensate", "run"):
+        out = tmp_path / ("r.parquet" if command == "compensate" else "out")
+        one_line(runner.invoke(app, [command, str(tmp_path / "log.parquet"), "-m", str(MODEL), "-o", str(out)]),
+                 f"column t: times in seconds, samples at most 0.5 s apart; they are {1e-3 * scale:g} s apart: "
+                 f"if t is in {unit}")
+        assert not out.exists()
+
+
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_an_output_equal_to_the_input_is_refused_and_the_input_kept(demo_table, tmp_path, suffix):
     path = tmp_path / f"log{suffix}"

@@ -37,11 +37,12 @@ from ..robot import kernels
 from ..robot.dynamics import base_wrench_parts
 from ..robot.model import RobotModel
 from .derivatives import DerivativeOptions, savgol_derivatives
-from .detect import PERIOD_SAMPLES
+from .detect import PERIOD_SAMPLES, time_unit
 from .tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 
 STAGES = ("bias", "gravity", "inertia")
 REST_SPEED = 0.05  # rad/s: above this in the bias window, the robot is not at rest
+MAX_PERIOD_S = 0.5  # a log sampled more slowly has its times in another unit than seconds (no arm logs at 2 Hz)
 
 
 PIECE_ROWS = 1 << 15  # samples a piece of a stream holds at most (chunks are read larger): bounded memory
@@ -342,9 +343,11 @@ def _copy(c: LogChunk) -> LogChunk:
 class _Pieces:
     """Compensates the pieces of a stream: derivatives, prediction, residual per stage."""
 
-    def __init__(self, model: RobotModel, options: CompensationOptions, timings: Timings | None = None) -> None:
+    def __init__(self, model: RobotModel, options: CompensationOptions, timings: Timings | None = None,
+                 source: str = "the log") -> None:
         self.model = model
         self.options = options
+        self.source = source
         self.half_width: int | None = None
         self.step: float | None = None
         self.timings = timings if timings is not None else Timings()
@@ -356,9 +359,13 @@ class _Pieces:
         steps (``t_head``), not of its first chunk, so that any chunking filters
         with the same weights.
         """
+        dt = float(np.median(np.diff(t_head))) if t_head.size > 1 else 0.0
+        if dt >= MAX_PERIOD_S:  # t not in seconds: every time constant (filter, bias window) would be off
+            raise InputError(self.source, "column t", f"times in seconds, samples at most {MAX_PERIOD_S:g} s apart; "
+                             f"they are {dt:g} s apart: if t is in {time_unit(dt)}, convert it to seconds")
         if first.dq is not None and first.ddq is not None:
             return 0, 0
-        dt = float(np.median(np.diff(t_head))) if t_head.size > 1 else 1.0
+        dt = dt or 1.0
         self.half_width = self.options.derivatives.half_width(dt)
         self.step = dt
         # a whole window on each side, and one sample more for the step into it: a centred fit needs half
@@ -547,7 +554,7 @@ def _window_head(head: list[LogChunk], options: CompensationOptions) -> list[Log
 
 def _bias_over(chunks, path, model: RobotModel, options: CompensationOptions):
     """`estimate_bias` on these chunks: ``(bias, warnings, predicted)``, or None when they end inside the window."""
-    pieces = _Pieces(model, options)
+    pieces = _Pieces(model, options, source=str(path))
     warnings: list[str] = []
     parts: list[np.ndarray] = []  # the window's samples, summed once at the end: the same bits for any chunking
     model_parts: list[np.ndarray] = []
@@ -942,7 +949,7 @@ class CompensationStream:
         timings.bias = time.perf_counter() - began - timings.tuning
         stats = StageStats(("raw", *stages))
         t_start = t_end = float("nan")
-        pieces = _Pieces(model, options, timings)
+        pieces = _Pieces(model, options, timings, str(self.path) if isinstance(self.path, str | Path) else "the stream")
         with contextlib.ExitStack() as stack:
             read_ahead = True
             if isinstance(self.path, str | Path):
