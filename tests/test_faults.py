@@ -123,6 +123,20 @@ def test_times_in_another_unit_than_seconds_are_one_line_naming_the_unit(demo_ta
         assert not out.exists()
 
 
+def test_a_tab_separated_log_and_a_text_for_a_missing_value_are_one_line_saying_which(demo_table, tmp_path):
+    pacsv.write_csv(demo_table, tmp_path / "plain.csv", pacsv.WriteOptions(quoting_style="none"))
+    lines = (tmp_path / "plain.csv").read_text().splitlines()
+    (tmp_path / "tabs.csv").write_text("\n".join(line.replace(",", "\t") for line in lines) + "\n")
+    cells = lines[300].split(",")
+    cells[3] = "NULL"  # pyarrow reads it (and nan, N/A, …) as a missing value: the message shows the text
+    (tmp_path / "null.csv").write_text("\n".join(lines[:300] + [",".join(cells)] + lines[301:]) + "\n")
+    for name, words in (("tabs.csv", "line 1: comma-separated columns; this header looks tab-separated"),
+                        ("null.csv", "line 301 column q3: a number, found 'NULL'")):
+        one_line(runner.invoke(app, ["compensate", str(tmp_path / name), "-m", str(MODEL), "-o",
+                                     str(tmp_path / "r.parquet")]), words)
+    assert not (tmp_path / "r.parquet").exists()
+
+
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_an_output_equal_to_the_input_is_refused_and_the_input_kept(demo_table, tmp_path, suffix):
     path = tmp_path / f"log{suffix}"

@@ -96,6 +96,9 @@ class TableFile:
         if ";" in line and "," not in line:
             raise InputError(self.source, "line 1", "comma-separated columns; this header looks "
                              "semicolon-separated (convert it: commas between values, points for decimals)")
+        if "\t" in line and "," not in line:
+            raise InputError(self.source, "line 1", "comma-separated columns; this header looks "
+                             "tab-separated (convert it: commas between values)")
         names = [c.strip().strip('"') for c in next(csv.reader([line], skipinitialspace=True))]
         cells = next(csv.reader([first], skipinitialspace=True)) if first.strip() else []
         if "t" in names and len(cells) == len(names):
@@ -177,9 +180,21 @@ class TableFile:
             else:
                 if col.null_count:
                     r = done + int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
-                    raise InputError(self.source, f"{self.place(r)} column {c}", "a number, found an empty cell")
+                    raise InputError(self.source, f"{self.place(r)} column {c}", f"a number, found {self._cell(r, c)}")
                 out[c] = col.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
         return out
+
+    def _cell(self, row: int, column: str) -> str:
+        """What data row ``row`` holds in ``column``, for a message: a CSV's text ('nan', 'NULL' and the like
+        read as missing), or an empty cell."""
+        if self.kind == "csv":
+            with open(self.path, newline="", encoding="utf-8-sig", errors="replace") as fh:
+                for line, cells in enumerate(csv.reader(fh, skipinitialspace=True)):
+                    if line == row + 1:
+                        at = self.names.index(column) if column in self.names else -1
+                        text = cells[at].strip() if 0 <= at < len(cells) else ""
+                        return f"{text!r}" if text else "an empty cell"
+        return "an empty cell"
 
     def _raise_csv_problem(self) -> None:
         """Find the first cell that is not a number (rare path: the fast reader only says 'invalid')."""
