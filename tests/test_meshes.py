@@ -185,7 +185,26 @@ def test_meshes_that_cannot_be_used_leave_the_link_without_surfaces_and_say_why(
     missing = mesh_aubo(tmp_path / "gone")
     for f in (missing.parent.parent / "meshes").iterdir():
         f.unlink()
-    assert all(m.problem == "file not found" for b in load_model(missing).bodies for m in b.meshes)
+    assert all(m.problem.startswith("file not found (looked above the URDF, in $ROS_PACKAGE_PATH")
+               for b in load_model(missing).bodies for m in b.meshes)
+
+
+def test_package_meshes_are_found_in_a_sourced_ros2_workspace(tmp_path, monkeypatch):
+    import shutil
+
+    urdf = mesh_aubo(tmp_path / "src")
+    prefix = tmp_path / "install" / "aubo_meshes"  # colcon's layout: PREFIX/share/PKG/...
+    shutil.copytree(urdf.parent.parent, prefix / "share" / "aubo_meshes")
+    alone = tmp_path / "elsewhere" / "robot.urdf"  # no package folder above it
+    alone.parent.mkdir()
+    shutil.copy(urdf, alone)
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", f"{tmp_path / 'nothing'}:{prefix}")
+    model = load_model(alone)
+    assert model.unusable_surfaces() == [] and all(b.collision_meshes for b in model.bodies)
+    assert all(str(prefix) in m.path for b in model.bodies for m in b.meshes)
+    monkeypatch.delenv("AMENT_PREFIX_PATH")
+    assert len(load_model(alone).unusable_surfaces()) == len(model.bodies)
 
 
 def test_contacts_are_located_on_mesh_triangles_as_on_the_stated_cylinders(aubo, tmp_path):

@@ -17,7 +17,8 @@ a cached load neither parses the file nor imports trimesh.
 A mesh file is found from ``package://PKG/rest`` by looking for a folder
 named PKG above the URDF, then in ``$ROS_PACKAGE_PATH`` and
 ``$COLLIDE_PACKAGE_PATH`` (each a ``:``-separated list of folders that hold
-packages), and finally for ``rest`` beside the URDF's folder; ``file://`` and
+packages), then under ``share/PKG`` of each prefix in ``$AMENT_PREFIX_PATH``
+(a sourced ROS 2 workspace), and finally for ``rest`` beside the URDF's folder; ``file://`` and
 relative names are taken as paths (relative to the URDF's folder).
 """
 
@@ -54,6 +55,9 @@ def resolve_mesh(filename: str, urdf_path: Path) -> Path | None:
         candidates = [d / rest for d in (base, *base.parents) if d.name == package]
         for var in ("ROS_PACKAGE_PATH", "COLLIDE_PACKAGE_PATH"):
             candidates += [Path(d) / package / rest for d in os.environ.get(var, "").split(os.pathsep) if d]
+        # a sourced ROS 2 workspace: each prefix installs its packages' files under share/PKG
+        candidates += [Path(d) / "share" / package / rest
+                       for d in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if d]
         candidates += [base.parent / rest, base / rest]
     else:
         candidates = [Path(filename) if Path(filename).is_absolute() else base / filename]

@@ -146,7 +146,9 @@ def load_meshes(meshes: list[MeshRef], source: str) -> list[MeshRef]:
     for mesh in meshes:
         path = resolve_mesh(mesh.filename, Path(source))
         if path is None:
-            loaded.append(dataclasses.replace(mesh, problem="file not found"))
+            where = (" (looked above the URDF, in $ROS_PACKAGE_PATH, $COLLIDE_PACKAGE_PATH and "
+                     "$AMENT_PREFIX_PATH/share)") if mesh.filename.startswith("package://") else ""
+            loaded.append(dataclasses.replace(mesh, problem=f"file not found{where}"))
             continue
         try:
             geometry = load_collision_mesh(path, mesh.scale)
