@@ -123,6 +123,19 @@ def test_times_in_another_unit_than_seconds_are_one_line_naming_the_unit(demo_ta
         assert not out.exists()
 
 
+def test_a_csv_whose_lines_all_end_with_a_comma_is_read_and_one_whose_header_alone_does_is_one_line(
+        demo_table, model, tmp_path):
+    pacsv.write_csv(demo_table, tmp_path / "plain.csv", pacsv.WriteOptions(quoting_style="none"))
+    lines = (tmp_path / "plain.csv").read_text().splitlines()
+    (tmp_path / "commas.csv").write_text("\n".join(line + "," for line in lines) + "\n")
+    a, b = read_log(tmp_path / "plain.csv", model), read_log(tmp_path / "commas.csv", model)
+    np.testing.assert_array_equal(a.wrench, b.wrench)
+    np.testing.assert_array_equal(a.q, b.q)
+    (tmp_path / "header.csv").write_text("\n".join([lines[0] + ","] + lines[1:]) + "\n")
+    one_line(runner.invoke(app, ["compensate", str(tmp_path / "header.csv"), "-m", str(MODEL), "-o",
+                                 str(tmp_path / "r.parquet")]), "line 2: 20 comma-separated values as in the header")
+
+
 def test_a_tab_separated_log_and_a_text_for_a_missing_value_are_one_line_saying_which(demo_table, tmp_path):
     pacsv.write_csv(demo_table, tmp_path / "plain.csv", pacsv.WriteOptions(quoting_style="none"))
     lines = (tmp_path / "plain.csv").read_text().splitlines()

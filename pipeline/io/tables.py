@@ -52,6 +52,9 @@ def _looks_like_time(cell: str) -> bool:
         return False
 
 
+TRAILING = "\x00 after the last comma"  # the CSV reader's name for an unnamed empty last column
+
+
 class TableFile:
     """A CSV or Parquet table, its header checked (see the module docstring)."""
 
@@ -72,6 +75,11 @@ class TableFile:
                 self.types = {}
         except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
             raise InputError(self.source, "", f"a readable {self.kind.upper()} file ({arrow_message(exc)})") from None
+        self._read_names = list(self.names)  # as the file has them, for the CSV reader
+        if self.kind == "csv" and len(self.names) > 1 and self.names[-1] == "" and all(self.names[:-1]):
+            # every line ends with a comma (some loggers export so): an unnamed empty last column, not read
+            self._read_names[-1] = TRAILING
+            self.names = self.names[:-1]
         if not any(self.names):
             raise InputError(self.source, "line 1" if self.kind == "csv" else "schema",
                              "a header naming the columns")
@@ -163,7 +171,7 @@ class TableFile:
             types["t"] = pa.timestamp("ns", tz="UTC")
         reader = pacsv.open_csv(
             self.path,
-            read_options=pacsv.ReadOptions(block_size=CSV_BLOCK, column_names=self.names, skip_rows=1),
+            read_options=pacsv.ReadOptions(block_size=CSV_BLOCK, column_names=self._read_names, skip_rows=1),
             convert_options=pacsv.ConvertOptions(column_types=types, include_columns=columns,
                                                  timestamp_parsers=[pacsv.ISO8601]),
         )
