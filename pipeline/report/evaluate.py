@@ -79,7 +79,8 @@ def read_truth(path: str | Path, model: RobotModel | None = None) -> Truth:
         for c in numeric:
             v = r.get(c)
             if c in REQUIRED and (v is None or not isinstance(v, int | float) or not np.isfinite(v)):
-                raise InputError(source, f"{place(i)} column {c}", f"a finite number, got {v!r}")
+                got = "an empty cell, or a text read as missing (nan, NULL, N/A …)" if v is None else repr(v)
+                raise InputError(source, f"{place(i)} column {c}", f"a finite number, got {got}")
         if r["t_end"] < r["t_start"]:
             raise InputError(source, f"{place(i)} column t_end", f"t_end >= t_start ({r['t_start']!r})")
         key = str(r["event_id"])
