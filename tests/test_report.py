@@ -68,7 +68,9 @@ def test_rel_error_is_null_where_the_true_coordinate_is_zero():
     ("event_id,t_start,t_end,x,y,z\na,1,0.5,0,0,0\n", "line 2 column t_end: t_end >= t_start"),
     ("event_id,t_start,t_end,x,y,z\na,1,2,0,0,0\na,3,4,0,0,0\n", "line 3 column event_id: unique ids"),
     ("event_id,t_start,t_end,x,y,z,link\na,1,2,0,0,0,elbow\n", "a link of the model"),
-    ("event_id,t_start,t_end,x,y,z\na,1,2,,0,0\n", "line 2 column x: a finite number"),
+    ("event_id,t_start,t_end,x,y,z\na,1,2,,0,0\n", "line 2 column x: a finite number, got an empty cell"),
+    ("event_id,t_start,t_end,x,y,z\na,1,2,0,nan,0\n", "line 2 column y: a finite number, got an empty cell, or a "
+     "text read as missing"),
     ("", "the file is empty"),
 ])
 def test_bad_truth_tables_are_refused_with_the_place(tmp_path, text, words):
