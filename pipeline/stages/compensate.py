@@ -680,7 +680,7 @@ class OffsetFit:
 SCALE_STRIDE = 8  # every 8th sample of the log, by its index (any chunking folds in the same ones)
 SCALE_OK = (0.5, 3.0)  # an axis whose fitted scale is outside is said (a payload carried gave 1.47)
 SCALE_MOTION = (2.0, 2.0, 2.0, 0.2, 0.2, 0.2)  # N, N·m: the model's wrench must vary this much (std) to tell
-SCALE_GATE = (3.0, 3.0, 3.0, 0.3, 0.3, 0.3)  # N, N·m: a residual within this is no contact (see `ScaleFit`)
+SCALE_GATE = np.array([3.0, 3.0, 3.0, 0.3, 0.3, 0.3])  # N, N·m: a residual within this is no contact (`ScaleFit`)
 
 
 @njit(cache=True, nogil=True)
@@ -728,8 +728,7 @@ class ScaleFit:
 
     def add(self, grav: np.ndarray, iner: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
         """Fold in a piece whose first sample is the log's ``start``-th."""
-        _scale_sums(grav, iner, residual, (-start) % SCALE_STRIDE, SCALE_STRIDE, np.asarray(SCALE_GATE),
-                    self.acc)
+        _scale_sums(grav, iner, residual, (-start) % SCALE_STRIDE, SCALE_STRIDE, SCALE_GATE, self.acc)
 
     def scales(self) -> np.ndarray:
         """Per axis the fitted scale, NaN where the model's wrench varies too little to tell."""
@@ -984,12 +983,14 @@ class CompensationStream:
                     self.progress(stats.count, total)
             if isinstance(self.path, str | Path) and reader.mcap_log is not None:
                 warnings += reader.mcap_log.notes  # known once the recording has been read
-            if isinstance(self.path, str | Path) and beyond_note(reader.columns, model) is not None:
-                warnings.append(beyond_note(reader.columns, model))
+            beyond = beyond_note(reader.columns, model) if isinstance(self.path, str | Path) else None
+            if beyond is not None:
+                warnings.append(beyond)
         if offsets is not None and offsets.warning(model) is not None:
             warnings.append(offsets.warning(model))
-        if scales is not None and scales.warning() is not None:
-            warnings.append(scales.warning())
+        scale_warning = None if scales is None else scales.warning()
+        if scale_warning is not None:
+            warnings.append(scale_warning)
         timings.wall = time.perf_counter() - began
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
                                          derivatives=self.tuning.as_dict(), timings=timings,
