@@ -15,8 +15,8 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from pipeline.robot.load import load_model
-from pipeline.robot.model import frozen
+from ftcollide.robot.load import load_model
+from ftcollide.robot.model import frozen
 
 ROOT = Path(__file__).resolve().parents[1]
 AUBO = ROOT / "samples" / "models" / "aubo_i5.toml"
@@ -35,7 +35,7 @@ def heavy_arm(nominal, seed: int = 0):
 
 def _ratio(path, model, derivatives) -> tuple[np.ndarray, dict]:
     """Per-axis residual std over the sensor noise after compensating ``path`` (the first 2 s, at rest, left out)."""
-    from pipeline.stages.compensate import CompensationOptions, compensate_log
+    from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
     result = compensate_log(path, model, CompensationOptions(derivatives=derivatives), keep=True)
     r = result.residual
@@ -46,9 +46,9 @@ def _ratio(path, model, derivatives) -> tuple[np.ndarray, dict]:
 
 def bench_tuning(quick: bool) -> None:
     """The derivative window chosen on the log (``auto``) against the fixed 50 ms, on heavy fast motion."""
-    from pipeline.sim.simulate import SensorModel, fourier_excitation, simulate
-    from pipeline.stages.derivatives import DerivativeOptions
-    from pipeline.stages.identify import CalibrationOptions, calibrate_logs
+    from ftcollide.sim.simulate import SensorModel, fourier_excitation, simulate
+    from ftcollide.stages.derivatives import DerivativeOptions
+    from ftcollide.stages.identify import CalibrationOptions, calibrate_logs
 
     duration = 60.0 if quick else 180.0
     print(f"\n## Derivative filter tuned on the log (auto) against the fixed 50 ms / order 3: MuJoCo AUBO-i5 with "
@@ -88,13 +88,13 @@ def bench_tuning(quick: bool) -> None:
 
 def _tuning_on_meshes(recordings: int) -> None:
     """Localization with the tuned filter and with the fixed 50 ms one, on the vendor-mesh campaigns in motion."""
-    from pipeline.report.evaluate import evaluate, read_truth
-    from pipeline.run import locate_input
-    from pipeline.sim.campaigns import moving_contacts
-    from pipeline.stages.compensate import CompensationOptions
-    from pipeline.stages.derivatives import DerivativeOptions
-    from pipeline.stages.detect import DetectionOptions
-    from pipeline.stages.locate import LocateOptions
+    from ftcollide.report.evaluate import evaluate, read_truth
+    from ftcollide.run import locate_input
+    from ftcollide.sim.campaigns import moving_contacts
+    from ftcollide.stages.compensate import CompensationOptions
+    from ftcollide.stages.derivatives import DerivativeOptions
+    from ftcollide.stages.detect import DetectionOptions
+    from ftcollide.stages.locate import LocateOptions
 
     panda = ROOT / "samples/robots/panda/example-robot-data/robots/panda_description/urdf/panda.urdf"
     print(f"  vendor meshes in motion (steps and impacts, q only), {recordings} recordings of 100 contacts each; "
@@ -127,12 +127,12 @@ def _truth_csv(rec, path: Path) -> None:
 
 def _campaign_rows(model, log: Path, truth: Path, kinds: dict[str, str], label: str) -> None:
     """Offline and causal runs of one recording: recall, onset error, alarm latency, position error, per kind."""
-    from pipeline.report.evaluate import evaluate, read_truth
-    from pipeline.run import locate_input
-    from pipeline.stages.compensate import CompensationOptions
-    from pipeline.stages.derivatives import DerivativeOptions
-    from pipeline.stages.detect import DetectionOptions
-    from pipeline.stages.locate import LocateOptions
+    from ftcollide.report.evaluate import evaluate, read_truth
+    from ftcollide.run import locate_input
+    from ftcollide.stages.compensate import CompensationOptions
+    from ftcollide.stages.derivatives import DerivativeOptions
+    from ftcollide.stages.detect import DetectionOptions
+    from ftcollide.stages.locate import LocateOptions
 
     for mode, causal in (("offline", False), ("causal", True)):
         comp = CompensationOptions(derivatives=DerivativeOptions(causal=causal))
@@ -162,13 +162,13 @@ def _campaign_rows(model, log: Path, truth: Path, kinds: dict[str, str], label: 
 
 def bench_causal(quick: bool) -> None:
     """Causal mode on the MuJoCo contact benchmark (UR5e meshes): alarm latency beside the offline onset error."""
-    from pipeline.run import locate_input
-    from pipeline.sim.campaigns import ENCODER_STEP, RATE_HZ, SENSOR, joint_sines, moving_contacts, static_pushes
-    from pipeline.sim.simulate import simulate
-    from pipeline.stages.compensate import CompensationOptions
-    from pipeline.stages.derivatives import DerivativeOptions
-    from pipeline.stages.detect import DetectionOptions
-    from pipeline.stages.locate import LocateOptions
+    from ftcollide.run import locate_input
+    from ftcollide.sim.campaigns import ENCODER_STEP, RATE_HZ, SENSOR, joint_sines, moving_contacts, static_pushes
+    from ftcollide.sim.simulate import simulate
+    from ftcollide.stages.compensate import CompensationOptions
+    from ftcollide.stages.derivatives import DerivativeOptions
+    from ftcollide.stages.detect import DetectionOptions
+    from ftcollide.stages.locate import LocateOptions
 
     n = 20 if quick else 100
     free_s = 60.0 if quick else 600.0

@@ -34,13 +34,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.robot import kernels  # noqa: E402
-from pipeline.robot.dynamics import base_wrench_parts  # noqa: E402
-from pipeline.robot.load import load_model  # noqa: E402
-from pipeline.stages.compensate import CompensationOptions  # noqa: E402
-from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
-from pipeline.stages.detect import DetectionOptions  # noqa: E402
-from pipeline.stages.tuning import tune_derivatives  # noqa: E402
+from ftcollide.robot import kernels  # noqa: E402
+from ftcollide.robot.dynamics import base_wrench_parts  # noqa: E402
+from ftcollide.robot.load import load_model  # noqa: E402
+from ftcollide.stages.compensate import CompensationOptions  # noqa: E402
+from ftcollide.stages.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
+from ftcollide.stages.detect import DetectionOptions  # noqa: E402
+from ftcollide.stages.tuning import tune_derivatives  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "bench"))
 from online import bench_causal, bench_tuning  # noqa: E402
@@ -231,9 +231,9 @@ def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 <<
 _E2E_CHILD = """
 import inspect, json, os, sys, time; sys.path.insert(0, {root!r})
 from pathlib import Path
-from pipeline.robot.load import load_model
-from pipeline.stages.compensate import CompensationOptions, compensate_log
-from pipeline.memory import retain_freed_memory
+from ftcollide.robot.load import load_model
+from ftcollide.stages.compensate import CompensationOptions, compensate_log
+from ftcollide.memory import retain_freed_memory
 if {retain}:
     retain_freed_memory()
 m, log, tmp = load_model({model!r}), {log!r}, Path({tmp!r})
@@ -244,7 +244,7 @@ lean = "stage_columns" in inspect.signature(compensate_log).parameters  # older 
 def options(fixed):
     if not fixed:
         return CompensationOptions()
-    from pipeline.stages.derivatives import DerivativeOptions
+    from ftcollide.stages.derivatives import DerivativeOptions
     return CompensationOptions(derivatives=DerivativeOptions(0.05, 3))
 
 
@@ -252,8 +252,8 @@ def io_only(out):
     # the floor: the same log read and checked, the same lean table written (the wrench as its residual),
     # with the reader and the writer on their own threads as in compensate, and nothing computed
     import numpy as np
-    from pipeline.io.logs import LogReader
-    from pipeline.stages.compensate import _ReadAhead, _table_writer
+    from ftcollide.io.logs import LogReader
+    from ftcollide.stages.compensate import _ReadAhead, _table_writer
     names = ("fx", "fy", "fz", "mx", "my", "mz")
     with LogReader(log, m) as reader, _table_writer(out) as write:
         ahead = _ReadAhead(reader)
@@ -378,8 +378,8 @@ def bench_memory(N: int, tmp: Path) -> None:
     synthetic_log(log, N)
     code = (
         "import sys, time; sys.path.insert(0, {!r})\n"
-        "from pipeline.robot.load import load_model; from pipeline.stages.compensate import compensate_log\n"
-        "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
+        "from ftcollide.robot.load import load_model; from ftcollide.stages.compensate import compensate_log\n"
+        "from ftcollide.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
         "m = load_model({!r}); t0 = time.perf_counter()\n"
         "r = compensate_log({!r}, m, out={!r})\n"
         # VmHWM, not ru_maxrss: ru_maxrss survives execve and would report the parent's peak
@@ -402,7 +402,7 @@ def bench_fleet_stream(hours: float, tmp: Path) -> None:
     def day(root: Path) -> tuple:
         code = (
             "import sys; sys.path.insert(0, {!r}); sys.path.insert(0, {!r})\n"
-            "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
+            "from ftcollide.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
             "import run; print(*run.stream_day({!r}))\n"
         ).format(str(root), str(root / "bench"), n)
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
@@ -428,13 +428,13 @@ def bench_fleet_stream(hours: float, tmp: Path) -> None:
 
 def stream_day(n: int, chunk: int = 1 << 17, seed: int = 4):
     """Generate ``n`` samples of sines with a 40 N push every 10 minutes and run the streaming pipeline."""
-    from pipeline.io.logs import LogChunk
-    from pipeline.robot.dynamics import to_sensor_frame
-    from pipeline.robot.kinematics import forward_kinematics
-    from pipeline.sim.simulate import surface_point
-    from pipeline.stages.compensate import CompensationStream
-    from pipeline.stages.locate import LocateOptions
-    from pipeline.stages.stream import EventStream
+    from ftcollide.io.logs import LogChunk
+    from ftcollide.robot.dynamics import to_sensor_frame
+    from ftcollide.robot.kinematics import forward_kinematics
+    from ftcollide.sim.simulate import surface_point
+    from ftcollide.stages.compensate import CompensationStream
+    from ftcollide.stages.locate import LocateOptions
+    from ftcollide.stages.stream import EventStream
 
     model = load_model(MODEL_PATH)
     rng = np.random.default_rng(seed)
@@ -496,8 +496,8 @@ def bench_mcap_stream(minutes: tuple[float, ...]) -> None:
             synthetic_bag(path, int(m * 60_000))
             code = (
                 f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
-                "from pipeline.robot.load import load_model; from pipeline.stages.compensate import compensate_log\n"
-                "from pipeline.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
+                "from ftcollide.robot.load import load_model; from ftcollide.stages.compensate import compensate_log\n"
+                "from ftcollide.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
                 f"m = load_model({str(MODEL_PATH)!r}); t0 = time.perf_counter(); r = compensate_log({str(path)!r}, m)\n"
                 "hwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]\n"
                 "print(r.samples, time.perf_counter() - t0, hwm)\n"
@@ -510,8 +510,8 @@ def bench_mcap_stream(minutes: tuple[float, ...]) -> None:
 
 def synthetic_bag(path: Path, n: int) -> None:
     """A contact-free ROS 2 bag of ``n`` wrench samples at 1 kHz, joints at 250 Hz (our model's wrench + noise)."""
-    from pipeline.sim.scenario import write_mcap
-    from pipeline.sim.simulate import Recording
+    from ftcollide.sim.scenario import write_mcap
+    from ftcollide.sim.simulate import Recording
 
     model = load_model(MODEL_PATH)
     t = np.arange(n) / 1000.0
@@ -586,10 +586,10 @@ def bench_localization(model, quick: bool) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from pipeline.run import locate_input
-    from pipeline.sim.simulate import Contact, SensorModel, exposed_contacts, simulate, sine_motion
-    from pipeline.stages.detect import DetectionOptions
-    from pipeline.stages.locate import LocateOptions
+    from ftcollide.run import locate_input
+    from ftcollide.sim.simulate import Contact, SensorModel, exposed_contacts, simulate, sine_motion
+    from ftcollide.stages.detect import DetectionOptions
+    from ftcollide.stages.locate import LocateOptions
 
     sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02),
                          resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06))
@@ -647,7 +647,7 @@ def as_bounding_primitives(model):
     """The same robot with each collision mesh replaced by its bounding capsule or cylinder (a stand-in)."""
     import dataclasses
 
-    from pipeline.robot.model import Surface
+    from ftcollide.robot.model import Surface
 
     def replaced(link):
         prims = [Surface(m.mesh.bound.kind, m.pose @ m.mesh.bound.pose, radius=m.mesh.bound.radius,
@@ -663,12 +663,12 @@ def bench_mesh_localization(quick: bool) -> None:
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from pipeline.report.evaluate import evaluate, read_truth
-    from pipeline.run import locate_input
-    from pipeline.sim.campaigns import moving_contacts, static_pushes
-    from pipeline.stages.compensate import compensate_log
-    from pipeline.stages.detect import DetectionOptions, detect_events
-    from pipeline.stages.locate import LocateOptions, locate_events
+    from ftcollide.report.evaluate import evaluate, read_truth
+    from ftcollide.run import locate_input
+    from ftcollide.sim.campaigns import moving_contacts, static_pushes
+    from ftcollide.stages.compensate import compensate_log
+    from ftcollide.stages.detect import DetectionOptions, detect_events
+    from ftcollide.stages.locate import LocateOptions, locate_events
 
     robots = {"UR5e": ROOT / "samples/robots/ur5e/ur_description/urdf/ur5e.urdf",
               "Panda": ROOT / "samples/robots/panda/example-robot-data/robots/panda_description/urdf/panda.urdf"}
@@ -680,7 +680,7 @@ def bench_mesh_localization(quick: bool) -> None:
         cold = tmp / "cold-cache"
         env = {**os.environ, "COLLIDE_CACHE_DIR": str(cold)}
         for name, path in robots.items():
-            code = ("import time, sys; from pipeline.robot.load import load_model; t = time.perf_counter(); "
+            code = ("import time, sys; from ftcollide.robot.load import load_model; t = time.perf_counter(); "
                     f"load_model({str(path)!r}); print(time.perf_counter() - t)")
             first, again = (float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                                                  text=True, check=True).stdout) for _ in range(2))
@@ -755,8 +755,8 @@ def bench_real_sensors(quick: bool) -> None:
     sys.path.insert(0, str(ROOT / "tests"))
     from test_baseline import NOISY, moving_pushes, run, write
 
-    from pipeline.sim.campaigns import payload_recording
-    from pipeline.sim.simulate import SensorModel
+    from ftcollide.sim.campaigns import payload_recording
+    from ftcollide.sim.simulate import SensorModel
 
     model = load_model(ROOT / "samples/models/aubo_i5.toml")
     minutes = 5.0 if quick else 30.0
@@ -808,7 +808,7 @@ def bench_real_sensors(quick: bool) -> None:
 
 
 def _score(model, report, truth) -> dict:
-    from pipeline.robot.kinematics import forward_kinematics
+    from ftcollide.robot.kinematics import forward_kinematics
 
     errors, rel, on_link, found = [], [], 0, 0
     for tr in truth:
@@ -838,7 +838,7 @@ def bench_mcap(model, quick: bool) -> None:
     from mcap_ros2.decoder import DecoderFactory
     from mcaplogs import write_mcap_ros2
 
-    from pipeline.io.mcap import load_mcap
+    from ftcollide.io.mcap import load_mcap
 
     seconds = 30.0 if quick else 300.0
     t = np.arange(int(seconds * 1000)) / 1000.0

@@ -27,12 +27,12 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from run import best_rate, states  # noqa: E402
 
-from pipeline.robot import kernels  # noqa: E402
-from pipeline.robot.dynamics import base_wrench, from_sensor_frame, kane_joint_torques, to_sensor_frame  # noqa: E402
-from pipeline.robot.kinematics import forward_kinematics  # noqa: E402
-from pipeline.robot.load import load_model  # noqa: E402
-from pipeline.robot.model import RobotModel  # noqa: E402
-from pipeline.sim.simulate import (  # noqa: E402
+from ftcollide.robot import kernels  # noqa: E402
+from ftcollide.robot.dynamics import base_wrench, from_sensor_frame, kane_joint_torques, to_sensor_frame  # noqa: E402
+from ftcollide.robot.kinematics import forward_kinematics  # noqa: E402
+from ftcollide.robot.load import load_model  # noqa: E402
+from ftcollide.robot.model import RobotModel  # noqa: E402
+from ftcollide.sim.simulate import (  # noqa: E402
     RECTANGLE_Q0,
     RECTANGLE_SIDES,
     RECTANGLE_SPEEDS,
@@ -43,7 +43,7 @@ from pipeline.sim.simulate import (  # noqa: E402
     simulate,
     surface_point,
 )
-from pipeline.stages.geometry import intersect_cylinder, line_of_action, signed_distance  # noqa: E402
+from ftcollide.stages.geometry import intersect_cylinder, line_of_action, signed_distance  # noqa: E402
 
 MODEL_PATH = ROOT / "samples" / "models" / "aubo_i5.toml"
 URDF_PATH = ROOT / "samples" / "models" / "aubo_i5.urdf"
@@ -248,7 +248,7 @@ def _mm(p, k):
 
 def table3(model: RobotModel, out: Path) -> pd.DataFrame:
     """The end point's driving functions of the three speeds, with the peaks they reach."""
-    from pipeline.robot.kinematics import jacobian
+    from ftcollide.robot.kinematics import jacobian
 
     t = np.arange(int((REST_S + LAP_S) * RATE_HZ)) / RATE_HZ
     R0, o0 = forward_kinematics(model, np.asarray(RECTANGLE_Q0)[None])
@@ -309,7 +309,7 @@ def force_comparison(model: RobotModel, speed: str, tmp: Path) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from pipeline.stages.compensate import CompensationOptions, compensate_log
+    from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
     t = np.arange(int((REST_S + LAP_S) * RATE_HZ)) / RATE_HZ
     q, dq, ddq = rectangle_motion(model, t, speed, rest_s=REST_S)
@@ -468,8 +468,8 @@ def hung_weights(model: RobotModel, tmp: Path) -> list[dict]:
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from pipeline.run import run_pipeline
-    from pipeline.stages.locate import LocateOptions
+    from ftcollide.run import run_pipeline
+    from ftcollide.stages.locate import LocateOptions
 
     q_pose = np.asarray(POSE_56)
     results = []

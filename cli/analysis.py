@@ -64,8 +64,8 @@ def compensate(
         collide compensate samples/logs/demo.parquet \\
             -m samples/models/aubo_i5.urdf -o residual.parquet
     """
-    from pipeline.io.logs import WRENCH_COLUMNS, StreamOptions
-    from pipeline.stages.compensate import CompensationOptions, compensate_log
+    from ftcollide.io.logs import WRENCH_COLUMNS, StreamOptions
+    from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
@@ -127,8 +127,8 @@ def locate(
         collide locate residual.parquet -m samples/models/aubo_i5.toml \\
             -o out/events.json
     """
-    from pipeline.run import locate_input
-    from pipeline.stages.events import write_report
+    from ftcollide.run import locate_input
+    from ftcollide.stages.events import write_report
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
@@ -183,7 +183,7 @@ def run(
         collide run samples/logs/demo.parquet -m samples/models/aubo_i5.toml \\
             --truth samples/logs/demo_truth.csv -o out
     """
-    from pipeline.run import run_pipeline
+    from ftcollide.run import run_pipeline
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
@@ -235,7 +235,7 @@ def batch(
 
     Inputs may also be glob patterns, quoted: 'archive/2026-*/**/*.mcap'.
     """
-    from pipeline.batch import BatchOptions, run_batch
+    from ftcollide.batch import BatchOptions, run_batch
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
@@ -277,9 +277,9 @@ def report(
         collide report out/events.json --truth samples/logs/demo_truth.csv \\
             --out out/report
     """
-    from pipeline.report.evaluate import evaluate, read_truth
-    from pipeline.report.folder import write_report_folder
-    from pipeline.stages.stream import residual_timeline
+    from ftcollide.report.evaluate import evaluate, read_truth
+    from ftcollide.report.folder import write_report_folder
+    from ftcollide.stages.stream import residual_timeline
 
     with user_errors():
         doc = _read_events(events)
@@ -297,7 +297,7 @@ def report(
 
 
 def _read_events(path: Path) -> dict:
-    from pipeline.errors import InputError
+    from ftcollide.errors import InputError
 
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
@@ -322,7 +322,7 @@ def _read_events(path: Path) -> dict:
 
 
 def _print_summary(report: dict) -> None:
-    from pipeline.report.documents import summary_rows
+    from ftcollide.report.documents import summary_rows
 
     table = Table(title="Summary", title_justify="left", show_header=False)
     table.add_column("figure")

@@ -14,9 +14,9 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from pipeline import __version__
-from pipeline.errors import CollideError
-from pipeline.memory import retain_freed_memory
+from ftcollide import __version__
+from ftcollide.errors import CollideError
+from ftcollide.memory import retain_freed_memory
 
 
 def _plain_help_labels() -> None:
@@ -84,7 +84,7 @@ def user_errors():
         _pending.clear()
         fail(exc)
     except OSError as exc:  # the machine's answer (a full disk, no permission) on a path the library did not name
-        from pipeline.atomic import OutputError, describe
+        from ftcollide.atomic import OutputError, describe
 
         _pending.clear()
         fail(OutputError(exc.filename or "collide", describe(exc)))

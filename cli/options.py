@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 if TYPE_CHECKING:
-    from pipeline.io.logs import StreamOptions
-    from pipeline.robot.model import RobotModel
+    from ftcollide.io.logs import StreamOptions
+    from ftcollide.robot.model import RobotModel
 
 
 LogArg = Annotated[Path, typer.Argument(metavar="LOG", help="Log: CSV or Parquet (t, q1..qN, fx..mz), or a ROS 2 / "
@@ -124,9 +124,9 @@ class StageArgs:
 
     def options(self):
         """``(CompensationOptions, DetectionOptions, LocateOptions)``."""
-        from pipeline.stages.compensate import CompensationOptions
-        from pipeline.stages.detect import DetectionOptions
-        from pipeline.stages.locate import LocateOptions
+        from ftcollide.stages.compensate import CompensationOptions
+        from ftcollide.stages.detect import DetectionOptions
+        from ftcollide.stages.locate import LocateOptions
 
         return (
             CompensationOptions(bias=self.bias, bias_window_s=self.bias_window, threads=self.threads,
@@ -141,20 +141,20 @@ class StageArgs:
 
     def baseline(self):
         """The `BaselineOptions` of these options."""
-        from pipeline.stages.baseline import BaselineOptions
+        from ftcollide.stages.baseline import BaselineOptions
 
         return BaselineOptions(mode=self.bias_mode, max_contact_s=self.max_contact, payload_link=self.payload_link)
 
     def streams(self, wrench_file: Path | None = None) -> StreamOptions:
-        from pipeline.io.logs import StreamOptions
+        from ftcollide.io.logs import StreamOptions
 
         return StreamOptions(self.joint_topic, self.wrench_topic, self.joint_delay, wrench_file)
 
 
 def derivative_options(window: str, order: str = "auto", causal: bool = False):
     """`DerivativeOptions` from ``--deriv-window``, ``--deriv-order`` (a number or ``auto``) and ``--causal``."""
-    from pipeline.errors import InputError
-    from pipeline.stages.derivatives import DerivativeOptions
+    from ftcollide.errors import InputError
+    from ftcollide.stages.derivatives import DerivativeOptions
 
     def parse(name: str, text: str, kind, expected: str):
         if str(text).strip().lower() == "auto":
@@ -194,7 +194,7 @@ def with_stage_options(command):
 
 def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None) -> RobotModel:
     """The model with the sensor options applied; says so on stderr when nothing states the sensor mount."""
-    from pipeline.robot.load import load_model
+    from ftcollide.robot.load import load_model
 
     from .app import warn_later
 

@@ -10,7 +10,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from pipeline.errors import CollideError
+from ftcollide.errors import CollideError
 
 from .app import app, out, user_errors
 from .options import (
@@ -38,8 +38,8 @@ def inspect(
 
         collide inspect samples/logs/demo.mcap -m samples/models/aubo_i5.toml
     """
-    from pipeline.io.inspect import inspect_log
-    from pipeline.robot.load import load_model
+    from ftcollide.io.inspect import inspect_log
+    from ftcollide.robot.load import load_model
 
     with user_errors():
         robot = load_model(model) if model is not None else None
@@ -91,11 +91,11 @@ def calibrate(
         collide calibrate samples/logs/excitation.parquet \\
             -m samples/models/aubo_i5.toml -o calibrated.toml
     """
-    from pipeline.atomic import write_text_atomic
-    from pipeline.io.logs import WRENCH_COLUMNS
-    from pipeline.robot.load import load_model
-    from pipeline.stages.compensate import CompensationOptions, compensate_log
-    from pipeline.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
+    from ftcollide.atomic import write_text_atomic
+    from ftcollide.io.logs import WRENCH_COLUMNS
+    from ftcollide.robot.load import load_model
+    from ftcollide.stages.compensate import CompensationOptions, compensate_log
+    from ftcollide.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
@@ -163,9 +163,9 @@ def excite(
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from pipeline.atomic import atomic_path
-    from pipeline.robot.load import load_model
-    from pipeline.sim.simulate import fourier_excitation
+    from ftcollide.atomic import atomic_path
+    from ftcollide.robot.load import load_model
+    from ftcollide.sim.simulate import fourier_excitation
 
     with user_errors():
         robot = load_model(model)
@@ -206,7 +206,7 @@ def simulate(
 
         collide simulate samples/scenarios/pushes.toml --out sim
     """
-    from pipeline.sim.scenario import load_scenario, run_scenario, write_recording
+    from ftcollide.sim.scenario import load_scenario, run_scenario, write_recording
 
     with user_errors():
         sc = load_scenario(scenario)
@@ -239,7 +239,7 @@ def show_model(
 
         collide model -m samples/models/aubo_i5.urdf
     """
-    from pipeline.robot.modelfile import model_to_dict
+    from ftcollide.robot.modelfile import model_to_dict
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)

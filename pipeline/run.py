@@ -1,6 +1,6 @@
 """The whole pipeline for one log: compensate → detect → locate → evaluate → report.
 
-Outputs are staged in a folder beside the output folder (`pipeline.atomic.staged_folder`)
+Outputs are staged in a folder beside the output folder (`ftcollide.atomic.staged_folder`)
 and moved into place only when every stage has succeeded, so a run that fails
 leaves no half report, and a rerun no stale mix of old and new files.
 """
@@ -68,7 +68,7 @@ def run_pipeline(
     stays bounded whatever the log's length. ``keep_residual=False`` writes no
     ``residual.parquet`` (on a day-long log it is the largest output by far;
     events.mcap then has no residual channel); ``stage_columns`` adds each
-    stage's prediction to it (`pipeline.stages.compensate.residual_table`).
+    stage's prediction to it (`ftcollide.stages.compensate.residual_table`).
 
     Raises:
         InputError: bad log, model, truth or options; ``out_dir`` is then left as it was.

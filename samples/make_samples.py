@@ -28,9 +28,9 @@ import pyarrow.parquet as pq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.robot.load import load_model  # noqa: E402
-from pipeline.sim.scenario import write_mcap  # noqa: E402
-from pipeline.sim.simulate import Contact, SensorModel, simulate, surface_point  # noqa: E402
+from ftcollide.robot.load import load_model  # noqa: E402
+from ftcollide.sim.scenario import write_mcap  # noqa: E402
+from ftcollide.sim.simulate import Contact, SensorModel, simulate, surface_point  # noqa: E402
 
 RATE_HZ = 1000.0
 DURATION_S = 10.0
@@ -105,8 +105,8 @@ def excitation(model, rng) -> None:
     """
     import dataclasses
 
-    from pipeline.robot.model import frozen
-    from pipeline.sim.simulate import fourier_excitation
+    from ftcollide.robot.model import frozen
+    from ftcollide.sim.simulate import fourier_excitation
 
     t = np.arange(int(60.0 * 500.0)) / 500.0
     q, dq, ddq, _ = fourier_excitation(model, t, harmonics=5, candidates=8, seed=3, amplitude=1.1)

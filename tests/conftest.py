@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.robot.model import RobotModel, SensorMount
-from pipeline.robot.urdf import load_urdf
+from ftcollide.robot.model import RobotModel, SensorMount
+from ftcollide.robot.urdf import load_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"

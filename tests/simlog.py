@@ -9,8 +9,8 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from pipeline.robot.model import RobotModel, SensorMount
-from pipeline.sim.simulate import SensorModel, exposed_contacts, first_material_along, simulate, sine_motion  # noqa: F401  (re-exported)
+from ftcollide.robot.model import RobotModel, SensorMount
+from ftcollide.sim.simulate import SensorModel, exposed_contacts, first_material_along, simulate, sine_motion  # noqa: F401  (re-exported)
 
 COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 

@@ -10,16 +10,16 @@ import pytest
 from conftest import AUBO_URDF, ROOT
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.report.evaluate import evaluate, read_truth
-from pipeline.robot.load import load_model
-from pipeline.run import locate_input
-from pipeline.sim.campaigns import RATE_HZ, mesh_or_surface_contacts, payload_recording, sines_with_rests
-from pipeline.sim.simulate import Contact, SensorModel, simulate
-from pipeline.stages.baseline import BaselineOptions
-from pipeline.stages.compensate import compensate_log
-from pipeline.stages.detect import DetectionOptions
-from pipeline.stages.locate import LocateOptions
+from ftcollide.cli.main import app
+from ftcollide.report.evaluate import evaluate, read_truth
+from ftcollide.robot.load import load_model
+from ftcollide.run import locate_input
+from ftcollide.sim.campaigns import RATE_HZ, mesh_or_surface_contacts, payload_recording, sines_with_rests
+from ftcollide.sim.simulate import Contact, SensorModel, simulate
+from ftcollide.stages.baseline import BaselineOptions
+from ftcollide.stages.compensate import compensate_log
+from ftcollide.stages.detect import DetectionOptions
+from ftcollide.stages.locate import LocateOptions
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"  # the sensor 25.5 mm below B, as recorded
 NOISY = dict(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2,) * 3 + (0.02,) * 3,

@@ -10,11 +10,11 @@ import pytest
 from conftest import ROOT
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.batch import BatchOptions, find_logs, run_batch
-from pipeline.errors import InputError
-from pipeline.robot.load import load_model
-from pipeline.run import run_pipeline
+from ftcollide.batch import BatchOptions, find_logs, run_batch
+from ftcollide.cli.main import app
+from ftcollide.errors import InputError
+from ftcollide.robot.load import load_model
+from ftcollide.run import run_pipeline
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 LOGS = ROOT / "samples" / "logs"

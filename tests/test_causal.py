@@ -11,12 +11,12 @@ from conftest import ROOT
 from simlog import write_log
 from test_locate import moving_recording
 
-from pipeline.robot.load import load_model
-from pipeline.run import locate_input
-from pipeline.stages.compensate import CompensationOptions, compensate_log
-from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives, savgol_weights
-from pipeline.stages.detect import DetectionOptions, StreamingDetector, alarm_count, detect_events, noise_of
-from pipeline.stages.locate import LocateOptions
+from ftcollide.robot.load import load_model
+from ftcollide.run import locate_input
+from ftcollide.stages.compensate import CompensationOptions, compensate_log
+from ftcollide.stages.derivatives import DerivativeOptions, savgol_derivatives, savgol_weights
+from ftcollide.stages.detect import DetectionOptions, StreamingDetector, alarm_count, detect_events, noise_of
+from ftcollide.stages.locate import LocateOptions
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 NOISE = np.array([0.2, 0.2, 0.2, 0.02, 0.02, 0.02])
@@ -125,7 +125,7 @@ def test_compensation_gives_the_same_bits_for_any_chunking(model, moving_log, ca
 
 
 def test_causal_alarms_come_within_a_few_samples_of_the_contact_and_never_before_it(model, moving_log):
-    from pipeline.report.evaluate import Truth, evaluate
+    from ftcollide.report.evaluate import Truth, evaluate
 
     log, rec, contacts = moving_log
     report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0), compensation=CAUSAL)
@@ -142,7 +142,7 @@ def test_causal_alarms_come_within_a_few_samples_of_the_contact_and_never_before
 
 
 def test_the_tuned_filter_is_recorded_in_the_residual_table_and_the_reports(model, moving_log, tmp_path):
-    from pipeline.run import run_pipeline
+    from ftcollide.run import run_pipeline
 
     log, rec, _ = moving_log
     result = compensate_log(log, model, out=tmp_path / "residual.parquet")
@@ -160,8 +160,8 @@ def test_the_tuned_filter_is_recorded_in_the_residual_table_and_the_reports(mode
 
 
 def test_the_candidates_tried_on_two_threads_score_as_on_one(model, moving_log, monkeypatch):
-    from pipeline.io.logs import LogReader
-    from pipeline.stages import tuning
+    from ftcollide.io.logs import LogReader
+    from ftcollide.stages import tuning
 
     log, *_ = moving_log
     with LogReader(log, model) as reader:
@@ -192,8 +192,8 @@ def test_tuning_on_heavy_fast_motion_brings_the_residual_to_the_sensor_noise(mod
     """An arm 2.4x heavier than its URDF, moved fast: the fixed 50 ms filter leaves 2-4x the noise."""
     import dataclasses
 
-    from pipeline.robot.model import frozen
-    from pipeline.sim.simulate import SensorModel, fourier_excitation, simulate
+    from ftcollide.robot.model import frozen
+    from ftcollide.sim.simulate import SensorModel, fourier_excitation, simulate
 
     rng = np.random.default_rng(0)
     bodies = [dataclasses.replace(b, mass=2.4 * b.mass, com=frozen(np.asarray(b.com) + rng.uniform(-0.02, 0.02, 3)),
@@ -218,7 +218,7 @@ def test_tuning_on_heavy_fast_motion_brings_the_residual_to_the_sensor_noise(mod
 def test_a_window_that_is_neither_seconds_nor_auto_is_refused_in_one_line(tmp_path):
     from typer.testing import CliRunner
 
-    from cli.main import app
+    from ftcollide.cli.main import app
 
     result = CliRunner().invoke(app, ["compensate", str(ROOT / "samples/logs/demo.parquet"), "-m", str(MODEL),
                                       "-o", str(tmp_path / "r.parquet"), "--deriv-window", "fast"])

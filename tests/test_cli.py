@@ -12,7 +12,7 @@ from conftest import AUBO_URDF, ROOT
 from simlog import simulated_log, write_log
 from typer.testing import CliRunner
 
-from cli.main import app
+from ftcollide.cli.main import app
 
 runner = CliRunner()
 DEMO = ROOT / "samples" / "logs" / "demo.parquet"
@@ -53,7 +53,7 @@ def test_every_command_that_writes_takes_o_out_and_output():
 def test_locate_run_and_batch_take_the_same_stage_options(tmp_path):
     import typer.main
 
-    from cli.options import STAGE_PARAMETERS
+    from ftcollide.cli.options import STAGE_PARAMETERS
 
     commands = typer.main.get_command(app).commands
     for name in ("locate", "run", "batch"):
@@ -99,7 +99,7 @@ def test_compensate_json_is_machine_readable(tmp_path):
 
 @pytest.fixture(scope="module")
 def good_columns(tmp_path_factory):
-    from pipeline.robot.urdf import load_urdf
+    from ftcollide.robot.urdf import load_urdf
 
     path, *_ = simulated_log(load_urdf(AUBO_URDF), tmp_path_factory.mktemp("good") / "good.parquet",
                              duration_s=1.0)

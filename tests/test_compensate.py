@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from simlog import COLUMNS, simulated_log, write_log
 
-from pipeline.errors import InputError
-from pipeline.stages.compensate import CompensationOptions, compensate_log
+from ftcollide.errors import InputError
+from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
 BIAS = np.array([4.0, -2.5, 11.0, 0.4, -0.3, 0.06])
 
@@ -88,7 +88,7 @@ def test_csv_and_parquet_logs_give_the_same_residual(aubo, tmp_path):
 
 
 def test_a_sensor_reporting_the_opposite_sign_is_handled_by_the_model(aubo, tmp_path):
-    from pipeline.robot.model import SensorMount
+    from ftcollide.robot.model import SensorMount
 
     plain, *_ = simulated_log(aubo, tmp_path / "plain.parquet", bias=BIAS)
     flipped, *_ = simulated_log(aubo, tmp_path / "flipped.parquet", bias=BIAS, sign=-1)
@@ -171,7 +171,7 @@ def test_parquet_output_compresses_only_the_columns_that_compress(aubo, tmp_path
 
 
 def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, tmp_path):
-    from pipeline.stages.stream import is_residual_table, residual_chunks, table_bias
+    from ftcollide.stages.stream import is_residual_table, residual_chunks, table_bias
 
     path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=1.0)
     for suffix in (".parquet", ".csv"):
@@ -196,8 +196,8 @@ def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, t
 @given(st.lists(st.integers(1, 300), min_size=1, max_size=25), st.sampled_from([(0, 0, 0), (26, 26, 52), (51, 0, 52),
                                                                                  (101, 101, 202)]))
 def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, margins):
-    from pipeline.io.logs import LogChunk
-    from pipeline.stages.compensate import _with_margins
+    from ftcollide.io.logs import LogChunk
+    from ftcollide.stages.compensate import _with_margins
 
     before, after, span = margins
     n = sum(sizes)
@@ -229,7 +229,7 @@ def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, 
 def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunking(aubo, tmp_path, causal):
     import pyarrow as pa
 
-    from pipeline.stages.derivatives import DerivativeOptions
+    from ftcollide.stages.derivatives import DerivativeOptions
 
     rng = np.random.default_rng(2)
     n = 12000
@@ -280,7 +280,7 @@ def test_an_axis_that_does_not_follow_the_robots_own_wrench_is_said(aubo, tmp_pa
 
 
 def test_small_chunks_are_written_in_row_groups_of_a_useful_size_with_the_same_bits(aubo, tmp_path):
-    from pipeline.stages.compensate import GROUP_ROWS
+    from ftcollide.stages.compensate import GROUP_ROWS
 
     path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=150.0, noise=(0.2, 0.02))
     whole = compensate_log(path, aubo, out=tmp_path / "whole.parquet")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives
+from ftcollide.stages.derivatives import DerivativeOptions, savgol_derivatives
 
 
 def analytic(t):
@@ -39,7 +39,7 @@ def test_a_cubic_is_differentiated_exactly_even_at_the_ends():
 
 
 def test_jittered_path_agrees_with_savgol_on_uniform_times():
-    from pipeline.stages.derivatives import _nonuniform
+    from ftcollide.stages.derivatives import _nonuniform
 
     t = np.arange(400) * 1e-3
     q, _, _ = analytic(t)
@@ -73,8 +73,8 @@ def test_no_filter_spans_a_gap_in_the_samples():
 
 @pytest.mark.parametrize("W, pos", [(51, 25), (161, 80), (161, 160), (7, 3)])
 def test_every_output_of_the_vector_filter_has_the_bits_of_the_scalar_one(W, pos):
-    from pipeline.stages.derivatives import savgol_weights
-    from pipeline.stages.fir import TILE, correlate_two
+    from ftcollide.stages.derivatives import savgol_weights
+    from ftcollide.stages.fir import TILE, correlate_two
 
     q = np.random.default_rng(3).standard_normal((2, 3000)).cumsum(axis=1)
     c1, c2 = savgol_weights(W, 3, 1, pos, 1e-3), savgol_weights(W, 3, 2, pos, 1e-3)
@@ -90,8 +90,8 @@ def test_every_output_of_the_vector_filter_has_the_bits_of_the_scalar_one(W, pos
 
 
 def test_the_filter_at_chosen_samples_agrees_with_the_dot_product_for_any_joint_count():
-    from pipeline.stages.derivatives import savgol_weights
-    from pipeline.stages.fir import correlate_at, sample_major
+    from ftcollide.stages.derivatives import savgol_weights
+    from ftcollide.stages.fir import correlate_at, sample_major
 
     rng = np.random.default_rng(4)
     W, pos = 101, 50
@@ -107,7 +107,7 @@ def test_the_filter_at_chosen_samples_agrees_with_the_dot_product_for_any_joint_
 
 
 def test_a_late_timestamp_changes_only_the_windows_it_lies_in():
-    from pipeline.stages.derivatives import _nonuniform
+    from ftcollide.stages.derivatives import _nonuniform
 
     t = np.arange(4000) * 1e-3
     t[2000] += 3e-4  # one sample 0.3 ms late: the steps on either side are off the nominal period
@@ -131,7 +131,7 @@ def test_the_end_fits_have_the_same_bits_whatever_blas_threads_the_process_has(t
     from conftest import ROOT
 
     code = ("import hashlib, sys; import numpy as np; sys.path.insert(0, sys.argv[1])\n"
-            "from pipeline.stages.derivatives import DerivativeOptions, savgol_derivatives\n"
+            "from ftcollide.stages.derivatives import DerivativeOptions, savgol_derivatives\n"
             "t = np.arange(3000) * 1e-3; q = np.sin(np.outer(np.arange(1, 7), t)) + 1e-4 * np.cos(t * 37)\n"
             "dq, ddq = savgol_derivatives(t, q, DerivativeOptions(0.45, 6), axis=-1)\n"
             "print(hashlib.sha256(dq.tobytes() + ddq.tobytes()).hexdigest())\n")
@@ -143,8 +143,8 @@ def test_the_end_fits_have_the_same_bits_whatever_blas_threads_the_process_has(t
 
 
 def test_the_end_fits_agree_with_the_matrix_product():
-    from pipeline.stages.derivatives import savgol_matrix
-    from pipeline.stages.fir import weigh_windows
+    from ftcollide.stages.derivatives import savgol_matrix
+    from ftcollide.stages.fir import weigh_windows
 
     rng = np.random.default_rng(5)
     x = rng.standard_normal((6, 451))

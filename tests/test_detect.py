@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.stages.detect import DetectionOptions, Noise, detect_events, estimate_noise
+from ftcollide.stages.detect import DetectionOptions, Noise, detect_events, estimate_noise
 
 RATE = 1000.0
 

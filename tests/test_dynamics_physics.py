@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import random_states, rel_err
 
-from pipeline.robot.dynamics import base_wrench, base_wrench_parts, centre_of_mass, from_sensor_frame
-from pipeline.sim.mujoco_engine import MujocoRobot
+from ftcollide.robot.dynamics import base_wrench, base_wrench_parts, centre_of_mass, from_sensor_frame
+from ftcollide.sim.mujoco_engine import MujocoRobot
 
 G = np.array([0.0, 0.0, -9.80665])
 

@@ -7,9 +7,9 @@ import pinocchio as pin
 import pytest
 from conftest import AUBO_URDF, BRANCHY_URDF, PANDA_URDF, UR5E_URDF, random_states, rel_err
 
-from pipeline.robot.dynamics import base_wrench, kane_joint_torques
-from pipeline.robot.kernels import base_wrench_fast
-from pipeline.robot.urdf import load_urdf
+from ftcollide.robot.dynamics import base_wrench, kane_joint_torques
+from ftcollide.robot.kernels import base_wrench_fast
+from ftcollide.robot.urdf import load_urdf
 
 G = 9.80665
 

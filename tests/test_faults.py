@@ -22,14 +22,14 @@ import pytest
 from conftest import ROOT
 from typer.testing import CliRunner
 
-from cli.main import app, main
-from pipeline.io.logs import read_log
-from pipeline.robot.load import load_model
-from pipeline.stages.compensate import CompensationOptions, compensate_log
+from ftcollide.cli.main import app, main
+from ftcollide.io.logs import read_log
+from ftcollide.robot.load import load_model
+from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
 DEMO = ROOT / "samples" / "logs" / "demo.parquet"
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
-COLLIDE = [sys.executable, "-m", "cli"]
+COLLIDE = [sys.executable, "-m", "ftcollide.cli"]
 runner = CliRunner()
 
 
@@ -336,7 +336,7 @@ def test_calibrate_refuses_a_one_row_log_and_a_zero_stride(demo_table, tmp_path)
 
 
 def test_without_a_writable_cache_numba_gets_a_folder_of_its_own(monkeypatch, tmp_path):
-    import pipeline.cache as cache
+    import ftcollide.cache as cache
 
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setenv("COLLIDE_CACHE_DIR", "/proc/collide-cache")  # never writable
@@ -369,7 +369,7 @@ def chain_urdf_and_log(folder: Path, n: int, samples: int) -> tuple[Path, Path]:
 def test_a_200_joint_chain_compensates_in_bounded_memory(tmp_path):
     urdf, log = chain_urdf_and_log(tmp_path, 200, 3000)
     code = (f"import resource, sys; sys.path.insert(0, {str(ROOT)!r})\n"
-            "from pipeline.robot.load import load_model; from pipeline.stages.compensate import compensate_log\n"
+            "from ftcollide.robot.load import load_model; from ftcollide.stages.compensate import compensate_log\n"
             f"compensate_log({str(log)!r}, load_model({str(urdf)!r}))\n"
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
@@ -396,9 +396,9 @@ def _mutants(blob: bytes, rng: np.random.Generator, n: int):
 @pytest.mark.parametrize("suffix", [".csv", ".parquet", ".mcap"])
 def test_damaged_logs_give_only_collide_errors_through_every_reader(model, demo_table, tmp_path, suffix):
     """A fixed-seed campaign: every mutant is read by compensation, by the split-file reader and by inspect."""
-    from pipeline.errors import CollideError
-    from pipeline.io.inspect import inspect_log
-    from pipeline.io.logs import StreamOptions
+    from ftcollide.errors import CollideError
+    from ftcollide.io.inspect import inspect_log
+    from ftcollide.io.logs import StreamOptions
 
     small = demo_table.slice(0, 600)
     source = tmp_path / f"source{suffix}"

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.stages.geometry import (
+from ftcollide.stages.geometry import (
     CYLINDER_CASES,
     intersect,
     intersect_cylinder,

@@ -8,7 +8,7 @@ import pytest
 from conftest import ROOT
 from typer.testing import CliRunner
 
-from cli.main import app
+from ftcollide.cli.main import app
 
 runner = CliRunner()
 # locate reads compensate's residual.parquet and report reads run's out/events.json: the order matters

@@ -10,13 +10,13 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import ROOT, random_states, rel_err
 
-from pipeline.robot.dynamics import base_wrench
-from pipeline.robot.load import load_model
-from pipeline.robot.model import frozen
-from pipeline.robot.modelfile import load_model_file
-from pipeline.sim.simulate import Contact, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
-from pipeline.stages.compensate import compensate_log
-from pipeline.stages.identify import (
+from ftcollide.robot.dynamics import base_wrench
+from ftcollide.robot.load import load_model
+from ftcollide.robot.model import frozen
+from ftcollide.robot.modelfile import load_model_file
+from ftcollide.sim.simulate import Contact, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
+from ftcollide.stages.compensate import compensate_log
+from ftcollide.stages.identify import (
     CalibrationOptions,
     calibrate_logs,
     calibrated_model_text,
@@ -115,9 +115,9 @@ def test_calibration_on_one_log_brings_another_logs_residual_to_the_sensor_noise
 
 
 def test_localization_with_the_calibrated_model_is_as_good_as_with_the_true_one(heavy_robot, calibrated, tmp_path):
-    from pipeline.run import locate_input
-    from pipeline.stages.detect import DetectionOptions
-    from pipeline.stages.locate import LocateOptions
+    from ftcollide.run import locate_input
+    from ftcollide.stages.detect import DetectionOptions
+    from ftcollide.stages.locate import LocateOptions
 
     nominal, real = heavy_robot
     _, model = calibrated
@@ -159,7 +159,7 @@ def test_calibrated_model_file_round_trips(heavy_robot, tmp_path):
 
 
 def test_calibration_can_fit_the_sensor_mount_with_the_inertial_parameters(heavy_robot, tmp_path):
-    from pipeline.robot.model import SensorMount
+    from ftcollide.robot.model import SensorMount
 
     nominal, real = heavy_robot  # the real arm's sensor sits 25.5 mm below B, as its model file says
     assert real.sensor.T_B_S[2, 3] == pytest.approx(-0.0255)

@@ -12,8 +12,8 @@ from conftest import AUBO_URDF, ROOT
 
 CHILD = """
 import sys; sys.path.insert(0, {root!r})
-from pipeline.robot.load import load_model
-from pipeline.io.logs import LogReader
+from ftcollide.robot.load import load_model
+from ftcollide.io.logs import LogReader
 def hwm():
     return [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM")][0] * 1024
 m = load_model({model!r})

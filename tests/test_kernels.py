@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import random_states, rel_err
 
-from pipeline.robot import kernels
-from pipeline.robot.dynamics import base_wrench_parts
-from pipeline.stages.compensate import CompensationOptions, predict
+from ftcollide.robot import kernels
+from ftcollide.robot.dynamics import base_wrench_parts
+from ftcollide.stages.compensate import CompensationOptions, predict
 
 
 def test_polynomial_sincos_matches_libm_to_two_ulp():
@@ -80,8 +80,8 @@ def test_a_process_that_compiles_the_kernel_gets_the_bits_of_one_that_loads_it_f
 
     code = (f"import sys, hashlib; sys.path.insert(0, {str(ROOT)!r})\n"
             "import numpy as np\n"
-            "from pipeline.robot.load import load_model\n"
-            "from pipeline.robot.kernels import base_wrench_joint_major\n"
+            "from ftcollide.robot.load import load_model\n"
+            "from ftcollide.robot.kernels import base_wrench_joint_major\n"
             f"m = load_model({str(ROOT / 'samples' / 'models' / 'aubo_i5.toml')!r})\n"
             "x = np.random.default_rng(0).uniform(-2, 2, (18, 4096))\n"
             "g, i = base_wrench_joint_major(m, x[:6], x[6:12], x[12:])\n"

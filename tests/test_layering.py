@@ -1,7 +1,8 @@
 """The package layout is the architecture: imports run downwards only, and no module imports itself round.
 
-Every ``import`` and ``from … import`` in ``pipeline/`` is read with `ast`,
-lazy ones inside functions included, and resolved to the module it names.
+Every ``import`` and ``from … import`` in ``pipeline/`` (installed as the package ``ftcollide``) is read
+with `ast`, lazy ones inside functions included, and resolved to the module it names. The command line
+(``cli/``, installed as ``ftcollide.cli``) sits above every layer: the library never imports it.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "pipeline"
+PACKAGE = "ftcollide"  # what pipeline/ installs as (pyproject.toml, [tool.setuptools.package-dir])
 
 # Each layer may import itself and the layers below it; `report` and `sim` stand side by side.
 GROUND = ("errors", "atomic", "memory", "cache", "fused", "__init__")
@@ -23,12 +25,13 @@ ALLOWED = {
     "report": {"ground", "robot", "io", "stages"},
     "sim": {"ground", "robot", "io", "stages"},
     "top": {"ground", "robot", "io", "stages", "report", "sim"},
+    "cli": {"ground", "robot", "io", "stages", "report", "sim", "top"},
 }
 TOP = ("run", "batch")
 
 
 def module_name(path: Path, root: Path = ROOT) -> str:
-    parts = path.relative_to(root.parent).with_suffix("").parts
+    parts = (PACKAGE, *path.relative_to(root).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
@@ -36,7 +39,7 @@ def layer_of(module: str) -> str:
     parts = module.split(".")
     if len(parts) == 1:
         return "ground"  # the package itself (its __init__ holds only the version)
-    if parts[1] in ALLOWED and parts[1] not in ("ground", "top"):
+    if parts[1] in ALLOWED and parts[1] not in ("ground", "top"):  # a subpackage, or the command line
         return parts[1]
     if parts[1] in GROUND:
         return "ground"
@@ -46,20 +49,20 @@ def layer_of(module: str) -> str:
 
 
 def imports_of(path: Path, modules: set[str], root: Path = ROOT) -> list[tuple[int, str]]:
-    """``(line, module)`` for every import in ``path`` of a module of ``pipeline``, lazy ones included."""
+    """``(line, module)`` for every import in ``path`` of a module of the package, lazy ones included."""
     me = module_name(path, root)
     package = me.split(".") if path.name == "__init__.py" else me.split(".")[:-1]
     found = []
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
-            found += [(node.lineno, a.name) for a in node.names if a.name.split(".")[0] == "pipeline"]
+            found += [(node.lineno, a.name) for a in node.names if a.name.split(".")[0] == PACKAGE]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base_parts = package[: len(package) - node.level + 1]
                 base = ".".join(base_parts + ([node.module] if node.module else []))
             else:
                 base = node.module or ""
-            if base.split(".")[0] != "pipeline":
+            if base.split(".")[0] != PACKAGE:
                 continue
             for alias in node.names:  # `from .robot import kernels` names a module, `from .x import f` a name
                 sub = f"{base}.{alias.name}"
@@ -86,8 +89,8 @@ def upward_imports(g: dict[str, list[tuple[int, str]]]) -> list[str]:
 
 def cycles(g: dict[str, list[tuple[int, str]]], root: Path = ROOT) -> list[list[str]]:
     """Strongly connected groups of more than one module (Tarjan), with package __init__s as no edges."""
-    edges = {m: sorted({d for _, d in deps if d in g and d.split(".")[-1] != "pipeline" and d != m
-                        and not (root.parent / Path(*d.split(".")) / "__init__.py").exists()})
+    edges = {m: sorted({d for _, d in deps if d in g and d != PACKAGE and d != m
+                        and not (root / Path(*d.split(".")[1:]) / "__init__.py").exists()})
              for m, deps in g.items()}
     index, low, stack, on, out = {}, {}, [], set(), []
 
@@ -157,16 +160,21 @@ def tree_with(tmp_path):
 
 
 def test_a_lazy_upward_import_is_caught(tree_with):
-    root = tree_with("pipeline.robot.model", "from ..stages.locate import LocateOptions")
+    root = tree_with("ftcollide.robot.model", "from ..stages.locate import LocateOptions")
     bad = upward_imports(graph(root))
-    assert bad == [f"pipeline.robot.model:{_last_line(root / 'robot/model.py')} imports pipeline.stages.locate "
+    assert bad == [f"ftcollide.robot.model:{_last_line(root / 'robot/model.py')} imports ftcollide.stages.locate "
                    "(robot may not import stages)"]
 
 
 def test_a_cycle_within_a_package_is_caught(tree_with):
-    root = tree_with("pipeline.stages.locate", "from .stream import EventStream")
-    assert any({"pipeline.stages.locate", "pipeline.stages.stream"} <= set(c) for c in cycles(graph(root), root))
+    root = tree_with("ftcollide.stages.locate", "from .stream import EventStream")
+    assert any({"ftcollide.stages.locate", "ftcollide.stages.stream"} <= set(c) for c in cycles(graph(root), root))
 
 
 def _last_line(path: Path) -> int:
     return len(path.read_text(encoding="utf-8").splitlines())
+
+
+def test_the_library_never_imports_the_command_line(tree_with):
+    root = tree_with("ftcollide.run", "from ftcollide.cli.app import warn")
+    assert any("imports ftcollide.cli.app (top may not import cli)" in b for b in upward_imports(graph(root)))

@@ -11,15 +11,15 @@ from conftest import ROOT
 from simlog import exposed_contacts, sine_motion, write_log
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.robot.kinematics import forward_kinematics
-from pipeline.robot.load import load_model
-from pipeline.run import locate_input
-from pipeline.sim.simulate import Contact, SensorModel, simulate
-from pipeline.stages.compensate import CompensationOptions, compensate_log
-from pipeline.stages.detect import DetectionOptions, detect_events
-from pipeline.stages.events import build_report
-from pipeline.stages.locate import LocateOptions, locate_events
+from ftcollide.cli.main import app
+from ftcollide.robot.kinematics import forward_kinematics
+from ftcollide.robot.load import load_model
+from ftcollide.run import locate_input
+from ftcollide.sim.simulate import Contact, SensorModel, simulate
+from ftcollide.stages.compensate import CompensationOptions, compensate_log
+from ftcollide.stages.detect import DetectionOptions, detect_events
+from ftcollide.stages.events import build_report
+from ftcollide.stages.locate import LocateOptions, locate_events
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 SCHEMA = json.loads((ROOT / "schemas" / "events.schema.json").read_text())

@@ -10,12 +10,12 @@ from hypothesis import strategies as st
 from mcaplogs import streams_from_columns, write_mcap_ros2, write_plain, write_rosbags
 from simlog import write_log
 
-from pipeline.errors import CollideError, InputError
-from pipeline.io.logs import StreamOptions
-from pipeline.io.mcap import load_mcap
-from pipeline.robot.load import load_model
-from pipeline.sim.simulate import SensorModel, simulate, sine_motion
-from pipeline.stages.compensate import CompensationOptions, compensate_log
+from ftcollide.errors import CollideError, InputError
+from ftcollide.io.logs import StreamOptions
+from ftcollide.io.mcap import load_mcap
+from ftcollide.robot.load import load_model
+from ftcollide.sim.simulate import SensorModel, simulate, sine_motion
+from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -215,7 +215,7 @@ def test_joint_delay_shifts_the_joint_stamps(model, recording, tmp_path):
 
 
 def test_inspect_lists_topics_rates_gaps_and_joint_names(model, recording, tmp_path):
-    from pipeline.io.inspect import inspect_log
+    from ftcollide.io.inspect import inspect_log
 
     joints, wrenches = streams_from_columns(recording.columns, model.joint_names, joint_every=4)
     joints = [j for j in joints if not (1.0 < j[0] < 1.2)]
@@ -229,7 +229,7 @@ def test_inspect_lists_topics_rates_gaps_and_joint_names(model, recording, tmp_p
 
 
 def test_inspect_reads_messages_outside_chunks_as_it_reads_chunks(model, recording, tmp_path):
-    from pipeline.io.inspect import inspect_log
+    from ftcollide.io.inspect import inspect_log
 
     joints, wrenches = streams_from_columns(recording.columns, model.joint_names, joint_every=4)
     infos = [inspect_log(write_plain(tmp_path / f"{kind}.mcap", joints, wrenches, chunked=kind == "chunked"), model)
@@ -242,8 +242,8 @@ def test_inspect_reads_messages_outside_chunks_as_it_reads_chunks(model, recordi
 def test_collide_run_on_a_bag_from_the_command_line(model, tmp_path):
     from typer.testing import CliRunner
 
-    from cli.main import app
-    from pipeline.sim.simulate import Contact, surface_point
+    from ftcollide.cli.main import app
+    from ftcollide.sim.simulate import Contact, surface_point
 
     t = np.arange(4000) / 1000.0
     q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.8)
@@ -263,7 +263,7 @@ def test_collide_run_on_a_bag_from_the_command_line(model, tmp_path):
 
 def test_a_bag_read_one_chunk_at_a_time_gives_the_whole_file_result(model, tmp_path, monkeypatch):
     """Chunk by chunk (held back across chunks for order, splines in overlapping windows) = all at once."""
-    import pipeline.io.mcap as mr
+    import ftcollide.io.mcap as mr
 
     t = np.arange(10_000) / 1000.0
     q, dq, ddq = sine_motion(t, model.n_joints, speed=1.0, rest_s=0.6)

@@ -11,14 +11,14 @@ from conftest import AUBO_URDF, ROOT
 from simlog import write_log
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.robot.load import load_model
-from pipeline.robot.meshes import bounding_primitive, read_mesh
-from pipeline.run import locate_input
-from pipeline.stages.compensate import CompensationOptions
-from pipeline.stages.detect import DetectionOptions
-from pipeline.stages.geometry import signed_distance
-from pipeline.stages.locate import LocateOptions
+from ftcollide.cli.main import app
+from ftcollide.robot.load import load_model
+from ftcollide.robot.meshes import bounding_primitive, read_mesh
+from ftcollide.run import locate_input
+from ftcollide.stages.compensate import CompensationOptions
+from ftcollide.stages.detect import DetectionOptions
+from ftcollide.stages.geometry import signed_distance
+from ftcollide.stages.locate import LocateOptions
 
 
 def cylinder_mesh(r: float, length: float, n: int = 128) -> np.ndarray:
@@ -163,7 +163,7 @@ def test_a_urdf_with_mesh_collisions_keeps_their_triangles_and_bounding_primitiv
 
     import jsonschema
 
-    from pipeline.robot.modelfile import load_model_file, model_to_dict
+    from ftcollide.robot.modelfile import load_model_file, model_to_dict
 
     doc = model_to_dict(model)
     jsonschema.validate(doc, json.loads((ROOT / "schemas" / "model.schema.json").read_text()))
@@ -227,7 +227,7 @@ def test_bundled_models_are_unchanged_by_mesh_support():
 
 
 def test_prepared_meshes_are_cached_by_content(tmp_path, monkeypatch):
-    import pipeline.robot.meshes as meshes
+    import ftcollide.robot.meshes as meshes
 
     monkeypatch.setenv("COLLIDE_CACHE_DIR", str(tmp_path / "cache"))
     urdf = mesh_aubo(tmp_path)

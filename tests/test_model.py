@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from conftest import AUBO_URDF, BRANCHY_URDF, ROOT
 
-from pipeline.errors import ModelError, UnknownLinkError
-from pipeline.robot.dynamics import base_wrench
-from pipeline.robot.kinematics import forward_kinematics
-from pipeline.robot.load import load_model
-from pipeline.robot.modelfile import load_model_file, model_to_dict
-from pipeline.robot.spatial import rot_x, rot_z, transform
-from pipeline.robot.urdf import load_urdf
+from ftcollide.errors import ModelError, UnknownLinkError
+from ftcollide.robot.dynamics import base_wrench
+from ftcollide.robot.kinematics import forward_kinematics
+from ftcollide.robot.load import load_model
+from ftcollide.robot.modelfile import load_model_file, model_to_dict
+from ftcollide.robot.spatial import rot_x, rot_z, transform
+from ftcollide.robot.urdf import load_urdf
 
 SCHEMA = json.loads((ROOT / "schemas" / "model.schema.json").read_text())
 G = np.array([0.0, 0.0, -9.80665])

@@ -11,9 +11,9 @@ from conftest import ROOT
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.errors import InputError
-from pipeline.report.evaluate import Truth, evaluate, match_events, read_truth
+from ftcollide.cli.main import app
+from ftcollide.errors import InputError
+from ftcollide.report.evaluate import Truth, evaluate, match_events, read_truth
 
 runner = CliRunner()
 DEMO = ROOT / "samples" / "logs" / "demo.parquet"
@@ -74,7 +74,7 @@ def test_rel_error_is_null_where_the_true_coordinate_is_zero():
     ("", "the file is empty"),
 ])
 def test_bad_truth_tables_are_refused_with_the_place(tmp_path, text, words):
-    from pipeline.robot.load import load_model
+    from ftcollide.robot.load import load_model
 
     path = tmp_path / "truth.csv"
     path.write_text(text)
@@ -111,7 +111,7 @@ def test_html_report_holds_its_figures_and_needs_no_network(run_dir):
 
 
 def test_mcap_output_replays_residual_events_and_markers_each_valid_against_its_schema(run_dir):
-    from pipeline.robot.load import load_model
+    from ftcollide.robot.load import load_model
 
     root = load_model(MODEL).base.name
     with open(run_dir / "events.mcap", "rb") as fh:
@@ -212,7 +212,7 @@ def test_run_and_report_have_help_with_an_example(command):
 
 
 def test_a_run_failing_after_compensation_leaves_the_folder_as_it_was(tmp_path, monkeypatch):
-    import pipeline.run as run_module
+    import ftcollide.run as run_module
 
     out = tmp_path / "out"
     out.mkdir()

@@ -10,8 +10,8 @@ import shutil
 import pytest
 from conftest import ROOT
 
-from pipeline.robot.load import load_model
-from pipeline.run import run_pipeline
+from ftcollide.robot.load import load_model
+from ftcollide.run import run_pipeline
 
 BROWSER = shutil.which("chromium-headless-shell") or shutil.which("chromium")
 playwright = pytest.importorskip("playwright.sync_api")

@@ -11,9 +11,9 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.errors import InputError
-from pipeline.sim.scenario import load_scenario, run_scenario
+from ftcollide.cli.main import app
+from ftcollide.errors import InputError
+from ftcollide.sim.scenario import load_scenario, run_scenario
 
 SCENARIO = ROOT / "samples" / "scenarios" / "pushes.toml"
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
@@ -86,8 +86,8 @@ def test_bad_scenarios_name_the_field(tmp_path, change, words):
 
 
 def test_a_rectangle_scenario_drives_the_end_point_around_the_rectangle():
-    from pipeline.robot.kinematics import forward_kinematics
-    from pipeline.sim.scenario import motion
+    from ftcollide.robot.kinematics import forward_kinematics
+    from ftcollide.sim.scenario import motion
 
     sc = load_scenario(ROOT / "samples" / "scenarios" / "rectangle.toml")
     assert sc.motion["speed"] == "fast" and sc.sensor.latency_s == 0.001
@@ -103,7 +103,7 @@ def test_a_rectangle_scenario_drives_the_end_point_around_the_rectangle():
 
 
 def test_the_sensor_model_delays_saturates_and_quantizes():
-    from pipeline.sim.simulate import SensorModel
+    from ftcollide.sim.simulate import SensorModel
 
     t = np.arange(1000) / 1000.0
     wrench = np.outer(np.sin(2 * np.pi * t), [100.0, 50.0, 3000.0, 5.0, 1.0, 250.0])

@@ -8,12 +8,12 @@ from conftest import ROOT
 from simlog import write_log
 from test_locate import moving_recording
 
-from pipeline.io.logs import read_log
-from pipeline.robot.load import load_model
-from pipeline.run import locate_input
-from pipeline.stages.baseline import BaselineOptions
-from pipeline.stages.compensate import compensate_log, table_derivatives
-from pipeline.stages.detect import (
+from ftcollide.io.logs import read_log
+from ftcollide.robot.load import load_model
+from ftcollide.run import locate_input
+from ftcollide.stages.baseline import BaselineOptions
+from ftcollide.stages.compensate import compensate_log, table_derivatives
+from ftcollide.stages.detect import (
     DetectionOptions,
     StreamingDetector,
     detect_events,
@@ -21,9 +21,9 @@ from pipeline.stages.detect import (
     noise_of,
     sample_period,
 )
-from pipeline.stages.events import build_report
-from pipeline.stages.locate import LocateOptions, locate_events
-from pipeline.stages.stream import Timeline, table_bias
+from ftcollide.stages.events import build_report
+from ftcollide.stages.locate import LocateOptions, locate_events
+from ftcollide.stages.stream import Timeline, table_bias
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 

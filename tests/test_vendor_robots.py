@@ -17,16 +17,16 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import PANDA_URDF, UR5E_URDF
 
-from pipeline.errors import ModelError
-from pipeline.report.evaluate import evaluate, read_truth
-from pipeline.robot.bvh import build_bvh, line_crossings, line_nearest
-from pipeline.robot.load import load_model
-from pipeline.robot.meshes import read_mesh
-from pipeline.run import locate_input, run_pipeline
-from pipeline.sim.campaigns import moving_contacts, static_pushes
-from pipeline.stages.compensate import compensate_log
-from pipeline.stages.detect import DetectionOptions
-from pipeline.stages.locate import LocateOptions
+from ftcollide.errors import ModelError
+from ftcollide.report.evaluate import evaluate, read_truth
+from ftcollide.robot.bvh import build_bvh, line_crossings, line_nearest
+from ftcollide.robot.load import load_model
+from ftcollide.robot.meshes import read_mesh
+from ftcollide.run import locate_input, run_pipeline
+from ftcollide.sim.campaigns import moving_contacts, static_pushes
+from ftcollide.stages.compensate import compensate_log
+from ftcollide.stages.detect import DetectionOptions
+from ftcollide.stages.locate import LocateOptions
 
 UPPER_ARM = UR5E_URDF.parents[1] / "meshes" / "ur5e" / "collision" / "upperarm.stl"
 

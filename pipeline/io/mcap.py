@@ -5,7 +5,7 @@ Channels are found by schema name: ``sensor_msgs/msg/JointState`` and
 writes them), or JSON channels carrying the canonical field names (``t``,
 ``q1…`` or ``q_<joint>``, ``fx…mz``). ``joint_topic`` / ``wrench_topic``
 choose when several match. The file's records are read by
-`pipeline.io.mcap_records`, the messages decoded by `pipeline.io.cdr`; here
+`ftcollide.io.mcap_records`, the messages decoded by `ftcollide.io.cdr`; here
 the joint stream is brought onto the wrench timestamps.
 """
 

@@ -2,7 +2,7 @@
 
 Chunk records come from the `mcap` library's record-level reader and are
 decompressed here; a small numba pass frames the records of a chunk into
-per-channel payload offsets (`RawMessages`), which `pipeline.io.cdr` decodes.
+per-channel payload offsets (`RawMessages`), which `ftcollide.io.cdr` decodes.
 `scan` walks a whole file one chunk at a time for `collide inspect`. A
 truncated file yields every complete message before the damage, and the
 reader says what was lost.

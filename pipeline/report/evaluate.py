@@ -8,7 +8,7 @@ alarms, unpaired contacts misses.
 
 Position errors compare like with like. The robot moves during a contact,
 so a point in B depends on when it is taken: when the truth gives the point
-in its link's frame (``x_link y_link z_link``, as `pipeline.sim.simulate`
+in its link's frame (``x_link y_link z_link``, as `ftcollide.sim.simulate`
 writes), it is moved into B at the event's peak, the instant the estimate
 is reported at; otherwise the truth's ``x y z`` are used as they are.
 

@@ -49,7 +49,7 @@ def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline
     """Write the report's files into ``out_dir`` (a staging folder); returns the files written.
 
     Args:
-        timeline: the log's `pipeline.stages.stream.Timeline` (the residual's envelope over time).
+        timeline: the log's `ftcollide.stages.stream.Timeline` (the residual's envelope over time).
         residual_path: the residual table or the raw log, streamed into events.mcap's residual channel.
     """
     out = Path(out_dir)

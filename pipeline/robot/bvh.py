@@ -16,7 +16,7 @@ axis, a few triangles per leaf). Two queries, batched over M lines:
 Nodes whose box the line does not reach, or that cannot improve the first or
 last crossing found so far, are skipped, so a query costs about
 ``log(triangles)`` box tests per line. The compiled loops are in
-`pipeline.robot.bvh_kernels`, imported at the first query: building or
+`ftcollide.robot.bvh_kernels`, imported at the first query: building or
 loading a tree needs numpy only.
 """
 

@@ -1,4 +1,4 @@
-"""The compiled loops behind `pipeline.robot.bvh`: line–box slabs, Möller–Trumbore for lines, edge distances.
+"""The compiled loops behind `ftcollide.robot.bvh`: line–box slabs, Möller–Trumbore for lines, edge distances.
 
 Batched over M lines, one tree walk per line with an explicit stack (the
 tree's depth is about log2(triangles / 4), far below the stack's 128).

@@ -16,7 +16,7 @@ split into a gravity part (q only) and an inertia part (q, q̇, q̈), then
 moved into the sensor frame S.
 
 Everything here is the reference path in plain numpy; `base_wrench` uses the
-model-specialised kernels of `pipeline.robot.kernels` when asked for speed.
+model-specialised kernels of `ftcollide.robot.kernels` when asked for speed.
 """
 
 from __future__ import annotations

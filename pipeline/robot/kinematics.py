@@ -7,7 +7,7 @@ the child of joint ``k``.
 
 This is the plain-numpy reference path: it follows the paper's recursion
 (eq. 18) in each link's own frame, link by link, and is what the fast kernels
-of `pipeline.robot.kernels` are tested against.
+of `ftcollide.robot.kernels` are tested against.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Most vendors' URDFs describe collision geometry as ``<mesh>`` files only.
 Localization meets lines of action with the mesh's own triangles, through
-the box tree of `pipeline.robot.bvh`. Each mesh also gets the capsule or
+the box tree of `ftcollide.robot.bvh`. Each mesh also gets the capsule or
 cylinder of least volume, along one of its principal axes, that holds every
 vertex (`bounding_primitive`), with its gap to the mesh (`PrimitiveFit`):
 `collide model` shows it, and it tells how far a primitive stand-in for the
@@ -11,7 +11,7 @@ mesh would be off.
 Reading is trimesh's (STL, OBJ, and Collada through pycollada, its units
 applied; the scene graph of a Collada file is flattened with its node
 transforms). A prepared mesh (triangles, box tree, bounding primitive) is
-cached by the file's content and scale under `pipeline.cache.cache_dir`, so
+cached by the file's content and scale under `ftcollide.cache.cache_dir`, so
 a cached load neither parses the file nor imports trimesh.
 
 A mesh file is found from ``package://PKG/rest`` by looking for a folder

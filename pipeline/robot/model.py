@@ -8,9 +8,9 @@ the body they hang from, their inertias combined and their surfaces moved
 into that body's frame.
 
 Loaders build it through `assemble` (a tree of links and joints, fixed
-joints merged): `pipeline.robot.urdf` (the format robot vendors ship),
-`pipeline.robot.modelfile` (the project's own TOML/JSON file) and
-`pipeline.robot.load` (either, by file extension, with the sensor options).
+joints merged): `ftcollide.robot.urdf` (the format robot vendors ship),
+`ftcollide.robot.modelfile` (the project's own TOML/JSON file) and
+`ftcollide.robot.load` (either, by file extension, with the sensor options).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ class MeshRef:
     """A ``<mesh>`` collision element: the file as the URDF names it, its pose in the link, and its triangles.
 
     ``mesh`` holds the triangles in the mesh's own frame (scale applied) with
-    their box tree and bounding primitive (`pipeline.robot.meshes`);
+    their box tree and bounding primitive (`ftcollide.robot.meshes`);
     localization meets lines with those triangles. ``problem`` says why a
     mesh could not be used (not found, unsupported format); ``mesh`` is then
     None.

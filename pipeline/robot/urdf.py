@@ -1,6 +1,6 @@
 """Reading a URDF: links, inertials, collision geometry, joints, into a `RobotModel`.
 
-Collision ``<mesh>`` files are read with their triangles (`pipeline.robot.meshes`);
+Collision ``<mesh>`` files are read with their triangles (`ftcollide.robot.meshes`);
 xacro must be expanded first (a ``xmlns:xacro`` declaration alone is fine).
 """
 

@@ -9,7 +9,7 @@ Two kinds, as a safety engineer validating a cell would record them:
 
 Contact points are drawn on the mesh triangles and kept only where MuJoCo's
 own ray cast finds them to be the first material along the force's line
-(`pipeline.sim.simulate.mesh_contacts`), in every pose the contact spans;
+(`ftcollide.sim.simulate.mesh_contacts`), in every pose the contact spans;
 the base wrench comes from MuJoCo's dynamics, through the sensor model
 (bias, noise, quantization). Nothing here uses `collide`'s own localization.
 """

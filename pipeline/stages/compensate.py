@@ -58,7 +58,7 @@ class CompensationOptions:
         bias: a known sensor offset (6 values in S, contract sign); estimated when None.
         bias_window_s: length of the rest window at the start used to estimate the bias.
         derivatives: the Savitzky–Golay window, order and causality for missing ``dq``/``ddq``
-            (a window or order left None is tuned on the log: `pipeline.stages.tuning`).
+            (a window or order left None is tuned on the log: `ftcollide.stages.tuning`).
         backend: ``"auto"`` (compiled kernel where the model allows), ``"numba"`` or ``"numpy"``.
         threads: threads for the compiled kernel.
     """
@@ -858,7 +858,7 @@ class CompensationStream:
         """The derivative filter for this log, and the chunks to read when they come from memory.
 
         A window or order not given is tuned on the log's first minute of motion
-        (`pipeline.stages.tuning`); a log that carries dq and ddq needs no filter.
+        (`ftcollide.stages.tuning`); a log that carries dq and ddq needs no filter.
         """
         d, chunks = self.options.derivatives, None
         if isinstance(self.path, str | Path):

@@ -21,7 +21,7 @@ The window trades noise for lag-free bias: a polynomial of order ``p`` is
 differentiated exactly, so on smooth motion the error is the residual of
 the fit, growing with window length; encoder noise is amplified by roughly
 ``1/window`` for ``dq`` and ``1/window²`` for ``ddq``. Which window and
-order suit a log is measured on the log itself (`pipeline.stages.tuning`).
+order suit a log is measured on the log itself (`ftcollide.stages.tuning`).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class DerivativeOptions:
     """Window (s) and polynomial order of the Savitzky–Golay fit; None where the log is to choose.
 
     Attributes:
-        window_s: the fit's span (s); None: tuned on the log (`pipeline.stages.tuning`).
+        window_s: the fit's span (s); None: tuned on the log (`ftcollide.stages.tuning`).
         order: the polynomial's order; None: tuned on the log.
         causal: fit on past samples only and evaluate at the newest one (no look-ahead).
     """
@@ -73,7 +73,7 @@ class DerivativeOptions:
             ValueError: the window or the order is still to be tuned.
         """
         if not self.fixed:
-            raise ValueError("the derivative window and order are tuned first (pipeline.stages.tuning)")
+            raise ValueError("the derivative window and order are tuned first (ftcollide.stages.tuning)")
         # the small offset keeps a window of exactly 2h+0.5 samples from flipping with round-off
         h = int(np.floor(0.5 * self.window_s / dt + 0.5 + 1e-9))
         return max(h, (self.order + 2) // 2)

@@ -127,7 +127,7 @@ class Detection:
     on_n: float
     off_n: float
     band_n: float
-    shifts: list = field(default_factory=list)  # baseline shifts and payload changes (`pipeline.stages.baseline`)
+    shifts: list = field(default_factory=list)  # baseline shifts and payload changes (`ftcollide.stages.baseline`)
     baseline_mode: str = "constant"
 
 

@@ -233,7 +233,7 @@ def intersect_box(p0: np.ndarray, e: np.ndarray, size) -> Crossing:
 
 
 def intersect(kind: str, p0, e, radius: float = 0.0, length: float = 0.0, size=(0, 0, 0)) -> Crossing:
-    """Dispatch on the primitive's kind (see `pipeline.robot.model.Surface`)."""
+    """Dispatch on the primitive's kind (see `ftcollide.robot.model.Surface`)."""
     if kind == "cylinder":
         return intersect_cylinder(p0, e, radius, length)
     if kind == "capsule":

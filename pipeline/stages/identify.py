@@ -488,7 +488,7 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     ``derivatives``: the `DerivativeOptions` for logs without dq/ddq; a window
     or order left None is tuned with the fit: the parameters are fitted with
     the default filter, the filter is tuned on the first log's motion with
-    the fitted model (`pipeline.stages.tuning`; the nominal model's error
+    the fitted model (`ftcollide.stages.tuning`; the nominal model's error
     would hide what the filter does), and the parameters fitted again with it.
     The choice is ``Calibration.derivatives``.
 

@@ -12,7 +12,7 @@ Per event:
    at the cut.
 2. **Line and surfaces.** The averaged wrench's line of action, in each
    link's frame, is intersected with that link's surface primitives
-   (`pipeline.stages.geometry`) and mesh triangles (`pipeline.robot.bvh`). A push
+   (`ftcollide.stages.geometry`) and mesh triangles (`ftcollide.robot.bvh`). A push
    enters the surface along the force, so the
    contact is the first entry along ``+e`` over all links; a pull (the
    paper's hanging weights) is the last exit. Points are reported in B at

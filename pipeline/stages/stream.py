@@ -156,7 +156,7 @@ class EventStream:
     Args:
         model: the robot; detect_options, locate_options: as for the whole-log functions;
         source: the log's name for error messages; baseline: how the sensor's baseline is followed
-        (`pipeline.stages.baseline`).
+        (`ftcollide.stages.baseline`).
 
     Raises:
         InputError: from the noise estimate (a log shorter than the quiet window) or a model without surfaces.

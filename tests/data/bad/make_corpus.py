@@ -19,8 +19,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 from mcaplogs import streams_from_columns, write_plain  # noqa: E402
 from simlog import write_log  # noqa: E402
 
-from pipeline.robot.load import load_model  # noqa: E402
-from pipeline.sim.simulate import SensorModel, simulate, sine_motion  # noqa: E402
+from ftcollide.robot.load import load_model  # noqa: E402
+from ftcollide.sim.simulate import SensorModel, simulate, sine_motion  # noqa: E402
 
 
 def main() -> None:
