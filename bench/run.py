@@ -231,9 +231,9 @@ def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 <<
 _E2E_CHILD = """
 import inspect, json, os, sys, time; sys.path.insert(0, {root!r})
 from pathlib import Path
-from ftcollide.robot.load import load_model
-from ftcollide.stages.compensate import CompensationOptions, compensate_log
-from ftcollide.memory import retain_freed_memory
+from {pkg}.robot.load import load_model
+from {pkg}.stages.compensate import CompensationOptions, compensate_log
+from {pkg}.memory import retain_freed_memory
 if {retain}:
     retain_freed_memory()
 m, log, tmp = load_model({model!r}), {log!r}, Path({tmp!r})
@@ -244,7 +244,7 @@ lean = "stage_columns" in inspect.signature(compensate_log).parameters  # older 
 def options(fixed):
     if not fixed:
         return CompensationOptions()
-    from ftcollide.stages.derivatives import DerivativeOptions
+    from {pkg}.stages.derivatives import DerivativeOptions
     return CompensationOptions(derivatives=DerivativeOptions(0.05, 3))
 
 
@@ -252,11 +252,12 @@ def io_only(out):
     # the floor: the same log read and checked, the same lean table written (the wrench as its residual),
     # with the reader and the writer on their own threads as in compensate, and nothing computed
     import numpy as np
-    from ftcollide.io.logs import LogReader
-    from ftcollide.stages.compensate import _ReadAhead, _table_writer
-    names = ("fx", "fy", "fz", "mx", "my", "mz")
-    with LogReader(log, m) as reader, _table_writer(out) as write:
-        ahead = _ReadAhead(reader)
+    from {pkg}.io.logs import LogReader
+    from {pkg}.contract import WRENCH_COLUMNS as names
+    from {pkg}.io.residual import ResidualWriter
+    from {pkg}.stages.compensate.pieces import ReadAhead
+    with LogReader(log, m) as reader, ResidualWriter(out) as write:
+        ahead = ReadAhead(reader)
         for c in ahead:
             table = {{"t": c.t}} | {{f"q{{k + 1}}": c.q[k] for k in range(c.q.shape[0])}}
             table |= {{n: c.wrench[i] for i, n in enumerate(names)}}
@@ -290,8 +291,8 @@ BASELINE_COMMIT = "1abcd93f7d622d664dbfec813abdc444f9e30b9e"  # the code before 
 def _e2e_child(root: Path, retain: bool, log: Path, tmp: Path, settings, reps: int = 5) -> dict[str, list[dict]]:
     import json
 
-    code = _E2E_CHILD.format(root=str(root), retain=retain, model=str(MODEL_PATH), log=str(log), tmp=str(tmp),
-                             settings=settings, reps=reps)
+    code = _E2E_CHILD.format(root=str(root), pkg=_package(root), retain=retain, model=str(MODEL_PATH), log=str(log),
+                             tmp=str(tmp), settings=settings, reps=reps)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
     runs: dict[str, list[dict]] = {}
     for line in res.stdout.splitlines():
@@ -299,6 +300,11 @@ def _e2e_child(root: Path, retain: bool, log: Path, tmp: Path, settings, reps: i
         if row["label"] != "warm":
             runs.setdefault(row["label"], []).append(row)
     return runs
+
+
+def _package(root: Path) -> str:
+    """The name a checkout's library imports as: ``ftcollide``, or ``pipeline`` (its folder) before it was one."""
+    return "ftcollide" if root == ROOT else "pipeline"
 
 
 def _baseline_tree(tmp: Path) -> Path | None:
@@ -402,9 +408,9 @@ def bench_fleet_stream(hours: float, tmp: Path) -> None:
     def day(root: Path) -> tuple:
         code = (
             "import sys; sys.path.insert(0, {!r}); sys.path.insert(0, {!r})\n"
-            "from ftcollide.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
+            "from {}.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
             "import run; print(*run.stream_day({!r}))\n"
-        ).format(str(root), str(root / "bench"), n)
+        ).format(str(root), str(root / "bench"), _package(root), n)
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
         samples, events, pushes, found, total_s, gen_rate, hwm_kb = res.stdout.split()
         return int(samples), events, pushes, found, float(total_s), float(gen_rate), int(hwm_kb)
@@ -473,7 +479,7 @@ def stream_day(n: int, chunk: int = 1 << 17, seed: int = 4):
     start = time.perf_counter()
     stream = EventStream(model, DetectionOptions(), LocateOptions(draws=0), "synthetic day")
     for piece in CompensationStream(chunks(), model, CompensationOptions(bias=(0.0,) * 6)):
-        stream.feed(piece["t"], piece["q"], piece["residual"])
+        stream.feed(piece.t, piece.q, piece.residual)
     _, located = stream.finish()
     total = time.perf_counter() - start
     found = 0

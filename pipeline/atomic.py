@@ -14,7 +14,7 @@
 - Output problems (a folder that is a file, no permission, a full disk)
   become one `OutputError` naming the path, never a traceback.
 
-Ground level: imports nothing of `pipeline` but its errors.
+Ground level: imports nothing of the package but its errors.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from .errors import CollideError
@@ -202,3 +202,16 @@ def staged_folder(target: str | Path, outputs: tuple[str, ...] = ()) -> Iterator
         shutil.rmtree(staging, ignore_errors=True)
         if not target.exists():
             _remove_made(made)
+
+
+def refuse_overwriting_inputs(outputs: Iterable[str | Path], inputs: Iterable[object]) -> None:
+    """An output that is one of the inputs would replace it: refused before anything is read.
+
+    Raises:
+        OutputError: naming the output that is also an input.
+    """
+    given = {Path(p).resolve() for p in inputs if p is not None and isinstance(p, str | Path)}
+    for out in outputs:
+        if Path(out).resolve() in given:
+            raise OutputError(out, "this is an input of the same command: writing there would replace it "
+                              "(choose another output)")

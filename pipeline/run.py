@@ -7,31 +7,23 @@ leaves no half report, and a rerun no stale mix of old and new files.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .atomic import staged_folder
+from .atomic import refuse_overwriting_inputs, staged_folder
 from .io.logs import DEFAULT_CHUNK_ROWS
+from .io.residual import ResidualWriter, is_residual_table, table_bias, table_derivatives
 from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
 from .robot.model import RobotModel
 from .stages.baseline import BaselineOptions
-from .stages.compensate import (
-    CompensationOptions,
-    CompensationResult,
-    CompensationStream,
-    _maybe,
-    _table_writer,
-    refuse_overwriting_inputs,
-    residual_table,
-    table_derivatives,
-    table_metadata,
-)
+from .stages.compensate import CompensationOptions, CompensationResult, CompensationStream
 from .stages.detect import DetectionOptions
 from .stages.events import build_report
 from .stages.locate import LocateOptions
-from .stages.stream import is_residual_table, residual_chunks, stream_events, table_bias
+from .stages.stream import residual_chunks, stream_events
 
 RUN_OUTPUTS = ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
                "annotations.csv", "events.mcap")
@@ -68,7 +60,7 @@ def run_pipeline(
     stays bounded whatever the log's length. ``keep_residual=False`` writes no
     ``residual.parquet`` (on a day-long log it is the largest output by far;
     events.mcap then has no residual channel); ``stage_columns`` adds each
-    stage's prediction to it (`ftcollide.stages.compensate.residual_table`).
+    stage's prediction to it (`ftcollide.io.residual.residual_columns`).
 
     Raises:
         InputError: bad log, model, truth or options; ``out_dir`` is then left as it was.
@@ -82,12 +74,12 @@ def run_pipeline(
         stream = CompensationStream(log, model, compensation, angles, chunk_rows, mcap_options, progress)
 
         def chunks():
-            with _maybe(_table_writer(residual_path, lambda: table_metadata(stream)) if keep_residual else None) \
-                    as write:
+            writer = ResidualWriter(residual_path, stream.table_metadata) if keep_residual else None
+            with writer if writer is not None else contextlib.nullcontext() as write:
                 for piece in stream:
                     if write is not None:
-                        write(residual_table(piece, stage_columns))
-                    yield piece["t"], piece["q"], piece["residual"], piece["dq"], piece["ddq"]
+                        write(stream.table_columns(piece, stage_columns))
+                    yield piece.t, piece.q, piece.residual, piece.dq, piece.ddq
 
         pieces = chunks()
         try:
@@ -137,7 +129,7 @@ def locate_input(
     else:
         stream = CompensationStream(path, model, compensation or CompensationOptions(), angles,
                                     chunk_rows or DEFAULT_CHUNK_ROWS, mcap)
-        chunks = ((p["t"], p["q"], p["residual"], p["dq"], p["ddq"]) for p in stream)
+        chunks = ((p.t, p.q, p.residual, p.dq, p.ddq) for p in stream)
     detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path),
                                                  baseline=baseline)
     derivatives = table_derivatives(path) if is_residual else stream.result.derivatives

@@ -171,7 +171,8 @@ def test_parquet_output_compresses_only_the_columns_that_compress(aubo, tmp_path
 
 
 def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, tmp_path):
-    from ftcollide.stages.stream import is_residual_table, residual_chunks, table_bias
+    from ftcollide.io.residual import is_residual_table, table_bias
+    from ftcollide.stages.stream import residual_chunks
 
     path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=1.0)
     for suffix in (".parquet", ".csv"):
@@ -197,7 +198,7 @@ def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, t
                                                                                  (101, 101, 202)]))
 def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, margins):
     from ftcollide.io.logs import LogChunk
-    from ftcollide.stages.compensate import _with_margins
+    from ftcollide.stages.compensate.pieces import with_margins
 
     before, after, span = margins
     n = sum(sizes)
@@ -208,7 +209,7 @@ def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, 
     chunks = (LogChunk(t[a:b], q[:, a:b], None, None, w[:, a:b], int(a))
               for a, b in zip(bounds[:-1], bounds[1:], strict=True))
     done = 0
-    for piece in _with_margins(chunks, before, after, span):
+    for piece in with_margins(chunks, before, after, span):
         kept = piece.t[piece.lo:piece.hi]
         np.testing.assert_array_equal(kept, t[done:done + kept.size])  # in order, each sample once
         np.testing.assert_array_equal(piece.wrench, w[:, done:done + kept.size])
@@ -280,7 +281,7 @@ def test_an_axis_that_does_not_follow_the_robots_own_wrench_is_said(aubo, tmp_pa
 
 
 def test_small_chunks_are_written_in_row_groups_of_a_useful_size_with_the_same_bits(aubo, tmp_path):
-    from ftcollide.stages.compensate import GROUP_ROWS
+    from ftcollide.io.residual import GROUP_ROWS
 
     path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=150.0, noise=(0.2, 0.02))
     whole = compensate_log(path, aubo, out=tmp_path / "whole.parquet")

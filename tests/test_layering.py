@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1] / "pipeline"
 PACKAGE = "ftcollide"  # what pipeline/ installs as (pyproject.toml, [tool.setuptools.package-dir])
 
 # Each layer may import itself and the layers below it; `report` and `sim` stand side by side.
-GROUND = ("errors", "atomic", "memory", "cache", "fused", "__init__")
+GROUND = ("errors", "atomic", "memory", "cache", "fused", "contract", "__init__")
 ALLOWED = {
     "ground": set(),
     "robot": {"ground"},

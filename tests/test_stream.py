@@ -9,10 +9,11 @@ from simlog import write_log
 from test_locate import moving_recording
 
 from ftcollide.io.logs import read_log
+from ftcollide.io.residual import table_bias, table_derivatives
 from ftcollide.robot.load import load_model
 from ftcollide.run import locate_input
 from ftcollide.stages.baseline import BaselineOptions
-from ftcollide.stages.compensate import compensate_log, table_derivatives
+from ftcollide.stages.compensate import compensate_log
 from ftcollide.stages.detect import (
     DetectionOptions,
     StreamingDetector,
@@ -23,7 +24,7 @@ from ftcollide.stages.detect import (
 )
 from ftcollide.stages.events import build_report
 from ftcollide.stages.locate import LocateOptions, locate_events
-from ftcollide.stages.stream import Timeline, table_bias
+from ftcollide.stages.stream import Timeline
 
 MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 

@@ -21,23 +21,15 @@ def _stamp(t: float) -> dict:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def _residual_chunks(path: Path):
-    import pyarrow.parquet as pq
-
-    from ..io.logs import WRENCH_COLUMNS
-
-    for batch in pq.ParquetFile(path).iter_batches(batch_size=65536, columns=["t", *WRENCH_COLUMNS]):
-        yield (batch.column(0).to_numpy(), np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
-
-
 def _residual_source(residual_path: Path | None, model: RobotModel | None):
     """``(t, residual)`` chunks of a residual table (Parquet read directly), or of a raw log compensated again."""
     if residual_path is None:
         return ()
-    from ..stages.stream import is_residual_table, residual_chunks
+    from ..io.residual import is_residual_table, residual_wrench
+    from ..stages.stream import residual_chunks
 
     if Path(residual_path).suffix.lower() in (".parquet", ".pq") and is_residual_table(residual_path):
-        return _residual_chunks(residual_path)
+        return residual_wrench(residual_path)
     if model is None:
         raise ValueError("a raw log or CSV residual table needs the model to be read")
     return ((t, w) for t, _q, w, _dq, _ddq in residual_chunks(residual_path, model))

@@ -360,21 +360,13 @@ def stream_events(chunks: Iterable[tuple], model: RobotModel,
     return detection, located, stream.timeline
 
 
-def is_residual_table(path) -> bool:
-    """Whether a table is a residual of `collide compensate`: it has stage columns (``bias_fx`` in every
-    version of the table, ``gravity_fx`` … when they were asked for)."""
-    from ..io.logs import WRENCH_COLUMNS, column_names
-
-    return any(n.split("_")[0] in ("bias", "gravity", "inertia") and n.endswith(WRENCH_COLUMNS)
-               for n in column_names(path))
-
-
 def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "rad", mcap=None,
                     chunk_rows: int | None = None):
     """``(t, q, residual, dq, ddq)`` chunks of a residual table (no derivatives: None), or of a raw log
     compensated on the way."""
     from ..io.logs import DEFAULT_CHUNK_ROWS, LogReader
-    from .compensate import CompensationOptions, compensate_chunks
+    from ..io.residual import is_residual_table
+    from .compensate import CompensationOptions, CompensationStream
 
     rows = chunk_rows or DEFAULT_CHUNK_ROWS
     if is_residual_table(path):
@@ -382,27 +374,8 @@ def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "r
             for c in reader:
                 yield c.t, c.q, c.wrench, None, None
     else:
-        for piece in compensate_chunks(path, model, compensation or CompensationOptions(), angles=angles,
-                                       chunk_rows=rows, mcap=mcap):
-            yield piece["t"], piece["q"], piece["residual"], piece["dq"], piece["ddq"]
-
-
-def table_bias(path) -> np.ndarray | None:
-    """The sensor bias a residual table was compensated with (its ``bias_fx`` … columns), when it has them."""
-    import pyarrow.parquet as pq
-
-    from ..io.logs import WRENCH_COLUMNS, column_names
-
-    names = [f"bias_{c}" for c in WRENCH_COLUMNS]
-    if not set(names) <= set(column_names(path)):
-        return None
-    if str(path).lower().endswith((".parquet", ".pq")):
-        first = next(pq.ParquetFile(path).iter_batches(batch_size=1, columns=names))
-        return np.array([first.column(k)[0].as_py() for k in range(6)], dtype=float)
-    import pyarrow.csv as pacsv
-
-    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(include_columns=names))
-    return np.array([table.column(n)[0].as_py() for n in names], dtype=float)
+        for p in CompensationStream(path, model, compensation or CompensationOptions(), angles, rows, mcap):
+            yield p.t, p.q, p.residual, p.dq, p.ddq
 
 
 def residual_timeline(path, model: RobotModel) -> Timeline:

@@ -1,0 +1,9 @@
+"""Names the data contract fixes (CONVENTIONS): the wrench's axes and the compensation stages, in order.
+
+Ground level: any package may import it; it imports nothing of collide.
+"""
+
+from __future__ import annotations
+
+WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")  # N, N·m; forces first, moments about the frame's origin
+STAGES = ("bias", "gravity", "inertia")  # what compensation subtracts, in this order

@@ -1,0 +1,211 @@
+"""The residual table of `collide compensate` (CONVENTIONS "Residual table"): its columns, metadata, writer
+and what a reader learns from it. Compensation writes it, detection and the report read it back: one
+format, in one place (schema ``schemas/residual.schema.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from ..atomic import atomic_path
+from ..contract import STAGES, WRENCH_COLUMNS
+from ..errors import InputError
+from .logs import column_names
+
+RESIDUAL_FORMAT = "collide-residual/2"  # Parquet metadata ``collide.format``
+GROUP_ROWS = 1 << 17  # rows of a Parquet row group the writer aims at; it hands on at least half as many at once
+
+
+def residual_columns(t: np.ndarray, q: np.ndarray, residual: np.ndarray, parts: Mapping[str, np.ndarray],
+                     stage_columns: bool = False) -> dict[str, np.ndarray]:
+    """The residual table's columns for one piece of a compensated log.
+
+    Args:
+        t: (N,) times, s.
+        q: (n, N) joint positions, rad.
+        residual: (6, N) the external wrench in S.
+        parts: each subtracted stage's prediction, (6, N) or (6, 1).
+        stage_columns: also the gravity and inertia predictions, for diagnosis.
+
+    By default the lean table: ``t``, the joint positions, the residual, and the
+    bias it was compensated with (``bias_fx`` …, constant: they mark the table
+    as a residual, which a CSV has no other way to say, and cost little). The
+    gravity and inertia predictions, 12 columns of the 31, are for diagnosis.
+    """
+    table: dict[str, np.ndarray] = {"t": t}
+    table |= {f"q{k + 1}": q[k] for k in range(q.shape[0])}  # the pose, for localization
+    table |= {c: residual[i] for i, c in enumerate(WRENCH_COLUMNS)}
+    parts = dict(parts)
+    parts.setdefault("bias", np.zeros((6, 1)))  # not subtracted: zero, still the residual's mark
+    for stage in STAGES:
+        if stage not in parts or (stage != "bias" and not stage_columns):
+            continue
+        part = np.broadcast_to(parts[stage], residual.shape)
+        table |= {f"{stage}_{c}": part[i] for i, c in enumerate(WRENCH_COLUMNS)}
+    return table
+
+
+def residual_metadata(derivatives: Mapping[str, Any]) -> dict[str, str]:
+    """The table's Parquet metadata: its format, and how its derivatives were estimated (``collide.derivatives``)."""
+    return {"collide.format": RESIDUAL_FORMAT, "collide.derivatives": json.dumps(dict(derivatives))}
+
+
+def table_derivatives(path: str | Path) -> dict[str, Any] | None:
+    """The derivative record of a residual table (None for CSV or older tables)."""
+    if not str(path).lower().endswith((".parquet", ".pq")):
+        return None
+    meta = pq.ParquetFile(path).schema_arrow.metadata or {}
+    raw = meta.get(b"collide.derivatives")
+    return None if raw is None else json.loads(raw)
+
+
+def is_residual_table(path: str | Path) -> bool:
+    """Whether a table is a residual of `collide compensate`: it has stage columns (``bias_fx`` in every
+    version of the table, ``gravity_fx`` … when they were asked for)."""
+    return any(n.split("_")[0] in STAGES and n.endswith(WRENCH_COLUMNS) for n in column_names(path))
+
+
+def residual_wrench(path: str | Path, rows: int = 65536) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """``(t (N,), wrench (6, N))`` chunks of a Parquet residual table, read directly (no checks: it is ours)."""
+    for batch in pq.ParquetFile(path).iter_batches(batch_size=rows, columns=["t", *WRENCH_COLUMNS]):
+        yield (batch.column(0).to_numpy(), np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
+
+
+def table_bias(path: str | Path) -> np.ndarray | None:
+    """The sensor bias a residual table was compensated with (its ``bias_fx`` … columns), when it has them."""
+    names = [f"bias_{c}" for c in WRENCH_COLUMNS]
+    if not set(names) <= set(column_names(path)):
+        return None
+    if str(path).lower().endswith((".parquet", ".pq")):
+        first = next(pq.ParquetFile(path).iter_batches(batch_size=1, columns=names))
+        return np.array([first.column(k)[0].as_py() for k in range(6)], dtype=float)
+    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(include_columns=names))
+    return np.array([table.column(n)[0].as_py() for n in names], dtype=float)
+
+
+def _compression(batch: pa.Table) -> dict[str, str]:
+    """Snappy for the constant columns, none for the rest, decided on the first chunk.
+
+    Measured floats (poses, residuals, inertial predictions) shrank by 1.5-4 %
+    (a 1e6-row file: 164 MB all snappy, 168 MB so) for a third of the writer
+    thread's time; constant columns (the bias stage, the gravity force, which
+    is ``M g`` in any pose) shrink to nearly nothing, nearly for free. The
+    evenly spaced ``t`` shrank by half, 4 bytes a sample, for a fifth of the
+    writer's time (measured on this disk, writing the lean table's columns
+    but the constant bias: 92 against 113 ns a sample): left plain.
+    """
+    choice = {}
+    for name in batch.column_names:
+        x = batch.column(name).to_numpy()
+        constant = x.size == 0 or bool(np.all(x == x[0]))
+        choice[name] = "snappy" if constant else "none"
+    return choice
+
+
+class ResidualWriter:
+    """Streams tables into a Parquet or CSV file that appears only when complete.
+
+    Writing runs on a background thread (pyarrow releases the GIL), so the
+    next chunk is computed while the previous one is encoded. Parquet has no
+    dictionary encoding, snappy only for the columns that compress, and
+    statistics for ``t`` only: float residuals do not compress, and trying
+    (zstd with dictionaries, the default) cost more than the whole pipeline.
+    """
+
+    def __init__(self, out: str | Path, metadata: Callable[[], dict[str, str]] | None = None,
+                 group_rows: int = GROUP_ROWS) -> None:
+        self.out = Path(out)
+        self.metadata = metadata  # Parquet key-value metadata, asked for at the first write
+        suffix = self.out.suffix.lower()
+        if suffix not in (".parquet", ".csv"):
+            raise InputError(self.out, "", "an output ending in .parquet or .csv")
+        self.kind = suffix[1:]
+        self.group_rows = group_rows
+        self._atomic = atomic_path(self.out)
+        self._writer = None
+        self._pool = None
+        self._pending = None
+        self._held: list[pa.Table] = []  # tables not yet handed to the writer thread
+        self._held_rows = 0
+        self.busy = 0.0  # the writer thread's CPU time (s)
+        self.waited = 0.0  # the caller's time waiting for it (s)
+
+    def __enter__(self):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._tmp = self._atomic.__enter__()
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-writer")
+        return self.write
+
+    def _write(self, batch: pa.Table) -> None:
+        clock = time.thread_time()
+        try:
+            self._write_batch(batch)
+        finally:
+            self.busy += time.thread_time() - clock
+
+    def _write_batch(self, batch: pa.Table) -> None:
+        if self._writer is None and self.kind == "parquet" and self.metadata is not None:
+            self._schema_metadata = self.metadata()
+        if self.kind == "parquet" and self.metadata is not None:
+            batch = batch.replace_schema_metadata(self._schema_metadata)
+        if self._writer is None:
+            if self.kind == "parquet":
+                # statistics only where a reader filters (time); no dictionaries, not even for the
+                # constant bias columns: hashing each value cost the writer thread a third more than
+                # plain pages. Snappy only where it pays (see _compression). Values handed to the
+                # encoder 64 Ki at a time instead of 1 Ki: 15 % less writer time, pages still ~1 MB.
+                self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression=_compression(batch),
+                                                use_dictionary=False, write_statistics=["t"],
+                                                write_batch_size=1 << 16)
+            else:
+                self._writer = pacsv.CSVWriter(self._tmp, batch.schema)
+        self._writer.write_table(batch)
+
+    def write(self, table: dict[str, np.ndarray]) -> None:
+        self._held.append(pa.table({k: np.ascontiguousarray(v) for k, v in table.items()}))
+        self._held_rows += self._held[-1].num_rows
+        if self._held_rows >= self.group_rows // 2:  # a whole piece of `compensate_log` goes at once: no wait
+            self._hand_over()
+
+    def _hand_over(self, counted: bool = True) -> None:
+        """The tables held, as one row group (their columns chunked, not copied), to the writer thread."""
+        if not self._held:
+            return
+        batch = self._held[0] if len(self._held) == 1 else pa.concat_tables(self._held)
+        self._held, self._held_rows = [], 0
+        clock = time.perf_counter()
+        if self._pending is not None:
+            self._pending.result()  # one group in flight at most: bounded memory
+        if counted:
+            self.waited += time.perf_counter() - clock
+        self._pending = self._pool.submit(self._write, batch)
+
+    def __exit__(self, exc_type, exc, tb):
+        failure = None
+        try:
+            if exc_type is None:
+                self._hand_over(counted=False)  # the last tables (not the caller's wait: compensate_log's own)
+            if self._pending is not None:
+                self._pending.result()
+        except BaseException as error:  # a failed write (a full disk, …)
+            failure = error
+        if self._writer is not None:
+            try:
+                self._writer.close()  # always: an open writer would hold the file (and its disk) after a failure
+            except BaseException as error:
+                failure = failure or error
+        self._pool.shutdown(wait=True)
+        if failure is not None:  # drop the temporary file; the error leaves as atomic_path says it (OutputError)
+            self._atomic.__exit__(type(failure), failure, failure.__traceback__)
+            raise failure
+        return self._atomic.__exit__(exc_type, exc, tb)

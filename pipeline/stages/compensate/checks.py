@@ -1,0 +1,197 @@
+"""Checks of the reading against the model's wrench of the robot's own motion, folded in piece by piece.
+
+`OffsetFit`: where the sensor's origin really is, from the moment residual.
+`ScaleFit`: per axis, how strongly the reading follows the model (a negated
+axis, a unit a thousand times off, a dead channel). Both fold in every
+8th sample of the log by its index, so any chunking gives the same fit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ...contract import WRENCH_COLUMNS
+from ...robot.model import RobotModel
+
+OFFSET_GATE_N = 3.0  # samples whose residual force is above this are left out of the offset fit (contacts)
+OFFSET_WARN_M = 0.005  # an offset this large, and well determined, is worth a warning
+OFFSET_STRIDE = 8  # three unknowns: every 8th sample identifies them as well, for an eighth of the time
+
+
+@njit(cache=True, nogil=True)
+def _offset_sums(grav, iner, residual, f_rest, first, stride, gate2, acc):  # pragma: no cover - compiled
+    # Over every stride-th sample whose residual force is below the gate: Σ (|Δf|² I − Δf Δfᵀ),
+    # Σ m × Δf, Σ |m|² and the count (`OffsetFit`), Δf the model's force less the rest pose's.
+    for j in range(first, residual.shape[1], stride):
+        fr = residual[0, j] ** 2 + residual[1, j] ** 2 + residual[2, j] ** 2
+        if fr >= gate2:
+            continue
+        d0 = grav[0, j] + iner[0, j] - f_rest[0]
+        d1 = grav[1, j] + iner[1, j] - f_rest[1]
+        d2 = grav[2, j] + iner[2, j] - f_rest[2]
+        m0, m1, m2 = residual[3, j], residual[4, j], residual[5, j]
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        acc[0] += dd - d0 * d0
+        acc[1] -= d0 * d1
+        acc[2] -= d0 * d2
+        acc[3] -= d1 * d0
+        acc[4] += dd - d1 * d1
+        acc[5] -= d1 * d2
+        acc[6] -= d2 * d0
+        acc[7] -= d2 * d1
+        acc[8] += dd - d2 * d2
+        acc[9] += m1 * d2 - m2 * d1
+        acc[10] += m2 * d0 - m0 * d2
+        acc[11] += m0 * d1 - m1 * d0
+        acc[12] += m0 * m0 + m1 * m1 + m2 * m2
+        acc[13] += 1.0
+
+
+class OffsetFit:
+    """Where the sensor's origin really is, from the moment residual of contact-free motion.
+
+    A sensor whose origin sits at ``d`` from the one the model assumes reads
+    the moment ``m − d × f``; the bias window absorbs ``d × f`` of the rest
+    pose, so the residual moment is ``Δf × d`` with ``Δf`` the model's force
+    minus the rest pose's. Least squares over the samples whose residual
+    force is small (no contact) gives ``d`` and, from the moment noise, its
+    standard error per axis: a robot at rest identifies nothing, the forces
+    of its motion identify the components they are perpendicular to.
+    """
+
+    def __init__(self, f_rest: np.ndarray) -> None:
+        self.f_rest = np.asarray(f_rest, dtype=float)
+        self.normal = np.zeros((3, 3))
+        self.rhs = np.zeros(3)
+        self.mm = 0.0
+        self.n = 0
+
+    def add(self, grav: np.ndarray, iner: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
+        """Fold in a piece whose first sample is the log's ``start``-th (its predicted gravity and inertia
+        wrench, its residual): every `OFFSET_STRIDE`-th sample of the log, by its index, so any chunking
+        folds in the same ones."""
+        acc = np.zeros(14)  # normal (9), rhs (3), Σ|m|², count
+        _offset_sums(grav, iner, residual, self.f_rest, (-start) % OFFSET_STRIDE, OFFSET_STRIDE,
+                     OFFSET_GATE_N**2, acc)
+        self.normal += acc[:9].reshape(3, 3)
+        self.rhs += acc[9:12]
+        self.mm += acc[12]
+        self.n += int(acc[13])
+
+    def solve(self) -> dict | None:
+        """``{"offset_m", "std_m", "explained"}`` (S axes), or None with too few samples."""
+        if self.n < 100:
+            return None
+        w, v = np.linalg.eigh(self.normal)
+        good = w > 1e-9 * max(w.max(), 1e-300)
+        inv = (v[:, good] / w[good]) @ v[:, good].T
+        d = inv @ self.rhs
+        sigma2 = max((self.mm - float(self.rhs @ d)) / max(3 * self.n - 3, 1), 0.0)
+        std = np.sqrt(np.maximum(np.diag(inv), 0.0) * sigma2)
+        std[np.diag(inv) <= 0] = np.inf
+        explained = float(self.rhs @ d) / self.mm if self.mm > 0 else 0.0
+        return {"offset_m": d.tolist(), "std_m": std.tolist(), "explained": explained}
+
+    def warning(self, model: RobotModel) -> str | None:
+        fit = self.solve()
+        if fit is None:
+            return None
+        d, std = np.asarray(fit["offset_m"]), np.asarray(fit["std_m"])
+        known = std < 0.002
+        if fit["explained"] < 0.5 or not np.any(known & (np.abs(d) > OFFSET_WARN_M) & (np.abs(d) > 5 * std)):
+            return None
+        parts = ", ".join(f"{a} {1000 * d[k]:+.1f} ± {1000 * std[k]:.1f} mm" if known[k] else f"{a} not determined"
+                          for k, a in enumerate("xyz"))
+        T = np.asarray(model.sensor.T_B_S)
+        return (f"the moment residual fits a sensor origin {parts} from the one the model gives "
+                f"({', '.join(f'{1000 * v:.1f}' for v in T[:3, 3])} mm in B; explains {100 * fit['explained']:.0f} % "
+                "of the moment residual): check the sensor mount (--sensor-pose)")
+
+
+SCALE_STRIDE = 8  # every 8th sample of the log, by its index (any chunking folds in the same ones)
+SCALE_OK = (0.5, 3.0)  # an axis whose fitted scale is outside is said (a payload carried gave 1.47)
+SCALE_MOTION = (2.0, 2.0, 2.0, 0.2, 0.2, 0.2)  # N, N·m: the model's wrench must vary this much (std) to tell
+SCALE_GATE = np.array([3.0, 3.0, 3.0, 0.3, 0.3, 0.3])  # N, N·m: a residual within this is no contact (`ScaleFit`)
+
+
+@njit(cache=True, nogil=True)
+def _scale_sums(grav, iner, residual, first, stride, gate, acc):  # pragma: no cover - compiled
+    # per axis, over every stride-th sample, the residual within the gate (0) or not (1): Σp, Σp², Σe, Σe·p
+    # and the count, p the model's wrench, e the residual
+    for i in range(residual.shape[0]):
+        for j in range(first, residual.shape[1], stride):
+            p = grav[i, j] + iner[i, j]
+            e = residual[i, j]
+            g = 0 if abs(e) < gate[i] else 1
+            acc[i, g, 0] += p
+            acc[i, g, 1] += p * p
+            acc[i, g, 2] += e
+            acc[i, g, 3] += e * p
+            acc[i, g, 4] += 1.0
+
+
+class ScaleFit:
+    """How strongly each axis of the reading follows the model's wrench as the robot moves.
+
+    The reading less the bias is fitted, per axis, as ``s · p + c`` with ``p``
+    the model's gravity and inertia wrench; the residual is the rest, so
+    ``s = 1 + cov(residual, p) / var(p)``. A sensor in the contract's units,
+    signs and mount, on a model with the right masses, gives ``s ≈ 1`` on
+    every axis the motion moves; ``−1`` is an axis of the opposite sign, about
+    1000 a unit a thousand times too small (mN, N·mm), 0 a channel that does
+    not follow the robot, and anything far from 1 a model (or a scale) that is
+    off. Between `SCALE_OK`'s bounds nothing is said: a payload the model does
+    not carry (2 kg on this 10 kg arm, held for most of a log, gave up to 1.47)
+    and a model somewhat off are the baseline tracker's and `calibrate`'s to
+    tell. At rest, or on an axis the motion barely moves, nothing is
+    determined and nothing is said.
+
+    Contacts are left out without knowing where they are: where at least half
+    of an axis's samples have a residual within `SCALE_GATE`, which no contact
+    has, the model fits that axis and it is fitted on those; otherwise the
+    axis is off by far, and all its samples are fitted (a gate would cut off
+    the very samples that show by how much). The gate is fixed and the samples
+    every `SCALE_STRIDE`-th of the log, so any chunking gives the same fit.
+    """
+
+    def __init__(self) -> None:
+        self.acc = np.zeros((6, 2, 5))
+
+    def add(self, grav: np.ndarray, iner: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
+        """Fold in a piece whose first sample is the log's ``start``-th."""
+        _scale_sums(grav, iner, residual, (-start) % SCALE_STRIDE, SCALE_STRIDE, SCALE_GATE, self.acc)
+
+    def scales(self) -> np.ndarray:
+        """Per axis the fitted scale, NaN where the model's wrench varies too little to tell."""
+        inside, every = self.acc[:, 0], self.acc.sum(axis=1)
+        sums = np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)  # (6, 5)
+        n = np.maximum(sums[:, 4], 1.0)
+        mean_p = sums[:, 0] / n
+        var_p = sums[:, 1] / n - mean_p**2
+        cov = sums[:, 3] / n - mean_p * sums[:, 2] / n
+        moved = (sums[:, 4] >= 100) & (var_p > np.square(SCALE_MOTION))
+        return np.where(moved, 1.0 + cov / np.where(moved, var_p, 1.0), np.nan)
+
+    def warning(self) -> str | None:
+        s = self.scales()
+        off = [k for k in range(6) if np.isfinite(s[k]) and not SCALE_OK[0] <= s[k] <= SCALE_OK[1]]
+        if not off:
+            return None
+        axes = ", ".join(f"{WRENCH_COLUMNS[k]} {s[k]:,.0f}×" if abs(s[k]) >= 100 else f"{WRENCH_COLUMNS[k]} {s[k]:.2f}×"
+                         for k in off)
+        hints = []
+        if any(s[k] < -SCALE_OK[0] for k in off):
+            hints.append("near −1 an axis of the opposite sign (the sensor's mount, --sensor-pose)")
+        if any(-SCALE_OK[0] <= s[k] < SCALE_OK[0] for k in off):
+            hints.append("near 0 a channel that does not measure this axis, or a unit larger than N (kgf: 0.10, "
+                         "lbf: 0.22)")
+        if any(SCALE_OK[1] < s[k] <= 100 for k in off):
+            hints.append("a few times 1 a scaled channel or a model far lighter than the robot (collide calibrate)")
+        if any(s[k] > 100 for k in off):
+            hints.append("near 1000 a unit a thousand times too small (mN for N, N·mm for N·m)")
+        return (f"the reading follows the model's wrench of the robot's own motion by a scale far from 1 on "
+                f"{axes} (fitted on the log's motion): {'; '.join(hints)}; the residual on those axes is not "
+                "what contacts alone put there")
+
+

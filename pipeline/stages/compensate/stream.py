@@ -1,0 +1,373 @@
+"""Staged compensation: what the robot itself puts on the sensor, subtracted stage by stage.
+
+Stages, in order (PAPER §3, CONVENTIONS "Residual table"):
+
+- ``bias``: the sensor's constant offset. Given, or estimated as the mean of
+  ``reading − gravity − inertia`` over a rest window at the start of the log.
+- ``gravity``: the robot's weight and its moment, from ``q`` alone.
+- ``inertia``: the inertial reaction, from ``q``, ``dq``, ``ddq``
+  (estimated from ``q`` when the log lacks them).
+
+Readings are first multiplied by ``model.sensor.sign`` so that everything
+here is the wrench of the contract (robot on sensor, in S); the residual is
+then the external wrench. Long logs stream through in chunks with the
+overlap the derivative filter needs, so memory stays bounded and the result
+is that of the whole log at once.
+"""
+
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from ...atomic import refuse_overwriting_inputs
+from ...contract import STAGES
+from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, StreamOptions, beyond_note
+from ...io.residual import GROUP_ROWS, ResidualWriter, residual_columns, residual_metadata
+from ...robot.model import RobotModel
+from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
+from .bias import estimate_bias
+from .checks import OffsetFit, ScaleFit
+from .options import CompensationOptions
+from .pieces import PIECE_ROWS, PieceCompensator, ReadAhead, compensated_pieces
+from .results import CompensatedPiece, CompensationResult, StageStats, Timings
+
+
+@njit(cache=True, nogil=True)
+def _subtract_stages(residual, bias, grav, iner, use_bias, use_grav, use_iner, sumsq, peak):  # pragma: no cover
+    # The stages subtracted in order, in place, and each one's running statistics (row 0: the raw
+    # reading) folded in, in one pass over each axis. The same operations in the same order as
+    # subtracting whole arrays: the same bits.
+    for i in range(residual.shape[0]):
+        row = residual[i]
+        b = bias[i]
+        s0 = s1 = s2 = s3 = 0.0
+        m0, m1, m2, m3 = peak[0, i], 0.0, 0.0, 0.0
+        k1 = 1
+        k2 = k1 + (1 if use_bias else 0)
+        k3 = k2 + (1 if use_grav else 0)
+        if use_bias:
+            m1 = peak[k1, i]
+        if use_grav:
+            m2 = peak[k2, i]
+        if use_iner:
+            m3 = peak[k3, i]
+        for j in range(row.shape[0]):
+            v = row[j]
+            s0 += v * v
+            m0 = max(m0, abs(v))
+            if use_bias:
+                v = v - b
+                s1 += v * v
+                m1 = max(m1, abs(v))
+            if use_grav:
+                v = v - grav[i, j]
+                s2 += v * v
+                m2 = max(m2, abs(v))
+            if use_iner:
+                v = v - iner[i, j]
+                s3 += v * v
+                m3 = max(m3, abs(v))
+            row[j] = v
+        sumsq[0, i] += s0
+        peak[0, i] = m0
+        if use_bias:
+            sumsq[k1, i] += s1
+            peak[k1, i] = m1
+        if use_grav:
+            sumsq[k2, i] += s2
+            peak[k2, i] = m2
+        if use_iner:
+            sumsq[k3, i] += s3
+            peak[k3, i] = m3
+
+
+
+
+def _first_seconds(chunks: Iterable[LogChunk], seconds: float) -> list[LogChunk]:
+    """The chunks of a log up to the first that ends ``seconds`` after its start."""
+    head: list[LogChunk] = []
+    for chunk in chunks:
+        head.append(chunk)
+        if chunk.t.size and chunk.t[-1] - head[0].t[0] >= seconds:
+            break
+    return head
+
+
+REPLAY_ROWS = 1 << 19  # samples read while tuning that are kept for the main pass instead of read again
+READ_AHEAD = 2  # chunks read ahead of the main pass (two: the tuning takes as long as reading one or two)
+
+
+class _Recorder:
+    """Iterates a reader's chunks and keeps those it passed on, up to ``limit`` samples, to be replayed."""
+
+    def __init__(self, chunks: Iterable[LogChunk], limit: int) -> None:
+        self.rest = iter(chunks)
+        self.chunks: list[LogChunk] | None = []  # None once more than ``limit`` samples went by
+        self.limit, self.rows = limit, 0
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> LogChunk:
+        chunk = next(self.rest)
+        if self.chunks is not None:
+            self.rows += len(chunk)
+            self.chunks.append(chunk)
+            if self.rows > self.limit:
+                self.chunks = None
+        return chunk
+
+
+def _replayed(kept: list[LogChunk], rest: Iterator[LogChunk]) -> Iterator[LogChunk]:
+    """``kept`` then ``rest``, each kept chunk let go once it is passed on (memory stays bounded)."""
+    kept.reverse()
+    while kept:
+        yield kept.pop()
+    yield from rest
+
+
+class CompensationStream(Iterable[CompensatedPiece]):
+    """Staged compensation of a log, one piece at a time (the core of `compensate_log`).
+
+    ``path`` is a log file, or an iterator of `LogChunk` (then the bias must be given
+    in ``options.bias`` or the stage left out). Iterating yields a `CompensatedPiece`
+    per piece (residual in S, contract sign); when the iteration is
+    over, ``result`` holds what the run measured. The chunks read to tune the filter and
+    estimate the bias are kept and the same reader goes on from there; only a log whose
+    first motion comes after more than `REPLAY_ROWS` samples is opened a second time.
+    """
+
+    def __init__(self, path: str | Path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
+                 angles: str = "rad", chunk_rows: int = DEFAULT_CHUNK_ROWS, mcap: StreamOptions | None = None,
+                 progress: Callable[[int, int | None], None] | None = None, piece_rows: int = PIECE_ROWS) -> None:
+        self.path, self.model, self.options, self.angles = path, model, options, angles
+        self.piece_rows = piece_rows
+        self.chunk_rows, self.mcap, self.progress = min(chunk_rows, rows_for(model)), mcap, progress
+        self.result: CompensationResult | None = None
+        self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
+        self.timings = Timings()
+        self.head: list[LogChunk] | None = None  # the log's first chunks, read while tuning the filter
+        self._reader: LogReader | None = None  # the file's reader, open from the tuning to the end
+        self._recorder: _Recorder | None = None
+        self._ahead: ReadAhead | None = None  # reading on from the tuning
+
+    def _tuning(self):
+        """The derivative filter for this log, and the chunks to read when they come from memory.
+
+        A window or order not given is tuned on the log's first minute of motion
+        (`ftcollide.stages.tuning`); a log that carries dq and ddq needs no filter.
+        """
+        d, chunks = self.options.derivatives, None
+        if isinstance(self.path, str | Path):
+            # the first chunks are kept: the bias window is taken from them and the main pass replays
+            # them (opening an MCAP file costs a scan of it, a Parquet one the decoding of a row group)
+            keep_s = self.options.bias_window_s + 1.0
+            reader = self._reader = LogReader(self.path, self.model, self.angles, self.chunk_rows, mcap=self.mcap)
+            reader.open()
+            recorder = self._recorder = _Recorder(reader, REPLAY_ROWS)
+            logged = reader.columns.dq is not None and reader.columns.ddq is not None
+            if logged or d.fixed:
+                self.head = _first_seconds(recorder, keep_s)
+                self._read_on(recorder)
+                return fixed_tuning(d, logged=logged), None
+            self.head, stretch = motion_stretch(recorder, keep_s=keep_s)
+            self._read_on(recorder)  # the log is read on while the filter is tuned and the bias estimated
+        else:
+            it = iter(self.path)
+            first = next(it)
+            if first.dq is not None and first.ddq is not None:
+                return fixed_tuning(d, logged=True), itertools.chain([first], it)
+            if d.fixed:
+                return fixed_tuning(d), itertools.chain([first], it)
+            read, stretch = motion_stretch(itertools.chain([first], it))
+            chunks = itertools.chain(read, it)
+        if stretch is not None:
+            stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
+        return tune_derivatives(self.model, stretch, d), chunks
+
+    def _read_on(self, recorder: _Recorder) -> None:
+        """Go on reading the log, on a background thread, from where the tuning stopped."""
+        if recorder.chunks is not None:  # else the main pass reads the log again from its start
+            self._ahead = recorder.rest = ReadAhead(recorder.rest, self.timings, depth=READ_AHEAD)
+
+    def _abandon(self) -> None:
+        """Close what the tuning opened (after a failure)."""
+        if self._ahead is not None:
+            self._ahead.close()
+        if self._reader is not None:
+            self._reader.close()
+
+    def _main_reader(self, stack: contextlib.ExitStack) -> tuple[LogReader, Iterable[LogChunk], bool]:
+        """The file's reader, its chunks from the first (those read while tuning, then the rest), and whether
+        they still need reading ahead."""
+        reader, recorder, ahead = self._reader, self._recorder, self._ahead
+        self._reader = self._recorder = self._ahead = None
+        stack.callback(reader.close)
+        if ahead is not None:
+            stack.callback(ahead.close)
+        if recorder.chunks is not None:
+            return reader, _replayed(recorder.chunks, recorder.rest), ahead is None
+        reader.close()  # too much was read to keep it: from the start again
+        reader = stack.enter_context(LogReader(self.path, self.model, self.angles, self.chunk_rows, mcap=self.mcap))
+        return reader, reader, True
+
+    def __iter__(self) -> Iterator[CompensatedPiece]:
+        timings = self.timings = Timings()
+        began = time.perf_counter()
+        try:
+            self.tuning, chunks = self._tuning()
+        except BaseException:
+            self._abandon()
+            raise
+        timings.tuning = time.perf_counter() - began
+        options, model = replace(self.options, derivatives=self.tuning.options), self.model
+        stages = tuple(s for s in STAGES if s in options.stages)
+        warnings: list[str] = []
+        offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
+        scales = ScaleFit() if {"gravity", "inertia"} <= set(stages) else None
+        if "bias" in stages:
+            if options.bias is None and not isinstance(self.path, str | Path):
+                raise ValueError("a stream of chunks needs a given bias (options.bias) or no bias stage")
+            if options.bias is not None:
+                bias, bias_source = np.asarray(options.bias, dtype=float), "given"
+            else:
+                try:
+                    bias, warnings, at_rest = estimate_bias(self.path, model, options, self.angles,
+                                                            min(self.chunk_rows, 8192), self.mcap, self.head)
+                except BaseException:
+                    self._abandon()
+                    raise
+                self.head = None
+                offsets = OffsetFit(at_rest[:3])
+                bias_source = f"mean over the first {options.bias_window_s:g} s"
+        else:
+            bias, bias_source = np.zeros(6), "not subtracted"
+        timings.bias = time.perf_counter() - began - timings.tuning
+        stats = StageStats(("raw", *stages))
+        t_start = t_end = float("nan")
+        name = str(self.path) if isinstance(self.path, str | Path) else "the stream"
+        pieces = PieceCompensator(model, options, timings, name)
+        with contextlib.ExitStack() as stack:
+            read_ahead = True
+            if isinstance(self.path, str | Path):
+                reader, source, read_ahead = self._main_reader(stack)
+                estimated = reader.columns.ddq is None
+                total = reader.n_rows
+            else:  # chunks from memory (a live stream, a generator)
+                first = next(chunks)
+                estimated, total = first.ddq is None, None
+                source = itertools.chain([first], chunks)
+            for t, q, dq, reading, grav, iner, ddq in compensated_pieces(source, pieces, prefetch=True,
+                                                                    read_ahead=read_ahead,
+                                                                    piece_rows=self.piece_rows):
+                clock = time.perf_counter()
+                if stats.count == 0:
+                    t_start = float(t[0])
+                t_end = float(t[-1])
+                start = stats.count
+                stats.count += len(t)
+                residual = reading  # a new array (`PieceCompensator.predict`): subtracted from in place
+                parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
+                _subtract_stages(residual, bias, grav, iner, "bias" in stages, "gravity" in stages,
+                                 "inertia" in stages, stats.sumsq, stats.peak)
+                if offsets is not None:
+                    offsets.add(grav, iner, residual, start)
+                if scales is not None:
+                    scales.add(grav, iner, residual, start)
+                timings.residual += time.perf_counter() - clock
+                yield CompensatedPiece(t, q, dq, ddq, residual, {st: parts[st] for st in stages})
+                if self.progress is not None:
+                    self.progress(stats.count, total)
+            if isinstance(self.path, str | Path) and reader.mcap_log is not None:
+                warnings += reader.mcap_log.notes  # known once the recording has been read
+            beyond = beyond_note(reader.columns, model) if isinstance(self.path, str | Path) else None
+            if beyond is not None:
+                warnings.append(beyond)
+        if offsets is not None and offsets.warning(model) is not None:
+            warnings.append(offsets.warning(model))
+        scale_warning = None if scales is None else scales.warning()
+        if scale_warning is not None:
+            warnings.append(scale_warning)
+        timings.wall = time.perf_counter() - began
+        self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
+                                         derivatives=self.tuning.as_dict(), timings=timings,
+                                         sensor_offset=None if offsets is None else offsets.solve(),
+                                         axis_scale=None if scales is None else
+                                         [None if not np.isfinite(v) else float(v) for v in scales.scales()])
+
+    def table_metadata(self) -> dict[str, str]:
+        """The residual table's Parquet metadata (known once iteration has begun: the filter is tuned then)."""
+        assert self.tuning is not None, "the metadata is known once the stream has begun"
+        return residual_metadata(self.tuning.as_dict())
+
+    @staticmethod
+    def table_columns(piece: CompensatedPiece, stage_columns: bool = False) -> dict[str, np.ndarray]:
+        """The residual table's columns for one piece (`ftcollide.io.residual.residual_columns`)."""
+        return residual_columns(piece.t, piece.q, piece.residual, piece.parts, stage_columns)
+
+
+def rows_for(model: RobotModel) -> int:
+    """Samples per chunk for this model: the default for six joints, fewer for more (memory grows with both)."""
+    return max(1024, DEFAULT_CHUNK_ROWS * 6 // max(model.n_joints, 6))
+
+
+def compensate_log(
+    path: str | Path,
+    model: RobotModel,
+    options: CompensationOptions = CompensationOptions(),
+    out: str | Path | None = None,
+    angles: str = "rad",
+    keep: bool = False,
+    progress: Callable[[int, int | None], None] | None = None,
+    chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    mcap: StreamOptions | None = None,
+    stage_columns: bool = False,
+) -> CompensationResult:
+    """Compensate a whole log, streaming it, and write the residual table.
+
+    Args:
+        path: the log (CSV, Parquet or MCAP).
+        model: the robot.
+        options: stages, bias, derivative window, backend.
+        out: residual table to write (``.parquet`` or ``.csv``), whole or not at all.
+        angles: unit of the joint columns, ``"rad"`` or ``"deg"``.
+        keep: also return the residual table in memory (for small logs), with every stage's columns.
+        progress: called with (samples done, total or None) after each chunk.
+        stage_columns: write the gravity and inertia predictions too (`ftcollide.io.residual.residual_columns`).
+
+    Raises:
+        InputError: bad log or options (nothing is written).
+    """
+    began = time.perf_counter()
+    # pieces as large as the writer's row groups: a piece costs the main thread about half a millisecond
+    # (building its table, handing it on), which a stream to detection saves back and this does not
+    stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress, piece_rows=GROUP_ROWS)
+    if out is not None:
+        refuse_overwriting_inputs([out], [path, mcap.wrench_file if mcap is not None else None])
+    writer_fn = ResidualWriter(out, stream.table_metadata) if out is not None else None
+    kept: list[dict[str, np.ndarray]] = []
+    with writer_fn if writer_fn is not None else contextlib.nullcontext() as write:
+        for piece in stream:
+            clock = time.perf_counter()
+            if write is not None:
+                write(stream.table_columns(piece, stage_columns))
+            if keep:
+                kept.append(stream.table_columns(piece, stage_columns=True))
+            stream.timings.table += time.perf_counter() - clock
+    result = stream.result
+    if writer_fn is not None:  # the writer's share (its wait was counted in the table time: taken out)
+        result.timings.write, result.timings.write_wait = writer_fn.busy, writer_fn.waited
+        result.timings.table -= writer_fn.waited
+    result.timings.wall = time.perf_counter() - began  # the whole call, the last write and the rename included
+    if keep and kept:
+        result.residual = {k: np.concatenate([np.asarray(p[k]) for p in kept]) for k in kept[0]}
+    return result
