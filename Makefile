@@ -5,7 +5,9 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 DEMO    := demo-out
 
-.PHONY: tables install demo test lint bench samples clean
+TYPES   := build/types
+
+.PHONY: tables install demo test check lint bench samples clean
 
 # `make` alone reproduces the paper's tables (a few minutes); `make demo` and `make test` are the quick ones.
 tables: $(STAMP)
@@ -27,14 +29,24 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/pytest
 
+# the edit loop: every test but the slow ones (subprocesses, Dask, simulations, calibrations)
+check: $(STAMP)
+	$(BIN)/pytest -m "not slow"
+
+# ruff, then mypy on the package as it installs: ftcollide is pipeline/ with cli/ inside it, so mypy reads
+# a tree of links with those names (it names a module by its folder)
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	rm -rf $(TYPES) && mkdir -p $(TYPES)/ftcollide
+	for f in pipeline/*.py pipeline/*/; do ln -s "$(CURDIR)/$${f%/}" $(TYPES)/ftcollide/; done
+	ln -s "$(CURDIR)/cli" $(TYPES)/ftcollide/cli
+	cd $(TYPES) && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p ftcollide
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
 
 clean:
-	rm -rf $(VENV) $(DEMO) .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO) $(TYPES) .pytest_cache .ruff_cache .mypy_cache
 
 samples: $(STAMP)
 	$(BIN)/python samples/make_samples.py

@@ -17,6 +17,7 @@ import pyarrow.parquet as pq
 
 from ftcollide.robot.load import load_model
 from ftcollide.robot.model import frozen
+from ftcollide.run import RunOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 AUBO = ROOT / "samples" / "models" / "aubo_i5.toml"
@@ -93,7 +94,6 @@ def _tuning_on_meshes(recordings: int) -> None:
     from ftcollide.sim.campaigns import moving_contacts
     from ftcollide.stages.compensate import CompensationOptions
     from ftcollide.stages.derivatives import DerivativeOptions
-    from ftcollide.stages.detect import DetectionOptions
     from ftcollide.stages.locate import LocateOptions
 
     panda = ROOT / "samples/robots/panda/example-robot-data/robots/panda_description/urdf/panda.urdf"
@@ -109,9 +109,9 @@ def _tuning_on_meshes(recordings: int) -> None:
                 pq.write_table(pa.table(rec.columns), log)
                 _truth_csv(rec, truth)
                 for key, opts in (("fixed", DerivativeOptions(0.05, 3)), ("auto", DerivativeOptions())):
-                    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(),
-                                              compensation=CompensationOptions(derivatives=opts))
-                    evaluate(report, read_truth(truth, model), model)
+                    report, *_ = locate_input(log, model, RunOptions(locate=LocateOptions(),
+                                                                     compensation=CompensationOptions(derivatives=opts)))
+                    report = evaluate(report, read_truth(truth, model), model)
                     errors[key] += [e["distance_error"] for e in report["events"] if e.get("distance_error")
                                     is not None]
             a, f = (1000 * np.asarray(errors[k]) for k in ("auto", "fixed"))
@@ -131,13 +131,13 @@ def _campaign_rows(model, log: Path, truth: Path, kinds: dict[str, str], label: 
     from ftcollide.run import locate_input
     from ftcollide.stages.compensate import CompensationOptions
     from ftcollide.stages.derivatives import DerivativeOptions
-    from ftcollide.stages.detect import DetectionOptions
     from ftcollide.stages.locate import LocateOptions
 
     for mode, causal in (("offline", False), ("causal", True)):
         comp = CompensationOptions(derivatives=DerivativeOptions(causal=causal))
-        report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0), compensation=comp)
-        summary = evaluate(report, read_truth(truth, model), model)
+        report, *_ = locate_input(log, model, RunOptions(locate=LocateOptions(draws=0), compensation=comp))
+        report = evaluate(report, read_truth(truth, model), model)
+        summary = report["summary"]
         by_kind: dict[str, dict[str, list]] = {}
         for e in report["events"]:
             if e.get("truth_id") is None:
@@ -167,7 +167,6 @@ def bench_causal(quick: bool) -> None:
     from ftcollide.sim.simulate import simulate
     from ftcollide.stages.compensate import CompensationOptions
     from ftcollide.stages.derivatives import DerivativeOptions
-    from ftcollide.stages.detect import DetectionOptions
     from ftcollide.stages.locate import LocateOptions
 
     n = 20 if quick else 100
@@ -196,7 +195,7 @@ def bench_causal(quick: bool) -> None:
         pq.write_table(pa.table(rec.columns), tmp / "free.parquet")
         for mode, causal in (("offline", False), ("causal", True)):
             comp = CompensationOptions(derivatives=DerivativeOptions(causal=causal))
-            report, *_ = locate_input(tmp / "free.parquet", model, DetectionOptions(), LocateOptions(draws=0),
-                                      compensation=comp)
+            report, *_ = locate_input(tmp / "free.parquet", model, RunOptions(locate=LocateOptions(draws=0),
+                                                                              compensation=comp))
             print(f"  contact-free motion, {free_s / 60:.0f} min, q only, {mode}: {len(report['events'])} false "
                   f"alarms (on-level {report['thresholds']['on_n']:.2f} N; {report['derivatives']['note']})")

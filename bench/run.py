@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 from ftcollide.robot import kernels  # noqa: E402
 from ftcollide.robot.dynamics import base_wrench_parts  # noqa: E402
 from ftcollide.robot.load import load_model  # noqa: E402
+from ftcollide.run import RunOptions  # noqa: E402
 from ftcollide.stages.compensate import CompensationOptions  # noqa: E402
 from ftcollide.stages.derivatives import DerivativeOptions, savgol_derivatives  # noqa: E402
 from ftcollide.stages.detect import DetectionOptions  # noqa: E402
@@ -594,7 +595,6 @@ def bench_localization(model, quick: bool) -> None:
 
     from ftcollide.run import locate_input
     from ftcollide.sim.simulate import Contact, SensorModel, exposed_contacts, simulate, sine_motion
-    from ftcollide.stages.detect import DetectionOptions
     from ftcollide.stages.locate import LocateOptions
 
     sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02),
@@ -612,7 +612,7 @@ def bench_localization(model, quick: bool) -> None:
         q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.6)
         rec = simulate(model, t, q, dq, ddq, [], sensor, rng, encoder_step=encoder)
         pq.write_table(pa.table(rec.columns), tmp / "free.parquet")
-        report, *_ = locate_input(tmp / "free.parquet", model, DetectionOptions(), LocateOptions(draws=0))
+        report, *_ = locate_input(tmp / "free.parquet", model, RunOptions(locate=LocateOptions(draws=0)))
         print(f"  contact-free motion, {free_s / 60:.0f} min: {len(report['events'])} false alarms "
               f"(on-level {report['thresholds']['on_n']:.2f} N)")
 
@@ -636,7 +636,7 @@ def bench_localization(model, quick: bool) -> None:
                 ("collide (plateau mean in the link frame)", LocateOptions(draws=0), None),
                 ("collide, derivative filter fixed at 50 ms", LocateOptions(draws=0), fixed),
                 ("paper's method (one sample, at the peak)", LocateOptions(draws=0, plateau=1.0), None)):
-            report, *_ = locate_input(tmp / "contacts.parquet", model, DetectionOptions(), opts, compensation=comp)
+            report, *_ = locate_input(tmp / "contacts.parquet", model, RunOptions(locate=opts, compensation=comp))
             rows[name] = _score(model, report, rec.truth)
         print(f"  {len(contacts)} pushes of 20-80 N during motion, each 0.3 s:")
         base = rows["paper's method (one sample, at the peak)"]
@@ -703,8 +703,9 @@ def bench_mesh_localization(quick: bool) -> None:
                 pacsv.write_csv(pa.table({k: [r[k] for r in rec.truth] for k in rec.truth[0]}), truth)
                 rows = {}
                 for label, m in (("on the mesh triangles", model), ("on bounding primitives", stand_in)):
-                    report, *_ = locate_input(log, m, DetectionOptions(), LocateOptions())
-                    s = evaluate(report, read_truth(truth, m), m)
+                    report, *_ = locate_input(log, m, RunOptions())
+                    report = evaluate(report, read_truth(truth, m), m)
+                    s = report["summary"]
                     err = np.array([e["distance_error"] for e in report["events"] if e.get("distance_error")
                                     is not None])
                     sig = np.array([e["uncertainty_m"] for e in report["events"] if e.get("distance_error")

@@ -32,6 +32,7 @@ from ftcollide.robot.dynamics import base_wrench, from_sensor_frame, kane_joint_
 from ftcollide.robot.kinematics import forward_kinematics  # noqa: E402
 from ftcollide.robot.load import load_model  # noqa: E402
 from ftcollide.robot.model import RobotModel  # noqa: E402
+from ftcollide.run import RunOptions  # noqa: E402
 from ftcollide.sim.simulate import (  # noqa: E402
     RECTANGLE_Q0,
     RECTANGLE_SIDES,
@@ -490,8 +491,9 @@ def hung_weights(model: RobotModel, tmp: Path) -> list[dict]:
         pacsv.write_csv(pa.Table.from_pylist(rec.truth), truth)
         found = {}
         for method, plateau in (("collide", 0.7), ("one sample", 1.0)):
-            res = run_pipeline(log, model, tmp / f"out-{p_i}-{plateau}", truth=truth, mcap=False,
-                               locate=LocateOptions(contact="pull", plateau=plateau, draws=0))
+            res = run_pipeline(log, model, tmp / f"out-{p_i}-{plateau}", truth=truth,
+                               options=RunOptions(events_mcap=False, locate=LocateOptions(contact="pull",
+                                                                                          plateau=plateau, draws=0)))
             found[method] = {e["truth_id"]: e for e in res.report["events"] if e.get("truth_id") is not None}
         for c in contacts:
             e = found["collide"].get(c.id)

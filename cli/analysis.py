@@ -4,34 +4,32 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import typer
 from rich.table import Table
 
+from ftcollide.stages.events import EventsDocument
+
 from .app import app, err, log_progress, out, progress_bar, user_errors, warn, warn_later
 from .options import (
-    CausalOpt,
-    DerivOrderOpt,
-    DerivWindowOpt,
-    JointDelayOpt,
-    JointTopicOpt,
+    COMPENSATE_FLAGS,
+    LOG_FLAGS,
+    STAGE_FLAGS,
     LogArg,
     ModelOpt,
     SensorMountOpt,
     SensorPoseOpt,
     SensorSignOpt,
-    StageArgs,
     StageColumnsOpt,
-    WrenchFileOpt,
-    WrenchTopicOpt,
-    derivative_options,
     robot_from_options,
-    with_stage_options,
+    run_options,
+    with_flags,
 )
 
 
 @app.command()
+@with_flags(COMPENSATE_FLAGS)
 def compensate(
     log: LogArg,
     model: ModelOpt,
@@ -39,45 +37,26 @@ def compensate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    angles: Annotated[str, typer.Option(help="Unit of the joint columns: rad or deg.")] = "rad",
-    stages: Annotated[str, typer.Option(help="Stages to subtract, comma-separated.")] = "bias,gravity,inertia",
-    bias: Annotated[
-        tuple[float, float, float, float, float, float] | None,
-        typer.Option(metavar="FX FY FZ MX MY MZ", help="Known sensor offset (N, N·m); estimated when absent."),
-    ] = None,
-    bias_window: Annotated[float, typer.Option(help="Rest window at the start for the bias (s).")] = 0.5,
-    deriv_window: DerivWindowOpt = "auto",
-    deriv_order: DerivOrderOpt = "auto",
-    causal: CausalOpt = False,
     stage_columns: StageColumnsOpt = False,
-    threads: Annotated[int, typer.Option(help="Threads for the dynamics kernel.")] = 1,
-    joint_topic: JointTopicOpt = None,
-    wrench_topic: WrenchTopicOpt = None,
-    joint_delay: JointDelayOpt = 0.0,
-    wrench_file: WrenchFileOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
+    given: dict | None = None,  # the values of COMPENSATE_FLAGS (with_flags)
 ) -> None:
     """Subtract sensor bias, gravity and inertia from a log; write the residual table.
 
     Example:
 
         collide compensate samples/logs/demo.parquet \\
-            -m samples/models/aubo_i5.urdf -o residual.parquet
+            -m samples/models/aubo_i5.toml -o residual.parquet
     """
-    from ftcollide.io.logs import WRENCH_COLUMNS, StreamOptions
-    from ftcollide.stages.compensate import CompensationOptions, compensate_log
+    from ftcollide.contract import WRENCH_COLUMNS
+    from ftcollide.stages.compensate import compensate_log
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
-        options = CompensationOptions(
-            stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
-            bias=bias, bias_window_s=bias_window,
-            derivatives=derivative_options(deriv_window, deriv_order, causal), threads=threads,
-        )
+        options = run_options(given, COMPENSATE_FLAGS)
         with progress_bar("compensating", not as_json) as update:
-            result = compensate_log(log, robot, options, out=output, angles=angles, progress=update,
-                                    mcap=StreamOptions(joint_topic, wrench_topic, joint_delay, wrench_file),
-                                    stage_columns=stage_columns)
+            result = compensate_log(log, robot, options.compensation, out=output, progress=update,
+                                    read=options.read, stage_columns=stage_columns)
     for w in result.warnings:
         warn(w)
     if as_json:
@@ -107,7 +86,7 @@ def compensate(
 
 
 @app.command()
-@with_stage_options
+@with_flags(LOG_FLAGS)
 def locate(
     log: Annotated[Path, typer.Argument(metavar="LOG", help="Residual table of `collide compensate`, or a raw log.")],
     model: ModelOpt,
@@ -116,9 +95,8 @@ def locate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    wrench_file: WrenchFileOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
-    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
+    given: dict | None = None,  # the values of LOG_FLAGS (with_flags)
 ) -> None:
     """Detect collision events and locate each contact point on the link surfaces.
 
@@ -132,9 +110,7 @@ def locate(
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
-        compensation, detect_options, locate_options = shared.options()
-        report, *_ = locate_input(log, robot, detect_options, locate_options, compensation, angles=shared.angles,
-                                  mcap=shared.streams(wrench_file), baseline=shared.baseline())
+        report, *_ = locate_input(log, robot, run_options(given, LOG_FLAGS))
         write_report(report, output, output.with_suffix(".csv"))
     if as_json:
         print(json.dumps(report, indent=2))
@@ -157,7 +133,7 @@ def locate(
 
 
 @app.command()
-@with_stage_options
+@with_flags(LOG_FLAGS)
 def run(
     log: LogArg,
     model: ModelOpt,
@@ -166,10 +142,9 @@ def run(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    wrench_file: WrenchFileOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
     stage_columns: StageColumnsOpt = False,
-    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
+    given: dict | None = None,  # the values of LOG_FLAGS (with_flags)
 ) -> None:
     """The whole pipeline: compensate, detect, locate, evaluate, report.
 
@@ -187,12 +162,9 @@ def run(
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
-        compensation, detection, locate_options = shared.options()
+        options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, stage_columns=stage_columns)
         with progress_bar("compensating and locating", True) as update:
-            result = run_pipeline(log, robot, out_dir, truth, compensation, detection, locate_options,
-                                  angles=shared.angles, mcap=not no_mcap, progress=update, model_path=str(model),
-                                  mcap_options=shared.streams(wrench_file), baseline=shared.baseline(),
-                                  stage_columns=stage_columns)
+            result = run_pipeline(log, robot, out_dir, truth, options, progress=update, model_path=str(model))
     for w in result.compensation.warnings:
         warn(w)
     _print_summary(result.report)
@@ -200,7 +172,7 @@ def run(
 
 
 @app.command()
-@with_stage_options
+@with_flags(STAGE_FLAGS)
 def batch(
     inputs: Annotated[list[str], typer.Argument(metavar="INPUTS", help="Logs: files, folders (searched recursively) "
                                                 "or glob patterns.")],
@@ -220,7 +192,7 @@ def batch(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    shared: StageArgs | None = None,  # the options of STAGE_PARAMETERS (with_stage_options)
+    given: dict | None = None,  # the values of STAGE_FLAGS (with_flags)
 ) -> None:
     """Process many logs as `collide run` would, in parallel on Dask, and write a fleet table and report.
 
@@ -235,13 +207,12 @@ def batch(
 
     Inputs may also be glob patterns, quoted: 'archive/2026-*/**/*.mcap'.
     """
-    from ftcollide.batch import BatchOptions, run_batch
+    from ftcollide.batch import run_batch
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
-        compensation, detection, locate_options = shared.options()
-        options = BatchOptions(compensation, detection, locate_options, shared.angles, keep_residual, with_mcap,
-                               shared.streams(), shared.baseline(), stage_columns)
+        options = run_options(given, STAGE_FLAGS, residual=keep_residual, events_mcap=with_mcap,
+                              stage_columns=stage_columns)
         with log_progress() as update:
             result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
     err.print(f"ran: {result.mode}", markup=False, highlight=False)
@@ -288,7 +259,8 @@ def report(
         timeline = residual_timeline(source, robot)
         truth_table = read_truth(truth, robot) if truth is not None else None
         if truth_table is not None:
-            for w in evaluate(doc, truth_table, robot, span=(timeline.t0, timeline.t_last)).get("warnings", []):
+            doc = evaluate(doc, truth_table, robot, span=(timeline.t0, timeline.t_last))
+            for w in doc["summary"].get("warnings", []):
                 warn_later(w)
         write_report_folder(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
                       residual_path=source)
@@ -296,7 +268,7 @@ def report(
     out.print(f"report: {out_dir / 'report.html'}")
 
 
-def _read_events(path: Path) -> dict:
+def _read_events(path: Path) -> EventsDocument:
     from ftcollide.errors import InputError
 
     try:
@@ -318,10 +290,10 @@ def _read_events(path: Path) -> dict:
         missing = [k for k in required if not isinstance(e, dict) or k not in e]
         if missing:
             raise InputError(path, f"events[{i}]", f"an event with {', '.join(missing)}")
-    return doc
+    return cast(EventsDocument, doc)  # checked above: the fields the report reads
 
 
-def _print_summary(report: dict) -> None:
+def _print_summary(report: EventsDocument) -> None:
     from ftcollide.report.documents import summary_rows
 
     table = Table(title="Summary", title_justify="left", show_header=False)

@@ -18,6 +18,8 @@ from ftcollide import __version__
 from ftcollide.errors import CollideError
 from ftcollide.memory import retain_freed_memory
 
+from .options import for_command_line
+
 
 def _plain_help_labels() -> None:
     """Help without Typer's ``<bool>`` beside flags and ``{LOG}`` in the usage line: ``--json`` and ``LOG``.
@@ -32,14 +34,14 @@ def _plain_help_labels() -> None:
         def display_type_rich(self, ctx):
             return None if self.is_flag or self.count else option_type(self, ctx)
 
-        core.TyperOption.display_type_rich = display_type_rich
+        core.TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
     if hasattr(core.TyperArgument, "_usage_display_name"):
         def usage_name(self) -> str:
             name = self.display_name_raw.upper()
             name = name if self.required else f"[{name}]"
             return name + ("..." if self.nargs != 1 else "")
 
-        core.TyperArgument._usage_display_name = usage_name
+        core.TyperArgument._usage_display_name = usage_name  # type: ignore[method-assign]
 
 
 _plain_help_labels()
@@ -59,13 +61,14 @@ err = Console(stderr=True)
 
 
 def fail(exc: CollideError) -> None:
-    err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+    """The error as one line on stderr (options named by their flags), and exit status 2."""
+    err.print(f"error: {for_command_line(str(exc))}", markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(2)
 
 
 def warn(message: str) -> None:
     """One line on stderr, never styled: warnings are read by people and scripts alike."""
-    err.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+    err.print(f"warning: {for_command_line(message)}", markup=False, highlight=False, soft_wrap=True)
 
 
 _pending: list[str] = []
@@ -103,7 +106,10 @@ def progress_bar(label: str, enabled: bool):
         task = bar.add_task(label, total=None)
 
         def update(done: int, total: int | None, stage: str | None = None) -> None:
-            bar.update(task, completed=done, total=total, **({"description": stage} if stage else {}))
+            if stage:
+                bar.update(task, completed=done, total=total, description=stage)
+            else:
+                bar.update(task, completed=done, total=total)
 
         yield update
 

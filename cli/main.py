@@ -12,9 +12,13 @@ from __future__ import annotations
 import signal
 import sys
 import warnings
+from typing import TYPE_CHECKING
 
 from . import analysis, tools  # noqa: F401  (registers the commands, in --help order)
 from .app import app, err
+
+if TYPE_CHECKING:
+    import click
 
 SIGNAL_EXIT = {signal.SIGTERM: 143, signal.SIGHUP: 129}
 
@@ -44,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     import typer
 
     # Typer may carry its own copy of click: take its exception classes from what it raises
-    usage_error = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+    usage_error: type[click.UsageError] = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
     for sig in SIGNAL_EXIT:
         signal.signal(sig, _stop)
     warnings.simplefilter("ignore")  # numpy's and scipy's warnings are not the user's business: results say it

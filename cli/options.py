@@ -1,16 +1,34 @@
-"""Options the commands share: the model and sensor mount, and the stage options of `locate`, `run`, `batch`."""
+"""The command line's options: each flag names the library option field it sets, and takes its default there.
+
+The library's option objects (`ftcollide.RunOptions` and the stage options in
+it) hold every default once. A `Flag` says which field a flag sets and how
+its text becomes the field's value; `with_flags` gives a command those flags
+and hands it the `RunOptions` they make. `FIELD_FLAGS` maps each field to
+its flag, so that a library message naming ``detection.k_on`` reaches the
+user as ``--k-on`` (`for_command_line`), in this one place.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import re
+from collections.abc import Callable, Mapping
 from inspect import Parameter, signature
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from ftcollide.io.logs import ReadOptions
+from ftcollide.run import RunOptions
+from ftcollide.stages.baseline import BaselineOptions
+from ftcollide.stages.compensate import CompensationOptions
+from ftcollide.stages.derivatives import DerivativeOptions
+from ftcollide.stages.detect import DetectionOptions
+from ftcollide.stages.locate import LocateOptions
+
 if TYPE_CHECKING:
-    from ftcollide.io.logs import StreamOptions
     from ftcollide.robot.model import RobotModel
 
 
@@ -29,167 +47,234 @@ SensorMountOpt = Annotated[
 SensorSignOpt = Annotated[
     int | None, typer.Option("--sensor-sign", help="-1 for a sensor reporting the opposite sign.")
 ]
-
-
-# -- options shared by the commands that run a stage ---------------------------
-AnglesOpt = Annotated[str, typer.Option(help="Unit of the joint columns of a raw log: rad or deg.")]
-ThresholdOpt = Annotated[float | None, typer.Option(help="Absolute on-level of |f| (N); default k_on x noise.")]
-ThresholdOffOpt = Annotated[float | None, typer.Option(help="Absolute off-level of |f| (N).")]
-KOnOpt = Annotated[float, typer.Option(help="Automatic on-level in units of the force noise.")]
-KOffOpt = Annotated[float, typer.Option(help="Automatic off-level in units of the force noise.")]
-MomentThresholdOpt = Annotated[float | None, typer.Option(help="Also trigger on |m| above this (N·m).")]
-MinDurationOpt = Annotated[float, typer.Option(help="Least time above the on-level (s).")]
-MergeGapOpt = Annotated[float, typer.Option(help="Events closer than this are merged (s).")]
-QuietWindowOpt = Annotated[float, typer.Option(help="Contact-free window at the start for the noise (s).")]
-NoiseOpt = Annotated[
-    tuple[float, float, float, float, float, float] | None,
-    typer.Option(metavar="SFX SFY SFZ SMX SMY SMZ", help="Known residual noise σ per axis (N, N·m)."),
-]
-ContactOpt = Annotated[str, typer.Option(help="push: first entry along the force; pull: last exit.")]
-PlateauOpt = Annotated[float, typer.Option(help="Samples with |f| >= plateau x peak form the wrench.")]
-MinForceOpt = Annotated[float, typer.Option(help="Below this force (N) no point is given.")]
-MaxPitchOpt = Annotated[float, typer.Option(help="Above this |pitch| (m) no point is given.")]
-MissToleranceOpt = Annotated[float, typer.Option(help="Largest line-to-surface distance (m) for a point.")]
-DrawsOpt = Annotated[int, typer.Option(help="Monte Carlo draws for the uncertainty (0: skip).")]
-BiasWindowOpt = Annotated[float, typer.Option(help="Rest window at the start for the sensor bias (s).")]
-DerivWindowOpt = Annotated[str, typer.Option(metavar="SECONDS|auto", help="Savitzky-Golay window for dq/ddq from "
-                                             "q (s); auto: the one that leaves the least residual on the log's "
-                                             "motion.")]
-DerivOrderOpt = Annotated[str, typer.Option(metavar="ORDER|auto", help="Savitzky-Golay polynomial order; auto: "
-                                            "tuned with the window.")]
 StageColumnsOpt = Annotated[bool, typer.Option("--stage-columns", help="Also write each stage's prediction "
                                                "(gravity_fx … inertia_mz) to the residual table, for diagnosis.")]
-CausalOpt = Annotated[bool, typer.Option("--causal", help="Past samples only, as a monitor beside the robot: "
-                                         "one-sided derivatives, and each event's alarm time t_alarm.")]
-ThreadsOpt = Annotated[int, typer.Option(help="Threads for the dynamics kernel.")]
-BiasOpt = Annotated[
-    tuple[float, float, float, float, float, float] | None,
-    typer.Option(metavar="FX FY FZ MX MY MZ", help="Known sensor offset at the start (N, N·m); estimated when "
-                 "absent."),
-]
+
+Six = tuple[float, float, float, float, float, float]
 
 
-BiasModeOpt = Annotated[str, typer.Option(help="track: follow the sensor's drift, tell steps and payloads from "
-                                          "contacts; constant: the bias of the start throughout.")]
-MaxContactOpt = Annotated[float, typer.Option(help="A change lasting this long is a baseline shift or a payload, "
-                                              "not a contact (s).")]
-PayloadLinkOpt = Annotated[str | None, typer.Option(help="The link a payload rides on (default: the last "
-                                                    "revolute joint's child).")]
+def _auto(value: object) -> str:
+    """A field's value as a flag's text: None (tuned on the log) is ``auto``."""
+    return "auto" if value is None else str(value)
 
 
-JointTopicOpt = Annotated[str | None, typer.Option(help="MCAP topic of the joint states (default: by schema).")]
-WrenchTopicOpt = Annotated[str | None, typer.Option(help="MCAP topic of the wrench (default: by schema).")]
-JointDelayOpt = Annotated[float, typer.Option(help="How late the joint timestamps are against the wrench's (s).")]
-WrenchFileOpt = Annotated[Path | None, typer.Option(help="Separate wrench log (t, fx..mz); LOG is then the joint log.")]
-
-
-# name, type (with its Typer option), default: the same in `locate`, `run` and `batch`
-STAGE_PARAMETERS = (
-    ("angles", AnglesOpt, "rad"),
-    ("threshold", ThresholdOpt, None),
-    ("threshold_off", ThresholdOffOpt, None),
-    ("k_on", KOnOpt, 8.0),
-    ("k_off", KOffOpt, 4.0),
-    ("moment_threshold", MomentThresholdOpt, None),
-    ("min_duration", MinDurationOpt, 0.005),
-    ("merge_gap", MergeGapOpt, 0.05),
-    ("quiet_window", QuietWindowOpt, 0.5),
-    ("noise", NoiseOpt, None),
-    ("contact", ContactOpt, "push"),
-    ("plateau", PlateauOpt, 0.7),
-    ("min_force", MinForceOpt, 3.0),
-    ("max_pitch", MaxPitchOpt, 0.05),
-    ("miss_tolerance", MissToleranceOpt, 0.02),
-    ("draws", DrawsOpt, 200),
-    ("bias_window", BiasWindowOpt, 0.5),
-    ("deriv_window", DerivWindowOpt, "auto"),
-    ("deriv_order", DerivOrderOpt, "auto"),
-    ("causal", CausalOpt, False),
-    ("threads", ThreadsOpt, 1),
-    ("bias", BiasOpt, None),
-    ("bias_mode", BiasModeOpt, "track"),
-    ("max_contact", MaxContactOpt, 10.0),
-    ("payload_link", PayloadLinkOpt, None),
-    ("joint_topic", JointTopicOpt, None),
-    ("wrench_topic", WrenchTopicOpt, None),
-    ("joint_delay", JointDelayOpt, 0.0),
-)
-
-
-class StageArgs:
-    """The shared stage options of one command line, turned into the pipeline's option objects."""
-
-    def __init__(self, **values) -> None:
-        self.__dict__.update(values)
-
-    def options(self):
-        """``(CompensationOptions, DetectionOptions, LocateOptions)``."""
-        from ftcollide.stages.compensate import CompensationOptions
-        from ftcollide.stages.detect import DetectionOptions
-        from ftcollide.stages.locate import LocateOptions
-
-        return (
-            CompensationOptions(bias=self.bias, bias_window_s=self.bias_window, threads=self.threads,
-                                derivatives=derivative_options(self.deriv_window, self.deriv_order, self.causal)),
-            DetectionOptions(threshold_n=self.threshold, threshold_off_n=self.threshold_off, k_on=self.k_on,
-                             k_off=self.k_off, moment_threshold_nm=self.moment_threshold,
-                             min_duration_s=self.min_duration, merge_gap_s=self.merge_gap,
-                             quiet_window_s=self.quiet_window, noise=self.noise),
-            LocateOptions(contact=self.contact, plateau=self.plateau, min_force_n=self.min_force,
-                          max_pitch_m=self.max_pitch, miss_tolerance_m=self.miss_tolerance, draws=self.draws),
-        )
-
-    def baseline(self):
-        """The `BaselineOptions` of these options."""
-        from ftcollide.stages.baseline import BaselineOptions
-
-        return BaselineOptions(mode=self.bias_mode, max_contact_s=self.max_contact, payload_link=self.payload_link)
-
-    def streams(self, wrench_file: Path | None = None) -> StreamOptions:
-        from ftcollide.io.logs import StreamOptions
-
-        return StreamOptions(self.joint_topic, self.wrench_topic, self.joint_delay, wrench_file)
-
-
-def derivative_options(window: str, order: str = "auto", causal: bool = False):
-    """`DerivativeOptions` from ``--deriv-window``, ``--deriv-order`` (a number or ``auto``) and ``--causal``."""
-    from ftcollide.errors import InputError
-    from ftcollide.stages.derivatives import DerivativeOptions
-
-    def parse(name: str, text: str, kind, expected: str):
+def _number_or_auto(kind: type, field: str, expected: str) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
         if str(text).strip().lower() == "auto":
             return None
         try:
             return kind(text)
         except ValueError:
-            raise InputError(name, "", f"{expected} or auto, got {text!r}") from None
+            from ftcollide.errors import OptionError
 
-    return DerivativeOptions(parse("--deriv-window", window, float, "a window in seconds"),
-                             parse("--deriv-order", order, int, "an integer order"), causal)
+            raise OptionError(field, f"{expected} or auto, got {text!r}") from None
+    return parse
 
 
-def with_stage_options(command):
-    """Give ``command`` the shared stage options; it receives them as one `StageArgs` named ``shared``.
+def _as_is(value: Any) -> Any:
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Flag:
+    """One flag: its parameter name (Typer spells it ``--name-with-dashes``), its Typer type, and the library
+    option field it sets (``group.field`` of `RunOptions`; ``compensation.derivatives.window_s`` nests).
+
+    ``shown`` turns the field's default into the flag's; ``parsed`` the flag's value into the field's;
+    ``defaults`` makes the object whose fields hold the defaults.
+    """
+
+    name: str
+    kind: Any
+    field: str
+    shown: Callable[[Any], Any] = _as_is
+    parsed: Callable[[Any], Any] = _as_is
+    defaults: Callable[[], Any] = RunOptions
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+    @property
+    def default(self) -> Any:
+        value: Any = self.defaults()
+        for part in self.field.split("."):
+            value = getattr(value, part)
+        return self.shown(value)
+
+
+def option_type(kind: Any, help: str, **kw: Any) -> Any:  # noqa: A002 - Typer's own word
+    """``kind`` annotated with its Typer option: a `Flag`'s type."""
+    return Annotated[kind, typer.Option(help=help, **kw)]
+
+
+ANGLES = Flag("angles", option_type(str, "Unit of the joint columns of a raw log: rad or deg."), "read.angles")
+JOINT_TOPIC = Flag("joint_topic", option_type(str | None, "MCAP topic of the joint states (default: by schema)."),
+                   "read.joint_topic")
+WRENCH_TOPIC = Flag("wrench_topic", option_type(str | None, "MCAP topic of the wrench (default: by schema)."),
+                    "read.wrench_topic")
+WRENCH_FILE = Flag("wrench_file", option_type(Path | None,
+                                              "Separate wrench log (t, fx..mz); LOG is then the joint log."),
+                   "read.wrench_file")
+JOINT_DELAY = Flag("joint_delay", option_type(float, "How late the joint timestamps are against the wrench's (s)."),
+                   "read.joint_delay_s")
+DERIV_WINDOW = Flag(
+    "deriv_window",
+    option_type(str, "Savitzky-Golay window for dq/ddq from q (s); auto: the one that leaves the least residual "
+                "on the log's motion.", metavar="SECONDS|auto"),
+    "compensation.derivatives.window_s", _auto,
+    _number_or_auto(float, "derivatives.window_s", "a window in seconds"))
+DERIV_ORDER = Flag(
+    "deriv_order", option_type(str, "Savitzky-Golay polynomial order; auto: tuned with the window.",
+                               metavar="ORDER|auto"),
+    "compensation.derivatives.order", _auto, _number_or_auto(int, "derivatives.order", "an integer order"))
+CAUSAL = Flag("causal", Annotated[bool, typer.Option("--causal", help="Past samples only, as a monitor beside the "
+                                                     "robot: one-sided derivatives, and each event's alarm time "
+                                                     "t_alarm.")], "compensation.derivatives.causal")
+BIAS = Flag("bias", option_type(Six | None, "Known sensor offset at the start (N, N·m); estimated when absent.",
+                         metavar="FX FY FZ MX MY MZ"), "compensation.bias")
+BIAS_WINDOW = Flag("bias_window", option_type(float, "Rest window at the start for the sensor bias (s)."),
+                   "compensation.bias_window_s")
+THREADS = Flag("threads", option_type(int, "Threads for the dynamics kernel."), "compensation.threads")
+STAGES = Flag("stages", option_type(str, "Stages to subtract, comma-separated."), "compensation.stages", ",".join,
+              lambda text: tuple(s.strip() for s in text.split(",") if s.strip()))
+
+COMPENSATION_FLAGS = (BIAS_WINDOW, DERIV_WINDOW, DERIV_ORDER, CAUSAL, THREADS, BIAS)
+
+# the options `locate`, `run` and `batch` share, in --help order
+STAGE_FLAGS = (
+    ANGLES,
+    Flag("threshold", option_type(float | None, "Absolute on-level of |f| (N); default k_on x noise."),
+         "detection.threshold_n"),
+    Flag("threshold_off", option_type(float | None, "Absolute off-level of |f| (N)."), "detection.threshold_off_n"),
+    Flag("k_on", option_type(float, "Automatic on-level in units of the force noise."), "detection.k_on"),
+    Flag("k_off", option_type(float, "Automatic off-level in units of the force noise."), "detection.k_off"),
+    Flag("moment_threshold", option_type(float | None, "Also trigger on |m| above this (N·m)."),
+         "detection.moment_threshold_nm"),
+    Flag("min_duration", option_type(float, "Least time above the on-level (s)."), "detection.min_duration_s"),
+    Flag("merge_gap", option_type(float, "Events closer than this are merged (s)."), "detection.merge_gap_s"),
+    Flag("quiet_window", option_type(float, "Contact-free window at the start for the noise (s)."),
+         "detection.quiet_window_s"),
+    Flag("noise", option_type(Six | None, "Known residual noise σ per axis (N, N·m).",
+                              metavar="SFX SFY SFZ SMX SMY SMZ"),
+         "detection.noise"),
+    Flag("contact", option_type(str, "push: first entry along the force; pull: last exit."), "locate.contact"),
+    Flag("plateau", option_type(float, "Samples with |f| >= plateau x peak form the wrench."), "locate.plateau"),
+    Flag("min_force", option_type(float, "Below this force (N) no point is given."), "locate.min_force_n"),
+    Flag("max_pitch", option_type(float, "Above this |pitch| (m) no point is given."), "locate.max_pitch_m"),
+    Flag("miss_tolerance", option_type(float, "Largest line-to-surface distance (m) for a point."),
+         "locate.miss_tolerance_m"),
+    Flag("draws", option_type(int, "Monte Carlo draws for the uncertainty (0: skip)."), "locate.draws"),
+    *COMPENSATION_FLAGS,
+    Flag("bias_mode", option_type(str, "track: follow the sensor's drift, tell steps and payloads from contacts; "
+                           "constant: the bias of the start throughout."), "baseline.mode"),
+    Flag("max_contact", option_type(float, "A change lasting this long is a baseline shift or a payload, not a contact "
+                             "(s)."), "baseline.max_contact_s"),
+    Flag("payload_link", option_type(str | None, "The link a payload rides on (default: the last revolute joint's "
+                              "child)."), "baseline.payload_link"),
+    JOINT_TOPIC,
+    WRENCH_TOPIC,
+    JOINT_DELAY,
+)
+
+# `locate` and `run` read one log, which may come as two files
+LOG_FLAGS = (*STAGE_FLAGS, WRENCH_FILE)
+# `compensate`: how the log is read and compensated, nothing of detection
+COMPENSATE_FLAGS = (ANGLES, STAGES, *COMPENSATION_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_FILE)
+
+
+def _calibration() -> Any:
+    from types import SimpleNamespace
+
+    from ftcollide.stages.identify import CalibrationOptions
+
+    return SimpleNamespace(calibration=CalibrationOptions())
+
+
+# `calibrate`: how the logs are read, the derivative filter, the fit
+CALIBRATE_FLAGS = (
+    ANGLES, DERIV_WINDOW, DERIV_ORDER,
+    Flag("regularization", option_type(float, "Ridge toward the nominal model (relative)."),
+         "calibration.regularization",
+         defaults=_calibration),
+    Flag("outlier_k", option_type(float, "Reject samples beyond this many σ."), "calibration.outlier_k",
+         defaults=_calibration),
+    Flag("stride", option_type(int, "Use every k-th sample."), "calibration.stride", defaults=_calibration),
+)
+
+# fields the library names in its messages that are not among the flags above: the flags that set them
+OTHER_FLAGS = {
+    "sensor_pose": "--sensor-pose",
+    "sensor_mount": "--sensor-mount",
+    "sensor_sign": "--sensor-sign",
+    "derivatives.window_s": "--deriv-window",
+    "derivatives.order": "--deriv-order",
+    "engine": "--engine",
+    **{f"excitation.{field}": flag for field, flag in (
+        ("duration_s", "--duration"), ("rate_hz", "--rate"), ("harmonics", "--harmonics"), ("base_hz", "--base-hz"),
+        ("amplitude", "--amplitude"), ("candidates", "--candidates"), ("seed", "--seed"),
+        ("max_speed_rad_s", "--max-speed"))},
+    "scheduler": "--scheduler",
+}
+FIELD_FLAGS = {f.field: f.flag for f in COMPENSATE_FLAGS + LOG_FLAGS + CALIBRATE_FLAGS} | OTHER_FLAGS
+_NAMED = re.compile(r"`([A-Za-z_][\w.]*)(?:=([^`]*))?`")
+
+
+def for_command_line(message: str) -> str:
+    """A library message with each option field it names (```detection.k_on```, ```read.angles='deg'```)
+    written as the flag that sets it (``--k-on``, ``--angles deg``); fields without a flag stay as they are."""
+    def flag(m: re.Match[str]) -> str:
+        name = FIELD_FLAGS.get(m.group(1))
+        if name is None:
+            return m.group(0)
+        value = m.group(2)
+        return name if value is None else f"{name} {value.strip(chr(39) + chr(34))}"
+
+    return _NAMED.sub(flag, message)
+
+
+def run_options(values: Mapping[str, Any] | None, flags: tuple[Flag, ...], **outputs: Any) -> RunOptions:
+    """The `RunOptions` that the command line's ``values`` of ``flags`` make (flags not given and other
+    fields: their defaults).
+
+    ``outputs``: the fields of `RunOptions` itself that the command sets (``residual``, ``events_mcap``, …).
+    """
+    groups: dict[str, dict[str, Any]] = {}
+    for f in flags:
+        *path, leaf = f.field.split(".")
+        groups.setdefault(".".join(path), {})[leaf] = f.parsed((values or {}).get(f.name, f.default))
+    derivatives = DerivativeOptions(**groups.pop("compensation.derivatives", {}))
+    kinds = {"read": ReadOptions, "detection": DetectionOptions, "locate": LocateOptions,
+             "baseline": BaselineOptions}  # groups outside RunOptions (calibration) are the command's own
+    made: dict[str, Any] = {k: kinds[k](**v) for k, v in groups.items() if k in kinds}
+    made["compensation"] = CompensationOptions(derivatives=derivatives, **groups.get("compensation", {}))
+    return RunOptions(**made, **outputs)
+
+
+def with_flags(flags: tuple[Flag, ...]):
+    """Give a command ``flags``; it receives their values as one dict named ``given`` (see `run_options`).
 
     Typer reads a command's options from its signature and annotations, so
-    the wrapper presents the command's own parameters followed by the
-    shared ones, declared once in `STAGE_PARAMETERS`.
+    the wrapper presents the command's own parameters followed by the flags,
+    each with the library's default.
     """
-    sig = signature(command, eval_str=True)  # annotations as objects: a given __signature__ is not evaluated
-    own = [p for name, p in sig.parameters.items() if name != "shared"]
-    shared = [Parameter(name, Parameter.KEYWORD_ONLY, annotation=kind, default=default)
-              for name, kind, default in STAGE_PARAMETERS]
+    def decorate(command):
+        sig = signature(command, eval_str=True)  # annotations as objects: a given __signature__ is not evaluated
+        own = [p for name, p in sig.parameters.items() if name != "given"]
+        extra = [Parameter(f.name, Parameter.KEYWORD_ONLY, annotation=f.kind, default=f.default) for f in flags]
 
-    @functools.wraps(command)
-    def wrapper(**values):
-        shared = StageArgs(**{name: values.pop(name) for name, _, _ in STAGE_PARAMETERS})
-        return command(**values, shared=shared)
+        @functools.wraps(command)
+        def wrapper(**values):
+            given = {f.name: values.pop(f.name) for f in flags}
+            return command(**values, given=given)
 
-    wrapper.__signature__ = sig.replace(parameters=[*own, *shared])
-    annotations = {k: v for k, v in command.__annotations__.items() if k != "shared"}
-    wrapper.__annotations__ = annotations | {name: kind for name, kind, _ in STAGE_PARAMETERS}
-    del wrapper.__wrapped__  # Typer must see the wrapper's signature, not the command's
-    return wrapper
+        wrapper.__signature__ = sig.replace(parameters=[*own, *extra])
+        annotations = {k: v for k, v in command.__annotations__.items() if k != "given"}
+        wrapper.__annotations__ = annotations | {f.name: f.kind for f in flags}
+        del wrapper.__wrapped__  # Typer must see the wrapper's signature, not the command's
+        return wrapper
+
+    return decorate
 
 
 def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None) -> RobotModel:
@@ -199,6 +284,7 @@ def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_
     from .app import warn_later
 
     robot = load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
-    if robot.mount_warning():
-        warn_later(robot.mount_warning())
+    mount = robot.mount_warning()
+    if mount:
+        warn_later(mount)
     return robot

@@ -14,15 +14,16 @@ from ftcollide.errors import CollideError
 
 from .app import app, out, user_errors
 from .options import (
-    AnglesOpt,
-    DerivOrderOpt,
-    DerivWindowOpt,
+    CALIBRATE_FLAGS,
+    Flag,
     ModelOpt,
     SensorMountOpt,
     SensorPoseOpt,
     SensorSignOpt,
-    derivative_options,
+    option_type,
     robot_from_options,
+    run_options,
+    with_flags,
 )
 
 
@@ -64,6 +65,7 @@ def _fmt_num(v) -> str:
 
 
 @app.command()
+@with_flags(CALIBRATE_FLAGS)
 def calibrate(
     logs: Annotated[list[Path], typer.Argument(metavar="LOGS", help="Contact-free logs (CSV, Parquet or MCAP).")],
     model: ModelOpt,
@@ -72,15 +74,10 @@ def calibrate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    angles: AnglesOpt = "rad",
-    deriv_window: DerivWindowOpt = "auto",
-    deriv_order: DerivOrderOpt = "auto",
-    regularization: Annotated[float, typer.Option(help="Ridge toward the nominal model (relative).")] = 1e-9,
-    outlier_k: Annotated[float, typer.Option(help="Reject samples beyond this many σ.")] = 5.0,
-    stride: Annotated[int, typer.Option(help="Use every k-th sample.")] = 5,
     show_combinations: Annotated[bool, typer.Option(help="List the identifiable parameter combinations.")] = False,
     fit_mount: Annotated[bool, typer.Option("--fit-mount", help="Also fit the sensor origin's translation "
                                             "(the mount), in turn with the inertial parameters.")] = False,
+    given: dict | None = None,  # the values of CALIBRATE_FLAGS (with_flags)
 ) -> None:
     """Fit the robot's inertial parameters and the sensor bias to contact-free logs.
 
@@ -92,7 +89,7 @@ def calibrate(
             -m samples/models/aubo_i5.toml -o calibrated.toml
     """
     from ftcollide.atomic import write_text_atomic
-    from ftcollide.io.logs import WRENCH_COLUMNS
+    from ftcollide.contract import WRENCH_COLUMNS
     from ftcollide.robot.load import load_model
     from ftcollide.stages.compensate import CompensationOptions, compensate_log
     from ftcollide.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
@@ -101,16 +98,19 @@ def calibrate(
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
         if output.suffix.lower() != ".toml":
             raise CollideError(f"{output}: a model file ending in .toml")
-        options = CalibrationOptions(regularization=regularization, outlier_k=outlier_k, stride=stride)
-        derivatives = derivative_options(deriv_window, deriv_order)
-        cal = calibrate_logs(robot, logs, options, derivatives, angles=angles, fit_mount=fit_mount)
+        assert given is not None  # with_flags passes them
+        options = CalibrationOptions(regularization=given["regularization"], outlier_k=given["outlier_k"],
+                                     stride=given["stride"])
+        read = run_options(given, CALIBRATE_FLAGS)
+        derivatives = read.compensation.derivatives
+        cal = calibrate_logs(robot, logs, options, derivatives, read=read.read, fit_mount=fit_mount)
         names = [str(p) for p in logs]
         write_text_atomic(output, calibrated_model_text(cal, robot, names))
         held = None
         if holdout is not None:
             comp = CompensationOptions(derivatives=derivatives)
-            before = compensate_log(holdout, robot, comp)
-            after = compensate_log(holdout, load_model(output), comp)
+            before = compensate_log(holdout, robot, comp, read=read.read)
+            after = compensate_log(holdout, load_model(output), comp, read=read.read)
             held = (before.stats.rms[-1], after.stats.rms[-1])
             write_text_atomic(output, calibrated_model_text(cal, robot, names, (str(holdout), *held)))
     table = Table(title=f"Calibration: {cal.rank} identifiable combinations, condition number "
@@ -135,18 +135,35 @@ def calibrate(
     out.print(f"wrote {output}")
 
 
+def _excitation():
+    from types import SimpleNamespace
+
+    from ftcollide.sim.simulate import ExcitationOptions
+
+    return SimpleNamespace(excitation=ExcitationOptions())
+
+
+EXCITE_FLAGS = tuple(
+    Flag(name, option_type(kind, text), f"excitation.{field}", defaults=_excitation)
+    for name, kind, field, text in (
+        ("duration", float, "duration_s", "Length of the trajectory (s)."),
+        ("rate", float, "rate_hz", "Sample rate of the trajectory (Hz)."),
+        ("harmonics", int, "harmonics", "Harmonics of the Fourier series."),
+        ("base_hz", float, "base_hz", "Fundamental frequency (Hz)."),
+        ("amplitude", float, "amplitude", "Fraction of each joint's half range."),
+        ("candidates", int, "candidates", "Random candidates; the best conditioned is kept."),
+        ("seed", int, "seed", "Random seed (same seed, same trajectory)."),
+        ("max_speed", float, "max_speed_rad_s", "Largest joint speed allowed (rad/s)."),
+    )
+)
+
+
 @app.command()
+@with_flags(EXCITE_FLAGS)
 def excite(
     model: ModelOpt,
     output: Annotated[Path, typer.Option("--output", "-o", "--out", help="Trajectory to execute (.csv or .parquet).")],
-    duration: Annotated[float, typer.Option(help="Length of the trajectory (s).")] = 120.0,
-    rate: Annotated[float, typer.Option(help="Sample rate of the trajectory (Hz).")] = 250.0,
-    harmonics: Annotated[int, typer.Option(help="Harmonics of the Fourier series.")] = 5,
-    base_hz: Annotated[float, typer.Option(help="Fundamental frequency (Hz).")] = 0.1,
-    amplitude: Annotated[float, typer.Option(help="Fraction of each joint's half range.")] = 1.2,
-    candidates: Annotated[int, typer.Option(help="Random candidates; the best conditioned is kept.")] = 30,
-    seed: Annotated[int, typer.Option(help="Random seed (same seed, same trajectory).")] = 0,
-    max_speed: Annotated[float, typer.Option(help="Largest joint speed allowed (rad/s).")] = 1.5,
+    given: dict | None = None,  # the values of EXCITE_FLAGS (with_flags)
 ) -> None:
     """Write an excitation trajectory for `collide calibrate`: what to have the robot run and record.
 
@@ -165,22 +182,15 @@ def excite(
 
     from ftcollide.atomic import atomic_path
     from ftcollide.robot.load import load_model
-    from ftcollide.sim.simulate import fourier_excitation
+    from ftcollide.sim.simulate import ExcitationOptions, excitation_trajectory
 
     with user_errors():
         robot = load_model(model)
         if output.suffix.lower() not in (".csv", ".parquet"):
             raise CollideError(f"{output}: an output ending in .csv or .parquet")
-        if duration <= 2.0 or rate <= 0:
-            raise CollideError("--duration: more than 2 s (1 s at rest and a fade-in), --rate above 0")
-        t = np.arange(int(duration * rate)) / rate
-        q, dq, ddq, cond = fourier_excitation(robot, t, harmonics, base_hz, candidates, seed, amplitude)
-        for _ in range(8):  # too fast for the robot: the same shapes, slower
-            over = np.abs(dq).max() / max_speed
-            if over <= 1.0:
-                break
-            base_hz /= over * 1.02
-            q, dq, ddq, cond = fourier_excitation(robot, t, harmonics, base_hz, candidates, seed, amplitude)
+        assert given is not None  # with_flags passes them
+        options = ExcitationOptions(**{f.field.split(".")[1]: given[f.name] for f in EXCITE_FLAGS})
+        t, q, dq, ddq, cond = excitation_trajectory(robot, options)
         cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(robot.n_joints)}
         cols |= {f"dq{k + 1}": dq[:, k] for k in range(robot.n_joints)}
         cols |= {f"ddq{k + 1}": ddq[:, k] for k in range(robot.n_joints)}
@@ -188,7 +198,8 @@ def excite(
             table = pa.table(cols)
             pq.write_table(table, tmp) if output.suffix.lower() == ".parquet" else pacsv.write_csv(table, tmp)
     span = np.ptp(q, axis=0)
-    out.print(f"wrote {output}: {t.size:,} samples over {duration:g} s, regressor condition number {cond:.1f}")
+    out.print(f"wrote {output}: {t.size:,} samples over {options.duration_s:g} s, regressor condition number "
+              f"{cond:.1f}")
     out.print("joint ranges covered [rad]: " + ", ".join(f"{j} {r:.2f}" for j, r in zip(robot.joint_names, span,
                                                                                       strict=True)), markup=False)
     out.print(f"peak speed {np.abs(dq).max():.2f} rad/s, peak acceleration {np.abs(ddq).max():.2f} rad/s²")
@@ -254,7 +265,7 @@ def show_model(
     for i, body in enumerate(robot.bodies):
         joint = robot.joints[i - 1] if i else None
         parts = [s.kind + ("*" if s.note else "") for s in body.surfaces]
-        parts += [f"mesh ({m.mesh.triangles.shape[0]:,} triangles)" for m in body.collision_meshes]
+        parts += [f"mesh ({m.loaded.triangles.shape[0]:,} triangles)" for m in body.collision_meshes]
         unusable = [m for m in body.meshes if m.problem]
         kinds = ", ".join(parts) or "-"
         if unusable:

@@ -26,33 +26,18 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .atomic import write_text_atomic
-from .errors import CollideError, InputError
+from .errors import CollideError, InputError, OptionError
 from .io.tables import TableFile
 from .robot.model import RobotModel
 from .robot.modelfile import model_to_dict
-from .stages.baseline import BaselineOptions
-from .stages.compensate import CompensationOptions
-from .stages.detect import DetectionOptions
-from .stages.locate import LocateOptions
+from .run import RunOptions
 
 LOG_SUFFIXES = (".csv", ".parquet", ".pq", ".mcap")
 DONE = "batch.json"
 FLEET = "fleet"
 
 
-@dataclass(frozen=True)
-class BatchOptions:
-    """How every log of a batch is processed (all of it goes into the skip key)."""
-
-    compensation: CompensationOptions = field(default_factory=CompensationOptions)
-    detection: DetectionOptions = field(default_factory=DetectionOptions)
-    locate: LocateOptions = field(default_factory=LocateOptions)
-    angles: str = "rad"
-    keep_residual: bool = False
-    mcap: bool = False
-    mcap_options: object = None
-    baseline: BaselineOptions = field(default_factory=BaselineOptions)
-    stage_columns: bool = False
+BATCH_OPTIONS = RunOptions(residual=False, events_mcap=False)  # a fleet keeps its events, not each residual
 
 
 @dataclass
@@ -114,7 +99,7 @@ def find_logs(inputs: Iterable[str | Path], out: Path | None = None,
     return list(found)
 
 
-def options_digest(model: RobotModel, options: BatchOptions) -> str:
+def options_digest(model: RobotModel, options: RunOptions) -> str:
     """A hash of everything that changes a log's outputs except the log itself."""
     doc = {"model": model_to_dict(model), "options": {k: _plain(v) for k, v in asdict(options).items()},
            "format": 1}
@@ -142,7 +127,7 @@ def _folder_name(path: Path, key: str) -> str:
     return f"{path.stem}-{path.suffix.lstrip('.').lower()}-{key[:10]}"
 
 
-def process_log(log: str, model: RobotModel, options: BatchOptions, folder: str, key: str) -> LogResult:
+def process_log(log: str, model: RobotModel, options: RunOptions, folder: str, key: str) -> LogResult:
     """One log, as `collide run` would; runs on a Dask worker or in this process. Never raises."""
     from .memory import retain_freed_memory
     from .run import run_pipeline
@@ -150,10 +135,7 @@ def process_log(log: str, model: RobotModel, options: BatchOptions, folder: str,
     retain_freed_memory()  # once per worker process
     target = Path(folder)
     try:
-        result = run_pipeline(log, model, target, None, options.compensation, options.detection, options.locate,
-                              angles=options.angles, mcap=options.mcap, mcap_options=options.mcap_options,
-                              keep_residual=options.keep_residual, baseline=options.baseline,
-                              stage_columns=options.stage_columns)
+        result = run_pipeline(log, model, target, options=options)
     except CollideError as exc:
         return _failed(log, folder, key, str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop a fleet; its message is kept
@@ -196,7 +178,7 @@ def run_batch(
     inputs: Iterable[str | Path],
     model: RobotModel,
     out: str | Path,
-    options: BatchOptions = BatchOptions(),
+    options: RunOptions = BATCH_OPTIONS,
     scheduler: str | None = None,
     workers: int | None = None,
     use_dask: bool = True,
@@ -205,6 +187,7 @@ def run_batch(
     """Process every log of ``inputs`` into ``out`` and rebuild the fleet outputs.
 
     Args:
+        options: how each log is run, as `collide run` would (all of it goes into the skip key).
         scheduler: address of a running Dask scheduler; a local cluster when None.
         workers: worker processes of the local cluster (default: the machine's cores).
         use_dask: False runs the logs one by one in this process.
@@ -235,12 +218,12 @@ def run_batch(
     if todo:
         runner = _dask_runner(scheduler, workers, len(todo)) if use_dask else None
         if runner is None:
-            why = ": Dask is not installed (pip install 'collide[cluster]')" if use_dask else ", as asked"
+            why = ": Dask is not installed (pip install 'ftcollide[cluster]')" if use_dask else ", as asked"
             mode = f"sequential in this process{why}"
-            for log, folder, key in todo:
-                results.append(process_log(log, model, options, folder, key))
+            for log_name, folder_name, key in todo:
+                results.append(process_log(log_name, model, options, folder_name, key))
                 if progress is not None:
-                    progress(len(results), total, Path(log).name)
+                    progress(len(results), total, Path(log_name).name)
         else:
             client, mode, close = runner
             try:
@@ -272,7 +255,7 @@ def _dask_runner(scheduler: str | None, workers: int | None, n_tasks: int):
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
-            raise InputError("--scheduler", scheduler, f"a reachable Dask scheduler ({exc})") from None
+            raise OptionError("scheduler", f"a reachable Dask scheduler, got {scheduler!r} ({exc})") from None
         return client, f"dask, scheduler {scheduler}", client.close
     n = max(1, min(workers or os.cpu_count() or 1, n_tasks))
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)

@@ -1,4 +1,4 @@
-"""Names the data contract fixes (CONVENTIONS): the wrench's axes and the compensation stages, in order.
+"""Names the data contract fixes (docs/reference.md, "Formats"): the wrench's axes, the compensation stages.
 
 Ground level: any package may import it; it imports nothing of collide.
 """

@@ -32,6 +32,32 @@ class InputError(CollideError):
         super().__init__(where + expected)
 
 
+class OptionError(InputError):
+    """An option whose value is outside what it may be.
+
+    Args:
+        field: the option as the library names it, ``group.field`` of the option objects
+            (``detection.k_on``, ``read.angles``) or a function's parameter (``sensor_pose``).
+        expected: what it should have been, and what it got.
+
+    The message names the option as `option` does; the command line shows its
+    flag instead (``--k-on``).
+    """
+
+    def __init__(self, field: str, expected: str) -> None:
+        self.field = field
+        super().__init__(option(field), "", expected)
+
+
+def option(field: str, value: object = None) -> str:
+    """How a message names an option: ```field``` or ```field=value```, in backquotes.
+
+    The library speaks of its option fields; the command line rewrites each such
+    name into its flag (``--angles deg``) in one place, so neither side states the other's names.
+    """
+    return f"`{field}`" if value is None else f"`{field}={value!r}`"
+
+
 class ModelError(InputError):
     """A robot model file (URDF or model TOML/JSON) that cannot be used."""
 
@@ -74,10 +100,10 @@ def finite_vector(value, n: int, source: str | Path, place: str, error: type[Inp
     return arr
 
 
-def check_number(option: str, value, low: float | None = None, high: float | None = None, *,
+def check_number(field: str, value: object, low: float | None = None, high: float | None = None, *,
                  above: bool = False, integer: bool = False, what: str = "") -> None:
     """``value`` is a finite number (an integer when asked) within ``[low, high]`` (``(low, …`` when
-    ``above``), or an `InputError` naming the option and what it got, in plain numbers."""
+    ``above``), or an `OptionError` naming the option ``field`` and what it got, in plain numbers."""
     import math
 
     kind = "a whole number" if integer else "a number"
@@ -88,13 +114,13 @@ def check_number(option: str, value, low: float | None = None, high: float | Non
         bound += f"{' and' if bound else ''} at most {high:g}"
     expected = f"{kind}{bound}{f' ({what})' if what else ''}"
     try:
-        v = float(value)
+        v = float(value)  # type: ignore[arg-type]  # anything float() takes; the rest is the error below
     except (TypeError, ValueError):
-        raise InputError(option, "", f"{expected}, got {value!r}") from None
+        raise OptionError(field, f"{expected}, got {value!r}") from None
     shown = f"{v:g}" if math.isfinite(v) else str(v)
     if not math.isfinite(v) or (integer and v != int(v)):
-        raise InputError(option, "", f"{expected}, got {shown}")
+        raise OptionError(field, f"{expected}, got {shown}")
     if low is not None and (v <= low if above else v < low):
-        raise InputError(option, "", f"{expected}, got {shown}")
+        raise OptionError(field, f"{expected}, got {shown}")
     if high is not None and v > high:
-        raise InputError(option, "", f"{expected}, got {shown}")
+        raise OptionError(field, f"{expected}, got {shown}")

@@ -5,17 +5,17 @@ every chunk and frees them again. With glibc's defaults, freed blocks above
 the dynamic trim threshold go back to the kernel at once, so the next chunk
 faults the same amount in afresh: page faults and zeroed pages on every
 chunk, in ``sys`` time. On a virtual machine that hands freed pages back to
-its host (virtio-balloon free page reporting, as on the machine the figures
-in the README come from) each of those faults is a host fault, and a
-compensation run that is otherwise at 2.2 M samples/s fell to 0.6-1.3 M/s.
+its host (virtio-balloon free page reporting) each of those faults is a
+host fault, and compensation ran at a third to a half of its speed
+(docs/measured.md, "The residual table's encoding and the allocator").
 
 `retain_freed_memory` tells glibc to keep what it frees (a fixed mmap
 threshold of 32 MB, and no trimming below 2 GiB), so a process's footprint is its peak,
 reused from chunk to chunk. Peak memory is unchanged; memory is returned when
 the process ends. It also keeps every thread on one malloc arena: the reader,
-derivative and writer threads each had their own, each kept its own peak,
-and a 1 h stream peaked at 573 MiB where one arena gives 539 MiB, at the
-same speed (a few hundred allocations per chunk do not contend). It is called by the command line and by batch workers,
+derivative and writer threads each had their own and each kept its own peak
+(one arena peaks lower at the same speed: a few hundred allocations per
+chunk do not contend). It is called by the command line and by batch workers,
 not on import: a library should not retune its host process unasked.
 Elsewhere than glibc it does nothing.
 """

@@ -1,39 +1,79 @@
 """The whole pipeline for one log: compensate → detect → locate → evaluate → report.
 
-Outputs are staged in a folder beside the output folder (`ftcollide.atomic.staged_folder`)
-and moved into place only when every stage has succeeded, so a run that fails
-leaves no half report, and a rerun no stale mix of old and new files.
+`RunOptions` holds every option of a run, one frozen object per stage, with
+the defaults declared there once. Outputs are staged in a folder beside the
+output folder (`ftcollide.atomic.staged_folder`) and moved into place only
+when every stage has succeeded, so a run that fails leaves no half report,
+and a rerun no stale mix of old and new files.
 """
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Generator, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .atomic import refuse_overwriting_inputs, staged_folder
-from .io.logs import DEFAULT_CHUNK_ROWS
+from .io.logs import DEFAULT_CHUNK_ROWS, ReadOptions
 from .io.residual import ResidualWriter, is_residual_table, table_bias, table_derivatives
 from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
+from .report.records import Events
 from .robot.model import RobotModel
 from .stages.baseline import BaselineOptions
 from .stages.compensate import CompensationOptions, CompensationResult, CompensationStream
-from .stages.detect import DetectionOptions
-from .stages.events import build_report
-from .stages.locate import LocateOptions
-from .stages.stream import residual_chunks, stream_events
+from .stages.detect import Detection, DetectionOptions
+from .stages.events import EventsDocument, build_report
+from .stages.locate import Located, LocateOptions
+from .stages.stream import Timeline, residual_chunks, stream_events
 
 RUN_OUTPUTS = ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
                "annotations.csv", "events.mcap")
 
+Chunk = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]  # t, q, residual, dq, ddq
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Every option of a run: how the log is read, each stage's options, and which outputs are written.
+
+    Attributes:
+        read: the joint columns' unit and separate streams (`ReadOptions`).
+        compensation: stages, bias, derivative filter, kernel threads (`CompensationOptions`).
+        detection: thresholds and noise (`DetectionOptions`).
+        locate: contact kind, plateau, uncertainty draws (`LocateOptions`).
+        baseline: the sensor's drift, steps and payloads (`BaselineOptions`).
+        residual: write ``residual.parquet`` (on a day-long log the largest output by far;
+            events.mcap then has no residual channel).
+        stage_columns: add each stage's prediction to it (`ftcollide.io.residual.residual_columns`).
+        events_mcap: write ``events.mcap`` (the residual, events and markers for Foxglove).
+    """
+
+    read: ReadOptions = field(default_factory=ReadOptions)
+    compensation: CompensationOptions = field(default_factory=CompensationOptions)
+    detection: DetectionOptions = field(default_factory=DetectionOptions)
+    locate: LocateOptions = field(default_factory=LocateOptions)
+    baseline: BaselineOptions = field(default_factory=BaselineOptions)
+    residual: bool = True
+    stage_columns: bool = False
+    events_mcap: bool = True
+
 
 @dataclass
 class RunResult:
-    report: dict
+    """What `run_pipeline` made: the events document, what compensation measured, the files written."""
+
+    report: EventsDocument
     compensation: CompensationResult
     files: list[Path]
+
+    @property
+    def events(self) -> Events:
+        """The events as typed records (`Events`), with ``to_frame()`` for pandas."""
+        return Events(self.report)
 
 
 def run_pipeline(
@@ -41,101 +81,101 @@ def run_pipeline(
     model: RobotModel,
     out_dir: str | Path,
     truth: str | Path | None = None,
-    compensation: CompensationOptions = CompensationOptions(),
-    detection: DetectionOptions = DetectionOptions(),
-    locate: LocateOptions = LocateOptions(),
-    angles: str = "rad",
-    mcap: bool = True,
+    options: RunOptions | None = None,
     progress: Callable[..., None] | None = None,
     model_path: str | None = None,
-    mcap_options=None,
-    keep_residual: bool = True,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
-    baseline: BaselineOptions = BaselineOptions(),
-    stage_columns: bool = False,
 ) -> RunResult:
     """Run every stage on ``log`` in one streaming pass and write the report folder ``out_dir``.
 
     Compensation, detection and localization run chunk by chunk, so memory
-    stays bounded whatever the log's length. ``keep_residual=False`` writes no
-    ``residual.parquet`` (on a day-long log it is the largest output by far;
-    events.mcap then has no residual channel); ``stage_columns`` adds each
-    stage's prediction to it (`ftcollide.io.residual.residual_columns`).
+    stays bounded whatever the log's length.
+
+    Args:
+        log: a CSV, Parquet or MCAP log (the joint log, with ``options.read.wrench_file``).
+        model: the robot.
+        out_dir: the report folder, written whole or not at all.
+        truth: a ground-truth table to evaluate against.
+        options: every option of the run; the defaults when None.
+        progress: called with (samples done, total or None[, stage]).
+        model_path: how the report names the model (default: the model's own source).
 
     Raises:
         InputError: bad log, model, truth or options; ``out_dir`` is then left as it was.
     """
+    options = options if options is not None else RunOptions()
     out = Path(out_dir)
-    refuse_overwriting_inputs([out, *(out / n for n in RUN_OUTPUTS)],
-                              [log, truth, getattr(mcap_options, "wrench_file", None)])
+    refuse_overwriting_inputs([out, *(out / n for n in RUN_OUTPUTS)], [log, truth, options.read.wrench_file])
     truth_table = read_truth(truth, model) if truth is not None else None
     with staged_folder(out, RUN_OUTPUTS) as staging:
         residual_path = staging / "residual.parquet"
-        stream = CompensationStream(log, model, compensation, angles, chunk_rows, mcap_options, progress)
+        stream = CompensationStream(log, model, options.compensation, options.read, chunk_rows, progress)
 
-        def chunks():
-            writer = ResidualWriter(residual_path, stream.table_metadata) if keep_residual else None
+        def chunks() -> Generator[Chunk, None, None]:
+            writer = ResidualWriter(residual_path, stream.table_metadata) if options.residual else None
             with writer if writer is not None else contextlib.nullcontext() as write:
                 for piece in stream:
                     if write is not None:
-                        write(stream.table_columns(piece, stage_columns))
+                        write(stream.table_columns(piece, options.stage_columns))
                     yield piece.t, piece.q, piece.residual, piece.dq, piece.ddq
 
         pieces = chunks()
         try:
-            found, located, timeline = stream_events(pieces, model, detection, locate, source=str(log),
-                                                     baseline=baseline)
+            found, located, timeline = stream_events(pieces, model, options.detection, options.locate,
+                                                     source=str(log), baseline=options.baseline)
         finally:
             pieces.close()  # now, while the staging folder is there: its residual file is dropped with it
         result = stream.result
+        assert result is not None  # the stream has run to its end
         report = build_report(model, timeline, found, located,
                               {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"},
-                              detection, locate, start_bias=result.bias, derivatives=result.derivatives)
+                              options.detection, options.locate, start_bias=result.bias,
+                              derivatives=result.derivatives)
         if truth_table is not None:
-            evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
+            report = evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
             result.warnings.extend(report["summary"].get("warnings", []))
         if progress is not None:
             progress(result.samples, result.samples, "writing the report")
-        kept = [residual_path] if keep_residual else []
+        kept = [residual_path] if options.residual else []
         staged = [*kept, *write_outputs(staging, report, model, timeline,
-                                        truth_table.rows if truth_table is not None else None, mcap=mcap,
-                                        residual_path=residual_path if keep_residual else None)]
+                                        truth_table.rows if truth_table is not None else None,
+                                        mcap=options.events_mcap,
+                                        residual_path=residual_path if options.residual else None)]
     return RunResult(report, result, [out / f.name for f in staged])
 
 
 def locate_input(
-    path,
+    path: str | Path,
     model: RobotModel,
-    detect_options,
-    locate_options: LocateOptions = LocateOptions(),
-    compensation=None,
-    angles: str = "rad",
-    mcap=None,
+    options: RunOptions | None = None,
     chunk_rows: int | None = None,
-    baseline: BaselineOptions = BaselineOptions(),
-):
+) -> tuple[EventsDocument, Timeline, Detection, list[Located]]:
     """Detect and locate the events of a residual table or a raw log (compensated first), streaming it.
 
     A table with stage columns (``bias_fx`` …) is taken as a residual of
     `collide compensate`; anything else as a raw log, compensated chunk by
-    chunk on the way. Memory stays bounded whatever the log's length.
+    chunk on the way (with ``options.read`` and ``options.compensation``).
+    Memory stays bounded whatever the log's length. Nothing is written.
 
     Returns:
         ``(report, timeline, detection, located)``; ``report`` is the events.json document.
     """
-    is_residual = is_residual_table(path)
-    if is_residual:
+    options = options if options is not None else RunOptions()
+    chunks: Iterator[Chunk]
+    stream = None
+    if is_residual_table(path):
         chunks, start_bias = residual_chunks(path, model, chunk_rows=chunk_rows), table_bias(path)
+        derivatives = table_derivatives(path)
     else:
-        stream = CompensationStream(path, model, compensation or CompensationOptions(), angles,
-                                    chunk_rows or DEFAULT_CHUNK_ROWS, mcap)
+        stream = CompensationStream(path, model, options.compensation, options.read, chunk_rows or DEFAULT_CHUNK_ROWS)
         chunks = ((p.t, p.q, p.residual, p.dq, p.ddq) for p in stream)
-    detection, located, timeline = stream_events(chunks, model, detect_options, locate_options, source=str(path),
-                                                 baseline=baseline)
-    derivatives = table_derivatives(path) if is_residual else stream.result.derivatives
-    if not is_residual:
-        start_bias = stream.result.bias
-    source = {"input": str(path), "model": model.source or model.name, "kind": "residual" if is_residual else "log"}
-    report = build_report(model, timeline, detection, located, source, detect_options, locate_options, start_bias,
+    detection, located, timeline = stream_events(chunks, model, options.detection, options.locate, source=str(path),
+                                                 baseline=options.baseline)
+    if stream is not None:
+        assert stream.result is not None  # the stream has run to its end
+        start_bias, derivatives = stream.result.bias, stream.result.derivatives
+    source = {"input": str(path), "model": model.source or model.name,
+              "kind": "log" if stream is not None else "residual"}
+    report = build_report(model, timeline, detection, located, source, options.detection, options.locate, start_bias,
                           derivatives)
     return report, timeline, detection, located

@@ -1,4 +1,4 @@
-"""Shared fixtures: the bundled models, a deliberately awkward test robot, random states."""
+"""Shared fixtures: the bundled models and logs, a deliberately awkward test robot, random states."""
 
 from __future__ import annotations
 
@@ -7,12 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ftcollide.robot.load import load_model
 from ftcollide.robot.model import RobotModel, SensorMount
 from ftcollide.robot.urdf import load_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
 AUBO_URDF = ROOT / "samples" / "models" / "aubo_i5.urdf"
+MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"  # the AUBO-i5 with its sensor 25.5 mm below B, as recorded
+DEMO = ROOT / "samples" / "logs" / "demo.parquet"
+DEMO_TRUTH = ROOT / "samples" / "logs" / "demo_truth.csv"
 BRANCHY_URDF = DATA / "branchy.urdf"
 ROBOTS = ROOT / "samples" / "robots"
 UR5E_URDF = ROBOTS / "ur5e" / "ur_description" / "urdf" / "ur5e.urdf"
@@ -22,6 +26,12 @@ PANDA_URDF = ROBOTS / "panda" / "example-robot-data" / "robots" / "panda_descrip
 @pytest.fixture(scope="session")
 def aubo() -> RobotModel:
     return load_urdf(AUBO_URDF)
+
+
+@pytest.fixture(scope="session")
+def model() -> RobotModel:
+    """The bundled AUBO-i5 model file (`MODEL`): the URDF with its sensor mount."""
+    return load_model(MODEL)
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,14 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from ftcollide.robot.model import RobotModel, SensorMount
-from ftcollide.sim.simulate import SensorModel, exposed_contacts, first_material_along, simulate, sine_motion  # noqa: F401  (re-exported)
+from ftcollide.sim.simulate import (  # noqa: F401  (re-exported)
+    Contact,
+    SensorModel,
+    exposed_contacts,
+    first_material_along,
+    simulate,
+    sine_motion,
+)
 
 COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 
@@ -47,3 +54,64 @@ def simulated_log(
                    with_dq=with_dq, with_ddq=with_ddq)
     write_log(path, rec.columns)
     return path, q, dq, ddq, rec.wrench_true
+
+
+RATE = 1000.0  # Hz, the recordings below
+
+
+def static_recording(model, seed, n_contacts=6):
+    """One static pose per contact; exact (noise-free) readings; the log carries exact dq = ddq = 0."""
+    rng = np.random.default_rng(seed)
+    pieces_t, pieces_q, contacts = [], [], []
+    for k in range(n_contacts):
+        q_pose = rng.uniform(-1.5, 1.5, model.n_joints)
+        c = exposed_contacts(model, q_pose, rng, 1, t0=k * 0.5 + 0.1, spacing=0.5, duration=0.25)
+        if not c:
+            continue
+        c = c[0]
+        contacts.append(Contact(f"c{k + 1}", c.link, c.point_link, c.direction, c.magnitude_n,
+                                k * 0.5 + 0.1, k * 0.5 + 0.35))
+        t = k * 0.5 + np.arange(500) / RATE
+        pieces_t.append(t)
+        pieces_q.append(np.tile(q_pose, (500, 1)))
+    t = np.concatenate(pieces_t)
+    q = np.concatenate(pieces_q)
+    zeros = np.zeros_like(q)
+    return simulate(model, t, q, zeros, zeros, contacts, with_dq=True, with_ddq=True), contacts
+
+
+def link_frame_errors(report, truth):
+    """Per true contact: the matched event and its point's distance from the truth, in the link's frame."""
+    errors = []
+    for tr in truth:
+        match = [e for e in report["events"] if tr["t_start"] - 0.05 <= e["t_onset"] <= tr["t_end"]]
+        if not match:
+            errors.append(None)
+            continue
+        e = match[0]
+        if e["point"] is None or e["link"] != tr["link"]:
+            errors.append(np.inf)
+            continue
+        p_true = np.array([tr["x_link"], tr["y_link"], tr["z_link"]])
+        errors.append(float(np.linalg.norm(np.array(e["point_link"]) - p_true)))
+    return errors
+
+
+def moving_recording(model, seed, duration_s, n_contacts, noise=True):
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration_s * RATE)) / RATE
+    q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.6)
+    contacts = []
+    spacing = (duration_s - 2.0) / max(n_contacts, 1)
+    for k in range(n_contacts):
+        t0 = 1.5 + k * spacing
+        i_mid = int((t0 + 0.15) * RATE)
+        c = exposed_contacts(model, q[i_mid], rng, 1, t0=t0, spacing=0, duration=0.3)
+        if c:
+            contacts.append(Contact(f"c{k + 1}", *[getattr(c[0], f) for f in
+                                                   ("link", "point_link", "direction", "magnitude_n")],
+                                    t0, t0 + 0.3))
+    sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05),
+                         noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02) if noise else (0.0,) * 6,
+                         resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06) if noise else (0.0,) * 6)
+    return simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=2 * np.pi / 2**19), contacts

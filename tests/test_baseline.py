@@ -7,29 +7,25 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
-from conftest import AUBO_URDF, ROOT
+from conftest import AUBO_URDF, MODEL, ROOT
 from typer.testing import CliRunner
 
 from ftcollide.cli.main import app
 from ftcollide.report.evaluate import evaluate, read_truth
 from ftcollide.robot.load import load_model
-from ftcollide.run import locate_input
+from ftcollide.run import RunOptions, locate_input
 from ftcollide.sim.campaigns import RATE_HZ, mesh_or_surface_contacts, payload_recording, sines_with_rests
 from ftcollide.sim.simulate import Contact, SensorModel, simulate
 from ftcollide.stages.baseline import BaselineOptions
 from ftcollide.stages.compensate import compensate_log
-from ftcollide.stages.detect import DetectionOptions
 from ftcollide.stages.locate import LocateOptions
 
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"  # the sensor 25.5 mm below B, as recorded
+pytestmark = pytest.mark.slow  # simulations, calibrations, subprocesses: `make check` leaves them out
+
 NOISY = dict(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2,) * 3 + (0.02,) * 3,
              resolution=(0.05,) * 3 + (0.005,) * 3)
 runner = CliRunner()
 
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model(MODEL)
 
 
 def moving_pushes(model, duration_s, n, sensor, seed=3, rests=()):
@@ -55,9 +51,10 @@ def write(tmp_path, rec, name="log"):
 
 
 def run(model, log, truth, **baseline):
-    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0),
-                              baseline=BaselineOptions(**baseline))
-    return report, evaluate(report, read_truth(truth, model), model)
+    report, *_ = locate_input(log, model, RunOptions(locate=LocateOptions(draws=0),
+                                                     baseline=BaselineOptions(**baseline)))
+    report = evaluate(report, read_truth(truth, model), model)
+    return report, report["summary"]
 
 
 @pytest.fixture(scope="module")
@@ -129,7 +126,7 @@ def test_events_and_records_do_not_depend_on_the_chunking(model, tmp_path):
     rec, _, _ = payload_recording(model, 80.0, 2.0, (0.01, 0.02, 0.08), 30.0, 6, seed=4, rest_s=26.0)
     log, _ = write(tmp_path, rec)
     compensate_log(log, model, out=tmp_path / "residual.parquet")  # one residual, located in chunks of any size
-    reports = [locate_input(tmp_path / "residual.parquet", model, DetectionOptions(), LocateOptions(draws=10),
+    reports = [locate_input(tmp_path / "residual.parquet", model, RunOptions(locate=LocateOptions(draws=10)),
                             chunk_rows=rows)[0] for rows in (97, 997, 1 << 20)]
     assert len(reports[0]["baseline"]["shifts"]) == 1 and len(reports[0]["events"]) == 6
     assert reports[0]["events"] == reports[1]["events"] == reports[2]["events"]

@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 
 import pyarrow.parquet as pq
 import pytest
-from conftest import ROOT
+from conftest import MODEL, ROOT
 from typer.testing import CliRunner
 
-from ftcollide.batch import BatchOptions, find_logs, run_batch
+from ftcollide.batch import BATCH_OPTIONS, find_logs, run_batch
 from ftcollide.cli.main import app
 from ftcollide.errors import InputError
 from ftcollide.robot.load import load_model
-from ftcollide.run import run_pipeline
+from ftcollide.run import RunOptions, run_pipeline
 
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+pytestmark = pytest.mark.slow  # simulations, calibrations, subprocesses: `make check` leaves them out
+
 LOGS = ROOT / "samples" / "logs"
 
 
@@ -35,7 +37,7 @@ def fleet(tmp_path_factory):
 @pytest.fixture(scope="module")
 def batched(fleet, tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
-    result = run_batch([fleet], load_model(MODEL), out, BatchOptions(), workers=2)
+    result = run_batch([fleet], load_model(MODEL), out, BATCH_OPTIONS, workers=2)
     return out, result
 
 
@@ -50,7 +52,7 @@ def test_each_log_has_the_events_of_a_sequential_collide_run(batched, fleet, tmp
     _, result = batched
     model = load_model(MODEL)
     for r in (r for r in result.logs if r.status == "done"):
-        alone = run_pipeline(r.log, model, tmp_path / "alone", mcap=False).report
+        alone = run_pipeline(r.log, model, tmp_path / "alone", options=RunOptions(events_mcap=False)).report
         batch_doc = json.loads((ROOT / r.folder / "events.json").read_text())
         assert batch_doc["events"] == alone["events"] and len(alone["events"]) == 4
 
@@ -75,14 +77,14 @@ def test_the_fleet_table_holds_every_event_with_its_log(batched):
 
 def test_a_rerun_skips_the_logs_already_done_and_retries_the_failed(batched, fleet):
     out, _ = batched
-    again = run_batch([fleet], load_model(MODEL), out, BatchOptions(), use_dask=False)
+    again = run_batch([fleet], load_model(MODEL), out, BATCH_OPTIONS, use_dask=False)
     assert sorted(r.status for r in again.logs) == ["failed", "skipped", "skipped"]
     assert len(pq.read_table(out / "fleet" / "events")) == 8
 
 
 def test_other_options_are_not_skipped(batched, fleet):
     out, _ = batched
-    again = run_batch([fleet / "cell-a"], load_model(MODEL), out, BatchOptions(keep_residual=True), use_dask=False)
+    again = run_batch([fleet / "cell-a"], load_model(MODEL), out, replace(BATCH_OPTIONS, residual=True), use_dask=False)
     assert again.mode.startswith("sequential") and [r.status for r in again.logs] == ["done"]
     assert (out / again.logs[0].folder / "residual.parquet").exists()
 
@@ -103,8 +105,8 @@ def test_without_dask_the_logs_run_one_by_one_and_it_says_so(fleet, tmp_path, mo
     import sys
 
     monkeypatch.setitem(sys.modules, "dask.distributed", None)  # as if the cluster extra were not installed
-    result = run_batch([fleet / "cell-a"], load_model(MODEL), tmp_path, BatchOptions())
-    assert result.mode == "sequential in this process: Dask is not installed (pip install 'collide[cluster]')"
+    result = run_batch([fleet / "cell-a"], load_model(MODEL), tmp_path, BATCH_OPTIONS)
+    assert result.mode == "sequential in this process: Dask is not installed (pip install 'ftcollide[cluster]')"
     assert [r.status for r in result.logs] == ["done"]
 
 

@@ -7,24 +7,17 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import ROOT
-from simlog import write_log
-from test_locate import moving_recording
+from conftest import MODEL, ROOT
+from simlog import moving_recording, write_log
 
-from ftcollide.robot.load import load_model
-from ftcollide.run import locate_input
+from ftcollide.run import RunOptions, locate_input
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 from ftcollide.stages.derivatives import DerivativeOptions, savgol_derivatives, savgol_weights
 from ftcollide.stages.detect import DetectionOptions, StreamingDetector, alarm_count, detect_events, noise_of
 from ftcollide.stages.locate import LocateOptions
 
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 NOISE = np.array([0.2, 0.2, 0.2, 0.02, 0.02, 0.02])
 
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model(MODEL)
 
 
 @pytest.mark.parametrize(("W", "order", "pos"), [(201, 7, 100), (201, 7, 200), (51, 3, 50), (9, 2, 4), (451, 6, 450)])
@@ -101,9 +94,10 @@ def _events(report):
     return [{k: e[k] for k in keys} for e in report["events"]]
 
 
+@pytest.mark.slow
 def test_causal_events_are_identical_for_any_chunking(model, moving_log):
     log, rec, contacts = moving_log
-    runs = [locate_input(log, model, DetectionOptions(), LocateOptions(draws=0), compensation=CAUSAL,
+    runs = [locate_input(log, model, RunOptions(locate=LocateOptions(draws=0), compensation=CAUSAL),
                          chunk_rows=rows)[0] for rows in (97, 1000, 1 << 20)]
     assert len(runs[0]["events"]) == len(contacts)
     assert all("t_alarm" in e for e in runs[0]["events"])
@@ -128,19 +122,21 @@ def test_causal_alarms_come_within_a_few_samples_of_the_contact_and_never_before
     from ftcollide.report.evaluate import Truth, evaluate
 
     log, rec, contacts = moving_log
-    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0), compensation=CAUSAL)
-    summary = evaluate(report, Truth(rec.truth, "truth"), model)
+    report, *_ = locate_input(log, model, RunOptions(locate=LocateOptions(draws=0), compensation=CAUSAL))
+    report = evaluate(report, Truth(rec.truth, "truth"), model)
+    summary = report["summary"]
     assert summary["causal"] is True
     assert summary["recall"] == 1.0
     latency = [e["alarm_latency_s"] for e in report["events"]]
     assert min(latency) >= 0.0  # a causal alarm cannot precede the contact
     assert summary["alarm_latency_s"]["max"] <= 0.025
     assert summary["alarm_latency_s"]["median"] == pytest.approx(np.median(latency))
-    offline, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0))
+    offline, *_ = locate_input(log, model, RunOptions(locate=LocateOptions(draws=0)))
     assert all("t_alarm" not in e for e in offline["events"])
-    assert evaluate(offline, Truth(rec.truth, "truth"), model)["alarm_latency_s"]["median"] is None
+    assert evaluate(offline, Truth(rec.truth, "truth"), model)["summary"]["alarm_latency_s"]["median"] is None
 
 
+@pytest.mark.slow
 def test_the_tuned_filter_is_recorded_in_the_residual_table_and_the_reports(model, moving_log, tmp_path):
     from ftcollide.run import run_pipeline
 
@@ -155,7 +151,7 @@ def test_the_tuned_filter_is_recorded_in_the_residual_table_and_the_reports(mode
     events = json.loads((tmp_path / "run" / "events.json").read_text())
     assert summary["derivatives"] == events["derivatives"] == run.compensation.derivatives
     assert "tuned on" in (tmp_path / "run" / "report.md").read_text()
-    located_from_table, *_ = locate_input(tmp_path / "residual.parquet", model, DetectionOptions(), LocateOptions())
+    located_from_table, *_ = locate_input(tmp_path / "residual.parquet", model, RunOptions())
     assert located_from_table["derivatives"] == record
 
 
@@ -188,6 +184,7 @@ def test_a_given_window_is_used_as_given_and_a_logged_velocity_needs_no_filter(m
     assert logged.derivatives["source"] == "logged"
 
 
+@pytest.mark.slow
 def test_tuning_on_heavy_fast_motion_brings_the_residual_to_the_sensor_noise(model, tmp_path):
     """An arm 2.4x heavier than its URDF, moved fast: the fixed 50 ms filter leaves 2-4x the noise."""
     import dataclasses

@@ -8,14 +8,13 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import AUBO_URDF, ROOT
+from conftest import AUBO_URDF, DEMO, ROOT
 from simlog import simulated_log, write_log
 from typer.testing import CliRunner
 
 from ftcollide.cli.main import app
 
 runner = CliRunner()
-DEMO = ROOT / "samples" / "logs" / "demo.parquet"
 DEMO_MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 
 
@@ -53,14 +52,14 @@ def test_every_command_that_writes_takes_o_out_and_output():
 def test_locate_run_and_batch_take_the_same_stage_options(tmp_path):
     import typer.main
 
-    from ftcollide.cli.options import STAGE_PARAMETERS
+    from ftcollide.cli.options import STAGE_FLAGS
 
     commands = typer.main.get_command(app).commands
     for name in ("locate", "run", "batch"):
         params = {p.name: p for p in commands[name].params}
-        for option, _, default in STAGE_PARAMETERS:
-            assert option in params, (name, option)
-            assert params[option].default == default, (name, option)
+        for flag in STAGE_FLAGS:
+            assert flag.name in params, (name, flag.name)
+            assert params[flag.name].default == flag.default, (name, flag.name)
     # and they reach the pipeline: an on-level no push reaches finds nothing
     result = runner.invoke(app, ["locate", str(DEMO), "-m", str(DEMO_MODEL), "-o", str(tmp_path / "e.json"), "--json",
                                  "--threshold", "1e6", "--draws", "0"])
@@ -241,3 +240,35 @@ def test_excite_writes_a_trajectory_within_the_joint_limits(tmp_path):
     assert np.ptp(q[:250], axis=0).max() == 0.0  # at rest for the first second
     dq = np.column_stack([table.column(f"dq{k}").to_numpy() for k in range(1, 7)])
     assert np.abs(dq).max() <= 1.5  # the default speed bound
+
+
+def test_every_flag_takes_its_default_from_the_library_option_it_sets():
+    import dataclasses
+
+    import typer.main
+
+    from ftcollide.cli.options import COMPENSATE_FLAGS, LOG_FLAGS
+    from ftcollide.run import RunOptions
+
+    commands = typer.main.get_command(app).commands
+    for command, flags in (("compensate", COMPENSATE_FLAGS), ("run", LOG_FLAGS)):
+        params = {p.name: p for p in commands[command].params}
+        for flag in flags:
+            value = RunOptions()
+            for part in flag.field.split("."):  # the field exists where the flag says
+                assert part in {f.name for f in dataclasses.fields(value)}, (flag.name, flag.field)
+                value = getattr(value, part)
+            assert params[flag.name].default == flag.shown(value), (command, flag.name)
+
+
+def test_a_library_message_names_option_fields_and_the_command_line_shows_flags():
+    from ftcollide.cli.options import for_command_line
+    from ftcollide.errors import OptionError
+    from ftcollide.stages.detect import DetectionOptions
+
+    with pytest.raises(OptionError) as caught:
+        DetectionOptions(k_on=2.0, k_off=3.0)
+    assert str(caught.value) == "`detection.k_off`: at most `detection.k_on` (2), got 3"
+    assert for_command_line(str(caught.value)) == "--k-off: at most --k-on (2), got 3"
+    assert for_command_line("pass `read.angles='deg'`") == "pass --angles deg"
+    assert for_command_line("`detection.band_k`: a number") == "`detection.band_k`: a number"  # no flag sets it

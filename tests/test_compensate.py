@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from simlog import COLUMNS, simulated_log, write_log
 
 from ftcollide.errors import InputError
+from ftcollide.io.logs import ReadOptions
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
 BIAS = np.array([4.0, -2.5, 11.0, 0.4, -0.3, 0.06])
@@ -104,10 +105,10 @@ def test_degrees_are_accepted_only_when_declared(aubo, tmp_path):
     for k in range(6):
         table[f"q{k + 1}"] = np.degrees(table[f"q{k + 1}"])
     deg = write_log(tmp_path / "deg.parquet", table)
-    with pytest.raises(InputError, match="look like degrees: pass --angles deg"):
+    with pytest.raises(InputError, match="look like degrees: pass `read.angles='deg'`"):
         compensate_log(deg, aubo)
     a = compensate_log(path, aubo, keep=True)
-    b = compensate_log(deg, aubo, angles="deg", keep=True)
+    b = compensate_log(deg, aubo, keep=True, read=ReadOptions(angles="deg"))
     np.testing.assert_allclose(residual(b), residual(a), atol=1e-9)
 
 
@@ -280,6 +281,7 @@ def test_an_axis_that_does_not_follow_the_robots_own_wrench_is_said(aubo, tmp_pa
     assert len(said) == 1 and column in said[0] and words in said[0]
 
 
+@pytest.mark.slow
 def test_small_chunks_are_written_in_row_groups_of_a_useful_size_with_the_same_bits(aubo, tmp_path):
     from ftcollide.io.residual import GROUP_ROWS
 

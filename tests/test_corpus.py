@@ -7,14 +7,13 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import ROOT
+from conftest import MODEL
 from typer.testing import CliRunner
 
 from ftcollide.cli.main import app
 
 BAD = Path(__file__).resolve().parent / "data" / "bad"
 EXPECTED = json.loads((BAD / "expected.json").read_text())
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))

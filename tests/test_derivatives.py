@@ -123,6 +123,7 @@ def test_a_late_timestamp_changes_only_the_windows_it_lies_in():
     assert np.abs(est_dq - dq)[near].max() < np.abs(uniform - dq)[near].max()  # the late sample is taken as late
 
 
+@pytest.mark.slow
 def test_the_end_fits_have_the_same_bits_whatever_blas_threads_the_process_has(tmp_path):
     """OpenBLAS splits a matrix product's sums by its thread count, and Dask's workers run it on one."""
     import subprocess

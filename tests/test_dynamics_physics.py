@@ -42,7 +42,7 @@ def test_tree_robot_base_wrench_agrees_with_mujoco(branchy):
 
 
 def test_external_force_adds_its_wrench_about_the_sensor_origin(aubo, offset_sensor):
-    """CONVENTIONS: a force f at p adds (f, p × f); checked on MuJoCo's readings."""
+    """The data contract: a force f at p adds (f, p × f); checked on MuJoCo's readings."""
     model = aubo.with_sensor(offset_sensor)
     robot = MujocoRobot(model)
     q, dq, ddq = random_states(model, 50, seed=6)

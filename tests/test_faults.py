@@ -19,23 +19,16 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
-from conftest import ROOT
+from conftest import DEMO, MODEL, ROOT
 from typer.testing import CliRunner
 
 from ftcollide.cli.main import app, main
 from ftcollide.io.logs import read_log
-from ftcollide.robot.load import load_model
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
-DEMO = ROOT / "samples" / "logs" / "demo.parquet"
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 COLLIDE = [sys.executable, "-m", "ftcollide.cli"]
 runner = CliRunner()
 
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model(MODEL)
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +43,7 @@ def one_line(result, words: str) -> None:
     assert "Traceback" not in result.stderr + result.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("group_rows", [1, 2, 10])
 def test_parquet_row_groups_of_any_size_give_every_sample(demo_table, model, tmp_path, group_rows):
     rows = demo_table.slice(0, 1000)
@@ -189,6 +183,7 @@ def events_json(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("place", ["a file", "unwritable"])
 @pytest.mark.parametrize("command", sorted(WRITERS))
 def test_every_command_given_an_impossible_output_says_so_in_one_line(tmp_path, events_json, command, place):
@@ -204,6 +199,7 @@ def test_every_command_given_an_impossible_output_says_so_in_one_line(tmp_path, 
         assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]  # nothing left beside it
 
 
+@pytest.mark.slow
 def test_a_run_that_fails_leaves_no_folder_and_a_rerun_no_stale_outputs(tmp_path):
     out = tmp_path / "out"
     bad = ROOT / "tests" / "data" / "bad" / "nan.parquet"
@@ -237,6 +233,7 @@ def full_disk(tmp_path):
         subprocess.run(["umount", str(mount)], capture_output=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["run", "compensate", "locate", "simulate", "report"])
 def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, full_disk, command):
     mount = full_disk
@@ -258,7 +255,7 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, full_disk, command
 
 
 def _start_run(out: Path, log: Path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = dict(os.environ)
     return subprocess.Popen([*COLLIDE, "run", str(log), "-m", str(MODEL), "--out", str(out)], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
@@ -274,6 +271,7 @@ def long_log(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
 def test_a_stopped_run_leaves_nothing_behind(tmp_path, long_log, sig, status):
     out = tmp_path / "out"
@@ -286,6 +284,7 @@ def test_a_stopped_run_leaves_nothing_behind(tmp_path, long_log, sig, status):
     assert not out.exists() and not list(tmp_path.glob("out.partial-*"))
 
 
+@pytest.mark.slow
 def test_what_a_killed_run_left_is_cleaned_by_the_next(tmp_path, long_log):
     out = tmp_path / "out"
     proc = _start_run(out, long_log)
@@ -366,6 +365,7 @@ def chain_urdf_and_log(folder: Path, n: int, samples: int) -> tuple[Path, Path]:
     return urdf, log
 
 
+@pytest.mark.slow
 def test_a_200_joint_chain_compensates_in_bounded_memory(tmp_path):
     urdf, log = chain_urdf_and_log(tmp_path, 200, 3000)
     code = (f"import resource, sys; sys.path.insert(0, {str(ROOT)!r})\n"
@@ -398,7 +398,7 @@ def test_damaged_logs_give_only_collide_errors_through_every_reader(model, demo_
     """A fixed-seed campaign: every mutant is read by compensation, by the split-file reader and by inspect."""
     from ftcollide.errors import CollideError
     from ftcollide.io.inspect import inspect_log
-    from ftcollide.io.logs import StreamOptions
+    from ftcollide.io.logs import ReadOptions
 
     small = demo_table.slice(0, 600)
     source = tmp_path / f"source{suffix}"
@@ -419,7 +419,7 @@ def test_damaged_logs_give_only_collide_errors_through_every_reader(model, demo_
         for read in (lambda p: compensate_log(p, model, CompensationOptions(bias_window_s=0.05)),
                      lambda p: inspect_log(p, model),
                      lambda p: compensate_log(p, model, CompensationOptions(bias_window_s=0.05),
-                                              mcap=StreamOptions(wrench_file=wrench)) if suffix != ".mcap" else None):
+                                              read=ReadOptions(wrench_file=wrench)) if suffix != ".mcap" else None):
             try:
                 read(path)
             except CollideError:

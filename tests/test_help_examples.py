@@ -10,6 +10,8 @@ from typer.testing import CliRunner
 
 from ftcollide.cli.main import app
 
+pytestmark = pytest.mark.slow  # simulations, calibrations, subprocesses: `make check` leaves them out
+
 runner = CliRunner()
 # locate reads compensate's residual.parquet and report reads run's out/events.json: the order matters
 ORDER = ["model", "inspect", "compensate", "locate", "run", "report", "excite", "calibrate", "simulate", "batch"]

@@ -8,12 +8,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from conftest import ROOT, random_states, rel_err
+from conftest import MODEL, random_states, rel_err
 
 from ftcollide.robot.dynamics import base_wrench
 from ftcollide.robot.load import load_model
 from ftcollide.robot.model import frozen
 from ftcollide.robot.modelfile import load_model_file
+from ftcollide.run import RunOptions
 from ftcollide.sim.simulate import Contact, SensorModel, fourier_excitation, simulate, sine_motion, surface_point
 from ftcollide.stages.compensate import compensate_log
 from ftcollide.stages.identify import (
@@ -25,7 +26,8 @@ from ftcollide.stages.identify import (
     regressor,
 )
 
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
+pytestmark = pytest.mark.slow  # simulations, calibrations, subprocesses: `make check` leaves them out
+
 NOISE = (0.2, 0.2, 0.2, 0.02, 0.02, 0.02)
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
@@ -116,7 +118,6 @@ def test_calibration_on_one_log_brings_another_logs_residual_to_the_sensor_noise
 
 def test_localization_with_the_calibrated_model_is_as_good_as_with_the_true_one(heavy_robot, calibrated, tmp_path):
     from ftcollide.run import locate_input
-    from ftcollide.stages.detect import DetectionOptions
     from ftcollide.stages.locate import LocateOptions
 
     nominal, real = heavy_robot
@@ -131,7 +132,7 @@ def test_localization_with_the_calibrated_model_is_as_good_as_with_the_true_one(
     truth = simulate(real, t, q, dq, ddq, pushes).truth
 
     def errors(m):
-        report, *_ = locate_input(log, m, DetectionOptions(), LocateOptions(draws=0))
+        report, *_ = locate_input(log, m, RunOptions(locate=LocateOptions(draws=0)))
         assert len(report["events"]) == 3
         out = []
         for e, tr in zip(report["events"], truth, strict=True):

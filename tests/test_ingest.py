@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+import pytest
 from conftest import AUBO_URDF, ROOT
 
 CHILD = """
@@ -24,6 +25,7 @@ print(n, hwm() - base)
 """
 
 
+@pytest.mark.slow
 def test_a_single_row_group_log_is_read_in_chunks_not_whole(tmp_path):
     n = 3_000_000
     rng = np.random.default_rng(0)

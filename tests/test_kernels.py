@@ -70,6 +70,7 @@ def test_generated_source_is_cached_per_model(aubo, offset_sensor, tmp_path, mon
     kernels._MODULES.clear()
 
 
+@pytest.mark.slow
 def test_a_process_that_compiles_the_kernel_gets_the_bits_of_one_that_loads_it_from_the_cache(tmp_path):
     """The first run after an install must give the same bytes as every rerun."""
     import os

@@ -25,9 +25,10 @@ ALLOWED = {
     "report": {"ground", "robot", "io", "stages"},
     "sim": {"ground", "robot", "io", "stages"},
     "top": {"ground", "robot", "io", "stages", "report", "sim"},
-    "cli": {"ground", "robot", "io", "stages", "report", "sim", "top"},
+    "facade": {"ground", "robot", "io", "stages", "report", "sim", "top"},
+    "cli": {"ground", "robot", "io", "stages", "report", "sim", "top", "facade"},
 }
-TOP = ("run", "batch")
+TOP = ("run", "batch", "api")
 
 
 def module_name(path: Path, root: Path = ROOT) -> str:
@@ -38,8 +39,8 @@ def module_name(path: Path, root: Path = ROOT) -> str:
 def layer_of(module: str) -> str:
     parts = module.split(".")
     if len(parts) == 1:
-        return "ground"  # the package itself (its __init__ holds only the version)
-    if parts[1] in ALLOWED and parts[1] not in ("ground", "top"):  # a subpackage, or the command line
+        return "facade"  # the package itself: its __init__ names the public API, which lives in every layer
+    if parts[1] in ALLOWED and parts[1] not in ("ground", "top", "facade"):  # a subpackage, or the command line
         return parts[1]
     if parts[1] in GROUND:
         return "ground"

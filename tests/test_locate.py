@@ -7,66 +7,21 @@ import json
 import jsonschema
 import numpy as np
 import pytest
-from conftest import ROOT
-from simlog import exposed_contacts, sine_motion, write_log
+from conftest import MODEL, ROOT
+from simlog import RATE, exposed_contacts, link_frame_errors, moving_recording, static_recording, write_log
 from typer.testing import CliRunner
 
 from ftcollide.cli.main import app
 from ftcollide.robot.kinematics import forward_kinematics
-from ftcollide.robot.load import load_model
-from ftcollide.run import locate_input
-from ftcollide.sim.simulate import Contact, SensorModel, simulate
+from ftcollide.run import RunOptions, locate_input
+from ftcollide.sim.simulate import Contact, simulate
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 from ftcollide.stages.detect import DetectionOptions, detect_events
 from ftcollide.stages.events import build_report
 from ftcollide.stages.locate import LocateOptions, locate_events
 
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 SCHEMA = json.loads((ROOT / "schemas" / "events.schema.json").read_text())
-RATE = 1000.0
 
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model(MODEL)
-
-
-def static_recording(model, seed, n_contacts=6):
-    """One static pose per contact; exact (noise-free) readings; the log carries exact dq = ddq = 0."""
-    rng = np.random.default_rng(seed)
-    pieces_t, pieces_q, contacts = [], [], []
-    for k in range(n_contacts):
-        q_pose = rng.uniform(-1.5, 1.5, model.n_joints)
-        c = exposed_contacts(model, q_pose, rng, 1, t0=k * 0.5 + 0.1, spacing=0.5, duration=0.25)
-        if not c:
-            continue
-        c = c[0]
-        contacts.append(Contact(f"c{k + 1}", c.link, c.point_link, c.direction, c.magnitude_n,
-                                k * 0.5 + 0.1, k * 0.5 + 0.35))
-        t = k * 0.5 + np.arange(500) / RATE
-        pieces_t.append(t)
-        pieces_q.append(np.tile(q_pose, (500, 1)))
-    t = np.concatenate(pieces_t)
-    q = np.concatenate(pieces_q)
-    zeros = np.zeros_like(q)
-    return simulate(model, t, q, zeros, zeros, contacts, with_dq=True, with_ddq=True), contacts
-
-
-def link_frame_errors(report, truth):
-    """Per true contact: the matched event and its point's distance from the truth, in the link's frame."""
-    errors = []
-    for tr in truth:
-        match = [e for e in report["events"] if tr["t_start"] - 0.05 <= e["t_onset"] <= tr["t_end"]]
-        if not match:
-            errors.append(None)
-            continue
-        e = match[0]
-        if e["point"] is None or e["link"] != tr["link"]:
-            errors.append(np.inf)
-            continue
-        p_true = np.array([tr["x_link"], tr["y_link"], tr["z_link"]])
-        errors.append(float(np.linalg.norm(np.array(e["point_link"]) - p_true)))
-    return errors
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -74,8 +29,9 @@ def test_static_step_forces_are_found_on_the_right_link_within_half_a_millimetre
     rec, contacts = static_recording(model, seed)
     assert len(contacts) >= 4
     log = write_log(tmp_path / "static.parquet", rec.columns)
-    report, *_ = locate_input(log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0),
-                              CompensationOptions(stages=("gravity", "inertia")))
+    options = RunOptions(detection=DetectionOptions(threshold_n=2.0), locate=LocateOptions(draws=0),
+                         compensation=CompensationOptions(stages=("gravity", "inertia")))
+    report, *_ = locate_input(log, model, options)
     assert len(report["events"]) == len(contacts)
     errors = link_frame_errors(report, rec.truth)
     assert all(err is not None and err <= 5e-4 for err in errors), errors
@@ -84,30 +40,11 @@ def test_static_step_forces_are_found_on_the_right_link_within_half_a_millimetre
         assert np.linalg.norm(np.array(e["point"]) - [tr["x"], tr["y"], tr["z"]]) <= 5e-4
 
 
-def moving_recording(model, seed, duration_s, n_contacts, noise=True):
-    rng = np.random.default_rng(seed)
-    t = np.arange(int(duration_s * RATE)) / RATE
-    q, dq, ddq = sine_motion(t, model.n_joints, speed=0.5, rest_s=0.6)
-    contacts = []
-    spacing = (duration_s - 2.0) / max(n_contacts, 1)
-    for k in range(n_contacts):
-        t0 = 1.5 + k * spacing
-        i_mid = int((t0 + 0.15) * RATE)
-        c = exposed_contacts(model, q[i_mid], rng, 1, t0=t0, spacing=0, duration=0.3)
-        if c:
-            contacts.append(Contact(f"c{k + 1}", *[getattr(c[0], f) for f in
-                                                   ("link", "point_link", "direction", "magnitude_n")],
-                                    t0, t0 + 0.3))
-    sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05),
-                         noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02) if noise else (0.0,) * 6,
-                         resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06) if noise else (0.0,) * 6)
-    return simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=2 * np.pi / 2**19), contacts
-
-
+@pytest.mark.slow
 def test_in_motion_with_sensor_noise_contacts_of_20_n_and_more_are_found_and_located(model, tmp_path):
     rec, contacts = moving_recording(model, seed=7, duration_s=26.0, n_contacts=12)
     log = write_log(tmp_path / "moving.parquet", rec.columns)
-    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0))
+    report, *_ = locate_input(log, model, RunOptions(locate=LocateOptions(draws=0)))
     errors = link_frame_errors(report, rec.truth)
     found = [e for e in errors if e is not None]
     assert len(found) / len(contacts) >= 0.95
@@ -117,10 +54,11 @@ def test_in_motion_with_sensor_noise_contacts_of_20_n_and_more_are_found_and_loc
     assert np.median(found) <= 5e-3
 
 
+@pytest.mark.slow
 def test_contact_free_motion_with_noise_raises_no_event(model, tmp_path):
     rec, _ = moving_recording(model, seed=8, duration_s=60.0, n_contacts=0)
     log = write_log(tmp_path / "free.parquet", rec.columns)
-    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions(draws=0))
+    report, *_ = locate_input(log, model, RunOptions(locate=LocateOptions(draws=0)))
     assert report["events"] == []
 
 
@@ -218,8 +156,9 @@ def test_cli_locate_writes_a_schema_valid_deterministic_report(tmp_path):
 def test_report_links_match_the_link_frame_point(model, tmp_path):
     rec, _ = static_recording(model, 3, n_contacts=3)
     log = write_log(tmp_path / "s.parquet", rec.columns)
-    report, timeline, detection, located = locate_input(
-        log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0), CompensationOptions(stages=("gravity",)))
+    options = RunOptions(detection=DetectionOptions(threshold_n=2.0), locate=LocateOptions(draws=0),
+                         compensation=CompensationOptions(stages=("gravity",)))
+    report, timeline, detection, located = locate_input(log, model, options)
     again = build_report(model, timeline, detection, located, report["source"], DetectionOptions(threshold_n=2.0),
                          LocateOptions(draws=0), report["baseline"]["start_bias"], report["derivatives"])
     assert again == report
@@ -247,8 +186,9 @@ def test_a_force_that_turns_during_the_event_gives_the_least_squares_point(model
     z = np.zeros_like(q)
     rec = simulate(model, t, q, z, z, pushes, with_dq=True, with_ddq=True)
     log = write_log(tmp_path / "turn.parquet", rec.columns)
-    report, *_ = locate_input(log, model, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0, plateau=0.5),
-                              CompensationOptions(stages=("gravity", "inertia")))
+    options = RunOptions(detection=DetectionOptions(threshold_n=2.0), locate=LocateOptions(draws=0, plateau=0.5),
+                         compensation=CompensationOptions(stages=("gravity", "inertia")))
+    report, *_ = locate_input(log, model, options)
     [e] = report["events"]
     true_b = [rec.truth[0]["x"], rec.truth[0]["y"], rec.truth[0]["z"]]
     assert e["lsq_conditioning"] > 1e-3

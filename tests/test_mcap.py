@@ -4,26 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import MODEL
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcaplogs import streams_from_columns, write_mcap_ros2, write_plain, write_rosbags
 from simlog import write_log
 
 from ftcollide.errors import CollideError, InputError
-from ftcollide.io.logs import StreamOptions
+from ftcollide.io.logs import ReadOptions
 from ftcollide.io.mcap import load_mcap
-from ftcollide.robot.load import load_model
 from ftcollide.sim.simulate import SensorModel, simulate, sine_motion
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model(MODEL)
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +104,7 @@ def test_a_truncated_file_keeps_the_complete_messages_and_says_so(model, recordi
     ("wrong_topic", "a topic '/nope' in the file"),
     ("unknown_schema", "a sensor_msgs/msg/JointState channel"),
     ("nan", "finite wrench values"),
-    ("degrees", "pass --angles deg"),
+    ("degrees", "pass `read.angles='deg'`"),
 ])
 def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, words):
     joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
@@ -154,7 +148,7 @@ def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, wor
 def test_topics_are_chosen_by_option(model, recording, tmp_path):
     joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
     path = write_rosbags(tmp_path / "bag", joints[:700], wrenches[:700])
-    r = compensate_log(path, model, keep=True, mcap=StreamOptions(wrench_topic="/ft_sensor/wrench")).residual
+    r = compensate_log(path, model, keep=True, read=ReadOptions(wrench_topic="/ft_sensor/wrench")).residual
     assert r["t"].size > 600
 
 
@@ -190,13 +184,13 @@ def test_separate_joint_and_wrench_files_at_their_own_rates(model, recording, tm
     wrench_cols = {k: cols[k] for k in ("t", *AXES)}
     joints = write_log(tmp_path / "joints.csv", joint_cols)
     wrench = write_log(tmp_path / "wrench.parquet", wrench_cols)
-    r_split = compensate_log(joints, model, keep=True, mcap=StreamOptions(wrench_file=wrench)).residual
+    r_split = compensate_log(joints, model, keep=True, read=ReadOptions(wrench_file=wrench)).residual
     jj, ww = streams_from_columns(cols, model.joint_names, joint_every=every, shuffle_seed=None)
     r_bag = compensate_log(write_rosbags(tmp_path / "bag", jj, ww), model, keep=True).residual
     np.testing.assert_allclose(r_split["fx"], r_bag["fx"], atol=1e-9)
     np.testing.assert_allclose(r_split["t"], r_bag["t"], atol=1e-9)
     # both files streamed in small chunks: the same residual
-    r_small = compensate_log(joints, model, keep=True, chunk_rows=97, mcap=StreamOptions(wrench_file=wrench)).residual
+    r_small = compensate_log(joints, model, keep=True, chunk_rows=97, read=ReadOptions(wrench_file=wrench)).residual
     np.testing.assert_array_equal(r_small["t"], r_split["t"])
     assert np.abs(r_small["fx"] - r_split["fx"]).max() <= 1e-9
 
@@ -208,8 +202,8 @@ def test_joint_delay_shifts_the_joint_stamps(model, recording, tmp_path):
     joints = write_log(tmp_path / "late.csv", late)
     wrench = write_log(tmp_path / "w.csv", {k: cols[k] for k in ("t", *AXES)})
     ref = compensate_log(write_log(tmp_path / "ref.csv", cols), model, keep=True).residual
-    streams = StreamOptions(wrench_file=wrench, joint_delay_s=0.004)
-    fixed = compensate_log(joints, model, keep=True, mcap=streams).residual
+    streams = ReadOptions(wrench_file=wrench, joint_delay_s=0.004)
+    fixed = compensate_log(joints, model, keep=True, read=streams).residual
     n = fixed["t"].size
     np.testing.assert_allclose(fixed["fx"], ref["fx"][:n], atol=1e-9)
 
@@ -239,6 +233,7 @@ def test_inspect_reads_messages_outside_chunks_as_it_reads_chunks(model, recordi
     assert sorted(infos[1]["streams"][0]["joint_names"]) == sorted(model.joint_names)
 
 
+@pytest.mark.slow
 def test_collide_run_on_a_bag_from_the_command_line(model, tmp_path):
     from typer.testing import CliRunner
 
@@ -261,6 +256,7 @@ def test_collide_run_on_a_bag_from_the_command_line(model, tmp_path):
     assert len(events) == 1 and events[0]["link"] == "upperArm_Link"
 
 
+@pytest.mark.slow
 def test_a_bag_read_one_chunk_at_a_time_gives_the_whole_file_result(model, tmp_path, monkeypatch):
     """Chunk by chunk (held back across chunks for order, splines in overlapping windows) = all at once."""
     import ftcollide.io.mcap as mr

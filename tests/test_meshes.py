@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from ftcollide.cli.main import app
 from ftcollide.robot.load import load_model
 from ftcollide.robot.meshes import bounding_primitive, read_mesh
-from ftcollide.run import locate_input
+from ftcollide.run import RunOptions, locate_input
 from ftcollide.stages.compensate import CompensationOptions
 from ftcollide.stages.detect import DetectionOptions
 from ftcollide.stages.geometry import signed_distance
@@ -208,13 +208,14 @@ def test_package_meshes_are_found_in_a_sourced_ros2_workspace(tmp_path, monkeypa
 
 
 def test_contacts_are_located_on_mesh_triangles_as_on_the_stated_cylinders(aubo, tmp_path):
-    from test_locate import link_frame_errors, static_recording
+    from simlog import link_frame_errors, static_recording
 
     rec, contacts = static_recording(aubo, seed=1)
     log = write_log(tmp_path / "static.parquet", rec.columns)
     meshed = load_model(mesh_aubo(tmp_path, fmt="obj"))
-    report, *_ = locate_input(log, meshed, DetectionOptions(threshold_n=2.0), LocateOptions(draws=0),
-                              CompensationOptions(stages=("gravity", "inertia")))
+    options = RunOptions(detection=DetectionOptions(threshold_n=2.0), locate=LocateOptions(draws=0),
+                         compensation=CompensationOptions(stages=("gravity", "inertia")))
+    report, *_ = locate_input(log, meshed, options)
     assert len(report["events"]) == len(contacts) >= 4
     errors = link_frame_errors(report, rec.truth)
     # the facets of 128-sided prisms lie 0.015 mm inside the cylinders at most

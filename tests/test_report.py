@@ -7,7 +7,7 @@ import json
 import jsonschema
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import DEMO, MODEL, ROOT
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
@@ -16,9 +16,7 @@ from ftcollide.errors import InputError
 from ftcollide.report.evaluate import Truth, evaluate, match_events, read_truth
 
 runner = CliRunner()
-DEMO = ROOT / "samples" / "logs" / "demo.parquet"
 TRUTH = ROOT / "samples" / "logs" / "demo_truth.csv"
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 SCHEMAS = {n: json.loads((ROOT / "schemas" / f"{n}.schema.json").read_text()) for n in ("events", "summary")}
 
 
@@ -44,7 +42,8 @@ def test_error_formulas_against_hand_computed_values():
     tr = Truth([{"event_id": "a", "t_start": 0.99, "t_end": 1.3, "x": 0.1, "y": -0.2, "z": 0.5, "link": "l",
                  "fx": 0.0, "fy": 10.0, "fz": 0.0}], "truth.csv")
     report = {"events": events, "summary": {"duration_s": 3600.0}}
-    summary = evaluate(report, tr)
+    report = evaluate(report, tr)
+    summary = report["summary"]
     e = report["events"][0]
     np.testing.assert_allclose(e["abs_error"], [0.003, 0.0, 0.0015], atol=1e-15)
     np.testing.assert_allclose(e["rel_error"], [0.03, 0.0, 0.003], rtol=1e-12)
@@ -59,7 +58,7 @@ def test_error_formulas_against_hand_computed_values():
 def test_rel_error_is_null_where_the_true_coordinate_is_zero():
     events = [event(1.0, 1.3, point=(0.001, 0.2, 0.5))]
     report = {"events": events, "summary": {"duration_s": 10.0}}
-    evaluate(report, truth(("a", 1.0, 1.3, 0.0, 0.2, 0.5, "l")))
+    report = evaluate(report, truth(("a", 1.0, 1.3, 0.0, 0.2, 0.5, "l")))
     assert report["events"][0]["rel_error"][0] is None
 
 
@@ -90,6 +89,7 @@ def run_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_run_writes_every_output_and_they_satisfy_the_schemas(run_dir):
     for name in ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
                  "annotations.csv", "events.mcap"):
@@ -110,6 +110,7 @@ def test_html_report_holds_its_figures_and_needs_no_network(run_dir):
     assert "http://" not in page and "https://" not in page and "<script" not in page
 
 
+@pytest.mark.slow
 def test_mcap_output_replays_residual_events_and_markers_each_valid_against_its_schema(run_dir):
     from ftcollide.robot.load import load_model
 
@@ -136,6 +137,7 @@ def test_annotations_have_start_end_label(run_dir):
     assert lines[0] == "start,end,label" and len(lines) == 5 and "upperArm_Link" in lines[1]
 
 
+@pytest.mark.slow
 def test_reruns_give_identical_bytes(run_dir, tmp_path):
     result = runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--truth", str(TRUTH), "--out", str(tmp_path)])
     assert result.exit_code == 0
@@ -144,6 +146,7 @@ def test_reruns_give_identical_bytes(run_dir, tmp_path):
         assert (tmp_path / name).read_bytes() == (run_dir / name).read_bytes(), name
 
 
+@pytest.mark.slow
 def test_report_command_evaluates_a_locate_output(tmp_path):
     events = tmp_path / "events.json"
     assert runner.invoke(app, ["locate", str(DEMO), "-m", str(MODEL), "-o", str(events)]).exit_code == 0
@@ -154,6 +157,7 @@ def test_report_command_evaluates_a_locate_output(tmp_path):
     assert summary["recall"] == 1.0 and not (tmp_path / "rep" / "events.mcap").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["run", "report"])
 def test_truth_in_another_time_base_than_the_log_is_said_not_silently_scored(tmp_path, command):
     import pandas as pd
@@ -180,6 +184,7 @@ def test_truth_in_another_time_base_than_the_log_is_said_not_silently_scored(tmp
     assert "none of its 4 true contacts" in (out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_report_from_a_raw_log_replays_the_same_residual_as_the_run(run_dir, tmp_path):
     events = tmp_path / "events.json"  # located straight from the raw log: no residual table anywhere
     assert runner.invoke(app, ["locate", str(DEMO), "-m", str(MODEL), "-o", str(events)]).exit_code == 0

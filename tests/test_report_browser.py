@@ -11,18 +11,19 @@ import pytest
 from conftest import ROOT
 
 from ftcollide.robot.load import load_model
-from ftcollide.run import run_pipeline
+from ftcollide.run import RunOptions, run_pipeline
 
 BROWSER = shutil.which("chromium-headless-shell") or shutil.which("chromium")
 playwright = pytest.importorskip("playwright.sync_api")
-pytestmark = pytest.mark.skipif(BROWSER is None, reason="no chromium-headless-shell (apt-get install it)")
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(BROWSER is None, reason="no chromium-headless-shell (apt-get install it)")]
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report") / "out"
     run_pipeline(ROOT / "samples" / "logs" / "demo.parquet", load_model(ROOT / "samples" / "models" / "aubo_i5.toml"),
-                 out, ROOT / "samples" / "logs" / "demo_truth.csv", mcap=False)
+                 out, ROOT / "samples" / "logs" / "demo_truth.csv", options=RunOptions(events_mcap=False))
     return out / "report.html"
 
 

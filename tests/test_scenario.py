@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import MODEL, ROOT
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from typer.testing import CliRunner
@@ -16,7 +16,6 @@ from ftcollide.errors import InputError
 from ftcollide.sim.scenario import load_scenario, run_scenario
 
 SCENARIO = ROOT / "samples" / "scenarios" / "pushes.toml"
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 
 
 def test_the_kane_and_mujoco_engines_agree_without_noise(tmp_path):
@@ -43,6 +42,7 @@ def simulated(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_the_mcap_it_writes_decodes_with_mcap_ros2_support(simulated):
     counts = {}
     with open(simulated / "log.mcap", "rb") as fh:
@@ -59,6 +59,7 @@ def test_the_mcap_it_writes_decodes_with_mcap_ros2_support(simulated):
     assert first_fz == pq.read_table(simulated / "log.parquet").column("fz")[0].as_py()
 
 
+@pytest.mark.slow
 def test_the_simulated_recording_runs_through_the_pipeline(simulated, tmp_path):
     result = CliRunner().invoke(app, ["run", str(simulated / "log.mcap"), "-m", str(MODEL), "--truth",
                                       str(simulated / "truth.csv"), "--out", str(tmp_path / "out"), "--no-mcap"])
@@ -78,6 +79,7 @@ def test_the_simulated_recording_runs_through_the_pipeline(simulated, tmp_path):
     (('kind = "sines"\namplitude = 0.5\nspeed = 0.6', 'kind = "rectangle"\nsize_m = [2.0, 3.0]'),
      "a rectangle the arm can reach"),
 ])
+@pytest.mark.slow
 def test_bad_scenarios_name_the_field(tmp_path, change, words):
     path = tmp_path / "bad.toml"
     path.write_text(SCENARIO.read_text().replace(*change).replace('"../models/aubo_i5.toml"', f'"{MODEL}"'))

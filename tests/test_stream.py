@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ROOT
-from simlog import write_log
-from test_locate import moving_recording
+from simlog import moving_recording, write_log
 
 from ftcollide.io.logs import read_log
 from ftcollide.io.residual import table_bias, table_derivatives
-from ftcollide.robot.load import load_model
-from ftcollide.run import locate_input
+from ftcollide.run import RunOptions, locate_input
 from ftcollide.stages.baseline import BaselineOptions
 from ftcollide.stages.compensate import compensate_log
 from ftcollide.stages.detect import (
@@ -25,13 +22,6 @@ from ftcollide.stages.detect import (
 from ftcollide.stages.events import build_report
 from ftcollide.stages.locate import LocateOptions, locate_events
 from ftcollide.stages.stream import Timeline
-
-MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
-
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model(MODEL)
 
 
 @pytest.fixture(scope="module")
@@ -58,13 +48,15 @@ def whole_log_report(model, path, detect, locate):
                         table_derivatives(path))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rows", [97, 1000, 4099, 1 << 20])
 def test_any_chunk_size_gives_the_whole_log_events(model, residual, rows):
     path, n_contacts = residual
     detect, locate = DetectionOptions(), LocateOptions(draws=20)
     reference = whole_log_report(model, path, detect, locate)
     assert len(reference["events"]) >= n_contacts - 1
-    streamed, *_ = locate_input(path, model, detect, locate, chunk_rows=rows, baseline=BaselineOptions("constant"))
+    streamed, *_ = locate_input(path, model, RunOptions(detection=detect, locate=locate,
+                                                        baseline=BaselineOptions("constant")), chunk_rows=rows)
     assert streamed["events"] == reference["events"]  # bit for bit, Monte Carlo draws included
     assert streamed["noise"] == reference["noise"] and streamed["summary"] == reference["summary"]
 
@@ -72,7 +64,8 @@ def test_any_chunk_size_gives_the_whole_log_events(model, residual, rows):
 def test_a_tracked_baseline_gives_the_same_events_for_any_chunking(model, residual):
     path, _ = residual
     detect, locate = DetectionOptions(), LocateOptions(draws=20)
-    reports = [locate_input(path, model, detect, locate, chunk_rows=rows)[0] for rows in (97, 1000, 1 << 20)]
+    reports = [locate_input(path, model, RunOptions(detection=detect, locate=locate),
+                            chunk_rows=rows)[0] for rows in (97, 1000, 1 << 20)]
     assert reports[0]["baseline"]["mode"] == "track" and len(reports[0]["events"]) >= 5
     assert reports[0]["events"] == reports[1]["events"] == reports[2]["events"]
     assert reports[0]["baseline"] == reports[1]["baseline"] == reports[2]["baseline"]
@@ -128,7 +121,8 @@ def test_an_event_in_the_first_hold_time_of_the_log_is_located_for_any_chunking(
     path = tmp_path / "residual.parquet"
     pq.write_table(pa.table(cols), path)
     detect = DetectionOptions(noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02))  # known: the first window is not quiet
-    reports = [locate_input(path, model, detect, LocateOptions(draws=0), chunk_rows=rows)[0]
+    reports = [locate_input(path, model, RunOptions(detection=detect, locate=LocateOptions(draws=0)),
+                            chunk_rows=rows)[0]
                for rows in (97, 1000, 1 << 20)]
     assert len(reports[0]["events"]) == 2
     for event in reports[0]["events"]:  # located on its own samples: the pushes' force, the first's included

@@ -13,6 +13,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import tables  # noqa: E402
 
+pytestmark = pytest.mark.slow  # simulations, calibrations, subprocesses: `make check` leaves them out
+
 
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):

@@ -22,11 +22,9 @@ from ftcollide.report.evaluate import evaluate, read_truth
 from ftcollide.robot.bvh import build_bvh, line_crossings, line_nearest
 from ftcollide.robot.load import load_model
 from ftcollide.robot.meshes import read_mesh
-from ftcollide.run import locate_input, run_pipeline
+from ftcollide.run import RunOptions, locate_input, run_pipeline
 from ftcollide.sim.campaigns import moving_contacts, static_pushes
 from ftcollide.stages.compensate import compensate_log
-from ftcollide.stages.detect import DetectionOptions
-from ftcollide.stages.locate import LocateOptions
 
 UPPER_ARM = UR5E_URDF.parents[1] / "meshes" / "ur5e" / "collision" / "upperarm.stl"
 
@@ -122,8 +120,9 @@ def write(tmp_path, rec, truth_rows=None):
 
 def located(model, tmp_path, rec, truth_rows=None):
     log, truth = write(tmp_path, rec, truth_rows)
-    report, *_ = locate_input(log, model, DetectionOptions(), LocateOptions())
-    summary = evaluate(report, read_truth(truth, model), model)
+    report, *_ = locate_input(log, model, RunOptions())
+    report = evaluate(report, read_truth(truth, model), model)
+    summary = report["summary"]
     errors = np.array([e["distance_error"] for e in report["events"] if e.get("distance_error") is not None])
     sigma = np.array([e["uncertainty_m"] for e in report["events"] if e.get("distance_error") is not None])
     return report, summary, errors, sigma
@@ -134,6 +133,7 @@ def static_campaigns(ur5e, panda):
     return {"ur5e": static_pushes(ur5e, 10, seed=3)[0], "panda": static_pushes(panda, 10, seed=3)[0]}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["ur5e", "panda"])
 def test_static_pushes_on_vendor_meshes_are_located_on_the_surface_within_a_millimetre(robot, request, tmp_path,
                                                                                          static_campaigns):
@@ -157,6 +157,7 @@ def test_a_truth_link_merged_into_a_body_counts_as_that_body(panda, tmp_path, st
     assert summary["matched"] == 10 and summary["link_accuracy"] == 1.0
 
 
+@pytest.mark.slow
 def test_pushes_and_impacts_on_a_moving_panda_are_located_within_two_millimetres(panda, tmp_path):
     rec, contacts = moving_contacts(panda, 8, seed=5)
     assert {c.profile for c in contacts} == {"step", "half-sine"}
@@ -174,9 +175,10 @@ def test_a_panda_log_carries_the_leader_finger_only_and_compensates_to_the_noise
     assert np.all(rms[:3] < 0.3) and np.all(rms[3:] < 0.03)  # the sensor noise is 0.2 N and 0.02 N·m
 
 
+@pytest.mark.slow
 def test_the_report_says_which_links_are_meshes_and_draws_them(ur5e, tmp_path, static_campaigns):
     log, truth = write(tmp_path, static_campaigns["ur5e"])
-    result = run_pipeline(log, ur5e, tmp_path / "out", truth, mcap=False)
+    result = run_pipeline(log, ur5e, tmp_path / "out", truth, options=RunOptions(events_mcap=False))
     doc = json.loads((tmp_path / "out" / "events.json").read_text())
     assert doc["geometry"]["meshes"]["upper_arm_link"] == 1992 and doc["geometry"]["primitives"] == {}
     md = (tmp_path / "out" / "report.md").read_text()

@@ -9,6 +9,7 @@ rows, rate, duration, gaps, and which of the contract's columns are there.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +42,7 @@ def inspect_log(path: str | Path, model: RobotModel | None = None) -> dict:
         raise InputError(path, "", "a log file; there is none (not found)")
     if not path.is_file():
         raise InputError(path, "", "a log file, not a folder")
-    info = {"file": str(path), "size_bytes": path.stat().st_size, "streams": [], "findings": []}
+    info: dict[str, Any] = {"file": str(path), "size_bytes": path.stat().st_size, "streams": [], "findings": []}
     if path.suffix.lower() == ".mcap":
         return _inspect_mcap(path, model, info)
     if path.suffix.lower() not in (".csv", ".parquet", ".pq"):

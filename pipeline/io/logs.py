@@ -14,12 +14,16 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import InputError, check_input_file, check_number
+from ..errors import InputError, OptionError, check_input_file, check_number, option
 from ..robot.model import RobotModel
 from .tables import TableFile
+
+if TYPE_CHECKING:
+    from .mcap import McapStream
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 DEFAULT_CHUNK_ROWS = 1 << 17
@@ -49,23 +53,28 @@ class LogChunk:
 
 
 @dataclass(frozen=True)
-class StreamOptions:
-    """Where joints and wrench come from when they are separate streams.
+class ReadOptions:
+    """How a log is read: the unit of its joint columns, and where joints and wrench come from when they are
+    separate streams.
 
     Attributes:
+        angles: unit of the joint columns, ``"rad"`` or ``"deg"`` (converted to rad).
         joint_topic, wrench_topic: MCAP topics (found by schema name when None).
         joint_delay_s: how late the joint timestamps are against the wrench's (s).
         wrench_file: a separate wrench log (t, fx..mz); the log given is then the joint log
             (t, q.., optionally dq..), at its own rate.
     """
 
+    angles: str = "rad"
     joint_topic: str | None = None
     wrench_topic: str | None = None
     joint_delay_s: float = 0.0
     wrench_file: str | Path | None = None
 
     def __post_init__(self) -> None:
-        check_number("--joint-delay", self.joint_delay_s, -60.0, 60.0, what="s")
+        if self.angles not in ANGLE_UNITS:
+            raise OptionError("read.angles", f"'rad' or 'deg', got {self.angles!r}")
+        check_number("read.joint_delay_s", self.joint_delay_s, -60.0, 60.0, what="s")
 
 
 @dataclass(frozen=True)
@@ -100,13 +109,13 @@ def resolve_columns(names: list[str], model: RobotModel, source: str) -> ColumnM
     def group(prefix: str, required: bool) -> tuple[str, ...] | None:
         numbered = tuple(f"{prefix}{k + 1}" for k in range(model.n_coordinates))
         named = tuple(f"{prefix}_{j}" for j in model.coordinate_names)
-        for option in (numbered, named):
-            have = [c in present for c in option]
+        for names_ in (numbered, named):
+            have = [c in present for c in names_]
             if all(have):
-                return option
+                return names_
             if any(have) and (required or prefix != "q"):
-                missing = [c for c, ok in zip(option, have, strict=True) if not ok]
-                raise InputError(source, "header", f"all of {', '.join(option)} "
+                missing = [c for c, ok in zip(names_, have, strict=True) if not ok]
+                raise InputError(source, "header", f"all of {', '.join(names_)} "
                                  f"(the model has {model.n_coordinates} joints); missing {', '.join(missing)}")
         if required:
             raise InputError(source, "header", f"joint columns {numbered[0]}…{numbered[-1]} or "
@@ -123,6 +132,7 @@ def resolve_columns(names: list[str], model: RobotModel, source: str) -> ColumnM
         raise InputError(source, "header", "dq columns alongside the ddq columns")
     n = model.n_coordinates
     beyond = tuple(c for c in names if re.fullmatch(r"d{0,2}q([0-9]+)", c) and int(c.lstrip("dq")) > n)
+    assert q is not None  # required: group() has raised without them
     return ColumnMap("t", q, dq, ddq, WRENCH_COLUMNS, beyond)
 
 
@@ -145,7 +155,7 @@ class LogReader:
     Args:
         path: ``.csv`` or ``.parquet`` file.
         model: the robot, for the joint count, names and limits.
-        angles: ``"rad"`` or ``"deg"`` (joint columns converted to rad).
+        read: the joint columns' unit, and separate streams (`ReadOptions`).
         chunk_rows: samples per chunk.
 
     Raises:
@@ -157,19 +167,16 @@ class LogReader:
         self,
         path: str | Path,
         model: RobotModel,
-        angles: str = "rad",
+        read: ReadOptions | None = None,
         chunk_rows: int = DEFAULT_CHUNK_ROWS,
-        mcap: StreamOptions | None = None,
     ) -> None:
         self.path = Path(path)
-        self.mcap_options = mcap or StreamOptions()
-        self.mcap_log = None
+        self.read = read if read is not None else ReadOptions()
+        self.mcap_log: SplitStream | McapStream | None = None
         self.source = str(self.path)
         self.model = model
-        if angles not in ANGLE_UNITS:
-            raise InputError("--angles", "", f"'rad' or 'deg', got '{angles}'")
-        self.angle_scale = math.pi / 180.0 if angles == "deg" else 1.0
-        self.angles = angles
+        self.angle_scale = math.pi / 180.0 if self.read.angles == "deg" else 1.0
+        self.angles = self.read.angles
         self.chunk_rows = int(chunk_rows)
         self.kind = self._kind()
         self.columns: ColumnMap | None = None
@@ -202,14 +209,14 @@ class LogReader:
     def open(self) -> None:
         if self.path.stat().st_size == 0:
             raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
-        if self.kind == "mcap" or self.mcap_options.wrench_file is not None:
+        if self.kind == "mcap" or self.read.wrench_file is not None:
             from .mcap import McapStream
 
-            o = self.mcap_options
+            o = self.read
             if o.wrench_file is not None and self.kind == "mcap":
-                raise InputError(self.source, "", "a CSV or Parquet joint log with --wrench-file; an MCAP recording "
-                                 "carries both streams: give it alone (choose topics with --joint-topic and "
-                                 "--wrench-topic)")
+                raise InputError(self.source, "", f"a CSV or Parquet joint log with {option('read.wrench_file')}; an "
+                                 "MCAP recording carries both streams: give it alone (choose topics with "
+                                 f"{option('read.joint_topic')} and {option('read.wrench_topic')})")
             if o.wrench_file is not None:  # both files streamed in chunks
                 self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, o.joint_delay_s,
                                             self.chunk_rows)
@@ -231,7 +238,7 @@ class LogReader:
 
     def close(self) -> None:
         self.table = None
-        if hasattr(self.mcap_log, "close"):
+        if self.mcap_log is not None and hasattr(self.mcap_log, "close"):
             self.mcap_log.close()
 
     @property
@@ -245,6 +252,7 @@ class LogReader:
         """Where 0-based data row ``row`` is, as the user would look it up."""
         if self.mcap_log is not None:
             return f"aligned sample {row + 1}"
+        assert self.table is not None, "the reader is open"
         return self.table.place(row)
 
     # -- iteration --------------------------------------------------------
@@ -252,11 +260,13 @@ class LogReader:
         if self.mcap_log is not None:
             yield from self._aligned_batches()
             return
+        assert self.table is not None and self.columns is not None, "the reader is open"
         yield from self.table.chunks(self.columns.all, self.chunk_rows)
 
     def _aligned_batches(self) -> Iterator[dict[str, np.ndarray]]:
         """Record batches of ``chunk_rows`` from the aligned pieces of an MCAP stream or split files."""
         n = self.model.n_coordinates
+        assert self._first_piece is not None, "the stream is open"
         with_dq = self._first_piece[2] is not None
         held: list[dict[str, np.ndarray]] = []
         count = 0
@@ -286,6 +296,7 @@ class LogReader:
         if self.columns is None:
             self.open()
         cm = self.columns
+        assert cm is not None, "the reader is open"
         empty = True
         for cols in self._chunks():
             if cols["t"].size == 0:
@@ -347,23 +358,23 @@ class LogReader:
             if self.angles == "rad":
                 as_rad = np.abs(col).max() * math.pi / 180.0
                 if as_rad <= max(abs(lo), abs(hi)) + LIMIT_SLACK:
-                    hint = "; the values look like degrees: pass --angles deg"
+                    hint = f"; the values look like degrees: pass {option('read.angles', 'deg')}"
             raise InputError(self.source, f"{self.place(first + r)} column {cm.q[k]}",
                              f"an angle in rad within the joint's limits [{lo:.3g}, {hi:.3g}], "
                              f"got {float(value)!r}{hint}")
 
 
-def read_log(path: str | Path, model: RobotModel, angles: str = "rad", mcap: StreamOptions | None = None) -> LogChunk:
+def read_log(path: str | Path, model: RobotModel, read: ReadOptions | None = None) -> LogChunk:
     """The whole log in one chunk (for small logs and tests)."""
-    with LogReader(path, model, angles, mcap=mcap) as reader:
+    with LogReader(path, model, read) as reader:
         chunks = list(reader)
     if len(chunks) == 1:
         return chunks[0]
     cat = lambda xs: None if xs[0] is None else np.concatenate(xs, axis=1)  # noqa: E731
     return LogChunk(
-        np.concatenate([c.t for c in chunks]), cat([c.q for c in chunks]),
+        np.concatenate([c.t for c in chunks]), np.concatenate([c.q for c in chunks], axis=1),
         cat([c.dq for c in chunks]), cat([c.ddq for c in chunks]),
-        cat([c.wrench for c in chunks]), 0,
+        np.concatenate([c.wrench for c in chunks], axis=1), 0,
     )
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, check_input_file
+from ..errors import InputError, check_input_file, option
 from .cdr import decode_joint_state, decode_json, decode_wrench
 from .mcap_records import (
     AXES,
@@ -106,17 +106,6 @@ def _seconds(ns: np.ndarray) -> np.ndarray:
     return np.where(ns < 0, s + 2.0**64 * 1e-9, s)
 
 
-def _strictly_increasing(t: np.ndarray, source: str, topic: str) -> np.ndarray:
-    order = np.argsort(t, kind="stable")
-    ts = t[order]
-    dup = np.flatnonzero(np.diff(ts) <= 0)
-    if dup.size:
-        k = int(order[dup[0] + 1])
-        raise InputError(source, f"topic {topic} message {k + 1}",
-                         f"distinct timestamps, got a duplicate of {ts[dup[0]]:.9f} s")
-    return order
-
-
 def _json_stream(docs: list[dict], fields: tuple[str, ...], source: str, topic: str):
     t = np.array([d.get("t", d["_log_time_ns"] * 1e-9) for d in docs], dtype=float)
     values = np.empty((len(docs), len(fields)))
@@ -152,45 +141,6 @@ def load_mcap(
     w = np.concatenate([p[3] for p in pieces], axis=1)
     return McapLog(t, q, dq, w, stream.joint_topic, stream.wrench_topic, stream.joint_rate_hz,
                    stream.wrench_rate_hz, stream.gaps, stream.dropped, stream.notes)
-
-
-def align_streams(tj, qj, vj, tw, ww, gap_factor: float = 5.0):
-    """Bring joint samples (tj, (Mj, n)) onto wrench times (tw, (Mw, 6)), axis-major out.
-
-    Cubic splines per stretch between dropouts (smooth to differentiate
-    afterwards); wrench samples outside the joint coverage or inside a
-    dropout longer than ``gap_factor`` joint periods are dropped.
-
-    Returns:
-        ``(t, q (n, N), dq (n, N) or None, wrench (6, N), gaps, dropped, notes)``.
-    """
-    from scipy.interpolate import CubicSpline
-
-    dt_j = float(np.median(np.diff(tj)))
-    breaks = np.flatnonzero(np.diff(tj) > gap_factor * dt_j)
-    gaps = [(float(tj[k]), float(tj[k + 1])) for k in breaks]
-    bounds = np.r_[0, breaks + 1, tj.size]
-    keep = np.zeros(tw.size, dtype=bool)
-    q = np.empty((tw.size, qj.shape[1]))
-    dq = np.empty((tw.size, qj.shape[1])) if vj is not None else None
-    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
-        if hi - lo < 2:
-            continue
-        seg = (tw >= tj[lo]) & (tw <= tj[hi - 1])
-        keep |= seg
-        q[seg] = CubicSpline(tj[lo:hi], qj[lo:hi], axis=0)(tw[seg])
-        if dq is not None:
-            dq[seg] = CubicSpline(tj[lo:hi], vj[lo:hi], axis=0)(tw[seg])
-    dropped = int((~keep).sum())
-    notes = []
-    if gaps:
-        notes.append(f"{len(gaps)} joint dropout(s) longer than {gap_factor:g} periods: not interpolated, "
-                     f"{dropped} wrench samples outside joint coverage dropped")
-    elif dropped:
-        notes.append(f"{dropped} wrench samples outside the joint stream's time span dropped")
-    t = tw[keep]
-    return (t, np.ascontiguousarray(q[keep].T), None if dq is None else np.ascontiguousarray(dq[keep].T),
-            np.ascontiguousarray(ww[keep].T), gaps, dropped, notes)
 
 
 # ---------------------------------------------------------------------------
@@ -310,11 +260,11 @@ class Aligner:
             if not seg.any():
                 continue
             keep |= seg
-            first = int(np.searchsorted(self.tj, tw[seg][0]))
-            last = int(np.searchsorted(self.tj, tw[seg][-1]))
-            a, b = max(lo, first - OVERLAP_KNOTS), min(hi, last + OVERLAP_KNOTS + 1)
+            first_knot = int(np.searchsorted(self.tj, tw[seg][0]))
+            last_knot = int(np.searchsorted(self.tj, tw[seg][-1]))
+            a, b = max(lo, first_knot - OVERLAP_KNOTS), min(hi, last_knot + OVERLAP_KNOTS + 1)
             q[seg] = CubicSpline(self.tj[a:b], self.qj[a:b], axis=0)(tw[seg])
-            if dq is not None:
+            if dq is not None and self.vj is not None:
                 dq[seg] = CubicSpline(self.tj[a:b], self.vj[a:b], axis=0)(tw[seg])
         self.dropped += int((~keep).sum())
         self.tw, self.ww = self.tw[m:], self.ww[m:]
@@ -401,8 +351,8 @@ class McapStream:
         if not self.channels:
             extra = f" ({self.truncated})" if self.truncated else ""
             raise InputError(self.source, "", "an MCAP recording with channels" + extra)
-        self.jc = _pick(self.channels, "joint", joint_topic, self.source, "--joint-topic")
-        self.wc = _pick(self.channels, "wrench", wrench_topic, self.source, "--wrench-topic")
+        self.jc = _pick(self.channels, "joint", joint_topic, self.source, option("read.joint_topic"))
+        self.wc = _pick(self.channels, "wrench", wrench_topic, self.source, option("read.wrench_topic"))
         self.joint_topic, self.wrench_topic = self.jc.topic, self.wc.topic
 
     def _usable(self) -> bool:
@@ -432,9 +382,10 @@ class McapStream:
         self.close()
 
     def close(self) -> None:
-        if getattr(self, "_mm", None) is not None:
-            self._mm.close()
-            self._mm = None
+        mm = getattr(self, "_mm", None)
+        if mm is not None:
+            mm.close()
+            del self._mm
         if not self._fh.closed:
             self._fh.close()
 

@@ -1,4 +1,4 @@
-"""The residual table of `collide compensate` (CONVENTIONS "Residual table"): its columns, metadata, writer
+"""The residual table of `collide compensate` (docs/reference.md, "Formats"): its columns, metadata, writer
 and what a reader learns from it. Compensation writes it, detection and the report read it back: one
 format, in one place (schema ``schemas/residual.schema.json``).
 """
@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -95,13 +96,11 @@ def table_bias(path: str | Path) -> np.ndarray | None:
 def _compression(batch: pa.Table) -> dict[str, str]:
     """Snappy for the constant columns, none for the rest, decided on the first chunk.
 
-    Measured floats (poses, residuals, inertial predictions) shrank by 1.5-4 %
-    (a 1e6-row file: 164 MB all snappy, 168 MB so) for a third of the writer
-    thread's time; constant columns (the bias stage, the gravity force, which
-    is ``M g`` in any pose) shrink to nearly nothing, nearly for free. The
-    evenly spaced ``t`` shrank by half, 4 bytes a sample, for a fifth of the
-    writer's time (measured on this disk, writing the lean table's columns
-    but the constant bias: 92 against 113 ns a sample): left plain.
+    Measured floats (poses, residuals, inertial predictions) barely shrink for
+    much of the writer thread's time; constant columns (the bias stage, the
+    gravity force, which is ``M g`` in any pose) shrink to nearly nothing,
+    nearly for free; the evenly spaced ``t`` halves for more writer time than
+    it saves in writing (docs/measured.md, "The residual table's encoding").
     """
     choice = {}
     for name in batch.column_names:
@@ -118,7 +117,7 @@ class ResidualWriter:
     next chunk is computed while the previous one is encoded. Parquet has no
     dictionary encoding, snappy only for the columns that compress, and
     statistics for ``t`` only: float residuals do not compress, and trying
-    (zstd with dictionaries, the default) cost more than the whole pipeline.
+    (zstd with dictionaries, pyarrow's default) costs more than the rest of the pipeline.
     """
 
     def __init__(self, out: str | Path, metadata: Callable[[], dict[str, str]] | None = None,
@@ -131,17 +130,15 @@ class ResidualWriter:
         self.kind = suffix[1:]
         self.group_rows = group_rows
         self._atomic = atomic_path(self.out)
-        self._writer = None
-        self._pool = None
-        self._pending = None
+        self._writer: pq.ParquetWriter | pacsv.CSVWriter | None = None
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending: Future[None] | None = None
         self._held: list[pa.Table] = []  # tables not yet handed to the writer thread
         self._held_rows = 0
         self.busy = 0.0  # the writer thread's CPU time (s)
         self.waited = 0.0  # the caller's time waiting for it (s)
 
     def __enter__(self):
-        from concurrent.futures import ThreadPoolExecutor
-
         self._tmp = self._atomic.__enter__()
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-writer")
         return self.write
@@ -161,14 +158,15 @@ class ResidualWriter:
         if self._writer is None:
             if self.kind == "parquet":
                 # statistics only where a reader filters (time); no dictionaries, not even for the
-                # constant bias columns: hashing each value cost the writer thread a third more than
-                # plain pages. Snappy only where it pays (see _compression). Values handed to the
-                # encoder 64 Ki at a time instead of 1 Ki: 15 % less writer time, pages still ~1 MB.
+                # constant bias columns (hashing each value costs more than plain pages); snappy only
+                # where it pays (see _compression); values handed to the encoder 64 Ki at a time
+                # (less writer time than 1 Ki, pages still about 1 MB; docs/measured.md).
                 self._writer = pq.ParquetWriter(self._tmp, batch.schema, compression=_compression(batch),
                                                 use_dictionary=False, write_statistics=["t"],
                                                 write_batch_size=1 << 16)
             else:
                 self._writer = pacsv.CSVWriter(self._tmp, batch.schema)
+        assert self._writer is not None
         self._writer.write_table(batch)
 
     def write(self, table: dict[str, np.ndarray]) -> None:
@@ -188,6 +186,7 @@ class ResidualWriter:
             self._pending.result()  # one group in flight at most: bounded memory
         if counted:
             self.waited += time.perf_counter() - clock
+        assert self._pool is not None, "the writer is entered"
         self._pending = self._pool.submit(self._write, batch)
 
     def __exit__(self, exc_type, exc, tb):

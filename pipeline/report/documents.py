@@ -6,6 +6,9 @@ import base64
 import csv
 import html
 import io
+from typing import Any
+
+from ..stages.events import EventsDocument
 
 
 def _fmt(v, digits: int = 3) -> str:
@@ -47,7 +50,7 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
     return rows
 
 
-def event_rows(report: dict) -> tuple[list[str], list[list[str]]]:
+def event_rows(report: EventsDocument) -> tuple[list[str], list[list[str]]]:
     truth = any(e.get("truth_id") is not None for e in report["events"])
     head = ["id", "onset [s]", "peak [N]", "link", "case", "point in B [m]", "1σ [mm]"]
     causal = any("t_alarm" in e for e in report["events"])
@@ -63,15 +66,16 @@ def event_rows(report: dict) -> tuple[list[str], list[list[str]]]:
         if causal:
             row.insert(2, f"{e['t_alarm']:.3f}")
         if truth:
-            row += [e.get("truth_id") or "false alarm", _mm(e.get("distance_error")),
-                    "–" if e.get("latency_s") is None else f"{1000 * e['latency_s']:.1f}"]
+            latency, alarm = e.get("latency_s"), e.get("alarm_latency_s")
+            row += [str(e.get("truth_id") or "false alarm"), _mm(e.get("distance_error")),
+                    "–" if latency is None else f"{1000 * latency:.1f}"]
             if causal:
-                row.append("–" if e.get("alarm_latency_s") is None else f"{1000 * e['alarm_latency_s']:.1f}")
+                row.append("–" if alarm is None else f"{1000 * alarm:.1f}")
         body.append(row)
     return head, body
 
 
-def baseline_rows(report: dict) -> tuple[list[str], list[list[str]]]:
+def baseline_rows(report: EventsDocument) -> tuple[list[str], list[list[str]]]:
     """The baseline shifts and payload changes, as a table."""
     head = ["kind", "from [s]", "recognized [s]", "what"]
     rows = []
@@ -88,7 +92,7 @@ def baseline_rows(report: dict) -> tuple[list[str], list[list[str]]]:
     return head, rows
 
 
-def geometry_sentence(report: dict) -> str:
+def geometry_sentence(report: EventsDocument) -> str:
     """Which links' contacts were located on mesh triangles and which on primitives."""
     g = report.get("geometry") or {}
     parts = []
@@ -111,7 +115,7 @@ def breakdowns(summary: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     return out
 
 
-def method_text(report: dict) -> str:
+def method_text(report: EventsDocument) -> str:
     th, noise = report["thresholds"], report["noise"]
     return (f"Thresholds on |f|: on {th['on_n']:.3f} N, off {th['off_n']:.3f} N (noise: {noise['source']}). "
             "Positions are in the base frame B at each event's peak; errors are Euclidean, and the per-axis "
@@ -119,7 +123,7 @@ def method_text(report: dict) -> str:
             "coordinate).")
 
 
-def markdown(report: dict) -> str:
+def markdown(report: EventsDocument) -> str:
     s = report["summary"]
     lines = ["# collide report", "",
              f"Input: `{report['source']['input']}` ({report['source']['kind']}); model: `{report['source']['model']}`"]
@@ -177,7 +181,7 @@ def _figure(png: bytes, alt: str) -> str:
             f"src='data:image/png;base64,{data}'></div>")
 
 
-def html_document(report: dict, figures: list[tuple[str, bytes]]) -> str:
+def html_document(report: EventsDocument, figures: list[tuple[str, bytes]]) -> str:
     """The self-contained report.html: what report.md holds, with the figures; readable at 390 px and at 1280 px."""
     s = report["summary"]
     esc = html.escape
@@ -215,7 +219,7 @@ def html_document(report: dict, figures: list[tuple[str, bytes]]) -> str:
                      "line of action in blue, the estimated point as an orange dot, the true point as a purple "
                      "cross drawn over it.</p><div class='figs'>")
         for n, p in others:
-            e = events.get(n, {})
+            e: dict[str, Any] = dict(events.get(n, {}))
             alt = (f"Event {n} at t = {e.get('t_peak', 0):.3f} s on {e.get('link') or 'no link'}: the robot in its "
                    "pose at the peak, the line of action, the estimated point" +
                    (" and the true point" if e.get("truth_id") else ""))
@@ -228,7 +232,7 @@ def html_document(report: dict, figures: list[tuple[str, bytes]]) -> str:
     return "\n".join(parts)
 
 
-def annotations_csv(report: dict) -> str:
+def annotations_csv(report: EventsDocument) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["start", "end", "label"])

@@ -22,6 +22,7 @@ force: its magnitude error (N) and direction error (degrees).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +35,7 @@ from scipy.optimize import linear_sum_assignment
 from ..errors import InputError, check_input_file
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
+from ..stages.events import EventRecord, EventsDocument
 
 REQUIRED = ("event_id", "t_start", "t_end", "x", "y", "z")
 FORCE_BINS_N = (0.0, 10.0, 20.0, 40.0, 80.0, np.inf)
@@ -49,7 +51,7 @@ class Truth:
 
 
 def read_truth(path: str | Path, model: RobotModel | None = None) -> Truth:
-    """Read and check a ground-truth table (CSV or Parquet, CONVENTIONS "Ground-truth table").
+    """Read and check a ground-truth table (CSV or Parquet, docs/reference.md, "Formats").
 
     Raises:
         InputError: missing columns, non-numeric or non-finite values, t_end < t_start,
@@ -95,7 +97,7 @@ def read_truth(path: str | Path, model: RobotModel | None = None) -> Truth:
     return Truth(rows, source)
 
 
-def match_events(events: list[dict], truth: Truth, tolerance_s: float = 0.1) -> list[tuple[int, int]]:
+def match_events(events: list[EventRecord], truth: Truth, tolerance_s: float = 0.1) -> list[tuple[int, int]]:
     """One-to-one pairs (event index, truth index) by time, maximizing interval overlap."""
     if not events or not len(truth):
         return []
@@ -166,16 +168,21 @@ def truth_time_warning(truth: Truth, t_first: float | None, t_last: float | None
             "as missed")
 
 
-def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1,
-             span: tuple[float | None, float | None] | None = None) -> dict:
-    """Add truth fields to each event of ``report`` and return the summary (CONVENTIONS summary.json).
+def evaluate(report: EventsDocument, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1,
+             span: tuple[float | None, float | None] | None = None) -> EventsDocument:
+    """The events document evaluated against the truth: each event with its truth fields, and the summary
+    of summary.json. ``report`` itself is left as it was.
 
     Args:
-        report: an events.json document (its events gain truth_id, abs_error, … in place).
+        report: an events.json document.
         truth: the ground truth.
         model: the robot, to move link-frame truth to each event's peak (its ``q_peak``).
         span: the log's first and last time; truth outside it gives the summary a warning.
+
+    Returns:
+        A new document: the events gain ``truth_id``, ``abs_error``, …; ``summary`` is replaced.
     """
+    report = copy.deepcopy(report)
     events = report["events"]
     pairs = match_events(events, truth, tolerance_s)
     matched_truth = {j for _, j in pairs}
@@ -184,7 +191,9 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
         e.update({"truth_id": None, "abs_error": None, "rel_error": None, "distance_error": None,
                   "distance_error_rel_range": None, "latency_s": None, "alarm_latency_s": None, "force_error_n": None,
                   "force_direction_error_deg": None, "on_true_link": None})
-    latencies, alarms, dist, rel_rows, per_link, per_force = [], [], [], [], {}, {}
+    latencies, alarms, dist, rel_rows = [], [], [], []
+    per_link: dict[str, list[float]] = {}
+    per_force: dict[str, list[float]] = {}
     on_link = 0
     with_link = 0
     for i, j in pairs:
@@ -215,16 +224,17 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
             rel = np.abs(d) / np.abs(p_true)
         e["rel_error"] = [float(x) if np.isfinite(x) else None for x in rel]
         e["distance_error"] = float(np.linalg.norm(d))
-        e["distance_error_rel_range"] = float(np.linalg.norm(d) / max(np.linalg.norm(p_true - sensor_origin), 1e-9))
+        e["distance_error_rel_range"] = float(np.linalg.norm(d)) / max(float(np.linalg.norm(p_true - sensor_origin)),
+                                                                       1e-9)
         dist.append(e["distance_error"])
         rel_rows.append(rel)
         key = body_name(model, tr.get("link")) or e["link"] or "?"
-        per_link.setdefault(key, []).append(e["distance_error"])
+        per_link.setdefault(key, []).append(float(np.linalg.norm(d)))
         mag = np.linalg.norm(true_f) if true_f is not None else e["peak_force"]
         k = int(np.searchsorted(FORCE_BINS_N, mag, side="right") - 1)
         label = f"{FORCE_BINS_N[k]:g}-{FORCE_BINS_N[k + 1]:g} N" if np.isfinite(FORCE_BINS_N[k + 1]) \
             else f">= {FORCE_BINS_N[k]:g} N"
-        per_force.setdefault(label, []).append(e["distance_error"])
+        per_force.setdefault(label, []).append(float(np.linalg.norm(d)))
     detected, matched = len(events), len(pairs)
     duration = report["summary"]["duration_s"]
     rel_max = None
@@ -259,4 +269,4 @@ def evaluate(report: dict, truth: Truth, model: RobotModel | None = None, tolera
     if mismatch:
         summary["warnings"] = [mismatch]
     report["summary"] = summary
-    return summary
+    return report

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..atomic import atomic_path
 from ..robot.model import RobotModel
+from ..stages.events import EventsDocument
 from .mcap_schemas import EVENT, SCENE_UPDATE, WRENCH_STAMPED
 
 
@@ -35,7 +36,7 @@ def _residual_source(residual_path: Path | None, model: RobotModel | None):
     return ((t, w) for t, _q, w, _dq, _ddq in residual_chunks(residual_path, model))
 
 
-def write_mcap(path: Path, report: dict, residual_path: Path | None, model: RobotModel | None = None) -> None:
+def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, model: RobotModel | None = None) -> None:
     """events.mcap: the residual wrench (streamed from ``residual_path``), events, scene markers.
 
     ``residual_path`` is a residual table or a raw log (compensated again with the default options, with

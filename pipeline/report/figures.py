@@ -12,6 +12,7 @@ import numpy as np
 
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
+from ..stages.events import EventRecord, EventsDocument
 
 
 def _png(fig) -> bytes:
@@ -23,7 +24,7 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def timeline_figure(timeline, report: dict, truth_rows: list[dict] | None) -> bytes:
+def timeline_figure(timeline, report: EventsDocument, truth_rows: list[dict] | None) -> bytes:
     """The residual's |f| and |m| over the log (largest per time bin) with the levels and events."""
     import matplotlib
 
@@ -111,7 +112,7 @@ def _drawn(mesh) -> np.ndarray:
     return tris if tris.shape[0] <= 400 else decimate(tris, DRAWN_CELL_M)
 
 
-def event_figure(model: RobotModel, q_peak: np.ndarray, event: dict, true_point) -> bytes:
+def event_figure(model: RobotModel, q_peak: np.ndarray, event: EventRecord, true_point) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -168,7 +169,7 @@ def event_figure(model: RobotModel, q_peak: np.ndarray, event: dict, true_point)
     return _png(fig)
 
 
-def error_figure(report: dict) -> bytes | None:
+def error_figure(report: EventsDocument) -> bytes | None:
     errs = [e["distance_error"] for e in report["events"] if e.get("distance_error") is not None]
     lat = [e["latency_s"] for e in report["events"] if e.get("latency_s") is not None]
     if not errs and not lat:

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..atomic import staged_folder
 from ..robot.model import RobotModel
-from ..stages.events import to_csv
+from ..stages.events import EventsDocument, to_csv
 from .documents import annotations_csv, html_document, markdown
 from .evaluate import true_point_at_peak
 from .events_mcap import write_mcap
@@ -34,7 +34,7 @@ REPORT_OUTPUTS = ("events.json", "events.csv", "summary.json", "report.md", "rep
                   "events.mcap")
 
 
-def write_report_folder(out_dir: str | Path, report: dict, model: RobotModel, timeline,
+def write_report_folder(out_dir: str | Path, report: EventsDocument, model: RobotModel, timeline,
                         truth_rows: list[dict] | None = None, mcap: bool = True,
                         residual_path: Path | None = None) -> list[Path]:
     """`write_outputs` into a staged folder: the report folder appears whole, or stays as it was."""
@@ -43,7 +43,7 @@ def write_report_folder(out_dir: str | Path, report: dict, model: RobotModel, ti
     return [Path(out_dir) / f.name for f in written]
 
 
-def write_outputs(out_dir: str | Path, report: dict, model: RobotModel, timeline,
+def write_outputs(out_dir: str | Path, report: EventsDocument, model: RobotModel, timeline,
                   truth_rows: list[dict] | None = None, mcap: bool = True,
                   residual_path: Path | None = None) -> list[Path]:
     """Write the report's files into ``out_dir`` (a staging folder); returns the files written.

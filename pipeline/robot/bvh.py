@@ -56,7 +56,12 @@ def build_bvh(triangles: np.ndarray, leaf: int = LEAF_TRIANGLES) -> Bvh:
     centroid = tris.mean(axis=1)
     tmin, tmax = tris.min(axis=1), tris.max(axis=1)
     order = np.arange(len(tris))
-    lo, hi, left, right, start, count = [], [], [], [], [], []
+    lo: list[np.ndarray] = []
+    hi: list[np.ndarray] = []
+    left: list[int] = []
+    right: list[int] = []
+    start: list[int] = []
+    count: list[int] = []
     stack = [(0, len(tris), -1, False)]  # range of `order`, parent node, is the right child
     while stack:
         a, b, parent, is_right = stack.pop()

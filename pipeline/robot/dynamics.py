@@ -1,6 +1,6 @@
 """Kane's-method dynamics: joint torques and the wrench the robot puts on its base sensor.
 
-PAPER §3. With generalized speeds ``u_j = q̇_j`` the partial velocities of
+Wang et al. 2025, §3. With generalized speeds ``u_j = q̇_j`` the partial velocities of
 body i are ``ω_i^(j) = z_j`` and ``v_ci^(j) = z_j × (c_i − o_j)`` (zero when
 joint j does not move body i). Kane's equations ``F_j + F*_j + τ_j = 0``, with
 the generalized active force of gravity ``F_j = Σ m_i g · v_ci^(j)`` and the
@@ -25,7 +25,7 @@ from typing import Literal
 
 import numpy as np
 
-from .kinematics import LinkMotion, _as_batch, link_motion, subtree_matrix
+from .kinematics import LinkMotion, as_batch, link_motion, subtree_matrix
 from .model import RobotModel
 
 Frame = Literal["base", "sensor"]
@@ -74,7 +74,7 @@ def kane_joint_torques(
 ) -> np.ndarray:
     """Joint torques (N·m; N for prismatic joints) that produce the motion, (N, n).
 
-    ``τ_j = −(F_j + F*_j)`` from Kane's equations (PAPER §3, eq. 13–14).
+    ``τ_j = −(F_j + F*_j)`` from Kane's equations (Wang et al. 2025, §3, eq. 13–14).
     """
     motion = link_motion(model, q, dq, ddq)
     w_part, v_part = partial_velocities(model, motion)
@@ -96,14 +96,14 @@ def base_wrench_parts(
     Columns ``fx fy fz mx my mz``. With ``frame="sensor"``, in S with moments
     about S's origin; with ``"base"``, in B about B's origin. The sensor's
     sign convention is not applied here: these are the wrench of
-    CONVENTIONS.md (``f = M g`` at rest), to be compared with readings
+    the data contract (``f = M g`` at rest; docs/reference.md, "Formats"), to be compared with readings
     already multiplied by ``model.sensor.sign``.
 
-    The generalized forces along six virtual base speeds (PAPER §3): for the
+    The generalized forces along six virtual base speeds (Wang et al. 2025, §3): for the
     translations, ``Σ_i F_i · e_k``; for the rotations, ``Σ_i (c_i × F_i + T_i) · e_k``.
     """
     n = model.n_joints
-    q = _as_batch(q, n)
+    q = as_batch(q, n)
     motion = link_motion(model, q, dq, ddq)
     f_active, f_inertia, t_inertia = _generalized_forces(model, motion)
     c = motion.com

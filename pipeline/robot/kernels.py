@@ -130,8 +130,8 @@ def _mul(a: Expr, b: Expr) -> Expr:
             if isinstance(a, _Product):  # −(x·y) is (−x)·y to the bit: negation is exact
                 return _product(f"(-{a.factors[0]})", a.factors[1])
             return f"(-{a})"
-        return _product(repr(b), a)
-    return _product(a, b)
+        return _product(repr(b), str(a))
+    return _product(str(a), str(b))
 
 
 def _add(*terms: Expr) -> Expr:
@@ -262,14 +262,14 @@ def generate_source(model: RobotModel) -> str:
         em.lines.append(f"ddq{k} = buf[{3 * k + 2} * BLOCK + l]")
         em.lines.append(f"s{k}, c{k} = sincos(q{k})")
 
-    zero = [0.0, 0.0, 0.0]
+    zero: list[Expr] = [0.0, 0.0, 0.0]
     ident = _const_mat(np.eye(3))
     # per body: rotation in B, origin, angular velocity and acceleration, origin acceleration
     R = [ident]
-    o = [zero]
-    w = [zero]
-    dw = [zero]
-    acc = [zero]
+    o: list[list[Expr]] = [zero]
+    w: list[list[Expr]] = [zero]
+    dw: list[list[Expr]] = [zero]
+    acc: list[list[Expr]] = [zero]
 
     base = model.base
     mc_sum: list[Expr] = _vscale(_snap(base.mass), _const_vec(base.com))
@@ -414,6 +414,7 @@ def _load(fingerprint: str, source_hash: str, source: str):
             fh.write(source)
         os.replace(tmp, path)
     spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None  # a .py file always has a loader
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
@@ -468,7 +469,7 @@ def base_wrench_joint_major(
     if threads > 1 and N >= 8192:
         import numba
 
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
         mod.base_wrench_kernel_parallel(q, dq, ddq, grav, iner, 4096)
     else:
         mod.base_wrench_kernel(q, dq, ddq, grav, iner)
@@ -490,5 +491,5 @@ def base_wrench_fast(
         threads: 1 for the single-core kernel, more to split blocks over threads.
     """
     T = lambda x: None if x is None else np.asarray(x, dtype=float).T  # noqa: E731
-    grav, iner = base_wrench_joint_major(model, T(q), T(dq), T(ddq), threads)
+    grav, iner = base_wrench_joint_major(model, np.asarray(q, dtype=float).T, T(dq), T(ddq), threads)
     return grav.T, iner.T

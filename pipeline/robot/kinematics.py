@@ -1,4 +1,4 @@
-"""Forward kinematics and link motion, batched over N samples (PAPER §2).
+"""Forward kinematics and link motion, batched over N samples (Wang et al. 2025, §2).
 
 Every function takes joint arrays shaped ``(N, n)`` and returns arrays with
 the sample axis first; there is no per-sample Python loop (the loop runs
@@ -40,8 +40,10 @@ class LinkMotion:
     joint_origin: np.ndarray
 
 
-def _as_batch(x: np.ndarray | None, n: int, N: int | None = None) -> np.ndarray:
+def as_batch(x: np.ndarray | None, n: int, N: int | None = None) -> np.ndarray:
+    """``x`` as an (N, n) float array (a single sample becomes N = 1); zeros (N, n) when None."""
     if x is None:
+        assert N is not None, "the batch size, for an absent array"
         return np.zeros((N, n))
     x = np.asarray(x, dtype=float)
     if x.ndim == 1:
@@ -67,7 +69,7 @@ def _joint_transform(model: RobotModel, k: int, qk: np.ndarray):
 
 def forward_kinematics(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pose of every body in B: rotations (N, nb, 3, 3) and origins (N, nb, 3)."""
-    q = _as_batch(q, model.n_joints)
+    q = as_batch(q, model.n_joints)
     N, nb = q.shape[0], model.n_joints + 1
     R = np.empty((N, nb, 3, 3))
     p = np.empty((N, nb, 3))
@@ -88,7 +90,7 @@ def link_motion(
 ) -> LinkMotion:
     """Angular velocity, angular acceleration and centre-of-mass acceleration of every body.
 
-    PAPER eq. 18, in each body's own frame (``R`` rotates body k+1 into its
+    Wang et al. 2025, eq. 18, in each body's own frame (``R`` rotates body k+1 into its
     parent, ``p`` is its origin in the parent, ``z`` its joint axis):
 
     - ``ω_k = Rᵀ ω_p + q̇ z``
@@ -101,10 +103,10 @@ def link_motion(
     dynamics as an active force). Results are returned in B.
     """
     n = model.n_joints
-    q = _as_batch(q, n)
+    q = as_batch(q, n)
     N = q.shape[0]
-    dq = _as_batch(dq, n, N)
-    ddq = _as_batch(ddq, n, N)
+    dq = as_batch(dq, n, N)
+    ddq = as_batch(ddq, n, N)
     nb = n + 1
     R = np.empty((N, nb, 3, 3))
     origin = np.empty((N, nb, 3))
@@ -177,7 +179,7 @@ def jacobian(model: RobotModel, q: np.ndarray, body: int = -1, point: np.ndarray
         ``J`` (N, 6, n), and ``J̇ q̇`` (N, 6) or None without ``dq``.
     """
     n = model.n_joints
-    q = _as_batch(q, n)
+    q = as_batch(q, n)
     body = body % (n + 1)
     local = np.zeros(3) if point is None else np.asarray(point, dtype=float)
     motion = link_motion(model, q, dq, None)

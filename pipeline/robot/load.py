@@ -7,7 +7,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..errors import ModelError
+from ..errors import ModelError, OptionError
 from .model import RobotModel, SensorMount
 from .modelfile import load_model_file, load_sensor_mount
 from .urdf import load_urdf
@@ -35,7 +35,7 @@ def load_model(
         raise ModelError(path, "", "a URDF (.urdf) or model file (.toml, .json); there is none by that name "
                          "(not found)")
     if sensor_pose is not None and sensor_mount is not None:
-        raise ModelError("--sensor-pose", "", "either --sensor-pose or --sensor-mount, not both")
+        raise OptionError("sensor_pose", "either `sensor_pose` or `sensor_mount`, not both")
     suffix = path.suffix.lower()
     if suffix in (".urdf", ".xml"):
         model = load_urdf(path)
@@ -50,8 +50,8 @@ def load_model(
         vals = list(sensor_pose)
         if len(vals) != 6 or not all(math.isfinite(v) for v in vals) or max(map(abs, vals[:3])) > 100.0 \
                 or max(map(abs, vals[3:])) > 100.0:
-            raise ModelError("--sensor-pose", "", "six numbers X Y Z ROLL PITCH YAW: a position within 100 m of "
-                             "the base, angles in rad (at most 100 in size)")
+            raise OptionError("sensor_pose", "six numbers x y z roll pitch yaw: a position within 100 m of "
+                              "the base, angles in rad (at most 100 in size)")
         sensor = SensorMount.from_pose(vals[:3], vals[3:], model.sensor.sign)
     elif sensor_mount is not None:
         sensor = load_sensor_mount(sensor_mount)
@@ -59,6 +59,6 @@ def load_model(
         model = model.with_sensor(sensor)
     if sensor_sign is not None:
         if sensor_sign not in (1, -1):
-            raise ModelError("--sensor-sign", "", "+1 or -1")
+            raise OptionError("sensor_sign", "+1 or -1")
         model = model.with_sensor(dataclasses.replace(model.sensor, sign=sensor_sign))
     return model

@@ -29,6 +29,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +75,7 @@ def read_mesh(path: Path) -> np.ndarray:
     import trimesh
 
     try:
-        loaded = trimesh.load(str(path), file_type=suffix[1:], force="scene")
+        loaded: Any = trimesh.load(str(path), file_type=suffix[1:], force="scene")  # a Scene, force= says
     except Exception as exc:  # trimesh raises what its parsers raise: every one means "not such a mesh"
         raise MeshError(f"a readable {suffix[1:].upper()} mesh ({exc.__class__.__name__})") from None
     units = getattr(loaded, "units", None)
@@ -139,7 +140,7 @@ def load_collision_mesh(path: Path, scale=(1.0, 1.0, 1.0)) -> CollisionMesh:
     try:
         fd, tmp = tempfile.mkstemp(dir=cached.parent, suffix=".npz.tmp")
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **mesh.bvh.arrays(), kind=b.kind, pose=b.pose,
+            np.savez(fh, **mesh.bvh.arrays(), kind=b.kind, pose=b.pose,  # type: ignore[arg-type]  # numpy's stub
                      fit=np.array([b.radius, b.length, b.gap_median, b.gap_p95]))
         os.replace(tmp, cached)
     except OSError:  # a read-only cache: prepare it again next time
@@ -210,6 +211,7 @@ def bounding_primitive(triangles: np.ndarray) -> PrimitiveFit:
                                        ("cylinder", length, np.pi * radius**2 * length)):
             if best is None or volume < best[0]:
                 best = (volume, kind, axis, centre, radius, straight)
+    assert best is not None  # three axes were tried
     _, kind, axis, centre, radius, straight = best
     pose = np.eye(4)
     pose[:3, :3] = _frame_with_z(axis)

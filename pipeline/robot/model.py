@@ -87,6 +87,13 @@ class MeshRef:
     def moved(self, T: np.ndarray) -> MeshRef:
         return dataclasses.replace(self, pose=frozen(T @ self.pose))
 
+    @property
+    def loaded(self) -> CollisionMesh:
+        """The triangles, for a mesh that was read (one of `Link.collision_meshes`)."""
+        if self.mesh is None:
+            raise ValueError(f"mesh {self.filename} was not read: {self.problem}")
+        return self.mesh
+
 
 @dataclass(frozen=True, eq=False)
 class Link:
@@ -255,7 +262,8 @@ class RobotModel:
             return None
         return (f"{self.source or self.name} states no sensor mount: S = B is assumed (the sensor's origin at the "
                 f"base link's, axes aligned); if the sensor sits elsewhere (under the base flange, say), give "
-                "--sensor-pose X Y Z ROLL PITCH YAW or --sensor-mount FILE, or a model file with a [sensor] table")
+                "`sensor_pose` (x, y, z, roll, pitch, yaw) or `sensor_mount` (a file), or a model file with a [sensor] "
+                "table")
 
     def unusable_surfaces(self) -> list[str]:
         """Links whose only collision geometry is meshes that could not be used (see `MeshRef.problem`)."""
@@ -274,8 +282,9 @@ class RobotModel:
             h.update(np.array([p, *j.origin.ravel(), *j.axis]).tobytes())
         h.update(np.asarray(self.gravity).tobytes())
         h.update(np.asarray(self.sensor.T_B_S).tobytes() + bytes([self.sensor.sign & 0xFF]))
-        object.__setattr__(self, "_fingerprint", h.hexdigest()[:16])  # frozen: the model never changes
-        return self._fingerprint
+        known = h.hexdigest()[:16]
+        object.__setattr__(self, "_fingerprint", known)  # frozen: the model never changes
+        return known
 
 
 # ---------------------------------------------------------------------------
@@ -289,7 +298,7 @@ class RawJoint:
     child: str
     origin: np.ndarray
     axis: np.ndarray
-    limits: dict[str, float | None]
+    limits: Mapping[str, float | None]
     place: str
     mimic: tuple[str, float, float] | None = None  # leader joint name, multiplier, offset
 
@@ -323,14 +332,14 @@ def assemble(
     """Turn a tree of links and joints into a `RobotModel`, merging fixed joints."""
     children: dict[str, list[RawJoint]] = {}
     child_of: dict[str, RawJoint] = {}
-    for j in joints:
-        for end in (j.parent, j.child):
+    for raw in joints:
+        for end in (raw.parent, raw.child):
             if end not in links:
-                raise ModelError(source, j.place, f"a link named '{end}' (the joint refers to it)")
-        if j.child in child_of:
-            raise ModelError(source, j.place, f"link '{j.child}' to have one parent joint, not two")
-        child_of[j.child] = j
-        children.setdefault(j.parent, []).append(j)
+                raise ModelError(source, raw.place, f"a link named '{end}' (the joint refers to it)")
+        if raw.child in child_of:
+            raise ModelError(source, raw.place, f"link '{raw.child}' to have one parent joint, not two")
+        child_of[raw.child] = raw
+        children.setdefault(raw.parent, []).append(raw)
     roots = [n for n in links if n not in child_of]
     if len(roots) != 1:
         what = "no root (the joints form a loop)" if not roots else f"roots {roots}"

@@ -57,7 +57,7 @@ def _file_surface(d: Mapping, source: str, place: str) -> Surface:
         size = _get(d, "size", source, place, 3)
         if np.any(size <= 0):
             raise ModelError(source, place, "three positive box sizes")
-        return Surface("box", frozen(pose), size=tuple(float(v) for v in size))
+        return Surface("box", frozen(pose), size=(float(size[0]), float(size[1]), float(size[2])))
     radius = float(_get(d, "radius", source, place, 1)[0])
     length = float(_get(d, "length", source, place, 1, (0.0,))[0]) if kind != "sphere" else 0.0
     if radius <= 0 or length < 0 or (kind == "cylinder" and length <= 0):
@@ -71,7 +71,7 @@ def _file_mesh(d: Mapping, source: str, place: str) -> MeshRef:
         raise ModelError(source, place, "a filename")
     pose = transform_xyz_rpy(_get(d, "xyz", source, place, 3, (0, 0, 0)), _get(d, "rpy", source, place, 3, (0, 0, 0)))
     scale = _get(d, "scale", source, place, 3, (1, 1, 1))
-    return MeshRef(name, frozen(pose), tuple(float(v) for v in scale))
+    return MeshRef(name, frozen(pose), (float(scale[0]), float(scale[1]), float(scale[2])))
 
 
 def _mimic(j: Mapping, source: str, place: str) -> tuple[str, float, float] | None:
@@ -293,7 +293,7 @@ def _mesh_dict(m: MeshRef) -> dict:
     if m.mesh is not None:
         b = m.mesh.bound
         T = m.pose @ b.pose
-        d["triangles"] = int(m.mesh.triangles.shape[0])
+        d["triangles"] = int(m.loaded.triangles.shape[0])
         d["bound"] = {"type": b.kind, "xyz": [float(v) for v in T[:3, 3]],
                       "rpy": [float(v) for v in matrix_to_rpy(T[:3, :3])], "radius": b.radius, "length": b.length,
                       "gap_median_m": b.gap_median, "gap_p95_m": b.gap_p95}

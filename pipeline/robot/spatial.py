@@ -8,6 +8,7 @@ to A coordinates).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -43,7 +44,7 @@ def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
-def transform(R: np.ndarray | None = None, p: np.ndarray | None = None) -> np.ndarray:
+def transform(R: ArrayLike | None = None, p: ArrayLike | None = None) -> np.ndarray:
     """A 4x4 homogeneous transform from a rotation and a translation."""
     T = np.eye(4)
     if R is not None:
@@ -55,12 +56,6 @@ def transform(R: np.ndarray | None = None, p: np.ndarray | None = None) -> np.nd
 
 def transform_xyz_rpy(xyz, rpy) -> np.ndarray:
     return transform(rpy_to_matrix(rpy), np.asarray(xyz, dtype=float))
-
-
-def invert(T: np.ndarray) -> np.ndarray:
-    """Inverse of a rigid transform."""
-    R, p = T[:3, :3], T[:3, 3]
-    return transform(R.T, -R.T @ p)
 
 
 def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -85,13 +80,3 @@ def skew(v: np.ndarray) -> np.ndarray:
 def inertia_matrix(ixx, ixy, ixz, iyy, iyz, izz) -> np.ndarray:
     return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]], dtype=float)
 
-
-def wrench_to_frame(force: np.ndarray, moment: np.ndarray, T_A_B: np.ndarray):
-    """Express a wrench given in frame A (moment about A's origin) in frame B.
-
-    ``f_B = Rᵀ f_A``, ``m_B = Rᵀ (m_A − p × f_A)`` with ``T_A_B = (R, p)``
-    (PAPER §4, the wrench transform). Works on (..., 3) arrays.
-    """
-    R, p = T_A_B[:3, :3], T_A_B[:3, 3]
-    m_about_b = moment - np.cross(p, force)
-    return force @ R, m_about_b @ R

@@ -61,7 +61,7 @@ def _floats(text: str | None, n: int, source: str, place: str, default=None) -> 
     return vals
 
 
-def _float_attr(el: ET.Element, key: str, source: str, place: str, default=None) -> float | None:
+def _float_attr(el: ET.Element, key: str, source: str, place: str, default: float | None = None) -> float:
     text = el.get(key)
     if text is None:
         if default is None:
@@ -99,15 +99,15 @@ def _urdf_geometry(
             size = _floats(shape.get("size"), 3, source, f"{at} size")
             if np.any(size <= 0):
                 raise ModelError(source, at, "three positive box sizes")
-            return Surface("box", frozen(pose), size=tuple(float(v) for v in size))
+            return Surface("box", frozen(pose), size=(float(size[0]), float(size[1]), float(size[2])))
         if tag == "mesh":
             scale = _floats(shape.get("scale"), 3, source, f"{at} scale", default=(1, 1, 1))
-            return MeshRef(shape.get("filename", ""), frozen(pose), tuple(float(v) for v in scale))
+            return MeshRef(shape.get("filename", ""), frozen(pose), (float(scale[0]), float(scale[1]), float(scale[2])))
     return None
 
 
 def _urdf_link(el: ET.Element, source: str) -> Link:
-    name = el.get("name")
+    name = el.get("name", "")
     place = f"<link name='{name}'>"
     mass, com, inertia = 0.0, np.zeros(3), np.zeros((3, 3))
     inertial = el.find("inertial")
@@ -161,8 +161,8 @@ def load_meshes(meshes: list[MeshRef], source: str) -> list[MeshRef]:
 
 
 def _urdf_joint(el: ET.Element, source: str) -> RawJoint:
-    name = el.get("name")
-    kind = el.get("type")
+    name = el.get("name", "")
+    kind = el.get("type", "")
     place = f"<joint name='{name}'>"
     if kind not in (*MOVABLE_JOINTS, "fixed"):
         raise ModelError(source, place, f"type revolute, continuous, prismatic or fixed, got '{kind}'")
@@ -171,7 +171,7 @@ def _urdf_joint(el: ET.Element, source: str) -> RawJoint:
     if m_el is not None:
         if kind == "fixed" or not m_el.get("joint"):
             raise ModelError(source, f"{place} <mimic>", "a joint='...' leader on a movable joint")
-        mimic = (m_el.get("joint"), _float_attr(m_el, "multiplier", source, f"{place} <mimic>", default=1.0),
+        mimic = (m_el.get("joint", ""), _float_attr(m_el, "multiplier", source, f"{place} <mimic>", default=1.0),
                  _float_attr(m_el, "offset", source, f"{place} <mimic>", default=0.0))
     parent, child = el.find("parent"), el.find("child")
     if parent is None or child is None or not parent.get("link") or not child.get("link"):
@@ -191,7 +191,7 @@ def _urdf_joint(el: ET.Element, source: str) -> RawJoint:
     if kind == "continuous":
         limits.pop("lower", None)
         limits.pop("upper", None)
-    return RawJoint(name, kind, parent.get("link"), child.get("link"),
+    return RawJoint(name, kind, parent.get("link", ""), child.get("link", ""),
                      _origin(el.find("origin"), source, place),
                      axis / norm if norm > 0 else axis, limits, place, mimic)
 
@@ -228,7 +228,7 @@ def load_urdf(path: str | Path, sensor: SensorMount | None = None) -> RobotModel
             raise ModelError(source, "<link>", "a name attribute")
         if el.get("name") in links:
             raise ModelError(source, f"<link name='{el.get('name')}'>", "unique link names")
-        links[el.get("name")] = _urdf_link(el, source)
+        links[el.get("name", "")] = _urdf_link(el, source)
     if not links:
         raise ModelError(source, "<robot>", "at least one <link>")
     joints = [_urdf_joint(el, source) for el in root.findall("joint")]

@@ -57,7 +57,9 @@ def static_pushes(model: RobotModel, n: int, seed: int = 0, sensor: SensorModel 
     rng = np.random.default_rng(seed)
     lo, hi = _limits(model)
     steps = int(round(hold_s * RATE_HZ))
-    ts, qs, contacts = [], [], []
+    ts: list[np.ndarray] = []
+    qs: list[np.ndarray] = []
+    contacts: list[Contact] = []
     while len(contacts) < n:
         q_pose = model.expand(rng.uniform(lo, hi)[:, None])[:, 0]
         k = len(contacts)

@@ -5,7 +5,7 @@ explicit inertials, the link surfaces as non-colliding geoms, contacts
 disabled); `mujoco_base_wrench` prescribes ``q, dq, ddq`` (and optional
 external forces at points on links) and reads back, from MuJoCo's own
 recursive Newton–Euler, the wrench the robot puts on its base. MuJoCo is an
-optional dependency (``pip install collide[sim]``).
+optional dependency (``pip install 'ftcollide[sim]'``).
 
 MuJoCo's ``cfrc_int`` of the base body is the action of the world (the
 sensor) on the robot, as a spatial force about the subtree's centre of mass
@@ -28,7 +28,7 @@ except ImportError:  # pragma: no cover - exercised only without the extra
 
 def _require() -> None:
     if mujoco is None:
-        raise CollideError("the MuJoCo engine needs the optional dependency: pip install 'collide[sim]'")
+        raise CollideError("the MuJoCo engine needs the optional dependency: pip install 'ftcollide[sim]'")
 
 
 def _quat_wxyz(R: np.ndarray) -> np.ndarray:
@@ -59,7 +59,7 @@ def _mesh_asset(ref, name: str) -> str:
     """A collision mesh as an MJCF asset: MuJoCo reads STL and OBJ files itself, anything else inline."""
     if ref.path.lower().endswith((".stl", ".obj")):
         return f'<mesh name="{name}" file="{ref.path}" scale="{_num(ref.scale)}" inertia="shell"/>'
-    tris = ref.mesh.triangles
+    tris = ref.loaded.triangles
     return (f'<mesh name="{name}" vertex="{_num(tris.reshape(-1, 3))}" '
             f'face="{_num(np.arange(tris.shape[0] * 3))}" inertia="shell"/>').replace(".0 ", " ")
 
@@ -200,7 +200,7 @@ class MujocoRobot:
             d.qvel[self.vadr] = dq[i]
             d.qacc[self.vadr] = ddq[i]
             d.xfrc_applied[:] = 0.0
-            if ext_body is not None and ext_body[i] >= 0:
+            if ext_body is not None and ext_force is not None and ext_point is not None and ext_body[i] >= 0:
                 mujoco.mj_kinematics(m, d)
                 mujoco.mj_comPos(m, d)
                 b = self.body_ids[int(ext_body[i])]

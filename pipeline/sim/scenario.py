@@ -70,7 +70,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, check_input_file, finite_vector
+from ..errors import InputError, OptionError, check_input_file, finite_vector, option
 from ..robot.load import load_model
 from ..robot.model import RobotModel
 from .simulate import (
@@ -124,6 +124,11 @@ class Scenario:
 def _vec(d: dict, key: str, n: int, source: str, place: str, default=None) -> tuple[float, ...]:
     arr = finite_vector(d.get(key, default), n, source, f"{place} {key}")
     return tuple(float(x) for x in arr)
+
+
+def _vec3(d: dict, key: str, source: str, place: str, default=None) -> tuple[float, float, float]:
+    x, y, z = _vec(d, key, 3, source, place, default)
+    return x, y, z
 
 
 def _num(d: dict, key: str, source: str, place: str, default=None, positive: bool = False) -> float:
@@ -207,7 +212,7 @@ def load_scenario(path: str | Path) -> Scenario:
             raise InputError(source, f"{place} link", f"a link of the model ({', '.join(sorted(model.frames))})")
         t_place = _num(pl, "t_place", source, place, np.inf) if "t_place" in pl else np.inf
         payloads.append(Payload(pl["link"], _num(pl, "mass_kg", source, place, positive=True),
-                                _vec(pl, "com_m", 3, source, place, (0.0, 0.0, 0.0)), _num(pl, "t_pick", source, place),
+                                _vec3(pl, "com_m", source, place, (0.0, 0.0, 0.0)), _num(pl, "t_pick", source, place),
                                 t_place, _vec(pl, "inertia", 6, source, place, (0.0,) * 6)))
     if "rests" in motion:
         rests = motion["rests"]
@@ -284,9 +289,10 @@ def run_scenario(sc: Scenario, engine: str = "mujoco") -> Recording:
         return simulate(sc.model, t, q, dq, ddq, list(sc.contacts), sc.sensor, rng, encoder_step=step,
                         encoder_noise=sc.encoder_noise, payloads=sc.payloads)
     if engine != "kane":
-        raise InputError("--engine", "", f"mujoco or kane, got {engine!r}")
+        raise OptionError("engine", f"mujoco or kane, got {engine!r}")
     if sc.payloads:
-        raise InputError(sc.source, "payloads", "the mujoco engine (--engine mujoco) for a scenario with payloads")
+        raise InputError(sc.source, "payloads",
+                         f"the mujoco engine ({option('engine', 'mujoco')}) for a scenario with payloads")
     return _simulate_kane(sc, t, q, dq, ddq, rng, step)
 
 

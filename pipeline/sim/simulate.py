@@ -15,6 +15,7 @@ z_link`` (the point in the link's frame, which does not move with the robot).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,10 +75,10 @@ class SensorModel:
         moving = any(self.warmup) or any(self.wander) or bool(self.steps)
         if (self.latency_s > 0 or moving) and t is None:
             raise ValueError("a sensor latency or drift needs the sample times")
-        if self.latency_s > 0:
+        if self.latency_s > 0 and t is not None:
             wrench = np.stack([np.interp(t - self.latency_s, t, wrench[:, k]) for k in range(6)], axis=1)
         out = wrench + np.asarray(self.bias) + rng.normal(size=wrench.shape) * np.asarray(self.noise)
-        if moving:
+        if moving and t is not None:
             out += self.drift(t, rng)
         step = np.asarray(self.resolution, dtype=float)
         out = np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
@@ -257,7 +258,7 @@ def simulate(
     q: np.ndarray,
     dq: np.ndarray,
     ddq: np.ndarray,
-    contacts: list[Contact] = (),
+    contacts: Sequence[Contact] = (),
     sensor: SensorModel = SensorModel(),
     rng: np.random.Generator | None = None,
     encoder_step: float = 0.0,
@@ -326,11 +327,11 @@ def simulate(
     cols |= {c: reading[:, i] for i, c in enumerate(AXES)}
     truth = []
     for k, c in enumerate(contacts):
-        on = np.flatnonzero(index == k)
-        if on.size == 0:
+        held = np.flatnonzero(index == k)
+        if held.size == 0:
             continue
-        mid = on[on.size // 2] if c.profile in ("step", "cut") else on[int(np.argmax(np.linalg.norm(
-            ext_force[on], axis=1)))]
+        mid = held[held.size // 2] if c.profile in ("step", "cut") else held[int(np.argmax(np.linalg.norm(
+            ext_force[held], axis=1)))]
         p, f = points[mid], ext_force[mid]
         truth.append({"event_id": c.id, "t_start": c.t_start, "t_end": c.t_end, "link": c.link,
                       "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],
@@ -365,7 +366,7 @@ def exposed_contacts(model: RobotModel, q_pose: np.ndarray, rng: np.random.Gener
                      t0: float, spacing: float, duration: float, magnitudes=(20.0, 60.0), tilt: float = 0.3):
     """Random pushes on axial surfaces whose point is the first material along the line (so a push can reach it)."""
     R, o = forward_kinematics(model, q_pose[None])
-    out = []
+    out: list[Contact] = []
     candidates = [(b.name, i) for b in model.bodies for i, s in enumerate(b.surfaces)
                   if s.kind in ("cylinder", "capsule")]
     tries = 0
@@ -407,11 +408,12 @@ def mesh_contacts(model: RobotModel, poses: np.ndarray, rng: np.random.Generator
 
     robot = MujocoRobot(model)
     meshes = [(b, ref) for b, body in enumerate(model.bodies) for ref in body.collision_meshes if b > 0]
-    areas = [0.5 * np.linalg.norm(np.cross(r.mesh.triangles[:, 1] - r.mesh.triangles[:, 0],
-                                            r.mesh.triangles[:, 2] - r.mesh.triangles[:, 0]), axis=1)
+    areas = [0.5 * np.linalg.norm(np.cross(r.loaded.triangles[:, 1] - r.loaded.triangles[:, 0],
+                                            r.loaded.triangles[:, 2] - r.loaded.triangles[:, 0]), axis=1)
              for _, r in meshes]
     total = np.array([a.sum() for a in areas])
-    out, tries = [], 0
+    out: list[Contact] = []
+    tries = 0
     while len(out) < n and tries < 200 * n:
         tries += 1
         k = len(out)
@@ -422,7 +424,7 @@ def mesh_contacts(model: RobotModel, poses: np.ndarray, rng: np.random.Generator
         u, w = rng.uniform(size=2)
         if u + w > 1:
             u, w = 1 - u, 1 - w
-        tri = ref.mesh.triangles[j]
+        tri = ref.loaded.triangles[j]
         p_mesh = tri[0] + u * (tri[1] - tri[0]) + w * (tri[2] - tri[0])
         normal = np.cross(tri[1] - tri[0], tri[2] - tri[0])
         normal /= max(np.linalg.norm(normal), 1e-300)
@@ -449,6 +451,56 @@ def mesh_contacts(model: RobotModel, poses: np.ndarray, rng: np.random.Generator
     return out
 
 
+@dataclass(frozen=True)
+class ExcitationOptions:
+    """An excitation trajectory for `collide calibrate` (`excitation_trajectory`).
+
+    Attributes:
+        duration_s: its length (more than 2 s: 1 s at rest, then a fade-in); rate_hz: its samples per second.
+        harmonics, base_hz: the Fourier series per joint and its fundamental (Hz).
+        amplitude: each joint's swing, as a fraction of its half range (clipped to the limits).
+        candidates, seed: random coefficient sets tried (the best conditioned is kept), and their seed.
+        max_speed_rad_s: the largest joint speed allowed; a faster trajectory is slowed down.
+    """
+
+    duration_s: float = 120.0
+    rate_hz: float = 250.0
+    harmonics: int = 5
+    base_hz: float = 0.1
+    amplitude: float = 1.2
+    candidates: int = 30
+    seed: int = 0
+    max_speed_rad_s: float = 1.5
+
+    def __post_init__(self) -> None:
+        from ..errors import check_number
+
+        check_number("excitation.duration_s", self.duration_s, 2.0, above=True,
+                     what="s: 1 s at rest and a fade-in come first")
+        check_number("excitation.rate_hz", self.rate_hz, 0.0, above=True, what="Hz")
+        check_number("excitation.harmonics", self.harmonics, 1, integer=True)
+        check_number("excitation.base_hz", self.base_hz, 0.0, above=True, what="Hz")
+        check_number("excitation.amplitude", self.amplitude, 0.0, above=True)
+        check_number("excitation.candidates", self.candidates, 1, integer=True)
+        check_number("excitation.max_speed_rad_s", self.max_speed_rad_s, 0.0, above=True, what="rad/s")
+
+
+def excitation_trajectory(model: RobotModel, options: ExcitationOptions | None = None):
+    """``(t, q, dq, ddq, condition number)`` of the best conditioned `fourier_excitation` within the speed
+    limit: a trajectory too fast for ``options.max_speed_rad_s`` is run again, the same shapes slower."""
+    o = options if options is not None else ExcitationOptions()
+    t = np.arange(int(o.duration_s * o.rate_hz)) / o.rate_hz
+    base_hz = o.base_hz
+    q, dq, ddq, cond = fourier_excitation(model, t, o.harmonics, base_hz, o.candidates, o.seed, o.amplitude)
+    for _ in range(8):
+        over = np.abs(dq).max() / o.max_speed_rad_s
+        if over <= 1.0:
+            break
+        base_hz /= over * 1.02
+        q, dq, ddq, cond = fourier_excitation(model, t, o.harmonics, base_hz, o.candidates, o.seed, o.amplitude)
+    return t, q, dq, ddq, cond
+
+
 def fourier_excitation(model: RobotModel, t: np.ndarray, harmonics: int = 4, base_hz: float = 0.1,
                        candidates: int = 12, seed: int = 0, amplitude: float = 0.9, rest_s: float = 1.0):
     """An excitation trajectory for calibration: a finite Fourier series per joint within its limits.
@@ -459,7 +511,7 @@ def fourier_excitation(model: RobotModel, t: np.ndarray, harmonics: int = 4, bas
     range, the one whose base-wrench regressor has the lowest condition number
     (identifiable part) is returned, as exact ``q, dq, ddq``.
     """
-    from ..stages.identify import _column_scale, regressor
+    from ..stages.identify import column_scale, regressor
 
     rng = np.random.default_rng(seed)
     n = model.n_joints
@@ -486,8 +538,9 @@ def fourier_excitation(model: RobotModel, t: np.ndarray, harmonics: int = 4, bas
         dq = dfade[:, None] * f + fade[:, None] * df
         ddq = ddfade[:, None] * f + 2 * dfade[:, None] * df + fade[:, None] * ddf
         Y = regressor(model, q[sample], dq[sample], ddq[sample]).reshape(-1, 10 * (n + 1))
-        sv = np.linalg.svd(Y / _column_scale(Y), compute_uv=False)
+        sv = np.linalg.svd(Y / column_scale(Y), compute_uv=False)
         cond = sv[0] / sv[np.sum(sv > 1e-8 * sv[0]) - 1]
         if best is None or cond < best[0]:
             best = (cond, q, dq, ddq)
+    assert best is not None  # at least one candidate was tried
     return best[1], best[2], best[3], float(best[0])

@@ -78,16 +78,14 @@ class BaselineOptions:
     payload_link: str | None = None
 
     def __post_init__(self) -> None:
-        from ..errors import InputError
+        from ..errors import OptionError, check_number
 
         if self.mode not in BASELINE_MODES:
-            raise InputError("--bias-mode", "", f"one of {', '.join(BASELINE_MODES)}, got {self.mode!r}")
-        from ..errors import check_number
-
-        for name, value in (("--bias-tau", self.tau_s), ("--max-contact", self.max_contact_s),
-                            ("hold_s", self.hold_s)):
+            raise OptionError("baseline.mode", f"one of {', '.join(BASELINE_MODES)}, got {self.mode!r}")
+        for name, value in (("baseline.tau_s", self.tau_s), ("baseline.max_contact_s", self.max_contact_s),
+                            ("baseline.hold_s", self.hold_s)):
             check_number(name, value, 0.0, above=True, what="s")
-        check_number("k", self.k, 0.0, above=True)
+        check_number("baseline.k", self.k, 0.0, above=True)
 
 
 @njit(cache=True)
@@ -162,6 +160,7 @@ class Shift:
         d = {"kind": self.kind, "t_start": self.t_start, "t_detected": self.t_detected,
              "delta": [float(v) for v in self.delta]}
         if self.kind == "payload":
+            assert self.com_m is not None and self.fit_rms is not None  # a payload record has both
             d |= {"link": self.link, "mass_kg": self.mass_kg, "com_m": [float(v) for v in self.com_m],
                   "carried_kg": self.carried_kg, "fit_rms": [float(v) for v in self.fit_rms]}
         return d

@@ -57,9 +57,9 @@ class DerivativeOptions:
         from ..errors import check_number
 
         if self.window_s is not None:
-            check_number("--deriv-window", self.window_s, 0.0, MAX_WINDOW_S, above=True, what="s")
+            check_number("derivatives.window_s", self.window_s, 0.0, MAX_WINDOW_S, above=True, what="s")
         if self.order is not None:
-            check_number("--deriv-order", self.order, 2, 9, integer=True, what="ddq needs a quadratic at least")
+            check_number("derivatives.order", self.order, 2, 9, integer=True, what="ddq needs a quadratic at least")
 
     @property
     def fixed(self) -> bool:
@@ -72,7 +72,7 @@ class DerivativeOptions:
         Raises:
             ValueError: the window or the order is still to be tuned.
         """
-        if not self.fixed:
+        if self.window_s is None or self.order is None:
             raise ValueError("the derivative window and order are tuned first (ftcollide.stages.tuning)")
         # the small offset keeps a window of exactly 2h+0.5 samples from flipping with round-off
         h = int(np.floor(0.5 * self.window_s / dt + 0.5 + 1e-9))
@@ -171,6 +171,7 @@ def savgol_derivatives(
     if N < 2 * h + 1:
         h = (N - 1) // 2
     W = 2 * h + 1
+    assert options.order is not None, "a tuned filter"  # half_width has refused an untuned one
     order = min(options.order, W - 1)
     pos = W - 1 if options.causal else h
     jittered = np.abs(dt_all - dt) > UNIFORM_TOLERANCE * dt  # the steps off the nominal period

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, check_number
+from ..errors import InputError, OptionError, check_number, option
 
 
 @dataclass(frozen=True)
@@ -54,28 +54,29 @@ class DetectionOptions:
 
     def __post_init__(self) -> None:
         if self.threshold_n is not None:
-            check_number("--threshold", self.threshold_n, 0.0, above=True, what="N")
+            check_number("detection.threshold_n", self.threshold_n, 0.0, above=True, what="N")
         if self.threshold_off_n is not None:
-            check_number("--threshold-off", self.threshold_off_n, 0.0, above=True, what="N")
+            check_number("detection.threshold_off_n", self.threshold_off_n, 0.0, above=True, what="N")
             on = self.threshold_n
             if on is not None and self.threshold_off_n > on:
-                raise InputError("--threshold-off", "", f"an off-level at most the on-level --threshold {on:g} N, "
-                                 f"got {self.threshold_off_n:g} N")
-        check_number("--k-on", self.k_on, 0.0, above=True)
-        check_number("--k-off", self.k_off, 0.0, above=True)
+                raise OptionError("detection.threshold_off_n", "an off-level at most the on-level "
+                                  f"{option('detection.threshold_n')} {on:g} N, got {self.threshold_off_n:g} N")
+        check_number("detection.k_on", self.k_on, 0.0, above=True)
+        check_number("detection.k_off", self.k_off, 0.0, above=True)
         if self.k_off > self.k_on:
-            raise InputError("--k-off", "", f"at most --k-on ({self.k_on:g}), got {self.k_off:g}")
-        check_number("band_k", self.band_k, 0.0, above=True)
+            raise OptionError("detection.k_off",
+                              f"at most {option('detection.k_on')} ({self.k_on:g}), got {self.k_off:g}")
+        check_number("detection.band_k", self.band_k, 0.0, above=True)
         if self.moment_threshold_nm is not None:
-            check_number("--moment-threshold", self.moment_threshold_nm, 0.0, above=True, what="N·m")
-        check_number("--min-duration", self.min_duration_s, 0.0, what="s")
-        check_number("--merge-gap", self.merge_gap_s, 0.0, what="s")
-        check_number("--quiet-window", self.quiet_window_s, 0.0, above=True, what="s")
+            check_number("detection.moment_threshold_nm", self.moment_threshold_nm, 0.0, above=True, what="N·m")
+        check_number("detection.min_duration_s", self.min_duration_s, 0.0, what="s")
+        check_number("detection.merge_gap_s", self.merge_gap_s, 0.0, what="s")
+        check_number("detection.quiet_window_s", self.quiet_window_s, 0.0, above=True, what="s")
         if self.noise is not None:
             if len(self.noise) != 6:
-                raise InputError("--noise", "", "six standard deviations fx fy fz mx my mz")
+                raise OptionError("detection.noise", "six standard deviations fx fy fz mx my mz")
             for v in self.noise:
-                check_number("--noise", v, 0.0, above=True, what="N, N·m")
+                check_number("detection.noise", v, 0.0, above=True, what="N, N·m")
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,7 @@ def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source:
     if inside.sum() < 20:
         step = float(np.median(np.diff(t[:101]))) if t.size > 1 else 0.0
         hint = (f"; the samples are {step:g} s apart: if t is in {time_unit(step)}, convert it to seconds"
-                if step >= 0.5 * window_s else " (or give --noise)")
+                if step >= 0.5 * window_s else f" (or give {option('detection.noise')})")
         raise InputError(source, "", f"at least 20 samples in the {window_s:g} s quiet window at the start "
                          f"to measure the noise{hint}")
     w = residual[:, inside]
@@ -384,7 +385,7 @@ class StreamingDetector:
                     k = np.searchsorted(quiet, s) - 1
                     if k >= 0:
                         onset, t_onset = n0 + int(quiet[k]) + 1, float(t[quiet[k] + 1])
-                    elif self.last_quiet >= 0:
+                    elif self.last_quiet >= 0 and self.t_after_quiet is not None:
                         onset, t_onset = self.last_quiet + 1, self.t_after_quiet
                     else:
                         onset, t_onset = 0, self.t_first

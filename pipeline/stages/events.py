@@ -1,4 +1,4 @@
-"""The event report of CONVENTIONS.md: ``events.json`` (schema ``schemas/events.schema.json``) and ``events.csv``.
+"""The event report: ``events.json`` (schema ``schemas/events.schema.json``; docs/reference.md) and ``events.csv``.
 
 Vectors are in the base frame B at the event's peak, except ``point_link``
 (the contact point in the link's own frame, which stays put while the robot
@@ -14,17 +14,87 @@ import io
 import json
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any, TypedDict
 
 import numpy as np
 
 from ..atomic import atomic_path
+from ..contract import WRENCH_COLUMNS
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from .detect import Detection, DetectionOptions
 from .locate import Located, LocateOptions
 
 FORMAT = "collide-events/1"
-AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+Vector = list[float]
+
+
+class _EventRequired(TypedDict):
+    id: str
+    t_onset: float
+    t_peak: float
+    t_end: float
+    duration_s: float
+    peak_force: float
+    force: Vector
+    moment: Vector
+    pitch: float
+    samples: int
+    link: str | None
+    case: str
+    point: Vector | None
+    point_link: Vector | None
+    normal: Vector | None
+    line_miss: float | None
+    reason: str | None
+    point_lsq: Vector | None
+    lsq_conditioning: float | None
+    uncertainty_m: float | None
+    link_probability: dict[str, float]
+    q_peak: Vector | None
+    baseline: Vector | None
+    bias: Vector | None
+
+
+class EventRecord(_EventRequired, total=False):
+    """One entry of ``events`` in events.json (docs/reference.md, "Formats"; ``schemas/events.schema.json``).
+
+    Vectors are in B at the event's peak (``point_link`` in the link's frame);
+    times in the log's own time base, s; ``t_alarm`` in a causal run only; the
+    truth fields once evaluated against a ground-truth table.
+    """
+
+    t_alarm: float | None
+    truth_id: str | int | None
+    abs_error: Vector | None
+    rel_error: list[float | None] | None
+    distance_error: float | None
+    distance_error_rel_range: float | None
+    latency_s: float | None
+    alarm_latency_s: float | None
+    force_error_n: float | None
+    force_direction_error_deg: float | None
+    on_true_link: bool | None
+
+
+class EventsDocument(TypedDict, total=False):
+    """The whole events.json document: where the events came from, with which options, what was found.
+
+    ``summary`` is summary.json (docs/reference.md), detection's figures before
+    evaluation, the truth's after (`ftcollide.report.evaluate.evaluate`).
+    """
+
+    format: str
+    source: dict[str, str]
+    options: dict[str, dict[str, Any]]
+    derivatives: dict[str, Any]
+    noise: dict[str, Any]
+    thresholds: dict[str, float]
+    geometry: dict[str, Any]
+    baseline: dict[str, Any]
+    events: list[EventRecord]
+    summary: dict[str, Any]
 
 
 def _vec(v) -> list[float] | None:
@@ -35,8 +105,8 @@ def _num(x) -> float | None:
     return None if x is None else float(x)
 
 
-def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, causal: bool = False) -> dict:
-    """One entry of ``events`` (CONVENTIONS "Event report").
+def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, causal: bool = False) -> EventRecord:
+    """One entry of ``events`` (docs/reference.md, "Formats").
 
     ``baseline`` is the tracked sensor baseline at the onset, relative to the
     bias taken at the start; ``bias`` is the sensor bias the event was
@@ -48,13 +118,13 @@ def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, c
         b = model.body_index(loc.link)
         R, o = forward_kinematics(model, loc.q_peak[None])
         point_link = R[0, b].T @ (loc.point - o[0, b])
-    alarm = {"t_alarm": ev.t_alarm} if causal else {}  # CONVENTIONS: a causal run adds t_alarm
-    return {
+    alarm = {"t_alarm": ev.t_alarm} if causal else {}  # a causal run adds t_alarm
+    return {  # t_alarm, optional, is spliced in at its place in the order
         "id": f"e{index + 1}",
         "t_onset": ev.t_onset,
         "t_peak": ev.t_peak,
         "t_end": ev.t_end,
-        **alarm,
+        **alarm,  # type: ignore[typeddict-item]
         "duration_s": ev.t_end - ev.t_onset,
         "peak_force": ev.peak_force_n,
         "force": _vec(loc.force_b),
@@ -88,7 +158,7 @@ def build_report(
     locate_options: LocateOptions,
     start_bias=None,
     derivatives: dict | None = None,
-) -> dict:
+) -> EventsDocument:
     """The whole ``events.json`` document (``timeline``: the log's `Timeline`, for its span).
 
     ``start_bias``: the sensor bias compensation started from (S), when known.
@@ -102,8 +172,8 @@ def build_report(
         "format": FORMAT,
         "source": source,
         "options": {"detect": _options(detect_options), "locate": _options(locate_options)},
-        **extra,
-        "noise": {"sigma": dict(zip(AXES, map(float, detection.noise.sigma), strict=True)),
+        **extra,  # type: ignore[typeddict-item]
+        "noise": {"sigma": dict(zip(WRENCH_COLUMNS, map(float, detection.noise.sigma), strict=True)),
                   "source": detection.noise.source},
         "thresholds": {"on_n": detection.on_n, "off_n": detection.off_n, "band_n": detection.band_n},
         "geometry": surface_geometry(model),
@@ -124,7 +194,7 @@ def build_report(
 
 def surface_geometry(model: RobotModel) -> dict:
     """What each link is located on: mesh triangles (their count) or primitives (their kinds)."""
-    meshes = {b.name: sum(int(m.mesh.triangles.shape[0]) for m in b.collision_meshes)
+    meshes = {b.name: sum(int(m.loaded.triangles.shape[0]) for m in b.collision_meshes)
               for b in model.bodies if b.collision_meshes}
     primitives = {b.name: [s.kind for s in b.surfaces] for b in model.bodies if b.surfaces}
     return {"meshes": meshes, "primitives": primitives}
@@ -144,31 +214,35 @@ TRUTH_FIELDS = ("truth_id", "distance_error", "abs_error", "latency_s", "alarm_l
                 "force_error_n", "force_direction_error_deg")
 
 
-def to_csv(report: dict) -> str:
-    """events.csv: one row per event, vectors split into _x _y _z columns (truth fields when evaluated)."""
+def flat_rows(report: EventsDocument) -> tuple[list[str], list[list[Any]]]:
+    """The events as a table: ``(header, rows)``, one row per event, vectors split into ``_x _y _z``
+    columns (truth fields when evaluated); values as in the document (None where it has none)."""
     fields = CSV_FIELDS + (TRUTH_FIELDS if any("truth_id" in e for e in report["events"]) else ())
     header: list[str] = []
     for f in fields:
-        if f in VECTOR_FIELDS:
-            header += [f"{f}_x", f"{f}_y", f"{f}_z"]
-        else:
-            header.append(f)
+        header += [f"{f}_x", f"{f}_y", f"{f}_z"] if f in VECTOR_FIELDS else [f]
+    rows = []
+    for e in report["events"]:
+        row: list[Any] = []
+        for f in fields:
+            v = e.get(f)
+            row += list(v or [None, None, None]) if f in VECTOR_FIELDS else [v]  # type: ignore[call-overload]
+        rows.append(row)
+    return header, rows
+
+
+def to_csv(report: EventsDocument) -> str:
+    """events.csv: `flat_rows`, floats written to the last digit, an empty cell for None."""
+    header, rows = flat_rows(report)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(header)
-    for e in report["events"]:
-        row = []
-        for f in fields:
-            v = e.get(f)
-            if f in VECTOR_FIELDS:
-                row += ["" if v is None else repr(x) for x in (v or [None, None, None])]
-            else:
-                row.append("" if v is None else (repr(v) if isinstance(v, float) else v))
-        writer.writerow(row)
+    for row in rows:
+        writer.writerow(["" if v is None else (repr(v) if isinstance(v, float) else v) for v in row])
     return buf.getvalue()
 
 
-def write_report(report: dict, json_path: str | Path, csv_path: str | Path | None = None) -> None:
+def write_report(report: EventsDocument, json_path: str | Path, csv_path: str | Path | None = None) -> None:
     """Write events.json (and events.csv): both whole, or neither changed (both are renamed once both are written)."""
     text = json.dumps(report, indent=2, allow_nan=False) + "\n"
     with contextlib.ExitStack() as stack:

@@ -1,4 +1,4 @@
-"""Lines of action and their crossings with surface primitives (PAPER §1 and §4).
+"""Lines of action and their crossings with surface primitives (Wang et al. 2025, §1 and §4).
 
 Every function here is batched over M lines: a point on each line ``p0``
 (M, 3) and its unit direction ``e`` (M, 3), expressed in the primitive's own
@@ -24,7 +24,7 @@ import numpy as np
 
 EPS = 1e-12
 
-# The nine cylinder scenarios (PAPER §4), in the order the code tells them apart.
+# The nine cylinder scenarios (Wang et al. 2025, §4), in the order the code tells them apart.
 CYLINDER_CASES = (
     "side-side",        # Δ > 0: in and out through the side surface
     "side-bottom",      # one crossing on the side, the other on the bottom disc (z = -L/2)
@@ -52,7 +52,7 @@ class Line:
 def line_of_action(force: np.ndarray, moment: np.ndarray) -> Line:
     """The line of action of wrenches (M, 3) + (M, 3), moments about the frame's origin.
 
-    PAPER §1: ``e = F/|F|``, ``r0 = (F × M)/|F|²`` (the point of the line
+    Wang et al. 2025, §1: ``e = F/|F|``, ``r0 = (F × M)/|F|²`` (the point of the line
     nearest the origin) and the pitch ``λ = F·M/|F|²``, zero for a pure force.
     """
     force = np.atleast_2d(np.asarray(force, dtype=float))
@@ -103,7 +103,7 @@ def _slab_z(p0, e, z_lo, z_hi):
 
 
 def intersect_cylinder(p0: np.ndarray, e: np.ndarray, radius: float, length: float) -> Crossing:
-    """Solid cylinder of ``radius`` along z, from ``-length/2`` to ``+length/2`` (PAPER §4, eq. 39–50).
+    """Solid cylinder of ``radius`` along z, from ``-length/2`` to ``+length/2`` (Wang et al. 2025, §4, eq. 39–50).
 
     Substituting the line into ``x² + y² = r²`` gives ``a h² + b h + c = 0``
     with ``a = e_x² + e_y²``, ``b = 2 (x0 e_x + y0 e_y)``, ``c = x0² + y0² − r²``

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..robot.kinematics import LinkMotion, _as_batch, link_motion
+from ..robot.kinematics import LinkMotion, as_batch, link_motion
 from ..robot.model import RobotModel, frozen
 from ..robot.spatial import skew
 
@@ -31,7 +31,7 @@ PARAM_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz
 BIAS_NAMES = ("bias_fx", "bias_fy", "bias_fz", "bias_mx", "bias_my", "bias_mz")
 
 
-def _column_scale(A: np.ndarray) -> np.ndarray:
+def column_scale(A: np.ndarray) -> np.ndarray:
     """Column norms for scaling; columns that are round-off (below 1e-9 of the largest) scale to zero.
 
     Normalizing a column of pure round-off to unit length would count it as
@@ -84,7 +84,7 @@ def regressor(model: RobotModel, q, dq=None, ddq=None, frame: str = "sensor", bo
 
     ``bodies``: only these bodies' ten columns each, in that order (all bodies when None).
     """
-    q = _as_batch(q, model.n_joints)
+    q = as_batch(q, model.n_joints)
     N = q.shape[0]
     motion = link_motion(model, q, dq, ddq)
     a_o = _origin_acceleration(model, motion)
@@ -152,7 +152,7 @@ def identifiable(model: RobotModel, q, dq=None, ddq=None, tol: float = 1e-8,
     if with_bias:
         Y = np.hstack([Y, np.tile(np.eye(6), (Y.shape[0] // 6, 1))])
         labels = labels + list(BIAS_NAMES)
-    scale = _column_scale(Y)
+    scale = column_scale(Y)
     _, s, Vt = np.linalg.svd(Y / scale, full_matrices=False)
     rank = int(np.sum(s > tol * s[0]))
     basis = Vt[:rank]
@@ -189,9 +189,9 @@ class CalibrationOptions:
     def __post_init__(self) -> None:
         from ..errors import check_number
 
-        check_number("--regularization", self.regularization, 0.0)
-        check_number("--outlier-k", self.outlier_k, 0.0, above=True)
-        check_number("--stride", self.stride, 1, integer=True)
+        check_number("calibration.regularization", self.regularization, 0.0)
+        check_number("calibration.outlier_k", self.outlier_k, 0.0, above=True)
+        check_number("calibration.stride", self.stride, 1, integer=True)
 
 
 @dataclass
@@ -243,19 +243,6 @@ def model_with_parameters(model: RobotModel, params: np.ndarray) -> RobotModel:
 
 
 MARGIN = 1e-7  # kg·m²: principal moments are pushed this far inside the physical region
-
-
-def _inconsistency(p10: np.ndarray, min_mass: float, margin: float = MARGIN) -> float:
-    """How far a body's parameters are from physical (0 when consistent with ``margin``): squared violations."""
-    m = p10[0]
-    pen = max(0.0, min_mass - m) ** 2
-    mm = max(m, min_mass)
-    c = p10[1:4] / mm
-    I_o = np.array([[p10[4], p10[5], p10[6]], [p10[5], p10[7], p10[8]], [p10[6], p10[8], p10[9]]])
-    e = np.linalg.eigvalsh(I_o - mm * (c @ c * np.eye(3) - np.outer(c, c)))
-    pen += float(np.sum(np.minimum(e - margin, 0.0) ** 2))
-    pen += max(0.0, e[2] - e[0] - e[1] + margin) ** 2  # triangle inequality of the principal moments
-    return pen
 
 
 def _pseudo_inertia(p10: np.ndarray) -> np.ndarray:
@@ -394,7 +381,7 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     def solve(keep, sigma):
         A = (Y[keep] / sigma[None, :, None]).reshape(-1, Y.shape[2])
         b = (w[keep] / sigma).reshape(-1)
-        scale = _column_scale(A)
+        scale = column_scale(A)
         # round-off columns get a unit ridge (they stay nominal); the others one relative to their norm
         D = np.where(np.isfinite(scale), np.sqrt(reg) * np.where(np.isfinite(scale), scale, 1.0), 1.0)
         pi, *_ = np.linalg.lstsq(np.vstack([A, np.diag(D)]), np.r_[b, D * pi0], rcond=None)
@@ -481,8 +468,7 @@ MOUNT_ROUNDS = 4  # inertial fit and mount fit in turn, at most this many times
 
 
 def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = CalibrationOptions(),
-                   derivatives=None, streams=None, angles: str = "rad",
-                   fit_mount: bool = False) -> Calibration:
+                   derivatives=None, read=None, fit_mount: bool = False) -> Calibration:
     """Read contact-free logs, estimate their derivatives, and `fit`.
 
     ``derivatives``: the `DerivativeOptions` for logs without dq/ddq; a window
@@ -491,6 +477,8 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     the fitted model (`ftcollide.stages.tuning`; the nominal model's error
     would hide what the filter does), and the parameters fitted again with it.
     The choice is ``Calibration.derivatives``.
+
+    ``read``: how the logs are read (`ftcollide.io.logs.ReadOptions`).
 
     ``fit_mount``: also fit the sensor origin's translation. The moment
     residual of a sensor whose origin is off by ``d`` is ``Δf × d``; the
@@ -503,7 +491,7 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
 
     chunks = []
     for p in paths:
-        chunk = read_log(p, model, angles, mcap=streams)
+        chunk = read_log(p, model, read)
         if len(chunk) < MIN_SAMPLES:
             from ..errors import InputError
 

@@ -1,4 +1,4 @@
-"""Contact points: each event's wrench, its line of action, and where it meets the robot (PAPER §4).
+"""Contact points: each event's wrench, its line of action, and where it meets the robot (Wang et al. 2025, §4).
 
 Per event:
 
@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, check_number
+from ..errors import InputError, OptionError, check_number
 from ..robot.bvh import line_crossings, line_nearest, triangle_normals
 from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics
@@ -79,12 +79,12 @@ class LocateOptions:
 
     def __post_init__(self) -> None:
         if self.contact not in ("push", "pull"):
-            raise InputError("--contact", "", f"push or pull, got {self.contact!r}")
-        check_number("--plateau", self.plateau, 0.0, 1.0, above=True, what="a fraction of the peak")
-        check_number("--min-force", self.min_force_n, 0.0, what="N")
-        check_number("--max-pitch", self.max_pitch_m, 0.0, above=True, what="m")
-        check_number("--miss-tolerance", self.miss_tolerance_m, 0.0, what="m")
-        check_number("--draws", self.draws, 0, 100_000, integer=True)
+            raise OptionError("locate.contact", f"push or pull, got {self.contact!r}")
+        check_number("locate.plateau", self.plateau, 0.0, 1.0, above=True, what="a fraction of the peak")
+        check_number("locate.min_force_n", self.min_force_n, 0.0, what="N")
+        check_number("locate.max_pitch_m", self.max_pitch_m, 0.0, above=True, what="m")
+        check_number("locate.miss_tolerance_m", self.miss_tolerance_m, 0.0, what="m")
+        check_number("locate.draws", self.draws, 0, 100_000, integer=True)
 
 
 @dataclass
@@ -177,8 +177,7 @@ def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak
             Rs, ts = s.pose[:3, :3], s.pose[:3, 3]
             p0 = (line.point - ts) @ Rs
             e = line.direction @ Rs
-            params = dict(radius=s.radius, length=s.length, size=s.size)
-            c = intersect(s.kind, p0, e, **params)
+            c = intersect(s.kind, p0, e, radius=s.radius, length=s.length, size=s.size)
             h = c.h_in if contact == "push" else c.h_out
             n_local = c.normal_in if contact == "push" else c.normal_out
             p_local = p0 + np.where(c.hit, h, 0.0)[:, None] * e
@@ -186,10 +185,10 @@ def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak
         for ref in model.bodies[b].collision_meshes:
             Rm, tm = ref.pose[:3, :3], ref.pose[:3, 3]
             p0, e = (line.point - tm) @ Rm, line.direction @ Rm
-            cr = line_crossings(ref.mesh.bvh, p0, e)
+            cr = line_crossings(ref.loaded.bvh, p0, e)
             h, tri = (cr.h_first, cr.tri_first) if contact == "push" else (cr.h_last, cr.tri_last)
             hit = tri >= 0
-            n_local = triangle_normals(ref.mesh.triangles[np.where(hit, tri, 0)])
+            n_local = triangle_normals(ref.loaded.triangles[np.where(hit, tri, 0)])
             # outward at an entry faces the force, at an exit goes with it: whatever the triangles' winding
             n_local *= np.where(sign * np.einsum("ij,ij->i", n_local, e) > 0, -1.0, 1.0)[:, None]
             p_local = p0 + np.where(hit, h, 0.0)[:, None] * e
@@ -201,12 +200,13 @@ def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak
             for s in model.bodies[b].surfaces:
                 Rs, ts = s.pose[:3, :3], s.pose[:3, 3]
                 p0, e = (line.point[rows] - ts) @ Rs, line.direction[rows] @ Rs
-                params = dict(radius=s.radius, length=s.length, size=s.size)
-                hh, dist = nearest_approach(s.kind, p0, e, reach=2.0 + float(np.abs(p0).max()), **params)
+                hh, dist = nearest_approach(s.kind, p0, e, reach=2.0 + float(np.abs(p0).max()), radius=s.radius,
+                                            length=s.length, size=s.size)
                 closer = dist < near_d[rows]
                 if closer.any():
                     r = rows[closer]
-                    q_local, n_l = closest_surface_point(s.kind, p0[closer] + hh[closer, None] * e[closer], **params)
+                    q_local, n_l = closest_surface_point(s.kind, p0[closer] + hh[closer, None] * e[closer],
+                                                         radius=s.radius, length=s.length, size=s.size)
                     near_d[r] = dist[closer]
                     near_p[r] = (q_local @ Rs.T + ts) @ R[b].T + o[b]
                     near_n[r] = n_l @ Rs.T @ R[b].T
@@ -215,12 +215,12 @@ def choose_contact(model: RobotModel, wrench_body: dict[int, np.ndarray], T_peak
             for ref in model.bodies[b].collision_meshes:
                 Rm, tm = ref.pose[:3, :3], ref.pose[:3, 3]
                 p0, e = (line.point[rows] - tm) @ Rm, line.direction[rows] @ Rm
-                dist, p_local, tri = line_nearest(ref.mesh.bvh, p0, e, min(miss_tolerance_m, 1.0))
+                dist, p_local, tri = line_nearest(ref.loaded.bvh, p0, e, min(miss_tolerance_m, 1.0))
                 closer = dist < near_d[rows]
                 if not closer.any():
                     continue
                 r = rows[closer]
-                n_local = triangle_normals(ref.mesh.triangles[tri[closer]])
+                n_local = triangle_normals(ref.loaded.triangles[tri[closer]])
                 towards = p0[closer] + np.einsum("ij,ij->i", p_local[closer] - p0[closer], e[closer])[:, None] \
                     * e[closer] - p_local[closer]  # from the mesh point to the line
                 n_local *= np.where(np.einsum("ij,ij->i", n_local, towards) < 0, -1.0, 1.0)[:, None]

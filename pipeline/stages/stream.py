@@ -97,7 +97,7 @@ class Timeline:
 
     @property
     def duration_s(self) -> float:
-        return 0.0 if self.t0 is None else self.t_last - self.t0
+        return 0.0 if self.t0 is None or self.t_last is None else self.t_last - self.t0
 
 
 @dataclass
@@ -172,8 +172,8 @@ class EventStream:
         self.source = source
         self.bodies = check_surfaces(model)
         self.rng = np.random.default_rng(locate_options.seed)
-        self.detector: StreamingDetector | None = None
-        self.tracker: BaselineTracker | None = None
+        self._detector: StreamingDetector | None = None  # both made by `_start`, once the first window is in
+        self._tracker: BaselineTracker | None = None
         self.prefix: list = []
         self.buffer = _Buffer()
         self.timeline = Timeline()
@@ -183,7 +183,7 @@ class EventStream:
              ddq: np.ndarray | None = None) -> None:
         """One chunk: (N,) times, (n, N) joint positions (rad), (6, N) residual in S; velocities and
         accelerations when known (a payload's inertia is then compensated too)."""
-        if self.detector is None:
+        if self._detector is None:
             self.prefix.append((t, q, residual, dq, ddq))
             t_all = np.concatenate([p[0] for p in self.prefix])
             if t_all[-1] < t_all[0] + self.detect_options.quiet_window_s or t_all.size <= PERIOD_SAMPLES:
@@ -198,8 +198,8 @@ class EventStream:
         weight = self.model.total_mass * float(np.linalg.norm(self.model.gravity))
         noise = noise_of(self.detect_options, t, w, self.source, noise_floor(weight))
         dt = sample_period(t)
-        self.detector = StreamingDetector(self.detect_options, noise, dt)
-        self.tracker = BaselineTracker(self.model, self.baseline_options, noise.sigma, self.detector.off)
+        self._detector = StreamingDetector(self.detect_options, noise, dt)
+        self._tracker = BaselineTracker(self.model, self.baseline_options, noise.sigma, self._detector.off)
         self.keep_samples = int(np.ceil(self.baseline_options.max_contact_s / dt)) + 2
         self.side_n = int(round(SIDE_WINDOW_S / dt))  # samples of each local-baseline window
         self.hold_n = int(round(self.baseline_options.hold_s / dt))
@@ -210,6 +210,22 @@ class EventStream:
         prefix, self.prefix = self.prefix, []
         for piece in prefix:
             self._feed(*piece)
+
+    @property
+    def detector(self) -> StreamingDetector:
+        """The detector, made once the first window (the noise estimate's) is in."""
+        assert self._detector is not None, "the stream has not started"
+        return self._detector
+
+    @detector.setter
+    def detector(self, value: StreamingDetector) -> None:
+        self._detector = value
+
+    @property
+    def tracker(self) -> BaselineTracker:
+        """The sensor baseline's tracker, made with the detector."""
+        assert self._tracker is not None, "the stream has not started"
+        return self._tracker
 
     def _feed(self, t, q, residual, dq, ddq) -> None:
         for a, b, w, base in self.tracker.correct(t, q, residual, dq, ddq):
@@ -337,7 +353,7 @@ class EventStream:
 
     def finish(self) -> tuple[Detection, list[Located]]:
         """The detection (noise, levels, events, baseline shifts) and the located events, in time order."""
-        if self.detector is None:
+        if self._detector is None:
             if not self.prefix:
                 raise InputError(self.source, "", "a residual with samples; there are none")
             self._start()
@@ -360,8 +376,7 @@ def stream_events(chunks: Iterable[tuple], model: RobotModel,
     return detection, located, stream.timeline
 
 
-def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "rad", mcap=None,
-                    chunk_rows: int | None = None):
+def residual_chunks(path, model: RobotModel, compensation=None, read=None, chunk_rows: int | None = None):
     """``(t, q, residual, dq, ddq)`` chunks of a residual table (no derivatives: None), or of a raw log
     compensated on the way."""
     from ..io.logs import DEFAULT_CHUNK_ROWS, LogReader
@@ -370,11 +385,11 @@ def residual_chunks(path, model: RobotModel, compensation=None, angles: str = "r
 
     rows = chunk_rows or DEFAULT_CHUNK_ROWS
     if is_residual_table(path):
-        with LogReader(path, model, "rad", rows) as reader:
+        with LogReader(path, model, chunk_rows=rows) as reader:
             for c in reader:
                 yield c.t, c.q, c.wrench, None, None
     else:
-        for p in CompensationStream(path, model, compensation or CompensationOptions(), angles, rows, mcap):
+        for p in CompensationStream(path, model, compensation or CompensationOptions(), read, rows):
             yield p.t, p.q, p.residual, p.dq, p.ddq
 
 

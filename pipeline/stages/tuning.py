@@ -114,6 +114,7 @@ def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list,
                 if moving.size:
                     start = int(moving[0])
                     if start < 0:  # the first moving step began at the previous chunk's last sample
+                        assert previous is not None  # a step before this chunk's first sample
                         pieces.append((previous, len(previous.t) - 1))
                     pieces.append((chunk, max(start, 0)))
         elif start is not None:
@@ -186,6 +187,13 @@ def _predict(model: RobotModel, q, dq, ddq) -> np.ndarray:
     return (g + i).T
 
 
+def _from_default(c: DerivativeOptions) -> float:
+    """How far a candidate filter is from the default one: log window ratio plus order difference."""
+    assert c.window_s is not None and c.order is not None and DEFAULT.window_s is not None \
+        and DEFAULT.order is not None
+    return abs(float(np.log(c.window_s / DEFAULT.window_s))) + abs(c.order - DEFAULT.order)
+
+
 def tune_derivatives(model: RobotModel, stretch: dict | None, options: DerivativeOptions) -> Tuning:
     """Choose the derivative filter's window and order (those not given) on a stretch of motion.
 
@@ -228,13 +236,13 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     x = sample_major(q)
 
     def residual(c: DerivativeOptions) -> np.ndarray:
+        assert c.order is not None  # candidates are whole filters
         dq, ddq = _derivatives_at(x, q.shape[0], 2 * c.half_width(dt) + 1, c.order, c.causal, dt, points)
         return w_at - _predict(model, q_at, logged_dq if logged_dq is not None else dq, ddq)
 
     residuals = np.stack(_on_both_cores(residual, cands))  # (C, 6, P)
     # contacts, found on the residual of the candidate nearest the default, are left out (with a margin)
-    near_default = int(np.argmin([abs(np.log(c.window_s / DEFAULT.window_s)) + abs(c.order - DEFAULT.order)
-                                  for c in cands]))
+    near_default = int(np.argmin([_from_default(c) for c in cands]))
     ref = residuals[near_default]
     dev = ref - np.median(ref, axis=1, keepdims=True)
     sigma = 1.4826 * np.median(np.abs(dev), axis=1, keepdims=True) + 1e-12

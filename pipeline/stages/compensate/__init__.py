@@ -1,6 +1,6 @@
 """Staged compensation: what the robot itself puts on the sensor, subtracted stage by stage.
 
-Stages, in order (Wang et al. 2025, §3; CONVENTIONS "Residual table"): ``bias``
+Stages, in order (Wang et al. 2025, §3; docs/reference.md, "Formats"): ``bias``
 (the sensor's constant offset, given or estimated over a rest window at the
 start), ``gravity`` (from ``q``), ``inertia`` (from ``q``, ``dq``, ``ddq``,
 estimated from ``q`` when the log lacks them). The residual is the external

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import InputError
-from ...io.logs import LogChunk, LogReader, StreamOptions
+from ...errors import InputError, option
+from ...io.logs import LogChunk, LogReader, ReadOptions
 from ...robot.model import RobotModel
 from .options import CompensationOptions
 from .pieces import PieceCompensator, compensated_pieces, slice_chunk
@@ -16,9 +16,9 @@ REST_SPEED = 0.05  # rad/s: above this in the bias window, the robot is not at r
 
 
 def estimate_bias(
-    path: str | Path, model: RobotModel, options: CompensationOptions, angles: str = "rad",
-    chunk_rows: int = 8192, mcap: StreamOptions | None = None, head: list[LogChunk] | None = None,
-) -> tuple[np.ndarray, list[str]]:
+    path: str | Path, model: RobotModel, options: CompensationOptions, read: ReadOptions | None = None,
+    chunk_rows: int = 8192, head: list[LogChunk] | None = None,
+) -> tuple[np.ndarray, list[str], np.ndarray]:
     """Mean of ``reading − model`` over the rest window at the start of the log.
 
     ``head``: the log's first chunks, already read (by the filter's tuning);
@@ -31,11 +31,12 @@ def estimate_bias(
         found = _bias_over(iter(_window_head(head, options)), path, model, options)
         if found is not None:
             return found
-    with LogReader(path, model, angles, chunk_rows, mcap=mcap) as reader:
+    with LogReader(path, model, read, chunk_rows) as reader:
         found = _bias_over(reader, path, model, options)
     if found is None:
         raise InputError(path, "", f"a log longer than the {options.bias_window_s:g} s rest window used "
-                         "to estimate the sensor bias: shorten --bias-window or give --bias")
+                         f"to estimate the sensor bias: shorten {option('compensation.bias_window_s')} or give "
+                         f"{option('compensation.bias')}")
     return found
 
 
@@ -103,6 +104,6 @@ def check_sign(path, model: RobotModel, bias: np.ndarray, predicted: np.ndarray,
                          f"({reading[0]:+.1f}, {reading[1]:+.1f}, {reading[2]:+.1f}) N where the model gives "
                          f"({predicted[0]:+.1f}, {predicted[1]:+.1f}, {predicted[2]:+.1f}) N, which fits sign "
                          f"{other:+d} within {np.linalg.norm(flipped[:3]):.1f} N: the sensor reports the opposite "
-                         f"sign; pass --sensor-sign {other}")
+                         f"sign; pass {option('sensor_sign', other)}")
 
 

@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from ...contract import WRENCH_COLUMNS
+from ...errors import option
 from ...robot.model import RobotModel
 
 OFFSET_GATE_N = 3.0  # samples whose residual force is above this are left out of the offset fit (contacts)
@@ -106,7 +107,7 @@ class OffsetFit:
         T = np.asarray(model.sensor.T_B_S)
         return (f"the moment residual fits a sensor origin {parts} from the one the model gives "
                 f"({', '.join(f'{1000 * v:.1f}' for v in T[:3, 3])} mm in B; explains {100 * fit['explained']:.0f} % "
-                "of the moment residual): check the sensor mount (--sensor-pose)")
+                f"of the moment residual): check the sensor mount ({option('sensor_pose')})")
 
 
 SCALE_STRIDE = 8  # every 8th sample of the log, by its index (any chunking folds in the same ones)
@@ -182,7 +183,7 @@ class ScaleFit:
                          for k in off)
         hints = []
         if any(s[k] < -SCALE_OK[0] for k in off):
-            hints.append("near −1 an axis of the opposite sign (the sensor's mount, --sensor-pose)")
+            hints.append(f"near −1 an axis of the opposite sign (the sensor's mount, {option('sensor_pose')})")
         if any(-SCALE_OK[0] <= s[k] < SCALE_OK[0] for k in off):
             hints.append("near 0 a channel that does not measure this axis, or a unit larger than N (kgf: 0.10, "
                          "lbf: 0.22)")

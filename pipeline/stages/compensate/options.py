@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...contract import STAGES
-from ...errors import InputError, check_number
+from ...errors import OptionError, check_number
 from ...robot import kernels
 from ...robot.dynamics import base_wrench_parts
 from ...robot.model import RobotModel
@@ -38,15 +38,15 @@ class CompensationOptions:
     def __post_init__(self) -> None:
         unknown = [s for s in self.stages if s not in STAGES]
         if unknown:
-            raise InputError("--stages", "", f"stages among {', '.join(STAGES)}, got {', '.join(unknown)}")
+            raise OptionError("compensation.stages", f"stages among {', '.join(STAGES)}, got {', '.join(unknown)}")
         if self.bias is not None and len(self.bias) != 6:
-            raise InputError("--bias", "", "six values FX FY FZ MX MY MZ (N, N·m)")
+            raise OptionError("compensation.bias", "six values fx fy fz mx my mz (N, N·m)")
         for v in self.bias or ():
-            check_number("--bias", v, what="N, N·m")
-        check_number("--bias-window", self.bias_window_s, 0.0, above=True, what="s")
-        check_number("--threads", self.threads, 1, 256, integer=True)
+            check_number("compensation.bias", v, what="N, N·m")
+        check_number("compensation.bias_window_s", self.bias_window_s, 0.0, above=True, what="s")
+        check_number("compensation.threads", self.threads, 1, 256, integer=True)
         if self.backend not in ("auto", "numba", "numpy"):
-            raise InputError("--backend", "", "auto, numba or numpy")
+            raise OptionError("compensation.backend", f"auto, numba or numpy, got {self.backend!r}")
 
 
 def predict(model: RobotModel, q, dq, ddq, options: CompensationOptions) -> tuple[np.ndarray, np.ndarray]:

@@ -133,8 +133,9 @@ def _coalesced(chunks: Iterator[LogChunk], least: int) -> Iterator[LogChunk]:
 
 def _concat(parts: list[LogChunk]) -> LogChunk:
     cat = lambda get: None if get(parts[0]) is None else np.concatenate([get(p) for p in parts], axis=1)  # noqa: E731
-    return LogChunk(np.concatenate([p.t for p in parts]), cat(lambda p: p.q), cat(lambda p: p.dq),
-                    cat(lambda p: p.ddq), cat(lambda p: p.wrench), parts[0].first_row)
+    return LogChunk(np.concatenate([p.t for p in parts]), np.concatenate([p.q for p in parts], axis=1),
+                    cat(lambda p: p.dq), cat(lambda p: p.ddq), np.concatenate([p.wrench for p in parts], axis=1),
+                    parts[0].first_row)
 
 
 def slice_chunk(c: LogChunk, lo: int, hi: int) -> LogChunk:
@@ -311,15 +312,15 @@ def _pieces_of(reader: Iterable[LogChunk], pieces: PieceCompensator, prefetch: b
         return
     # Derivatives of the next piece on a second thread while this one's dynamics run here (both
     # compiled without the GIL): with the reader's and the writer's threads, both cores work.
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import Future, ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collide-derivatives") as pool:
-        ahead = None
+        ahead: Future | None = None
         for piece in cut:
-            nxt = pool.submit(pieces.derive, piece)
+            submitted = pool.submit(pieces.derive, piece)
             if ahead is not None:
                 yield pieces.predict(*ahead.result())
-            ahead = nxt
+            ahead = submitted
         if ahead is not None:
             yield pieces.predict(*ahead.result())
 

@@ -1,6 +1,6 @@
 """Staged compensation: what the robot itself puts on the sensor, subtracted stage by stage.
 
-Stages, in order (PAPER §3, CONVENTIONS "Residual table"):
+Stages, in order (Wang et al. 2025, §3; the residual table of docs/reference.md, "Formats"):
 
 - ``bias``: the sensor's constant offset. Given, or estimated as the mean of
   ``reading − gravity − inertia`` over a rest window at the start of the log.
@@ -30,7 +30,7 @@ from numba import njit
 
 from ...atomic import refuse_overwriting_inputs
 from ...contract import STAGES
-from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, StreamOptions, beyond_note
+from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, ReadOptions, beyond_note
 from ...io.residual import GROUP_ROWS, ResidualWriter, residual_columns, residual_metadata
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
@@ -147,11 +147,12 @@ class CompensationStream(Iterable[CompensatedPiece]):
     """
 
     def __init__(self, path: str | Path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
-                 angles: str = "rad", chunk_rows: int = DEFAULT_CHUNK_ROWS, mcap: StreamOptions | None = None,
+                 read: ReadOptions | None = None, chunk_rows: int = DEFAULT_CHUNK_ROWS,
                  progress: Callable[[int, int | None], None] | None = None, piece_rows: int = PIECE_ROWS) -> None:
-        self.path, self.model, self.options, self.angles = path, model, options, angles
+        self.path, self.model, self.options = path, model, options
+        self.read = read if read is not None else ReadOptions()
         self.piece_rows = piece_rows
-        self.chunk_rows, self.mcap, self.progress = min(chunk_rows, rows_for(model)), mcap, progress
+        self.chunk_rows, self.progress = min(chunk_rows, rows_for(model)), progress
         self.result: CompensationResult | None = None
         self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
         self.timings = Timings()
@@ -171,7 +172,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
             # the first chunks are kept: the bias window is taken from them and the main pass replays
             # them (opening an MCAP file costs a scan of it, a Parquet one the decoding of a row group)
             keep_s = self.options.bias_window_s + 1.0
-            reader = self._reader = LogReader(self.path, self.model, self.angles, self.chunk_rows, mcap=self.mcap)
+            reader = self._reader = LogReader(self.path, self.model, self.read, self.chunk_rows)
             reader.open()
             recorder = self._recorder = _Recorder(reader, REPLAY_ROWS)
             logged = reader.columns.dq is not None and reader.columns.ddq is not None
@@ -210,6 +211,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         """The file's reader, its chunks from the first (those read while tuning, then the rest), and whether
         they still need reading ahead."""
         reader, recorder, ahead = self._reader, self._recorder, self._ahead
+        assert reader is not None and recorder is not None, "the tuning opened the file"
         self._reader = self._recorder = self._ahead = None
         stack.callback(reader.close)
         if ahead is not None:
@@ -217,7 +219,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         if recorder.chunks is not None:
             return reader, _replayed(recorder.chunks, recorder.rest), ahead is None
         reader.close()  # too much was read to keep it: from the start again
-        reader = stack.enter_context(LogReader(self.path, self.model, self.angles, self.chunk_rows, mcap=self.mcap))
+        reader = stack.enter_context(LogReader(self.path, self.model, self.read, self.chunk_rows))
         return reader, reader, True
 
     def __iter__(self) -> Iterator[CompensatedPiece]:
@@ -241,8 +243,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 bias, bias_source = np.asarray(options.bias, dtype=float), "given"
             else:
                 try:
-                    bias, warnings, at_rest = estimate_bias(self.path, model, options, self.angles,
-                                                            min(self.chunk_rows, 8192), self.mcap, self.head)
+                    bias, warnings, at_rest = estimate_bias(self.path, model, options, self.read,
+                                                            min(self.chunk_rows, 8192), self.head)
                 except BaseException:
                     self._abandon()
                     raise
@@ -260,6 +262,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
             read_ahead = True
             if isinstance(self.path, str | Path):
                 reader, source, read_ahead = self._main_reader(stack)
+                assert reader.columns is not None  # the reader is open
                 estimated = reader.columns.ddq is None
                 total = reader.n_rows
             else:  # chunks from memory (a live stream, a generator)
@@ -289,11 +292,13 @@ class CompensationStream(Iterable[CompensatedPiece]):
                     self.progress(stats.count, total)
             if isinstance(self.path, str | Path) and reader.mcap_log is not None:
                 warnings += reader.mcap_log.notes  # known once the recording has been read
-            beyond = beyond_note(reader.columns, model) if isinstance(self.path, str | Path) else None
+            beyond = beyond_note(reader.columns, model) if isinstance(self.path, str | Path) and reader.columns \
+                else None
             if beyond is not None:
                 warnings.append(beyond)
-        if offsets is not None and offsets.warning(model) is not None:
-            warnings.append(offsets.warning(model))
+        offset_warning = None if offsets is None else offsets.warning(model)
+        if offset_warning is not None:
+            warnings.append(offset_warning)
         scale_warning = None if scales is None else scales.warning()
         if scale_warning is not None:
             warnings.append(scale_warning)
@@ -325,11 +330,10 @@ def compensate_log(
     model: RobotModel,
     options: CompensationOptions = CompensationOptions(),
     out: str | Path | None = None,
-    angles: str = "rad",
+    read: ReadOptions | None = None,
     keep: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
-    mcap: StreamOptions | None = None,
     stage_columns: bool = False,
 ) -> CompensationResult:
     """Compensate a whole log, streaming it, and write the residual table.
@@ -339,7 +343,7 @@ def compensate_log(
         model: the robot.
         options: stages, bias, derivative window, backend.
         out: residual table to write (``.parquet`` or ``.csv``), whole or not at all.
-        angles: unit of the joint columns, ``"rad"`` or ``"deg"``.
+        read: the joint columns' unit, and separate streams (`ReadOptions`).
         keep: also return the residual table in memory (for small logs), with every stage's columns.
         progress: called with (samples done, total or None) after each chunk.
         stage_columns: write the gravity and inertia predictions too (`ftcollide.io.residual.residual_columns`).
@@ -350,9 +354,9 @@ def compensate_log(
     began = time.perf_counter()
     # pieces as large as the writer's row groups: a piece costs the main thread about half a millisecond
     # (building its table, handing it on), which a stream to detection saves back and this does not
-    stream = CompensationStream(path, model, options, angles, chunk_rows, mcap, progress, piece_rows=GROUP_ROWS)
+    stream = CompensationStream(path, model, options, read, chunk_rows, progress, piece_rows=GROUP_ROWS)
     if out is not None:
-        refuse_overwriting_inputs([out], [path, mcap.wrench_file if mcap is not None else None])
+        refuse_overwriting_inputs([out], [path, stream.read.wrench_file])
     writer_fn = ResidualWriter(out, stream.table_metadata) if out is not None else None
     kept: list[dict[str, np.ndarray]] = []
     with writer_fn if writer_fn is not None else contextlib.nullcontext() as write:
@@ -364,6 +368,7 @@ def compensate_log(
                 kept.append(stream.table_columns(piece, stage_columns=True))
             stream.timings.table += time.perf_counter() - clock
     result = stream.result
+    assert result is not None  # the stream has run to its end
     if writer_fn is not None:  # the writer's share (its wait was counted in the table time: taken out)
         result.timings.write, result.timings.write_wait = writer_fn.busy, writer_fn.waited
         result.timings.table -= writer_fn.waited
