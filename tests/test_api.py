@@ -92,6 +92,17 @@ def test_a_bad_option_names_its_field_as_the_library_spells_it():
     assert caught.value.field == "read.angles" and "`read.angles`" in str(caught.value)
 
 
+def test_every_package_folder_is_installed():
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    folders = {"ftcollide." + ".".join(p.parent.relative_to(ROOT / "pipeline").parts)
+               for p in (ROOT / "pipeline").rglob("__init__.py")}
+    folders = {f.rstrip(".") for f in folders} | {"ftcollide.cli"}
+    assert set(config["packages"]) == folders
+    assert config["package-dir"] == {"ftcollide": "pipeline", "ftcollide.cli": "cli"}
+
+
 @pytest.mark.slow
 def test_the_wheel_installs_one_distinctively_named_package(tmp_path):
     done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],

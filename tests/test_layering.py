@@ -179,3 +179,14 @@ def _last_line(path: Path) -> int:
 def test_the_library_never_imports_the_command_line(tree_with):
     root = tree_with("ftcollide.run", "from ftcollide.cli.app import warn")
     assert any("imports ftcollide.cli.app (top may not import cli)" in b for b in upward_imports(graph(root)))
+
+
+def test_no_module_imports_another_modules_private_names():
+    """A name with a leading underscore is its module's own: none is imported elsewhere (cli/ included)."""
+    found = []
+    for path in [*ROOT.rglob("*.py"), *(ROOT.parent / "cli").rglob("*.py")]:
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+                found += [f"{path.name}:{node.lineno} {a.name}" for a in node.names
+                          if a.name.startswith("_") and not a.name.startswith("__")]
+    assert found == []
