@@ -11,7 +11,7 @@ from rich.table import Table
 
 from ftcollide.stages.events import EventsDocument
 
-from .app import app, err, log_progress, out, progress_bar, user_errors, warn, warn_later
+from .app import app, err, log_progress, note, out, progress_bar, user_errors, warn, warn_later
 from .options import (
     COMPENSATE_FLAGS,
     LOG_FLAGS,
@@ -57,6 +57,8 @@ def compensate(
         with progress_bar("compensating", not as_json) as update:
             result = compensate_log(log, robot, options.compensation, out=output, progress=update,
                                     read=options.read, stage_columns=stage_columns)
+    for n in result.notes:
+        note(n)
     for w in result.warnings:
         warn(w)
     if as_json:
@@ -123,11 +125,11 @@ def locate(
         table.add_column(col, no_wrap=True)
     if any(notes):
         table.add_column("note")
-    for e, note in zip(report["events"], notes, strict=True):
+    for e, remark in zip(report["events"], notes, strict=True):
         point = "-" if e["point"] is None else " ".join(f"{v:+.3f}" for v in e["point"])
         unc = "-" if e["uncertainty_m"] is None else f"{1000 * e['uncertainty_m']:.1f}"
         row = [e["id"], f"{e['t_onset']:.3f}", f"{e['peak_force']:.1f}", e["link"] or "-", e["case"], point, unc]
-        table.add_row(*row, *([note] if any(notes) else []))
+        table.add_row(*row, *([remark] if any(notes) else []))
     out.print(table)
     out.print(f"wrote {output} and {output.with_suffix('.csv')}")
 
@@ -165,6 +167,8 @@ def run(
         options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, stage_columns=stage_columns)
         with progress_bar("compensating and locating", True) as update:
             result = run_pipeline(log, robot, out_dir, truth, options, progress=update, model_path=str(model))
+    for n in result.compensation.notes:
+        note(n)
     for w in result.compensation.warnings:
         warn(w)
     _print_summary(result.report)

@@ -71,6 +71,11 @@ def warn(message: str) -> None:
     err.print(f"warning: {for_command_line(message)}", markup=False, highlight=False, soft_wrap=True)
 
 
+def note(message: str) -> None:
+    """One line on stderr saying how an input was read (columns by alias, lines skipped)."""
+    err.print(f"note: {for_command_line(message)}", markup=False, highlight=False, soft_wrap=True)
+
+
 _pending: list[str] = []
 
 

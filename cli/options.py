@@ -109,6 +109,27 @@ def option_type(kind: Any, help: str, **kw: Any) -> Any:  # noqa: A002 - Typer's
 
 
 ANGLES = Flag("angles", option_type(str, "Unit of the joint columns of a raw log: rad or deg."), "read.angles")
+TIME_UNIT = Flag("time_unit", option_type(str, "Unit of a table's time column: s, ms, us or ns (integer stamps are "
+                                          "read exactly)."), "read.time_unit")
+
+
+def _column_pairs(given: list[str] | None) -> tuple[tuple[str, str], ...]:
+    pairs = []
+    for text in given or ():
+        role, sep, column = text.partition("=")
+        if not sep or not role.strip() or not column.strip():
+            from ftcollide.errors import OptionError
+
+            raise OptionError("read.columns", f"ROLE=COLUMN (t=stamp, q1=shoulder, fx=Force_X), got {text!r}")
+        pairs.append((role.strip(), column.strip()))
+    return tuple(pairs)
+
+
+COLUMNS = Flag("column", option_type(list[str] | None, "A table column for a role, ROLE=COLUMN (t=stamp, "
+                                     "q1=shoulder, fx=Force_X); repeat it for more. Common names (timestamp, "
+                                     "joint_1, Fx, force.x, …) are recognised without it.", metavar="ROLE=COLUMN"),
+               "read.columns", lambda pairs: [f"{r}={c}" for r, c in pairs] or None, _column_pairs)
+READ_FLAGS = (ANGLES, TIME_UNIT, COLUMNS)
 JOINT_TOPIC = Flag("joint_topic", option_type(str | None, "MCAP topic of the joint states (default: by schema)."),
                    "read.joint_topic")
 WRENCH_TOPIC = Flag("wrench_topic", option_type(str | None, "MCAP topic of the wrench (default: by schema)."),
@@ -143,7 +164,7 @@ COMPENSATION_FLAGS = (BIAS_WINDOW, DERIV_WINDOW, DERIV_ORDER, CAUSAL, THREADS, B
 
 # the options `locate`, `run` and `batch` share, in --help order
 STAGE_FLAGS = (
-    ANGLES,
+    *READ_FLAGS,
     Flag("threshold", option_type(float | None, "Absolute on-level of |f| (N); default k_on x noise."),
          "detection.threshold_n"),
     Flag("threshold_off", option_type(float | None, "Absolute off-level of |f| (N)."), "detection.threshold_off_n"),
@@ -180,7 +201,7 @@ STAGE_FLAGS = (
 # `locate` and `run` read one log, which may come as two files
 LOG_FLAGS = (*STAGE_FLAGS, WRENCH_FILE)
 # `compensate`: how the log is read and compensated, nothing of detection
-COMPENSATE_FLAGS = (ANGLES, STAGES, *COMPENSATION_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_FILE)
+COMPENSATE_FLAGS = (*READ_FLAGS, STAGES, *COMPENSATION_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_FILE)
 
 
 def _calibration() -> Any:
@@ -193,7 +214,7 @@ def _calibration() -> Any:
 
 # `calibrate`: how the logs are read, the derivative filter, the fit
 CALIBRATE_FLAGS = (
-    ANGLES, DERIV_WINDOW, DERIV_ORDER,
+    *READ_FLAGS, DERIV_WINDOW, DERIV_ORDER,
     Flag("regularization", option_type(float, "Ridge toward the nominal model (relative)."),
          "calibration.regularization",
          defaults=_calibration),
@@ -228,7 +249,14 @@ def for_command_line(message: str) -> str:
         if name is None:
             return m.group(0)
         value = m.group(2)
-        return name if value is None else f"{name} {value.strip(chr(39) + chr(34))}"
+        if value is None:
+            return name
+        if value.startswith("{"):  # a mapping of roles to columns: one flag per pair
+            import ast
+
+            pairs = ast.literal_eval(value)
+            return " ".join(f"{name} {k}={v}" for k, v in pairs.items())
+        return f"{name} {value.strip(chr(39) + chr(34))}"
 
     return _NAMED.sub(flag, message)
 

@@ -13,6 +13,7 @@ import contextlib
 from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -127,8 +128,9 @@ def run_pipeline(
             pieces.close()  # now, while the staging folder is there: its residual file is dropped with it
         result = stream.result
         assert result is not None  # the stream has run to its end
-        report = build_report(model, timeline, found, located,
-                              {"input": str(log), "model": model_path or model.source or model.name, "kind": "log"},
+        source = {"input": str(log), "model": model_path or model.source or model.name, "kind": "log",
+                  **({"columns": result.columns} if result.columns else {})}
+        report = build_report(model, timeline, found, located, source,
                               options.detection, options.locate, start_bias=result.bias,
                               derivatives=result.derivatives)
         if truth_table is not None:
@@ -174,8 +176,10 @@ def locate_input(
     if stream is not None:
         assert stream.result is not None  # the stream has run to its end
         start_bias, derivatives = stream.result.bias, stream.result.derivatives
-    source = {"input": str(path), "model": model.source or model.name,
-              "kind": "log" if stream is not None else "residual"}
+    source: dict[str, Any] = {"input": str(path), "model": model.source or model.name,
+                              "kind": "log" if stream is not None else "residual"}
+    if stream is not None and stream.result is not None and stream.result.columns:
+        source["columns"] = stream.result.columns
     report = build_report(model, timeline, detection, located, source, options.detection, options.locate, start_bias,
                           derivatives)
     return report, timeline, detection, located

@@ -130,17 +130,14 @@ def test_a_csv_whose_lines_all_end_with_a_comma_is_read_and_one_whose_header_alo
                                  str(tmp_path / "r.parquet")]), "line 2: 20 comma-separated values as in the header")
 
 
-def test_a_tab_separated_log_and_a_text_for_a_missing_value_are_one_line_saying_which(demo_table, tmp_path):
+def test_a_text_for_a_missing_value_is_one_line_showing_the_text(demo_table, tmp_path):
     pacsv.write_csv(demo_table, tmp_path / "plain.csv", pacsv.WriteOptions(quoting_style="none"))
     lines = (tmp_path / "plain.csv").read_text().splitlines()
-    (tmp_path / "tabs.csv").write_text("\n".join(line.replace(",", "\t") for line in lines) + "\n")
     cells = lines[300].split(",")
     cells[3] = "NULL"  # pyarrow reads it (and nan, N/A, …) as a missing value: the message shows the text
     (tmp_path / "null.csv").write_text("\n".join(lines[:300] + [",".join(cells)] + lines[301:]) + "\n")
-    for name, words in (("tabs.csv", "line 1: comma-separated columns; this header looks tab-separated"),
-                        ("null.csv", "line 301 column q3: a number, found 'NULL'")):
-        one_line(runner.invoke(app, ["compensate", str(tmp_path / name), "-m", str(MODEL), "-o",
-                                     str(tmp_path / "r.parquet")]), words)
+    one_line(runner.invoke(app, ["compensate", str(tmp_path / "null.csv"), "-m", str(MODEL), "-o",
+                                 str(tmp_path / "r.parquet")]), "line 301 column q3: a number, found 'NULL'")
     assert not (tmp_path / "r.parquet").exists()
 
 

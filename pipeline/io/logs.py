@@ -10,8 +10,7 @@ the file, the row (CSV: its line number) and what was expected.
 from __future__ import annotations
 
 import math
-import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -20,6 +19,7 @@ import numpy as np
 
 from ..errors import InputError, OptionError, check_input_file, check_number, option
 from ..robot.model import RobotModel
+from .columns import ColumnMap, resolve_columns
 from .tables import TableFile
 
 if TYPE_CHECKING:
@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 DEFAULT_CHUNK_ROWS = 1 << 17
 ANGLE_UNITS = ("rad", "deg")
+TIME_UNITS = {"s": 1, "ms": 10**3, "us": 10**6, "ns": 10**9}  # unit: its count in a second
 # A revolute joint may overshoot its limits by this much (rad) before the log is refused.
 LIMIT_SLACK = 0.1
 
@@ -63,6 +64,11 @@ class ReadOptions:
         joint_delay_s: how late the joint timestamps are against the wrench's (s).
         wrench_file: a separate wrench log (t, fx..mz); the log given is then the joint log
             (t, q.., optionally dq..), at its own rate.
+        time_unit: the unit of a table's time column, ``s``, ``ms``, ``us`` or ``ns`` (integer stamps
+            are divided exactly, not through a float of the stamp).
+        columns: ``(role, column)`` pairs (or a mapping) naming the columns of a table for roles
+            (``t``, ``q1``…, ``dq1``…, ``ddq1``…, ``fx``…``mz``) where the names are a logger's own
+            (`ftcollide.io.columns`).
     """
 
     angles: str = "rad"
@@ -70,83 +76,21 @@ class ReadOptions:
     wrench_topic: str | None = None
     joint_delay_s: float = 0.0
     wrench_file: str | Path | None = None
+    time_unit: str = "s"
+    columns: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.angles not in ANGLE_UNITS:
             raise OptionError("read.angles", f"'rad' or 'deg', got {self.angles!r}")
+        if self.time_unit not in TIME_UNITS:
+            raise OptionError("read.time_unit", f"one of {', '.join(TIME_UNITS)}, got {self.time_unit!r}")
         check_number("read.joint_delay_s", self.joint_delay_s, -60.0, 60.0, what="s")
-
-
-@dataclass(frozen=True)
-class ColumnMap:
-    """Which file columns hold what (resolved once from the header)."""
-
-    t: str
-    q: tuple[str, ...]
-    dq: tuple[str, ...] | None
-    ddq: tuple[str, ...] | None
-    wrench: tuple[str, ...]
-    beyond: tuple[str, ...] = ()  # joint columns numbered past the model's joints (q7 for six): said, not read
-
-    @property
-    def all(self) -> list[str]:
-        cols = [self.t, *self.q, *self.wrench]
-        cols += list(self.dq or ()) + list(self.ddq or ())
-        return cols
-
-
-def resolve_columns(names: list[str], model: RobotModel, source: str) -> ColumnMap:
-    """Map the header of a log onto the model's joints and the wrench.
-
-    Joint columns are ``q1…qN`` in the model's joint order, or named after
-    the joints (``q_shoulder_joint``); derivatives likewise, all or none.
-    Mimic joints have no column: they follow their leaders (`RobotModel.expand`).
-    """
-    present = set(names)
-    if "t" not in present:
-        raise InputError(source, "header", f"a column 't' (time, s); found {_shown(names)}")
-
-    def group(prefix: str, required: bool) -> tuple[str, ...] | None:
-        numbered = tuple(f"{prefix}{k + 1}" for k in range(model.n_coordinates))
-        named = tuple(f"{prefix}_{j}" for j in model.coordinate_names)
-        for names_ in (numbered, named):
-            have = [c in present for c in names_]
-            if all(have):
-                return names_
-            if any(have) and (required or prefix != "q"):
-                missing = [c for c, ok in zip(names_, have, strict=True) if not ok]
-                raise InputError(source, "header", f"all of {', '.join(names_)} "
-                                 f"(the model has {model.n_coordinates} joints); missing {', '.join(missing)}")
-        if required:
-            raise InputError(source, "header", f"joint columns {numbered[0]}…{numbered[-1]} or "
-                             f"{named[0]}…; found {_shown(names)}")
-        return None
-
-    q = group("q", True)
-    missing = [c for c in WRENCH_COLUMNS if c not in present]
-    if missing:
-        raise InputError(source, "header", f"wrench columns fx fy fz mx my mz; missing {', '.join(missing)}")
-    dq = group("dq", False)
-    ddq = group("ddq", False) if dq is not None else None
-    if dq is None and group("ddq", False) is not None:
-        raise InputError(source, "header", "dq columns alongside the ddq columns")
-    n = model.n_coordinates
-    beyond = tuple(c for c in names if re.fullmatch(r"d{0,2}q([0-9]+)", c) and int(c.lstrip("dq")) > n)
-    assert q is not None  # required: group() has raised without them
-    return ColumnMap("t", q, dq, ddq, WRENCH_COLUMNS, beyond)
-
-
-def beyond_note(columns: ColumnMap, model: RobotModel) -> str | None:
-    """The warning for joint columns numbered past the model's joints (a log of another robot?), or None."""
-    if not columns.beyond:
-        return None
-    return (f"the log has joint columns beyond the model's {model.n_coordinates} joints "
-            f"({', '.join(columns.beyond[:6])}{' …' if len(columns.beyond) > 6 else ''}): they are not read; "
-            "if the log is of another robot, give its model")
-
-
-def _shown(names: list[str]) -> str:
-    return ", ".join(names[:10]) + (" …" if len(names) > 10 else "") if names else "no columns"
+        pairs = self.columns.items() if isinstance(self.columns, Mapping) else self.columns
+        try:
+            pairs = tuple((str(role), str(column)) for role, column in pairs)
+        except (TypeError, ValueError):
+            raise OptionError("read.columns", "role=column pairs, e.g. {'t': 'stamp'}") from None
+        object.__setattr__(self, "columns", pairs)  # a mapping given is kept as pairs: the options stay hashable
 
 
 class LogReader:
@@ -234,7 +178,16 @@ class LogReader:
             self.columns = resolve_columns([*names, *WRENCH_COLUMNS], self.model, self.source)
             return
         self.table = TableFile(self.path)
-        self.columns = resolve_columns(self.table.names, self.model, self.source)
+        self.columns = resolve_columns(self.table.names, self.model, self.source, dict(self.read.columns))
+        self.table.time_column = self.columns.t
+        self.table.time_divisor = TIME_UNITS[self.read.time_unit]
+
+    @property
+    def notes(self) -> list[str]:
+        """What reading the log took that the user should know: columns read by alias, rows skipped."""
+        notes = list(self.table.notes) if self.table is not None else []
+        mapping = self.columns.note() if self.columns is not None else None
+        return notes + ([f"{self.source}: {mapping}"] if mapping else [])
 
     def close(self) -> None:
         self.table = None
@@ -299,7 +252,7 @@ class LogReader:
         assert cm is not None, "the reader is open"
         empty = True
         for cols in self._chunks():
-            if cols["t"].size == 0:
+            if cols[cm.t].size == 0:
                 continue
             empty = False
             chunk = self._validate(cols, cm)

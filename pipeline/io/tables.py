@@ -6,6 +6,10 @@ and wrench files, residual tables):
 - the header: names stripped of spaces (``t, q1, …`` is ``t,q1,…``), none
   empty, none twice; a header line that is not UTF-8 is read with its bytes
   replaced, so the message can still name the columns;
+- a CSV's dialect: commas, or semicolons (with decimal commas when its
+  numbers have them, as a European spreadsheet saves) or tabs; comment lines
+  (``#``) before the header and a units row under it (``s, rad, N``) are
+  skipped, and `notes` says so;
 - the types: the columns used are numbers (Parquet integers or floats); a
   ``t`` column may also be a timestamp (Parquet ``timestamp``, CSV ISO 8601
   text), read as seconds since the Unix epoch; anything else (strings,
@@ -20,6 +24,7 @@ Errors are `InputError`s naming the file, the column and the line or row.
 from __future__ import annotations
 
 import csv
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -31,6 +36,7 @@ import pyarrow.parquet as pq
 from ..errors import InputError
 
 CSV_BLOCK = 1 << 22
+MAX_COMMENT_LINES = 20  # comment lines (#) read past before the header
 
 
 def arrow_message(exc: Exception) -> str:
@@ -40,6 +46,14 @@ def arrow_message(exc: Exception) -> str:
 
 def _numeric(t: pa.DataType) -> bool:
     return pa.types.is_integer(t) or pa.types.is_floating(t)
+
+
+def _seconds(count: np.ndarray, per_second: int) -> np.ndarray:
+    """Integer counts of 1/``per_second`` s as float seconds, whole seconds and the rest apart: the one
+    rounding is to the float of the result, not first to a float of the count (2^53 ns are 104 days)."""
+    count = np.asarray(count, dtype=np.int64)
+    whole, rest = np.divmod(count, per_second)
+    return whole.astype(np.float64) + rest.astype(np.float64) / per_second
 
 
 def _looks_like_time(cell: str) -> bool:
@@ -63,7 +77,13 @@ class TableFile:
         self.source = str(self.path)
         self.kind = "parquet" if self.path.suffix.lower() in (".parquet", ".pq") else "csv"
         self._parquet: pq.ParquetFile | None = None
-        self._time_is_text = False
+        self._text_times: set[str] = set()  # CSV columns whose first value is an ISO 8601 time
+        self.time_column = "t"  # the column that may hold times (the reader names it when it is not t)
+        self.time_divisor = 1  # its numbers' count in a second (1000 for milliseconds)
+        self.delimiter, self.decimal = ",", "."
+        self._skipped = 0  # comment lines before the header
+        self._units = False  # a units row under the header
+        self.notes: list[str] = []
         try:
             if self.kind == "parquet":
                 self._parquet = pq.ParquetFile(self.path, pre_buffer=False, buffer_size=1 << 20)
@@ -97,25 +117,62 @@ class TableFile:
 
     def _csv_header(self) -> list[str]:
         with open(self.path, "rb") as fh:
-            line = fh.readline().decode("utf-8-sig", errors="replace").strip("\r\n")
-            first = fh.readline().decode("utf-8", errors="replace").strip("\r\n")
+            lines = [fh.readline().decode("utf-8-sig" if k == 0 else "utf-8", errors="replace").strip("\r\n")
+                     for k in range(MAX_COMMENT_LINES + 3)]
+        while self._skipped < MAX_COMMENT_LINES and lines[self._skipped].lstrip().startswith("#"):
+            self._skipped += 1
+        if self._skipped:
+            lines_ = "line 1 is a comment" if self._skipped == 1 else f"lines 1-{self._skipped} are comments"
+            self.notes.append(f"{self.source}: {lines_} (#), skipped")
+        line, rest = lines[self._skipped], lines[self._skipped + 1:]
         if not line.strip():
             return []
-        if ";" in line and "," not in line:
-            raise InputError(self.source, "line 1", "comma-separated columns; this header looks "
-                             "semicolon-separated (convert it: commas between values, points for decimals)")
-        if "\t" in line and "," not in line:
-            raise InputError(self.source, "line 1", "comma-separated columns; this header looks "
-                             "tab-separated (convert it: commas between values)")
-        names = [c.strip().strip('"') for c in next(csv.reader([line], skipinitialspace=True))]
-        cells = next(csv.reader([first], skipinitialspace=True)) if first.strip() else []
-        if "t" in names and len(cells) == len(names):
-            cell = cells[names.index("t")]
-            try:
-                float(cell)
-            except ValueError:
-                self._time_is_text = _looks_like_time(cell)
+        if "," not in line and (";" in line or "\t" in line):
+            self.delimiter = ";" if ";" in line else "\t"
+        names = [c.strip().strip('"') for c in self._split(line)]
+        first = self._split(rest[0]) if rest[0].strip() else []
+        if self.delimiter == ";" and any(re.fullmatch(r"[-+]?\d+,\d*([eE][-+]?\d+)?", c.strip()) for c in first):
+            self.decimal = ","
+        if len(first) == len(names) and first and not any(self._number_or_time(c) for c in first):
+            self._units = True  # a row of units (s, rad, N) or of descriptions, not data
+            self.notes.append(f"{self.source}: line {self._skipped + 2} ({', '.join(c.strip() for c in first[:6])}"
+                              f"{' …' if len(first) > 6 else ''}) holds no numbers: read as units, skipped")
+            first = self._split(rest[1]) if rest[1].strip() else []
+        if len(first) == len(names):
+            for name, cell in zip(names, first, strict=True):
+                if not self._number(cell) and _looks_like_time(cell):
+                    self._text_times.add(name)
         return names
+
+    @property
+    def _integer_times(self) -> bool:
+        """A CSV whose time column's first value is an integer literal (stamps: read as int64, exactly)."""
+        if self.time_column not in self.names:
+            return False
+        with open(self.path, encoding="utf-8-sig", errors="replace") as fh:
+            for _ in range(self.header_lines):
+                next(fh, "")
+            cells = self._split(next(fh, ""))
+        k = self.names.index(self.time_column)
+        return k < len(cells) and re.fullmatch(r"\s*[-+]?\d+\s*", cells[k]) is not None
+
+    def _split(self, line: str) -> list[str]:
+        return next(csv.reader([line], delimiter=self.delimiter, skipinitialspace=True), [])
+
+    def _number(self, cell: str) -> bool:
+        try:
+            float(cell.replace(",", ".") if self.decimal == "," else cell)
+            return True
+        except ValueError:
+            return False
+
+    def _number_or_time(self, cell: str) -> bool:
+        return not cell.strip() or self._number(cell) or _looks_like_time(cell)
+
+    @property
+    def header_lines(self) -> int:
+        """Lines before the first data row: comments, the header, a units row."""
+        return self._skipped + 1 + int(self._units)
 
     @property
     def rows(self) -> int | None:
@@ -123,13 +180,13 @@ class TableFile:
 
     def place(self, row: int) -> str:
         """Where 0-based data row ``row`` is, as the user would look it up."""
-        return f"line {row + 2}" if self.kind == "csv" else f"row {row + 1}"
+        return f"line {row + 1 + self.header_lines}" if self.kind == "csv" else f"row {row + 1}"
 
     def check_columns(self, columns: list[str]) -> None:
         """The columns to read are numbers (``t`` may be a timestamp)."""
         for c in columns:
             t = self.types.get(c)
-            if t is None or _numeric(t) or (c == "t" and pa.types.is_timestamp(t)):
+            if t is None or _numeric(t) or (c == self.time_column and pa.types.is_timestamp(t)):
                 continue
             raise InputError(self.source, f"column {c}", f"numbers, got {t} values")
 
@@ -167,13 +224,17 @@ class TableFile:
                 yield from self._parquet.iter_batches(batch_size=rows, row_groups=[rg], columns=columns)
             return
         types = {c: pa.float64() for c in columns}
-        if self._time_is_text and "t" in types:
-            types["t"] = pa.timestamp("ns", tz="UTC")
+        if self.time_column in self._text_times and self.time_column in types:
+            types[self.time_column] = pa.timestamp("ns", tz="UTC")
+        elif self.time_divisor > 1 and self.time_column in types and self._integer_times:
+            types[self.time_column] = pa.int64()  # stamps in ns since the epoch exceed a float's 53 bits
         reader = pacsv.open_csv(
             self.path,
-            read_options=pacsv.ReadOptions(block_size=CSV_BLOCK, column_names=self._read_names, skip_rows=1),
+            read_options=pacsv.ReadOptions(block_size=CSV_BLOCK, column_names=self._read_names,
+                                           skip_rows=self.header_lines),
+            parse_options=pacsv.ParseOptions(delimiter=self.delimiter),
             convert_options=pacsv.ConvertOptions(column_types=types, include_columns=columns,
-                                                 timestamp_parsers=[pacsv.ISO8601]),
+                                                 timestamp_parsers=[pacsv.ISO8601], decimal_point=self.decimal),
         )
         yield from reader
 
@@ -184,7 +245,11 @@ class TableFile:
             if pa.types.is_timestamp(col.type):  # a time: seconds since the Unix epoch
                 unit = col.type.unit
                 ns = col.cast(pa.timestamp(unit)).cast(pa.int64()).to_numpy(zero_copy_only=False)
-                out[c] = ns.astype(np.float64) / {"s": 1.0, "ms": 1e3, "us": 1e6, "ns": 1e9}[unit]
+                out[c] = _seconds(ns, {"s": 1, "ms": 10**3, "us": 10**6, "ns": 10**9}[unit])
+            elif c == self.time_column and self.time_divisor > 1 and not col.null_count:
+                values = col.to_numpy(zero_copy_only=False)
+                out[c] = _seconds(values, self.time_divisor) if pa.types.is_integer(col.type) else \
+                    values.astype(np.float64) / self.time_divisor
             else:
                 if col.null_count:
                     r = done + int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
@@ -197,8 +262,8 @@ class TableFile:
         read as missing), or an empty cell."""
         if self.kind == "csv":
             with open(self.path, newline="", encoding="utf-8-sig", errors="replace") as fh:
-                for line, cells in enumerate(csv.reader(fh, skipinitialspace=True)):
-                    if line == row + 1:
+                for line, cells in enumerate(csv.reader(fh, delimiter=self.delimiter, skipinitialspace=True)):
+                    if line == row + self.header_lines:
                         at = self.names.index(column) if column in self.names else -1
                         text = cells[at].strip() if 0 <= at < len(cells) else ""
                         return f"{text!r}" if text else "an empty cell"
@@ -206,18 +271,20 @@ class TableFile:
 
     def _raise_csv_problem(self) -> None:
         """Find the first cell that is not a number (rare path: the fast reader only says 'invalid')."""
+        separated = {",": "comma", ";": "semicolon", "\t": "tab"}[self.delimiter]
         with open(self.path, newline="", encoding="utf-8-sig", errors="replace") as fh:
-            rows = csv.reader(fh)
-            header = [c.strip().strip('"') for c in next(csv.reader([next(fh, "")], skipinitialspace=True), [])]
-            for line, row in enumerate(rows, start=2):
+            for _ in range(self._skipped):
+                next(fh, "")
+            header = [c.strip().strip('"') for c in self._split(next(fh, ""))]
+            if self._units:
+                next(fh, "")
+            for line, row in enumerate(csv.reader(fh, delimiter=self.delimiter), start=self.header_lines + 1):
                 if len(row) != len(header):
                     raise InputError(self.source, f"line {line}",
-                                     f"{len(header)} comma-separated values as in the header, got {len(row)}")
+                                     f"{len(header)} {separated}-separated values as in the header, got {len(row)}")
                 for name, cell in zip(header, row, strict=True):
-                    if name not in getattr(self, "_used", header) or (name == "t" and self._time_is_text):
+                    if name not in getattr(self, "_used", header) or (name == self.time_column
+                                                                       and name in self._text_times):
                         continue
-                    try:
-                        float(cell)
-                    except ValueError:
-                        raise InputError(self.source, f"line {line} column {name}",
-                                         f"a number, got {cell!r}") from None
+                    if not self._number(cell):
+                        raise InputError(self.source, f"line {line} column {name}", f"a number, got {cell!r}")

@@ -171,7 +171,8 @@ def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source:
     inside = t < t[0] + window_s
     if inside.sum() < 20:
         step = float(np.median(np.diff(t[:101]))) if t.size > 1 else 0.0
-        hint = (f"; the samples are {step:g} s apart: if t is in {time_unit(step)}, convert it to seconds"
+        hint = (f"; the samples are {step:g} s apart: if t is in {time_unit(step)}, pass "
+                f"{option('read.time_unit', TIME_UNIT_CODES[time_unit(step)])}"
                 if step >= 0.5 * window_s else f" (or give {option('detection.noise')})")
         raise InputError(source, "", f"at least 20 samples in the {window_s:g} s quiet window at the start "
                          f"to measure the noise{hint}")
@@ -214,6 +215,9 @@ def levels(options: DetectionOptions, noise: Noise) -> tuple[float, float, float
         off = options.k_off * sf
     off = min(off, on)
     return float(on), float(off), float(min(options.band_k * sf, off))
+
+
+TIME_UNIT_CODES = {"milliseconds": "ms", "microseconds": "us", "nanoseconds": "ns"}
 
 
 def time_unit(step: float) -> str:

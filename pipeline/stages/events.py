@@ -86,7 +86,7 @@ class EventsDocument(TypedDict, total=False):
     """
 
     format: str
-    source: dict[str, str]
+    source: dict[str, Any]
     options: dict[str, dict[str, Any]]
     derivatives: dict[str, Any]
     noise: dict[str, Any]

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import InputError
+from ...errors import InputError, option
 from ...io.logs import LogChunk
 from ...robot.model import RobotModel
 from ..derivatives import savgol_derivatives
-from ..detect import PERIOD_SAMPLES, time_unit
+from ..detect import PERIOD_SAMPLES, TIME_UNIT_CODES, time_unit
 from .options import CompensationOptions, predict
 from .results import Timings
 
@@ -171,8 +171,10 @@ class PieceCompensator:
         """
         dt = float(np.median(np.diff(t_head))) if t_head.size > 1 else 0.0
         if dt >= MAX_PERIOD_S:  # t not in seconds: every time constant (filter, bias window) would be off
+            unit = time_unit(dt)
             raise InputError(self.source, "column t", f"times in seconds, samples at most {MAX_PERIOD_S:g} s apart; "
-                             f"they are {dt:g} s apart: if t is in {time_unit(dt)}, convert it to seconds")
+                             f"they are {dt:g} s apart: if t is in {unit}, pass "
+                             f"{option('read.time_unit', TIME_UNIT_CODES[unit])}")
         if first.dq is not None and first.ddq is not None:
             return 0, 0
         dt = dt or 1.0

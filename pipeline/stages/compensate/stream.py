@@ -30,7 +30,8 @@ from numba import njit
 
 from ...atomic import refuse_overwriting_inputs
 from ...contract import STAGES
-from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, ReadOptions, beyond_note
+from ...io.columns import beyond_note
+from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, ReadOptions
 from ...io.residual import GROUP_ROWS, ResidualWriter, residual_columns, residual_metadata
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
@@ -290,8 +291,13 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 yield CompensatedPiece(t, q, dq, ddq, residual, {st: parts[st] for st in stages})
                 if self.progress is not None:
                     self.progress(stats.count, total)
-            if isinstance(self.path, str | Path) and reader.mcap_log is not None:
-                warnings += reader.mcap_log.notes  # known once the recording has been read
+            notes: list[str] = []
+            columns: dict[str, str] = {}
+            if isinstance(self.path, str | Path):
+                if reader.mcap_log is not None:
+                    warnings += reader.mcap_log.notes  # known once the recording has been read
+                notes = reader.notes
+                columns = dict(reader.columns.renamed) if reader.columns is not None else {}
             beyond = beyond_note(reader.columns, model) if isinstance(self.path, str | Path) and reader.columns \
                 else None
             if beyond is not None:
@@ -304,6 +310,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
             warnings.append(scale_warning)
         timings.wall = time.perf_counter() - began
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
+                                         notes=notes, columns=columns,
                                          derivatives=self.tuning.as_dict(), timings=timings,
                                          sensor_offset=None if offsets is None else offsets.solve(),
                                          axis_scale=None if scales is None else

@@ -103,10 +103,6 @@ def main() -> None:
     raw = (HERE / "latin1_header.csv").read_bytes()
     (HERE / "latin1_header.csv").write_bytes(raw.replace(b'"t"', b'"t\xe9"', 1))
     expected["latin1_header.csv"] = "a column 't'"
-    write_log(HERE / "semicolons.csv", cols)
-    lines = (HERE / "semicolons.csv").read_text().splitlines()
-    (HERE / "semicolons.csv").write_text("\n".join(ln.replace(",", ";") for ln in lines) + "\n")
-    expected["semicolons.csv"] = "looks semicolon-separated"
 
     # MCAP damage and kinds it does not read
     write_plain(HERE / "crc_flip.mcap", joints, wrenches, compression="zstd")

@@ -1,0 +1,148 @@
+"""The demo log written out the way real loggers export it: each variant gives the canonical run's events.
+
+Every variant is made from ``samples/logs/demo.parquet`` with pandas, and
+must give the same events as the canonical log (count, and each point
+within 1 mm) with no option, or with the one option its message names.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import DEMO, MODEL
+from typer.testing import CliRunner
+
+import ftcollide
+from ftcollide.cli.main import app
+
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+EPOCH_S = 1_766_000_000  # a recording made in 2025, stamped in seconds since the epoch
+
+
+@pytest.fixture(scope="module")
+def demo() -> pd.DataFrame:
+    return pd.read_parquet(DEMO)
+
+
+def _points(log, model, options=None):
+    events = ftcollide.locate(log, model, options or ftcollide.RunOptions(locate=ftcollide.LocateOptions(draws=0)))
+    return np.array([e.point_m for e in events]), events
+
+
+@pytest.fixture(scope="module")
+def reference(model):
+    return _points(DEMO, model)[0]
+
+
+def _renamed(df: pd.DataFrame, time: str, joint: str, vel: str, wrench: tuple[str, ...]) -> pd.DataFrame:
+    names = {"t": time} | {c: w for c, w in zip(AXES, wrench, strict=True)}
+    names |= {f"q{k}": joint.format(k=k) for k in range(1, 7)} | {f"dq{k}": vel.format(k=k) for k in range(1, 7)}
+    return df.rename(columns=names)
+
+
+VARIANTS = {
+    "time_and_joint_n": lambda d: _renamed(d, "time", "joint_{k}", "joint_{k}_vel", ("Fx", "Fy", "Fz", "Tx", "Ty",
+                                                                                     "Tz")),
+    "timestamp_force_dot": lambda d: _renamed(d, "timestamp", "j{k}", "j{k}_vel", (
+        "force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")),
+    "upper_case": lambda d: d.rename(columns=str.upper),
+    "ros_style": lambda d: _renamed(d, "header.stamp", "position_{k}", "velocity_{k}", tuple(
+        f"wrench.{kind}.{a}" for kind in ("force", "torque") for a in "xyz")),
+    "joint_names": lambda d: d.rename(columns={f"q{k}": n for k, n in enumerate(
+        ("shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint", "wrist3_joint"), 1)}
+        | {f"dq{k}": f"{n}_velocity" for k, n in enumerate(
+        ("shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint", "wrist3_joint"), 1)}),
+    "units_in_names": lambda d: d.rename(columns={"t": "t [s]"} | {c: f"{c} [N]" for c in AXES[:3]}
+                                         | {c: f"{c} [Nm]" for c in AXES[3:]}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_a_loggers_column_names_are_recognised(demo, model, reference, tmp_path, name):
+    path = tmp_path / f"{name}.csv"
+    VARIANTS[name](demo).to_csv(path, index=False)
+    points, events = _points(path, model)
+    assert len(points) == len(reference)
+    assert np.abs(points - reference).max() < 1e-3
+    assert events.document["source"]["columns"]  # the mapping is recorded
+
+
+def test_a_users_own_names_work_through_the_mapping(demo, model, reference, tmp_path):
+    odd = demo.rename(columns={"t": "zeit", "fx": "kraft_1"})
+    path = tmp_path / "odd.csv"
+    odd.to_csv(path, index=False)
+    with pytest.raises(ftcollide.InputError, match="zeit"):  # the message lists the header
+        ftcollide.locate(path, model)
+    read = ftcollide.ReadOptions(columns={"t": "zeit", "fx": "kraft_1"})
+    points, events = _points(path, model, ftcollide.RunOptions(read=read, locate=ftcollide.LocateOptions(draws=0)))
+    assert np.abs(points - reference).max() < 1e-3
+    assert events.document["source"]["columns"] == {"t": "zeit", "fx": "kraft_1"}
+    result = CliRunner().invoke(app, ["locate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "e.json"),
+                                      "--column", "t=zeit", "--column", "fx=kraft_1", "--draws", "0"])
+    assert result.exit_code == 0, result.stderr
+
+
+def test_two_columns_for_one_role_are_an_error_naming_both(demo, model, tmp_path):
+    both = demo.rename(columns={"t": "time"}).assign(timestamp=demo["t"])
+    path = tmp_path / "both.csv"
+    both.to_csv(path, index=False)
+    with pytest.raises(ftcollide.InputError, match="found 2 that fit: time, timestamp"):
+        ftcollide.locate(path, model)
+    result = CliRunner().invoke(app, ["locate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "e.json")])
+    assert result.exit_code == 2 and "--column t=time" in result.stderr
+
+
+def test_canonical_names_win_over_aliases_beside_them(demo, model, reference, tmp_path):
+    path = tmp_path / "extra.csv"
+    demo.assign(timestamp=demo["t"] + 5.0, Fx=0.0).to_csv(path, index=False)  # extra columns are ignored
+    assert np.abs(_points(path, model)[0] - reference).max() < 1e-3
+
+
+@pytest.mark.parametrize("unit, scale", [("ms", 10**3), ("us", 10**6), ("ns", 10**9)])
+def test_times_in_another_unit_are_read_with_the_option_the_message_names(demo, model, reference, tmp_path, unit,
+                                                                         scale):
+    stamped = demo.assign(t=np.round((demo["t"] + EPOCH_S) * scale).astype(np.int64))
+    path = tmp_path / f"{unit}.parquet"
+    stamped.to_parquet(path)
+    with pytest.raises(ftcollide.InputError, match=f"pass `read.time_unit='{unit}'`"):
+        ftcollide.locate(path, model)
+    options = ftcollide.RunOptions(read=ftcollide.ReadOptions(time_unit=unit), locate=ftcollide.LocateOptions(draws=0))
+    points, events = _points(path, model, options)
+    assert np.abs(points - reference).max() < 1e-3
+    assert events[0].t_onset == pytest.approx(EPOCH_S + ftcollide.locate(DEMO, model)[0].t_onset, abs=1e-6)
+
+
+def test_integer_nanosecond_stamps_are_divided_exactly(tmp_path):
+    from ftcollide.io.tables import _seconds
+
+    ns = np.array([1_766_000_000_123_456_789, 1_766_000_000_123_457_789], dtype=np.int64)
+    s = _seconds(ns, 10**9)
+    assert s[1] - s[0] == pytest.approx(1e-6, abs=5e-7)  # float seconds carry ~0.24 µs here, not a float's ns
+    assert s[0] == float(1_766_000_000) + 0.123456789
+
+
+def test_a_european_spreadsheet_and_a_tab_separated_export_are_read(demo, model, reference, tmp_path):
+    semicolons = tmp_path / "semicolons.csv"
+    demo.to_csv(semicolons, index=False, sep=";", decimal=",")
+    tabs = tmp_path / "tabs.csv"
+    demo.to_csv(tabs, index=False, sep="\t")
+    for path in (semicolons, tabs):
+        assert np.abs(_points(path, model)[0] - reference).max() < 1e-3, path
+
+
+def test_a_comment_line_and_a_units_row_are_skipped_with_a_note(demo, model, reference, tmp_path):
+    path = tmp_path / "annotated.csv"
+    units = ",".join(["s", *["rad"] * 6, *["rad/s"] * 6, "N", "N", "N", "Nm", "Nm", "Nm"])
+    path.write_text("# exported by the cell's logger\n" + demo.to_csv(index=False).replace("\n", f"\n{units}\n", 1))
+    assert np.abs(_points(path, model)[0] - reference).max() < 1e-3
+    result = ftcollide.compensate_log(path, model)
+    assert any("comment" in n for n in result.notes) and any("units" in n for n in result.notes)
+    bad = tmp_path / "bad_cell.csv"
+    lines = path.read_text().splitlines()
+    cells = lines[10].split(",")
+    cells[2] = "oops"
+    lines[10] = ",".join(cells)
+    bad.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ftcollide.InputError, match="line 11 column q2: a number, got 'oops'"):
+        ftcollide.compensate_log(bad, model)  # lines counted as the file has them, comment and units included
