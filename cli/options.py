@@ -212,6 +212,9 @@ def _calibration() -> Any:
     return SimpleNamespace(calibration=CalibrationOptions())
 
 
+# `inspect`: how the log is read
+INSPECT_FLAGS = (*READ_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_FILE)
+
 # `calibrate`: how the logs are read, the derivative filter, the fit
 CALIBRATE_FLAGS = (
     *READ_FLAGS, DERIV_WINDOW, DERIV_ORDER,

@@ -15,6 +15,7 @@ from ftcollide.errors import CollideError
 from .app import app, out, user_errors
 from .options import (
     CALIBRATE_FLAGS,
+    INSPECT_FLAGS,
     Flag,
     ModelOpt,
     SensorMountOpt,
@@ -28,10 +29,14 @@ from .options import (
 
 
 @app.command()
+@with_flags(INSPECT_FLAGS)
 def inspect(
-    log: Annotated[Path, typer.Argument(metavar="LOG", help="A log: MCAP, CSV or Parquet.")],
-    model: Annotated[Path | None, typer.Option("--model", "-m", help="Check joint names and columns.")] = None,
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="A log: CSV, Parquet, MCAP, a ROS bag (.db3, .bag) or "
+                                        "a rosbag2 folder.")],
+    model: Annotated[Path | None, typer.Option("--model", "-m", help="Also read it as `collide run` would: what "
+                                               "run refuses or warns of, in its words.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the findings as JSON.")] = False,
+    given: dict | None = None,  # the values of INSPECT_FLAGS (with_flags)
 ) -> None:
     """What is in a log: topics or columns, counts, rates, duration, gaps, joint names.
 
@@ -44,7 +49,7 @@ def inspect(
 
     with user_errors():
         robot = load_model(model) if model is not None else None
-        info = inspect_log(log, robot)
+        info = inspect_log(log, robot, run_options(given, INSPECT_FLAGS).read)
     if as_json:
         print(json.dumps(info, indent=2))
         return

@@ -68,6 +68,48 @@ def write_rosbags(bag_dir: Path, joints, wrenches) -> Path:
     return next(bag_dir.glob("*.mcap"))
 
 
+def write_bag(path: Path, joints, wrenches, kind: str) -> Path:
+    """A bag as ROS records it, by rosbags' writers: ``mcap`` or ``sqlite3`` (rosbag2 folders) or ``ros1``
+    (a ``.bag``). Returns the folder, or the ``.bag`` file."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    events = sorted([(t, 0, m) for t, *m in joints] + [(t, 1, m) for t, *m in wrenches], key=lambda e: (e[0], e[1]))
+    if kind == "ros1":
+        store = get_typestore(Stores.ROS1_NOETIC)
+        with Writer1(path) as writer:
+            cj = writer.add_connection("/joint_states", JS, typestore=store)
+            cw = writer.add_connection("/wrench", WS, typestore=store)
+            for t, k, m in events:
+                msg = joint_msg(t, *m) if k == 0 else wrench_msg(t, *m)
+                ros1 = _as_ros1(msg, store)
+                writer.write(cj if k == 0 else cw, int(round(t * 1e9)), store.serialize_ros1(ros1,
+                                                                                             JS if k == 0 else WS))
+        return path
+    plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=8, storage_plugin=plugin) as writer:
+        cj = writer.add_connection("/joint_states", JS, typestore=TYPESTORE)
+        cw = writer.add_connection("/wrench", WS, typestore=TYPESTORE)
+        for t, k, m in events:
+            msg = joint_msg(t, *m) if k == 0 else wrench_msg(t, *m)
+            writer.write(cj if k == 0 else cw, int(round(t * 1e9)), TYPESTORE.serialize_cdr(msg, JS if k == 0 else WS))
+    return path
+
+
+def _as_ros1(msg, store):
+    """The same message in ROS 1's types (a header with a sequence number, time as secs/nsecs)."""
+    T = store.types
+    s = msg.header.stamp
+    header = T["std_msgs/msg/Header"](seq=0, stamp=T["builtin_interfaces/msg/Time"](sec=s.sec, nanosec=s.nanosec),
+                                       frame_id=msg.header.frame_id)
+    if hasattr(msg, "name"):
+        return T[JS](header=header, name=msg.name, position=msg.position, velocity=msg.velocity, effort=msg.effort)
+    w = msg.wrench
+    v = T["geometry_msgs/msg/Vector3"]
+    return T[WS](header=header, wrench=T["geometry_msgs/msg/Wrench"](force=v(x=w.force.x, y=w.force.y, z=w.force.z),
+                                                                    torque=v(x=w.torque.x, y=w.torque.y, z=w.torque.z)))
+
+
 def write_mcap_ros2(path: Path, joints, wrenches) -> Path:
     from mcap_ros2.writer import Writer
 

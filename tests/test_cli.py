@@ -146,7 +146,7 @@ def _corpus(name: str, cols: dict, tmp_path):
         return tmp_path / name, "a readable PARQUET file"
     if name == "log.txt":
         (tmp_path / name).write_text("t,q1\n0,0\n")
-        return tmp_path / name, "a log ending in .csv, .parquet or .mcap"
+        return tmp_path / name, "a log ending in .csv, .parquet, .mcap, .db3 or .bag"
     if name == "no_time.csv":
         c.pop("t")
         return write_log(tmp_path / name, c), "a column 't'"

@@ -146,3 +146,60 @@ def test_a_comment_line_and_a_units_row_are_skipped_with_a_note(demo, model, ref
     bad.write_text("\n".join(lines) + "\n")
     with pytest.raises(ftcollide.InputError, match="line 11 column q2: a number, got 'oops'"):
         ftcollide.compensate_log(bad, model)  # lines counted as the file has them, comment and units included
+
+
+@pytest.fixture(scope="module")
+def streams(demo):
+    from mcaplogs import streams_from_columns
+
+    cols = {c: demo[c].to_numpy() for c in demo.columns} | {"t": demo["t"].to_numpy() + EPOCH_S}
+    names = ["shoulder_joint", "upperArm_joint", "foreArm_joint", "wrist1_joint", "wrist2_joint", "wrist3_joint"]
+    return streams_from_columns(cols, names)
+
+
+@pytest.mark.parametrize("kind", ["mcap", "sqlite3", "bare_db3", "ros1"])
+def test_a_ros_bag_as_recorded_gives_the_demo_events(streams, model, reference, tmp_path, kind):
+    from mcaplogs import write_bag
+
+    joints, wrenches = streams
+    if kind == "ros1":
+        path = write_bag(tmp_path / "demo.bag", joints, wrenches, "ros1")
+    else:
+        path = write_bag(tmp_path / "bag", joints, wrenches, "mcap" if kind == "mcap" else "sqlite3")
+        if kind == "bare_db3":  # the .db3 alone, without its folder's metadata.yaml
+            [db3] = path.glob("*.db3")
+            path = db3.rename(tmp_path / "alone.db3")
+    points, events = _points(path, model)
+    assert len(points) == len(reference)
+    assert np.abs(points - reference).max() < 1e-3
+    assert events[0].t_onset > EPOCH_S  # the header stamps, in the bag's own time base
+
+
+def test_inspect_says_what_run_says_of_each_variant(demo, model, tmp_path):
+    from ftcollide.io.inspect import inspect_log
+
+    ms = tmp_path / "ms.parquet"
+    demo.assign(t=demo["t"] * 1000.0).to_parquet(ms)
+    degrees = tmp_path / "degrees.parquet"
+    demo.assign(**{f"q{k}": np.degrees(demo[f"q{k}"]) for k in range(1, 7)}).to_parquet(degrees)
+    aliased = tmp_path / "aliased.csv"
+    VARIANTS["time_and_joint_n"](demo).to_csv(aliased, index=False)
+    for path in (ms, degrees):
+        with pytest.raises(ftcollide.InputError) as refused:
+            ftcollide.compensate_log(path, model)
+        findings = inspect_log(path, model)["findings"]
+        assert f"collide run refuses it: {refused.value}" in findings
+    findings = inspect_log(aliased, model)["findings"]
+    assert any(f.startswith("reads as collide run reads it: 10,000 samples") for f in findings)
+    assert any("columns read as t = time" in f for f in findings)
+
+
+def test_inspect_lists_a_bags_topics(streams, model, tmp_path):
+    from mcaplogs import write_bag
+
+    from ftcollide.io.inspect import inspect_log
+
+    joints, wrenches = streams
+    info = inspect_log(write_bag(tmp_path / "bag", joints, wrenches, "sqlite3"), model)
+    assert {s["name"]: s["count"] for s in info["streams"]} == {"/joint_states": 10000, "/wrench": 10000}
+    assert any(f.startswith("reads as collide run reads it") for f in info["findings"])

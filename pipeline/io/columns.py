@@ -106,6 +106,16 @@ def _shown(names: list[str]) -> str:
     return ", ".join(names[:12]) + (" …" if len(names) > 12 else "")
 
 
+def find_time_column(names: list[str], given: Mapping[str, str] | None = None) -> str | None:
+    """The time column of a header without a model: the one named for ``t``, ``t`` itself, or its one alias."""
+    if given and "t" in given:
+        return given["t"] if given["t"] in names else None
+    if "t" in names:
+        return "t"
+    fits = [n for n in names if _forms(n) & set(TIME_ALIASES)]
+    return fits[0] if len(fits) == 1 else None
+
+
 def resolve_columns(names: list[str], model: RobotModel, source: str,
                     given: Mapping[str, str] | None = None) -> ColumnMap:
     """Map the header of a log onto the model's joints and the wrench (see the module docstring).

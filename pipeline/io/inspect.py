@@ -15,7 +15,8 @@ import numpy as np
 
 from ..errors import InputError, check_input_file
 from ..robot.model import RobotModel
-from .logs import WRENCH_COLUMNS, resolve_columns
+from .columns import find_time_column
+from .logs import ReadOptions
 from .tables import TableFile
 
 GAP_FACTOR = 5.0
@@ -31,47 +32,108 @@ def _timing(t: np.ndarray) -> dict:
             "start": float(t[0]), "non_increasing": int(np.sum(dt <= 0))}
 
 
-def inspect_log(path: str | Path, model: RobotModel | None = None) -> dict:
-    """Describe a log without compensating it.
+def inspect_log(path: str | Path, model: RobotModel | None = None, read: ReadOptions | None = None) -> dict:
+    """Describe a log without compensating it; with a model, also read it as `collide run` reads it.
+
+    With ``model``, the findings end with what reading the log as a run does says: its samples, or the
+    very line a run would refuse it with, and the notes and warnings of the reading (the same words).
 
     Raises:
         InputError: the file cannot be read at all.
     """
+    from .bags import is_bag
+
     path = Path(path)
     if not path.exists():
         raise InputError(path, "", "a log file; there is none (not found)")
-    if not path.is_file():
-        raise InputError(path, "", "a log file, not a folder")
-    info: dict[str, Any] = {"file": str(path), "size_bytes": path.stat().st_size, "streams": [], "findings": []}
-    if path.suffix.lower() == ".mcap":
-        return _inspect_mcap(path, model, info)
-    if path.suffix.lower() not in (".csv", ".parquet", ".pq"):
-        raise InputError(path, "", "a log ending in .csv, .parquet or .mcap")
+    size = sum(p.stat().st_size for p in path.iterdir()) if path.is_dir() else path.stat().st_size
+    info: dict[str, Any] = {"file": str(path), "size_bytes": size, "streams": [], "findings": []}
+    if is_bag(path):
+        _inspect_bag(path, model, info)
+    elif not path.is_file():
+        raise InputError(path, "", "a log file, or a rosbag2 folder (with its metadata.yaml), not a folder of "
+                         "other files")
+    elif path.suffix.lower() == ".mcap":
+        _inspect_mcap(path, model, info)
+    elif path.suffix.lower() in (".csv", ".parquet", ".pq"):
+        _inspect_table(path, info, read)
+    else:
+        raise InputError(path, "", "a log ending in .csv, .parquet, .mcap, .db3 or .bag, or a rosbag2 folder")
+    if model is not None:
+        _as_a_run_reads_it(path, model, read, info)
+    return info
+
+
+def _inspect_table(path: Path, info: dict, read: ReadOptions | None) -> None:
     info["format"] = path.suffix.lower().lstrip(".")
     check_input_file(path, "a log with a header and data rows")
     table = TableFile(path)
     names = table.names
-    if "t" in names:
-        parts = [c["t"] for c in table.chunks(["t"], 1 << 20)]
+    time = find_time_column(names, dict((read or ReadOptions()).columns))
+    if time is not None:
+        table.time_column = time
+        parts = [c[time] for c in table.chunks([time], 1 << 20)]
         t = np.concatenate(parts) if parts else np.zeros(0)
         info["streams"].append({"name": "rows", "type": f"{len(names)} columns", "count": int(t.size), **_timing(t)})
     info["columns"] = names
-    missing = [c for c in ("t", *WRENCH_COLUMNS) if c not in names]
-    if missing:
-        info["findings"].append(f"missing contract columns: {', '.join(missing)}")
-    if model is not None:
-        try:
-            cm = resolve_columns(names, model, str(path))
-            extra = "with" if cm.dq else "without"
-            info["findings"].append(f"joint columns match the model's {model.n_coordinates} joints ({extra} dq)")
-        except InputError as exc:
-            info["findings"].append(f"does not match the model: {exc.expected}")
+    info["findings"] += table.notes
     for st in info["streams"]:
         if st.get("non_increasing"):
-            info["findings"].append(f"{st['non_increasing']} non-increasing time steps in t")
+            info["findings"].append(f"{st['non_increasing']} non-increasing time steps in {time}")
         if st["gaps"]:
             info["findings"].append(f"{len(st['gaps'])} gaps longer than {GAP_FACTOR:g} sample periods")
-    return info
+
+
+def _inspect_bag(path: Path, model: RobotModel | None, info: dict) -> None:
+    from .bags import BagStream
+
+    info["format"] = "ROS 1 bag" if path.suffix.lower() == ".bag" else "rosbag2"
+    with BagStream(path, model) if model is not None else _NoModel(path) as bag:
+        for topic, count, kind in bag.topic_counts():
+            info["streams"].append({"name": topic, "type": kind, "count": count, "rate_hz": None, "duration_s": None,
+                                    "gaps": []})
+
+
+class _NoModel:
+    """A bag's topics without a model to match joints with."""
+
+    def __init__(self, path: Path) -> None:
+        from .bags import open_bag
+
+        self._bag = open_bag(path)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._bag.close()
+
+    def topic_counts(self):
+        return self._bag.topic_counts()
+
+
+def _as_a_run_reads_it(path: Path, model: RobotModel, read: ReadOptions | None, info: dict) -> None:
+    """Read the log with the model as `collide run` does; the refusal or the notes, in its words."""
+    from .logs import LogReader, checked_period
+
+    try:
+        with LogReader(path, model, read) as reader:
+            samples = 0
+            head: list[np.ndarray] = []
+            for chunk in reader:
+                samples += len(chunk)
+                if sum(h.size for h in head) <= 1000:
+                    head.append(chunk.t)
+            checked_period(str(path), np.concatenate(head))
+            notes = reader.notes + (reader.mcap_log.notes if reader.mcap_log is not None else [])
+            cm = reader.columns
+    except InputError as exc:
+        info["findings"].append(f"collide run refuses it: {exc}")
+        return
+    extra = "with" if cm is not None and cm.dq else "without"
+    info["findings"].append(f"reads as collide run reads it: {samples:,} samples of the model's "
+                            f"{model.n_coordinates} joints ({extra} dq)")
+    info["findings"] += [n for n in notes if n not in info["findings"]]
 
 
 def _inspect_mcap(path: Path, model: RobotModel | None, info: dict) -> dict:

@@ -23,6 +23,7 @@ from .columns import ColumnMap, resolve_columns
 from .tables import TableFile
 
 if TYPE_CHECKING:
+    from .bags import BagStream
     from .mcap import McapStream
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -116,7 +117,7 @@ class LogReader:
     ) -> None:
         self.path = Path(path)
         self.read = read if read is not None else ReadOptions()
-        self.mcap_log: SplitStream | McapStream | None = None
+        self.mcap_log: SplitStream | McapStream | BagStream | None = None
         self.source = str(self.path)
         self.model = model
         self.angle_scale = math.pi / 180.0 if self.read.angles == "deg" else 1.0
@@ -129,10 +130,15 @@ class LogReader:
         self._rows = 0
 
     def _kind(self) -> str:
+        from .bags import is_bag
+
         if not self.path.exists():
             raise InputError(self.source, "", "a log file; there is none by that name (not found)")
+        if is_bag(self.path):
+            return "bag"
         if self.path.is_dir():
-            raise InputError(self.source, "", "a log file, not a folder")
+            raise InputError(self.source, "", "a log file, or a rosbag2 folder (with its metadata.yaml), not a "
+                             "folder of other files")
         suffix = self.path.suffix.lower()
         if suffix == ".csv":
             return "csv"
@@ -140,7 +146,7 @@ class LogReader:
             return "parquet"
         if suffix == ".mcap":
             return "mcap"
-        raise InputError(self.source, "", "a log ending in .csv, .parquet or .mcap")
+        raise InputError(self.source, "", "a log ending in .csv, .parquet, .mcap, .db3 or .bag, or a rosbag2 folder")
 
     # -- context manager ------------------------------------------------
     def __enter__(self) -> LogReader:
@@ -151,19 +157,23 @@ class LogReader:
         self.close()
 
     def open(self) -> None:
-        if self.path.stat().st_size == 0:
+        if self.path.is_file() and self.path.stat().st_size == 0:
             raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
-        if self.kind == "mcap" or self.read.wrench_file is not None:
+        if self.kind in ("mcap", "bag") or self.read.wrench_file is not None:
             from .mcap import McapStream
 
             o = self.read
-            if o.wrench_file is not None and self.kind == "mcap":
+            if o.wrench_file is not None and self.kind in ("mcap", "bag"):
                 raise InputError(self.source, "", f"a CSV or Parquet joint log with {option('read.wrench_file')}; an "
                                  "MCAP recording carries both streams: give it alone (choose topics with "
                                  f"{option('read.joint_topic')} and {option('read.wrench_topic')})")
             if o.wrench_file is not None:  # both files streamed in chunks
                 self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, o.joint_delay_s,
                                             self.chunk_rows)
+            elif self.kind == "bag":
+                from .bags import BagStream
+
+                self.mcap_log = BagStream(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
             else:  # streamed: one group of chunks at a time
                 self.mcap_log = McapStream(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
             self._pieces = iter(self.mcap_log)
@@ -337,8 +347,10 @@ def column_names(path: str | Path) -> list[str]:
     Raises:
         InputError: the file cannot be read as either.
     """
+    from .bags import is_bag
+
     path = Path(path)
-    if path.suffix.lower() == ".mcap":
+    if path.suffix.lower() == ".mcap" or is_bag(path):
         return ["t", "q", *WRENCH_COLUMNS]  # a raw recording, never a residual table
     check_input_file(path, "a log with a header and data rows")
     return TableFile(path).names
@@ -433,3 +445,29 @@ class SplitStream:
                               f"interpolated, {aligner.dropped} wrench samples outside joint coverage dropped")
         elif aligner.dropped:
             self.notes.append(f"{aligner.dropped} wrench samples outside the joint stream's time span dropped")
+
+
+MAX_PERIOD_S = 0.5  # a log sampled more slowly has its times in another unit than seconds (no arm logs at 2 Hz)
+PERIOD_SAMPLES = 1000  # the sample period is the median step over the log's first samples
+
+
+def checked_period(source: str, t_head: np.ndarray) -> float:
+    """The median step of a log's first samples (s), refused when the times cannot be seconds.
+
+    Raises:
+        InputError: samples more than `MAX_PERIOD_S` apart, naming the unit that fits and the option for it.
+    """
+    dt = float(np.median(np.diff(t_head[:PERIOD_SAMPLES + 1]))) if t_head.size > 1 else 0.0
+    if dt >= MAX_PERIOD_S:  # t not in seconds: every time constant (filter, bias window) would be off
+        raise InputError(source, "column t", f"times in seconds, samples at most {MAX_PERIOD_S:g} s apart; they "
+                         f"are {dt:g} s apart: {time_unit_hint(dt)}")
+    return dt
+
+
+def time_unit_hint(step: float) -> str:
+    """What to pass when a log's sample step reads ``step`` "seconds": the unit that makes the period
+    nearest 1 ms (arms log at 100 Hz to 10 kHz)."""
+    unit = min(("ms", "us", "ns"), key=lambda u: abs(math.log10(max(step, 1e-300) / TIME_UNITS[u]) + 3.0))
+    name = {"ms": "milliseconds", "us": "microseconds", "ns": "nanoseconds"}[unit]
+    return f"if t is in {name}, pass {option('read.time_unit', unit)}"
+

@@ -151,7 +151,7 @@ OVERLAP_KNOTS = 40  # joint samples kept beyond each end of an interpolation win
 GROUP_BYTES = 16 << 20  # decompressed bytes decoded together
 
 
-class _Ordered:
+class Ordered:
     """One stream's samples put in time order across groups of chunks, then handed on."""
 
     def __init__(self, source: str, topic: str) -> None:
@@ -453,8 +453,8 @@ class McapStream:
 
     def __iter__(self):
         n = self.model.n_coordinates
-        joints = _Ordered(self.source, self.jc.topic)
-        wrench = _Ordered(self.source, self.wc.topic)
+        joints = Ordered(self.source, self.jc.topic)
+        wrench = Ordered(self.source, self.wc.topic)
         aligner = Aligner(n, self.gap_factor)
         want = np.array(sorted({self.jc.id, self.wc.id}), dtype=np.int64)
         wrench_times: list[np.ndarray] = []

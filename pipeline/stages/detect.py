@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, OptionError, check_number, option
+from ..io.logs import PERIOD_SAMPLES, time_unit_hint
 
 
 @dataclass(frozen=True)
@@ -171,8 +172,7 @@ def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source:
     inside = t < t[0] + window_s
     if inside.sum() < 20:
         step = float(np.median(np.diff(t[:101]))) if t.size > 1 else 0.0
-        hint = (f"; the samples are {step:g} s apart: if t is in {time_unit(step)}, pass "
-                f"{option('read.time_unit', TIME_UNIT_CODES[time_unit(step)])}"
+        hint = (f"; the samples are {step:g} s apart: {time_unit_hint(step)}"
                 if step >= 0.5 * window_s else f" (or give {option('detection.noise')})")
         raise InputError(source, "", f"at least 20 samples in the {window_s:g} s quiet window at the start "
                          f"to measure the noise{hint}")
@@ -195,7 +195,6 @@ def estimate_noise(t: np.ndarray, residual: np.ndarray, window_s: float, source:
     return Noise(np.maximum(sigma, least), source)
 
 
-PERIOD_SAMPLES = 1000  # the sample period is the median step over the log's first samples
 
 
 def sample_period(t: np.ndarray) -> float:
@@ -215,16 +214,6 @@ def levels(options: DetectionOptions, noise: Noise) -> tuple[float, float, float
         off = options.k_off * sf
     off = min(off, on)
     return float(on), float(off), float(min(options.band_k * sf, off))
-
-
-TIME_UNIT_CODES = {"milliseconds": "ms", "microseconds": "us", "nanoseconds": "ns"}
-
-
-def time_unit(step: float) -> str:
-    """The unit a log's times are likely in when its sample step reads ``step`` "seconds": the one that makes
-    the period nearest 1 ms (arms log at 100 Hz to 10 kHz)."""
-    units = {"milliseconds": 1e3, "microseconds": 1e6, "nanoseconds": 1e9}
-    return min(units, key=lambda u: abs(np.log10(max(step, 1e-300) / units[u]) + 3.0))
 
 
 def noise_of(options: DetectionOptions, t: np.ndarray, residual: np.ndarray, source: str,

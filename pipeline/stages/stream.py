@@ -26,10 +26,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import InputError
+from ..io.logs import PERIOD_SAMPLES
 from ..robot.model import RobotModel
 from .baseline import BaselineOptions, BaselineTracker
 from .detect import (
-    PERIOD_SAMPLES,
     Detection,
     DetectionOptions,
     Event,

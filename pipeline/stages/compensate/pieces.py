@@ -16,15 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import InputError, option
-from ...io.logs import LogChunk
+from ...io.logs import PERIOD_SAMPLES, LogChunk, checked_period
 from ...robot.model import RobotModel
 from ..derivatives import savgol_derivatives
-from ..detect import PERIOD_SAMPLES, TIME_UNIT_CODES, time_unit
 from .options import CompensationOptions, predict
 from .results import Timings
 
-MAX_PERIOD_S = 0.5  # a log sampled more slowly has its times in another unit than seconds (no arm logs at 2 Hz)
 PIECE_ROWS = 1 << 15  # samples a piece of a stream holds at most (chunks are read larger): bounded memory
 
 
@@ -169,12 +166,7 @@ class PieceCompensator:
         steps (``t_head``), not of its first chunk, so that any chunking filters
         with the same weights.
         """
-        dt = float(np.median(np.diff(t_head))) if t_head.size > 1 else 0.0
-        if dt >= MAX_PERIOD_S:  # t not in seconds: every time constant (filter, bias window) would be off
-            unit = time_unit(dt)
-            raise InputError(self.source, "column t", f"times in seconds, samples at most {MAX_PERIOD_S:g} s apart; "
-                             f"they are {dt:g} s apart: if t is in {unit}, pass "
-                             f"{option('read.time_unit', TIME_UNIT_CODES[unit])}")
+        dt = checked_period(self.source, t_head)
         if first.dq is not None and first.ddq is not None:
             return 0, 0
         dt = dt or 1.0

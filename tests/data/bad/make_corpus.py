@@ -66,7 +66,7 @@ def main() -> None:
     (HERE / "not_parquet.parquet").write_bytes(b"PAR1 this is not really parquet")
     expected["not_parquet.parquet"] = "a readable PARQUET file"
     (HERE / "log.txt").write_text("t,q1\n0,0\n")
-    expected["log.txt"] = "a log ending in .csv, .parquet or .mcap"
+    expected["log.txt"] = "a log ending in .csv, .parquet, .mcap, .db3 or .bag"
 
     joints, wrenches = streams_from_columns(cols, model.joint_names)
     (HERE / "not_mcap.mcap").write_bytes(b"this is not an mcap file at all" * 4)

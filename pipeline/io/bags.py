@@ -1,0 +1,263 @@
+"""ROS bags as recorded: a rosbag2 folder (``metadata.yaml`` with its ``.mcap`` or ``.db3`` files), a bare
+rosbag2 ``.db3`` file, and a ROS 1 ``.bag``, read through `rosbags` (Ternaris' pure-Python reader of all three).
+
+`BagStream` yields what `ftcollide.io.mcap.McapStream` yields: joints brought
+onto the wrench timestamps in pieces, with the same topic choice (by message
+type, or the topic given), JointState names matched to the model's joints,
+``header.stamp`` times (log time where a stamp is zero), and the same
+alignment (`ftcollide.io.mcap.Aligner`). Messages are read in log-time order,
+a few thousand at a time, so memory does not grow with the bag.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, option
+from .mcap import SLACK_S, Aligner, Ordered
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+BATCH = 8192  # messages decoded before they are handed on
+
+
+def open_bag(path: Path) -> _Bare | _Any:
+    """The bag's reader: a bare ``.db3`` directly, anything else (its folder, a ``.bag``) through rosbags."""
+    if path.suffix.lower() == ".db3" and not (path.parent / "metadata.yaml").is_file():
+        return _Bare(path)
+    return _Any(path.parent if path.suffix.lower() == ".db3" else path)
+
+
+def is_bag(path: Path) -> bool:
+    """Whether ``path`` is a ROS bag this module reads: a folder with ``metadata.yaml``, a ``.db3`` or a ``.bag``."""
+    return (path.is_dir() and (path / "metadata.yaml").is_file()) or path.suffix.lower() in (".db3", ".bag")
+
+
+class _Bare:
+    """A rosbag2 SQLite file without its folder's ``metadata.yaml``: its topics and messages read directly."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        self.typestore = get_typestore(Stores.ROS2_HUMBLE)  # JointState and WrenchStamped are the same in every distro
+        self._db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            rows = self._db.execute("SELECT id, name, type FROM topics").fetchall()
+        except sqlite3.DatabaseError as exc:
+            self._db.close()
+            raise InputError(path, "", f"a rosbag2 SQLite file ({exc})") from None
+        self.topics = {name: (tid, kind) for tid, name, kind in rows}
+        self._counts = dict(self._db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall())
+
+    def topic_counts(self) -> list[tuple[str, int, str]]:
+        return [(name, int(self._counts.get(tid, 0)), kind) for name, (tid, kind) in sorted(self.topics.items())]
+
+    def messages(self, topics: list[str]) -> Iterator[tuple[str, int, Any]]:
+        ids = {self.topics[t][0]: t for t in topics}
+        query = (f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({','.join('?' * len(ids))}) "
+                 "ORDER BY timestamp")
+        for tid, stamp, data in self._db.execute(query, list(ids)):
+            topic = ids[tid]
+            yield topic, int(stamp), self.typestore.deserialize_cdr(bytes(data), self.topics[topic][1])
+
+    def close(self) -> None:
+        self._db.close()
+
+
+class _Any:
+    """A rosbag2 folder or ROS 1 bag, through rosbags' AnyReader."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.typesys import Stores, get_typestore
+
+        try:
+            self._reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self._reader.open()
+        except (AnyReaderError, FileNotFoundError, KeyError, ValueError) as exc:
+            raise InputError(path, "", f"a readable ROS bag ({exc})") from None
+        self.topics = {c.topic: (c, c.msgtype) for c in self._reader.connections}
+
+    def topic_counts(self) -> list[tuple[str, int, str]]:
+        counts: dict[str, int] = {}
+        for c in self._reader.connections:
+            counts[c.topic] = counts.get(c.topic, 0) + int(c.msgcount)
+        return [(t, counts[t], kind) for t, (_c, kind) in sorted(self.topics.items())]
+
+    def messages(self, topics: list[str]) -> Iterator[tuple[str, int, Any]]:
+        connections = [self.topics[t][0] for t in topics]
+        for connection, stamp, raw in self._reader.messages(connections=connections):
+            yield connection.topic, int(stamp), self._reader.deserialize(raw, connection.msgtype)
+
+    def close(self) -> None:
+        self._reader.close()
+
+
+def _pick(topics: dict[str, tuple[Any, str]], kind: str, wanted: str | None, source: str, field: str) -> str:
+    if wanted is not None:
+        if wanted not in topics:
+            raise InputError(source, option(field), f"a topic '{wanted}' in the bag; it has "
+                             f"{', '.join(sorted(topics))}")
+        return wanted
+    found = [t for t, (_c, msgtype) in topics.items() if msgtype == kind]
+    if len(found) != 1:
+        listing = "; ".join(f"{t} ({msgtype})" for t, (_c, msgtype) in sorted(topics.items()))
+        what = "none" if not found else f"{len(found)}: {', '.join(found)} (choose with {option(field)})"
+        raise InputError(source, "", f"one {kind} topic, found {what}; the bag has {listing}")
+    return found[0]
+
+
+def _stamp(msg: Any, log_ns: int) -> float:
+    s = msg.header.stamp
+    ns = int(s.sec) * 1_000_000_000 + int(s.nanosec)
+    return (ns if ns > 0 else log_ns) * 1e-9
+
+
+class BagStream:
+    """Joints and wrench of a ROS bag on the wrench timestamps, in pieces (see the module docstring).
+
+    After iterating: ``notes``, ``gaps``, ``dropped``, ``joint_rate_hz``, ``wrench_rate_hz``.
+
+    Raises:
+        InputError: not a readable bag, topics missing or ambiguous, joint names the model lacks, values
+            that are not finite, fewer than 2 messages on a stream.
+    """
+
+    def __init__(self, path: str | Path, model, joint_topic: str | None = None, wrench_topic: str | None = None,
+                 joint_delay_s: float = 0.0, gap_factor: float = 5.0) -> None:
+        self.path = Path(path)
+        self.source = str(self.path)
+        self.model = model
+        self.joint_delay_s = joint_delay_s
+        self.gap_factor = gap_factor
+        self.notes: list[str] = []
+        self.gaps: list[tuple[float, float]] = []
+        self.dropped = 0
+        self.joint_rate_hz = self.wrench_rate_hz = float("nan")
+        self._bag = open_bag(self.path)
+        try:
+            self.joint_topic = _pick(self._bag.topics, JOINT_STATE, joint_topic, self.source, "read.joint_topic")
+            self.wrench_topic = _pick(self._bag.topics, WRENCH_STAMPED, wrench_topic, self.source,
+                                      "read.wrench_topic")
+        except BaseException:
+            self.close()
+            raise
+        self._order: list[int] | None = None  # JointState names → model joints, fixed by the first message
+        self._names: list[str] = []
+
+    def close(self) -> None:
+        self._bag.close()
+
+    def __enter__(self) -> BagStream:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def topic_counts(self) -> list[tuple[str, int, str]]:
+        """``(topic, messages, type)`` of every topic in the bag."""
+        return self._bag.topic_counts()
+
+    def _joint_order(self, names: list[str], k: int) -> list[int]:
+        wanted = list(self.model.coordinate_names)
+        missing = [j for j in wanted if j not in names]
+        if missing:
+            raise InputError(self.source, f"topic {self.joint_topic} message {k}",
+                             f"JointState names including {', '.join(missing)} (the model's joints); it has "
+                             f"{', '.join(names) or 'none'}")
+        return [names.index(j) for j in wanted]
+
+    def _batches(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]]:
+        """``(tj, qj, vj, tw, ww, last log ns)`` per batch of messages."""
+        tj: list[float] = []
+        qj: list[np.ndarray] = []
+        vj: list[np.ndarray] = []
+        tw: list[float] = []
+        ww: list[tuple[float, ...]] = []
+        count = 0
+        n = self.model.n_coordinates
+        last = 0
+        joints = 0
+        for topic, log_ns, msg in self._bag.messages([self.joint_topic, self.wrench_topic]):
+            last = log_ns
+            if topic == self.joint_topic:
+                joints += 1
+                names = list(msg.name)
+                if self._order is None or len(names) != len(self._names) or names != self._names:
+                    self._order, self._names = self._joint_order(names, joints), names
+                position = np.asarray(msg.position, dtype=float)
+                velocity = np.asarray(msg.velocity, dtype=float)
+                tj.append(_stamp(msg, log_ns))
+                qj.append(position[self._order] if position.size else np.full(n, np.nan))
+                vj.append(velocity[self._order] if velocity.size == position.size else np.full(n, np.nan))
+            else:
+                f, m = msg.wrench.force, msg.wrench.torque
+                tw.append(_stamp(msg, log_ns))
+                ww.append((f.x, f.y, f.z, m.x, m.y, m.z))
+            count += 1
+            if count >= BATCH:
+                yield self._arrays(tj, qj, vj, tw, ww, n) + (last,)
+                tj, qj, vj, tw, ww, count = [], [], [], [], [], 0
+        yield self._arrays(tj, qj, vj, tw, ww, n) + (-1,)
+
+    def _arrays(self, tj, qj, vj, tw, ww, n: int):
+        q = np.array(qj).reshape(-1, n)
+        w = np.array(ww, dtype=float).reshape(-1, 6)
+        for name, arr, topic in (("joint", q, self.joint_topic), ("wrench", w, self.wrench_topic)):
+            bad = ~np.isfinite(arr).all(axis=1)
+            if bad.any():
+                k = int(np.argmax(bad))
+                at = (tj if name == "joint" else tw)[k]
+                raise InputError(self.source, f"topic {topic} near t = {at:.9f} s",
+                                 f"finite {name} values, got [{', '.join(f'{v:.6g}' for v in arr[k])}]")
+        return (np.asarray(tj, dtype=float) - self.joint_delay_s, q, np.array(vj).reshape(-1, n),
+                np.asarray(tw, dtype=float), w)
+
+    def __iter__(self):
+        n = self.model.n_coordinates
+        joints = Ordered(self.source, self.joint_topic)
+        wrench = Ordered(self.source, self.wrench_topic)
+        aligner = Aligner(n, self.gap_factor)
+        first_w: list[np.ndarray] = []
+        pending = []
+        for tj, qj, vj, tw, ww, last_ns in self._batches():
+            joints.push(tj, [qj, vj])
+            wrench.push(tw, [ww])
+            final = last_ns < 0
+            before = None if final else last_ns * 1e-9 - SLACK_S
+            tj_out, jv = joints.pop(None if before is None else before - self.joint_delay_s)
+            tw_out, wv = wrench.pop(before)
+            if sum(x.size for x in first_w) <= 1000:
+                first_w.append(tw_out)
+            aligner.add(tj_out, jv, tw_out, wv)
+            if final and (joints.count < 2 or wrench.count < 2):
+                raise InputError(self.source, "", f"at least 2 messages on {self.joint_topic} and on "
+                                 f"{self.wrench_topic} (found {joints.count} and {wrench.count})")
+            piece = aligner.emit(final)
+            if piece is not None:
+                pending.append(piece)
+            while len(pending) > 1:  # one held back: whether every message had velocities holds for all
+                yield self._shape(pending.pop(0), aligner)
+        self.gaps, self.dropped = aligner.gaps, aligner.dropped
+        if aligner.dt_j:
+            self.joint_rate_hz = 1.0 / aligner.dt_j
+        tw_all = np.concatenate(first_w) if first_w else np.zeros(0)
+        if tw_all.size > 1:
+            self.wrench_rate_hz = 1.0 / float(np.median(np.diff(tw_all[:1001])))
+        if self.gaps:
+            self.notes.append(f"{len(self.gaps)} joint dropout(s) longer than {self.gap_factor:g} periods: not "
+                              f"interpolated, {self.dropped} wrench samples outside joint coverage dropped")
+        elif self.dropped:
+            self.notes.append(f"{self.dropped} wrench samples outside the joint stream's time span dropped")
+        for piece in pending:
+            yield self._shape(piece, aligner)
+
+    @staticmethod
+    def _shape(piece, aligner):
+        t, q, dq, w = piece
+        return t, q, dq if aligner.has_vel else None, w
