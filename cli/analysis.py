@@ -114,6 +114,8 @@ def locate(
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
         report, *_ = locate_input(log, robot, run_options(given, LOG_FLAGS))
         write_report(report, output, output.with_suffix(".csv"))
+    for w in report["summary"].get("warnings", []):
+        warn(w)
     if as_json:
         print(json.dumps(report, indent=2))
         return

@@ -19,7 +19,7 @@ import numpy as np
 
 from .atomic import refuse_overwriting_inputs, staged_folder
 from .io.logs import DEFAULT_CHUNK_ROWS, ReadOptions
-from .io.residual import ResidualWriter, is_residual_table, table_bias, table_derivatives
+from .io.residual import ResidualWriter, is_residual_table, model_mismatch, table_bias, table_derivatives
 from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
 from .report.records import Events
@@ -165,9 +165,13 @@ def locate_input(
     options = options if options is not None else RunOptions()
     chunks: Iterator[Chunk]
     stream = None
+    warnings: list[str] = []
     if is_residual_table(path):
         chunks, start_bias = residual_chunks(path, model, chunk_rows=chunk_rows), table_bias(path)
         derivatives = table_derivatives(path)
+        mismatch = model_mismatch(path, model)
+        if mismatch is not None:
+            warnings.append(mismatch)
     else:
         stream = CompensationStream(path, model, options.compensation, options.read, chunk_rows or DEFAULT_CHUNK_ROWS)
         chunks = ((p.t, p.q, p.residual, p.dq, p.ddq) for p in stream)
@@ -182,4 +186,8 @@ def locate_input(
         source["columns"] = stream.result.columns
     report = build_report(model, timeline, detection, located, source, options.detection, options.locate, start_bias,
                           derivatives)
+    if stream is not None and stream.result is not None:
+        warnings += stream.result.warnings
+    if warnings:
+        report["summary"]["warnings"] = warnings
     return report, timeline, detection, located

@@ -203,3 +203,19 @@ def test_inspect_lists_a_bags_topics(streams, model, tmp_path):
     info = inspect_log(write_bag(tmp_path / "bag", joints, wrenches, "sqlite3"), model)
     assert {s["name"]: s["count"] for s in info["streams"]} == {"/joint_states": 10000, "/wrench": 10000}
     assert any(f.startswith("reads as collide run reads it") for f in info["findings"])
+
+
+def test_a_residual_located_with_another_model_or_mount_says_so(model, tmp_path):
+    from ftcollide.robot.load import load_model
+
+    residual = tmp_path / "residual.parquet"
+    ftcollide.compensate_log(DEMO, model, out=residual)
+    same = ftcollide.locate(residual, model)
+    assert "warnings" not in same.summary
+    bare = load_model(MODEL.with_suffix(".urdf"))  # the URDF alone: S = B, not the mount the table was made with
+    other = ftcollide.locate(residual, bare)
+    [warning] = other.summary["warnings"]
+    assert "another sensor mount" in warning and str(residual) in warning
+    result = CliRunner().invoke(app, ["locate", str(residual), "-m", str(MODEL.with_suffix(".urdf")), "-o",
+                                      str(tmp_path / "e.json"), "--draws", "0"])
+    assert result.exit_code == 0 and "another sensor mount" in result.stderr

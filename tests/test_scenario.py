@@ -131,3 +131,18 @@ def test_a_scenario_takes_full_scale_resolution_latency_and_encoder_noise(tmp_pa
     q_true = run_scenario(load_scenario(SCENARIO), "kane").columns["q1"]  # the same motion, 19 bits, no noise
     spread = np.std(rec.columns["q1"] - q_true)
     assert 5e-5 < spread < 2e-4
+
+
+def test_without_mujoco_simulate_is_one_line_naming_the_extra_and_the_other_engine(tmp_path, monkeypatch):
+    import sys
+
+    from ftcollide.sim import mujoco_engine
+
+    monkeypatch.setattr(mujoco_engine, "mujoco", None)  # as if the sim extra were not installed
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    result = CliRunner().invoke(app, ["simulate", str(ROOT / "samples" / "scenarios" / "pushes.toml"),
+                                      "--out", str(tmp_path / "sim")])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    [line] = result.stderr.strip().splitlines()
+    assert "pip install 'ftcollide[sim]'" in line and "--engine kane" in line
+    assert not (tmp_path / "sim").exists()

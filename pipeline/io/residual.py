@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 from ..atomic import atomic_path
 from ..contract import STAGES, WRENCH_COLUMNS
 from ..errors import InputError
+from ..robot.model import RobotModel
 from .logs import column_names
 
 RESIDUAL_FORMAT = "collide-residual/2"  # Parquet metadata ``collide.format``
@@ -55,9 +56,41 @@ def residual_columns(t: np.ndarray, q: np.ndarray, residual: np.ndarray, parts: 
     return table
 
 
-def residual_metadata(derivatives: Mapping[str, Any]) -> dict[str, str]:
-    """The table's Parquet metadata: its format, and how its derivatives were estimated (``collide.derivatives``)."""
-    return {"collide.format": RESIDUAL_FORMAT, "collide.derivatives": json.dumps(dict(derivatives))}
+def residual_metadata(derivatives: Mapping[str, Any], model: Mapping[str, Any] | None = None) -> dict[str, str]:
+    """The table's Parquet metadata: its format, how its derivatives were estimated (``collide.derivatives``)
+    and the model and sensor mount it was compensated with (``collide.model``, `model_record`)."""
+    meta = {"collide.format": RESIDUAL_FORMAT, "collide.derivatives": json.dumps(dict(derivatives))}
+    if model is not None:
+        meta["collide.model"] = json.dumps(dict(model))
+    return meta
+
+
+def model_record(model: RobotModel) -> dict[str, Any]:
+    """What a residual table says of the model that made it: its file, fingerprint and sensor mount."""
+    return {"source": model.source or model.name, "fingerprint": model.fingerprint(),
+            "T_B_S": np.asarray(model.sensor.T_B_S).round(12).tolist(), "sign": int(model.sensor.sign)}
+
+
+def table_model(path: str | Path) -> dict[str, Any] | None:
+    """The `model_record` of a Parquet residual table (None for CSV or older tables)."""
+    if not str(path).lower().endswith((".parquet", ".pq")):
+        return None
+    raw = (pq.ParquetFile(path).schema_arrow.metadata or {}).get(b"collide.model")
+    return None if raw is None else json.loads(raw)
+
+
+def model_mismatch(path: str | Path, model: RobotModel) -> str | None:
+    """A warning when a residual table was compensated with another model or sensor mount than ``model``."""
+    made = table_model(path)
+    if made is None or made.get("fingerprint") == model.fingerprint():
+        return None
+    now = model_record(model)
+    if made.get("T_B_S") != now["T_B_S"] or made.get("sign") != now["sign"]:
+        what = "another sensor mount (or sign)"
+    else:
+        what = f"another model ({made.get('source')})"
+    return (f"{path} was compensated with {what} than the one given ({now['source']}): its residual holds the "
+            "errors of that one; compensate again with this model, or locate with that one")
 
 
 def table_derivatives(path: str | Path) -> dict[str, Any] | None:

@@ -266,7 +266,8 @@ def evaluate(report: EventsDocument, truth: Truth, model: RobotModel | None = No
     if report.get("derivatives"):
         summary["derivatives"] = report["derivatives"]
     mismatch = truth_time_warning(truth, *span) if span is not None else None
-    if mismatch:
-        summary["warnings"] = [mismatch]
+    warnings = [*report["summary"].get("warnings", []), *([mismatch] if mismatch else [])]
+    if warnings:
+        summary["warnings"] = warnings
     report["summary"] = summary
     return report

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import CollideError
+from ..errors import CollideError, option
 from ..robot.dynamics import to_sensor_frame
 from ..robot.model import RobotModel
 
@@ -26,9 +26,18 @@ except ImportError:  # pragma: no cover - exercised only without the extra
     mujoco = None
 
 
-def _require() -> None:
+def require_mujoco():
+    """The mujoco module, or one line saying how to get it (or to do without it).
+
+    Raises:
+        CollideError: MuJoCo, an optional dependency, is not installed.
+    """
     if mujoco is None:
-        raise CollideError("the MuJoCo engine needs the optional dependency: pip install 'ftcollide[sim]'")
+        raise CollideError("the MuJoCo engine needs the optional dependency MuJoCo: pip install 'ftcollide[sim]' "
+                           f"(or '.[sim]' in a clone), or simulate with our own dynamics: "
+                           f"{option('engine', 'kane')}")
+    return mujoco
+
 
 
 def _quat_wxyz(R: np.ndarray) -> np.ndarray:
@@ -139,7 +148,7 @@ class MujocoRobot:
     """A compiled MuJoCo model of a `RobotModel`, with joint order matched by name."""
 
     def __init__(self, model: RobotModel) -> None:
-        _require()
+        require_mujoco()
         self.model = model
         self.m = mujoco.MjModel.from_xml_string(to_mjcf(model))
         self.d = mujoco.MjData(self.m)

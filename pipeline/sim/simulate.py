@@ -23,7 +23,7 @@ import numpy as np
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from ..stages.geometry import signed_distance
-from .mujoco_engine import MujocoRobot
+from .mujoco_engine import MujocoRobot, require_mujoco
 
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
@@ -279,8 +279,7 @@ def simulate(
         with_dq, with_ddq: whether the log carries velocities / accelerations.
         payloads: parts carried between two times (MuJoCo simulates the robot carrying each then).
     """
-    import mujoco
-
+    mujoco = require_mujoco()
     rng = rng or np.random.default_rng(0)
     N = t.shape[0]
     robot = MujocoRobot(model)

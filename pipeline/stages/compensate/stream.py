@@ -32,7 +32,7 @@ from ...atomic import refuse_overwriting_inputs
 from ...contract import STAGES
 from ...io.columns import beyond_note
 from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, ReadOptions
-from ...io.residual import GROUP_ROWS, ResidualWriter, residual_columns, residual_metadata
+from ...io.residual import GROUP_ROWS, ResidualWriter, model_record, residual_columns, residual_metadata
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
@@ -319,7 +319,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
     def table_metadata(self) -> dict[str, str]:
         """The residual table's Parquet metadata (known once iteration has begun: the filter is tuned then)."""
         assert self.tuning is not None, "the metadata is known once the stream has begun"
-        return residual_metadata(self.tuning.as_dict())
+        return residual_metadata(self.tuning.as_dict(), model_record(self.model))
 
     @staticmethod
     def table_columns(piece: CompensatedPiece, stage_columns: bool = False) -> dict[str, np.ndarray]:
