@@ -129,7 +129,10 @@ COLUMNS = Flag("column", option_type(list[str] | None, "A table column for a rol
                                      "q1=shoulder, fx=Force_X); repeat it for more. Common names (timestamp, "
                                      "joint_1, Fx, force.x, …) are recognised without it.", metavar="ROLE=COLUMN"),
                "read.columns", lambda pairs: [f"{r}={c}" for r, c in pairs] or None, _column_pairs)
-READ_FLAGS = (ANGLES, TIME_UNIT, COLUMNS)
+STRICT = Flag("strict", Annotated[bool, typer.Option("--strict", help="Refuse a table with a row that has a missing "
+                                                     "or non-finite value or repeats the time before it (by default "
+                                                     "such rows are dropped, counted and said).")], "read.strict")
+READ_FLAGS = (ANGLES, TIME_UNIT, COLUMNS, STRICT)
 JOINT_TOPIC = Flag("joint_topic", option_type(str | None, "MCAP topic of the joint states (default: by schema)."),
                    "read.joint_topic")
 WRENCH_TOPIC = Flag("wrench_topic", option_type(str | None, "MCAP topic of the wrench (default: by schema)."),

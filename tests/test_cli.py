@@ -173,7 +173,7 @@ def test_bad_log_gets_one_clear_line_exit_2_and_no_output(name, good_columns, tm
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     out_dir = tmp_path / "out"
     result = runner.invoke(app, ["compensate", str(path), "-m", str(AUBO_URDF), "-o", str(out_dir / "r.parquet"),
-                                 "--bias-window", "0.2"])
+                                 "--bias-window", "0.2", "--strict"])
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr

@@ -131,7 +131,7 @@ def test_a_failure_midway_leaves_no_output(aubo, tmp_path):
     bad = write_log(tmp_path / "bad.parquet", table)
     out = tmp_path / "residual.parquet"
     with pytest.raises(InputError, match="row 2501 column fy"):
-        compensate_log(bad, aubo, out=out, chunk_rows=1000)
+        compensate_log(bad, aubo, out=out, chunk_rows=1000, read=ReadOptions(strict=True))
     assert not out.exists()
     assert list(tmp_path.glob(".residual*")) == []
 

@@ -1,4 +1,7 @@
-"""The committed bad-input corpus (tests/data/bad): one clear line, exit 2, nothing written, input untouched."""
+"""The committed bad-input corpus (tests/data/bad): one clear line, exit 2, nothing written, input untouched.
+
+Read with --strict: rows with a missing value or a repeated time are refused, not dropped.
+"""
 
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ def test_corpus_file_gets_its_one_line_error(name, tmp_path):
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     out = tmp_path / "out"
     result = CliRunner().invoke(app, ["compensate", str(path), "-m", str(MODEL), "-o", str(out / "r.parquet"),
-                                      "--bias-window", "0.05"])
+                                      "--bias-window", "0.05", "--strict"])
     assert result.exit_code == 2, result.stdout
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {path}") and EXPECTED[name] in lines[0], lines

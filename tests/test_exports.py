@@ -219,3 +219,29 @@ def test_a_residual_located_with_another_model_or_mount_says_so(model, tmp_path)
     result = CliRunner().invoke(app, ["locate", str(residual), "-m", str(MODEL.with_suffix(".urdf")), "-o",
                                       str(tmp_path / "e.json"), "--draws", "0"])
     assert result.exit_code == 0 and "another sensor mount" in result.stderr
+
+
+def test_bad_rows_are_dropped_counted_and_said_or_refused_with_strict(demo, model, reference, tmp_path):
+    bad = demo.copy()
+    bad.loc[300, "q3"] = np.nan  # a missing joint value (an empty cell in the CSV)
+    bad.loc[4500, "fz"] = np.nan
+    rows = bad.to_dict("records")
+    rows.insert(701, dict(rows[700]))  # an exact repeated row
+    repeated_time = dict(rows[901])
+    repeated_time["fx"] += 0.5
+    rows.insert(902, repeated_time | {"t": rows[901]["t"]})  # a repeated timestamp with other values
+    path = tmp_path / "rows.csv"
+    pd.DataFrame(rows).to_csv(path, index=False)
+    result = ftcollide.compensate_log(path, model)
+    [warning] = [w for w in result.warnings if "dropped" in w]
+    assert "4 row(s) dropped" in warning
+    assert "2 with a missing, non-finite or absurd (above 1e+09) value (the first at line 302 column q3)" in warning
+    assert "1 repeating the row before them (the first at line 703)" in warning
+    assert "1 repeating the time of the row before them with other values (the first at line 904)" in warning
+    assert "`read.strict=True`" in warning
+    assert result.samples == len(demo) - 2
+    assert np.abs(_points(path, model)[0] - reference).max() < 1e-3
+    with pytest.raises(ftcollide.InputError, match="line 302 column q3: a number, found an empty cell"):
+        ftcollide.compensate_log(path, model, read=ftcollide.ReadOptions(strict=True))
+    cli = CliRunner().invoke(app, ["compensate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "r.parquet")])
+    assert cli.exit_code == 0 and "4 row(s) dropped" in cli.stderr and "--strict" in cli.stderr

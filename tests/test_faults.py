@@ -136,8 +136,9 @@ def test_a_text_for_a_missing_value_is_one_line_showing_the_text(demo_table, tmp
     cells = lines[300].split(",")
     cells[3] = "NULL"  # pyarrow reads it (and nan, N/A, …) as a missing value: the message shows the text
     (tmp_path / "null.csv").write_text("\n".join(lines[:300] + [",".join(cells)] + lines[301:]) + "\n")
-    one_line(runner.invoke(app, ["compensate", str(tmp_path / "null.csv"), "-m", str(MODEL), "-o",
-                                 str(tmp_path / "r.parquet")]), "line 301 column q3: a number, found 'NULL'")
+    result = runner.invoke(app, ["compensate", str(tmp_path / "null.csv"), "-m", str(MODEL), "-o",
+                                 str(tmp_path / "r.parquet"), "--strict"])
+    one_line(result, "line 301 column q3: a number, found 'NULL'")
     assert not (tmp_path / "r.parquet").exists()
 
 

@@ -126,6 +126,7 @@ def _as_a_run_reads_it(path: Path, model: RobotModel, read: ReadOptions | None, 
                     head.append(chunk.t)
             checked_period(str(path), np.concatenate(head))
             notes = reader.notes + (reader.mcap_log.notes if reader.mcap_log is not None else [])
+            notes += [w for w in [reader.dropped_warning()] if w is not None]
             cm = reader.columns
     except InputError as exc:
         info["findings"].append(f"collide run refuses it: {exc}")

@@ -32,6 +32,7 @@ ANGLE_UNITS = ("rad", "deg")
 TIME_UNITS = {"s": 1, "ms": 10**3, "us": 10**6, "ns": 10**9}  # unit: its count in a second
 # A revolute joint may overshoot its limits by this much (rad) before the log is refused.
 LIMIT_SLACK = 0.1
+ABSURD = 1e9  # no joint (rad, m) or sensor (N, N·m) reads a value this large: damaged data, like a NaN
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,8 @@ class ReadOptions:
             (t, q.., optionally dq..), at its own rate.
         time_unit: the unit of a table's time column, ``s``, ``ms``, ``us`` or ``ns`` (integer stamps
             are divided exactly, not through a float of the stamp).
+        strict: refuse a table with a row that has a missing or non-finite value, or repeats the time of the
+            row before it (by default such rows are dropped, counted and said).
         columns: ``(role, column)`` pairs (or a mapping) naming the columns of a table for roles
             (``t``, ``q1``…, ``dq1``…, ``ddq1``…, ``fx``…``mz``) where the names are a logger's own
             (`ftcollide.io.columns`).
@@ -79,6 +82,7 @@ class ReadOptions:
     wrench_file: str | Path | None = None
     time_unit: str = "s"
     columns: tuple[tuple[str, str], ...] = ()
+    strict: bool = False
 
     def __post_init__(self) -> None:
         if self.angles not in ANGLE_UNITS:
@@ -127,7 +131,10 @@ class LogReader:
         self.columns: ColumnMap | None = None
         self.table: TableFile | None = None
         self._last_t: float | None = None
-        self._rows = 0
+        self._last_row: np.ndarray | None = None  # the last kept sample's values, to tell an exact repeat
+        self._rows = 0  # samples kept so far
+        self._read = 0  # data rows read so far (kept or dropped)
+        self.drops: dict[str, list] = {}  # why rows were dropped: kind -> [count, first place, what]
 
     def _kind(self) -> str:
         from .bags import is_bag
@@ -191,6 +198,7 @@ class LogReader:
         self.columns = resolve_columns(self.table.names, self.model, self.source, dict(self.read.columns))
         self.table.time_column = self.columns.t
         self.table.time_divisor = TIME_UNITS[self.read.time_unit]
+        self.table.nulls_as_nan = not self.read.strict  # dropped by `_kept`, counted and said
 
     @property
     def notes(self) -> list[str]:
@@ -266,44 +274,107 @@ class LogReader:
                 continue
             empty = False
             chunk = self._validate(cols, cm)
+            if chunk is None:
+                continue
             self._rows += len(chunk)
             yield chunk
         if empty:
             raise InputError(self.source, "", "at least one data row after the header")
 
-    def _validate(self, cols: dict[str, np.ndarray], cm: ColumnMap) -> LogChunk:
-        first = self._rows
-        for name in cm.all:
-            bad = ~np.isfinite(cols[name])
+    def _drop(self, kind: str, rows: np.ndarray, first: int, what: str) -> None:
+        """Count rows dropped for ``kind``; the first one's place is kept for the warning."""
+        entry = self.drops.setdefault(kind, [0, self.place(first + int(rows[0])), what])
+        entry[0] += int(rows.size)
+
+    def _kept(self, cols: dict[str, np.ndarray], cm: ColumnMap, first: int) -> np.ndarray | None:
+        """The rows to keep (None: all): a row with a value that is not finite, or repeating the time of the
+        row before it, is dropped and counted; with ``read.strict`` it is refused."""
+        names = cm.all
+        finite = np.ones(cols[cm.t].size, dtype=bool)
+        for name in names:
+            x = cols[name]
+            bad = ~np.isfinite(x) if name == cm.t else ~(np.abs(x) <= ABSURD)  # NaN compares False: bad too
             if bad.any():
-                r = first + int(np.argmax(bad))
-                raise InputError(self.source, f"{self.place(r)} column {name}",
-                                 f"a finite number, got {cols[name][r - first]}")
+                if self.read.strict or name == cm.t:
+                    r = int(np.argmax(bad))
+                    raise InputError(self.source, f"{self.place(first + r)} column {name}",
+                                     f"a finite number{'' if name == cm.t else f' of at most {ABSURD:g} in size'}, "
+                                     f"got {cols[name][r]}")
+                self._drop("value", np.flatnonzero(bad & finite), first, f"column {name}")
+                finite &= ~bad
+        rows = np.flatnonzero(finite)
+        t = cols[cm.t][rows]
+        previous = np.r_[self._last_t if self._last_t is not None else -np.inf, t[:-1]]
+        repeat = t == previous
+        if repeat.any():
+            k = int(np.argmax(repeat))
+            if self.read.strict:
+                r = int(rows[k])
+                raise InputError(self.source, f"{self.place(first + r)} column {cm.t}",
+                                 f"time strictly increasing, got a duplicate ({float(t[k])!r} after "
+                                 f"{float(previous[k])!r})")
+            values = np.stack([cols[n][rows] for n in names], axis=1)
+            before = np.vstack([self._last_row if self._last_row is not None else np.full(len(names), np.nan),
+                                values[:-1]])
+            exact = repeat & np.all(values == before, axis=1)
+            if exact.any():
+                self._drop("exact", rows[exact], first, "")
+            if (repeat & ~exact).any():
+                self._drop("time", rows[repeat & ~exact], first, "")
+            finite[rows[repeat]] = False
+        if finite.all():
+            return None
+        return finite
+
+    def dropped_warning(self) -> str | None:
+        """The warning for rows dropped while reading (None when none were), naming the first of each kind."""
+        if not self.drops:
+            return None
+        words = {"value": f"with a missing, non-finite or absurd (above {ABSURD:g}) value",
+                 "exact": "repeating the row before them",
+                 "time": "repeating the time of the row before them with other values"}
+        parts = [f"{count:,} {words[kind]} (the first at {place}{' ' + what if what else ''})"
+                 for kind, (count, place, what) in self.drops.items()]
+        total = sum(c for c, _p, _w in self.drops.values())
+        return (f"{self.source}: {total:,} row(s) dropped: {'; '.join(parts)}; pass {option('read.strict', True)} "
+                "to refuse such a log instead")
+
+    def _validate(self, cols: dict[str, np.ndarray], cm: ColumnMap) -> LogChunk | None:
+        first = self._read  # the data row (of the file) of this chunk's first row
+        self._read += cols[cm.t].size
+        keep = self._kept(cols, cm, first)
+        index = np.arange(cols[cm.t].size)
+        if keep is not None:
+            index = np.flatnonzero(keep)
+            if index.size == 0:
+                return None
+            cols = {k: v[keep] for k, v in cols.items()}
         t = cols[cm.t]
         steps = np.diff(t)
-        if self._last_t is not None and t[0] <= self._last_t:
-            raise InputError(self.source, f"{self.place(first)} column t",
+        if self._last_t is not None and t[0] < self._last_t:
+            raise InputError(self.source, f"{self.place(first + int(index[0]))} column {cm.t}",
                              f"time strictly increasing, got {float(t[0])!r} after {float(self._last_t)!r}")
-        if steps.size and np.any(steps <= 0):
-            r = first + 1 + int(np.argmax(steps <= 0))
-            what = "a duplicate" if steps[r - first - 1] == 0 else "a decrease"
-            raise InputError(self.source, f"{self.place(r)} column t",
-                             f"time strictly increasing, got {what} ({float(t[r - first])!r} after "
-                             f"{float(t[r - first - 1])!r})")
+        if steps.size and np.any(steps < 0):
+            k = 1 + int(np.argmax(steps < 0))
+            raise InputError(self.source, f"{self.place(first + int(index[k]))} column {cm.t}",
+                             f"time strictly increasing, got a decrease ({float(t[k])!r} after "
+                             f"{float(t[k - 1])!r})")
         self._last_t = float(t[-1])
+        self._last_row = np.array([cols[n][-1] for n in cm.all])
+        first_kept = self._rows
         scale = self.angle_scale
         q = np.stack([cols[c] for c in cm.q])
         if scale != 1.0:
             q *= scale
-        self._check_angles(q, cols, cm, first)
+        self._check_angles(q, cols, cm, first, index)
         dq = np.stack([cols[c] for c in cm.dq]) * scale if cm.dq else None
         ddq = np.stack([cols[c] for c in cm.ddq]) * scale if cm.ddq else None
         wrench = np.stack([cols[c] for c in cm.wrench])
         m = self.model  # mimic joints follow their leaders; without any, the arrays pass as they are
         return LogChunk(t, m.expand(q), None if dq is None else m.expand(dq, rates=True),
-                        None if ddq is None else m.expand(ddq, rates=True), wrench, first)
+                        None if ddq is None else m.expand(ddq, rates=True), wrench, first_kept)
 
-    def _check_angles(self, q: np.ndarray, cols, cm: ColumnMap, first: int) -> None:
+    def _check_angles(self, q: np.ndarray, cols, cm: ColumnMap, first: int, index: np.ndarray) -> None:
         for k, joint in enumerate(self.model.joints[i] for i in self.model.coordinates):
             if joint.is_prismatic:
                 continue
@@ -322,7 +393,7 @@ class LogReader:
                 as_rad = np.abs(col).max() * math.pi / 180.0
                 if as_rad <= max(abs(lo), abs(hi)) + LIMIT_SLACK:
                     hint = f"; the values look like degrees: pass {option('read.angles', 'deg')}"
-            raise InputError(self.source, f"{self.place(first + r)} column {cm.q[k]}",
+            raise InputError(self.source, f"{self.place(first + int(index[r]))} column {cm.q[k]}",
                              f"an angle in rad within the joint's limits [{lo:.3g}, {hi:.3g}], "
                              f"got {float(value)!r}{hint}")
 

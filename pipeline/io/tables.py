@@ -80,6 +80,7 @@ class TableFile:
         self._text_times: set[str] = set()  # CSV columns whose first value is an ISO 8601 time
         self.time_column = "t"  # the column that may hold times (the reader names it when it is not t)
         self.time_divisor = 1  # its numbers' count in a second (1000 for milliseconds)
+        self.nulls_as_nan = False  # a missing cell: refused by line, or read as NaN for the reader to drop
         self.delimiter, self.decimal = ",", "."
         self._skipped = 0  # comment lines before the header
         self._units = False  # a units row under the header
@@ -251,7 +252,7 @@ class TableFile:
                 out[c] = _seconds(values, self.time_divisor) if pa.types.is_integer(col.type) else \
                     values.astype(np.float64) / self.time_divisor
             else:
-                if col.null_count:
+                if col.null_count and not self.nulls_as_nan:
                     r = done + int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
                     raise InputError(self.source, f"{self.place(r)} column {c}", f"a number, found {self._cell(r, c)}")
                 out[c] = col.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)

@@ -298,6 +298,9 @@ class CompensationStream(Iterable[CompensatedPiece]):
                     warnings += reader.mcap_log.notes  # known once the recording has been read
                 notes = reader.notes
                 columns = dict(reader.columns.renamed) if reader.columns is not None else {}
+                dropped = reader.dropped_warning()
+                if dropped is not None:
+                    warnings.append(dropped)
             beyond = beyond_note(reader.columns, model) if isinstance(self.path, str | Path) and reader.columns \
                 else None
             if beyond is not None:
