@@ -210,8 +210,14 @@ def refuse_overwriting_inputs(outputs: Iterable[str | Path], inputs: Iterable[ob
     Raises:
         OutputError: naming the output that is also an input.
     """
-    given = {Path(p).resolve() for p in inputs if p is not None and isinstance(p, str | Path)}
+    def resolved(p: str | Path) -> Path:
+        try:
+            return Path(p).resolve()
+        except (RuntimeError, OSError):  # a symbolic link loop: the reader says so
+            return Path(os.path.abspath(p))
+
+    given = {resolved(p) for p in inputs if p is not None and isinstance(p, str | Path)}
     for out in outputs:
-        if Path(out).resolve() in given:
+        if resolved(out) in given:
             raise OutputError(out, "this is an input of the same command: writing there would replace it "
                               "(choose another output)")

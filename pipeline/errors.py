@@ -79,6 +79,8 @@ def check_input_file(path: str | Path, what: str) -> Path:
     """
     path = Path(path)
     if not path.exists():
+        if path.is_symlink():
+            raise InputError(path, "", f"{what}; this is a symbolic link that loops or leads nowhere")
         raise InputError(path, "", f"{what}; there is no file by that name (not found)")
     if path.is_dir():
         raise InputError(path, "", f"{what}, not a folder")

@@ -431,3 +431,22 @@ def test_a_log_in_milliseconds_is_one_line_saying_so(demo_table, tmp_path):
                     ["locate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "e.json")]):
         one_line(runner.invoke(app, command), "if t is in milliseconds")
     assert not (tmp_path / "out").exists() and not (tmp_path / "e.json").exists()
+
+
+def test_a_symbolic_link_loop_as_the_log_is_one_line_saying_so(tmp_path):
+    loop = tmp_path / "loop.csv"
+    loop.symlink_to(loop)
+    for command in (["compensate", str(loop), "-m", str(MODEL), "-o", str(tmp_path / "r.parquet")],
+                    ["run", str(loop), "-m", str(MODEL), "--out", str(tmp_path / "out")]):
+        one_line(runner.invoke(app, command), "a symbolic link that loops or leads nowhere")
+
+
+def test_a_number_python_reads_but_a_csv_reader_does_not_is_named_by_its_line(demo_table, tmp_path):
+    pacsv.write_csv(demo_table, tmp_path / "plain.csv", pacsv.WriteOptions(quoting_style="none"))
+    lines = (tmp_path / "plain.csv").read_text().splitlines()
+    cells = lines[50].split(",")
+    cells[3] = "-8_4"  # float("-8_4") is -84 in Python
+    lines[50] = ",".join(cells)
+    (tmp_path / "underscore.csv").write_text("\n".join(lines) + "\n")
+    one_line(runner.invoke(app, ["compensate", str(tmp_path / "underscore.csv"), "-m", str(MODEL), "-o",
+                                 str(tmp_path / "r.parquet")]), "line 51 column q3: a number, got '-8_4'")

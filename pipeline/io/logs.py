@@ -140,6 +140,8 @@ class LogReader:
         from .bags import is_bag
 
         if not self.path.exists():
+            if self.path.is_symlink():
+                raise InputError(self.source, "", "a log file; this is a symbolic link that loops or leads nowhere")
             raise InputError(self.source, "", "a log file; there is none by that name (not found)")
         if is_bag(self.path):
             return "bag"

@@ -161,6 +161,8 @@ class TableFile:
         return next(csv.reader([line], delimiter=self.delimiter, skipinitialspace=True), [])
 
     def _number(self, cell: str) -> bool:
+        if "_" in cell:  # Python's float() takes 1_000; a CSV reader does not
+            return False
         try:
             float(cell.replace(",", ".") if self.decimal == "," else cell)
             return True
