@@ -79,7 +79,8 @@ def calibrate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
-    show_combinations: Annotated[bool, typer.Option(help="List the identifiable parameter combinations.")] = False,
+    show_combinations: Annotated[bool, typer.Option("--show-combinations", help="List the identifiable parameter "
+                                                    "combinations.")] = False,
     fit_mount: Annotated[bool, typer.Option("--fit-mount", help="Also fit the sensor origin's translation "
                                             "(the mount), in turn with the inertial parameters.")] = False,
     given: dict | None = None,  # the values of CALIBRATE_FLAGS (with_flags)

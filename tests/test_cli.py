@@ -272,3 +272,11 @@ def test_a_library_message_names_option_fields_and_the_command_line_shows_flags(
     assert for_command_line(str(caught.value)) == "--k-off: at most --k-on (2), got 3"
     assert for_command_line("pass `read.angles='deg'`") == "pass --angles deg"
     assert for_command_line("`detection.band_k`: a number") == "`detection.band_k`: a number"  # no flag sets it
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_at_80_columns_shows_every_option_name_whole(command):
+    result = CliRunner().invoke(app, [command, "--help"], env={"COLUMNS": "80"})
+    assert result.exit_code == 0
+    cut = [line for line in result.stdout.splitlines() if "…" in line and line.lstrip("│ *").startswith("-")]
+    assert cut == []

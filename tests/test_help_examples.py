@@ -60,3 +60,12 @@ def test_every_example_runs_as_written(checkout, monkeypatch):
                     "excitation.csv", "calibrated.toml", "fleet/fleet/report.html"):
         assert (checkout / written).is_file(), written
     assert any((checkout / "sim").iterdir())
+
+
+def test_every_option_of_every_command_is_in_the_reference():
+    import typer.main
+
+    reference = (ROOT / "docs" / "reference.md").read_text(encoding="utf-8")
+    missing = [f"{name} {opt}" for name, cmd in typer.main.get_command(app).commands.items() for p in cmd.params
+               for opt in p.opts if opt.startswith("--") and opt != "--help" and opt not in reference]
+    assert missing == []
