@@ -64,3 +64,12 @@ def test_table6_positions_are_found_within_the_papers_bound_and_improve_with_for
     mean = t6.groupby("position")["euclidean_mm"].mean()
     assert mean["γ"] < mean["α"]  # nearer the sensor, smaller errors (the paper's observation)
     assert np.isfinite(t6["one_sample_euclidean_mm"].astype(float)).all()
+
+
+def test_the_docs_quote_the_committed_tables():
+    import pandas as pd
+
+    doc = (ROOT / "docs" / "tables.md").read_text(encoding="utf-8")
+    t6 = pd.read_csv(ROOT / "tables" / "table6.csv")
+    assert f"largest per-axis relative error {100 * t6['rel_max'].max():.1f} %" in doc
+    assert f"Euclidean error {t6['euclidean_mm'].min():.1f}–{t6['euclidean_mm'].max():.0f} mm" in doc
