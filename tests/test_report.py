@@ -230,3 +230,12 @@ def test_a_run_failing_after_compensation_leaves_the_folder_as_it_was(tmp_path, 
     result = runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--out", str(out)])
     assert result.exit_code == 2
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+
+
+def test_a_ragged_truth_row_is_named_by_its_line(tmp_path):
+    from ftcollide.report.evaluate import read_truth
+
+    path = tmp_path / "truth.csv"
+    path.write_text("event_id,t_start,t_end,x,y,z\nc1,2.0,2.4,0.17,-0.02,0.33\nc2,4.0,4.4,0.2,0.1\n")
+    with pytest.raises(InputError, match="line 3: 6 comma-separated values as in the header"):
+        read_truth(path)

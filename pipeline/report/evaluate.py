@@ -68,6 +68,8 @@ def read_truth(path: str | Path, model: RobotModel | None = None) -> Truth:
         else:
             raise InputError(source, "", "a ground-truth table ending in .csv or .parquet")
     except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+        if path.suffix.lower() == ".csv":
+            _ragged_line(path, source)
         raise InputError(source, "", f"a readable table ({str(exc).splitlines()[0]})") from None
     missing = [c for c in REQUIRED if c not in table.column_names]
     if missing:
@@ -95,6 +97,19 @@ def read_truth(path: str | Path, model: RobotModel | None = None) -> Truth:
                 raise InputError(source, f"{place(i)} column link",
                                  f"a link of the model ({', '.join(sorted(model.frames))}), got '{r['link']}'")
     return Truth(rows, source)
+
+
+def _ragged_line(path: Path, source: str) -> None:
+    """Name the first CSV line whose count of values differs from the header's (the reader says only which)."""
+    import csv
+
+    with open(path, newline="", encoding="utf-8-sig", errors="replace") as fh:
+        rows = csv.reader(fh)
+        header = next(rows, [])
+        for line, row in enumerate(rows, start=2):
+            if row and len(row) != len(header):
+                raise InputError(source, f"line {line}", f"{len(header)} comma-separated values as in the header "
+                                 f"({', '.join(header)}), got {len(row)}")
 
 
 def match_events(events: list[EventRecord], truth: Truth, tolerance_s: float = 0.1) -> list[tuple[int, int]]:
