@@ -245,3 +245,23 @@ def test_bad_rows_are_dropped_counted_and_said_or_refused_with_strict(demo, mode
         ftcollide.compensate_log(path, model, read=ftcollide.ReadOptions(strict=True))
     cli = CliRunner().invoke(app, ["compensate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "r.parquet")])
     assert cli.exit_code == 0 and "4 row(s) dropped" in cli.stderr and "--strict" in cli.stderr
+
+
+def test_split_files_take_a_loggers_names_and_say_when_they_are_swapped(demo, model, reference, tmp_path):
+    joints = tmp_path / "joints.csv"
+    wrench = tmp_path / "wrench.csv"
+    demo[["t", *[f"q{k}" for k in range(1, 7)], *[f"dq{k}" for k in range(1, 7)]]].rename(
+        columns={"t": "timestamp", **{f"q{k}": f"joint_{k}" for k in range(1, 7)},
+                 **{f"dq{k}": f"joint_{k}_vel" for k in range(1, 7)}}).to_csv(joints, index=False)
+    demo[["t", *AXES]].rename(columns={"t": "time", "fx": "Fx", "fy": "Fy", "fz": "Fz", "mx": "Tx", "my": "Ty",
+                                       "mz": "Tz"}).to_csv(wrench, index=False)
+    read = ftcollide.ReadOptions(wrench_file=wrench)
+    points, _ = _points(joints, model, ftcollide.RunOptions(read=read, locate=ftcollide.LocateOptions(draws=0)))
+    assert np.abs(points - reference).max() < 1e-3
+    swapped = ftcollide.RunOptions(read=ftcollide.ReadOptions(wrench_file=joints))
+    with pytest.raises(ftcollide.InputError, match="the two look swapped"):
+        ftcollide.locate(wrench, model, swapped)
+    result = CliRunner().invoke(app, ["compensate", str(joints), "-m", str(MODEL), "-o", str(tmp_path / "r.parquet"),
+                                      "--wrench-file", str(joints)])
+    assert result.exit_code == 2 and "the wrench file, --wrench-file" in result.stderr
+    assert "fx, fy, fz" not in result.stderr.split("missing")[0]  # the joint file is not asked for a wrench

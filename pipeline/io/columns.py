@@ -117,12 +117,14 @@ def find_time_column(names: list[str], given: Mapping[str, str] | None = None) -
 
 
 def resolve_columns(names: list[str], model: RobotModel, source: str,
-                    given: Mapping[str, str] | None = None) -> ColumnMap:
+                    given: Mapping[str, str] | None = None, part: str = "log") -> ColumnMap:
     """Map the header of a log onto the model's joints and the wrench (see the module docstring).
 
     Args:
         names: the header, as the file has it.
         given: columns the user names for roles (``{"t": "stamp", "q1": "shoulder"}``).
+        part: ``log`` (joints and wrench), ``joints`` (the joint file of a pair: no wrench) or
+            ``wrench`` (the wrench file of a pair: no joints).
 
     Raises:
         InputError: a role without a column, a named column the file lacks, a role two columns fit,
@@ -182,20 +184,20 @@ def resolve_columns(names: list[str], model: RobotModel, source: str,
                              f"joint_1…, the joints' names); found {_shown(names)}")
         return None
 
-    q = group("q", True)
+    q = group("q", True) if part != "wrench" else ()
     assert q is not None  # required: group() has raised without them
-    wrench = [find(c, (c,), _wrench_aliases(c)) for c in WRENCH_COLUMNS]
-    missing = [c for c, w in zip(WRENCH_COLUMNS, wrench, strict=True) if w is None]
+    wrench = [find(c, (c,), _wrench_aliases(c)) for c in WRENCH_COLUMNS] if part != "joints" else []
+    missing = [c for c, w in zip(WRENCH_COLUMNS, wrench, strict=False) if w is None]
     if missing:
         raise InputError(source, "header", f"wrench columns fx fy fz mx my mz (or Fx…Tz, force.x…torque.z); "
                          f"missing {', '.join(missing)}")
-    dq = group("dq", False)
+    dq = group("dq", False) if part != "wrench" else None
     ddq = group("ddq", False) if dq is not None else None
-    if dq is None and group("ddq", False) is not None:
+    if dq is None and part != "wrench" and group("ddq", False) is not None:
         raise InputError(source, "header", "dq columns alongside the ddq columns")
     used: dict[str, str] = {}
     wrench_columns = tuple(w for w in wrench if w is not None)
-    assigned = [("t", t), *zip(WRENCH_COLUMNS, wrench_columns, strict=True)]
+    assigned = [("t", t), *zip(WRENCH_COLUMNS, wrench_columns, strict=False)]
     for kind, columns in (("q", q), ("dq", dq), ("ddq", ddq)):
         assigned += [(f"{kind}{k + 1}", c) for k, c in enumerate(columns or ())]
     for role, column in assigned:

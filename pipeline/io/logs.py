@@ -178,7 +178,7 @@ class LogReader:
                                  f"{option('read.joint_topic')} and {option('read.wrench_topic')})")
             if o.wrench_file is not None:  # both files streamed in chunks
                 self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, o.joint_delay_s,
-                                            self.chunk_rows)
+                                            self.chunk_rows, given=dict(o.columns))
             elif self.kind == "bag":
                 from .bags import BagStream
 
@@ -434,14 +434,48 @@ def _chain(first: list, rest: Iterator) -> Iterator:
     yield from rest
 
 
-def _table_chunks(path: Path, columns: list[str], rows: int) -> Iterator[dict[str, np.ndarray]]:
-    """A CSV or Parquet table's ``columns`` in chunks of about ``rows``: finite, ``t`` strictly increasing.
+def split_columns(joints: Path, wrench: Path, model: RobotModel,
+                  given: Mapping[str, str] | None = None) -> tuple[ColumnMap, ColumnMap]:
+    """The columns of a joint file and of its wrench file, each found as in a log (aliases, ``given``).
+
+    Raises:
+        InputError: a file without its columns, saying so when the two look swapped.
+    """
+    joint_names, wrench_names = column_names(joints), column_names(wrench)
+
+    def fits(names: list[str], source: str, part: str) -> bool:
+        try:
+            resolve_columns(names, model, source, given, part=part)
+            return True
+        except InputError:
+            return False
+
+    try:
+        jm = resolve_columns(joint_names, model, str(joints), given, part="joints")
+    except InputError as exc:
+        if fits(joint_names, str(joints), "wrench") and fits(wrench_names, str(wrench), "joints"):
+            raise InputError(joints, "header", f"a joint log (t, q1…); it holds a wrench, and {wrench} the "
+                             f"joints: the two look swapped (LOG is the joint log, {option('read.wrench_file')} "
+                             "the wrench)") from None
+        raise exc from None
+    try:
+        wm = resolve_columns(wrench_names, model, str(wrench), given, part="wrench")
+    except InputError as exc:
+        raise InputError(wrench, exc.place, f"{exc.expected} (the wrench file, {option('read.wrench_file')}, "
+                         "holds t and the wrench)") from None
+    return jm, wm
+
+
+def _table_chunks(path: Path, columns: list[str], rows: int, time: str = "t") -> Iterator[dict[str, np.ndarray]]:
+    """A CSV or Parquet table's ``columns`` in chunks of about ``rows``: finite, the ``time`` column strictly
+    increasing.
 
     Raises:
         InputError: unreadable, a column missing, a value not finite, time not increasing.
     """
     check_input_file(path, "a table with a header and rows")
     table = TableFile(path)
+    table.time_column = time
     source = table.source
     missing = [c for c in columns if c not in table.names]
     if missing:
@@ -452,11 +486,11 @@ def _table_chunks(path: Path, columns: list[str], rows: int) -> Iterator[dict[st
             bad = ~np.isfinite(cols[c])
             if bad.any():
                 raise InputError(source, f"{table.place(done + int(np.argmax(bad)))} column {c}", "a finite number")
-        t = cols["t"]
+        t = cols[time]
         steps = np.diff(np.r_[last_t, t]) if last_t is not None else np.diff(t)
         if np.any(steps <= 0):
             k = int(np.argmax(steps <= 0)) + (0 if last_t is not None else 1)
-            raise InputError(source, f"{table.place(done + k)} column t", "time strictly increasing")
+            raise InputError(source, f"{table.place(done + k)} column {time}", "time strictly increasing")
         if t.size:
             last_t = float(t[-1])
             done += t.size
@@ -472,9 +506,8 @@ class SplitStream:
     """
 
     def __init__(self, joints: Path, wrench: Path, model: RobotModel, delay_s: float, rows: int = DEFAULT_CHUNK_ROWS,
-                 gap_factor: float = 5.0) -> None:
-        head = column_names(joints)
-        self.cm = resolve_columns([*head, *WRENCH_COLUMNS], model, str(joints))
+                 gap_factor: float = 5.0, given: Mapping[str, str] | None = None) -> None:
+        self.cm, self.wm = split_columns(joints, wrench, model, given)
         self.joints, self.wrench, self.model, self.delay_s = joints, wrench, model, delay_s
         self.rows, self.gap_factor = rows, gap_factor
         self.notes: list[str] = []
@@ -486,25 +519,26 @@ class SplitStream:
         from .mcap import OVERLAP_KNOTS, Aligner
 
         cm, n = self.cm, self.model.n_coordinates
-        jit = _table_chunks(self.joints, ["t", *cm.q, *(cm.dq or [])], self.rows)
+        jt, wm = cm.t, self.wm
+        jit = _table_chunks(self.joints, [jt, *cm.q, *(cm.dq or [])], self.rows, jt)
         aligner = Aligner(n, self.gap_factor)
         counts = [0, 0]
         joints_left = True
         no_wrench = (np.zeros(0), [np.zeros((0, 6))])
-        for wc in _table_chunks(self.wrench, ["t", *WRENCH_COLUMNS], self.rows):
+        for wc in _table_chunks(self.wrench, [wm.t, *wm.wrench], self.rows, wm.t):
             # joints until they reach past this wrench chunk by the spline's overlap, or run out
             while joints_left and (aligner.tj.size <= OVERLAP_KNOTS + 1
-                                   or aligner.tj[-OVERLAP_KNOTS - 1] < wc["t"][-1]):
+                                   or aligner.tj[-OVERLAP_KNOTS - 1] < wc[wm.t][-1]):
                 jc = next(jit, None)
                 if jc is None:
                     joints_left = False
                     break
-                counts[0] += jc["t"].size
+                counts[0] += jc[jt].size
                 q = np.column_stack([jc[c] for c in cm.q])
                 v = np.column_stack([jc[c] for c in cm.dq]) if cm.dq else None
-                aligner.add(jc["t"] - self.delay_s, [q, v], *no_wrench)
-            counts[1] += wc["t"].size
-            aligner.add(np.zeros(0), None, wc["t"], [np.column_stack([wc[c] for c in WRENCH_COLUMNS])])
+                aligner.add(jc[jt] - self.delay_s, [q, v], *no_wrench)
+            counts[1] += wc[wm.t].size
+            aligner.add(np.zeros(0), None, wc[wm.t], [np.column_stack([wc[c] for c in wm.wrench])])
             piece = aligner.emit(final=False)
             if piece is not None:
                 yield piece
