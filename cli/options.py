@@ -132,7 +132,10 @@ COLUMNS = Flag("column", option_type(list[str] | None, "A table column for a rol
 STRICT = Flag("strict", Annotated[bool, typer.Option("--strict", help="Refuse a table with a row that has a missing "
                                                      "or non-finite value or repeats the time before it (by default "
                                                      "such rows are dropped, counted and said).")], "read.strict")
-READ_FLAGS = (ANGLES, TIME_UNIT, COLUMNS, STRICT)
+FORCE_UNIT = Flag("force_unit", option_type(str, "Unit of the force columns: N, mN or kN."), "read.force_unit")
+MOMENT_UNIT = Flag("moment_unit", option_type(str, "Unit of the moment columns: Nm, Nmm or mNm."),
+                   "read.moment_unit")
+READ_FLAGS = (ANGLES, TIME_UNIT, FORCE_UNIT, MOMENT_UNIT, COLUMNS, STRICT)
 JOINT_TOPIC = Flag("joint_topic", option_type(str | None, "MCAP topic of the joint states (default: by schema)."),
                    "read.joint_topic")
 WRENCH_TOPIC = Flag("wrench_topic", option_type(str | None, "MCAP topic of the wrench (default: by schema)."),

@@ -265,3 +265,15 @@ def test_split_files_take_a_loggers_names_and_say_when_they_are_swapped(demo, mo
                                       "--wrench-file", str(joints)])
     assert result.exit_code == 2 and "the wrench file, --wrench-file" in result.stderr
     assert "fx, fy, fz" not in result.stderr.split("missing")[0]  # the joint file is not asked for a wrench
+
+
+def test_a_wrench_in_millinewtons_is_said_and_read_with_the_options_named(demo, model, reference, tmp_path):
+    path = tmp_path / "milli.parquet"
+    demo.assign(**{c: demo[c] * 1000.0 for c in AXES}).to_parquet(path)
+    warned = ftcollide.compensate_log(path, model).warnings
+    assert any("`read.force_unit='mN'`" in w and "`read.moment_unit='Nmm'`" in w for w in warned)
+    read = ftcollide.ReadOptions(force_unit="mN", moment_unit="Nmm")
+    points, _ = _points(path, model, ftcollide.RunOptions(read=read, locate=ftcollide.LocateOptions(draws=0)))
+    assert np.abs(points - reference).max() < 1e-3
+    result = CliRunner().invoke(app, ["compensate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "r.parquet")])
+    assert "--force-unit mN" in result.stderr and "--moment-unit Nmm" in result.stderr

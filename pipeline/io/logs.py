@@ -30,6 +30,8 @@ WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 DEFAULT_CHUNK_ROWS = 1 << 17
 ANGLE_UNITS = ("rad", "deg")
 TIME_UNITS = {"s": 1, "ms": 10**3, "us": 10**6, "ns": 10**9}  # unit: its count in a second
+FORCE_UNITS = {"N": 1.0, "mN": 1e-3, "kN": 1e3}  # unit: newtons in one
+MOMENT_UNITS = {"Nm": 1.0, "Nmm": 1e-3, "mNm": 1e-3}  # unit: newton-metres in one
 # A revolute joint may overshoot its limits by this much (rad) before the log is refused.
 LIMIT_SLACK = 0.1
 ABSURD = 1e9  # no joint (rad, m) or sensor (N, N·m) reads a value this large: damaged data, like a NaN
@@ -68,6 +70,8 @@ class ReadOptions:
             (t, q.., optionally dq..), at its own rate.
         time_unit: the unit of a table's time column, ``s``, ``ms``, ``us`` or ``ns`` (integer stamps
             are divided exactly, not through a float of the stamp).
+        force_unit, moment_unit: the wrench's units, ``N``, ``mN`` or ``kN`` and ``Nm``, ``Nmm`` or
+            ``mNm`` (converted to N and N·m).
         strict: refuse a table with a row that has a missing or non-finite value, or repeats the time of the
             row before it (by default such rows are dropped, counted and said).
         columns: ``(role, column)`` pairs (or a mapping) naming the columns of a table for roles
@@ -81,6 +85,8 @@ class ReadOptions:
     joint_delay_s: float = 0.0
     wrench_file: str | Path | None = None
     time_unit: str = "s"
+    force_unit: str = "N"
+    moment_unit: str = "Nm"
     columns: tuple[tuple[str, str], ...] = ()
     strict: bool = False
 
@@ -89,6 +95,10 @@ class ReadOptions:
             raise OptionError("read.angles", f"'rad' or 'deg', got {self.angles!r}")
         if self.time_unit not in TIME_UNITS:
             raise OptionError("read.time_unit", f"one of {', '.join(TIME_UNITS)}, got {self.time_unit!r}")
+        if self.force_unit not in FORCE_UNITS:
+            raise OptionError("read.force_unit", f"one of {', '.join(FORCE_UNITS)}, got {self.force_unit!r}")
+        if self.moment_unit not in MOMENT_UNITS:
+            raise OptionError("read.moment_unit", f"one of {', '.join(MOMENT_UNITS)}, got {self.moment_unit!r}")
         check_number("read.joint_delay_s", self.joint_delay_s, -60.0, 60.0, what="s")
         pairs = self.columns.items() if isinstance(self.columns, Mapping) else self.columns
         try:
@@ -125,6 +135,8 @@ class LogReader:
         self.source = str(self.path)
         self.model = model
         self.angle_scale = math.pi / 180.0 if self.read.angles == "deg" else 1.0
+        f, m = FORCE_UNITS[self.read.force_unit], MOMENT_UNITS[self.read.moment_unit]
+        self.wrench_scale = None if f == m == 1.0 else np.array([f, f, f, m, m, m])[:, None]
         self.angles = self.read.angles
         self.chunk_rows = int(chunk_rows)
         self.kind = self._kind()
@@ -372,6 +384,8 @@ class LogReader:
         dq = np.stack([cols[c] for c in cm.dq]) * scale if cm.dq else None
         ddq = np.stack([cols[c] for c in cm.ddq]) * scale if cm.ddq else None
         wrench = np.stack([cols[c] for c in cm.wrench])
+        if self.wrench_scale is not None:
+            wrench *= self.wrench_scale
         m = self.model  # mimic joints follow their leaders; without any, the arrays pass as they are
         return LogChunk(t, m.expand(q), None if dq is None else m.expand(dq, rates=True),
                         None if ddq is None else m.expand(ddq, rates=True), wrench, first_kept)

@@ -190,7 +190,8 @@ class ScaleFit:
         if any(SCALE_OK[1] < s[k] <= 100 for k in off):
             hints.append("a few times 1 a scaled channel or a model far lighter than the robot (collide calibrate)")
         if any(s[k] > 100 for k in off):
-            hints.append("near 1000 a unit a thousand times too small (mN for N, N·mm for N·m)")
+            hints.append(f"near 1000 a unit a thousand times too small (mN for N: {option('read.force_unit', 'mN')}; "
+                         f"N·mm for N·m: {option('read.moment_unit', 'Nmm')})")
         return (f"the reading follows the model's wrench of the robot's own motion by a scale far from 1 on "
                 f"{axes} (fitted on the log's motion): {'; '.join(hints)}; the residual on those axes is not "
                 "what contacts alone put there")
