@@ -277,3 +277,17 @@ def test_a_wrench_in_millinewtons_is_said_and_read_with_the_options_named(demo, 
     assert np.abs(points - reference).max() < 1e-3
     result = CliRunner().invoke(app, ["compensate", str(path), "-m", str(MODEL), "-o", str(tmp_path / "r.parquet")])
     assert "--force-unit mN" in result.stderr and "--moment-unit Nmm" in result.stderr
+
+
+def test_a_model_file_can_name_the_cells_columns(demo, reference, tmp_path):
+    from ftcollide.robot.modelfile import model_to_dict
+
+    text = (MODEL.read_text(encoding="utf-8").replace('urdf = "aubo_i5.urdf"', f'urdf = "{MODEL.with_suffix(".urdf")}"')
+            + '\n[columns]\nt = "zeit"\nfx = "kraft_1"\n')
+    cell = tmp_path / "cell.toml"
+    cell.write_text(text, encoding="utf-8")
+    robot = ftcollide.load_model(cell)
+    assert dict(robot.columns) == {"t": "zeit", "fx": "kraft_1"} and model_to_dict(robot)["columns"]["t"] == "zeit"
+    path = tmp_path / "odd.csv"
+    demo.rename(columns={"t": "zeit", "fx": "kraft_1"}).to_csv(path, index=False)
+    assert np.abs(_points(path, robot)[0] - reference).max() < 1e-3

@@ -190,7 +190,7 @@ class LogReader:
                                  f"{option('read.joint_topic')} and {option('read.wrench_topic')})")
             if o.wrench_file is not None:  # both files streamed in chunks
                 self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, o.joint_delay_s,
-                                            self.chunk_rows, given=dict(o.columns))
+                                            self.chunk_rows, given=self.given_columns)
             elif self.kind == "bag":
                 from .bags import BagStream
 
@@ -209,10 +209,15 @@ class LogReader:
             self.columns = resolve_columns([*names, *WRENCH_COLUMNS], self.model, self.source)
             return
         self.table = TableFile(self.path)
-        self.columns = resolve_columns(self.table.names, self.model, self.source, dict(self.read.columns))
+        self.columns = resolve_columns(self.table.names, self.model, self.source, self.given_columns)
         self.table.time_column = self.columns.t
         self.table.time_divisor = TIME_UNITS[self.read.time_unit]
         self.table.nulls_as_nan = not self.read.strict  # dropped by `_kept`, counted and said
+
+    @property
+    def given_columns(self) -> dict[str, str]:
+        """The columns named for roles: the model file's ``[columns]``, then ``read.columns`` over them."""
+        return dict(self.model.columns) | dict(self.read.columns)
 
     @property
     def notes(self) -> list[str]:

@@ -182,6 +182,7 @@ class RobotModel:
     sensor: SensorMount
     frames: Mapping[str, tuple[int, np.ndarray]]
     source: str = ""
+    columns: tuple[tuple[str, str], ...] = ()  # (role, column): how the cell's logger names a log's columns
 
     # -- structure ---------------------------------------------------------
     @property

@@ -171,12 +171,22 @@ def _sensor_from_dict(d: Mapping, source: str, place: str) -> SensorMount:
 def load_model_file(path: str | Path) -> RobotModel:
     """Load the project's own model file (TOML or JSON, ``schemas/model.schema.json``).
 
+    A ``[columns]`` table names the log columns of the cell's logger for roles (``t = "stamp"``), as
+    ``--column`` does; the command line's override it.
+
     Raises:
         ModelError: naming the field at fault.
     """
     path = Path(path)
-    source = str(path)
     data = _read_structured(path)
+    columns = data.get("columns", {})
+    if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
+        raise ModelError(str(path), "columns", "a table of role = \"column name\" (t = \"stamp\", fx = \"Fx\")")
+    return dataclasses.replace(_load_model_file(path, data), columns=tuple(sorted(columns.items())))
+
+
+def _load_model_file(path: Path, data: dict) -> RobotModel:
+    source = str(path)
     gravity = _get(data, "gravity", source, "", 3, DEFAULT_GRAVITY)
     sensor = _sensor_from_dict(data["sensor"], source, "sensor") if "sensor" in data else SensorMount()
     kinematics = data.get("kinematics", "urdf")
@@ -268,6 +278,7 @@ def model_to_dict(model: RobotModel) -> dict:
         "sensor": {"xyz": sxyz, "rpy": srpy, "sign": model.sensor.sign},
         "links": [link_dict(b) for b in model.bodies],
         "joints": joints,
+        **({"columns": dict(model.columns)} if model.columns else {}),
     }
 
 
