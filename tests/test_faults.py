@@ -201,7 +201,8 @@ def test_every_command_given_an_impossible_output_says_so_in_one_line(tmp_path, 
 def test_a_run_that_fails_leaves_no_folder_and_a_rerun_no_stale_outputs(tmp_path):
     out = tmp_path / "out"
     bad = ROOT / "tests" / "data" / "bad" / "nan.parquet"
-    one_line(runner.invoke(app, ["run", str(bad), "-m", str(MODEL), "--out", str(out)]), "a finite number")
+    one_line(runner.invoke(app, ["run", str(bad), "-m", str(MODEL), "--out", str(out), "--strict"]),
+             "a finite number")
     assert not out.exists()
     assert runner.invoke(app, ["run", str(DEMO), "-m", str(MODEL), "--out", str(out)]).exit_code == 0
     assert (out / "events.mcap").exists()
