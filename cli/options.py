@@ -143,6 +143,12 @@ WRENCH_TOPIC = Flag("wrench_topic", option_type(str | None, "MCAP topic of the w
 WRENCH_FILE = Flag("wrench_file", option_type(Path | None,
                                               "Separate wrench log (t, fx..mz); LOG is then the joint log."),
                    "read.wrench_file")
+WRENCH_DELAY = Flag(
+    "wrench_delay", option_type(str, "How late the wrench stream is stamped against the joints (s), for logs of "
+                                "two streams (MCAP, bags, --wrench-file); auto: estimated from the robot's own "
+                                "motion and corrected, every time on the joints' clock; 0: stamps as they are.",
+                                metavar="SECONDS|auto"),
+    "read.wrench_delay_s", _auto, _number_or_auto(float, "read.wrench_delay_s", "a lag in seconds"))
 JOINT_DELAY = Flag("joint_delay", option_type(float, "How late the joint timestamps are against the wrench's (s)."),
                    "read.joint_delay_s")
 DERIV_WINDOW = Flag(
@@ -202,12 +208,14 @@ STAGE_FLAGS = (
     JOINT_TOPIC,
     WRENCH_TOPIC,
     JOINT_DELAY,
+    WRENCH_DELAY,
 )
 
 # `locate` and `run` read one log, which may come as two files
 LOG_FLAGS = (*STAGE_FLAGS, WRENCH_FILE)
 # `compensate`: how the log is read and compensated, nothing of detection
-COMPENSATE_FLAGS = (*READ_FLAGS, STAGES, *COMPENSATION_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_FILE)
+COMPENSATE_FLAGS = (*READ_FLAGS, STAGES, *COMPENSATION_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_DELAY,
+                    WRENCH_FILE)
 
 
 def _calibration() -> Any:
@@ -219,7 +227,7 @@ def _calibration() -> Any:
 
 
 # `inspect`: how the log is read
-INSPECT_FLAGS = (*READ_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_FILE)
+INSPECT_FLAGS = (*READ_FLAGS, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_DELAY, WRENCH_FILE)
 
 # `calibrate`: how the logs are read, the derivative filter, the fit
 CALIBRATE_FLAGS = (

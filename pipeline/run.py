@@ -133,6 +133,7 @@ def run_pipeline(
         report = build_report(model, timeline, found, located, source,
                               options.detection, options.locate, start_bias=result.bias,
                               derivatives=result.derivatives)
+        _record_delay(report, result)
         if truth_table is not None:
             report = evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
             result.warnings.extend(report["summary"].get("warnings", []))
@@ -144,6 +145,15 @@ def run_pipeline(
                                         mcap=options.events_mcap,
                                         residual_path=residual_path if options.residual else None)]
     return RunResult(report, result, [out / f.name for f in staged])
+
+
+def _record_delay(report: EventsDocument, result: CompensationResult) -> None:
+    """The wrench stream's lag behind the joints, where the log has two streams: in events.json (``delay``)
+    and its summary (``wrench_delay_s``)."""
+    delay = result.delay
+    if delay and delay.get("source") != "not estimated":
+        report["delay"] = delay
+        report["summary"]["wrench_delay_s"] = delay.get("wrench_delay_s")
 
 
 def locate_input(
@@ -188,6 +198,7 @@ def locate_input(
                           derivatives)
     if stream is not None and stream.result is not None:
         warnings += stream.result.warnings
+        _record_delay(report, stream.result)
     if warnings:
         report["summary"]["warnings"] = warnings
     return report, timeline, detection, located

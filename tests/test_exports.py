@@ -291,3 +291,29 @@ def test_a_model_file_can_name_the_cells_columns(demo, reference, tmp_path):
     path = tmp_path / "odd.csv"
     demo.rename(columns={"t": "zeit", "fx": "kraft_1"}).to_csv(path, index=False)
     assert np.abs(_points(path, robot)[0] - reference).max() < 1e-3
+
+
+@pytest.mark.slow
+def test_a_wrench_stream_stamped_late_is_found_corrected_and_said(model, tmp_path):
+    from mcaplogs import streams_from_columns, write_bag
+    from simlog import moving_recording
+
+    rec, _ = moving_recording(model, 3, 30.0, 10)
+    truth = tmp_path / "truth.csv"
+    pd.DataFrame(rec.truth).to_csv(truth, index=False)
+    joints, wrenches = streams_from_columns(rec.columns, list(model.coordinate_names), joint_every=2)  # 500 Hz
+    on_time = write_bag(tmp_path / "on_time", joints, wrenches, "mcap")
+    late = write_bag(tmp_path / "late", joints, [(t + 0.008, w) for t, w in wrenches], "mcap")
+    options = ftcollide.RunOptions(locate=ftcollide.LocateOptions(draws=0))
+    reference = ftcollide.evaluate(ftcollide.locate(on_time, model, options), truth, model)
+    assert abs(reference.document["delay"]["wrench_delay_s"]) == 0.0  # nothing significant: nothing applied
+    found = ftcollide.evaluate(ftcollide.locate(late, model, options), truth, model)
+    assert found.summary["wrench_delay_s"] == pytest.approx(0.008, abs=5e-4)
+    assert found.summary["recall"] == 1.0 and found.summary["false_alarms"] == 0
+    assert found.summary["distance_error_m"]["median"] <= reference.summary["distance_error_m"]["median"] + 1e-4
+    assert found.summary["latency_s"]["max"] < 1e-3  # onsets on the corrected clock, not 8 ms late
+    assert any("ms behind the joints" in w and "corrected" in w for w in found.summary["warnings"])
+    kept = ftcollide.RunOptions(read=ftcollide.ReadOptions(wrench_delay_s=0.0), locate=ftcollide.LocateOptions(draws=0))
+    as_stamped = ftcollide.evaluate(ftcollide.locate(late, model, kept), truth, model)
+    assert as_stamped.summary["latency_s"]["median"] == pytest.approx(0.008, abs=1e-4)
+    assert as_stamped.summary["distance_error_m"]["median"] > 2 * found.summary["distance_error_m"]["median"]

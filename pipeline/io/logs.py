@@ -65,7 +65,11 @@ class ReadOptions:
     Attributes:
         angles: unit of the joint columns, ``"rad"`` or ``"deg"`` (converted to rad).
         joint_topic, wrench_topic: MCAP topics (found by schema name when None).
-        joint_delay_s: how late the joint timestamps are against the wrench's (s).
+        joint_delay_s: how late the joint timestamps are against the wrench's (s): the joints are moved onto
+            the wrench's clock.
+        wrench_delay_s: how late the wrench stream's stamps are against the joints' (s), for logs of two
+            streams (MCAP, bags, split files): the wrench is moved onto the joints' clock, every output
+            time with it. None: estimated from the robot's own motion (`ftcollide.stages.compensate.delay`).
         wrench_file: a separate wrench log (t, fx..mz); the log given is then the joint log
             (t, q.., optionally dq..), at its own rate.
         time_unit: the unit of a table's time column, ``s``, ``ms``, ``us`` or ``ns`` (integer stamps
@@ -83,6 +87,7 @@ class ReadOptions:
     joint_topic: str | None = None
     wrench_topic: str | None = None
     joint_delay_s: float = 0.0
+    wrench_delay_s: float | None = None
     wrench_file: str | Path | None = None
     time_unit: str = "s"
     force_unit: str = "N"
@@ -100,6 +105,8 @@ class ReadOptions:
         if self.moment_unit not in MOMENT_UNITS:
             raise OptionError("read.moment_unit", f"one of {', '.join(MOMENT_UNITS)}, got {self.moment_unit!r}")
         check_number("read.joint_delay_s", self.joint_delay_s, -60.0, 60.0, what="s")
+        if self.wrench_delay_s is not None:
+            check_number("read.wrench_delay_s", self.wrench_delay_s, -60.0, 60.0, what="s")
         pairs = self.columns.items() if isinstance(self.columns, Mapping) else self.columns
         try:
             pairs = tuple((str(role), str(column)) for role, column in pairs)
@@ -189,14 +196,14 @@ class LogReader:
                                  "MCAP recording carries both streams: give it alone (choose topics with "
                                  f"{option('read.joint_topic')} and {option('read.wrench_topic')})")
             if o.wrench_file is not None:  # both files streamed in chunks
-                self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, o.joint_delay_s,
+                self.mcap_log = SplitStream(self.path, Path(o.wrench_file), self.model, self._joint_shift,
                                             self.chunk_rows, given=self.given_columns)
             elif self.kind == "bag":
                 from .bags import BagStream
 
-                self.mcap_log = BagStream(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
+                self.mcap_log = BagStream(self.path, self.model, o.joint_topic, o.wrench_topic, self._joint_shift)
             else:  # streamed: one group of chunks at a time
-                self.mcap_log = McapStream(self.path, self.model, o.joint_topic, o.wrench_topic, o.joint_delay_s)
+                self.mcap_log = McapStream(self.path, self.model, o.joint_topic, o.wrench_topic, self._joint_shift)
             self._pieces = iter(self.mcap_log)
             self._first_piece = next(self._pieces, None)  # its velocities decide the columns
             if self._first_piece is None:
@@ -213,6 +220,12 @@ class LogReader:
         self.table.time_column = self.columns.t
         self.table.time_divisor = TIME_UNITS[self.read.time_unit]
         self.table.nulls_as_nan = not self.read.strict  # dropped by `_kept`, counted and said
+
+    @property
+    def _joint_shift(self) -> float:
+        """How far the joints' stamps are moved back to meet the wrench's: the joint delay, less the wrench's
+        (the wrench's lag moves the joints forward onto its stamps, then every time back, `_aligned_batches`)."""
+        return self.read.joint_delay_s - (self.read.wrench_delay_s or 0.0)
 
     @property
     def given_columns(self) -> dict[str, str]:
@@ -258,6 +271,7 @@ class LogReader:
         n = self.model.n_coordinates
         assert self._first_piece is not None, "the stream is open"
         with_dq = self._first_piece[2] is not None
+        shift = self.read.wrench_delay_s or 0.0  # every time onto the joints' clock
         held: list[dict[str, np.ndarray]] = []
         count = 0
         pieces = [self._first_piece]
@@ -267,7 +281,7 @@ class LogReader:
             if with_dq and dq is None:
                 raise InputError(self.source, f"near t = {t[0]:.9f} s",
                                  "velocities in every JointState message, as in the first ones")
-            cols = {"t": t} | {f"q{k + 1}": q[k] for k in range(n)}
+            cols = {"t": t - shift} | {f"q{k + 1}": q[k] for k in range(n)}
             if with_dq:
                 cols |= {f"dq{k + 1}": dq[k] for k in range(n)}
             cols |= {c: w[i] for i, c in enumerate(WRENCH_COLUMNS)}

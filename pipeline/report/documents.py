@@ -46,6 +46,9 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
         ]
     if summary.get("derivatives"):
         rows.append(("derivatives", summary["derivatives"]["note"]))
+    if summary.get("wrench_delay_s") is not None:
+        rows.append(("wrench stream's lag behind the joints (corrected)",
+                     f"{1000 * summary['wrench_delay_s']:.2f} ms"))
     rows += [("warning", w) for w in summary.get("warnings", [])]
     return rows
 

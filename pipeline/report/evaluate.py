@@ -281,6 +281,8 @@ def evaluate(report: EventsDocument, truth: Truth, model: RobotModel | None = No
     if report.get("derivatives"):
         summary["derivatives"] = report["derivatives"]
     mismatch = truth_time_warning(truth, *span) if span is not None else None
+    if "wrench_delay_s" in report["summary"]:
+        summary["wrench_delay_s"] = report["summary"]["wrench_delay_s"]
     warnings = [*report["summary"].get("warnings", []), *([mismatch] if mismatch else [])]
     if warnings:
         summary["warnings"] = warnings

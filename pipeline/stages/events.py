@@ -93,6 +93,7 @@ class EventsDocument(TypedDict, total=False):
     thresholds: dict[str, float]
     geometry: dict[str, Any]
     baseline: dict[str, Any]
+    delay: dict[str, Any]
     events: list[EventRecord]
     summary: dict[str, Any]
 

@@ -30,6 +30,7 @@ from numba import njit
 
 from ...atomic import refuse_overwriting_inputs
 from ...contract import STAGES
+from ...errors import option
 from ...io.columns import beyond_note
 from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, ReadOptions
 from ...io.residual import GROUP_ROWS, ResidualWriter, model_record, residual_columns, residual_metadata
@@ -37,6 +38,7 @@ from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
 from .checks import OffsetFit, ScaleFit
+from .delay import estimate_wrench_delay
 from .options import CompensationOptions
 from .pieces import PIECE_ROWS, PieceCompensator, ReadAhead, compensated_pieces
 from .results import CompensatedPiece, CompensationResult, StageStats, Timings
@@ -103,6 +105,7 @@ def _first_seconds(chunks: Iterable[LogChunk], seconds: float) -> list[LogChunk]
     return head
 
 
+LAG_WARN_S = 1e-3  # a wrench stream estimated to lag by more than this is warned of (it is corrected either way)
 REPLAY_ROWS = 1 << 19  # samples read while tuning that are kept for the main pass instead of read again
 READ_AHEAD = 2  # chunks read ahead of the main pass (two: the tuning takes as long as reading one or two)
 
@@ -161,6 +164,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
         self._reader: LogReader | None = None  # the file's reader, open from the tuning to the end
         self._recorder: _Recorder | None = None
         self._ahead: ReadAhead | None = None  # reading on from the tuning
+        self._stretch: dict | None = None  # the stretch of motion the filter was tuned on
+        self.delay: dict = {}  # the wrench stream's lag behind the joints: applied, and how it was found
 
     def _tuning(self):
         """The derivative filter for this log, and the chunks to read when they come from memory.
@@ -176,13 +181,21 @@ class CompensationStream(Iterable[CompensatedPiece]):
             reader = self._reader = LogReader(self.path, self.model, self.read, self.chunk_rows)
             reader.open()
             recorder = self._recorder = _Recorder(reader, REPLAY_ROWS)
+            assert reader.columns is not None  # the reader is open
             logged = reader.columns.dq is not None and reader.columns.ddq is not None
+            self._stretch = None
             if logged or d.fixed:
-                self.head = _first_seconds(recorder, keep_s)
+                if self.read.wrench_delay_s is None and reader.mcap_log is not None:  # a stretch to fit the lag on
+                    self.head, self._stretch = motion_stretch(recorder, keep_s=keep_s)
+                    self._signed(self._stretch)
+                else:
+                    self.head = _first_seconds(recorder, keep_s)
                 self._read_on(recorder)
                 return fixed_tuning(d, logged=logged), None
             self.head, stretch = motion_stretch(recorder, keep_s=keep_s)
+            self._stretch = self._signed(stretch)
             self._read_on(recorder)  # the log is read on while the filter is tuned and the bias estimated
+            return tune_derivatives(self.model, stretch, d), None
         else:
             it = iter(self.path)
             first = next(it)
@@ -195,6 +208,41 @@ class CompensationStream(Iterable[CompensatedPiece]):
         if stretch is not None:
             stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
         return tune_derivatives(self.model, stretch, d), chunks
+
+    def _signed(self, stretch: dict | None) -> dict | None:
+        """The stretch's reading in the contract's sign (in place)."""
+        if stretch is not None:
+            stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
+        return stretch
+
+    def _delay(self):
+        """Tune on the log, estimating the wrench stream's lag behind the joints first where there are two
+        streams (MCAP, bags, split files) and ``read.wrench_delay_s`` is None; the log is read again on the
+        corrected clock when the lag is significant (twice at most: the second pass refines the first)."""
+        tuning, chunks = self._tuning()
+        self.delay = {"wrench_delay_s": self.read.wrench_delay_s or 0.0,
+                      "source": "given" if self.read.wrench_delay_s is not None else "not estimated"}
+        if not isinstance(self.path, str | Path) or self.read.wrench_delay_s is not None \
+                or self._reader is None or self._reader.mcap_log is None:
+            return tuning, chunks
+        applied, fit = 0.0, None
+        for _ in range(2):
+            fit = estimate_wrench_delay(self.model, self._stretch, tuning.options, self.options)
+            if fit is None or not fit.significant:
+                break
+            applied += fit.delay_s
+            self._abandon()
+            self.read = replace(self.read, wrench_delay_s=applied)
+            tuning, chunks = self._tuning()
+        self.read = replace(self.read, wrench_delay_s=applied)  # the main pass and the bias read so too
+        if fit is None and applied == 0.0:
+            self.delay = {"wrench_delay_s": 0.0, "source": "too little motion to estimate it"}
+        else:
+            self.delay = {"wrench_delay_s": applied, "source": "estimated from the robot's own motion",
+                          "last_fit_s": None if fit is None else fit.delay_s,
+                          "std_s": None if fit is None else fit.std_s,
+                          "samples": None if fit is None else fit.samples}
+        return tuning, chunks
 
     def _read_on(self, recorder: _Recorder) -> None:
         """Go on reading the log, on a background thread, from where the tuning stopped."""
@@ -227,7 +275,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         timings = self.timings = Timings()
         began = time.perf_counter()
         try:
-            self.tuning, chunks = self._tuning()
+            self.tuning, chunks = self._delay()
         except BaseException:
             self._abandon()
             raise
@@ -311,9 +359,15 @@ class CompensationStream(Iterable[CompensatedPiece]):
         scale_warning = None if scales is None else scales.warning()
         if scale_warning is not None:
             warnings.append(scale_warning)
+        lag = self.delay.get("wrench_delay_s") or 0.0
+        if self.delay.get("source", "").startswith("estimated") and abs(lag) > LAG_WARN_S:
+            warnings.append(f"the wrench stream is stamped {1000 * lag:.2f} ms behind the joints (estimated from the "
+                            f"robot's own motion, ± {1000 * (self.delay.get('std_s') or 0.0):.2f} ms): corrected, "
+                            f"every time on the joints' clock; {option('read.wrench_delay_s', 0.0)} keeps the stamps "
+                            "as they are")
         timings.wall = time.perf_counter() - began
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
-                                         notes=notes, columns=columns,
+                                         notes=notes, columns=columns, delay=dict(self.delay),
                                          derivatives=self.tuning.as_dict(), timings=timings,
                                          sensor_offset=None if offsets is None else offsets.solve(),
                                          axis_scale=None if scales is None else
