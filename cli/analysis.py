@@ -121,7 +121,8 @@ def locate(
         return
     table = Table(title=f"{len(report['events'])} events — thresholds on {report['thresholds']['on_n']:.2f} N, "
                   f"off {report['thresholds']['off_n']:.2f} N", title_justify="left")
-    notes = [e["reason"] or (f"missed by {1000 * e['line_miss']:.1f} mm" if e["line_miss"] else "")
+    notes = [(e["reason"] or (f"missed by {1000 * e['line_miss']:.1f} mm" if e["line_miss"] else ""))
+             + (f" saturated: {', '.join(e['saturation']['axes'])}" if e.get("saturated") else "")
              for e in report["events"]]
     for col in ("id", "onset s", "peak N", "link", "case", "point in B [m]", "1σ mm"):
         table.add_column(col, no_wrap=True)

@@ -27,7 +27,7 @@ from .robot.model import RobotModel
 from .stages.baseline import BaselineOptions
 from .stages.compensate import CompensationOptions, CompensationResult, CompensationStream
 from .stages.detect import Detection, DetectionOptions
-from .stages.events import EventsDocument, build_report
+from .stages.events import EventsDocument, build_report, mark_saturation
 from .stages.locate import Located, LocateOptions
 from .stages.stream import Timeline, residual_chunks, stream_events
 
@@ -134,6 +134,7 @@ def run_pipeline(
                               options.detection, options.locate, start_bias=result.bias,
                               derivatives=result.derivatives)
         _record_delay(report, result)
+        mark_saturation(report, result.saturation)
         if truth_table is not None:
             report = evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
             result.warnings.extend(report["summary"].get("warnings", []))
@@ -199,6 +200,7 @@ def locate_input(
     if stream is not None and stream.result is not None:
         warnings += stream.result.warnings
         _record_delay(report, stream.result)
+    mark_saturation(report, stream.result.saturation if stream is not None and stream.result is not None else None)
     if warnings:
         report["summary"]["warnings"] = warnings
     return report, timeline, detection, located

@@ -317,3 +317,23 @@ def test_a_wrench_stream_stamped_late_is_found_corrected_and_said(model, tmp_pat
     as_stamped = ftcollide.evaluate(ftcollide.locate(late, model, kept), truth, model)
     assert as_stamped.summary["latency_s"]["median"] == pytest.approx(0.008, abs=1e-4)
     assert as_stamped.summary["distance_error_m"]["median"] > 2 * found.summary["distance_error_m"]["median"]
+
+
+def test_an_event_during_which_a_channel_sat_at_the_sensors_range_is_flagged_saturated(demo, tmp_path):
+    """fx clipped at a stated ±40 N range: only e3 (55.8 N on fx in the demo) sat there."""
+    clipped = tmp_path / "clipped.parquet"
+    demo.assign(fx=demo["fx"].clip(-40.0, 40.0)).to_parquet(clipped)
+    text = MODEL.read_text(encoding="utf-8").replace('urdf = "aubo_i5.urdf"', f'urdf = "{MODEL.with_suffix(".urdf")}"')
+    text = text.replace("sign = 1", "sign = 1\nrange = [40.0, 400.0, 800.0, 40.0, 40.0, 40.0]")
+    cell = tmp_path / "cell.toml"
+    cell.write_text(text, encoding="utf-8")
+    robot = ftcollide.load_model(cell)
+    assert robot.sensor.range == (40.0, 400.0, 800.0, 40.0, 40.0, 40.0)
+    events = ftcollide.locate(clipped, robot, ftcollide.RunOptions(locate=ftcollide.LocateOptions(draws=0)))
+    flags = {e.id: e.record["saturated"] for e in events}
+    assert flags == {"e1": False, "e2": False, "e3": True, "e4": False}
+    [e3] = [e for e in events if e.id == "e3"]
+    assert e3.record["saturation"]["axes"] == ["fx"] and 0 < e3.record["saturation"]["duration_s"] < 0.4
+    unstated = ftcollide.locate(clipped, ftcollide.load_model(MODEL),
+                                ftcollide.RunOptions(locate=ftcollide.LocateOptions(draws=0)))
+    assert all(e.record["saturated"] is False for e in unstated)  # no range stated: nothing can be told

@@ -161,6 +161,7 @@ def test_report_links_match_the_link_frame_point(model, tmp_path):
     report, timeline, detection, located = locate_input(log, model, options)
     again = build_report(model, timeline, detection, located, report["source"], DetectionOptions(threshold_n=2.0),
                          LocateOptions(draws=0), report["baseline"]["start_bias"], report["derivatives"])
+    assert all(e.pop("saturated") is False for e in report["events"])  # marked from the reading, after the build
     assert again == report
     for e in report["events"]:
         b = model.body_index(e["link"])

@@ -156,10 +156,13 @@ class SensorMount:
     T_B_S: np.ndarray = field(default_factory=lambda: frozen(np.eye(4)))
     sign: int = 1
     stated: bool = False
+    range: tuple[float, ...] | None = None  # per axis fx..mz (N, N·m): the sensor reads no more; None: not known
 
     @classmethod
-    def from_pose(cls, xyz: Sequence[float], rpy: Sequence[float], sign: int = 1) -> SensorMount:
-        return cls(T_B_S=frozen(transform_xyz_rpy(xyz, rpy)), sign=sign, stated=True)
+    def from_pose(cls, xyz: Sequence[float], rpy: Sequence[float], sign: int = 1,
+                  range: Sequence[float] | None = None) -> SensorMount:  # noqa: A002 - the sensor's word
+        return cls(T_B_S=frozen(transform_xyz_rpy(xyz, rpy)), sign=sign, stated=True,
+                   range=None if range is None else tuple(float(v) for v in range))
 
 
 @dataclass(frozen=True, eq=False)

@@ -164,8 +164,13 @@ def _sensor_from_dict(d: Mapping, source: str, place: str) -> SensorMount:
     sign = d.get("sign", 1)
     if sign not in (1, -1):
         raise ModelError(source, f"{place} sign", f"+1 or -1, got {sign!r}")
+    span = d.get("range")
+    if span is not None:
+        span = _get(d, "range", source, place, 6)
+        if min(span) <= 0:
+            raise ModelError(source, f"{place} range", "six positive limits fx fy fz mx my mz (N, N·m)")
     return SensorMount.from_pose(_get(d, "xyz", source, place, 3, (0, 0, 0)),
-                                 _get(d, "rpy", source, place, 3, (0, 0, 0)), int(sign))
+                                 _get(d, "rpy", source, place, 3, (0, 0, 0)), int(sign), span)
 
 
 def load_model_file(path: str | Path) -> RobotModel:
@@ -275,7 +280,8 @@ def model_to_dict(model: RobotModel) -> dict:
         "name": model.name,
         "kinematics": "urdf",
         "gravity": [float(v) for v in model.gravity],
-        "sensor": {"xyz": sxyz, "rpy": srpy, "sign": model.sensor.sign},
+        "sensor": {"xyz": sxyz, "rpy": srpy, "sign": model.sensor.sign,
+                   **({"range": list(model.sensor.range)} if model.sensor.range is not None else {})},
         "links": [link_dict(b) for b in model.bodies],
         "joints": joints,
         **({"columns": dict(model.columns)} if model.columns else {}),

@@ -66,6 +66,8 @@ class EventRecord(_EventRequired, total=False):
     """
 
     t_alarm: float | None
+    saturated: bool | None
+    saturation: dict[str, Any]
     truth_id: str | int | None
     abs_error: Vector | None
     rel_error: list[float | None] | None
@@ -208,11 +210,29 @@ def _options(opts) -> dict:
 
 VECTOR_FIELDS = ("force", "moment", "point", "point_link", "normal", "abs_error")
 CSV_FIELDS = ("id", "t_onset", "t_peak", "t_end", "t_alarm", "duration_s", "peak_force", "force", "moment", "pitch",
-              "samples", "link", "case", "point", "point_link", "normal", "line_miss", "uncertainty_m", "reason")
+              "samples", "link", "case", "point", "point_link", "normal", "line_miss", "uncertainty_m", "reason",
+              "saturated")
 
 
 TRUTH_FIELDS = ("truth_id", "distance_error", "abs_error", "latency_s", "alarm_latency_s", "on_true_link",
                 "force_error_n", "force_direction_error_deg")
+
+
+def mark_saturation(report: EventsDocument, intervals: list[tuple[int, float, float]] | None) -> None:
+    """Give every event ``saturated`` (and ``saturation``: which axes, for how long) from the stretches a
+    channel of the reading sat at the sensor's range (`ftcollide.stages.compensate.checks.SaturationTracker`);
+    None: not known."""
+    for e in report["events"]:
+        if intervals is None:
+            e["saturated"] = None
+            continue
+        hits = [(a, max(t0, e["t_onset"]), min(t1, e["t_end"])) for a, t0, t1 in intervals
+                if t0 <= e["t_end"] and t1 >= e["t_onset"]]
+        e["saturated"] = bool(hits)
+        if hits:
+            e["saturation"] = {"axes": [WRENCH_COLUMNS[a] for a in sorted({a for a, _, _ in hits})],
+                               "duration_s": float(sum(t1 - t0 for _, t0, t1 in hits)),
+                               "note": "the wrench was clipped: its point and force are degraded"}
 
 
 def flat_rows(report: EventsDocument) -> tuple[list[str], list[list[Any]]]:

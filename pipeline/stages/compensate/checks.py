@@ -197,3 +197,49 @@ class ScaleFit:
                 "what contacts alone put there")
 
 
+CLIP_TOLERANCE = 1e-6  # relative: a reading this near the stated range is at it
+
+
+class SaturationTracker:
+    """Where a channel of the reading sat at the sensor's range (``sensor.range``, as the model or the
+    command line states it), folded in chunk by chunk; `intervals` at the end.
+
+    Without a stated range nothing is flagged: a flat top at a log's extreme is what a clipped channel
+    shows, but also the top level of a quantized reading's hardest push, and every plateau of a
+    noise-free one, so it cannot tell clipping on its own.
+    """
+
+    def __init__(self, stated: tuple[float, ...] | None) -> None:
+        self.limit = None if stated is None else np.asarray(stated, dtype=float) * (1.0 - CLIP_TOLERANCE)
+        self.runs: list[tuple[int, float, float]] = []
+        self._open: list[list[float] | None] = [None] * 6  # a stretch at the range still open at a chunk's end
+
+    def add(self, t: np.ndarray, reading: np.ndarray) -> None:
+        if self.limit is None or not t.size:
+            return
+        for a in range(6):
+            at = np.abs(reading[a]) >= self.limit[a]
+            edges = np.flatnonzero(np.diff(np.r_[0, at.astype(np.int8), 0]))
+            still = self._open[a]
+            if still is not None and not at[0]:
+                self.runs.append((a, still[0], still[1]))
+                still = None
+            for lo, hi in zip(edges[0::2], edges[1::2], strict=True):
+                span = [float(t[lo]), float(t[hi - 1])]
+                if still is not None and lo == 0:
+                    span[0] = still[0]
+                    still = None
+                if hi == t.size:
+                    still = span  # it may go on in the next chunk
+                else:
+                    self.runs.append((a, span[0], span[1]))
+            self._open[a] = still
+
+    def intervals(self) -> list[tuple[int, float, float]]:
+        """``(axis, t_start, t_end)`` of every stretch a channel sat at the range."""
+        for a in range(6):
+            still = self._open[a]
+            if still is not None:
+                self.runs.append((a, still[0], still[1]))
+                self._open[a] = None
+        return sorted(self.runs, key=lambda r: r[1])

@@ -94,6 +94,7 @@ class CompensationResult:
     warnings: list[str]
     notes: list[str] = field(default_factory=list)  # how the log was read: columns by alias, rows skipped
     columns: dict[str, str] = field(default_factory=dict)  # role -> column, where a column's name is not canonical
+    saturation: list[tuple[int, float, float]] = field(default_factory=list)  # (axis, t0, t1) at the range
     delay: dict[str, Any] = field(default_factory=dict)  # the wrench stream's lag behind the joints (s), and its source
     derivatives: dict[str, Any] = field(default_factory=dict)  # the filter used and how it was chosen (`Tuning`)
     timings: Timings = field(default_factory=Timings)

@@ -37,7 +37,7 @@ from ...io.residual import GROUP_ROWS, ResidualWriter, model_record, residual_co
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
-from .checks import OffsetFit, ScaleFit
+from .checks import OffsetFit, SaturationTracker, ScaleFit
 from .delay import estimate_wrench_delay
 from .options import CompensationOptions
 from .pieces import PIECE_ROWS, PieceCompensator, ReadAhead, compensated_pieces
@@ -285,6 +285,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         warnings: list[str] = []
         offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
         scales = ScaleFit() if {"gravity", "inertia"} <= set(stages) else None
+        saturation = SaturationTracker(model.sensor.range)
         if "bias" in stages:
             if options.bias is None and not isinstance(self.path, str | Path):
                 raise ValueError("a stream of chunks needs a given bias (options.bias) or no bias stage")
@@ -327,6 +328,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 t_end = float(t[-1])
                 start = stats.count
                 stats.count += len(t)
+                saturation.add(t, reading)
                 residual = reading  # a new array (`PieceCompensator.predict`): subtracted from in place
                 parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
                 _subtract_stages(residual, bias, grav, iner, "bias" in stages, "gravity" in stages,
@@ -368,6 +370,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         timings.wall = time.perf_counter() - began
         self.result = CompensationResult(stats.count, t_start, t_end, bias, bias_source, estimated, stats, warnings,
                                          notes=notes, columns=columns, delay=dict(self.delay),
+                                         saturation=saturation.intervals(),
                                          derivatives=self.tuning.as_dict(), timings=timings,
                                          sensor_offset=None if offsets is None else offsets.solve(),
                                          axis_scale=None if scales is None else
