@@ -123,13 +123,34 @@ def test_mcap_output_replays_residual_events_and_markers_each_valid_against_its_
             names[channel.topic] = schema.name
             spec = json.loads(schema.data)
             assert spec["title"] == schema.name and spec["type"] == "object" and spec["required"]  # a real schema
+            assert _arrays_without_items(spec) == []  # a viewer's parser needs every array's items
             if channel.topic != "/collide/residual" or counts[channel.topic] <= 200:
                 jsonschema.validate(json.loads(message.data), spec)
             if channel.topic == "/collide/markers":
                 assert {e["frame_id"] for e in json.loads(message.data)["entities"]} == {root}
+            if channel.topic == "/collide/events":
+                assert "None" not in json.loads(message.data)["metadata"].values()
     assert counts == {"/collide/residual": 10_000, "/collide/events": 4, "/collide/markers": 4}
     assert names == {"/collide/residual": "collide.WrenchStamped", "/collide/events": "collide.Event",
                      "/collide/markers": "foxglove.SceneUpdate"}
+
+
+def _arrays_without_items(spec, at: str = "") -> list[str]:
+    found = [at] if isinstance(spec, dict) and spec.get("type") == "array" and "items" not in spec else []
+    if isinstance(spec, dict):
+        for k, v in spec.items():
+            found += _arrays_without_items(v, f"{at}/{k}")
+    return found
+
+
+def test_markers_carry_foxglove_s_published_scene_update_schema():
+    from ftcollide.report.mcap_schemas import SCENE_UPDATE
+
+    assert SCENE_UPDATE["title"] == "foxglove.SceneUpdate" and "foxglove-sdk" in SCENE_UPDATE["$comment"]
+    entity = SCENE_UPDATE["properties"]["entities"]["items"]
+    primitives = {"arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"}
+    assert primitives <= set(entity["required"])
+    assert _arrays_without_items(SCENE_UPDATE) == []
 
 
 def test_annotations_have_start_end_label(run_dir):

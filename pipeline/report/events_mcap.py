@@ -65,7 +65,9 @@ def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, m
                 w.add_message(ch_w, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
         for e in report["events"]:
             ns = int(round(e["t_onset"] * 1e9))
-            meta = {k: str(e.get(k)) for k in ("id", "link", "case", "peak_force", "truth_id", "distance_error")}
+            meta = {k: str(e[k]) for k in ("id", "link", "case", "peak_force", "truth_id",
+                                           "distance_error")
+                    if e.get(k) is not None}  # a field without a value is left out, not written "None"
             w.add_message(ch_e, log_time=ns, publish_time=ns, data=json.dumps(
                 {"start": _stamp(e["t_onset"]), "end": _stamp(e["t_end"]), "metadata": meta}).encode())
             if e["point"] is None:
