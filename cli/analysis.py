@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, cast
+from typing import TYPE_CHECKING, Annotated, cast
 
 import typer
 from rich.table import Table
 
-from ftcollide.stages.events import EventsDocument
-
 from .app import app, err, log_progress, note, out, progress_bar, user_errors, warn, warn_later
+
+if TYPE_CHECKING:
+    from ftcollide.stages.events import EventsDocument
+
 from .options import (
     COMPENSATE_FLAGS,
     LOG_FLAGS,
@@ -297,7 +299,7 @@ def _read_events(path: Path) -> EventsDocument:
         missing = [k for k in required if not isinstance(e, dict) or k not in e]
         if missing:
             raise InputError(path, f"events[{i}]", f"an event with {', '.join(missing)}")
-    return cast(EventsDocument, doc)  # checked above: the fields the report reads
+    return cast("EventsDocument", doc)  # checked above: the fields the report reads
 
 
 def _print_summary(report: EventsDocument) -> None:

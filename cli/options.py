@@ -20,13 +20,15 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from ftcollide.io.logs import ReadOptions
-from ftcollide.run import RunOptions
-from ftcollide.stages.baseline import BaselineOptions
-from ftcollide.stages.compensate import CompensationOptions
-from ftcollide.stages.derivatives import DerivativeOptions
-from ftcollide.stages.detect import DetectionOptions
-from ftcollide.stages.locate import LocateOptions
+from ftcollide.io.options import ReadOptions
+from ftcollide.options import RunOptions
+from ftcollide.stages.options import (
+    BaselineOptions,
+    CompensationOptions,
+    DerivativeOptions,
+    DetectionOptions,
+    LocateOptions,
+)
 
 if TYPE_CHECKING:
     from ftcollide.robot.model import RobotModel
@@ -221,7 +223,7 @@ COMPENSATE_FLAGS = (*READ_FLAGS, STAGES, *COMPENSATION_FLAGS, JOINT_TOPIC, WRENC
 def _calibration() -> Any:
     from types import SimpleNamespace
 
-    from ftcollide.stages.identify import CalibrationOptions
+    from ftcollide.stages.options import CalibrationOptions
 
     return SimpleNamespace(calibration=CalibrationOptions())
 

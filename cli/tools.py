@@ -144,7 +144,7 @@ def calibrate(
 def _excitation():
     from types import SimpleNamespace
 
-    from ftcollide.sim.simulate import ExcitationOptions
+    from ftcollide.sim.options import ExcitationOptions
 
     return SimpleNamespace(excitation=ExcitationOptions())
 

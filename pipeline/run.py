@@ -11,24 +11,24 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Generator, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .atomic import refuse_overwriting_inputs, staged_folder
-from .io.logs import DEFAULT_CHUNK_ROWS, ReadOptions
+from .io.logs import DEFAULT_CHUNK_ROWS
 from .io.residual import ResidualWriter, is_residual_table, model_mismatch, table_bias, table_derivatives
+from .options import RunOptions
 from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
 from .report.records import Events
 from .robot.model import RobotModel
-from .stages.baseline import BaselineOptions
-from .stages.compensate import CompensationOptions, CompensationResult, CompensationStream
-from .stages.detect import Detection, DetectionOptions
+from .stages.compensate import CompensationResult, CompensationStream
+from .stages.detect import Detection
 from .stages.events import EventsDocument, build_report, mark_saturation
-from .stages.locate import Located, LocateOptions
+from .stages.locate import Located
 from .stages.stream import Timeline, residual_chunks, stream_events
 
 RUN_OUTPUTS = ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
@@ -37,30 +37,6 @@ RUN_OUTPUTS = ("residual.parquet", "events.json", "events.csv", "summary.json", 
 Chunk = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]  # t, q, residual, dq, ddq
 
 
-@dataclass(frozen=True)
-class RunOptions:
-    """Every option of a run: how the log is read, each stage's options, and which outputs are written.
-
-    Attributes:
-        read: the joint columns' unit and separate streams (`ReadOptions`).
-        compensation: stages, bias, derivative filter, kernel threads (`CompensationOptions`).
-        detection: thresholds and noise (`DetectionOptions`).
-        locate: contact kind, plateau, uncertainty draws (`LocateOptions`).
-        baseline: the sensor's drift, steps and payloads (`BaselineOptions`).
-        residual: write ``residual.parquet`` (on a day-long log the largest output by far;
-            events.mcap then has no residual channel).
-        stage_columns: add each stage's prediction to it (`ftcollide.io.residual.residual_columns`).
-        events_mcap: write ``events.mcap`` (the residual, events and markers for Foxglove).
-    """
-
-    read: ReadOptions = field(default_factory=ReadOptions)
-    compensation: CompensationOptions = field(default_factory=CompensationOptions)
-    detection: DetectionOptions = field(default_factory=DetectionOptions)
-    locate: LocateOptions = field(default_factory=LocateOptions)
-    baseline: BaselineOptions = field(default_factory=BaselineOptions)
-    residual: bool = True
-    stage_columns: bool = False
-    events_mcap: bool = True
 
 
 @dataclass

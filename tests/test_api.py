@@ -116,3 +116,10 @@ def test_the_wheel_installs_one_distinctively_named_package(tmp_path):
     entry = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith("entry_points.txt"))).decode()
     assert "collide = ftcollide.cli.main:run" in entry
 
+
+
+def test_the_command_line_starts_without_importing_any_stage():
+    code = ("import sys, ftcollide.cli.main; heavy = ('numba', 'scipy', 'pyarrow', 'matplotlib', 'ftcollide.run', "
+            "'ftcollide.stages.detect', 'ftcollide.stages.compensate'); print([m for m in heavy if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"  # its flags' defaults come from the light option modules

@@ -28,7 +28,7 @@ ALLOWED = {
     "facade": {"ground", "robot", "io", "stages", "report", "sim", "top"},
     "cli": {"ground", "robot", "io", "stages", "report", "sim", "top", "facade"},
 }
-TOP = ("run", "batch", "api")
+TOP = ("run", "batch", "api", "options")
 
 
 def module_name(path: Path, root: Path = ROOT) -> str:

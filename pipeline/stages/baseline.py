@@ -46,8 +46,8 @@ import numpy as np
 from numba import njit
 
 from ..robot.model import RobotModel
+from .options import BASELINE_MODES, BaselineOptions  # noqa: F401  (the stage's own options)
 
-BASELINE_MODES = ("track", "constant")
 STEADY_K = 3.0  # a stretch is steady when its per-axis scatter is within this many σ
 PAYLOAD_FIT_K = 3.0  # a payload explains a stretch when the fit's per-axis RMS is within this many σ
 PAYLOAD_MIN_MOTION_RAD = 0.1  # the arm must move this much within the stretch for a payload to be told apart
@@ -56,36 +56,6 @@ FIT_SAMPLES = 4000  # samples of a stretch the payload is fitted on (evenly spre
 PAYLOAD_MIN_INLIERS = 0.8  # share of a stretch's samples the payload fit must explain (the rest: contacts)
 
 
-@dataclass(frozen=True)
-class BaselineOptions:
-    """How the baseline is followed.
-
-    Attributes:
-        mode: ``"track"`` (follow the drift, tell steps and payloads from contacts) or ``"constant"``
-            (the bias of the start holds for the whole log).
-        tau_s: time constant of the tracking average.
-        k: the contact-free band, in noise σ of the force and moment norms.
-        hold_s: how long the residual must be back inside the band before it feeds the average again.
-        max_contact_s: a stretch outside the band this long is looked at as a step or a payload.
-        payload_link: the link a payload rides on (default: the last revolute joint's child).
-    """
-
-    mode: str = "track"
-    tau_s: float = 2.0
-    k: float = 3.0
-    hold_s: float = 0.25
-    max_contact_s: float = 10.0
-    payload_link: str | None = None
-
-    def __post_init__(self) -> None:
-        from ..errors import OptionError, check_number
-
-        if self.mode not in BASELINE_MODES:
-            raise OptionError("baseline.mode", f"one of {', '.join(BASELINE_MODES)}, got {self.mode!r}")
-        for name, value in (("baseline.tau_s", self.tau_s), ("baseline.max_contact_s", self.max_contact_s),
-                            ("baseline.hold_s", self.hold_s)):
-            check_number(name, value, 0.0, above=True, what="s")
-        check_number("baseline.k", self.k, 0.0, above=True)
 
 
 @njit(cache=True)

@@ -26,62 +26,18 @@ order suit a log is measured on the log itself (`ftcollide.stages.tuning`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial import legendre
 
 from .fir import correlate_two, weigh_windows
+from .options import MAX_WINDOW_S, DerivativeOptions  # noqa: F401  (DerivativeOptions: the stage's own)
 
 UNIFORM_TOLERANCE = 1e-3
 GAP_FACTOR = 5.0  # a step longer than this many nominal periods is a gap: no filter spans it
-MAX_WINDOW_S = 60.0
 
 
-@dataclass(frozen=True)
-class DerivativeOptions:
-    """Window (s) and polynomial order of the Savitzky–Golay fit; None where the log is to choose.
-
-    Attributes:
-        window_s: the fit's span (s); None: tuned on the log (`ftcollide.stages.tuning`).
-        order: the polynomial's order; None: tuned on the log.
-        causal: fit on past samples only and evaluate at the newest one (no look-ahead).
-    """
-
-    window_s: float | None = None
-    order: int | None = None
-    causal: bool = False
-
-    def __post_init__(self) -> None:
-        from ..errors import check_number
-
-        if self.window_s is not None:
-            check_number("derivatives.window_s", self.window_s, 0.0, MAX_WINDOW_S, above=True, what="s")
-        if self.order is not None:
-            check_number("derivatives.order", self.order, 2, 9, integer=True, what="ddq needs a quadratic at least")
-
-    @property
-    def fixed(self) -> bool:
-        """Whether both the window and the order are given (nothing to tune)."""
-        return self.window_s is not None and self.order is not None
-
-    def half_width(self, dt: float) -> int:
-        """Half the window in samples for a sample period ``dt`` (at least ``order``-wide).
-
-        Raises:
-            ValueError: the window or the order is still to be tuned.
-        """
-        if self.window_s is None or self.order is None:
-            raise ValueError("the derivative window and order are tuned first (ftcollide.stages.tuning)")
-        # the small offset keeps a window of exactly 2h+0.5 samples from flipping with round-off
-        h = int(np.floor(0.5 * self.window_s / dt + 0.5 + 1e-9))
-        return max(h, (self.order + 2) // 2)
-
-    def describe(self) -> str:
-        """``"Savitzky-Golay, 0.05 s, order 3"`` (with ``causal`` when it is)."""
-        kind = "causal Savitzky-Golay" if self.causal else "Savitzky-Golay"
-        return f"{kind}, {self.window_s:g} s, order {self.order}"
 
 
 DEFAULT = DerivativeOptions(0.05, 3)  # the fixed setting of earlier versions, and the fallback of tuning

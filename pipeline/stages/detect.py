@@ -22,62 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, OptionError, check_number, option
+from ..errors import InputError, option
 from ..io.logs import PERIOD_SAMPLES, time_unit_hint
-
-
-@dataclass(frozen=True)
-class DetectionOptions:
-    """How events are found.
-
-    Attributes:
-        threshold_n: absolute on-level of ``|f|`` (N); automatic (``k_on σ_F``) when None.
-        threshold_off_n: absolute off-level (N); ``k_off σ_F``, or half the on-level, when None.
-        k_on, k_off: the automatic levels in units of the force noise ``σ_F``.
-        band_k: the noise band the onset is refined back to, in units of ``σ_F``.
-        moment_threshold_nm: also trigger on the moment norm above this (N·m).
-        min_duration_s: least time above the on-level for an event.
-        merge_gap_s: runs closer than this are one event.
-        quiet_window_s: contact-free window at the start where noise is measured.
-        noise: per-axis noise σ (fx..mz; N, N·m) when known; measured when None.
-    """
-
-    threshold_n: float | None = None
-    threshold_off_n: float | None = None
-    k_on: float = 8.0
-    k_off: float = 4.0
-    band_k: float = 2.5
-    moment_threshold_nm: float | None = None
-    min_duration_s: float = 0.005
-    merge_gap_s: float = 0.05
-    quiet_window_s: float = 0.5
-    noise: tuple[float, ...] | None = None
-
-    def __post_init__(self) -> None:
-        if self.threshold_n is not None:
-            check_number("detection.threshold_n", self.threshold_n, 0.0, above=True, what="N")
-        if self.threshold_off_n is not None:
-            check_number("detection.threshold_off_n", self.threshold_off_n, 0.0, above=True, what="N")
-            on = self.threshold_n
-            if on is not None and self.threshold_off_n > on:
-                raise OptionError("detection.threshold_off_n", "an off-level at most the on-level "
-                                  f"{option('detection.threshold_n')} {on:g} N, got {self.threshold_off_n:g} N")
-        check_number("detection.k_on", self.k_on, 0.0, above=True)
-        check_number("detection.k_off", self.k_off, 0.0, above=True)
-        if self.k_off > self.k_on:
-            raise OptionError("detection.k_off",
-                              f"at most {option('detection.k_on')} ({self.k_on:g}), got {self.k_off:g}")
-        check_number("detection.band_k", self.band_k, 0.0, above=True)
-        if self.moment_threshold_nm is not None:
-            check_number("detection.moment_threshold_nm", self.moment_threshold_nm, 0.0, above=True, what="N·m")
-        check_number("detection.min_duration_s", self.min_duration_s, 0.0, what="s")
-        check_number("detection.merge_gap_s", self.merge_gap_s, 0.0, what="s")
-        check_number("detection.quiet_window_s", self.quiet_window_s, 0.0, above=True, what="s")
-        if self.noise is not None:
-            if len(self.noise) != 6:
-                raise OptionError("detection.noise", "six standard deviations fx fy fz mx my mz")
-            for v in self.noise:
-                check_number("detection.noise", v, 0.0, above=True, what="N, N·m")
+from .options import DetectionOptions  # noqa: F401  (the stage's own options)
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ import numpy as np
 from ..robot.kinematics import LinkMotion, as_batch, link_motion
 from ..robot.model import RobotModel, frozen
 from ..robot.spatial import skew
+from .options import CalibrationOptions  # noqa: F401  (the stage's own options)
 
 PARAM_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
 BIAS_NAMES = ("bias_fx", "bias_fy", "bias_fz", "bias_mx", "bias_my", "bias_mz")
@@ -167,31 +168,6 @@ def identifiable(model: RobotModel, q, dq=None, ddq=None, tol: float = 1e-8,
 # ---------------------------------------------------------------------------
 # estimation
 # ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class CalibrationOptions:
-    """How the parameters are fitted.
-
-    Attributes:
-        regularization: ridge weight toward the nominal parameters, relative to the data
-            (per column, scaled by the column's norm): unseen directions stay nominal.
-        outlier_k: samples whose weighted residual norm exceeds this many robust σ are
-            dropped and the fit repeated (a stray contact must not poison the fit).
-        stride: use every k-th sample (neighbouring samples at 1 kHz add little).
-        with_bias: fit the constant sensor bias too.
-    """
-
-    regularization: float = 1e-9
-    outlier_k: float = 5.0
-    stride: int = 5
-    with_bias: bool = True
-    max_rounds: int = 6
-
-    def __post_init__(self) -> None:
-        from ..errors import check_number
-
-        check_number("calibration.regularization", self.regularization, 0.0)
-        check_number("calibration.outlier_k", self.outlier_k, 0.0, above=True)
-        check_number("calibration.stride", self.stride, 1, integer=True)
 
 
 @dataclass

@@ -37,13 +37,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, OptionError, check_number
+from ..errors import InputError
 from ..robot.bvh import line_crossings, line_nearest, triangle_normals
 from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from .detect import Detection, Event
 from .geometry import closest_surface_point, intersect, line_of_action, nearest_approach
+from .options import LocateOptions  # noqa: F401  (the stage's own options)
 
 TRIM = 0.01  # share of samples cut from each end before averaging
 
@@ -55,36 +56,6 @@ def _average(x: np.ndarray) -> np.ndarray:
     return np.asarray(trim_mean(x, TRIM, axis=0)) if x.shape[0] >= 1 / TRIM else x.mean(axis=0)
 
 
-@dataclass(frozen=True)
-class LocateOptions:
-    """How contact points are chosen.
-
-    Attributes:
-        contact: ``"push"`` (first entry along the force) or ``"pull"`` (last exit).
-        plateau: samples with ``|f| ≥ plateau × peak`` form the event's wrench.
-        min_force_n: below this the force is too small to locate.
-        max_pitch_m: above this ``|λ|`` the wrench is not a single point contact.
-        miss_tolerance_m: how far the line may pass from every surface and still get a point.
-        draws: Monte Carlo draws for the uncertainty (0 to skip).
-        seed: of the Monte Carlo draws (reruns give the same bytes).
-    """
-
-    contact: str = "push"
-    plateau: float = 0.7
-    min_force_n: float = 3.0
-    max_pitch_m: float = 0.05
-    miss_tolerance_m: float = 0.02
-    draws: int = 200
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.contact not in ("push", "pull"):
-            raise OptionError("locate.contact", f"push or pull, got {self.contact!r}")
-        check_number("locate.plateau", self.plateau, 0.0, 1.0, above=True, what="a fraction of the peak")
-        check_number("locate.min_force_n", self.min_force_n, 0.0, what="N")
-        check_number("locate.max_pitch_m", self.max_pitch_m, 0.0, above=True, what="m")
-        check_number("locate.miss_tolerance_m", self.miss_tolerance_m, 0.0, what="m")
-        check_number("locate.draws", self.draws, 0, 100_000, integer=True)
 
 
 @dataclass
