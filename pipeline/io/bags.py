@@ -1,11 +1,11 @@
 """ROS bags as recorded: a rosbag2 folder (``metadata.yaml`` with its ``.mcap`` or ``.db3`` files), a bare
 rosbag2 ``.db3`` file, and a ROS 1 ``.bag``, read through `rosbags` (Ternaris' pure-Python reader of all three).
 
-`BagStream` yields what `ftcollide.io.mcap.McapStream` yields: joints brought
-onto the wrench timestamps in pieces, with the same topic choice (by message
-type, or the topic given), JointState names matched to the model's joints,
-``header.stamp`` times (log time where a stamp is zero), and the same
-alignment (`ftcollide.io.mcap.Aligner`). Messages are read in log-time order,
+`BagStream` yields what `ftcollide.io.mcap.McapStream` yields, through the same
+driver (`ftcollide.io.mcap.AlignedStream`): joints brought onto the wrench
+timestamps in pieces, with the same topic choice (by message type, or the
+topic given), JointState names matched to the model's joints, and
+``header.stamp`` times (log time where a stamp is zero). Messages are read in log-time order,
 a few thousand at a time, so memory does not grow with the bag.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, option
-from .mcap import SLACK_S, Aligner, Ordered
+from .mcap import AlignedStream
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
@@ -118,7 +118,7 @@ def _stamp(msg: Any, log_ns: int) -> float:
     return (ns if ns > 0 else log_ns) * 1e-9
 
 
-class BagStream:
+class BagStream(AlignedStream):
     """Joints and wrench of a ROS bag on the wrench timestamps, in pieces (see the module docstring).
 
     After iterating: ``notes``, ``gaps``, ``dropped``, ``joint_rate_hz``, ``wrench_rate_hz``.
@@ -131,14 +131,7 @@ class BagStream:
     def __init__(self, path: str | Path, model, joint_topic: str | None = None, wrench_topic: str | None = None,
                  joint_delay_s: float = 0.0, gap_factor: float = 5.0) -> None:
         self.path = Path(path)
-        self.source = str(self.path)
-        self.model = model
-        self.joint_delay_s = joint_delay_s
-        self.gap_factor = gap_factor
-        self.notes: list[str] = []
-        self.gaps: list[tuple[float, float]] = []
-        self.dropped = 0
-        self.joint_rate_hz = self.wrench_rate_hz = float("nan")
+        self._setup(str(self.path), model, joint_delay_s, gap_factor)
         self._bag = open_bag(self.path)
         try:
             self.joint_topic = _pick(self._bag.topics, JOINT_STATE, joint_topic, self.source, "read.joint_topic")
@@ -172,8 +165,9 @@ class BagStream:
                              f"{', '.join(names) or 'none'}")
         return [names.index(j) for j in wanted]
 
-    def _batches(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]]:
-        """``(tj, qj, vj, tw, ww, last log ns)`` per batch of messages."""
+    def batches(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray,
+                                        float | None]]:
+        """Messages in log-time order, `BATCH` at a time; a batch's last log time bounds what is still to come."""
         tj: list[float] = []
         qj: list[np.ndarray] = []
         vj: list[np.ndarray] = []
@@ -201,9 +195,9 @@ class BagStream:
                 ww.append((f.x, f.y, f.z, m.x, m.y, m.z))
             count += 1
             if count >= BATCH:
-                yield self._arrays(tj, qj, vj, tw, ww, n) + (last,)
+                yield self._arrays(tj, qj, vj, tw, ww, n) + (last * 1e-9,)
                 tj, qj, vj, tw, ww, count = [], [], [], [], [], 0
-        yield self._arrays(tj, qj, vj, tw, ww, n) + (-1,)
+        yield self._arrays(tj, qj, vj, tw, ww, n) + (None,)
 
     def _arrays(self, tj, qj, vj, tw, ww, n: int):
         q = np.array(qj).reshape(-1, n)
@@ -217,47 +211,3 @@ class BagStream:
                                  f"finite {name} values, got [{', '.join(f'{v:.6g}' for v in arr[k])}]")
         return (np.asarray(tj, dtype=float) - self.joint_delay_s, q, np.array(vj).reshape(-1, n),
                 np.asarray(tw, dtype=float), w)
-
-    def __iter__(self):
-        n = self.model.n_coordinates
-        joints = Ordered(self.source, self.joint_topic)
-        wrench = Ordered(self.source, self.wrench_topic)
-        aligner = Aligner(n, self.gap_factor)
-        first_w: list[np.ndarray] = []
-        pending = []
-        for tj, qj, vj, tw, ww, last_ns in self._batches():
-            joints.push(tj, [qj, vj])
-            wrench.push(tw, [ww])
-            final = last_ns < 0
-            before = None if final else last_ns * 1e-9 - SLACK_S
-            tj_out, jv = joints.pop(None if before is None else before - self.joint_delay_s)
-            tw_out, wv = wrench.pop(before)
-            if sum(x.size for x in first_w) <= 1000:
-                first_w.append(tw_out)
-            aligner.add(tj_out, jv, tw_out, wv)
-            if final and (joints.count < 2 or wrench.count < 2):
-                raise InputError(self.source, "", f"at least 2 messages on {self.joint_topic} and on "
-                                 f"{self.wrench_topic} (found {joints.count} and {wrench.count})")
-            piece = aligner.emit(final)
-            if piece is not None:
-                pending.append(piece)
-            while len(pending) > 1:  # one held back: whether every message had velocities holds for all
-                yield self._shape(pending.pop(0), aligner)
-        self.gaps, self.dropped = aligner.gaps, aligner.dropped
-        if aligner.dt_j:
-            self.joint_rate_hz = 1.0 / aligner.dt_j
-        tw_all = np.concatenate(first_w) if first_w else np.zeros(0)
-        if tw_all.size > 1:
-            self.wrench_rate_hz = 1.0 / float(np.median(np.diff(tw_all[:1001])))
-        if self.gaps:
-            self.notes.append(f"{len(self.gaps)} joint dropout(s) longer than {self.gap_factor:g} periods: not "
-                              f"interpolated, {self.dropped} wrench samples outside joint coverage dropped")
-        elif self.dropped:
-            self.notes.append(f"{self.dropped} wrench samples outside the joint stream's time span dropped")
-        for piece in pending:
-            yield self._shape(piece, aligner)
-
-    @staticmethod
-    def _shape(piece, aligner):
-        t, q, dq, w = piece
-        return t, q, dq if aligner.has_vel else None, w

@@ -14,6 +14,7 @@ from __future__ import annotations
 import mmap
 import os
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -280,7 +281,87 @@ class Aligner:
                 np.ascontiguousarray(ww[keep].T))
 
 
-class McapStream:
+class AlignedStream:
+    """Two streams (joints, wrench) of a recording brought onto the wrench timestamps, in pieces: the
+    driver shared by MCAP recordings (`McapStream`) and ROS bags (`ftcollide.io.bags.BagStream`).
+
+    A subclass gives ``joint_topic``, ``wrench_topic`` and `batches`: the decoded messages in log-time
+    order, a batch at a time. Each stream is put in time order with `SLACK_S` of slack across batches;
+    joint positions (and velocities, when every message has them) are interpolated with cubic splines,
+    smooth to differentiate afterwards; a joint dropout longer than ``gap_factor`` joint periods is not
+    interpolated across (its wrench samples are dropped and the gap reported). After iterating:
+    ``notes``, ``gaps``, ``dropped``, ``joint_rate_hz``, ``wrench_rate_hz``.
+    """
+
+    joint_topic: str
+    wrench_topic: str
+
+    def _setup(self, source: str, model, joint_delay_s: float, gap_factor: float) -> None:
+        self.source = source
+        self.model = model
+        self.joint_delay_s = joint_delay_s
+        self.gap_factor = gap_factor
+        self.notes: list[str] = []
+        self.gaps: list[tuple[float, float]] = []
+        self.dropped = 0
+        self.joint_rate_hz = self.wrench_rate_hz = float("nan")
+
+    def batches(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray,
+                                        float | None]]:
+        """``(tj, qj, vj, tw, ww, later_s)`` per batch: joint times (already less ``joint_delay_s``),
+        positions (N, n) and velocities (or None), wrench times and values (M, 6), and the earliest log
+        time (s) still to come after the batch (None after the last)."""
+        raise NotImplementedError
+
+    def __iter__(self):
+        joints = Ordered(self.source, self.joint_topic)
+        wrench = Ordered(self.source, self.wrench_topic)
+        aligner = Aligner(self.model.n_coordinates, self.gap_factor)
+        wrench_times: list[np.ndarray] = []
+        pending = []
+        for tj, qj, vj, tw, ww, later_s in self.batches():
+            joints.push(tj, [qj, vj if vj is not None else np.full_like(qj, np.nan)])
+            wrench.push(tw, [ww])
+            before = None if later_s is None else later_s - SLACK_S
+            tj_out, jv = joints.pop(None if before is None else before - self.joint_delay_s)
+            tw_out, wv = wrench.pop(before)
+            if sum(x.size for x in wrench_times) <= 1000:
+                wrench_times.append(tw_out)
+            aligner.add(tj_out, jv, tw_out, wv)
+            final = later_s is None
+            if final and (joints.count < 2 or wrench.count < 2):
+                raise InputError(self.source, "", f"at least 2 messages on {self.joint_topic} and on "
+                                 f"{self.wrench_topic} (found {joints.count} and {wrench.count})")
+            piece = aligner.emit(final)
+            if piece is not None:
+                pending.append(piece)
+            # hold back one piece so that the velocity decision (every message has them) holds for all pieces
+            while len(pending) > 1:
+                yield self._shape(pending.pop(0), aligner)
+        self._finish(aligner, wrench_times)
+        for piece in pending:
+            yield self._shape(piece, aligner)
+
+    @staticmethod
+    def _shape(piece, aligner):
+        t, q, dq, w = piece
+        return t, q, dq if aligner.has_vel else None, w
+
+    def _finish(self, aligner: Aligner, wrench_times) -> None:
+        self.gaps, self.dropped = aligner.gaps, aligner.dropped
+        if aligner.dt_j:
+            self.joint_rate_hz = 1.0 / aligner.dt_j
+        tw = np.concatenate(wrench_times) if wrench_times else np.zeros(0)
+        if tw.size > 1:
+            self.wrench_rate_hz = 1.0 / float(np.median(np.diff(tw[:1001])))
+        if self.gaps:
+            self.notes.append(f"{len(self.gaps)} joint dropout(s) longer than {self.gap_factor:g} periods: not "
+                              f"interpolated, {self.dropped} wrench samples outside joint coverage dropped")
+        elif self.dropped:
+            self.notes.append(f"{self.dropped} wrench samples outside the joint stream's time span dropped")
+
+
+class McapStream(AlignedStream):
     """Joints and wrench of an MCAP recording brought onto the wrench timestamps, in pieces.
 
     Chunks are decompressed and decoded a group at a time (`GROUP_BYTES`); each
@@ -303,14 +384,7 @@ class McapStream:
     def __init__(self, path: str | Path, model, joint_topic: str | None = None, wrench_topic: str | None = None,
                  joint_delay_s: float = 0.0, gap_factor: float = 5.0) -> None:
         path = check_input_file(path, "an MCAP recording")
-        self.source = str(path)
-        self.model = model
-        self.joint_delay_s = joint_delay_s
-        self.gap_factor = gap_factor
-        self.notes: list[str] = []
-        self.gaps: list[tuple[float, float]] = []
-        self.dropped = 0
-        self.joint_rate_hz = self.wrench_rate_hz = float("nan")
+        self._setup(str(path), model, joint_delay_s, gap_factor)
         self._fh = open(path, "rb")  # noqa: SIM115 - closed by close()
         try:
             self._mm = mmap.mmap(self._fh.fileno(), 0, access=mmap.ACCESS_READ)
@@ -451,57 +525,16 @@ class McapStream:
                                  f"finite {name} values, got [{shown}]")
         return tj - self.joint_delay_s, qj, vj, tw, ww
 
-    def __iter__(self):
-        n = self.model.n_coordinates
-        joints = Ordered(self.source, self.jc.topic)
-        wrench = Ordered(self.source, self.wc.topic)
-        aligner = Aligner(n, self.gap_factor)
+    def batches(self):
         want = np.array(sorted({self.jc.id, self.wc.id}), dtype=np.int64)
-        wrench_times: list[np.ndarray] = []
         counts = {"joint": 0, "wrench": 0}
-        pending = []
         for group, later_ns in self._groups():
             tj, qj, vj, tw, ww = self._decode(self._raw(group, want), counts)
             counts["joint"] += tj.size
             counts["wrench"] += tw.size
-            joints.push(tj, [qj, vj if vj is not None else np.full_like(qj, np.nan)])
-            wrench.push(tw, [ww])
-            before = None if later_ns is None else later_ns * 1e-9 - SLACK_S
-            tj_out, jv = joints.pop(None if before is None else before - self.joint_delay_s)
-            tw_out, wv = wrench.pop(before)
-            if sum(x.size for x in wrench_times) <= 1000:
-                wrench_times.append(tw_out)
-            aligner.add(tj_out, jv, tw_out, wv)
-            final = later_ns is None
-            if final and (joints.count < 2 or wrench.count < 2):
-                raise InputError(self.source, "", f"at least 2 messages on {self.jc.topic} and on {self.wc.topic} "
-                                 f"(found {joints.count} and {wrench.count})")
-            piece = aligner.emit(final)
-            if piece is not None:
-                pending.append(piece)
-            # hold back one piece so that the velocity decision (every message has them) holds for all pieces
-            while len(pending) > 1:
-                yield self._shape(pending.pop(0), aligner)
-        self._finish(aligner, wrench_times)
-        for piece in pending:
-            yield self._shape(piece, aligner)
-
-    def _shape(self, piece, aligner):
-        t, q, dq, w = piece
-        return t, q, dq if aligner.has_vel else None, w
+            yield tj, qj, vj, tw, ww, None if later_ns is None else later_ns * 1e-9
 
     def _finish(self, aligner: Aligner, wrench_times) -> None:
-        self.gaps, self.dropped = aligner.gaps, aligner.dropped
-        if aligner.dt_j:
-            self.joint_rate_hz = 1.0 / aligner.dt_j
-        tw = np.concatenate(wrench_times) if wrench_times else np.zeros(0)
-        if tw.size > 1:
-            self.wrench_rate_hz = 1.0 / float(np.median(np.diff(tw[:1001])))
-        truncated = self.truncated
-        if truncated:
-            self.notes.append(f"truncated file: {truncated}; kept every complete message before it")
-        if self.gaps:
-            self.notes.append(f"{len(self.gaps)} joint dropout(s) longer than {self.gap_factor:g} periods: not "
-                              f"interpolated, {self.dropped} wrench samples outside joint coverage dropped")
-        elif self.dropped:
-            self.notes.append(f"{self.dropped} wrench samples outside the joint stream's time span dropped")
+        super()._finish(aligner, wrench_times)
+        if self.truncated:
+            self.notes.insert(0, f"truncated file: {self.truncated}; kept every complete message before it")
