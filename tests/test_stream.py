@@ -19,7 +19,7 @@ from ftcollide.stages.detect import (
     noise_of,
     sample_period,
 )
-from ftcollide.stages.events import build_report
+from ftcollide.stages.events import build_report, mark_saturation
 from ftcollide.stages.locate import LocateOptions, locate_events
 from ftcollide.stages.stream import Timeline
 
@@ -43,9 +43,11 @@ def whole_log_report(model, path, detect, locate):
         loc.baseline = np.zeros(6)
     timeline = Timeline()
     timeline.add(chunk.t, chunk.wrench)
-    return build_report(model, timeline, detection, located, {"input": str(path), "model": model.source,
-                                                               "kind": "residual"}, detect, locate, table_bias(path),
-                        table_derivatives(path))
+    report = build_report(model, timeline, detection, located, {"input": str(path), "model": model.source,
+                                                                 "kind": "residual"}, detect, locate,
+                          table_bias(path), table_derivatives(path))
+    mark_saturation(report, None)  # a residual table holds no raw reading: not known
+    return report
 
 
 @pytest.mark.slow
