@@ -124,15 +124,18 @@ def test_mcap_output_replays_residual_events_and_markers_each_valid_against_its_
             spec = json.loads(schema.data)
             assert spec["title"] == schema.name and spec["type"] == "object" and spec["required"]  # a real schema
             assert _arrays_without_items(spec) == []  # a viewer's parser needs every array's items
-            if channel.topic != "/collide/residual" or counts[channel.topic] <= 200:
+            if channel.topic not in ("/collide/residual", "/tf") or counts[channel.topic] <= 200:
                 jsonschema.validate(json.loads(message.data), spec)
             if channel.topic == "/collide/markers":
                 assert {e["frame_id"] for e in json.loads(message.data)["entities"]} == {root}
+            if channel.topic == "/tf":
+                frames = {tr["parent_frame_id"] for tr in json.loads(message.data)["transforms"]}
+                assert frames == {root}  # every link, and the residual's frame, placed in the base frame
             if channel.topic == "/collide/events":
                 assert "None" not in json.loads(message.data)["metadata"].values()
-    assert counts == {"/collide/residual": 10_000, "/collide/events": 4, "/collide/markers": 4}
-    assert names == {"/collide/residual": "collide.WrenchStamped", "/collide/events": "collide.Event",
-                     "/collide/markers": "foxglove.SceneUpdate"}
+    assert counts == {"/collide/residual": 10_000, "/tf": 500, "/collide/events": 4, "/collide/markers": 4}
+    assert names == {"/collide/residual": "collide.WrenchStamped", "/tf": "foxglove.FrameTransforms",
+                     "/collide/events": "collide.Event", "/collide/markers": "foxglove.SceneUpdate"}
 
 
 def _arrays_without_items(spec, at: str = "") -> list[str]:

@@ -108,10 +108,16 @@ def is_residual_table(path: str | Path) -> bool:
     return any(n.split("_")[0] in STAGES and n.endswith(WRENCH_COLUMNS) for n in column_names(path))
 
 
-def residual_wrench(path: str | Path, rows: int = 65536) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """``(t (N,), wrench (6, N))`` chunks of a Parquet residual table, read directly (no checks: it is ours)."""
-    for batch in pq.ParquetFile(path).iter_batches(batch_size=rows, columns=["t", *WRENCH_COLUMNS]):
-        yield (batch.column(0).to_numpy(), np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
+def residual_wrench(path: str | Path, rows: int = 65536,
+                    joints: int = 0) -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray]]:
+    """``(t (N,), q (joints, N) or None, wrench (6, N))`` chunks of a Parquet residual table, read directly
+    (no checks: it is ours); ``joints``: how many joint columns to read with them (0: none)."""
+    qs = [f"q{k + 1}" for k in range(joints)]
+    names = set(pq.ParquetFile(path).schema_arrow.names)
+    qs = qs if set(qs) <= names else []
+    for batch in pq.ParquetFile(path).iter_batches(batch_size=rows, columns=["t", *WRENCH_COLUMNS, *qs]):
+        q = np.stack([batch.column(7 + k).to_numpy() for k in range(len(qs))]) if qs else None
+        yield (batch.column(0).to_numpy(), q, np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
 
 
 def table_bias(path: str | Path) -> np.ndarray | None:

@@ -1,7 +1,9 @@
-"""events.mcap: the residual wrench as a channel, each event as a Foxglove Event, and scene markers.
+"""events.mcap: the residual wrench as a channel, the robot's link poses (/tf), each event as a Foxglove
+Event, and scene markers.
 
 It replays beside the original bag: the contact point and the line of action
-appear at each event's peak, in the base frame.
+appear at each event's peak, in the base frame, with the robot drawn where
+the logged joints put it (a URDF layer driven by /tf).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 from ..atomic import atomic_path
 from ..robot.model import RobotModel
 from ..stages.events import EventsDocument
-from .mcap_schemas import EVENT, SCENE_UPDATE, WRENCH_STAMPED
+from .mcap_schemas import EVENT, FRAME_TRANSFORMS, SCENE_UPDATE, WRENCH_STAMPED
 
 
 def _stamp(t: float) -> dict:
@@ -22,18 +24,53 @@ def _stamp(t: float) -> dict:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
+TF_RATE_HZ = 50.0  # link poses published at most this often: a 3D panel needs no more
+
+
 def _residual_source(residual_path: Path | None, model: RobotModel | None):
-    """``(t, residual)`` chunks of a residual table (Parquet read directly), or of a raw log compensated again."""
+    """``(t, q or None, residual)`` chunks of a residual table (Parquet read directly), or of a raw log
+    compensated again."""
     if residual_path is None:
         return ()
     from ..io.residual import is_residual_table, residual_wrench
     from ..stages.stream import residual_chunks
 
     if Path(residual_path).suffix.lower() in (".parquet", ".pq") and is_residual_table(residual_path):
-        return residual_wrench(residual_path)
+        return residual_wrench(residual_path, joints=model.n_joints if model is not None else 0)
     if model is None:
         raise ValueError("a raw log or CSV residual table needs the model to be read")
-    return ((t, w) for t, _q, w, _dq, _ddq in residual_chunks(residual_path, model))
+    return ((t, q, w) for t, q, w, _dq, _ddq in residual_chunks(residual_path, model))
+
+
+def _transforms(model: RobotModel, t: np.ndarray, q: np.ndarray) -> list[dict]:
+    """``foxglove.FrameTransforms`` messages: every link of the model and the sensor frame in the base
+    frame, at the times ``t`` (N,) of the joint positions ``q`` (n, N)."""
+    from scipy.spatial.transform import Rotation
+
+    from ..robot.kinematics import forward_kinematics
+
+    R, o = forward_kinematics(model, q.T)
+    base = model.base.name
+    links = [(name, b, np.asarray(pose)) for name, (b, pose) in model.frames.items() if name != base]
+    T_S = np.asarray(model.sensor.T_B_S)
+    messages = []
+    for i in range(t.size):
+        stamp = _stamp(t[i])
+        frames = []
+        for name, b, pose in links:
+            Rl = R[i, b] @ pose[:3, :3]
+            frames.append((name, Rl, R[i, b] @ pose[:3, 3] + o[i, b]))
+        frames.append((SENSOR_FRAME, T_S[:3, :3], T_S[:3, 3]))
+        quats = Rotation.from_matrix(np.stack([f[1] for f in frames])).as_quat()  # x, y, z, w
+        messages.append({"transforms": [
+            {"timestamp": stamp, "parent_frame_id": base, "child_frame_id": name,
+             "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+             "rotation": {"x": float(qq[0]), "y": float(qq[1]), "z": float(qq[2]), "w": float(qq[3])}}
+            for (name, _r, p), qq in zip(frames, quats, strict=True)]})
+    return messages
+
+
+SENSOR_FRAME = "sensor"  # the frame of the residual: S, placed in the scene by /tf
 
 
 def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, model: RobotModel | None = None) -> None:
@@ -53,13 +90,22 @@ def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, m
         wrench_schema, event_schema, scene_schema = schema(WRENCH_STAMPED), schema(EVENT), schema(SCENE_UPDATE)
         frame = model.base.name if model is not None else "base_link"  # B is the model's root link
         ch_w = w.register_channel("/collide/residual", "json", wrench_schema)
+        ch_t = w.register_channel("/tf", "json", schema(FRAME_TRANSFORMS)) if model is not None else None
         ch_e = w.register_channel("/collide/events", "json", event_schema)
         ch_s = w.register_channel("/collide/markers", "json", scene_schema)
-        for t, residual_s in _residual_source(residual_path, model):
+        next_tf = -np.inf
+        for t, q, residual_s in _residual_source(residual_path, model):
+            if ch_t is not None and q is not None and model is not None and t.size:
+                due = np.flatnonzero(np.diff(np.floor(np.r_[next_tf, t] * TF_RATE_HZ)) > 0)  # one per period
+                for k, msg_tf in zip(due, _transforms(model, t[due], q[:, due]), strict=True):
+                    ns_tf = int(round(t[k] * 1e9))
+                    w.add_message(ch_t, log_time=ns_tf, publish_time=ns_tf, data=json.dumps(msg_tf).encode())
+                if due.size:
+                    next_tf = float(t[due[-1]])
             for i in range(t.size):
                 ns = int(round(t[i] * 1e9))
                 r = residual_s[:, i].tolist()
-                msg = {"header": {"stamp": _stamp(t[i]), "frame_id": "sensor"},
+                msg = {"header": {"stamp": _stamp(t[i]), "frame_id": SENSOR_FRAME},
                        "wrench": {"force": {"x": r[0], "y": r[1], "z": r[2]},
                                   "torque": {"x": r[3], "y": r[4], "z": r[5]}}}
                 w.add_message(ch_w, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())

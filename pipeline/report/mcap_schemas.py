@@ -4,6 +4,9 @@
   ``geometry_msgs/msg/WrenchStamped`` (N, N·m, in the sensor frame S);
 - ``/collide/events``: ``collide.Event``, one record per event, shaped as
   Foxglove's events are (a start, an end, string metadata);
+- ``/tf``: ``foxglove.FrameTransforms``, every link of the model (and the
+  sensor frame) in the base frame, from the logged joints, so that a 3D panel
+  draws the robot (its URDF layer) where the markers are;
 - ``/collide/markers``: ``foxglove.SceneUpdate``, with Foxglove's published
   schema text itself (``foxglove/SceneUpdate.json``; collide draws spheres and
   lines, the other primitive lists are present and empty).
@@ -49,5 +52,7 @@ EVENT = {
     },
 }
 
-# Foxglove's own schema text, as it publishes it (foxglove/NOTICE.md): a viewer parses the arrays' items
+# Foxglove's own schema texts, as it publishes them (foxglove/NOTICE.md): a viewer parses the arrays' items
 SCENE_UPDATE = json.loads((Path(__file__).parent / "foxglove" / "SceneUpdate.json").read_text(encoding="utf-8"))
+FRAME_TRANSFORMS = json.loads((Path(__file__).parent / "foxglove" / "FrameTransforms.json").read_text(
+    encoding="utf-8"))
