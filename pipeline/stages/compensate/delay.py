@@ -65,11 +65,11 @@ def estimate_wrench_delay(model: RobotModel, stretch: dict | None, derivatives: 
     inner = slice(h + 1, t.size - h - 1)  # the filter's end fits are left out
     e = (w - p)[:, inner]
     rate = np.gradient(p, t, axis=1)[:, inner]
+    parts = (grav[:, inner], iner[:, inner])
     keep = np.ones(e.shape[1], dtype=bool)
     d, den, sigma = 0.0, 0.0, _spread(e)
     for _ in range(3):
-        ec = e[:, keep] - e[:, keep].mean(axis=1, keepdims=True)
-        rc = rate[:, keep] - rate[:, keep].mean(axis=1, keepdims=True)
+        ec, rc = _without_scales(e[:, keep], rate[:, keep], [x[:, keep] for x in parts])
         den = float(np.sum((rc / sigma) ** 2))
         if den <= 0.0:
             return None
@@ -80,3 +80,16 @@ def estimate_wrench_delay(model: RobotModel, stretch: dict | None, derivatives: 
         if keep.sum() < MIN_SAMPLES // 2:
             return None
     return DelayFit(d, float(np.sqrt(1.0 / den)), int(keep.sum()))
+
+
+def _without_scales(e: np.ndarray, rate: np.ndarray, parts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``e`` and ``rate`` with, per axis, what an offset and a scale of each part of the model's wrench
+    (gravity, inertia) explain taken out: a model whose masses are off (a scale) is not taken for a lag,
+    whose residual is along the rate (Frisch-Waugh: the shared lag is then fitted on what is left)."""
+    out_e, out_r = np.empty_like(e), np.empty_like(rate)
+    for a in range(e.shape[0]):
+        X = np.column_stack([np.ones(e.shape[1]), *(x[a] for x in parts)])
+        beta, *_ = np.linalg.lstsq(X, np.column_stack([e[a], rate[a]]), rcond=None)
+        resid = np.column_stack([e[a], rate[a]]) - X @ beta
+        out_e[a], out_r[a] = resid[:, 0], resid[:, 1]
+    return out_e, out_r

@@ -106,6 +106,7 @@ def _first_seconds(chunks: Iterable[LogChunk], seconds: float) -> list[LogChunk]
 
 
 LAG_WARN_S = 1e-3  # a wrench stream estimated to lag by more than this is warned of (it is corrected either way)
+CONVERGED_S = 2.5e-4  # after the correction, a lag fitted again within this (or a tenth of it) confirms it
 REPLAY_ROWS = 1 << 19  # samples read while tuning that are kept for the main pass instead of read again
 READ_AHEAD = 2  # chunks read ahead of the main pass (two: the tuning takes as long as reading one or two)
 
@@ -218,30 +219,35 @@ class CompensationStream(Iterable[CompensatedPiece]):
     def _delay(self):
         """Tune on the log, estimating the wrench stream's lag behind the joints first where there are two
         streams (MCAP, bags, split files) and ``read.wrench_delay_s`` is None; the log is read again on the
-        corrected clock when the lag is significant (twice at most: the second pass refines the first)."""
+        corrected clock when the lag is significant, and the lag fitted again there must be gone (else the
+        residual does not follow a lag but the model's errors, and the stamps are kept as they are)."""
         tuning, chunks = self._tuning()
         self.delay = {"wrench_delay_s": self.read.wrench_delay_s or 0.0,
                       "source": "given" if self.read.wrench_delay_s is not None else "not estimated"}
         if not isinstance(self.path, str | Path) or self.read.wrench_delay_s is not None \
                 or self._reader is None or self._reader.mcap_log is None:
             return tuning, chunks
-        applied, fit = 0.0, None
-        for _ in range(2):
-            fit = estimate_wrench_delay(self.model, self._stretch, tuning.options, self.options)
-            if fit is None or not fit.significant:
-                break
-            applied += fit.delay_s
-            self._abandon()
-            self.read = replace(self.read, wrench_delay_s=applied)
-            tuning, chunks = self._tuning()
-        self.read = replace(self.read, wrench_delay_s=applied)  # the main pass and the bias read so too
-        if fit is None and applied == 0.0:
+        fit = estimate_wrench_delay(self.model, self._stretch, tuning.options, self.options)
+        if fit is None:
             self.delay = {"wrench_delay_s": 0.0, "source": "too little motion to estimate it"}
-        else:
-            self.delay = {"wrench_delay_s": applied, "source": "estimated from the robot's own motion",
-                          "last_fit_s": None if fit is None else fit.delay_s,
-                          "std_s": None if fit is None else fit.std_s,
-                          "samples": None if fit is None else fit.samples}
+            return tuning, chunks
+        record = {"estimate_s": fit.delay_s, "std_s": fit.std_s, "samples": fit.samples}
+        if not fit.significant:
+            self.delay = {"wrench_delay_s": 0.0, "source": "estimated from the robot's own motion: none", **record}
+            return tuning, chunks
+        self._abandon()  # read again on the corrected clock, and check: a lag gone leaves nothing to fit
+        self.read = replace(self.read, wrench_delay_s=fit.delay_s)
+        tuning, chunks = self._tuning()
+        check = estimate_wrench_delay(self.model, self._stretch, tuning.options, self.options)
+        record["check_s"] = None if check is None else check.delay_s
+        if check is not None and abs(check.delay_s) <= max(CONVERGED_S, 0.1 * abs(fit.delay_s)):
+            self.delay = {"wrench_delay_s": fit.delay_s, "source": "estimated from the robot's own motion",
+                          **record}
+            return tuning, chunks
+        self._abandon()  # the residual does not follow a lag (a model far from the robot): stamps as they are
+        self.read = replace(self.read, wrench_delay_s=0.0)
+        tuning, chunks = self._tuning()
+        self.delay = {"wrench_delay_s": 0.0, "source": "not applied: the residual does not follow a lag", **record}
         return tuning, chunks
 
     def _read_on(self, recorder: _Recorder) -> None:
@@ -362,7 +368,14 @@ class CompensationStream(Iterable[CompensatedPiece]):
         if scale_warning is not None:
             warnings.append(scale_warning)
         lag = self.delay.get("wrench_delay_s") or 0.0
-        if self.delay.get("source", "").startswith("estimated") and abs(lag) > LAG_WARN_S:
+        if self.delay.get("source", "").startswith("not applied"):
+            fitted, again = 1000 * self.delay["estimate_s"], 1000 * (self.delay["check_s"] or 0.0)
+            warnings.append(f"the wrench stream's lag behind the joints could not be told from the model's errors "
+                            f"(fitted {fitted:.2f} ms, then {again:.2f} ms on the corrected clock): the stamps are "
+                            "kept as they are; a model far from the "
+                            f"robot's masses does this (collide calibrate), or give the lag: "
+                            f"{option('read.wrench_delay_s')}")
+        if self.delay.get("source") == "estimated from the robot's own motion" and abs(lag) > LAG_WARN_S:
             warnings.append(f"the wrench stream is stamped {1000 * lag:.2f} ms behind the joints (estimated from the "
                             f"robot's own motion, ± {1000 * (self.delay.get('std_s') or 0.0):.2f} ms): corrected, "
                             f"every time on the joints' clock; {option('read.wrench_delay_s', 0.0)} keeps the stamps "
