@@ -115,3 +115,23 @@ def moving_recording(model, seed, duration_s, n_contacts, noise=True):
                          noise=(0.2, 0.2, 0.2, 0.02, 0.02, 0.02) if noise else (0.0,) * 6,
                          resolution=(0.6, 0.6, 1.2, 0.06, 0.06, 0.06) if noise else (0.0,) * 6)
     return simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=2 * np.pi / 2**19), contacts
+
+
+def heavy_fast_recording(model: RobotModel, encoder_step: float = 0.0):
+    """An arm 2.4x heavier than ``model`` (centres of mass shifted by up to 2 cm), run through 30 s of fast
+    Fourier excitation, no contacts, q only: ``(the heavy arm, its recording)``. Seeded: the same each time."""
+    import dataclasses
+
+    from ftcollide.robot.model import frozen
+    from ftcollide.sim.simulate import fourier_excitation
+
+    rng = np.random.default_rng(0)
+    bodies = [dataclasses.replace(b, mass=2.4 * b.mass, com=frozen(np.asarray(b.com) + rng.uniform(-0.02, 0.02, 3)),
+                                  inertia=frozen(2.4 * np.asarray(b.inertia))) for b in model.bodies]
+    heavy = dataclasses.replace(model, base=bodies[0], links=tuple(bodies[1:]))
+    t = np.arange(30_000) / 1000.0
+    q, dq, ddq, _ = fourier_excitation(model, t, harmonics=5, candidates=3, amplitude=1.2, base_hz=0.2)
+    rec = simulate(heavy, t, q, dq, ddq, [], SensorModel(noise=(0.2,) * 3 + (0.02,) * 3), rng,
+                   encoder_step=encoder_step, with_dq=False)
+    return heavy, rec
+

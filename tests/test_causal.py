@@ -187,19 +187,9 @@ def test_a_given_window_is_used_as_given_and_a_logged_velocity_needs_no_filter(m
 @pytest.mark.slow
 def test_tuning_on_heavy_fast_motion_brings_the_residual_to_the_sensor_noise(model, tmp_path):
     """An arm 2.4x heavier than its URDF, moved fast: the fixed 50 ms filter leaves 2-4x the noise."""
-    import dataclasses
+    from simlog import heavy_fast_recording
 
-    from ftcollide.robot.model import frozen
-    from ftcollide.sim.simulate import SensorModel, fourier_excitation, simulate
-
-    rng = np.random.default_rng(0)
-    bodies = [dataclasses.replace(b, mass=2.4 * b.mass, com=frozen(np.asarray(b.com) + rng.uniform(-0.02, 0.02, 3)),
-                                  inertia=frozen(2.4 * np.asarray(b.inertia))) for b in model.bodies]
-    real = dataclasses.replace(model, base=bodies[0], links=tuple(bodies[1:]))
-    t = np.arange(30_000) / 1000.0
-    q, dq, ddq, _ = fourier_excitation(model, t, harmonics=5, candidates=3, amplitude=1.2, base_hz=0.2)
-    rec = simulate(real, t, q, dq, ddq, [], SensorModel(noise=tuple(NOISE)), rng, encoder_step=2 * np.pi / 2**19,
-                   with_dq=False)
+    real, rec = heavy_fast_recording(model, encoder_step=2 * np.pi / 2**19)
     log = write_log(tmp_path / "heavy.parquet", rec.columns)
 
     def worst(options):

@@ -342,20 +342,10 @@ def test_an_event_during_which_a_channel_sat_at_the_sensors_range_is_flagged_sat
 @pytest.mark.slow
 def test_a_lag_the_models_errors_mimic_is_not_applied_and_is_said(model, tmp_path):
     """An arm 2.4x heavier than its model, on time: the residual is the model's error, not a lag."""
-    import dataclasses
-
     from mcaplogs import streams_from_columns, write_bag
+    from simlog import heavy_fast_recording
 
-    from ftcollide.robot.model import frozen
-    from ftcollide.sim.simulate import SensorModel, fourier_excitation, simulate
-
-    rng = np.random.default_rng(0)
-    bodies = [dataclasses.replace(b, mass=2.4 * b.mass, com=frozen(np.asarray(b.com) + rng.uniform(-0.02, 0.02, 3)),
-                                  inertia=frozen(2.4 * np.asarray(b.inertia))) for b in model.bodies]
-    heavy = dataclasses.replace(model, base=bodies[0], links=tuple(bodies[1:]))
-    t = np.arange(30_000) / 1000.0
-    q, dq, ddq, _ = fourier_excitation(model, t, harmonics=5, candidates=3, amplitude=1.2, base_hz=0.2)
-    rec = simulate(heavy, t, q, dq, ddq, [], SensorModel(noise=(0.2,) * 3 + (0.02,) * 3), rng, with_dq=False)
+    heavy, rec = heavy_fast_recording(model)
     joints, wrenches = streams_from_columns(rec.columns, list(model.coordinate_names), joint_every=2)
     bag = write_bag(tmp_path / "bag", joints, wrenches, "mcap")
     result = ftcollide.compensate_log(bag, model)  # the light nominal model
