@@ -146,3 +146,130 @@ def test_without_mujoco_simulate_is_one_line_naming_the_extra_and_the_other_engi
     [line] = result.stderr.strip().splitlines()
     assert "pip install 'ftcollide[sim]'" in line and "--engine kane" in line
     assert not (tmp_path / "sim").exists()
+
+
+def _scenario(tmp_path, body: str, model=MODEL, name: str = "s.toml"):
+    path = tmp_path / name
+    path.write_text(f'model = "{model}"\nduration_s = 3.0\nrate_hz = 1000.0\nseed = 3\n' + body)
+    return load_scenario(path)
+
+
+QUIET_SINES = '[motion]\nkind = "sines"\namplitude = 0.4\nspeed = 0.8\nrest_s = 0.5\n'
+
+
+def test_a_cable_adds_its_pull_at_the_base_and_the_kane_engine_refuses_it(tmp_path):
+    from ftcollide.robot.kinematics import forward_kinematics
+
+    cable = ('[[cables]]\nlink = "upperArm_Link"\npoint = [0.0, 0.0, 0.3]\nanchor = [0.0, -0.6, 0.0]\n'
+             'stiffness_n_m = 15.0\nrest_length_m = 0.2\npreload_n = 3.0\n')
+    bare, cabled = _scenario(tmp_path, QUIET_SINES), _scenario(tmp_path, QUIET_SINES + cable, name="c.toml")
+    a, b = run_scenario(bare), run_scenario(cabled)
+    extra = np.stack([b.columns[c] - a.columns[c] for c in ("fx", "fy", "fz", "mx", "my", "mz")], axis=1)
+    # the pull, computed here from the geometry alone: tension along the cable, its moment about B's origin
+    t = a.columns["t"]
+    from ftcollide.sim.scenario import motion
+
+    q, _, _ = motion(cabled, t)
+    m = cabled.model
+    R, o = forward_kinematics(m, q)
+    body, T = m.frames["upperArm_Link"]
+    p = np.einsum("nij,j->ni", R[:, body], np.asarray(T)[:3, :3] @ [0.0, 0.0, 0.3] + np.asarray(T)[:3, 3]) + o[:, body]
+    d = np.array([0.0, -0.6, 0.0]) - p
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    f = d / length * (3.0 + 15.0 * (length - 0.2))
+    from ftcollide.robot.dynamics import to_sensor_frame
+
+    np.testing.assert_allclose(extra, to_sensor_frame(m, np.hstack([f, np.cross(p, f)])), atol=1e-6)  # read in S
+    with pytest.raises(InputError, match="mujoco"):
+        run_scenario(cabled, "kane")
+
+
+def test_hum_and_a_mount_resonance_are_what_the_scenario_says():
+    from ftcollide.sim.simulate import SensorModel
+
+    t = np.arange(4000) / 1000.0
+    rng = np.random.default_rng(0)
+    hum = SensorModel(hum=(0.3, 0, 0, 0, 0, 0), hum_hz=50.0).read(np.zeros((t.size, 6)), rng, t)
+    spectrum = np.abs(np.fft.rfft(hum[:, 0]))
+    assert np.fft.rfftfreq(t.size, 1e-3)[np.argmax(spectrum)] == pytest.approx(50.0)
+    assert np.ptp(hum[:, 0]) == pytest.approx(0.6, rel=0.01) and not hum[:, 1:].any()
+    step = np.zeros((t.size, 6))
+    step[1000:, 2] = 10.0
+    rung = SensorModel(resonance_hz=18.0, resonance_damping=0.05).read(step, rng, t)[:, 2]
+    assert rung[3900:].mean() == pytest.approx(10.0, abs=0.05)  # unit gain at rest
+    assert rung.max() > 18.0  # lightly damped: overshoot near 1 + exp(-πζ/√(1-ζ²)) ≈ 1.85
+    crossings = np.flatnonzero(np.diff(np.sign(rung[1000:2000] - 10.0)) > 0)
+    assert 1000.0 / np.median(np.diff(crossings)) == pytest.approx(18.0, rel=0.03)
+
+
+def test_stream_drops_gaps_and_jitter_reach_the_mcap_and_the_tables(tmp_path):
+    import pyarrow.parquet as pq
+
+    from ftcollide.sim.scenario import write_recording
+
+    sc = _scenario(tmp_path, QUIET_SINES + "[encoders]\nrate_hz = 500.0\nlatency_s = 0.004\n"
+                   "[streams]\njitter_s = 0.0002\ndrop = 0.05\ngaps = [[1.0, 0.03]]\n")
+    rec = run_scenario(sc)
+    write_recording(tmp_path / "out", sc, rec)
+    counts: dict[str, int] = {}
+    stamps = []
+    with open(tmp_path / "out" / "log.mcap", "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/wrench":
+                stamps.append(message.log_time * 1e-9)
+    assert counts["/joint_states"] == 1500
+    assert 3000 * 0.93 - 30 < counts["/wrench"] < 3000 * 0.97 - 30
+    stamps = np.array(stamps)
+    assert not np.any((stamps > 1.0005) & (stamps < 1.0295))  # the burst is gone
+    assert 0.1e-3 < np.std(np.diff(stamps) - np.round(np.diff(stamps), 3)) < 0.5e-3  # jittered
+    table = pq.read_table(tmp_path / "out" / "log.parquet")
+    assert table.num_rows == counts["/wrench"]
+    # the joints lag: q logged at t is the motion at t - 4 ms
+    from ftcollide.sim.scenario import motion
+
+    t = np.arange(3000) / 1000.0
+    q_true, _, _ = motion(sc, t - 0.004)
+    np.testing.assert_allclose(rec.columns["q1"][1000:], q_true[1000:, 0], atol=1e-12)
+
+
+def test_contacts_may_overlap_and_each_keeps_its_own_truth(tmp_path):
+    one = ('[[contacts]]\nid = "a"\nlink = "upperArm_Link"\nangle = 0.3\nalong = 0.6\nforce_n = 30.0\n'
+           't_start = 1.0\nt_end = 2.0\n')
+    two = ('[[contacts]]\nid = "b"\nlink = "foreArm_Link"\nangle = 2.0\nalong = 0.5\nforce_n = 20.0\n'
+           't_start = 1.5\nt_end = 2.5\n')
+    quiet = QUIET_SINES
+    both = run_scenario(_scenario(tmp_path, quiet + one + two, name="ab.toml"))
+    a = run_scenario(_scenario(tmp_path, quiet + one, name="a.toml"))
+    b = run_scenario(_scenario(tmp_path, quiet + two, name="b.toml"))
+    none = run_scenario(_scenario(tmp_path, quiet, name="n.toml"))
+    axes = ("fx", "fy", "fz", "mx", "my", "mz")
+    w = {k: np.stack([r.columns[c] for c in axes], axis=1) for k, r in (("ab", both), ("a", a), ("b", b), ("0", none))}
+    np.testing.assert_allclose(w["ab"] - w["0"], (w["a"] - w["0"]) + (w["b"] - w["0"]), atol=1e-9)  # superposed
+    assert [tr["event_id"] for tr in both.truth] == ["a", "b"]
+    for tr, single in zip(both.truth, (a.truth[0], b.truth[0]), strict=True):
+        assert tr["x"] == pytest.approx(single["x"]) and tr["fz"] == pytest.approx(single["fz"])
+
+
+def test_a_contact_on_a_mesh_only_link_lands_where_its_line_enters_the_mesh(tmp_path):
+    from conftest import UR5E_URDF
+
+    from ftcollide.robot.kinematics import forward_kinematics
+    from ftcollide.sim.mujoco_engine import MujocoRobot
+
+    sc = _scenario(tmp_path, '[motion]\nkind = "static"\nq = [0.0, -1.2, 1.4, -0.5, 1.2, 0.0]\n'
+                   '[[contacts]]\nlink = "forearm_link"\naim = [-0.2, 0.0, 0.0]\ndirection = [0.0, 0.0, -1.0]\n'
+                   'force_n = 30.0\nt_start = 1.0\nt_end = 1.5\n', model=UR5E_URDF)
+    c = sc.contacts[0]
+    m = sc.model
+    body, T = m.frames["forearm_link"]
+    T = np.asarray(T)
+    q = np.asarray(sc.motion["q"])
+    R, o = forward_kinematics(m, q[None])
+    p_b = R[0, body] @ (T[:3, :3] @ np.asarray(c.point_link) + T[:3, 3]) + o[0, body]
+    d_b = R[0, body] @ (T[:3, :3] @ np.asarray(c.direction))
+    hit_body, hit = MujocoRobot(m).first_hit(q, p_b, d_b, back_m=0.05)  # MuJoCo's own ray cast, just upstream
+    assert hit_body == body and np.linalg.norm(hit - p_b) < 1e-6
+    with pytest.raises(InputError, match="aim"):
+        _scenario(tmp_path, '[[contacts]]\nlink = "forearm_link"\nsurface = 0\nforce_n = 30.0\nt_start = 1.0\n'
+                  't_end = 1.5\n', model=UR5E_URDF, name="bad.toml")

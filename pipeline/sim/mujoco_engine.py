@@ -188,13 +188,15 @@ class MujocoRobot:
 
         Args:
             q, dq, ddq: prescribed motion (N, n).
-            ext_body: (N,) body index (model numbering; -1 for none) of an external force.
-            ext_point: (N, 3) its point of application, fixed in that body's frame.
-            ext_force: (N, 3) the force in B (acting on the robot).
+            ext_body: (N,) body index (model numbering; -1 for none) of an external force, or (N, K) for up
+                to K forces at once (contacts that overlap in time, a cable beside a push).
+            ext_point: (N, 3) or (N, K, 3) its point of application, fixed in that body's frame.
+            ext_force: (N, 3) or (N, K, 3) the force in B (acting on the robot).
 
         Returns:
             The wrench (N, 6); after the call ``self.last_points`` holds the
-            points of application in B as MuJoCo placed them (NaN where none).
+            points of application in B as MuJoCo placed them (NaN where none),
+            shaped as ``ext_point``.
         """
         m, d = self.m, self.d
         q = np.atleast_2d(q)
@@ -203,21 +205,30 @@ class MujocoRobot:
         ddq = np.zeros_like(q) if ddq is None else np.atleast_2d(ddq)
         out = np.empty((N, 6))
         base = self.body_ids[0]
-        self.last_points = np.full((N, 3), np.nan)
+        single = ext_body is None or np.ndim(ext_body) == 1
+        if ext_body is None or ext_force is None or ext_point is None:
+            bodies, points, forces = np.full((N, 0), -1), np.zeros((N, 0, 3)), np.zeros((N, 0, 3))
+        else:
+            bodies = np.asarray(ext_body).reshape(N, -1)
+            points = np.asarray(ext_point, dtype=float).reshape(N, -1, 3)
+            forces = np.asarray(ext_force, dtype=float).reshape(N, -1, 3)
+        placed = np.full(points.shape, np.nan)
         for i in range(N):
             d.qpos[self.qadr] = q[i]
             d.qvel[self.vadr] = dq[i]
             d.qacc[self.vadr] = ddq[i]
             d.xfrc_applied[:] = 0.0
-            if ext_body is not None and ext_force is not None and ext_point is not None and ext_body[i] >= 0:
+            active = np.flatnonzero(bodies[i] >= 0)
+            if active.size:
                 mujoco.mj_kinematics(m, d)
                 mujoco.mj_comPos(m, d)
-                b = self.body_ids[int(ext_body[i])]
-                f = ext_force[i]
-                point = d.xpos[b] + d.xmat[b].reshape(3, 3) @ ext_point[i]
-                self.last_points[i] = point
-                d.xfrc_applied[b, :3] = f
-                d.xfrc_applied[b, 3:] = np.cross(point - d.xipos[b], f)
+            for k in active:
+                b = self.body_ids[int(bodies[i, k])]
+                f = forces[i, k]
+                point = d.xpos[b] + d.xmat[b].reshape(3, 3) @ points[i, k]
+                placed[i, k] = point
+                d.xfrc_applied[b, :3] += f
+                d.xfrc_applied[b, 3:] += np.cross(point - d.xipos[b], f)
             mujoco.mj_inverse(m, d)
             mujoco.mj_rnePostConstraint(m, d)
             torque_c, force = d.cfrc_int[base, :3], d.cfrc_int[base, 3:]
@@ -225,6 +236,7 @@ class MujocoRobot:
             # world-on-robot about c → robot-on-world about B's origin
             out[i, :3] = -force
             out[i, 3:] = -(torque_c + np.cross(c, force))
+        self.last_points = (placed[:, 0] if placed.shape[1] else np.full((N, 3), np.nan)) if single else placed
         return to_sensor_frame(self.model, out)
 
 

@@ -34,11 +34,29 @@ Example::
     wander = [0.3, 0.3, 0.3, 0.02, 0.02, 0.02]        # a slow random wander of this σ ...
     wander_tau_s = 300.0                              # ... and time constant
     steps = [{t = 120.0, wrench = [2.0, 0, 0, 0, 0.1, 0]}]  # the offset jumps (a cable, a sensor step)
+    hum = [0.3, 0.3, 0.3, 0.0, 0.0, 0.0]              # mains hum, amplitude per axis ...
+    hum_hz = 50.0                                     # ... at this frequency
+    resonance_hz = 18.0                               # a mount mode the motion and impacts ring
+    resonance_damping = 0.05
 
     [encoders]
     bits = 19
     rate_hz = 250.0
     noise = 0.0                                       # rad, before quantization
+    latency_s = 0.0                                   # joint stamps late: q stamped t is q(t - latency)
+
+    [streams]            # what the recorder does to the wrench messages (log.mcap) and rows (log.csv, .parquet)
+    jitter_s = 0.0002                                 # σ of the stamps' jitter
+    drop = 0.01                                       # a fraction of the messages lost at random ...
+    gaps = [[30.0, 0.03], [75.0, 0.03]]               # ... and bursts lost: [t, duration] (s)
+
+    [[cables]]           # a cable, hose or dress pack: a spring from a point on a link to one in the cell
+    link = "upperArm_Link"
+    point = [0.0, 0.0, 0.2]                           # on the link (its frame, m)
+    anchor = [0.4, -0.3, -0.2]                        # in the cell (B, m)
+    stiffness_n_m = 12.0
+    rest_length_m = 0.3
+    preload_n = 3.0
 
     [[contacts]]
     link = "upperArm_Link"
@@ -48,7 +66,15 @@ Example::
     force_n = 40.0
     t_start = 2.0
     t_end = 2.4
-    profile = "step"     # step, half-sine, ramp, cut
+    profile = "step"     # step, half-sine, ramp, cut; contacts may overlap in time
+
+    [[contacts]]         # on a link that has only collision meshes: aim a line at it
+    link = "forearm_link"
+    aim = [0.0, 0.0, 0.15]                            # a point the push's line passes through (link frame, m)
+    direction = [0.0, 1.0, 0.0]                       # the push (link frame): it lands where the line enters the mesh
+    force_n = 40.0
+    t_start = 5.0
+    t_end = 5.4
 
     [[payloads]]         # a part taken up on a link (and put down): its weight and inertia ride on the link
     link = "wrist3_Link"
@@ -76,6 +102,7 @@ from ..robot.model import RobotModel
 from .simulate import (
     RECTANGLE_Q0,
     RECTANGLE_SPEEDS,
+    Cable,
     Contact,
     Payload,
     Recording,
@@ -105,6 +132,29 @@ WRENCH_STAMPED_DEF = _SEP.join(["std_msgs/Header header\ngeometry_msgs/Wrench wr
 
 
 @dataclass(frozen=True)
+class Streams:
+    """What the recorder does to the wrench stream: stamps jittered (σ ``jitter_s``), messages lost at random
+    (a fraction ``drop``) and in bursts (``gaps``: ``(t, duration)`` pairs)."""
+
+    jitter_s: float = 0.0
+    drop: float = 0.0
+    gaps: tuple[tuple[float, float], ...] = ()
+
+    def kept(self, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Which wrench samples reach the log."""
+        keep = rng.uniform(size=t.size) >= self.drop if self.drop > 0 else np.ones(t.size, dtype=bool)
+        for t0, span in self.gaps:
+            keep &= ~((t >= t0) & (t < t0 + span))
+        return keep
+
+    def stamps(self, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The wrench stamps as the recorder writes them (still in order)."""
+        if self.jitter_s <= 0:
+            return t
+        return np.maximum.accumulate(t + rng.normal(size=t.size) * self.jitter_s)
+
+
+@dataclass(frozen=True)
 class Scenario:
     model: RobotModel
     model_path: str
@@ -119,6 +169,9 @@ class Scenario:
     source: str
     encoder_noise: float = 0.0
     payloads: tuple[Payload, ...] = ()
+    cables: tuple[Cable, ...] = ()
+    streams: Streams = Streams()
+    joint_latency_s: float = 0.0
 
 
 def _vec(d: dict, key: str, n: int, source: str, place: str, default=None) -> tuple[float, ...]:
@@ -204,7 +257,13 @@ def load_scenario(path: str | Path) -> Scenario:
                          warmup_tau_s=_num(s, "warmup_tau_s", source, "sensor", 180.0, positive=True),
                          wander=_vec(s, "wander", 6, source, "sensor", (0.0,) * 6),
                          wander_tau_s=_num(s, "wander_tau_s", source, "sensor", 120.0, positive=True),
-                         steps=tuple(steps))
+                         steps=tuple(steps), hum=_vec(s, "hum", 6, source, "sensor", (0.0,) * 6),
+                         hum_hz=_num(s, "hum_hz", source, "sensor", 50.0, positive=True),
+                         resonance_hz=_num(s, "resonance_hz", source, "sensor", 0.0),
+                         resonance_damping=_num(s, "resonance_damping", source, "sensor", 0.05, positive=True))
+    if not 0.0 <= sensor.resonance_hz < 0.5 * rate:
+        raise InputError(source, "sensor resonance_hz", f"0 (none) or a frequency below half the rate "
+                         f"({0.5 * rate:g} Hz), got {sensor.resonance_hz:g}")
     payloads = []
     for i, pl in enumerate(data.get("payloads", [])):
         place = f"payloads[{i}]"
@@ -223,6 +282,11 @@ def load_scenario(path: str | Path) -> Scenario:
     bits = int(enc.get("bits", 0))
     encoder_noise = _num(enc, "noise", source, "encoders", 0.0)
     joint_rate = _num(enc, "rate_hz", source, "encoders", rate, positive=True)
+    joint_latency = _num(enc, "latency_s", source, "encoders", 0.0)
+    if joint_latency < 0:
+        raise InputError(source, "encoders latency_s", f"a latency of 0 s or more, got {joint_latency:g}")
+    streams = _streams(data.get("streams", {}), source)
+    cables = tuple(_cable(c, i, model, source) for i, c in enumerate(data.get("cables", [])))
     contacts = []
     for i, c in enumerate(data.get("contacts", [])):
         place = f"contacts[{i}]"
@@ -230,10 +294,6 @@ def load_scenario(path: str | Path) -> Scenario:
         if link not in model.frames:
             raise InputError(source, f"{place} link", f"a link of the model ({', '.join(sorted(model.frames))}), "
                              f"got {link!r}")
-        body = model.bodies[model.body_index(link)]
-        k = int(c.get("surface", 0))
-        if not 0 <= k < len(body.surfaces) or body.surfaces[k].kind not in ("cylinder", "capsule"):
-            raise InputError(source, f"{place} surface", f"the index of a cylinder or capsule of {link}")
         profile = c.get("profile", "step")
         if profile not in PROFILES:
             raise InputError(source, f"{place} profile", f"one of {', '.join(PROFILES)}, got {profile!r}")
@@ -241,8 +301,7 @@ def load_scenario(path: str | Path) -> Scenario:
         t1 = _num(c, "t_end", source, place)
         if not 0 <= t0 < t1 <= duration:
             raise InputError(source, f"{place} t_end", f"0 <= t_start < t_end <= duration_s ({duration:g})")
-        point, inward = surface_point(model, link, k, _num(c, "angle", source, place, 0.0),
-                                      _num(c, "along", source, place, 0.5))
+        point, inward = _contact_point(c, model, source, place)
         if profile == "cut":  # a hung weight pulls straight down, in B
             direction, frame = (0.0, 0.0, -1.0), "base"
         else:
@@ -250,7 +309,86 @@ def load_scenario(path: str | Path) -> Scenario:
         contacts.append(Contact(str(c.get("id", f"c{i + 1}")), link, tuple(point), direction,
                                 _num(c, "force_n", source, place, positive=True), t0, t1, frame, profile))
     return Scenario(model, str(model_path), duration, rate, seed, motion, sensor, bits, joint_rate,
-                    tuple(contacts), source, encoder_noise, tuple(payloads))
+                    tuple(contacts), source, encoder_noise, tuple(payloads), cables, streams, joint_latency)
+
+
+def _contact_point(c: dict, model: RobotModel, source: str, place: str) -> tuple[np.ndarray, np.ndarray]:
+    """A contact's point and push direction in its link's frame: on an axial surface (``surface``, ``angle``,
+    ``along``), or where a line (``aim``, ``direction``) enters the link's collision meshes."""
+    link = c["link"]
+    body = model.bodies[model.body_index(link)]
+    if "aim" in c or "direction" in c:
+        aim = np.array(_vec3(c, "aim", source, place))
+        direction = np.array(_vec3(c, "direction", source, place))
+        if np.linalg.norm(direction) < 1e-9:
+            raise InputError(source, f"{place} direction", "a non-zero push direction (link frame)")
+        direction /= np.linalg.norm(direction)
+        point = mesh_entry(model, link, aim, direction)
+        if point is None:
+            raise InputError(source, f"{place} aim", f"a line that meets {link}'s collision meshes (the line "
+                             "through aim along direction misses them)")
+        return point, direction
+    k = c.get("surface", 0)
+    if not isinstance(k, int) or not 0 <= k < len(body.surfaces) or body.surfaces[k].kind not in ("cylinder",
+                                                                                                  "capsule"):
+        axial = [i for i, sf in enumerate(body.surfaces) if sf.kind in ("cylinder", "capsule")]
+        raise InputError(source, f"{place} surface", f"the index of a cylinder or capsule of {link} ({axial})"
+                         if axial else f"aim = [x, y, z] and direction = [x, y, z]: {link} has no cylinder or "
+                         "capsule to place it on")
+    return surface_point(model, link, k, _num(c, "angle", source, place, 0.0), _num(c, "along", source, place, 0.5))
+
+
+def mesh_entry(model: RobotModel, link: str, aim: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
+    """Where the line through ``aim`` along ``direction`` (link frame) first enters the link's collision meshes
+    (Möller–Trumbore on every triangle), in the link's frame; None when it misses them."""
+    b, T = model.frames[link]
+    T = np.asarray(T)
+    body = model.bodies[b]
+    p0 = T[:3, :3] @ aim + T[:3, 3] - 10.0 * (T[:3, :3] @ direction)  # far upstream, in the body's frame
+    e = T[:3, :3] @ direction
+    best = np.inf
+    for ref in body.collision_meshes:
+        tri = ref.loaded.triangles @ ref.pose[:3, :3].T + ref.pose[:3, 3]
+        e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        pv = np.cross(e, e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        ok = np.abs(det) > 1e-14
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tv = p0 - tri[:, 0]
+        u = np.einsum("ij,ij->i", tv, pv) * inv
+        qv = np.cross(tv, e1)
+        v = (qv @ e) * inv
+        h = np.einsum("ij,ij->i", e2, qv) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (h > 0)
+        if hit.any():
+            best = min(best, float(h[hit].min()))
+    if not np.isfinite(best):
+        return None
+    return T[:3, :3].T @ (p0 + best * e - T[:3, 3])
+
+
+def _streams(st, source: str) -> Streams:
+    if not isinstance(st, dict):
+        raise InputError(source, "streams", "a [streams] table")
+    drop = _num(st, "drop", source, "streams", 0.0)
+    if not 0.0 <= drop < 1.0:
+        raise InputError(source, "streams drop", f"a fraction in [0, 1), got {drop:g}")
+    jitter = _num(st, "jitter_s", source, "streams", 0.0)
+    if jitter < 0:
+        raise InputError(source, "streams jitter_s", f"a σ of 0 s or more, got {jitter:g}")
+    gaps = st.get("gaps", [])
+    if not isinstance(gaps, list) or not all(isinstance(g, list) and len(g) == 2 for g in gaps):
+        raise InputError(source, "streams gaps", "a list of [t, duration] pairs (s)")
+    return Streams(jitter, drop, tuple((float(a), float(b)) for a, b in gaps))
+
+
+def _cable(c, i: int, model: RobotModel, source: str) -> Cable:
+    place = f"cables[{i}]"
+    if not isinstance(c, dict) or c.get("link") not in model.frames:
+        raise InputError(source, f"{place} link", f"a link of the model ({', '.join(sorted(model.frames))})")
+    return Cable(c["link"], _vec3(c, "point", source, place, (0.0, 0.0, 0.0)), _vec3(c, "anchor", source, place),
+                 _num(c, "stiffness_n_m", source, place, 0.0), _num(c, "rest_length_m", source, place, 0.0),
+                 _num(c, "preload_n", source, place, 0.0))
 
 
 def motion(sc: Scenario, t: np.ndarray):
@@ -283,20 +421,30 @@ def run_scenario(sc: Scenario, engine: str = "mujoco") -> Recording:
     """Simulate the scenario: MuJoCo's physics (default) or our own (``engine="kane"``)."""
     t = np.arange(int(round(sc.duration_s * sc.rate_hz))) / sc.rate_hz
     q, dq, ddq = motion(sc, t)
+    logged = None
+    if sc.joint_latency_s > 0:  # the joints stamped t carry the motion at t - latency
+        q_late, dq_late, _ = motion(sc, np.maximum(t - sc.joint_latency_s, 0.0))
+        logged = (q_late, dq_late)
     rng = np.random.default_rng(sc.seed)
     step = 2 * np.pi / 2**sc.encoder_bits if sc.encoder_bits > 0 else 0.0
     if engine == "mujoco":
-        return simulate(sc.model, t, q, dq, ddq, list(sc.contacts), sc.sensor, rng, encoder_step=step,
-                        encoder_noise=sc.encoder_noise, payloads=sc.payloads)
-    if engine != "kane":
+        rec = simulate(sc.model, t, q, dq, ddq, list(sc.contacts), sc.sensor, rng, encoder_step=step,
+                       encoder_noise=sc.encoder_noise, payloads=sc.payloads, cables=sc.cables, logged=logged)
+    elif engine != "kane":
         raise OptionError("engine", f"mujoco or kane, got {engine!r}")
-    if sc.payloads:
-        raise InputError(sc.source, "payloads",
-                         f"the mujoco engine ({option('engine', 'mujoco')}) for a scenario with payloads")
-    return _simulate_kane(sc, t, q, dq, ddq, rng, step)
+    elif sc.payloads or sc.cables:
+        raise InputError(sc.source, "payloads" if sc.payloads else "cables",
+                         f"the mujoco engine ({option('engine', 'mujoco')}) for a scenario with "
+                         + ("payloads" if sc.payloads else "cables"))
+    else:
+        rec = _simulate_kane(sc, t, q, dq, ddq, rng, step, logged)
+    recorder = np.random.default_rng([sc.seed, 1])  # its own stream: the readings stay as without it
+    rec.wrench_kept = sc.streams.kept(t, recorder)
+    rec.wrench_stamps = sc.streams.stamps(t, recorder)
+    return rec
 
 
-def _simulate_kane(sc, t, q, dq, ddq, rng, step) -> Recording:
+def _simulate_kane(sc, t, q, dq, ddq, rng, step, logged=None) -> Recording:
     from ..robot.dynamics import base_wrench, to_sensor_frame
     from ..robot.kinematics import forward_kinematics
 
@@ -324,9 +472,10 @@ def _simulate_kane(sc, t, q, dq, ddq, rng, step) -> Recording:
                       "y_link": c.point_link[1], "z_link": c.point_link[2]})
     wrench = to_sensor_frame(model, wrench_b)
     reading = model.sensor.sign * sc.sensor.read(wrench, rng, t)
-    q_log = encoder_reading(q, rng, step, sc.encoder_noise)
+    q_logged, dq_logged = (q, dq) if logged is None else logged
+    q_log = encoder_reading(q_logged, rng, step, sc.encoder_noise)
     cols = {"t": t} | {f"q{k + 1}": q_log[:, k] for k in range(model.n_joints)}
-    cols |= {f"dq{k + 1}": dq[:, k] for k in range(model.n_joints)}
+    cols |= {f"dq{k + 1}": dq_logged[:, k] for k in range(model.n_joints)}
     cols |= {c: reading[:, i] for i, c in enumerate(AXES)}
     return Recording(cols, truth, wrench, index)
 
@@ -411,14 +560,18 @@ def write_mcap(path: Path, rec: Recording, model: RobotModel, joint_rate_hz: flo
         cj = w.register_channel("/joint_states", "cdr", sj)
         cw = w.register_channel("/wrench", "cdr", sw)
         names = list(model.joint_names)
+        kept = rec.wrench_kept if rec.wrench_kept is not None else np.ones(t.size, dtype=bool)
+        stamps = rec.wrench_stamps if rec.wrench_stamps is not None else t
         for i in range(t.size):
             ns = int(round(t[i] * 1e9))
             if i % every == 0:
                 q = [rec.columns[f"q{k + 1}"][i] for k in range(n)]
                 dq = [rec.columns[f"dq{k + 1}"][i] for k in range(n)] if "dq1" in rec.columns else None
                 w.add_message(cj, log_time=ns, publish_time=ns, data=cdr_joint_state(t[i], names, q, dq))
-            wr = [rec.columns[c][i] for c in AXES]
-            w.add_message(cw, log_time=ns, publish_time=ns, data=cdr_wrench_stamped(t[i], wr))
+            if kept[i]:
+                wr = [rec.columns[c][i] for c in AXES]
+                ns = int(round(stamps[i] * 1e9))
+                w.add_message(cw, log_time=ns, publish_time=ns, data=cdr_wrench_stamped(stamps[i], wr))
         w.finish()
 
 
@@ -432,7 +585,12 @@ def write_recording(out_dir: str | Path, sc: Scenario, rec: Recording) -> list[P
 
     names = ("log.parquet", "log.csv", "log.mcap", "truth.csv")
     with staged_folder(out_dir, names) as out:
-        table = pa.table(rec.columns)
+        columns = dict(rec.columns)
+        if rec.wrench_stamps is not None:
+            columns["t"] = rec.wrench_stamps
+        if rec.wrench_kept is not None and not rec.wrench_kept.all():  # one row a reading: lost ones are gone
+            columns = {k: v[rec.wrench_kept] for k, v in columns.items()}
+        table = pa.table(columns)
         pq.write_table(table, out / "log.parquet", compression="zstd")
         pacsv.write_csv(table, out / "log.csv")
         write_mcap(out / "log.mcap", rec, sc.model, sc.joint_rate_hz)

@@ -41,6 +41,11 @@ class SensorModel:
     of stationary σ ``wander`` per axis), and steps (``steps``: ``(t, six
     values)`` pairs added from ``t`` on: a cable pulled tight, a sensor that
     jumps).
+
+    What the cell adds: mains ``hum`` (amplitudes per axis at ``hum_hz``, a
+    random phase each) and a mount resonance (``resonance_hz`` > 0: the wrench
+    reaches the gauges through a second-order mode of damping ratio
+    ``resonance_damping``, unit gain at rest, so motion and impacts ring).
     """
 
     bias: tuple[float, ...] = (0.0,) * 6
@@ -53,6 +58,10 @@ class SensorModel:
     wander: tuple[float, ...] = (0.0,) * 6
     wander_tau_s: float = 120.0
     steps: tuple = ()
+    hum: tuple[float, ...] = (0.0,) * 6
+    hum_hz: float = 50.0
+    resonance_hz: float = 0.0
+    resonance_damping: float = 0.05
 
     def drift(self, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """The offset's motion (N, 6) at times ``t`` (warm-up, wander and steps; zeros when there are none)."""
@@ -72,21 +81,58 @@ class SensorModel:
         return out
 
     def read(self, wrench: np.ndarray, rng: np.random.Generator, t: np.ndarray | None = None) -> np.ndarray:
-        """Readings (N, 6) of the true wrench (N, 6) at times ``t`` (needed for a latency or a drift)."""
+        """Readings (N, 6) of the true wrench (N, 6) at times ``t`` (needed for a latency, drift, hum or mode)."""
         moving = any(self.warmup) or any(self.wander) or bool(self.steps)
-        if (self.latency_s > 0 or moving) and t is None:
-            raise ValueError("a sensor latency or drift needs the sample times")
+        if (self.latency_s > 0 or moving or any(self.hum) or self.resonance_hz > 0) and t is None:
+            raise ValueError("a sensor latency, drift, hum or resonance needs the sample times")
+        if self.resonance_hz > 0 and t is not None:
+            wrench = mount_resonance(wrench, t, self.resonance_hz, self.resonance_damping)
         if self.latency_s > 0 and t is not None:
             wrench = np.stack([np.interp(t - self.latency_s, t, wrench[:, k]) for k in range(6)], axis=1)
         out = wrench + np.asarray(self.bias) + rng.normal(size=wrench.shape) * np.asarray(self.noise)
         if moving and t is not None:
             out += self.drift(t, rng)
+        if any(self.hum) and t is not None:
+            phase = rng.uniform(0.0, 2 * np.pi, 6)
+            out += np.sin(2 * np.pi * self.hum_hz * t[:, None] + phase) * np.asarray(self.hum)
         step = np.asarray(self.resolution, dtype=float)
         out = np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
         if self.full_scale is not None:
             fs = np.asarray(self.full_scale, dtype=float)
             out = np.clip(out, -fs, fs)
         return out
+
+
+def mount_resonance(wrench: np.ndarray, t: np.ndarray, f_hz: float, damping: float) -> np.ndarray:
+    """The wrench (N, 6) through ``ω² / (s² + 2ζωs + ω²)`` (bilinear, pre-warped at ``f_hz``), at rest at first."""
+    from scipy.signal import bilinear, lfilter, lfilter_zi
+
+    fs = 1.0 / float(np.median(np.diff(t)))
+    w = 2 * fs * np.tan(np.pi * f_hz / fs)  # pre-warped, so the mode rings at f_hz
+    b, a = bilinear([w * w], [1.0, 2 * damping * w, w * w], fs)
+    zi = lfilter_zi(b, a)
+    return np.stack([lfilter(b, a, wrench[:, k], zi=zi * wrench[0, k])[0] for k in range(6)], axis=1)
+
+
+@dataclass(frozen=True)
+class Cable:
+    """A cable, hose or dress pack: a spring from ``point_link`` (fixed on ``link``) to ``anchor_b`` (fixed in
+    the cell, in B). Its tension is ``preload_n + stiffness_n_m × (length − rest_length_m)`` (never below 0):
+    a wrench the configuration sets, which the rigid-body model does not hold."""
+
+    link: str
+    point_link: tuple[float, float, float]
+    anchor_b: tuple[float, float, float]
+    stiffness_n_m: float
+    rest_length_m: float = 0.0
+    preload_n: float = 0.0
+
+    def force(self, point_b: np.ndarray) -> np.ndarray:
+        """The pull (N, 3) on the robot, in B, with its attachment at ``point_b`` (N, 3)."""
+        to_anchor = np.asarray(self.anchor_b) - point_b
+        length = np.linalg.norm(to_anchor, axis=1)
+        tension = np.maximum(self.preload_n + self.stiffness_n_m * (length - self.rest_length_m), 0.0)
+        return to_anchor * (tension / np.maximum(length, 1e-9))[:, None]
 
 
 @dataclass(frozen=True)
@@ -250,7 +296,9 @@ class Recording:
     columns: dict[str, np.ndarray]
     truth: list[dict]
     wrench_true: np.ndarray = field(repr=False)
-    contact_index: np.ndarray = field(repr=False)  # (N,) index into contacts, -1 where none
+    contact_index: np.ndarray = field(repr=False)  # (N,) index into contacts (the first), -1 where none
+    wrench_kept: np.ndarray | None = field(default=None, repr=False)  # (N,) the samples the recorder kept
+    wrench_stamps: np.ndarray | None = field(default=None, repr=False)  # (N,) their stamps as written
 
 
 def simulate(
@@ -267,48 +315,72 @@ def simulate(
     with_ddq: bool = False,
     encoder_noise: float = 0.0,
     payloads: tuple[Payload, ...] = (),
+    cables: tuple[Cable, ...] = (),
+    logged: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Recording:
     """Simulate a recording with MuJoCo.
 
     Args:
         model: the robot (its sensor mount and sign apply to the readings).
         t: (N,) times; q, dq, ddq: (N, n) exact motion.
-        contacts: forces on links (they must not overlap in time).
+        contacts: forces on links; they may overlap in time (two hands on the arm).
         sensor: bias, noise, quantization of the readings.
         encoder_step: quantization of the logged joint positions (rad), 0 for none.
         encoder_noise: σ of white noise on the logged joint positions (rad), before quantization.
         with_dq, with_ddq: whether the log carries velocities / accelerations.
         payloads: parts carried between two times (MuJoCo simulates the robot carrying each then).
+        cables: springs from links to the cell, pulling all the time.
+        logged: the joint positions and velocities the log carries (N, n) when they are not ``q, dq`` at
+            the same stamps (joint stamps late: the motion at ``t − lag``).
     """
     mujoco = require_mujoco()
     rng = rng or np.random.default_rng(0)
     N = t.shape[0]
     robot = MujocoRobot(model)
-    ext_body = np.full(N, -1)
-    ext_point = np.zeros((N, 3))
-    ext_force = np.zeros((N, 3))
+    slots = _slots(t, contacts) + len(cables)
+    ext_body = np.full((N, slots), -1)
+    ext_point = np.zeros((N, slots, 3))
+    ext_force = np.zeros((N, slots, 3))
     index = np.full(N, -1)
-    for k, c in enumerate(contacts):
-        on = (t >= c.t_start) & (t < c.t_end)
-        if np.any(index[on] >= 0):
-            raise ValueError(f"contact {c.id} overlaps another in time")
-        index[on] = k
+    used = np.zeros((N, slots), dtype=bool)
+    slot_of: dict[int, int] = {}
+
+    def pose(body: int, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The body's orientation and origin in B at those samples, from MuJoCo's own kinematics."""
+        R, o = np.empty((rows.size, 3, 3)), np.empty((rows.size, 3))
+        for j, i in enumerate(rows):
+            robot.d.qpos[robot.qadr] = q[i]
+            mujoco.mj_kinematics(robot.m, robot.d)
+            R[j] = robot.d.xmat[robot.body_ids[body]].reshape(3, 3)
+            o[j] = robot.d.xpos[robot.body_ids[body]]
+        return R, o
+
+    for k in sorted(range(len(contacts)), key=lambda k: contacts[k].t_start):  # in order: the fewest slots
+        c = contacts[k]
+        on = np.flatnonzero((t >= c.t_start) & (t < c.t_end))
+        slot = slot_of[k] = next(j for j in range(slots) if not used[on, j].any())
+        used[on, slot] = True
+        index[on] = np.where(index[on] < 0, k, index[on])
         body = model.body_index(c.link)
         T = np.asarray(model.frames[c.link][1])  # link in its body's frame
-        ext_body[on] = body
-        ext_point[on] = T[:3, :3] @ np.asarray(c.point_link) + T[:3, 3]
+        ext_body[on, slot] = body
+        ext_point[on, slot] = T[:3, :3] @ np.asarray(c.point_link) + T[:3, 3]
         d = np.asarray(c.direction, dtype=float)
         d = d / np.linalg.norm(d)
-        scale = c.magnitude_n * c.shape(t)
+        scale = c.magnitude_n * c.shape(t[on])
         if c.frame == "base":
-            ext_force[on] = scale[on, None] * d
+            ext_force[on, slot] = scale[:, None] * d
         else:
-            d_body = T[:3, :3] @ d
-            for i in np.flatnonzero(on):  # the link's orientation from MuJoCo's own kinematics
-                robot.d.qpos[robot.qadr] = q[i]
-                mujoco.mj_kinematics(robot.m, robot.d)
-                R = robot.d.xmat[robot.body_ids[body]].reshape(3, 3)
-                ext_force[i] = scale[i] * (R @ d_body)
+            ext_force[on, slot] = scale[:, None] * (pose(body, on)[0] @ (T[:3, :3] @ d))
+    for j, cable in enumerate(cables):
+        slot = slots - len(cables) + j
+        body = model.body_index(cable.link)
+        T = np.asarray(model.frames[cable.link][1])
+        p_body = T[:3, :3] @ np.asarray(cable.point_link) + T[:3, 3]
+        R, origin = pose(body, np.arange(N))
+        ext_body[:, slot] = body
+        ext_point[:, slot] = p_body
+        ext_force[:, slot] = cable.force(R @ p_body + origin)
     wrench = robot.base_wrench(q, dq, ddq, ext_body=ext_body, ext_point=ext_point, ext_force=ext_force)
     points = robot.last_points
     for p in payloads:  # the same motion and contacts, with the part on the link
@@ -317,27 +389,39 @@ def simulate(
             wrench[held] = MujocoRobot(p.on(model)).base_wrench(q[held], dq[held], ddq[held], ext_body=ext_body[held],
                                                                 ext_point=ext_point[held], ext_force=ext_force[held])
     reading = model.sensor.sign * sensor.read(wrench, rng, t)
-    q_log = encoder_reading(q, rng, encoder_step, encoder_noise)
+    q_logged, dq_logged = (q, dq) if logged is None else logged
+    q_log = encoder_reading(q_logged, rng, encoder_step, encoder_noise)
     cols: dict[str, np.ndarray] = {"t": t}  # the coordinates: mimic joints follow their leaders
     cols |= {f"q{i + 1}": q_log[:, k] for i, k in enumerate(model.coordinates)}
     if with_dq:
-        cols |= {f"dq{i + 1}": dq[:, k] for i, k in enumerate(model.coordinates)}
+        cols |= {f"dq{i + 1}": dq_logged[:, k] for i, k in enumerate(model.coordinates)}
     if with_ddq:
         cols |= {f"ddq{i + 1}": ddq[:, k] for i, k in enumerate(model.coordinates)}
     cols |= {c: reading[:, i] for i, c in enumerate(AXES)}
     truth = []
     for k, c in enumerate(contacts):
-        held = np.flatnonzero(index == k)
+        held = np.flatnonzero((t >= c.t_start) & (t < c.t_end))
         if held.size == 0:
             continue
+        slot = slot_of[k]
         mid = held[held.size // 2] if c.profile in ("step", "cut") else held[int(np.argmax(np.linalg.norm(
-            ext_force[held], axis=1)))]
-        p, f = points[mid], ext_force[mid]
+            ext_force[held, slot], axis=1)))]
+        p, f = points[mid, slot], ext_force[mid, slot]
         truth.append({"event_id": c.id, "t_start": c.t_start, "t_end": c.t_end, "link": c.link,
                       "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],
                       "t_point": float(t[mid]), "x_link": c.point_link[0], "y_link": c.point_link[1],
                       "z_link": c.point_link[2]})
     return Recording(cols, truth, wrench, index)
+
+
+def _slots(t: np.ndarray, contacts: Sequence[Contact]) -> int:
+    """How many contacts act at once at most (at least one slot)."""
+    if not contacts:
+        return 1
+    count = np.zeros(t.size, dtype=int)
+    for c in contacts:
+        count += (t >= c.t_start) & (t < c.t_end)
+    return max(int(count.max()), 1)
 
 
 def encoder_reading(q: np.ndarray, rng: np.random.Generator, step: float = 0.0, noise: float = 0.0) -> np.ndarray:
