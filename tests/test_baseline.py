@@ -178,3 +178,17 @@ def test_a_model_without_a_mount_is_warned_of_and_the_offset_the_data_fit_is_nam
 def test_the_right_mount_gives_neither_warning():
     r = compensate_log(ROOT / "samples" / "logs" / "demo.parquet", load_model(MODEL))
     assert r.warnings == [] and abs(r.sensor_offset["offset_m"][2]) < 0.002
+
+
+def test_an_event_at_a_payload_take_up_is_the_records_transient_not_a_collision():
+    from ftcollide.stages.baseline import Shift, take_up_transients
+    from ftcollide.stages.detect import Event
+
+    record = Shift("payload", 30.0, 41.0, np.zeros(6), 2.0, np.zeros(3), "wrist3_Link", np.zeros(6))
+    step = Shift("baseline-shift", 60.0, 71.0, np.ones(6))
+    events = [Event(100, 120, 400, 10.0, 10.02, 10.3, 40.0),  # a push before
+              Event(29_990, 30_010, 30_200, 29.99, 30.01, 30.2, 19.6),  # the part landing on the gripper
+              Event(60_000, 60_010, 60_300, 60.0, 60.01, 60.3, 25.0)]  # at a baseline step: still an event
+    assert take_up_transients([record, step], events) == [1]
+    assert record.transients == [{"t_onset": 29.99, "t_end": 30.2, "peak_force_n": 19.6}]
+    assert record.as_dict()["transients"] == record.transients

@@ -125,6 +125,7 @@ class Shift:
     fit_rms: np.ndarray | None = None
     correction: Correction | None = None  # what to take off the samples since the stretch began
     carried_kg: float | None = None  # the payload carried after the change
+    transients: list[dict] = field(default_factory=list)  # events that were this change's own take-up, not contacts
 
     def as_dict(self) -> dict:
         d = {"kind": self.kind, "t_start": self.t_start, "t_detected": self.t_detected,
@@ -132,8 +133,27 @@ class Shift:
         if self.kind == "payload":
             assert self.com_m is not None and self.fit_rms is not None  # a payload record has both
             d |= {"link": self.link, "mass_kg": self.mass_kg, "com_m": [float(v) for v in self.com_m],
-                  "carried_kg": self.carried_kg, "fit_rms": [float(v) for v in self.fit_rms]}
+                  "carried_kg": self.carried_kg, "fit_rms": [float(v) for v in self.fit_rms],
+                  "transients": list(self.transients)}
         return d
+
+
+TAKE_UP_S = 0.05  # an event within this of a payload change's start is its take-up, not a contact
+
+
+def take_up_transients(shifts: list[Shift], events: list) -> list[int]:
+    """The events (indices) that are a payload change's own transient: they span its start (within
+    `TAKE_UP_S`); each is recorded on the change (`Shift.transients`) and is no collision."""
+    out = []
+    for sh in shifts:
+        if sh.kind != "payload":
+            continue
+        for k, ev in enumerate(events):
+            if k not in out and ev.t_onset <= sh.t_start + TAKE_UP_S and ev.t_end >= sh.t_start - TAKE_UP_S:
+                out.append(k)
+                sh.transients.append({"t_onset": float(ev.t_onset), "t_end": float(ev.t_end),
+                                      "peak_force_n": float(ev.peak_force_n)})
+    return sorted(out)
 
 
 def payload_body(model: RobotModel, link: str | None = None) -> int:

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import InputError
 from ..io.logs import PERIOD_SAMPLES
 from ..robot.model import RobotModel
-from .baseline import BaselineOptions, BaselineTracker
+from .baseline import BaselineOptions, BaselineTracker, take_up_transients
 from .detect import (
     Detection,
     DetectionOptions,
@@ -360,6 +360,8 @@ class EventStream:
         self._emit(self.detector.finish())
         self._locate_ready(final=True)
         d = self.detector.detection
+        taken = take_up_transients(self.tracker.shifts, [loc.event for loc in self.located])
+        self.located = [loc for k, loc in enumerate(self.located) if k not in taken]
         return Detection([loc.event for loc in self.located], d.noise, d.on_n, d.off_n, d.band_n,
                          list(self.tracker.shifts), self.baseline_options.mode), self.located
 
