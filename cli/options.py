@@ -240,6 +240,11 @@ CALIBRATE_FLAGS = (
     Flag("outlier_k", option_type(float, "Reject samples beyond this many σ."), "calibration.outlier_k",
          defaults=_calibration),
     Flag("stride", option_type(int, "Use every k-th sample."), "calibration.stride", defaults=_calibration),
+    Flag("cell", option_type(str, "Fit a cell term (cables, hoses: a wrench the pose sets) with the parameters: "
+                             "auto keeps it where it takes a tenth of some axis's residual; on; off."),
+         "calibration.cell", defaults=_calibration),
+    Flag("cell_degree", option_type(int, "The cell term's degree in the joints' cosines and sines (1 or 2)."),
+         "calibration.cell_degree", defaults=_calibration),
 )
 
 # fields the library names in its messages that are not among the flags above: the flags that set them

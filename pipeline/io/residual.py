@@ -68,7 +68,8 @@ def residual_metadata(derivatives: Mapping[str, Any], model: Mapping[str, Any] |
 def model_record(model: RobotModel) -> dict[str, Any]:
     """What a residual table says of the model that made it: its file, fingerprint and sensor mount."""
     return {"source": model.source or model.name, "fingerprint": model.fingerprint(),
-            "T_B_S": np.asarray(model.sensor.T_B_S).round(12).tolist(), "sign": int(model.sensor.sign)}
+            "T_B_S": np.asarray(model.sensor.T_B_S).round(12).tolist(), "sign": int(model.sensor.sign),
+            "cell": None if model.cell is None else model.cell.digest()}
 
 
 def table_model(path: str | Path) -> dict[str, Any] | None:
@@ -82,7 +83,8 @@ def table_model(path: str | Path) -> dict[str, Any] | None:
 def model_mismatch(path: str | Path, model: RobotModel) -> str | None:
     """A warning when a residual table was compensated with another model or sensor mount than ``model``."""
     made = table_model(path)
-    if made is None or made.get("fingerprint") == model.fingerprint():
+    if made is None or (made.get("fingerprint") == model.fingerprint()
+                        and made.get("cell") == model_record(model)["cell"]):
         return None
     now = model_record(model)
     if made.get("T_B_S") != now["T_B_S"] or made.get("sign") != now["sign"]:

@@ -27,6 +27,7 @@ from ..errors import ModelError, UnknownLinkError
 from .spatial import transform_xyz_rpy
 
 if TYPE_CHECKING:
+    from .cell import CellTerm
     from .meshes import CollisionMesh
 
 STANDARD_GRAVITY = 9.80665
@@ -186,6 +187,7 @@ class RobotModel:
     frames: Mapping[str, tuple[int, np.ndarray]]
     source: str = ""
     columns: tuple[tuple[str, str], ...] = ()  # (role, column): how the cell's logger names a log's columns
+    cell: CellTerm | None = None  # what the cell's cables and hoses add, fitted by `collide calibrate`
 
     # -- structure ---------------------------------------------------------
     @property

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError, finite_vector
+from .cell import DEGREES, CellTerm, n_terms, term_labels
 from .model import (
     DEFAULT_GRAVITY,
     MOVABLE_JOINTS,
@@ -187,7 +188,35 @@ def load_model_file(path: str | Path) -> RobotModel:
     columns = data.get("columns", {})
     if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
         raise ModelError(str(path), "columns", "a table of role = \"column name\" (t = \"stamp\", fx = \"Fx\")")
-    return dataclasses.replace(_load_model_file(path, data), columns=tuple(sorted(columns.items())))
+    model = dataclasses.replace(_load_model_file(path, data), columns=tuple(sorted(columns.items())))
+    if "cell" in data:
+        model = dataclasses.replace(model, cell=_cell_from_dict(data["cell"], model, str(path)))
+    return model
+
+
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def _cell_from_dict(d, model: RobotModel, source: str) -> CellTerm:
+    """The ``[cell]`` table: ``joints`` (names), ``degree`` and one coefficient list per axis (``fx`` … ``mz``)."""
+    if not isinstance(d, Mapping):
+        raise ModelError(source, "cell", "a [cell] table (joints, degree, fx ... mz)")
+    names = d.get("joints")
+    if not isinstance(names, list) or not names or any(n not in model.joint_names for n in names):
+        raise ModelError(source, "cell joints", f"joint names of the model ({', '.join(model.joint_names)})")
+    degree = d.get("degree", 2)
+    if degree not in DEGREES:
+        raise ModelError(source, "cell degree", f"one of {', '.join(map(str, DEGREES))}, got {degree!r}")
+    count = n_terms(len(names), degree)
+    rows = [finite_vector(d.get(a), count, source, f"cell {a}", ModelError) for a in AXES]
+    fitted = {k: v for k, v in d.items() if k not in ("joints", "degree", "terms", *AXES)}
+    return CellTerm(tuple(model.joint_names.index(n) for n in names), int(degree), frozen(np.array(rows)), fitted)
+
+
+def cell_to_dict(cell: CellTerm, model: RobotModel) -> dict[str, Any]:
+    names = tuple(model.joint_names[j] for j in cell.joints)
+    return {"joints": list(names), "degree": cell.degree, "terms": term_labels(names, cell.degree),
+            **{a: [float(v) for v in cell.coefficients[k]] for k, a in enumerate(AXES)}, **dict(cell.fitted)}
 
 
 def _load_model_file(path: Path, data: dict) -> RobotModel:
@@ -285,6 +314,7 @@ def model_to_dict(model: RobotModel) -> dict:
         "links": [link_dict(b) for b in model.bodies],
         "joints": joints,
         **({"columns": dict(model.columns)} if model.columns else {}),
+        **({"cell": cell_to_dict(model.cell, model)} if model.cell is not None else {}),
     }
 
 

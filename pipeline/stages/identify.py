@@ -19,10 +19,11 @@ the nominal model so the directions the data do not see stay nominal.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..robot.cell import CellTerm, cell_basis
 from ..robot.kinematics import LinkMotion, as_batch, link_motion
 from ..robot.model import RobotModel, frozen
 from ..robot.spatial import skew
@@ -187,6 +188,8 @@ class Calibration:
     physical: bool = True
     combinations: list[dict[str, float]] = field(default_factory=list)
     derivatives: dict = field(default_factory=dict)  # the derivative filter the fit used (`Tuning.as_dict`)
+    kept: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)  # samples not outliers
+    rms_rigid: np.ndarray | None = None  # with a cell term: the residual RMS of the fit without one
 
 
 def _physical(p10: np.ndarray) -> tuple[bool, str]:
@@ -319,7 +322,70 @@ def _make_physical(pi: np.ndarray, null: np.ndarray, n_bodies: int, min_mass: fl
 
 def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: CalibrationOptions = CalibrationOptions()
         ) -> Calibration:
-    """Fit the inertial parameters (and bias) to contact-free recordings.
+    """Fit the inertial parameters, the bias and (``options.cell``) a cell term to contact-free recordings.
+
+    The cell term (`ftcollide.robot.cell`) is fitted with the parameters, not
+    after them: by Frisch–Waugh–Lovell, the parameters fitted to the wrench and
+    the regressor with their projections on the cell basis removed (per axis)
+    are those of the joint least squares fit, and the cell coefficients are then
+    the fit of what the parameters leave. A spring the inertial fit had to hold
+    alone bends the parameters (and leaves a residual that follows the pose);
+    fitted jointly it does neither. Parameter combinations the cell basis also
+    spans (the weight of the first links) keep their nominal values, and the
+    cell term takes the difference. With ``auto`` the fit without it is kept
+    unless the cell term takes ``options.cell_gain`` of some axis's residual.
+
+    Args:
+        data: per log, ``(q, dq, ddq, wrench)`` with joints (N, n) and the reading (N, 6)
+            already multiplied by the sensor's sign.
+    """
+    Ys, ws, qs = [], [], []
+    for q, dq, ddq, w in data:
+        s = slice(None, None, options.stride)
+        Ys.append(regressor(model, q[s], dq[s], ddq[s]))
+        ws.append(w[s])
+        qs.append(q[s])
+    Y = np.concatenate(Ys)  # (N, 6, P)
+    w = np.concatenate(ws)  # (N, 6)
+    rigid = _fit_parameters(model, Y, w, options)
+    if options.cell == "off":
+        return rigid
+    q = np.concatenate(qs)
+    joints = tuple(model.coordinates)
+    phi = cell_basis(q[:, list(joints)].T, options.cell_degree).T  # (N, terms)
+    Q, _ = np.linalg.qr(phi)
+    Y_off = Y - np.einsum("nt,tap->nap", Q, np.einsum("nt,nap->tap", Q, Y))
+    ones_off = np.ones(Q.shape[0]) - Q @ Q.sum(axis=0)  # the bias's column, its projection removed too
+    cal = _fit_parameters(model, Y_off, w - Q @ (Q.T @ w), options, ones_off[:, None, None] * np.eye(6))
+    keep = cal.kept
+    P = Y.shape[2]
+    rest = w - np.einsum("nij,j->ni", Y, cal.parameters[:P]) - (cal.bias if options.with_bias else 0.0)
+    coef, *_ = np.linalg.lstsq(phi[keep], rest[keep], rcond=None)  # (terms, 6)
+    after = np.sqrt(((rest - phi @ coef) ** 2)[keep].mean(axis=0))
+    gain = 1.0 - after / np.maximum(rigid.rms_after, 1e-300)
+    axes = ("fx", "fy", "fz", "mx", "my", "mz")
+    said = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(axes, gain, strict=True))
+    if options.cell == "auto" and gain.max() < options.cell_gain:
+        rigid.notes.append(f"no cell term: one would take {said} off the residual (kept from "
+                           f"{100 * options.cell_gain:.0f} % on some axis)")
+        return rigid
+    cell = CellTerm(joints, options.cell_degree, frozen(coef.T), {
+        "fitted_on_samples": int(keep.sum()), "rms_without": [float(v) for v in rigid.rms_after],
+        "rms_with": [float(v) for v in after]})
+    cal.model = dataclasses.replace(cal.model, cell=cell)
+    cal.rms_before = np.sqrt(((w - np.einsum("nij,j->ni", Y, nominal_parameters(model))
+                               - (cal.bias if options.with_bias else 0.0)) ** 2)[keep].mean(axis=0))
+    cal.rms_after = after
+    cal.rms_rigid = rigid.rms_after
+    cal.notes.append(f"a cell term ({len(axes)} x {phi.shape[1]} coefficients, degree {options.cell_degree} in the "
+                     f"joints' cosines and sines) fitted with the parameters: it takes {said} off the residual "
+                     "(cables, hoses or a dress pack the rigid model does not hold)")
+    return cal
+
+
+def _fit_parameters(model: RobotModel, Y: np.ndarray, w: np.ndarray, options: CalibrationOptions,
+                    bias_columns: np.ndarray | None = None) -> Calibration:
+    """Fit the inertial parameters (and bias) to the regressor ``Y`` (N, 6, P) and wrench ``w`` (N, 6).
 
     Weighted least squares (weights 1/σ per axis, σ re-estimated robustly),
     a weak ridge toward the nominal parameters (relative to each column's
@@ -330,20 +396,12 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     triangle inequality). A body that cannot be made physical that way is
     reset to its nominal values, and the notes say so.
 
-    Args:
-        data: per log, ``(q, dq, ddq, wrench)`` with joints (N, n) and the reading (N, 6)
-            already multiplied by the sensor's sign.
+    ``bias_columns`` (N, 6, 6): the bias's regressor when it is not the identity (projected, as `fit` does).
     """
-    Ys, ws = [], []
-    for q, dq, ddq, w in data:
-        s = slice(None, None, options.stride)
-        Ys.append(regressor(model, q[s], dq[s], ddq[s]))
-        ws.append(w[s])
-    Y = np.concatenate(Ys)  # (N, 6, P)
-    w = np.concatenate(ws)  # (N, 6)
     N, _, P = Y.shape
     if options.with_bias:
-        Y = np.concatenate([Y, np.broadcast_to(np.eye(6), (N, 6, 6))], axis=2)
+        ones = np.broadcast_to(np.eye(6), (N, 6, 6)) if bias_columns is None else bias_columns
+        Y = np.concatenate([Y, ones], axis=2)
     nb = model.n_joints + 1
     pi0 = np.r_[nominal_parameters(model), np.zeros(6) if options.with_bias else []]
     labels = parameter_labels(model) + (list(BIAS_NAMES) if options.with_bias else [])
@@ -430,6 +488,7 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     cal = Calibration(fitted, pi, std, bias, labels, rank, float(sv[0] / sv[rank - 1]), int(keep.sum()), outliers,
                       before, after, notes)
     cal.physical = not left
+    cal.kept = keep
     # each identifiable direction as a combination of physical parameters (weights ≥ 5 % of its largest)
     for v in Vt[:rank]:
         weights = np.where(np.isfinite(scale), v * np.where(np.isfinite(scale), scale, 0.0), 0.0)
@@ -440,6 +499,7 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
 
 
 MIN_SAMPLES = 100  # a log shorter than this cannot identify anything
+FIRST_FILTERS = ((0.1, 5), (0.2, 7))  # (window s, order) tried besides the default one for the first fit
 MOUNT_ROUNDS = 4  # inertial fit and mount fit in turn, at most this many times
 
 
@@ -496,7 +556,14 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
         cal = fit(model, data, options)
     else:
         first = DerivativeOptions(asked.window_s or DEFAULT.window_s, asked.order or DEFAULT.order, asked.causal)
-        cal = fit(model, samples(first), options)
+        starts = [first] if asked.window_s or asked.order else [first, *(
+            DerivativeOptions(w, o, asked.causal) for w, o in FIRST_FILTERS)]
+        # The filter is tuned with a fitted model, and a model fitted with one filter's derivatives has taken
+        # up that filter's errors: tuned with it, the same filter wins again. The fit starts from the filter of
+        # a few spread ones that leaves the least weighted residual (an arm 2.4x its URDF, moved fast: the
+        # default one left 1.77x the moment noise, the longer ones 1.02x).
+        fits = [fit(model, samples(f), replace(options, cell="off")) for f in starts]
+        cal = min(fits, key=lambda c: float(np.sum((c.rms_after / np.maximum(fits[0].rms_after, 1e-300)) ** 2)))
         _, stretch = motion_stretch(iter(chunks[:1]))
         if stretch is not None:
             stretch["wrench"] = stretch["wrench"] * float(model.sensor.sign) - cal.bias[:, None]
@@ -541,6 +608,8 @@ def _mount_offset(cal: Calibration, data, samples: int = 4000) -> tuple[np.ndarr
         pick = np.unique(np.linspace(0, q.shape[0] - 1, min(per_log, q.shape[0])).astype(int))
         Y = regressor(cal.model, q[pick], dq[pick], ddq[pick])
         pred = np.einsum("nij,j->ni", Y, cal.parameters[:Y.shape[2]]) + cal.bias  # (the last six: the bias)
+        if cal.model.cell is not None:
+            pred += cal.model.cell.wrench(q[pick].T).T
         J = np.zeros((pick.size, 6, 3))
         J[:, 3:, :] = _cross_mat(pred[:, :3])  # f × d = [f]× d: the moment of a force about an origin moved by −d
         A = np.concatenate([Y, np.broadcast_to(np.eye(6), (pick.size, 6, 6)), J], axis=2)

@@ -210,6 +210,9 @@ class BaselineOptions:
         check_number("baseline.k", self.k, 0.0, above=True)
 
 
+CELL_MODES = ("auto", "on", "off")
+
+
 @dataclass(frozen=True)
 class CalibrationOptions:
     """How the parameters are fitted.
@@ -221,6 +224,11 @@ class CalibrationOptions:
             dropped and the fit repeated (a stray contact must not poison the fit).
         stride: use every k-th sample (neighbouring samples at 1 kHz add little).
         with_bias: fit the constant sensor bias too.
+        cell: fit a cell term with the parameters (`ftcollide.robot.cell`: what cables and hoses
+            add as a function of the pose): ``auto`` keeps it when it takes at least
+            ``cell_gain`` of the residual off some axis, ``on`` always, ``off`` never.
+        cell_degree: the cell term's degree in the joints' cosines and sines (1 or 2).
+        cell_gain: the fraction of an axis's residual RMS the cell term must remove to be kept (``auto``).
     """
 
     regularization: float = 1e-9
@@ -228,8 +236,16 @@ class CalibrationOptions:
     stride: int = 5
     with_bias: bool = True
     max_rounds: int = 6
+    cell: str = "auto"
+    cell_degree: int = 1
+    cell_gain: float = 0.1
 
     def __post_init__(self) -> None:
         check_number("calibration.regularization", self.regularization, 0.0)
         check_number("calibration.outlier_k", self.outlier_k, 0.0, above=True)
         check_number("calibration.stride", self.stride, 1, integer=True)
+        if self.cell not in CELL_MODES:
+            raise OptionError("calibration.cell", f"one of {', '.join(CELL_MODES)}, got {self.cell!r}")
+        if self.cell_degree not in (1, 2):
+            raise OptionError("calibration.cell_degree", f"1 or 2, got {self.cell_degree!r}")
+        check_number("calibration.cell_gain", self.cell_gain, 0.0)

@@ -182,9 +182,11 @@ def _on_both_cores(fn, items: list) -> list:
 def _predict(model: RobotModel, q, dq, ddq) -> np.ndarray:
     if kernels.supports(model):
         g, i = kernels.base_wrench_joint_major(model, q, dq, ddq)
-        return g + i
-    g, i = base_wrench_parts(model, q.T, dq.T, ddq.T, frame="sensor")
-    return (g + i).T
+        w = g + i
+    else:
+        g, i = base_wrench_parts(model, q.T, dq.T, ddq.T, frame="sensor")
+        w = (g + i).T
+    return w if model.cell is None else w + model.cell.wrench(q)
 
 
 def _from_default(c: DerivativeOptions) -> float:

@@ -118,8 +118,8 @@ SCALE_GATE = np.array([3.0, 3.0, 3.0, 0.3, 0.3, 0.3])  # N, N·m: a residual wit
 
 @njit(cache=True, nogil=True)
 def _scale_sums(grav, iner, residual, first, stride, gate, acc):  # pragma: no cover - compiled
-    # per axis, over every stride-th sample, the residual within the gate (0) or not (1): Σp, Σp², Σe, Σe·p
-    # and the count, p the model's wrench, e the residual
+    # per axis, over every stride-th sample, the residual within the gate (0) or not (1): Σp, Σp², Σe, Σe·p,
+    # the count and Σe², p the model's wrench, e the residual
     for i in range(residual.shape[0]):
         for j in range(first, residual.shape[1], stride):
             p = grav[i, j] + iner[i, j]
@@ -130,6 +130,7 @@ def _scale_sums(grav, iner, residual, first, stride, gate, acc):  # pragma: no c
             acc[i, g, 2] += e
             acc[i, g, 3] += e * p
             acc[i, g, 4] += 1.0
+            acc[i, g, 5] += e * e
 
 
 class ScaleFit:
@@ -157,7 +158,7 @@ class ScaleFit:
     """
 
     def __init__(self) -> None:
-        self.acc = np.zeros((6, 2, 5))
+        self.acc = np.zeros((6, 2, 6))
 
     def add(self, grav: np.ndarray, iner: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
         """Fold in a piece whose first sample is the log's ``start``-th."""
@@ -166,7 +167,7 @@ class ScaleFit:
     def scales(self) -> np.ndarray:
         """Per axis the fitted scale, NaN where the model's wrench varies too little to tell."""
         inside, every = self.acc[:, 0], self.acc.sum(axis=1)
-        sums = np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)  # (6, 5)
+        sums = np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)  # (6, 6)
         n = np.maximum(sums[:, 4], 1.0)
         mean_p = sums[:, 0] / n
         var_p = sums[:, 1] / n - mean_p**2
@@ -174,9 +175,23 @@ class ScaleFit:
         moved = (sums[:, 4] >= 100) & (var_p > np.square(SCALE_MOTION))
         return np.where(moved, 1.0 + cov / np.where(moved, var_p, 1.0), np.nan)
 
-    def warning(self) -> str | None:
+    def explained(self) -> np.ndarray:
+        """Per axis the fraction of the residual's variance that a scale explains (``corr(e, p)²``)."""
+        inside, every = self.acc[:, 0], self.acc.sum(axis=1)
+        sums = np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)
+        n = np.maximum(sums[:, 4], 1.0)
+        var_p = sums[:, 1] / n - (sums[:, 0] / n) ** 2
+        var_e = sums[:, 5] / n - (sums[:, 2] / n) ** 2
+        cov = sums[:, 3] / n - sums[:, 0] / n * sums[:, 2] / n
+        return cov**2 / np.maximum(var_p * var_e, 1e-300)
+
+    def warning(self, pose_share: np.ndarray | None = None) -> str | None:
+        """The warning, for the axes off but those whose residual the pose explains better (``pose_share``,
+        `PoseFit.explained`: a cable's pull can follow the model's wrench too)."""
         s = self.scales()
-        off = [k for k in range(6) if np.isfinite(s[k]) and not SCALE_OK[0] <= s[k] <= SCALE_OK[1]]
+        better = np.zeros(6, dtype=bool) if pose_share is None else pose_share > self.explained()
+        off = [k for k in range(6) if np.isfinite(s[k]) and not SCALE_OK[0] <= s[k] <= SCALE_OK[1]
+               and not better[k]]
         if not off:
             return None
         axes = ", ".join(f"{WRENCH_COLUMNS[k]} {s[k]:,.0f}×" if abs(s[k]) >= 100 else f"{WRENCH_COLUMNS[k]} {s[k]:.2f}×"
@@ -243,3 +258,82 @@ class SaturationTracker:
                 self.runs.append((a, still[0], still[1]))
                 self._open[a] = None
         return sorted(self.runs, key=lambda r: r[1])
+
+
+POSE_STRIDE = 8  # every 8th sample of the log, by its index (any chunking folds in the same ones)
+POSE_GATE = np.array([15.0, 15.0, 15.0, 1.5, 1.5, 1.5])  # N, N·m: a cable's pull is within, a push beyond
+POSE_WARN = np.array([1.0, 1.0, 1.0, 0.1, 0.1, 0.1])  # N, N·m: a pose-borne residual this large is said
+POSE_EXPLAINED = 0.5  # ... when it is at least this fraction of the axis's residual
+
+
+class PoseFit:
+    """Whether the residual follows the robot's pose: a cable, hose or dress pack the model does not hold.
+
+    The residual of every `POSE_STRIDE`-th sample within `POSE_GATE` (pushes
+    and impacts are beyond it; a cable's few newtons are not) is fitted, per
+    axis, by a constant and the joints' cosines and sines (the degree-1 cell
+    basis, `ftcollide.robot.cell`). A fitted part of `POSE_WARN` or more that
+    explains `POSE_EXPLAINED` of the axis's variance is what a cell term
+    holds: `collide calibrate` on a contact-free log of the cell fits one.
+    A model that has a cell term is checked all the same (what is left).
+    """
+
+    def __init__(self) -> None:
+        self.normal = np.zeros((0, 0))  # sized by the first piece's joints
+        self.rhs = np.zeros((0, 6))
+        self.ee = np.zeros(6)
+        self.sum = np.zeros(6)
+        self.n = 0
+
+    def add(self, q: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
+        """Fold in a piece (joints (n, N), residual (6, N)) whose first sample is the log's ``start``-th."""
+        pick = np.arange((-start) % POSE_STRIDE, residual.shape[1], POSE_STRIDE)
+        e = residual[:, pick]
+        inside = np.all(np.abs(e) < POSE_GATE[:, None], axis=0)
+        if not inside.any():
+            return
+        e, qq = e[:, inside], q[:, pick[inside]]
+        phi = np.vstack([np.ones(qq.shape[1]), np.cos(qq), np.sin(qq)])
+        if not self.n:
+            self.normal, self.rhs = np.zeros((phi.shape[0],) * 2), np.zeros((phi.shape[0], 6))
+        self.normal += phi @ phi.T
+        self.rhs += phi @ e.T
+        self.ee += np.einsum("ij,ij->i", e, e)
+        self.sum += e.sum(axis=1)
+        self.n += e.shape[1]
+
+    def explained(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Per axis the RMS of the pose-borne part (constant removed) and the fraction of variance it explains."""
+        if self.n < 500:
+            return None
+        coef = np.linalg.lstsq(self.normal, self.rhs, rcond=None)[0]  # (terms, 6)
+        mean = self.sum / self.n
+        var = np.maximum(self.ee / self.n - mean**2, 1e-300)
+        fitted = np.einsum("ta,ta->a", coef, self.rhs) / self.n - mean**2  # variance of the fitted part
+        fitted = np.clip(fitted, 0.0, var)
+        return np.sqrt(fitted), fitted / var
+
+    def axes(self) -> frozenset[int]:
+        """The axes whose residual follows the pose."""
+        got = self.explained()
+        if got is None:
+            return frozenset()
+        rms, share = got
+        return frozenset(k for k in range(6) if rms[k] >= POSE_WARN[k] and share[k] >= POSE_EXPLAINED)
+
+    def warning(self, has_cell: bool, scale_share: np.ndarray | None = None) -> str | None:
+        """The warning, for the axes but those whose residual a scale of the model's wrench explains better
+        (``scale_share``, `ScaleFit.explained`: a negated axis is pose-borne in part too)."""
+        got = self.explained()
+        if got is None:
+            return None
+        rms, share = got
+        off = sorted(k for k in self.axes() if scale_share is None or scale_share[k] < share[k])
+        if not off:
+            return None
+        axes = ", ".join(f"{WRENCH_COLUMNS[k]} {rms[k]:.2f} {'N' if k < 3 else 'N·m'} rms "
+                         f"({100 * share[k]:.0f} % of it)" for k in off)
+        what = "what the model's cell term leaves" if has_cell else "the model has no cell term"
+        return (f"the residual follows the robot's pose on {axes}: a cable, hose or dress pack pulling, or masses "
+                f"the model lacks ({what}); `collide calibrate` on a contact-free log of this cell fits a cell term "
+                "with the parameters")

@@ -11,11 +11,18 @@ from ..options import CompensationOptions  # noqa: F401  (declared with every st
 
 
 def predict(model: RobotModel, q, dq, ddq, options: CompensationOptions) -> tuple[np.ndarray, np.ndarray]:
-    """Gravity and inertia parts of the wrench in S, axis-major (6, N) each, from (n, N) joints."""
+    """Gravity and inertia parts of the wrench in S, axis-major (6, N) each, from (n, N) joints.
+
+    The gravity part holds the model's cell term too (`ftcollide.robot.cell`), when it has one.
+    """
     use_kernel = options.backend == "numba" or (options.backend == "auto" and kernels.supports(model))
     if use_kernel:
-        return kernels.base_wrench_joint_major(model, q, dq, ddq, threads=options.threads)
-    T = lambda x: None if x is None else x.T  # noqa: E731
-    grav, iner = base_wrench_parts(model, q.T, T(dq), T(ddq), frame="sensor")
-    return np.ascontiguousarray(grav.T), np.ascontiguousarray(iner.T)
+        grav, iner = kernels.base_wrench_joint_major(model, q, dq, ddq, threads=options.threads)
+    else:
+        T = lambda x: None if x is None else x.T  # noqa: E731
+        g, i = base_wrench_parts(model, q.T, T(dq), T(ddq), frame="sensor")
+        grav, iner = np.ascontiguousarray(g.T), np.ascontiguousarray(i.T)
+    if model.cell is not None:  # what the cell's cables and hoses add: a function of the pose, as gravity is
+        grav += model.cell.wrench(q)
+    return grav, iner
 

@@ -37,7 +37,7 @@ from ...io.residual import GROUP_ROWS, ResidualWriter, model_record, residual_co
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
-from .checks import OffsetFit, SaturationTracker, ScaleFit
+from .checks import OffsetFit, PoseFit, SaturationTracker, ScaleFit
 from .delay import estimate_wrench_delay
 from .options import CompensationOptions
 from .pieces import PIECE_ROWS, PieceCompensator, ReadAhead, compensated_pieces
@@ -291,6 +291,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         warnings: list[str] = []
         offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
         scales = ScaleFit() if {"gravity", "inertia"} <= set(stages) else None
+        poses = PoseFit() if {"bias", "gravity", "inertia"} <= set(stages) else None
         saturation = SaturationTracker(model.sensor.range)
         if "bias" in stages:
             if options.bias is None and not isinstance(self.path, str | Path):
@@ -343,6 +344,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
                     offsets.add(grav, iner, residual, start)
                 if scales is not None:
                     scales.add(grav, iner, residual, start)
+                if poses is not None:
+                    poses.add(q, residual, start)
                 timings.residual += time.perf_counter() - clock
                 yield CompensatedPiece(t, q, dq, ddq, residual, {st: parts[st] for st in stages})
                 if self.progress is not None:
@@ -364,9 +367,14 @@ class CompensationStream(Iterable[CompensatedPiece]):
         offset_warning = None if offsets is None else offsets.warning(model)
         if offset_warning is not None:
             warnings.append(offset_warning)
-        scale_warning = None if scales is None else scales.warning()
-        if scale_warning is not None:
-            warnings.append(scale_warning)
+        pose_warning = None if poses is None else poses.warning(model.cell is not None, None if scales is None or
+                                                                  scales.warning() is None else scales.explained())
+        pose_fit = None if poses is None else poses.explained()
+        pose_share = None if pose_fit is None else pose_fit[1]
+        scale_warning = None if scales is None else scales.warning(pose_share)
+        for said in (scale_warning, pose_warning):
+            if said is not None:
+                warnings.append(said)
         lag = self.delay.get("wrench_delay_s") or 0.0
         if self.delay.get("source", "").startswith("not applied"):
             fitted, again = 1000 * self.delay["estimate_s"], 1000 * (self.delay["check_s"] or 0.0)
