@@ -584,6 +584,7 @@ def main() -> None:
     bench_mcap_stream((5.0, 15.0) if args.quick else (10.0, 60.0))
     bench_tuning(args.quick)
     bench_causal(args.quick)
+    bench_cabled_cell(args.quick)
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
@@ -876,3 +877,65 @@ def bench_mcap(model, quick: bool) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def bench_cabled_cell(quick: bool) -> None:
+    """A cabled cell (a spring from the upper arm to the floor, hum, a mount resonance), commissioned by
+    `calibrate` on a separate contact-free log: the run with the calibrated model against the URDF's."""
+    import dataclasses
+    import json
+
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ftcollide.run import run_pipeline
+    from ftcollide.sim.campaigns import joint_sines
+    from ftcollide.sim.simulate import Cable, SensorModel, exposed_contacts, fourier_excitation, simulate
+    from ftcollide.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
+
+    model = load_model(MODEL_PATH)
+    cable = Cable("upperArm_Link", (0.0, 0.0, 0.3), (0.0, -0.6, 0.0), 15.0, 0.2, 3.0)
+    sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2,) * 3 + (0.02,) * 3,
+                         resolution=(0.05, 0.05, 0.1, 0.005, 0.005, 0.005), hum=(0.3, 0.3, 0.3, 0.0, 0.0, 0.0),
+                         resonance_hz=18.0)
+    commission_s, test_s, n = (120.0, 120.0, 10) if quick else (300.0, 1200.0, 30)
+    print(f"\n## A cabled cell: {commission_s:g} s of contact-free excitation to commission on, {test_s:g} s of "
+          f"other motion with {n} pushes (MuJoCo; cable 3.4-9 N, 0.3 N hum at 50 Hz, 18 Hz mount mode)")
+
+    def write(path, rec):
+        pq.write_table(pa.table({k: v for k, v in rec.columns.items() if not k.startswith("dq")}), path)
+
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        t = np.arange(int(commission_s * 1000)) / 1000.0
+        q, dq, ddq, _ = fourier_excitation(model, t, harmonics=5, base_hz=0.05, candidates=5, seed=3, amplitude=1.0)
+        write(tmp / "commission.parquet", simulate(model, t, q, dq, ddq, [], sensor, np.random.default_rng(1),
+                                                   encoder_step=2 * np.pi / 2**19, cables=(cable,)))
+        t = np.arange(int(test_s * 1000)) / 1000.0
+        q, dq, ddq = joint_sines(model, t, seed=5, amplitude=0.5)
+        rng = np.random.default_rng(2)
+        pushes = []
+        for k in range(n):
+            start = 5.0 + k * (test_s - 10.0) / n
+            found = exposed_contacts(model, q[int((start + 0.15) * 1000)], rng, 1, t0=start, spacing=0,
+                                     duration=0.3, magnitudes=(20.0, 60.0))
+            pushes += [dataclasses.replace(found[0], id=f"c{k + 1}")] if found else []
+        rec = simulate(model, t, q, dq, ddq, pushes, sensor, np.random.default_rng(3),
+                       encoder_step=2 * np.pi / 2**19, cables=(cable,))
+        write(tmp / "test.parquet", rec)
+        pd.DataFrame(rec.truth).to_csv(tmp / "truth.csv", index=False)
+        began = time.perf_counter()
+        cal = calibrate_logs(model, [tmp / "commission.parquet"], CalibrationOptions())
+        took = time.perf_counter() - began
+        (tmp / "cal.toml").write_text(calibrated_model_text(cal, model, ["commission.parquet"]))
+        print(f"calibrate: {took:.0f} s; cell term {'fitted' if cal.model.cell is not None else 'not fitted'}; "
+              "residual RMS / noise " + " ".join(f"{v:.2f}" for v in cal.rms_after / np.asarray(sensor.noise)))
+        print("| model | recall | false alarms | median mm | p95 mm |\n|---|---|---|---|---|")
+        for name, m in (("URDF (baseline)", model), ("calibrated", load_model(tmp / "cal.toml"))):
+            run_pipeline(tmp / "test.parquet", m, tmp / name[:4], truth=tmp / "truth.csv")
+            summary = json.loads((tmp / name[:4] / "summary.json").read_text())
+            err = summary["distance_error_m"]
+            fmt = (lambda v: "-" if v is None else f"{1000 * v:.2f}")  # noqa: E731
+            print(f"| {name} | {summary['recall']:.2f} | {summary['false_alarms']} | {fmt(err['median'])} | "
+                  f"{fmt(err['p95'])} |")
