@@ -189,7 +189,6 @@ class Calibration:
     combinations: list[dict[str, float]] = field(default_factory=list)
     derivatives: dict = field(default_factory=dict)  # the derivative filter the fit used (`Tuning.as_dict`)
     kept: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)  # samples not outliers
-    rms_rigid: np.ndarray | None = None  # with a cell term: the residual RMS of the fit without one
 
 
 def _physical(p10: np.ndarray) -> tuple[bool, str]:
@@ -376,7 +375,6 @@ def fit(model: RobotModel, data: list[tuple[np.ndarray, ...]], options: Calibrat
     cal.rms_before = np.sqrt(((w - np.einsum("nij,j->ni", Y, nominal_parameters(model))
                                - (cal.bias if options.with_bias else 0.0)) ** 2)[keep].mean(axis=0))
     cal.rms_after = after
-    cal.rms_rigid = rigid.rms_after
     cal.notes.append(f"a cell term ({len(axes)} x {phi.shape[1]} coefficients, degree {options.cell_degree} in the "
                      f"joints' cosines and sines) fitted with the parameters: it takes {said} off the residual "
                      "(cables, hoses or a dress pack the rigid model does not hold)")
