@@ -147,3 +147,31 @@ def test_a_rigid_arm_gets_no_cell_term_from_auto(model):
         log = write_log(Path(tmp) / "heavy.parquet", rec.columns)
         cal = calibrate_logs(model, [log], CalibrationOptions())
     assert cal.model.cell is None and any("no cell term" in note for note in cal.notes)
+
+
+def test_an_axis_both_checks_would_name_is_named_by_the_one_that_explains_it():
+    from ftcollide.stages.compensate.checks import ScaleFit, pose_and_scale_warnings
+
+    rng = np.random.default_rng(4)
+    n = 40_000
+    q = np.cumsum(rng.normal(size=(6, n)) * 0.01, axis=1)  # a pose wandering over radians
+    motion = np.sin(np.linspace(0, 60, n))
+    noise = rng.normal(size=(6, n)) * np.array([0.2, 0.2, 0.2, 0.02, 0.02, 0.02])[:, None]
+
+    def checks(fz_model, fz_residual):
+        model_wrench = np.zeros((6, n))
+        model_wrench[2] = fz_model
+        residual = noise.copy()
+        residual[2] += fz_residual
+        scales, poses = ScaleFit(), PoseFit()
+        scales.add(model_wrench, np.zeros_like(model_wrench), residual)
+        poses.add(q, residual)
+        assert 2 in scales.off_axes() and 2 in poses.axes()  # both would name fz
+        return pose_and_scale_warnings(scales, poses, False)
+
+    own = 2.0 * motion + 5.0 * np.cos(q[1])  # the model's own wrench, mostly pose-borne
+    scale_said, pose_said = checks(own, -2.0 * own)  # fz read with the opposite sign
+    assert scale_said is not None and "fz" in scale_said and pose_said is None
+    cable = 40.0 * np.cos(q[1]) + 3.0 * np.sin(q[0])  # a pull the pose sets, not the motion
+    scale_said, pose_said = checks(own, cable)
+    assert pose_said is not None and "fz" in pose_said and scale_said is None

@@ -164,10 +164,14 @@ class ScaleFit:
         """Fold in a piece whose first sample is the log's ``start``-th."""
         _scale_sums(grav, iner, residual, (-start) % SCALE_STRIDE, SCALE_STRIDE, SCALE_GATE, self.acc)
 
+    def _sums(self) -> np.ndarray:
+        """Per axis (6, 6) the sums of the samples within the gate, or of all where fewer than half are."""
+        inside, every = self.acc[:, 0], self.acc.sum(axis=1)
+        return np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)
+
     def scales(self) -> np.ndarray:
         """Per axis the fitted scale, NaN where the model's wrench varies too little to tell."""
-        inside, every = self.acc[:, 0], self.acc.sum(axis=1)
-        sums = np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)  # (6, 6)
+        sums = self._sums()
         n = np.maximum(sums[:, 4], 1.0)
         mean_p = sums[:, 0] / n
         var_p = sums[:, 1] / n - mean_p**2
@@ -177,21 +181,22 @@ class ScaleFit:
 
     def explained(self) -> np.ndarray:
         """Per axis the fraction of the residual's variance that a scale explains (``corr(e, p)²``)."""
-        inside, every = self.acc[:, 0], self.acc.sum(axis=1)
-        sums = np.where((inside[:, 4] >= 0.5 * every[:, 4])[:, None], inside, every)
+        sums = self._sums()
         n = np.maximum(sums[:, 4], 1.0)
         var_p = sums[:, 1] / n - (sums[:, 0] / n) ** 2
         var_e = sums[:, 5] / n - (sums[:, 2] / n) ** 2
         cov = sums[:, 3] / n - sums[:, 0] / n * sums[:, 2] / n
         return cov**2 / np.maximum(var_p * var_e, 1e-300)
 
-    def warning(self, pose_share: np.ndarray | None = None) -> str | None:
-        """The warning, for the axes off but those whose residual the pose explains better (``pose_share``,
-        `PoseFit.explained`: a cable's pull can follow the model's wrench too)."""
+    def off_axes(self) -> frozenset[int]:
+        """The axes whose fitted scale is outside `SCALE_OK`."""
         s = self.scales()
-        better = np.zeros(6, dtype=bool) if pose_share is None else pose_share > self.explained()
-        off = [k for k in range(6) if np.isfinite(s[k]) and not SCALE_OK[0] <= s[k] <= SCALE_OK[1]
-               and not better[k]]
+        return frozenset(k for k in range(6) if np.isfinite(s[k]) and not SCALE_OK[0] <= s[k] <= SCALE_OK[1])
+
+    def warning(self, exclude: frozenset[int] = frozenset()) -> str | None:
+        """The warning for the axes off, but those in ``exclude`` (`pose_and_scale_warnings`)."""
+        s = self.scales()
+        off = sorted(self.off_axes() - exclude)
         if not off:
             return None
         axes = ", ".join(f"{WRENCH_COLUMNS[k]} {s[k]:,.0f}×" if abs(s[k]) >= 100 else f"{WRENCH_COLUMNS[k]} {s[k]:.2f}×"
@@ -321,19 +326,34 @@ class PoseFit:
         rms, share = got
         return frozenset(k for k in range(6) if rms[k] >= POSE_WARN[k] and share[k] >= POSE_EXPLAINED)
 
-    def warning(self, has_cell: bool, scale_share: np.ndarray | None = None) -> str | None:
-        """The warning, for the axes but those whose residual a scale of the model's wrench explains better
-        (``scale_share``, `ScaleFit.explained`: a negated axis is pose-borne in part too)."""
+    def warning(self, has_cell: bool, exclude: frozenset[int] = frozenset()) -> str | None:
+        """The warning for the axes that follow the pose, but those in ``exclude`` (`pose_and_scale_warnings`)."""
         got = self.explained()
-        if got is None:
+        off = sorted(self.axes() - exclude)
+        if got is None or not off:
             return None
         rms, share = got
-        off = sorted(k for k in self.axes() if scale_share is None or scale_share[k] < share[k])
-        if not off:
-            return None
         axes = ", ".join(f"{WRENCH_COLUMNS[k]} {rms[k]:.2f} {'N' if k < 3 else 'N·m'} rms "
                          f"({100 * share[k]:.0f} % of it)" for k in off)
         what = "what the model's cell term leaves" if has_cell else "the model has no cell term"
         return (f"the residual follows the robot's pose on {axes}: a cable, hose or dress pack pulling, or masses "
                 f"the model lacks ({what}); `collide calibrate` on a contact-free log of this cell fits a cell term "
                 "with the parameters")
+
+
+def pose_and_scale_warnings(scales: ScaleFit | None, poses: PoseFit | None, has_cell: bool
+                            ) -> tuple[str | None, str | None]:
+    """The scale check's warning and the pose check's, an axis both would name given by the one that explains
+    more of its residual: a cable's pull can follow the model's wrench, and a negated axis is pose-borne in
+    part (on a cabled cell the scale alone had read mz −1.80×, "an axis of the opposite sign")."""
+    scale_off = frozenset() if scales is None else scales.off_axes()
+    pose_axes = frozenset() if poses is None else poses.axes()
+    both = scale_off & pose_axes
+    pose_better: frozenset[int] = frozenset()
+    if both and scales is not None and poses is not None:
+        fit = poses.explained()
+        assert fit is not None  # it named axes
+        by_scale = scales.explained()
+        pose_better = frozenset(k for k in both if fit[1][k] > by_scale[k])
+    return (None if scales is None else scales.warning(pose_better),
+            None if poses is None else poses.warning(has_cell, both - pose_better))

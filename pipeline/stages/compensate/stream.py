@@ -37,7 +37,7 @@ from ...io.residual import GROUP_ROWS, ResidualWriter, model_record, residual_co
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
-from .checks import OffsetFit, PoseFit, SaturationTracker, ScaleFit
+from .checks import OffsetFit, PoseFit, SaturationTracker, ScaleFit, pose_and_scale_warnings
 from .delay import estimate_wrench_delay
 from .options import CompensationOptions
 from .pieces import PIECE_ROWS, PieceCompensator, ReadAhead, compensated_pieces
@@ -367,11 +367,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         offset_warning = None if offsets is None else offsets.warning(model)
         if offset_warning is not None:
             warnings.append(offset_warning)
-        pose_warning = None if poses is None else poses.warning(model.cell is not None, None if scales is None or
-                                                                  scales.warning() is None else scales.explained())
-        pose_fit = None if poses is None else poses.explained()
-        pose_share = None if pose_fit is None else pose_fit[1]
-        scale_warning = None if scales is None else scales.warning(pose_share)
+        scale_warning, pose_warning = pose_and_scale_warnings(scales, poses, model.cell is not None)
         for said in (scale_warning, pose_warning):
             if said is not None:
                 warnings.append(said)
