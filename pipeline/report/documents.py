@@ -66,7 +66,11 @@ def event_rows(report: EventsDocument) -> tuple[list[str], list[list[str]]]:
         pt = "–" if e["point"] is None else " ".join(f"{v:+.4f}" for v in e["point"])
         row = [e["id"], f"{e['t_onset']:.3f}", f"{e['peak_force']:.1f}", e["link"] or "–",
                e["case"] + (f" ({e['reason']})" if e.get("reason") else "")
-               + (f" (saturated: {', '.join(e['saturation']['axes'])})" if e.get("saturated") else ""),
+               + (f" (saturated: {', '.join(e['saturation']['axes'])})" if e.get("saturated") else "")
+               + (f" (overlapped {', '.join(e['overlap']['with'])}; located "
+                  + ("alone" if e["overlap"]["located_from"] == "alone" else "from the increment") + ")"
+                  if e.get("overlap") else "")
+               + (f" (not separated: {e['not_separated']})" if e.get("not_separated") else ""),
                pt, _mm(e["uncertainty_m"])]
         if causal:
             row.insert(2, f"{e['t_alarm']:.3f}")

@@ -191,3 +191,40 @@ def mesh_or_surface_contacts(model: RobotModel, poses: np.ndarray, rng, start: f
     else:
         found = exposed_contacts(model, poses[1], rng, 1, t0=start, spacing=0, duration=0.3)
     return found[0] if found else None
+
+
+def overlapping_pairs(model: RobotModel, n_pairs: int, n_singles: int, seed: int = 0, sensor: SensorModel = SENSOR,
+                      spacing_s: float = 5.0, magnitudes=(20.0, 60.0)) -> tuple[Recording, list[tuple[Contact, ...]]]:
+    """Two hands on the arm: ``n_pairs`` pairs of step pushes on different links, the second beginning 0.4–0.9 s
+    after the first and overlapping it by 0.4–1.0 s, then ``n_singles`` single pushes as controls, one every
+    ``spacing_s`` while the robot moves slowly and holds (joint sines at a quarter of the usual amplitude with
+    a rest in every slot). Returns the recording and the contacts, a tuple per pair or single."""
+    rng = np.random.default_rng(seed)
+    slots = n_pairs + n_singles
+    t = np.arange(int((2.0 + slots * spacing_s) * RATE_HZ)) / RATE_HZ
+    rests = [(2.0 + k * spacing_s + 2.2, 2.0 + k * spacing_s + 3.2) for k in range(slots)]
+    q, dq, ddq = sines_with_rests(model, t, rests, seed, amplitude=0.2)
+    groups: list[tuple[Contact, ...]] = []
+    contacts: list[Contact] = []
+    for k in range(slots):
+        t0 = 2.0 + k * spacing_s + 0.8
+        if k < n_pairs:
+            lag, overlap, tail = rng.uniform(0.4, 0.9), rng.uniform(0.4, 1.0), rng.uniform(0.3, 0.8)
+            spans = [(t0, t0 + lag + overlap), (t0 + lag, t0 + lag + overlap + tail)]
+        else:
+            spans = [(t0, t0 + rng.uniform(0.3, 1.0))]
+        group: list[Contact] = []
+        for a, b in spans:
+            for _ in range(40):
+                idx = np.searchsorted(t, [a, 0.5 * (a + b), b - 1e-3])
+                found = mesh_or_surface_contacts(model, q[idx], rng, a)
+                if found is not None and all(found.link != c.link for c in group):
+                    break
+            else:
+                raise ValueError("no exposed push found for a contact")
+            group.append(Contact(f"c{len(contacts) + len(group) + 1}", found.link, found.point_link,
+                                 found.direction, float(rng.uniform(*magnitudes)), a, b))
+        contacts += group
+        groups.append(tuple(group))
+    rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=ENCODER_STEP, with_dq=False)
+    return rec, groups

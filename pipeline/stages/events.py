@@ -78,6 +78,8 @@ class EventRecord(_EventRequired, total=False):
     force_error_n: float | None
     force_direction_error_deg: float | None
     on_true_link: bool | None
+    overlap: dict[str, Any]
+    not_separated: str
 
 
 class EventsDocument(TypedDict, total=False):
@@ -108,12 +110,14 @@ def _num(x) -> float | None:
     return None if x is None else float(x)
 
 
-def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, causal: bool = False) -> EventRecord:
+def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, causal: bool = False,
+                 overlaps: tuple[int, ...] = ()) -> EventRecord:
     """One entry of ``events`` (docs/reference.md, "Formats").
 
     ``baseline`` is the tracked sensor baseline at the onset, relative to the
     bias taken at the start; ``bias`` is the sensor bias the event was
     computed with (start bias plus baseline), when the start bias is known.
+    ``overlaps``: the indices of the events it overlapped (contacts cut from one detected event).
     """
     ev = loc.event
     point_link = None
@@ -122,7 +126,7 @@ def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, c
         R, o = forward_kinematics(model, loc.q_peak[None])
         point_link = R[0, b].T @ (loc.point - o[0, b])
     alarm = {"t_alarm": ev.t_alarm} if causal else {}  # a causal run adds t_alarm
-    return {  # t_alarm, optional, is spliced in at its place in the order
+    record: EventRecord = {  # t_alarm, optional, is spliced in at its place in the order
         "id": f"e{index + 1}",
         "t_onset": ev.t_onset,
         "t_peak": ev.t_peak,
@@ -149,6 +153,11 @@ def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, c
         "baseline": _vec(loc.baseline),
         "bias": None if start_bias is None or loc.baseline is None else _vec(np.asarray(start_bias) + loc.baseline),
     }
+    if loc.located_from is not None:
+        record["overlap"] = {"with": [f"e{i + 1}" for i in overlaps], "located_from": loc.located_from}
+    if loc.not_separated is not None:
+        record["not_separated"] = loc.not_separated
+    return record
 
 
 def build_report(
@@ -169,7 +178,10 @@ def build_report(
     log was compensated here; a causal one gives each event its ``t_alarm``.
     """
     causal = bool(derivatives and derivatives.get("causal"))
-    events = [event_record(model, i, loc, start_bias, causal) for i, loc in enumerate(located)]
+    index = {id(loc): i for i, loc in enumerate(located)}
+    events = [event_record(model, i, loc, start_bias, causal,
+                           tuple(index[id(o)] for o in loc.overlap_with if id(o) in index))
+              for i, loc in enumerate(located)]
     extra = {"derivatives": derivatives} if derivatives else {}
     return {
         "format": FORMAT,

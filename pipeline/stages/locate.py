@@ -90,6 +90,11 @@ class Located:
     uncertainty_m: float | None = None
     link_probability: dict[str, float] = field(default_factory=dict)
     baseline: np.ndarray | None = None  # the tracked sensor baseline at the onset (S), relative to the start bias
+    # contacts overlapping in time (`ftcollide.stages.overlap`): the others of its event and the wrench it was
+    # located from ("alone", "increment"), or why the event could not be separated
+    overlap_with: list[Located] = field(default_factory=list, repr=False)
+    located_from: str | None = None
+    not_separated: str | None = None
 
 
 def _body_frame(R: np.ndarray, o: np.ndarray, f: np.ndarray, m: np.ndarray):

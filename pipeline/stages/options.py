@@ -149,6 +149,45 @@ class DetectionOptions:
 
 
 @dataclass(frozen=True)
+class OverlapOptions:
+    """How an event is cut into contacts that overlap in time (`ftcollide.stages.overlap`).
+
+    Attributes:
+        enabled: look for a second contact within an event at all.
+        window_s: the windows compared before and after a step; gap_s: left between them (the step itself).
+        k_step: a step's jump, in noise σ (the six axes' norm), at least.
+        relative: ... and its force at least this fraction of the force held before it.
+        steady_k, steady_rel: both windows' scatter within this many σ plus this fraction of their level, on
+            every axis (a held push turns a little with its link; a ramp or an impact is far from steady).
+        match: a step is the end of a contact when it undoes that contact's force within this fraction of it.
+        same_line, same_line_m: a step whose force is this parallel (or opposed) to a held contact's (|cos|)
+            with lines of action within this distance (m) is that contact pressing harder or easing off.
+    """
+
+    enabled: bool = True
+    window_s: float = 0.06
+    gap_s: float = 0.015
+    k_step: float = 12.0
+    relative: float = 0.25
+    steady_k: float = 3.0
+    steady_rel: float = 0.03
+    match: float = 0.4
+    same_line: float = 0.97
+    same_line_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("window_s", "gap_s"):
+            check_number(f"locate.overlap.{name}", getattr(self, name), 0.0, above=True, what="s")
+        for name in ("k_step", "steady_k"):
+            check_number(f"locate.overlap.{name}", getattr(self, name), 0.0, above=True)
+        check_number("locate.overlap.relative", self.relative, 0.0)
+        check_number("locate.overlap.steady_rel", self.steady_rel, 0.0)
+        check_number("locate.overlap.match", self.match, 0.0, 2.0, above=True)
+        check_number("locate.overlap.same_line", self.same_line, 0.0, 1.0)
+        check_number("locate.overlap.same_line_m", self.same_line_m, 0.0, what="m")
+
+
+@dataclass(frozen=True)
 class LocateOptions:
     """How contact points are chosen.
 
@@ -160,6 +199,7 @@ class LocateOptions:
         miss_tolerance_m: how far the line may pass from every surface and still get a point.
         draws: Monte Carlo draws for the uncertainty (0 to skip).
         seed: of the Monte Carlo draws (reruns give the same bytes).
+        overlap: how an event holding two contacts at once is cut into them (`OverlapOptions`).
     """
 
     contact: str = "push"
@@ -169,6 +209,7 @@ class LocateOptions:
     miss_tolerance_m: float = 0.02
     draws: int = 200
     seed: int = 0
+    overlap: OverlapOptions = field(default_factory=OverlapOptions)
 
     def __post_init__(self) -> None:
         if self.contact not in ("push", "pull"):

@@ -20,6 +20,7 @@ that double in width as the log grows (at most ``2 × capacity`` bins).
 from __future__ import annotations
 
 import copy
+import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
@@ -39,8 +40,10 @@ from .detect import (
     sample_period,
 )
 from .locate import Located, LocateOptions, check_surfaces, locate_one
+from .overlap import split_event
 
 BASE_BIN_S = 1e-3
+SAME_CONTACT_M = 0.02  # a part whose line passes this near another's point may be that contact, changed
 MAX_STRETCH_CONTACTS = 6  # a stretch is fitted on at most this many times max_contact_s before now
 SIDE_WINDOW_S = 0.5  # each event is located on the residual less the mean of this much before and after it
 
@@ -202,6 +205,8 @@ class EventStream:
         self._tracker = BaselineTracker(self.model, self.baseline_options, noise.sigma, self._detector.off)
         self.keep_samples = int(np.ceil(self.baseline_options.max_contact_s / dt)) + 2
         self.side_n = int(round(SIDE_WINDOW_S / dt))  # samples of each local-baseline window
+        overlap = self.locate_options.overlap  # a second contact's step is seen its gap and window after it
+        self._step_seen = int(round((overlap.gap_s + overlap.window_s) / dt))
         self.hold_n = int(round(self.baseline_options.hold_s / dt))
         self.pending: list[Event] = []  # final events waiting for the samples after them
         self.emitted_end = -1  # the last sample of the last event queued
@@ -317,12 +322,50 @@ class EventStream:
         seg = slice(local.onset, local.end + 1)
         w_event = raw[:, seg] - b_event
         ev_seg = replace(local, onset=0, peak=local.peak - local.onset, end=local.end - local.onset)
-        loc = locate_one(self.model, t[seg], q[:, seg], w_event, ev_seg, self.detector.detection,
-                         self.locate_options, self.bodies, self.rng)
-        loc.event = ev
-        loc.baseline = b_event[:, ev_seg.peak].copy()
-        self.located.append(loc)
+        detection = self.detector.detection
+        split = split_event(t[seg], w_event, detection.noise.sigma, self.locate_options.overlap, detection.on_n)
+        parts = self._locate_parts(ev, t[seg], q[:, seg], w_event, b_event, split) if split.parts else None
+        if parts is None:
+            loc = locate_one(self.model, t[seg], q[:, seg], w_event, ev_seg, self.detector.detection,
+                             self.locate_options, self.bodies, self.rng)
+            loc.event = ev
+            loc.baseline = b_event[:, ev_seg.peak].copy()
+            loc.not_separated = split.reason
+            parts = [loc]
+        self.located += parts
         self.last_end = ev.end
+
+    def _locate_parts(self, ev: Event, t, q, w, b_event, split) -> list[Located] | None:
+        """Each contact of an event that held several (`split_event`), located on its own stretch; None when
+        the line of one passes within `SAME_CONTACT_M` of another's point: that is one contact whose push
+        turned or changed (its step has a line through the same point), which two cannot be told from."""
+        out = []
+        for part in split.parts:
+            sl = slice(part.lo, part.hi + 1)
+            wp = w[:, sl] - part.level[:, None]
+            force = np.linalg.norm(wp[:3], axis=0)
+            peak = int(np.argmax(force))
+            local = Event(0, peak, wp.shape[1] - 1, float(t[part.lo]), float(t[part.lo + peak]), float(t[part.hi]),
+                          float(force[peak]))
+            loc = locate_one(self.model, t[sl], q[:, sl], wp, local, self.detector.detection, self.locate_options,
+                             self.bodies, self.rng)
+            first = part.start == 0
+            alarm = ev.alarm if first else ev.onset + part.start + self._step_seen
+            loc.event = Event(ev.onset + part.start, ev.onset + part.lo + peak, ev.onset + part.end,
+                              float(t[part.start]) if not first else ev.t_onset, float(t[part.lo + peak]),
+                              float(t[part.end]) if part.end < t.size - 1 else ev.t_end, float(force[peak]),
+                              alarm, None if ev.t_alarm is None else (ev.t_alarm if first else
+                                                                       float(t[min(part.start + self._step_seen,
+                                                                                   t.size - 1)])))
+            loc.baseline = b_event[:, part.lo + peak].copy()
+            loc.located_from = part.source
+            out.append(loc)
+        for a, b in itertools.permutations(out, 2):
+            if a.point is not None and _line_distance(a.point, b.force_b, b.moment_b) <= SAME_CONTACT_M:
+                return None  # b's wrench could be applied where a is: one contact whose push turned or changed
+        for loc, part in zip(out, split.parts, strict=True):
+            loc.overlap_with = [out[i] for i in part.others]
+        return out
 
     def _local_baseline(self, t, raw, base, ev: Event, s: int) -> np.ndarray:
         """The sensor baseline across an event (6, its samples): two-sided, from the residual around it.
@@ -364,6 +407,15 @@ class EventStream:
         self.located = [loc for k, loc in enumerate(self.located) if k not in taken]
         return Detection([loc.event for loc in self.located], d.noise, d.on_n, d.off_n, d.band_n,
                          list(self.tracker.shifts), self.baseline_options.mode), self.located
+
+
+def _line_distance(point: np.ndarray, force: np.ndarray, moment: np.ndarray) -> float:
+    """How far ``point`` is from the line of action of the wrench ``(force, moment)`` (B, about its origin)."""
+    norm = float(np.linalg.norm(force))
+    if norm < 1e-9:
+        return float("inf")
+    through = np.cross(force, moment) / norm**2
+    return float(np.linalg.norm(np.cross(np.asarray(point) - through, force / norm)))
 
 
 def stream_events(chunks: Iterable[tuple], model: RobotModel,
