@@ -20,6 +20,7 @@ from .options import (
     STAGE_FLAGS,
     LogArg,
     ModelOpt,
+    Ros2Opt,
     SensorMountOpt,
     SensorPoseOpt,
     SensorSignOpt,
@@ -150,6 +151,7 @@ def run(
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+    ros2: Ros2Opt = False,
     stage_columns: StageColumnsOpt = False,
     given: dict | None = None,  # the values of LOG_FLAGS (with_flags)
 ) -> None:
@@ -169,7 +171,8 @@ def run(
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
-        options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, stage_columns=stage_columns)
+        options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, events_ros2=ros2,
+                              stage_columns=stage_columns)
         with progress_bar("compensating and locating", True) as update:
             result = run_pipeline(log, robot, out_dir, truth, options, progress=update, model_path=str(model))
     for n in result.compensation.notes:
@@ -177,7 +180,8 @@ def run(
     for w in result.compensation.warnings:
         warn(w)
     _print_summary(result.report)
-    out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json, events.mcap)")
+    also = ", events_ros2/" if ros2 else ""
+    out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json, events.mcap{also})")
 
 
 @app.command()
@@ -249,6 +253,7 @@ def report(
     model: Annotated[Path | None, typer.Option("--model", "-m", help="Model (default: events.json's).")] = None,
     residual: Annotated[Path | None, typer.Option(help="Residual table or log (default: events.json's input).")] = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
+    ros2: Ros2Opt = False,
 ) -> None:
     """Evaluate an event report against ground truth and write the report folder.
 
@@ -272,7 +277,7 @@ def report(
             for w in doc["summary"].get("warnings", []):
                 warn_later(w)
         write_report_folder(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
-                      residual_path=source)
+                            residual_path=source, ros2=ros2)
     _print_summary(doc)
     out.print(f"report: {out_dir / 'report.html'}")
 

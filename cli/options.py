@@ -51,6 +51,8 @@ SensorSignOpt = Annotated[
 ]
 StageColumnsOpt = Annotated[bool, typer.Option("--stage-columns", help="Also write each stage's prediction "
                                                "(gravity_fx … inertia_mz) to the residual table, for diagnosis.")]
+Ros2Opt = Annotated[bool, typer.Option("--ros2", help="Also write events_ros2/: the same content as ROS 2 messages "
+                                       "in a rosbag2 folder, for `ros2 bag play` into RViz.")]
 
 Six = tuple[float, float, float, float, float, float]
 

@@ -193,7 +193,15 @@ def staged_folder(target: str | Path, outputs: tuple[str, ...] = ()) -> Iterator
             for name in outputs:
                 if name not in written and (target / name).is_file():
                     (target / name).unlink()
+                elif name not in written and (target / name).is_dir():
+                    shutil.rmtree(target / name)
             for f in staging.iterdir():
+                if f.is_dir() and (target / f.name).is_dir():  # a folder output replaces the old one whole
+                    old = target / f".{f.name}.old-{os.getpid()}"
+                    os.replace(target / f.name, old)
+                    os.replace(f, target / f.name)
+                    shutil.rmtree(old, ignore_errors=True)
+                    continue
                 os.replace(f, target / f.name)
         except OSError as exc:
             raise OutputError(target, describe(exc)) from None

@@ -23,7 +23,8 @@ class RunOptions:
         residual: write ``residual.parquet`` (on a day-long log the largest output by far;
             events.mcap then has no residual channel).
         stage_columns: add each stage's prediction to it (`ftcollide.io.residual.residual_columns`).
-        events_mcap: write ``events.mcap`` (the residual, events and markers for Foxglove).
+        events_mcap: write ``events.mcap`` (the residual, the robot, events and markers for Foxglove).
+        events_ros2: also write ``events_ros2/``, the same as ROS 2 messages in a rosbag2 folder (RViz).
     """
 
     read: ReadOptions = field(default_factory=ReadOptions)
@@ -34,3 +35,4 @@ class RunOptions:
     residual: bool = True
     stage_columns: bool = False
     events_mcap: bool = True
+    events_ros2: bool = False

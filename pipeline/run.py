@@ -32,7 +32,7 @@ from .stages.locate import Located
 from .stages.stream import Timeline, residual_chunks, stream_events
 
 RUN_OUTPUTS = ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
-               "annotations.csv", "events.mcap")
+               "annotations.csv", "events.mcap", "events_ros2")
 
 Chunk = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]  # t, q, residual, dq, ddq
 
@@ -119,7 +119,7 @@ def run_pipeline(
         kept = [residual_path] if options.residual else []
         staged = [*kept, *write_outputs(staging, report, model, timeline,
                                         truth_table.rows if truth_table is not None else None,
-                                        mcap=options.events_mcap,
+                                        mcap=options.events_mcap, ros2=options.events_ros2,
                                         residual_path=residual_path if options.residual else None)]
     return RunResult(report, result, [out / f.name for f in staged])
 

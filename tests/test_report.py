@@ -132,10 +132,13 @@ def test_mcap_output_replays_residual_events_and_markers_each_valid_against_its_
                 frames = {tr["parent_frame_id"] for tr in json.loads(message.data)["transforms"]}
                 assert frames == {root}  # every link, and the residual's frame, placed in the base frame
             if channel.topic == "/collide/events":
-                assert "None" not in json.loads(message.data)["metadata"].values()
-    assert counts == {"/collide/residual": 10_000, "/tf": 500, "/collide/events": 4, "/collide/markers": 4}
+                meta = json.loads(message.data)["metadata"]
+                assert "None" not in meta.values() and isinstance(meta["peak_force"], float)
+    assert counts == {"/collide/residual": 10_000, "/tf": 500, "/collide/robot": 1, "/collide/events": 4,
+                      "/collide/log": 4, "/collide/markers": 4}
     assert names == {"/collide/residual": "collide.WrenchStamped", "/tf": "foxglove.FrameTransforms",
-                     "/collide/events": "collide.Event", "/collide/markers": "foxglove.SceneUpdate"}
+                     "/collide/robot": "foxglove.SceneUpdate", "/collide/events": "collide.Event",
+                     "/collide/log": "foxglove.Log", "/collide/markers": "foxglove.SceneUpdate"}
 
 
 def _arrays_without_items(spec, at: str = "") -> list[str]:

@@ -112,10 +112,11 @@ def _pick(topics: dict[str, tuple[Any, str]], kind: str, wanted: str | None, sou
     return found[0]
 
 
-def _stamp(msg: Any, log_ns: int) -> float:
+def _stamp_ns(msg: Any, log_ns: int) -> int:
+    """A message's ``header.stamp`` in integer nanoseconds, falling back to its log time."""
     s = msg.header.stamp
     ns = int(s.sec) * 1_000_000_000 + int(s.nanosec)
-    return (ns if ns > 0 else log_ns) * 1e-9
+    return ns if ns > 0 else int(log_ns)
 
 
 class BagStream(AlignedStream):
@@ -166,12 +167,12 @@ class BagStream(AlignedStream):
         return [names.index(j) for j in wanted]
 
     def batches(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray,
-                                        float | None]]:
+                                        np.ndarray | None, float | None]]:
         """Messages in log-time order, `BATCH` at a time; a batch's last log time bounds what is still to come."""
         tj: list[float] = []
         qj: list[np.ndarray] = []
         vj: list[np.ndarray] = []
-        tw: list[float] = []
+        tw: list[int] = []
         ww: list[tuple[float, ...]] = []
         count = 0
         n = self.model.n_coordinates
@@ -186,12 +187,14 @@ class BagStream(AlignedStream):
                     self._order, self._names = self._joint_order(names, joints), names
                 position = np.asarray(msg.position, dtype=float)
                 velocity = np.asarray(msg.velocity, dtype=float)
-                tj.append(_stamp(msg, log_ns))
+                tj.append(_stamp_ns(msg, log_ns) * 1e-9)
                 qj.append(position[self._order] if position.size else np.full(n, np.nan))
                 vj.append(velocity[self._order] if velocity.size == position.size else np.full(n, np.nan))
             else:
                 f, m = msg.wrench.force, msg.wrench.torque
-                tw.append(_stamp(msg, log_ns))
+                tw.append(_stamp_ns(msg, log_ns))
+                if self.wrench_frame is None:
+                    self.wrench_frame = str(msg.header.frame_id)
                 ww.append((f.x, f.y, f.z, m.x, m.y, m.z))
             count += 1
             if count >= BATCH:
@@ -206,8 +209,9 @@ class BagStream(AlignedStream):
             bad = ~np.isfinite(arr).all(axis=1)
             if bad.any():
                 k = int(np.argmax(bad))
-                at = (tj if name == "joint" else tw)[k]
+                at = tj[k] if name == "joint" else tw[k] * 1e-9
                 raise InputError(self.source, f"topic {topic} near t = {at:.9f} s",
                                  f"finite {name} values, got [{', '.join(f'{v:.6g}' for v in arr[k])}]")
+        tw_ns = np.asarray(tw, dtype=np.int64)
         return (np.asarray(tj, dtype=float) - self.joint_delay_s, q, np.array(vj).reshape(-1, n),
-                np.asarray(tw, dtype=float), w)
+                tw_ns * 1e-9, w, tw_ns)

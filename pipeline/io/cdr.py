@@ -103,6 +103,23 @@ def parse_wrench(data: bytes, source: str, topic: str) -> tuple[int, np.ndarray,
     return sec * 1_000_000_000 + nsec, w, c.p + 4 - 48
 
 
+def wrench_frame_id(r: RawMessages) -> str | None:
+    """The ``header.frame_id`` of a WrenchStamped channel's first message (None when it names none)."""
+    if r.loose:
+        data = r.loose[0][0]
+    else:
+        found = next(((b, o, n) for b, o, n in zip(r.buffers, r.offsets, r.lengths, strict=True) if o.size), None)
+        if found is None:
+            return None
+        buf, o, n = found
+        data = buf[int(o[0]):int(o[0]) + int(n[0])].tobytes()
+    if len(data) < 16:
+        return None
+    length = struct.unpack_from("<I", data, 12)[0]  # after the encapsulation header and the stamp
+    name = data[16:16 + max(length - 1, 0)].decode("utf-8", errors="replace") if 16 + length <= len(data) else ""
+    return name or None
+
+
 def _by_length(r: RawMessages):
     lengths = np.concatenate(r.lengths) if r.lengths else np.zeros(0, np.int64)
     return lengths, np.unique(lengths)

@@ -56,6 +56,43 @@ class LogChunk:
 
 
 
+STAMP_KEY = "\0stamp_ns"  # an aligned batch's exact stamps (no file column can be named so)
+
+
+class Stamps:
+    """The exact stamps (integer ns) of the samples a reader has handed on, in order, until taken.
+
+    A recording's stamps (MCAP, bag) are exact integers; seconds in float64 are
+    not (at epoch times, to a few hundred ns). The reader puts each chunk's
+    stamps here as it validates it; whoever consumes the samples in the same
+    order takes as many (`take`). Thread-safe for one putter and one taker.
+    """
+
+    def __init__(self) -> None:
+        from collections import deque
+
+        self._parts: deque[np.ndarray] = deque()
+        self.seen = False  # whether any stamps were put: the source has exact stamps
+
+    def put(self, stamps: np.ndarray) -> None:
+        self.seen = True
+        self._parts.append(np.asarray(stamps, dtype=np.int64))
+
+    def take(self, n: int) -> np.ndarray | None:
+        """The next ``n`` stamps (None when the source gives none)."""
+        if not self.seen:
+            return None
+        out, got = [], 0
+        while got < n:
+            part = self._parts.popleft()
+            if part.size > n - got:
+                self._parts.appendleft(part[n - got:])
+                part = part[:n - got]
+            out.append(part)
+            got += part.size
+        return out[0] if len(out) == 1 else np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
 class LogReader:
     """Stream a canonical CSV or Parquet log in validated chunks.
 
@@ -87,6 +124,7 @@ class LogReader:
         self.wrench_scale = None if f == m == 1.0 else np.array([f, f, f, m, m, m])[:, None]
         self.angles = self.read.angles
         self.chunk_rows = int(chunk_rows)
+        self.stamps = Stamps()  # the exact stamps of the samples handed on, for sources that have them
         self.kind = self._kind()
         self.columns: ColumnMap | None = None
         self.table: TableFile | None = None
@@ -217,12 +255,15 @@ class LogReader:
         count = 0
         pieces = [self._first_piece]
         self._first_piece = None
+        shift_ns = int(round(shift * 1e9))
         for piece in _chain(pieces, self._pieces):
-            t, q, dq, w = piece
+            t, q, dq, w, stamps_ns = piece
             if with_dq and dq is None:
                 raise InputError(self.source, f"near t = {t[0]:.9f} s",
                                  "velocities in every JointState message, as in the first ones")
             cols = {"t": t - shift} | {f"q{k + 1}": q[k] for k in range(n)}
+            if stamps_ns is not None:
+                cols[STAMP_KEY] = stamps_ns - shift_ns
             if with_dq:
                 cols |= {f"dq{k + 1}": dq[k] for k in range(n)}
             cols |= {c: w[i] for i, c in enumerate(WRENCH_COLUMNS)}
@@ -323,6 +364,8 @@ class LogReader:
             if index.size == 0:
                 return None
             cols = {k: v[keep] for k, v in cols.items()}
+        if STAMP_KEY in cols:
+            self.stamps.put(cols[STAMP_KEY])
         t = cols[cm.t]
         steps = np.diff(t)
         if self._last_t is not None and t[0] < self._last_t:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, check_input_file, option
-from .cdr import decode_joint_state, decode_json, decode_wrench
+from .cdr import decode_joint_state, decode_json, decode_wrench, wrench_frame_id
 from .mcap_records import (
     AXES,
     JOINT_STATE,
@@ -205,6 +205,7 @@ class Aligner:
         self.has_vel: bool | None = None
         self.tw = np.zeros(0)
         self.ww = np.zeros((0, 6))
+        self.nw: np.ndarray | None = None  # the wrench stamps in integer ns, when the recording has them
         self.dt_j: float | None = None
         self.gaps: list[tuple[float, float]] = []
         self.dropped = 0
@@ -223,15 +224,20 @@ class Aligner:
         if tw.size:
             self.tw = np.concatenate([self.tw, tw])
             self.ww = np.concatenate([self.ww, wrench_values[0]])
+            ns = wrench_values[1] if len(wrench_values) > 1 else None
+            if ns is not None:
+                self.nw = ns if self.nw is None else np.concatenate([self.nw, ns])
 
     def emit(self, final: bool):
-        """Aligned ``(t, q (n, N), dq or None, wrench (6, N))`` for the wrench samples that can be served now."""
+        """Aligned ``(t, q (n, N), dq or None, wrench (6, N), stamps_ns or None)`` for the wrench samples that
+        can be served now (``stamps_ns``: their stamps in integer ns, when the recording gave them)."""
         from scipy.interpolate import CubicSpline
 
         if self.tj.size < 2 or self.tw.size == 0:
             if final:
                 self.dropped += self.tw.size
                 self.tw = self.tw[:0]
+                self.nw = None if self.nw is None else self.nw[:0]
             return None
         if self.dt_j is None:
             first = np.concatenate(self.joint_times)
@@ -243,6 +249,7 @@ class Aligner:
         if m == 0:
             return None
         tw, ww = self.tw[:m], self.ww[:m]
+        nw = None if self.nw is None else self.nw[:m]
         breaks = np.flatnonzero(np.diff(self.tj) > self.gap_factor * self.dt_j)
         for k in breaks:
             gap = (float(self.tj[k]), float(self.tj[k + 1]))
@@ -269,6 +276,8 @@ class Aligner:
                 dq[seg] = CubicSpline(self.tj[a:b], self.vj[a:b], axis=0)(tw[seg])
         self.dropped += int((~keep).sum())
         self.tw, self.ww = self.tw[m:], self.ww[m:]
+        if self.nw is not None:
+            self.nw = self.nw[m:]
         # the joint samples any later wrench sample can still need
         nxt = self.tw[0] if self.tw.size else (self.tj[-1] if final else limit)
         cut = max(0, int(np.searchsorted(self.tj, nxt)) - OVERLAP_KNOTS - 2)
@@ -278,7 +287,7 @@ class Aligner:
         if not keep.any():
             return None
         return (tw[keep], np.ascontiguousarray(q[keep].T), None if dq is None else np.ascontiguousarray(dq[keep].T),
-                np.ascontiguousarray(ww[keep].T))
+                np.ascontiguousarray(ww[keep].T), None if nw is None else nw[keep])
 
 
 class AlignedStream:
@@ -305,12 +314,14 @@ class AlignedStream:
         self.gaps: list[tuple[float, float]] = []
         self.dropped = 0
         self.joint_rate_hz = self.wrench_rate_hz = float("nan")
+        self.wrench_frame: str | None = None  # the wrench messages' header.frame_id, when they name one
 
     def batches(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray,
-                                        float | None]]:
-        """``(tj, qj, vj, tw, ww, later_s)`` per batch: joint times (already less ``joint_delay_s``),
-        positions (N, n) and velocities (or None), wrench times and values (M, 6), and the earliest log
-        time (s) still to come after the batch (None after the last)."""
+                                        np.ndarray | None, float | None]]:
+        """``(tj, qj, vj, tw, ww, tw_ns, later_s)`` per batch: joint times (already less ``joint_delay_s``),
+        positions (N, n) and velocities (or None), wrench times and values (M, 6), the wrench stamps in
+        integer ns (None when the messages carry float seconds), and the earliest log time (s) still to
+        come after the batch (None after the last)."""
         raise NotImplementedError
 
     def __iter__(self):
@@ -319,9 +330,9 @@ class AlignedStream:
         aligner = Aligner(self.model.n_coordinates, self.gap_factor)
         wrench_times: list[np.ndarray] = []
         pending = []
-        for tj, qj, vj, tw, ww, later_s in self.batches():
+        for tj, qj, vj, tw, ww, tw_ns, later_s in self.batches():
             joints.push(tj, [qj, vj if vj is not None else np.full_like(qj, np.nan)])
-            wrench.push(tw, [ww])
+            wrench.push(tw, [ww] if tw_ns is None else [ww, tw_ns])
             before = None if later_s is None else later_s - SLACK_S
             tj_out, jv = joints.pop(None if before is None else before - self.joint_delay_s)
             tw_out, wv = wrench.pop(before)
@@ -344,8 +355,8 @@ class AlignedStream:
 
     @staticmethod
     def _shape(piece, aligner):
-        t, q, dq, w = piece
-        return t, q, dq if aligner.has_vel else None, w
+        t, q, dq, w, ns = piece
+        return t, q, dq if aligner.has_vel else None, w, ns
 
     def _finish(self, aligner: Aligner, wrench_times) -> None:
         self.gaps, self.dropped = aligner.gaps, aligner.dropped
@@ -510,11 +521,18 @@ class McapStream(AlignedStream):
             tj = np.where(sj > 0, _seconds(sj), _seconds(lj))
             if vj is None and tj.size:
                 vj = np.full_like(qj, np.nan)  # this group has messages without velocities
+        tw_ns = None
         if wc.message_encoding == "json":
-            tw, ww = _json_stream(decode_json(rw, source, wc.topic), AXES, source, wc.topic)
+            docs = decode_json(rw, source, wc.topic)
+            tw, ww = _json_stream(docs, AXES, source, wc.topic)
+            if docs and "t" not in docs[0]:  # stamped by log time only: integer ns
+                tw_ns = np.array([d["_log_time_ns"] for d in docs], dtype=np.int64)
         else:
             sw, lw, ww = decode_wrench(rw, source, wc.topic)
-            tw = np.where(sw > 0, _seconds(sw), _seconds(lw))  # header.stamp, falling back to log time
+            tw_ns = np.where(sw > 0, sw, lw)  # header.stamp, falling back to log time
+            tw = _seconds(tw_ns)
+            if self.wrench_frame is None and (rw.loose or any(o.size for o in rw.offsets)):
+                self.wrench_frame = wrench_frame_id(rw)
         for name, arr, topic, seen in (("joint", qj, jc.topic, counts["joint"]),
                                        ("wrench", ww, wc.topic, counts["wrench"])):
             bad = ~np.isfinite(arr)
@@ -523,16 +541,16 @@ class McapStream(AlignedStream):
                 shown = ", ".join(f"{v:.6g}" for v in arr[k])
                 raise InputError(source, f"topic {topic} message {seen + k + 1}",
                                  f"finite {name} values, got [{shown}]")
-        return tj - self.joint_delay_s, qj, vj, tw, ww
+        return tj - self.joint_delay_s, qj, vj, tw, ww, tw_ns
 
     def batches(self):
         want = np.array(sorted({self.jc.id, self.wc.id}), dtype=np.int64)
         counts = {"joint": 0, "wrench": 0}
         for group, later_ns in self._groups():
-            tj, qj, vj, tw, ww = self._decode(self._raw(group, want), counts)
+            tj, qj, vj, tw, ww, tw_ns = self._decode(self._raw(group, want), counts)
             counts["joint"] += tj.size
             counts["wrench"] += tw.size
-            yield tj, qj, vj, tw, ww, None if later_ns is None else later_ns * 1e-9
+            yield tj, qj, vj, tw, ww, tw_ns, None if later_ns is None else later_ns * 1e-9
 
     def _finish(self, aligner: Aligner, wrench_times) -> None:
         super()._finish(aligner, wrench_times)

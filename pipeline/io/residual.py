@@ -28,7 +28,7 @@ GROUP_ROWS = 1 << 17  # rows of a Parquet row group the writer aims at; it hands
 
 
 def residual_columns(t: np.ndarray, q: np.ndarray, residual: np.ndarray, parts: Mapping[str, np.ndarray],
-                     stage_columns: bool = False) -> dict[str, np.ndarray]:
+                     stage_columns: bool = False, t_ns: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The residual table's columns for one piece of a compensated log.
 
     Args:
@@ -37,6 +37,7 @@ def residual_columns(t: np.ndarray, q: np.ndarray, residual: np.ndarray, parts: 
         residual: (6, N) the external wrench in S.
         parts: each subtracted stage's prediction, (6, N) or (6, 1).
         stage_columns: also the gravity and inertia predictions, for diagnosis.
+        t_ns: the exact stamps in integer ns, for a recording that has them: the ``t_ns`` column.
 
     By default the lean table: ``t``, the joint positions, the residual, and the
     bias it was compensated with (``bias_fx`` …, constant: they mark the table
@@ -44,6 +45,8 @@ def residual_columns(t: np.ndarray, q: np.ndarray, residual: np.ndarray, parts: 
     gravity and inertia predictions, 12 columns of the 31, are for diagnosis.
     """
     table: dict[str, np.ndarray] = {"t": t}
+    if t_ns is not None:
+        table["t_ns"] = t_ns
     table |= {f"q{k + 1}": q[k] for k in range(q.shape[0])}  # the pose, for localization
     table |= {c: residual[i] for i, c in enumerate(WRENCH_COLUMNS)}
     parts = dict(parts)
@@ -56,13 +59,25 @@ def residual_columns(t: np.ndarray, q: np.ndarray, residual: np.ndarray, parts: 
     return table
 
 
-def residual_metadata(derivatives: Mapping[str, Any], model: Mapping[str, Any] | None = None) -> dict[str, str]:
-    """The table's Parquet metadata: its format, how its derivatives were estimated (``collide.derivatives``)
-    and the model and sensor mount it was compensated with (``collide.model``, `model_record`)."""
+def residual_metadata(derivatives: Mapping[str, Any], model: Mapping[str, Any] | None = None,
+                      frame_id: str | None = None) -> dict[str, str]:
+    """The table's Parquet metadata: its format, how its derivatives were estimated (``collide.derivatives``),
+    the model and sensor mount it was compensated with (``collide.model``, `model_record`) and the sensor
+    frame the recording named (``collide.frame_id``, when it did)."""
     meta = {"collide.format": RESIDUAL_FORMAT, "collide.derivatives": json.dumps(dict(derivatives))}
     if model is not None:
         meta["collide.model"] = json.dumps(dict(model))
+    if frame_id:
+        meta["collide.frame_id"] = frame_id
     return meta
+
+
+def table_frame(path: str | Path) -> str | None:
+    """The sensor frame a Parquet residual table's recording named (None when it named none)."""
+    if not str(path).lower().endswith((".parquet", ".pq")):
+        return None
+    raw = (pq.ParquetFile(path).schema_arrow.metadata or {}).get(b"collide.frame_id")
+    return None if raw is None else raw.decode("utf-8")
 
 
 def model_record(model: RobotModel) -> dict[str, Any]:
@@ -110,16 +125,19 @@ def is_residual_table(path: str | Path) -> bool:
     return any(n.split("_")[0] in STAGES and n.endswith(WRENCH_COLUMNS) for n in column_names(path))
 
 
-def residual_wrench(path: str | Path, rows: int = 65536,
-                    joints: int = 0) -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray]]:
-    """``(t (N,), q (joints, N) or None, wrench (6, N))`` chunks of a Parquet residual table, read directly
-    (no checks: it is ours); ``joints``: how many joint columns to read with them (0: none)."""
+def residual_wrench(path: str | Path, rows: int = 65536, joints: int = 0
+                    ) -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None]]:
+    """``(t (N,), q (joints, N) or None, wrench (6, N), t_ns (N,) or None)`` chunks of a Parquet residual
+    table, read directly (no checks: it is ours); ``joints``: how many joint columns to read with them (0:
+    none); ``t_ns``: the exact stamps, when the table has them."""
     qs = [f"q{k + 1}" for k in range(joints)]
     names = set(pq.ParquetFile(path).schema_arrow.names)
     qs = qs if set(qs) <= names else []
-    for batch in pq.ParquetFile(path).iter_batches(batch_size=rows, columns=["t", *WRENCH_COLUMNS, *qs]):
+    exact = ["t_ns"] if "t_ns" in names else []
+    for batch in pq.ParquetFile(path).iter_batches(batch_size=rows, columns=["t", *WRENCH_COLUMNS, *qs, *exact]):
         q = np.stack([batch.column(7 + k).to_numpy() for k in range(len(qs))]) if qs else None
-        yield (batch.column(0).to_numpy(), q, np.stack([batch.column(k + 1).to_numpy() for k in range(6)]))
+        t_ns = batch.column(7 + len(qs)).to_numpy() if exact else None
+        yield (batch.column(0).to_numpy(), q, np.stack([batch.column(k + 1).to_numpy() for k in range(6)]), t_ns)
 
 
 def table_bias(path: str | Path) -> np.ndarray | None:

@@ -1,14 +1,23 @@
-"""events.mcap: the residual wrench as a channel, the robot's link poses (/tf), each event as a Foxglove
-Event, and scene markers.
+"""events.mcap: a run as Foxglove opens it, alone or beside the recording.
 
-It replays beside the original bag: the contact point and the line of action
-appear at each event's peak, in the base frame, with the robot drawn where
-the logged joints put it (a URDF layer driven by /tf).
+Channels (JSON messages; the schemas in `ftcollide.report.mcap_schemas`, Foxglove's own for its types):
+
+- ``/collide/residual`` (``collide.WrenchStamped``): the residual wrench at every sample, in the sensor frame
+  the recording named (``header.frame_id``), stamped as the recording stamped it, to the nanosecond;
+- ``/tf`` (``foxglove.FrameTransforms``): every link frame (and the sensor's) in the base frame, from the
+  logged joints, at most `TF_RATE_HZ`;
+- ``/collide/robot`` (``foxglove.SceneUpdate``): each link's geometry in its own frame (primitives, and its
+  collision meshes embedded as binary STL), once at the start: a 3D panel draws the arm moving with /tf;
+- ``/collide/markers`` (``foxglove.SceneUpdate``): at each event's peak, its contact in the base frame;
+- ``/collide/events`` (``collide.Event``): each event's span and its figures as metadata;
+- ``/collide/log`` (``foxglove.Log``): one line per event at its onset, for Foxglove's Log panel.
 """
 
 from __future__ import annotations
 
+import base64
 import json
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -16,126 +25,227 @@ import numpy as np
 from ..atomic import atomic_path
 from ..robot.model import RobotModel
 from ..stages.events import EventsDocument
-from .mcap_schemas import EVENT, FRAME_TRANSFORMS, SCENE_UPDATE, WRENCH_STAMPED
+from .mcap_schemas import EVENT, FRAME_TRANSFORMS, LOG, SCENE_UPDATE, WRENCH_STAMPED
+from .scene import TF_RATE_HZ, Entity, Shape, event_entity, event_summary, frame_of_residual, robot_entities, transforms
+
+WARNING = 3  # foxglove.LogLevel
 
 
-def _stamp(t: float) -> dict:
-    ns = int(round(t * 1e9))
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+def stamp(ns: int) -> dict:
+    return {"sec": int(ns) // 1_000_000_000, "nsec": int(ns) % 1_000_000_000}
 
 
-TF_RATE_HZ = 50.0  # link poses published at most this often: a 3D panel needs no more
+def to_ns(t: float) -> int:
+    return int(round(t * 1e9))
 
 
-def _residual_source(residual_path: Path | None, model: RobotModel | None):
-    """``(t, q or None, residual)`` chunks of a residual table (Parquet read directly), or of a raw log
-    compensated again."""
-    if residual_path is None:
-        return ()
-    from ..io.residual import is_residual_table, residual_wrench
-    from ..stages.stream import residual_chunks
+class ResidualSamples:
+    """``(t, q or None, residual (6, N), t_ns)`` chunks of a residual table (Parquet, read directly) or of a
+    raw log compensated again; ``t_ns`` the exact stamps (from the recording, else ``t`` rounded to ns).
+    ``frame`` is the sensor frame the recording named (None when it named none), known once read."""
 
-    if Path(residual_path).suffix.lower() in (".parquet", ".pq") and is_residual_table(residual_path):
-        return residual_wrench(residual_path, joints=model.n_joints if model is not None else 0)
-    if model is None:
-        raise ValueError("a raw log or CSV residual table needs the model to be read")
-    return ((t, q, w) for t, q, w, _dq, _ddq in residual_chunks(residual_path, model))
+    def __init__(self, path: Path | None, model: RobotModel | None) -> None:
+        self.path, self.model = path, model
+        self.frame: str | None = None
+        if path is not None and Path(path).suffix.lower() in (".parquet", ".pq"):
+            from ..io.residual import is_residual_table, table_frame
+
+            if is_residual_table(path):
+                self.frame = table_frame(path)
+
+    def __iter__(self) -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]]:
+        path, model = self.path, self.model
+        if path is None:
+            return
+        from ..io.residual import is_residual_table, residual_wrench
+
+        exact = lambda t, ns: ns if ns is not None else np.round(t * 1e9).astype(np.int64)  # noqa: E731
+        if Path(path).suffix.lower() in (".parquet", ".pq") and is_residual_table(path):
+            for t, q, w, ns in residual_wrench(path, joints=model.n_joints if model is not None else 0):
+                yield t, q, w, exact(t, ns)
+            return
+        if model is None:
+            raise ValueError("a raw log or CSV residual table needs the model to be read")
+        if is_residual_table(path):
+            from ..stages.stream import residual_chunks
+
+            for t, q, w, _dq, _ddq in residual_chunks(path, model):
+                yield t, q, w, exact(t, None)
+            return
+        from ..stages.compensate import CompensationOptions, CompensationStream
+
+        stream = CompensationStream(path, model, CompensationOptions())
+        for p in stream:
+            self.frame = stream.frame_id
+            yield p.t, p.q, p.residual, exact(p.t, p.t_ns)
 
 
-def _transforms(model: RobotModel, t: np.ndarray, q: np.ndarray) -> list[dict]:
-    """``foxglove.FrameTransforms`` messages: every link of the model and the sensor frame in the base
-    frame, at the times ``t`` (N,) of the joint positions ``q`` (n, N)."""
+class EventTimes:
+    """Event times (s) put onto the samples' exact stamps: each to the stamp of the sample nearest it."""
+
+    def __init__(self, times: Iterable[float]) -> None:
+        self.wanted = np.unique(np.asarray([t for t in times if t is not None], dtype=float))
+        self.best = np.full(self.wanted.size, np.inf)
+        self.ns = np.round(self.wanted * 1e9).astype(np.int64)
+
+    def add(self, t: np.ndarray, t_ns: np.ndarray) -> None:
+        if not t.size or not self.wanted.size:
+            return
+        k = np.clip(np.searchsorted(t, self.wanted), 1, max(t.size - 1, 1))
+        for cand in (k - 1, np.minimum(k, t.size - 1)):
+            gap = np.abs(t[cand] - self.wanted)
+            better = gap < self.best
+            self.best[better], self.ns[better] = gap[better], t_ns[cand][better]
+
+    def __getitem__(self, t: float) -> int:
+        return int(self.ns[np.searchsorted(self.wanted, t)])
+
+
+def _pose(T: np.ndarray) -> dict:
     from scipy.spatial.transform import Rotation
 
-    from ..robot.kinematics import forward_kinematics
-
-    R, o = forward_kinematics(model, q.T)
-    base = model.base.name
-    links = [(name, b, np.asarray(pose)) for name, (b, pose) in model.frames.items() if name != base]
-    T_S = np.asarray(model.sensor.T_B_S)
-    messages = []
-    for i in range(t.size):
-        stamp = _stamp(t[i])
-        frames = []
-        for name, b, pose in links:
-            Rl = R[i, b] @ pose[:3, :3]
-            frames.append((name, Rl, R[i, b] @ pose[:3, 3] + o[i, b]))
-        frames.append((SENSOR_FRAME, T_S[:3, :3], T_S[:3, 3]))
-        quats = Rotation.from_matrix(np.stack([f[1] for f in frames])).as_quat()  # x, y, z, w
-        messages.append({"transforms": [
-            {"timestamp": stamp, "parent_frame_id": base, "child_frame_id": name,
-             "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
-             "rotation": {"x": float(qq[0]), "y": float(qq[1]), "z": float(qq[2]), "w": float(qq[3])}}
-            for (name, _r, p), qq in zip(frames, quats, strict=True)]})
-    return messages
+    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+    return {"position": _xyz(T[:3, 3]), "orientation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}}
 
 
-SENSOR_FRAME = "sensor"  # the frame of the residual: S, placed in the scene by /tf
+def _xyz(v) -> dict:
+    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
 
 
-def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, model: RobotModel | None = None) -> None:
-    """events.mcap: the residual wrench (streamed from ``residual_path``), events, scene markers.
+def _rgba(c) -> dict:
+    return {"r": float(c[0]), "g": float(c[1]), "b": float(c[2]), "a": float(c[3])}
+
+
+def stl(triangles: np.ndarray) -> bytes:
+    """Binary STL of triangles (M, 3, 3) (m)."""
+    tris = np.asarray(triangles, dtype=np.float32)
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    rec = np.zeros(tris.shape[0], dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+    rec["n"], rec["v"] = n, tris
+    return b"collide".ljust(80, b" ") + np.uint32(tris.shape[0]).tobytes() + rec.tobytes()
+
+
+def scene_entity(entity: Entity, ns: int, lifetime_ns: int, frame_locked: bool) -> dict:
+    """A `Entity` as a ``foxglove.SceneEntity``."""
+    lists: dict[str, list] = {k: [] for k in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles",
+                                              "texts", "models")}
+    for s in entity.shapes:
+        lists[_LIST[s.kind]].append(_primitive(s))
+    return {"timestamp": stamp(ns), "frame_id": entity.frame, "id": entity.id, "lifetime": stamp(lifetime_ns),
+            "frame_locked": frame_locked,
+            "metadata": [{"key": "summary", "value": entity.label}] if entity.label else [], **lists}
+
+
+_LIST = {"arrow": "arrows", "cube": "cubes", "sphere": "spheres", "cylinder": "cylinders", "line": "lines",
+         "text": "texts", "mesh": "models"}
+
+
+def _primitive(s: Shape) -> dict:
+    color = _rgba(s.rgba)
+    if s.kind in ("sphere", "cube"):
+        return {"pose": _pose(s.pose), "size": _xyz(s.size), "color": color}
+    if s.kind == "cylinder":
+        return {"pose": _pose(s.pose), "size": _xyz(s.size), "bottom_scale": 1.0, "top_scale": 1.0, "color": color}
+    if s.kind == "arrow":
+        length, shaft = s.size[0], s.size[1]
+        head = min(0.3 * length, 0.05)
+        return {"pose": _pose(s.pose), "shaft_length": length - head, "shaft_diameter": shaft,
+                "head_length": head, "head_diameter": 2.5 * shaft, "color": color}
+    if s.kind == "line":
+        assert s.points is not None
+        return {"type": 0, "pose": _pose(s.pose), "thickness": s.size[0], "scale_invariant": False,
+                "points": [_xyz(p) for p in s.points], "color": color, "colors": [], "indices": []}
+    if s.kind == "text":
+        return {"pose": _pose(s.pose), "billboard": True, "font_size": s.size[0], "scale_invariant": False,
+                "color": color, "text": s.text}
+    assert s.kind == "mesh" and s.points is not None
+    return {"pose": _pose(s.pose), "scale": {"x": 1.0, "y": 1.0, "z": 1.0}, "color": color, "override_color": True,
+            "url": "", "media_type": "model/stl", "data": base64.b64encode(stl(s.points)).decode("ascii")}
+
+
+def event_metadata(e: Mapping) -> dict:
+    """An event's figures for ``collide.Event``'s metadata: numbers as numbers, absent ones left out."""
+    meta: dict = {k: str(e[k]) for k in ("id", "link", "case", "truth_id") if e.get(k) is not None}
+    meta |= {k: float(e[k]) for k in ("peak_force", "distance_error", "uncertainty_m")
+             if isinstance(e.get(k), int | float)}
+    if e.get("saturated") is not None:
+        meta["saturated"] = bool(e["saturated"])
+    return meta
+
+
+def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, model: RobotModel | None = None,
+               true_points: Mapping[str, np.ndarray] | None = None) -> None:
+    """events.mcap (see the module docstring).
 
     ``residual_path`` is a residual table or a raw log (compensated again with the default options, with
-    ``model``); None leaves the residual channel empty.
+    ``model``); None leaves the residual channel empty. ``true_points``: each evaluated event's true point in
+    the base frame at its peak, drawn beside the estimate.
     """
     from mcap.writer import Writer
 
+    true_points = true_points or {}
+    events = list(report["events"])
+    samples = ResidualSamples(residual_path, model)
+    times = EventTimes([t for e in events for t in (e["t_onset"], e["t_peak"], e["t_end"])])
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         w = Writer(fh)
         w.start(profile="", library="collide")
-        def schema(doc: dict) -> int:
-            return w.register_schema(doc["title"], "jsonschema", json.dumps(doc).encode())
 
-        wrench_schema, event_schema, scene_schema = schema(WRENCH_STAMPED), schema(EVENT), schema(SCENE_UPDATE)
-        frame = model.base.name if model is not None else "base_link"  # B is the model's root link
-        ch_w = w.register_channel("/collide/residual", "json", wrench_schema)
-        ch_t = w.register_channel("/tf", "json", schema(FRAME_TRANSFORMS)) if model is not None else None
-        ch_e = w.register_channel("/collide/events", "json", event_schema)
-        ch_s = w.register_channel("/collide/markers", "json", scene_schema)
-        next_tf = -np.inf
-        for t, q, residual_s in _residual_source(residual_path, model):
-            if ch_t is not None and q is not None and model is not None and t.size:
-                due = np.flatnonzero(np.diff(np.floor(np.r_[next_tf, t] * TF_RATE_HZ)) > 0)  # one per period
-                for k, msg_tf in zip(due, _transforms(model, t[due], q[:, due]), strict=True):
-                    ns_tf = int(round(t[k] * 1e9))
-                    w.add_message(ch_t, log_time=ns_tf, publish_time=ns_tf, data=json.dumps(msg_tf).encode())
-                if due.size:
-                    next_tf = float(t[due[-1]])
-            for i in range(t.size):
-                ns = int(round(t[i] * 1e9))
-                r = residual_s[:, i].tolist()
-                msg = {"header": {"stamp": _stamp(t[i]), "frame_id": SENSOR_FRAME},
-                       "wrench": {"force": {"x": r[0], "y": r[1], "z": r[2]},
-                                  "torque": {"x": r[3], "y": r[4], "z": r[5]}}}
-                w.add_message(ch_w, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
-        for e in report["events"]:
-            ns = int(round(e["t_onset"] * 1e9))
-            meta = {k: str(e[k]) for k in ("id", "link", "case", "peak_force", "truth_id",
-                                           "distance_error")
-                    if e.get(k) is not None}  # a field without a value is left out, not written "None"
-            w.add_message(ch_e, log_time=ns, publish_time=ns, data=json.dumps(
-                {"start": _stamp(e["t_onset"]), "end": _stamp(e["t_end"]), "metadata": meta}).encode())
-            if e["point"] is None:
+        def channel(topic: str, doc: dict) -> int:
+            schema = w.register_schema(doc["title"], "jsonschema", json.dumps(doc).encode())
+            return w.register_channel(topic, "json", schema)
+
+        def put(ch: int, ns: int, msg: dict) -> None:
+            w.add_message(ch, log_time=int(ns), publish_time=int(ns), data=json.dumps(msg).encode())
+
+        ch_w = channel("/collide/residual", WRENCH_STAMPED)
+        ch_t = channel("/tf", FRAME_TRANSFORMS) if model is not None else None
+        ch_r = channel("/collide/robot", SCENE_UPDATE) if model is not None else None
+        ch_s = channel("/collide/markers", SCENE_UPDATE)
+        ch_e = channel("/collide/events", EVENT)
+        ch_l = channel("/collide/log", LOG)
+        next_tf, first_ns = -1, None
+        frame = None
+        period_ns = int(round(1e9 / TF_RATE_HZ))
+        for t, q, residual_s, t_ns in samples:
+            if not t.size:
                 continue
-            p = e["point"]
-            f = np.asarray(e["force"])
-            direction = f / max(np.linalg.norm(f), 1e-300)
-            a, b = np.asarray(p) - 0.3 * direction, np.asarray(p) + 0.1 * direction
-            pose = {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
-            entity = {
-                "timestamp": _stamp(e["t_peak"]), "frame_id": frame, "id": e["id"],
-                "lifetime": _stamp(max(e["t_end"] - e["t_peak"], 0.5)), "frame_locked": False, "metadata": [],
-                "spheres": [{"pose": pose, "size": {"x": 0.02, "y": 0.02, "z": 0.02},
-                             "color": {"r": 1.0, "g": 0.5, "b": 0.0, "a": 1.0}}],
-                "lines": [{"type": 0, "pose": {"position": {"x": 0, "y": 0, "z": 0},
-                                               "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
-                           "thickness": 0.004, "scale_invariant": False,
-                           "points": [{"x": a[0], "y": a[1], "z": a[2]}, {"x": b[0], "y": b[1], "z": b[2]}],
-                           "color": {"r": 0.16, "g": 0.45, "b": 0.65, "a": 1.0}, "colors": [], "indices": []}],
-                "arrows": [], "cubes": [], "cylinders": [], "triangles": [], "texts": [], "models": [],
-            }
-            ns_peak = int(round(e["t_peak"] * 1e9))
-            w.add_message(ch_s, log_time=ns_peak, publish_time=ns_peak,
-                          data=json.dumps({"deletions": [], "entities": [entity]}).encode())
+            times.add(t, t_ns)
+            if frame is None:
+                frame = frame_of_residual(model, samples.frame)
+            if first_ns is None:
+                first_ns = int(t_ns[0])
+                if ch_r is not None and model is not None:  # the arm, once: frame-locked to its links
+                    put(ch_r, first_ns, {"deletions": [], "entities": [
+                        scene_entity(ent, first_ns, 0, True) for ent in robot_entities(model)]})
+            if ch_t is not None and q is not None and model is not None:
+                slot = t_ns // period_ns
+                due = np.flatnonzero(np.diff(np.r_[next_tf, slot]) > 0)  # the first sample of each period
+                if due.size:
+                    for k, frames in zip(due, transforms(model, q[:, due], frame), strict=True):
+                        put(ch_t, t_ns[k], {"transforms": [
+                            {"timestamp": stamp(t_ns[k]), "parent_frame_id": model.base.name, "child_frame_id": name,
+                             **_transform(T)} for name, T in frames]})
+                    next_tf = int(slot[due[-1]])
+            r = residual_s.T.tolist()
+            for i in range(t.size):
+                ns, v = int(t_ns[i]), r[i]
+                put(ch_w, ns, {"header": {"stamp": stamp(ns), "frame_id": frame},
+                               "wrench": {"force": {"x": v[0], "y": v[1], "z": v[2]},
+                                          "torque": {"x": v[3], "y": v[4], "z": v[5]}}})
+        for index, e in enumerate(events):
+            onset, peak, end = times[e["t_onset"]], times[e["t_peak"]], times[e["t_end"]]
+            put(ch_e, onset, {"start": stamp(onset), "end": stamp(end), "metadata": event_metadata(e)})
+            put(ch_l, onset, {"timestamp": stamp(onset), "level": WARNING, "message": event_summary(e),
+                              "name": "collide", "file": "", "line": 0})
+            entity = event_entity(model, e, index, true_points.get(e["id"]))
+            if entity is not None:  # shown from the peak to the end, and at least half a second
+                put(ch_s, peak, {"deletions": [], "entities": [
+                    scene_entity(entity, peak, max(end - peak, 500_000_000), False)]})
         w.finish()
+
+
+def _transform(T: np.ndarray) -> dict:
+    pose = _pose(T)
+    return {"translation": pose["position"], "rotation": pose["orientation"]}

@@ -2,14 +2,11 @@
 
 - ``/collide/residual``: ``collide.WrenchStamped``, the JSON form of ROS 2's
   ``geometry_msgs/msg/WrenchStamped`` (N, N·m, in the sensor frame S);
-- ``/collide/events``: ``collide.Event``, one record per event, shaped as
-  Foxglove's events are (a start, an end, string metadata);
-- ``/tf``: ``foxglove.FrameTransforms``, every link of the model (and the
-  sensor frame) in the base frame, from the logged joints, so that a 3D panel
-  draws the robot (its URDF layer) where the markers are;
-- ``/collide/markers``: ``foxglove.SceneUpdate``, with Foxglove's published
-  schema text itself (``foxglove/SceneUpdate.json``; collide draws spheres and
-  lines, the other primitive lists are present and empty).
+- ``/collide/events``: ``collide.Event``, one record per event: its start, end
+  and figures (numbers as numbers);
+- ``/tf``, ``/collide/robot``, ``/collide/markers``, ``/collide/log``:
+  ``foxglove.FrameTransforms``, ``foxglove.SceneUpdate`` and ``foxglove.Log``
+  with Foxglove's published schema texts themselves (``foxglove/*.json``).
 """
 
 from __future__ import annotations
@@ -42,17 +39,26 @@ WRENCH_STAMPED = {
 EVENT = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "collide.Event",
-    "description": "One detected collision event: its span and what events.json says of it, as strings",
+    "description": "One detected collision event: its span and what events.json says of it (absent values left "
+                   "out)",
     "type": "object", "required": ["start", "end", "metadata"],
     "properties": {
         "start": TIME, "end": TIME,
-        "metadata": {"type": "object", "additionalProperties": {"type": "string"},
-                     "properties": {k: {"type": "string"} for k in
-                                    ("id", "link", "case", "peak_force", "truth_id", "distance_error")}},
+        "metadata": {"type": "object", "required": ["id"], "additionalProperties": False,
+                     "properties": {
+                         **{k: {"type": "string"} for k in ("id", "link", "case", "truth_id")},
+                         "peak_force": {"type": "number", "description": "N"},
+                         "distance_error": {"type": "number", "description": "m, against the truth"},
+                         "uncertainty_m": {"type": "number", "description": "1σ position spread, m"},
+                         "saturated": {"type": "boolean"}}},
     },
 }
 
 # Foxglove's own schema texts, as it publishes them (foxglove/NOTICE.md): a viewer parses the arrays' items
-SCENE_UPDATE = json.loads((Path(__file__).parent / "foxglove" / "SceneUpdate.json").read_text(encoding="utf-8"))
-FRAME_TRANSFORMS = json.loads((Path(__file__).parent / "foxglove" / "FrameTransforms.json").read_text(
-    encoding="utf-8"))
+def _published(name: str) -> dict:
+    return json.loads((Path(__file__).parent / "foxglove" / f"{name}.json").read_text(encoding="utf-8"))
+
+
+SCENE_UPDATE = _published("SceneUpdate")
+FRAME_TRANSFORMS = _published("FrameTransforms")
+LOG = _published("Log")

@@ -159,7 +159,8 @@ def _cache_folder() -> Path:
 
 
 def decimate(triangles: np.ndarray, cell_m: float) -> np.ndarray:
-    """A light copy of a mesh for drawing: vertices clustered on a ``cell_m`` grid, collapsed triangles dropped."""
+    """A light copy of a mesh for drawing: vertices clustered on a ``cell_m`` grid, collapsed and repeated
+    triangles dropped, the rest keeping their winding (so their normals still face out)."""
     v = triangles.reshape(-1, 3)
     keys = np.floor(v / cell_m).astype(np.int64)
     _, inverse = np.unique(keys, axis=0, return_inverse=True)
@@ -169,8 +170,9 @@ def decimate(triangles: np.ndarray, cell_m: float) -> np.ndarray:
     centre /= np.bincount(inverse)[:, None]
     f = inverse.reshape(-1, 3)
     keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-    f = np.unique(np.sort(f[keep], axis=1), axis=0)
-    return centre[f]
+    f = f[keep]
+    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    return centre[f[np.sort(first)]]
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,9 @@ class CompensatedPiece(NamedTuple):
     Arrays are axis-major: ``t`` (N,) s; ``q``, ``dq``, ``ddq`` (n, N) rad,
     rad/s, rad/s²; ``residual`` (6, N), the estimated external wrench in S
     (contract sign, N and N·m); ``parts`` maps each subtracted stage to its
-    prediction, (6, N), or (6, 1) for the constant bias.
+    prediction, (6, N), or (6, 1) for the constant bias. ``t_ns``: the samples'
+    exact stamps in integer ns, for a recording that has them (MCAP, bag; less
+    any lag applied), else None.
     """
 
     t: np.ndarray
@@ -25,6 +27,7 @@ class CompensatedPiece(NamedTuple):
     ddq: np.ndarray
     residual: np.ndarray
     parts: dict[str, np.ndarray]
+    t_ns: np.ndarray | None = None
 
 
 @dataclass

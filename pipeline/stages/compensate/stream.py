@@ -161,6 +161,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         self.result: CompensationResult | None = None
         self.tuning: Tuning | None = None  # the derivative filter, known once iteration has begun
         self.timings = Timings()
+        self.frame_id: str | None = None  # the sensor frame the recording names (header.frame_id), when it does
         self.head: list[LogChunk] | None = None  # the log's first chunks, read while tuning the filter
         self._reader: LogReader | None = None  # the file's reader, open from the tuning to the end
         self._recorder: _Recorder | None = None
@@ -317,8 +318,12 @@ class CompensationStream(Iterable[CompensatedPiece]):
         pieces = PieceCompensator(model, options, timings, name)
         with contextlib.ExitStack() as stack:
             read_ahead = True
+            stamps = None
             if isinstance(self.path, str | Path):
                 reader, source, read_ahead = self._main_reader(stack)
+                stamps = reader.stamps
+                if reader.mcap_log is not None:
+                    self.frame_id = getattr(reader.mcap_log, "wrench_frame", None)
                 assert reader.columns is not None  # the reader is open
                 estimated = reader.columns.ddq is None
                 total = reader.n_rows
@@ -347,7 +352,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 if poses is not None:
                     poses.add(q, residual, start)
                 timings.residual += time.perf_counter() - clock
-                yield CompensatedPiece(t, q, dq, ddq, residual, {st: parts[st] for st in stages})
+                yield CompensatedPiece(t, q, dq, ddq, residual, {st: parts[st] for st in stages},
+                                       None if stamps is None else stamps.take(len(t)))
                 if self.progress is not None:
                     self.progress(stats.count, total)
             notes: list[str] = []
@@ -396,12 +402,12 @@ class CompensationStream(Iterable[CompensatedPiece]):
     def table_metadata(self) -> dict[str, str]:
         """The residual table's Parquet metadata (known once iteration has begun: the filter is tuned then)."""
         assert self.tuning is not None, "the metadata is known once the stream has begun"
-        return residual_metadata(self.tuning.as_dict(), model_record(self.model))
+        return residual_metadata(self.tuning.as_dict(), model_record(self.model), self.frame_id)
 
     @staticmethod
     def table_columns(piece: CompensatedPiece, stage_columns: bool = False) -> dict[str, np.ndarray]:
         """The residual table's columns for one piece (`ftcollide.io.residual.residual_columns`)."""
-        return residual_columns(piece.t, piece.q, piece.residual, piece.parts, stage_columns)
+        return residual_columns(piece.t, piece.q, piece.residual, piece.parts, stage_columns, piece.t_ns)
 
 
 def rows_for(model: RobotModel) -> int:
