@@ -63,6 +63,23 @@ def states(n: int, seed: int = 0):
     return rng.uniform(-3, 3, (n, 6)), rng.uniform(-2, 2, (n, 6)), rng.uniform(-5, 5, (n, 6))
 
 
+def pinocchio_loop_rate(q, dq, ddq, n_loop: int) -> float:
+    """Samples per second of Pinocchio in a per-sample Python loop: rnea, then the base wrench (AUBO-i5)."""
+    import pinocchio as pin
+
+    pm = pin.buildModelFromUrdf(str(ROOT / "samples" / "models" / "aubo_i5.urdf"))
+    pm.gravity.linear[:] = [0, 0, -9.80665]
+    pd = pm.createData()
+
+    def pin_loop():
+        for i in range(n_loop):
+            pin.rnea(pm, pd, q[i], dq[i], ddq[i])
+            f = pd.liMi[1].act(pd.f[1])  # base wrench: first joint's force, in the base frame
+            _ = -f.linear, -f.angular
+
+    return best_rate(pin_loop, n_loop, repeat=2)
+
+
 def bench_kernels(model, N: int) -> None:
     import pinocchio as pin
 
@@ -85,18 +102,8 @@ def bench_kernels(model, N: int) -> None:
         lambda: [base_wrench_parts(model, q[lo:lo + 4096], dq[lo:lo + 4096], ddq[lo:lo + 4096])
                  for lo in range(0, n_np, 4096)], n_np, repeat=2)
 
+    rates["Pinocchio per-sample Python loop (rnea + base wrench)"] = pinocchio_loop_rate(q, dq, ddq, min(N, 50_000))
     pm = pin.buildModelFromUrdf(str(ROOT / "samples" / "models" / "aubo_i5.urdf"))
-    pm.gravity.linear[:] = [0, 0, -9.80665]
-    pd = pm.createData()
-    n_loop = min(N, 50_000)
-
-    def pin_loop():
-        for i in range(n_loop):
-            pin.rnea(pm, pd, q[i], dq[i], ddq[i])
-            f = pd.liMi[1].act(pd.f[1])  # base wrench: first joint's force, in the base frame
-            _ = -f.linear, -f.angular
-
-    rates["Pinocchio per-sample Python loop (rnea + base wrench)"] = best_rate(pin_loop, n_loop, repeat=2)
     pool = pin.ModelPool(pm, 1)
     tau = np.empty((6, N), order="F")
     qF, dqF, ddqF = (np.asfortranarray(x.T) for x in (q, dq, ddq))
@@ -200,11 +207,12 @@ def _clock_ghz() -> float | None:
         return None
 
 
-def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 << 20) -> None:
+def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 << 20, speed: float = 1.0) -> None:
     """A contact-free Parquet log written chunk by chunk (wrench from our own model: speed only).
 
     With a real sensor's noise (0.2 N / 0.02 N·m) and 19-bit encoders, so that the
-    derivative filter tuned on it is the one a recorded log would get.
+    derivative filter tuned on it is the one a recorded log would get. ``speed``
+    scales the joints' frequencies (1: 0.7 … 2.9 rad/s; slower motion tunes a longer filter).
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -213,7 +221,7 @@ def synthetic_log(path: Path, N: int, rate_hz: float = 1000.0, chunk: int = 1 <<
     rng = np.random.default_rng(0)
     step = 2 * np.pi / 2**19
     writer = None
-    w = np.array([0.7, 1.1, 0.9, 1.7, 2.1, 2.9])
+    w = speed * np.array([0.7, 1.1, 0.9, 1.7, 2.1, 2.9])
     for lo in range(0, N, chunk):
         t = (np.arange(lo, min(N, lo + chunk)) / rate_hz)
         q = 0.8 * np.sin(np.outer(t, w))
@@ -239,10 +247,19 @@ if {retain}:
     retain_freed_memory()
 m, log, tmp = load_model({model!r}), {log!r}, Path({tmp!r})
 settings = {settings!r}
+if {pkg!r} == "ftcollide":
+    from {pkg}.stages.fftfir import FFT_MIN_TAPS
 lean = "stage_columns" in inspect.signature(compensate_log).parameters  # older versions wrote every stage
 
 
 def options(fixed):
+    if fixed == "direct":  # the default filter, its long windows summed directly as before the FFT blocks
+        import {pkg}.stages.fftfir as fftfir
+        fftfir.FFT_MIN_TAPS = 10**9
+        return CompensationOptions()
+    if {pkg!r} == "ftcollide":
+        import {pkg}.stages.fftfir as fftfir
+        fftfir.FFT_MIN_TAPS = FFT_MIN_TAPS
     if not fixed:
         return CompensationOptions()
     from {pkg}.stages.derivatives import DerivativeOptions
@@ -276,7 +293,7 @@ def once(label, fixed, stages, rep):
     out.unlink()
     timings = r.timings.as_dict() if hasattr(r, "timings") else {{}}
     print(json.dumps({{"label": label, "n": r.samples, "wall": dt, "cpu": c1.user - c0.user + c1.system - c0.system,
-                      "bytes": size, "timings": timings}}), flush=True)
+                      "bytes": size, "timings": timings, "filter": getattr(r, "derivatives", None)}}), flush=True)
 
 
 for label, fixed, stages in settings:  # warm: kernel cache, imports, the process's memory
@@ -531,6 +548,43 @@ def synthetic_bag(path: Path, n: int) -> None:
     write_mcap(path, Recording(cols, [], wrench, None), model, 250.0)
 
 
+def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
+    """`collide compensate` on a log like a user's: slow noisy motion, q only, a long tuned filter."""
+    N = 600_000 if quick else 6_000_000
+    print(f"\n## collide compensate on a realistic log: {N / 1000:.0f} s at 1 kHz of slow motion (0.1-0.4 rad/s "
+          "joint frequencies), sensor noise, 19-bit encoders, q only")
+    log = tmp / "realistic.parquet"
+    synthetic_log(log, N, speed=0.15)
+    q, dq, ddq = states(50_000)
+    pin_rate = pinocchio_loop_rate(q, dq, ddq, 50_000)
+    settings = [("default (filter tuned on the log)", False, False), ("filter fixed at 50 ms / 3", True, False),
+                ("default, long windows summed directly", "direct", False)]
+    runs: dict[str, list[dict]] = {}
+    for _ in range(2):
+        for label, rows in _e2e_child(ROOT, True, log, tmp, settings, reps=1).items():
+            runs.setdefault(label, []).extend(rows)
+    chosen = runs[settings[0][0]][0]["filter"] or {}
+    print(f"  the tuned filter: {chosen.get('window_s', float('nan')):.2f} s, order {chosen.get('order')} "
+          f"({2 * round(chosen.get('window_s', 0) * 500) + 1} taps)")
+    rates = {label: N / float(np.median([r["wall"] for r in rows])) for label, rows in runs.items()}
+    for label, r in rates.items():
+        print(f"  {label:<36} {r / 1e6:5.2f} M samples/s, {r / pin_rate:5.1f}x the Pinocchio per-sample loop "
+              f"({pin_rate / 1e6:.3f} M samples/s, this process)")
+    print(f"  the default runs at {rates[settings[0][0]] / rates[settings[1][0]]:.0%} of the fixed filter's rate, "
+          f"{rates[settings[0][0]] / rates[settings[2][0]]:.2f}x the rate with its long windows summed directly")
+    small = tmp / "small.parquet"
+    synthetic_log(small, 2000, speed=0.15)
+    exe = Path(sys.executable).with_name("collide")
+    walls = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        subprocess.run([str(exe), "compensate", str(small), "-m", str(MODEL_PATH), "-o", str(tmp / "small_r.parquet")],
+                       capture_output=True, check=True)
+        walls.append(time.perf_counter() - t0)
+    print(f"  collide compensate on a 2,000-sample log: {min(walls):.2f} s wall (best of 5; median "
+          f"{float(np.median(walls)):.2f} s), start-up included")
+
+
 def bench_derivatives(model) -> None:
     print("\n## Derivative window: accuracy vs noise (1 kHz, 19-bit encoder quantization, AUBO-i5 sines)")
     t = np.arange(20_000) / 1000.0
@@ -573,6 +627,7 @@ def main() -> None:
         tmp = Path(d)
         bench_kernels(model, N)
         bench_end_to_end(model, N, tmp)
+        bench_realistic_compensate(args.quick, tmp)
         bench_memory(200_000 if args.quick else 10_000_000, tmp)
     with tempfile.TemporaryDirectory() as d:
         bench_fleet_stream(0.25 if args.quick else 24.0, Path(d))

@@ -196,8 +196,9 @@ def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, t
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.integers(1, 300), min_size=1, max_size=25), st.sampled_from([(0, 0, 0), (26, 26, 52), (51, 0, 52),
-                                                                                 (101, 101, 202)]))
-def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, margins):
+                                                                                 (101, 101, 202)]),
+       st.sampled_from([0, 1, 37, 400]))
+def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, margins, align):
     from ftcollide.io.logs import LogChunk
     from ftcollide.stages.compensate.pieces import with_margins
 
@@ -210,8 +211,11 @@ def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, 
     chunks = (LogChunk(t[a:b], q[:, a:b], None, None, w[:, a:b], int(a))
               for a, b in zip(bounds[:-1], bounds[1:], strict=True))
     done = 0
-    for piece in with_margins(chunks, before, after, span):
+    for piece in with_margins(chunks, before, after, span, align):
         kept = piece.t[piece.lo:piece.hi]
+        assert piece.origin == done - piece.lo
+        if align and not piece.ends[1]:
+            assert (done + kept.size) % align == 0  # every piece but the last ends on a block
         np.testing.assert_array_equal(kept, t[done:done + kept.size])  # in order, each sample once
         np.testing.assert_array_equal(piece.wrench, w[:, done:done + kept.size])
         first = done - piece.lo  # the context is the log's own samples around them
@@ -224,11 +228,12 @@ def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, 
         done += kept.size
         last = piece
     assert done == n
-    assert last.ends[1] == bool(after)  # the log's last samples are fitted at its end
+    assert last.ends[1] or not after  # the log's last samples are fitted at its end
 
 
-@pytest.mark.parametrize("causal", [False, True], ids=["centred", "causal"])
-def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunking(aubo, tmp_path, causal):
+@pytest.mark.parametrize(("causal", "window"), [(False, 0.1), (True, 0.1), (False, 0.35), (True, 0.35)],
+                         ids=["centred", "causal", "centred, long window (FFT)", "causal, long window (FFT)"])
+def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunking(aubo, tmp_path, causal, window):
     import pyarrow as pa
 
     from ftcollide.stages.derivatives import DerivativeOptions
@@ -243,7 +248,7 @@ def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunki
     cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(6)} | {c: rng.normal(size=n) for c in COLUMNS}
     log = tmp_path / "log.parquet"
     pq.write_table(pa.table(cols), log)
-    options = CompensationOptions(bias=(0.0,) * 6, derivatives=DerivativeOptions(0.1, 3, causal))
+    options = CompensationOptions(bias=(0.0,) * 6, derivatives=DerivativeOptions(window, 3, causal))
     runs = [compensate_log(log, aubo, options, keep=True, chunk_rows=rows).residual for rows in (97, 1000, 1 << 20)]
     assert np.isfinite(runs[0]["fx"]).all()
     for run in runs[1:]:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ftcollide.stages.derivatives import DerivativeOptions, savgol_derivatives
 
@@ -154,3 +156,33 @@ def test_the_end_fits_agree_with_the_matrix_product():
     weigh_windows(x, m, out, 10)
     np.testing.assert_allclose(out[:, 10:235], x @ m.T, rtol=1e-10, atol=1e-6 * np.abs(x @ m.T).max())
     assert np.isnan(out[:, :10]).all() and np.isnan(out[:, 235:]).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 30_000), st.integers(1, 20_000), st.sampled_from([(0.25, 3, False), (0.45, 5, False),
+                                                                       (0.3, 4, True)]))
+def test_long_windows_by_fft_blocks_give_the_same_bits_in_any_piece_and_match_the_direct_sum(lo, size, filt):
+    """A piece with its margins filters each of its samples as the whole log does (the blocks sit on the log's
+    sample index), and the FFT's outputs are the direct sums' to rounding."""
+    from ftcollide.stages.fftfir import FFT_MIN_TAPS, block_margin
+
+    window, order, causal = filt
+    dt = 1e-3
+    rng = np.random.default_rng(lo)
+    N = 60_000
+    t = np.arange(N) * dt
+    q = np.stack([np.sin((k + 1) * 0.9 * t) + 2.5 + 1e-4 * rng.standard_normal(N) for k in range(3)])
+    o = DerivativeOptions(window, order, causal)
+    h = o.half_width(dt)
+    W = 2 * h + 1
+    assert W >= FFT_MIN_TAPS
+    whole = savgol_derivatives(t, q, o, h, dt, axis=-1, origin=0)
+    direct = savgol_derivatives(t, q, o, h, dt, axis=-1)
+    hi = min(lo + size, N)
+    m = W + block_margin(W)
+    a, b = max(lo - m, 0), min(hi + m, N)
+    piece = savgol_derivatives(t[a:b], q[:, a:b], o, h, dt, axis=-1, ends=(a == 0, b == N), origin=a,
+                               wanted=(lo - a, hi - a))
+    for p, w, d in zip(piece, whole, direct, strict=True):
+        np.testing.assert_array_equal(p[:, lo - a:hi - a], w[:, lo:hi])
+        assert np.abs(w - d).max() <= 1e-11 * np.abs(d).max()

@@ -73,3 +73,33 @@ def test_the_docs_quote_the_committed_tables():
     t6 = pd.read_csv(ROOT / "tables" / "table6.csv")
     assert f"largest per-axis relative error {100 * t6['rel_max'].max():.1f} %" in doc
     assert f"Euclidean error {t6['euclidean_mm'].min():.1f}–{t6['euclidean_mm'].max():.0f} mm" in doc
+
+
+def test_compensating_a_table_reads_and_writes_it_without_importing_pandas(tmp_path):
+    """pyarrow's own conversions import pandas (0.4 s of every command's start); the table's columns go to
+    and from NumPy by their buffers instead, with the same values."""
+    import subprocess
+    import sys
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from conftest import DEMO, MODEL
+
+    from ftcollide.io.tables import arrow_table, plain_numpy
+
+    table = pq.read_table(DEMO).slice(0, 3000).replace_schema_metadata(None)
+    pq.write_table(table, tmp_path / "log.parquet")
+    code = ("import sys; from ftcollide.robot.load import load_model; "
+            "from ftcollide.stages.compensate import compensate_log; "
+            f"compensate_log({str(tmp_path / 'log.parquet')!r}, load_model({str(MODEL)!r}), "
+            f"out={str(tmp_path / 'r.parquet')!r}); print('pandas' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False"
+    chunked = pa.chunked_array([pa.array([1.0, 2.0]), pa.array([], pa.float64()), pa.array([3.5])])
+    np.testing.assert_array_equal(plain_numpy(chunked), [1.0, 2.0, 3.5])
+    np.testing.assert_array_equal(plain_numpy(pa.array([1, None, 3])), [1.0, np.nan, 3.0])  # nulls: pyarrow's way
+    cols = {"t": np.arange(4.0), "t_ns": np.arange(4, dtype=np.int64) * 10**9, "x": np.arange(8.0)[::2]}
+    back = arrow_table(cols)
+    assert back.schema.types == [pa.float64(), pa.int64(), pa.float64()]
+    for k, v in cols.items():
+        np.testing.assert_array_equal(back.column(k).to_numpy(), v)

@@ -22,6 +22,7 @@ from ..contract import STAGES, WRENCH_COLUMNS
 from ..errors import InputError
 from ..robot.model import RobotModel
 from .logs import column_names
+from .tables import arrow_table, plain_numpy
 
 RESIDUAL_FORMAT = "collide-residual/2"  # Parquet metadata ``collide.format``
 GROUP_ROWS = 1 << 17  # rows of a Parquet row group the writer aims at; it hands on at least half as many at once
@@ -163,7 +164,7 @@ def _compression(batch: pa.Table) -> dict[str, str]:
     """
     choice = {}
     for name in batch.column_names:
-        x = batch.column(name).to_numpy()
+        x = plain_numpy(batch.column(name))
         constant = x.size == 0 or bool(np.all(x == x[0]))
         choice[name] = "snappy" if constant else "none"
     return choice
@@ -229,7 +230,7 @@ class ResidualWriter:
         self._writer.write_table(batch)
 
     def write(self, table: dict[str, np.ndarray]) -> None:
-        self._held.append(pa.table({k: np.ascontiguousarray(v) for k, v in table.items()}))
+        self._held.append(arrow_table(table))
         self._held_rows += self._held[-1].num_rows
         if self._held_rows >= self.group_rows // 2:  # a whole piece of `compensate_log` goes at once: no wait
             self._hand_over()

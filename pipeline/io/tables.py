@@ -39,6 +39,37 @@ CSV_BLOCK = 1 << 22
 MAX_COMMENT_LINES = 20  # comment lines (#) read past before the header
 
 
+_PLAIN = {pa.float64(): np.float64, pa.float32(): np.float32, pa.int64(): np.int64, pa.int32(): np.int32}
+
+
+def plain_numpy(col: pa.Array | pa.ChunkedArray) -> np.ndarray:
+    """A column's values as a NumPy array: read from the buffers themselves for plain numbers without nulls
+    (pyarrow's own ``to_numpy`` imports pandas, 0.4 s at the start of every command that reads a table),
+    else by ``to_numpy``."""
+    chunks = col.chunks if isinstance(col, pa.ChunkedArray) else [col]
+    dtype = _PLAIN.get(col.type)
+    if dtype is None or col.null_count:
+        return col.to_numpy(zero_copy_only=False)
+    parts = [np.frombuffer(ch.buffers()[1], dtype=dtype, count=len(ch), offset=ch.offset * np.dtype(dtype).itemsize)
+             for ch in chunks if len(ch)]
+    if not parts:
+        return np.zeros(0, dtype=dtype)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+_ARROW = {np.dtype(v): k for k, v in _PLAIN.items()}
+
+
+def arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
+    """Plain NumPy columns as an Arrow table, zero-copy (``pa.table`` imports pandas to look at them)."""
+    arrays = []
+    for v in columns.values():
+        v = np.ascontiguousarray(v)
+        kind = _ARROW.get(v.dtype)
+        arrays.append(pa.array(v) if kind is None else pa.Array.from_buffers(kind, v.size, [None, pa.py_buffer(v)]))
+    return pa.Table.from_arrays(arrays, names=list(columns))
+
+
 def arrow_message(exc: Exception) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else exc.__class__.__name__
@@ -242,6 +273,7 @@ class TableFile:
         yield from reader
 
     def _arrays(self, table: pa.Table, columns: list[str], done: int) -> dict[str, np.ndarray]:
+        to_numpy = plain_numpy
         out = {}
         for c in columns:
             col = table.column(c)
@@ -250,14 +282,14 @@ class TableFile:
                 ns = col.cast(pa.timestamp(unit)).cast(pa.int64()).to_numpy(zero_copy_only=False)
                 out[c] = _seconds(ns, {"s": 1, "ms": 10**3, "us": 10**6, "ns": 10**9}[unit])
             elif c == self.time_column and self.time_divisor > 1 and not col.null_count:
-                values = col.to_numpy(zero_copy_only=False)
+                values = to_numpy(col)
                 out[c] = _seconds(values, self.time_divisor) if pa.types.is_integer(col.type) else \
                     values.astype(np.float64) / self.time_divisor
             else:
                 if col.null_count and not self.nulls_as_nan:
                     r = done + int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
                     raise InputError(self.source, f"{self.place(r)} column {c}", f"a number, found {self._cell(r, c)}")
-                out[c] = col.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+                out[c] = to_numpy(col).astype(np.float64, copy=False)
         return out
 
     def _cell(self, row: int, column: str) -> str:

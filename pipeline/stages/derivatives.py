@@ -22,16 +22,23 @@ differentiated exactly, so on smooth motion the error is the residual of
 the fit, growing with window length; encoder noise is amplified by roughly
 ``1/window`` for ``dq`` and ``1/window²`` for ``ddq``. Which window and
 order suit a log is measured on the log itself (`ftcollide.stages.tuning`).
+
+Windows of `FFT_MIN_TAPS` samples or more are filtered by FFT in blocks fixed
+on the log's sample index when the caller gives it (``origin``), the direct
+sum otherwise (`ftcollide.stages.fftfir`): the same bits for any chunking
+either way.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial import legendre
 
-from .fir import correlate_two, weigh_windows
+from .fftfir import FFT_MIN_TAPS, correlate_blocks  # noqa: F401  (FFT_MIN_TAPS: named above)
+from .fir import correlate_two, correlate_two_range, weigh_windows
 from .options import MAX_WINDOW_S, DerivativeOptions  # noqa: F401  (DerivativeOptions: the stage's own)
 
 UNIFORM_TOLERANCE = 1e-3
@@ -89,6 +96,8 @@ def savgol_derivatives(
     step: float | None = None,
     axis: int = 0,
     ends: tuple[bool, bool] = (True, True),
+    origin: int | None = None,
+    wanted: tuple[int, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """First and second time derivatives of ``q`` sampled at times ``t`` (N,).
 
@@ -104,6 +113,11 @@ def savgol_derivatives(
             (causal: before) them are wanted; a piece of a longer log skips
             the end fits where its margins are thrown away (those samples are
             then NaN).
+        origin: the log's sample index of the first sample: long windows are then filtered by FFT in
+            blocks fixed on that index (`ftcollide.stages.fftfir`), the same bits for any piece of the
+            log with enough margin (`block_margin`); None sums every window directly.
+        wanted: the columns ``[lo, hi)`` whose derivatives are wanted (a piece's own samples, without its
+            margins): the others may be left uncomputed (NaN). None: all.
 
     Raises:
         ValueError: fewer than 3 samples, an axis other than 0 or -1, or options still to be tuned.
@@ -113,7 +127,8 @@ def savgol_derivatives(
     if axis not in (0, -1):
         raise ValueError("axis is 0 for (N, n) or -1 for (n, N)")
     if axis == 0:
-        dq, ddq = savgol_derivatives(t, np.ascontiguousarray(q.T), options, half_width, step, -1, ends)
+        dq, ddq = savgol_derivatives(t, np.ascontiguousarray(q.T), options, half_width, step, -1, ends, origin,
+                                     wanted)
         return dq.T, ddq.T
     N = t.shape[0]
     if N < 3:
@@ -121,8 +136,9 @@ def savgol_derivatives(
     dt_all = np.diff(t)
     dt = float(np.median(dt_all)) if step is None else float(step)
     breaks = np.flatnonzero(dt_all > GAP_FACTOR * dt) + 1
+    span = Span(origin, (0, N) if wanted is None else wanted)
     if breaks.size:
-        return _by_segment(t, q, options, half_width, dt, ends, breaks)
+        return _by_segment(t, q, options, half_width, dt, ends, breaks, span)
     h = options.half_width(dt) if half_width is None else half_width
     if N < 2 * h + 1:
         h = (N - 1) // 2
@@ -132,13 +148,28 @@ def savgol_derivatives(
     pos = W - 1 if options.causal else h
     jittered = np.abs(dt_all - dt) > UNIFORM_TOLERANCE * dt  # the steps off the nominal period
     if not jittered.any():
-        return _uniform_rows(q, W, order, pos, dt, ends)
+        return _uniform_rows(q, W, order, pos, dt, ends, span)
     if jittered.all():
         return _nonuniform(t, q, W, order, pos, dt, ends)
-    return _mixed(t, q, W, order, pos, dt, ends, jittered)
+    return _mixed(t, q, W, order, pos, dt, ends, jittered, span)
 
 
-def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool], jittered: np.ndarray):
+@dataclass(frozen=True)
+class Span:
+    """Where an array sits in the log (``origin``: the log's index of its column 0, None when not known) and
+    which of its columns are wanted (``wanted``: ``[lo, hi)``)."""
+
+    origin: int | None
+    wanted: tuple[int, int]
+
+    def part(self, lo: int, hi: int) -> Span:
+        """The same for the columns ``lo … hi − 1`` taken as an array of their own."""
+        a, b = self.wanted
+        return Span(None if self.origin is None else self.origin + lo, (max(a - lo, 0), max(min(b, hi) - lo, 0)))
+
+
+def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool], jittered: np.ndarray,
+           span: Span):
     """The weights where a window's steps are all nominal, the fit on the actual times where one is not.
 
     Decided window by window, not for the whole array: a piece of a log then
@@ -146,7 +177,7 @@ def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool
     the slow fit only of the windows it lies in.
     """
     N = t.size
-    dq, ddq = _uniform_rows(q, W, order, pos, dt, ends)
+    dq, ddq = _uniform_rows(q, W, order, pos, dt, ends, span)
     seen = np.r_[0, np.cumsum(jittered)]
     starts = np.arange(N - W + 1)
     bad = seen[starts + W - 1] > seen[starts]  # window s (samples s … s + W − 1) holds a jittered step
@@ -160,7 +191,7 @@ def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool
     return dq, ddq
 
 
-def _by_segment(t, q, options, half_width, dt, ends, breaks):
+def _by_segment(t, q, options, half_width, dt, ends, breaks, span: Span):
     """Each stretch between gaps filtered on its own, its ends fitted like a log's ends."""
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
@@ -171,12 +202,17 @@ def _by_segment(t, q, options, half_width, dt, ends, breaks):
             dq[:, seg] = ddq[:, seg] = 0.0
             continue
         seg_ends = (ends[0] if k == 0 else True, ends[1] if k == len(bounds) - 2 else True)
-        dq[:, seg], ddq[:, seg] = savgol_derivatives(t[seg], q[:, seg], options, half_width, dt, -1, seg_ends)
+        part = span.part(lo, hi)
+        if part.wanted[1] <= part.wanted[0]:
+            dq[:, seg] = ddq[:, seg] = np.nan  # not wanted
+            continue
+        dq[:, seg], ddq[:, seg] = savgol_derivatives(t[seg], q[:, seg], options, half_width, dt, -1, seg_ends,
+                                                     part.origin, part.wanted)
     return dq, ddq
 
 
-def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
-                  ends: tuple[bool, bool]) -> tuple[np.ndarray, np.ndarray]:
+def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool],
+                  span: Span | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Both derivatives of (n, N) rows sampled every ``dt``, evaluated at window position ``pos``."""
     c1 = savgol_weights(W, order, 1, pos, dt)
     c2 = savgol_weights(W, order, 2, pos, dt) if order >= 2 else np.zeros(W)
@@ -184,7 +220,16 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float,
     N = q.shape[1]
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
-    correlate_two(q, c1, c2, pos, dq, ddq)
+    if span is None or (span.origin is None and span.wanted == (0, N)):
+        correlate_two(q, c1, c2, pos, dq, ddq)
+    else:
+        lo, hi = span.wanted
+        for d in (dq, ddq):  # the columns not wanted: never used, make any use loud
+            d[:, :lo] = d[:, hi:] = np.nan
+        if span.origin is None:
+            correlate_two_range(q, c1, c2, pos, dq, ddq, lo, hi)
+        else:
+            correlate_blocks(q, c1, c2, pos, dq, ddq, span.origin, lo, hi)
     # samples without a whole window at their position: the first (last) window, evaluated there
     for wanted, first, count in ((ends[0], 0, pos), (ends[1], N - W, W - 1 - pos)):
         if count == 0:

@@ -177,10 +177,18 @@ def correlate_two(q, c1, c2, pos, d1, d2):  # pragma: no cover - compiled
     (``d2`` likewise with ``c2``); other columns are left as they are.
     """
     W = c1.shape[0]
-    n, N = q.shape
-    first = pos
-    stop = N - (W - 1 - pos)
+    correlate_two_range(q, c1, c2, pos, d1, d2, pos, q.shape[1] - (W - 1 - pos))
+
+
+@njit(cache=True, nogil=True)
+def correlate_two_range(q, c1, c2, pos, d1, d2, first, stop):  # pragma: no cover - compiled
+    """`correlate_two` for the outputs ``first ≤ i < stop`` only (within the whole windows): each the same
+    bits as there."""
+    W = c1.shape[0]
+    n = q.shape[0]
     count = stop - first
+    if count <= 0:
+        return
     for k in range(n):
         row = q[k]
         o1 = d1[k]

@@ -19,6 +19,7 @@ import numpy as np
 from ...io.logs import PERIOD_SAMPLES, LogChunk, checked_period
 from ...robot.model import RobotModel
 from ..derivatives import savgol_derivatives
+from ..fftfir import block_length, block_margin
 from .options import CompensationOptions, predict
 from .results import Timings
 
@@ -43,9 +44,11 @@ class Piece:
     dq: np.ndarray | None
     ddq: np.ndarray | None
     ends: tuple[bool, bool]  # whether ``t`` begins at the log's first sample, ends at its last
+    origin: int = 0  # the log's sample index of ``t[0]`` (the margin's first sample)
 
 
-def with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int = 0) -> Iterator[Piece]:
+def with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int = 0,
+                 align: int = 0) -> Iterator[Piece]:
     """The log in pieces with ``before`` samples of context ahead of each and ``after`` behind (fewer at its ends).
 
     A piece is a chunk's samples but its last ``after``, which wait for the next
@@ -54,6 +57,9 @@ def with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int 
     times and joint positions are copied to join the context on, and the
     wrench (which becomes the residual). Chunks shorter than ``span`` (a whole
     filter window) or the context are joined with the following ones first.
+    With ``align``, every piece but the last ends at a multiple of ``align`` of
+    the log's samples (the derivative filter's FFT blocks: none is then
+    computed twice).
     """
     it = _coalesced(chunks, max(before, after, span))
     ctx_t = ctx_q = None  # the ``before`` samples ahead of the held ones (copies: chunks are let go)
@@ -62,18 +68,20 @@ def with_margins(chunks: Iterator[LogChunk], before: int, after: int, span: int 
     for chunk in it:
         held.append(chunk)
         count = sum(len(h) for h in held)
-        if count <= after:
+        rest = count - after
+        if align:
+            rest = (done + rest) // align * align - done
+        if rest <= 0:
             continue
-        piece = _piece(ctx_t, ctx_q, held, count - after, done)
+        piece = _piece(ctx_t, ctx_q, held, rest, done)
         yield piece
-        done += count - after
+        done += rest
         back = max(piece.hi - before, 0)
         ctx_t, ctx_q = piece.t[back:piece.hi].copy(), piece.q[:, back:piece.hi].copy()
-        rest = count - after
-        if not after:
+        if rest == count:
             held = []
-        elif len(chunk) >= after:
-            held = [_copy(slice_chunk(chunk, len(chunk) - after, len(chunk)))]
+        elif len(chunk) >= count - rest:
+            held = [_copy(slice_chunk(chunk, len(chunk) - (count - rest), len(chunk)))]
         else:
             held = [_copy(slice_chunk(_concat(held), rest, count))]
     if held:
@@ -99,7 +107,8 @@ def _piece(ctx_t, ctx_q, held: list[LogChunk], keep: int, done: int, last: bool 
         return np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0].copy()
 
     wrench = kept(lambda h: h.wrench)
-    return Piece(t, q, lo, lo + keep, wrench, kept(lambda h: h.dq), kept(lambda h: h.ddq), (done == lo, last))
+    return Piece(t, q, lo, lo + keep, wrench, kept(lambda h: h.dq), kept(lambda h: h.ddq), (done == lo, last),
+                 done - lo)
 
 
 def split_chunks(chunks: Iterable[LogChunk], rows: int) -> Iterator[LogChunk]:
@@ -157,6 +166,7 @@ class PieceCompensator:
         self.source = source
         self.half_width: int | None = None
         self.step: float | None = None
+        self.block = 0  # the derivative filter's FFT block (0: summed directly), fixed by `margin`
         self.timings = timings if timings is not None else Timings()
 
     def margin(self, first: LogChunk, t_head: np.ndarray) -> tuple[int, int]:
@@ -175,8 +185,10 @@ class PieceCompensator:
         # a whole window on each side, and one sample more for the step into it: a centred fit needs half
         # a window each side and a causal one a whole window before, but next to a gap in the samples (and
         # at a log's ends) the fit is that of the whole window after (or before) the gap, which reaches that
-        # far, the causal one's too
-        return 2 * self.half_width + 1, 2 * self.half_width + 1
+        # far, the causal one's too; a long window's FFT blocks need one block more (`block_margin`)
+        margin = 2 * self.half_width + 1 + block_margin(2 * self.half_width + 1)
+        self.block = block_length(2 * self.half_width + 1)
+        return margin, margin
 
     def derive(self, piece: Piece):
         """``(piece, dq, ddq, reading)``: the piece's velocities and accelerations (logged or estimated), and
@@ -188,8 +200,9 @@ class PieceCompensator:
         elif len(piece.t) < 3:
             dq = ddq = np.zeros((piece.q.shape[0], hi - lo))
         else:
-            dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives,
-                                         self.half_width, self.step, axis=-1, ends=piece.ends)
+            dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives, self.half_width,
+                                         self.step, axis=-1, ends=piece.ends, origin=piece.origin,
+                                         wanted=(lo, hi))
             dq, ddq = dq[:, lo:hi], ddq[:, lo:hi]
             if piece.dq is not None:
                 dq = piece.dq
@@ -299,7 +312,7 @@ def _pieces_of(reader: Iterable[LogChunk], pieces: PieceCompensator, prefetch: b
         count += len(nxt)
     before, after = pieces.margin(first, np.concatenate([c.t for c in head])[:PERIOD_SAMPLES + 1])
     span = 0 if pieces.half_width is None else 2 * pieces.half_width + 2
-    cut = with_margins(split_chunks(itertools.chain(head, it), piece_rows), before, after, span)
+    cut = with_margins(split_chunks(itertools.chain(head, it), piece_rows), before, after, span, pieces.block)
     if not prefetch:
         for piece in cut:
             yield pieces.evaluate(piece)
