@@ -180,8 +180,8 @@ def run(
     for w in result.compensation.warnings:
         warn(w)
     _print_summary(result.report)
-    also = ", events_ros2/" if ros2 else ""
-    out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json, events.mcap{also})")
+    also = "".join(name for name, wanted in ((", events.mcap", not no_mcap), (", events_ros2/", ros2)) if wanted)
+    out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json{also})")
 
 
 @app.command()

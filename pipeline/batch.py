@@ -305,7 +305,7 @@ def write_fleet(out: Path, results: list[LogResult]) -> Path:
     write_text_atomic(fleet / "logs.csv", buf.getvalue())
     summary = fleet_summary(results, rows_all)
     write_text_atomic(fleet / "summary.json", json.dumps(summary, indent=2) + "\n")
-    write_text_atomic(fleet / "report.html", fleet_html(summary, results))
+    write_text_atomic(fleet / "report.html", fleet_html(summary, results, fleet))
     return fleet
 
 
@@ -363,29 +363,46 @@ def fleet_summary(results: list[LogResult], rows: list[dict]) -> dict:
     }
 
 
-def fleet_html(summary: dict, results: list[LogResult]) -> str:
+def fleet_html(summary: dict, results: list[LogResult], fleet: Path | None = None) -> str:
+    """The fleet's report.html: readable on a phone (one card per row), each log linked to its own report
+    (``fleet``: the folder this page is written in, for the links)."""
     import html
+    import os
+
+    from .report.documents import STYLE
 
     esc = html.escape
 
-    def table(head, rows):
-        return ("<table><tr>" + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>"
-                + "".join("<tr>" + "".join(f"<td>{esc(str(c))}</td>" for c in row) + "</tr>" for row in rows)
-                + "</table>")
+    def table(head, rows, links=None):
+        out = ["<div class='box'><table class='cards'><tr>" + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>"]
+        for n, row in enumerate(rows):
+            cells = []
+            for h, c in zip(head, row, strict=True):
+                text = esc(str(c))
+                if links and links[n] and h == "log":
+                    text = f"<a href='{esc(links[n], quote=True)}'>{text}</a>"
+                cells.append(f"<td data-label='{esc(h, quote=True)}'>{text}</td>")
+            out.append("<tr>" + "".join(cells) + "</tr>")
+        return "".join(out) + "</table></div>"
+
+    def link(r: LogResult) -> str | None:
+        page = Path(r.folder) / "report.html"
+        if r.status == "failed" or fleet is None or not page.is_file():
+            return None
+        return Path(os.path.relpath(page, fleet)).as_posix()
 
     rate = summary["events_per_hour"]
-    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'><title>collide fleet report</title>",
-             "<style>body{font-family:system-ui,sans-serif;margin:2em;max-width:1150px;color:#222}"
-             "table{border-collapse:collapse;margin:1em 0;font-size:14px}td,th{border:1px solid #ccc;"
-             "padding:4px 8px;text-align:left}th{background:#f2f2f2}.bad{color:#b03a2e}</style></head><body>",
+    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>",
+             "<meta name='viewport' content='width=device-width, initial-scale=1'>",
+             f"<title>collide fleet report</title><style>{STYLE}.bad{{color:#b03a2e}}</style></head><body>",
              "<h1>collide fleet report</h1>",
              f"<p>{summary['logs']} logs ({summary['done']} processed now, {summary['skipped']} done before, "
              f"{len(summary['failed'])} failed); {summary['events']} events in {summary['hours']:.2f} h of logs"
-             + (f" ({rate:.2f} per hour)" if rate is not None else "") + ".</p>",
+             + (f" ({rate:.2f} per hour)" if rate is not None else "") + ". Each log links to its own report.</p>",
              "<h2>Per log</h2>",
              table(["log", "status", "events", "duration s", "folder"],
                    [(r.log, r.status, r.events if r.status != "failed" else "–", f"{r.duration_s:.1f}",
-                     Path(r.folder).name) for r in results]),
+                     Path(r.folder).name) for r in results], [link(r) for r in results]),
              "<h2>Per link</h2>", table(["link", "events"], summary["per_link"].items()),
              "<h2>Per day (UTC)</h2>", table(["day", "events"], summary["per_day"].items())]
     if summary["failed"]:

@@ -105,9 +105,16 @@ def test_run_writes_every_output_and_they_satisfy_the_schemas(run_dir):
 
 
 def test_html_report_holds_its_figures_and_needs_no_network(run_dir):
+    import re
+
     page = (run_dir / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 2 + 4  # timeline, errors, one view per event
-    assert "http://" not in page and "https://" not in page and "<script" not in page
+    assert page.count("<img alt=") == 2 + 4  # timeline, errors, one view per event (static, for print)
+    assert re.search(r"<script[^>]*\bsrc=", page) is None and "<link" not in page  # nothing fetched
+    assert re.search(r"<img[^>]*src='(?!data:)", page) is None
+    data = json.loads(re.search(r"<script type='application/json' id='collide-data'>(.*?)</script>", page,
+                                re.S).group(1).replace("<\\/", "</"))
+    assert [e["id"] for e in data["events"]] == ["e1", "e2", "e3", "e4"] and len(data["bodies"]) == 7
+    assert all(e["truth"] is not None and len(e["poses"]) == 7 for e in data["events"])
 
 
 @pytest.mark.slow

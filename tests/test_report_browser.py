@@ -1,14 +1,16 @@
-"""report.html in a real browser (Debian's chromium-headless-shell driven by Playwright), at 1280 px and on a phone.
+"""report.html in a real browser (Debian's chromium-headless-shell driven by Playwright), at 1280 px and on a phone:
+the demo's report, a UR5e (vendor meshes) report and the fleet report of a two-log batch.
 
 Skipped where no such browser is installed; `.ci/run` installs it.
 """
 
 from __future__ import annotations
 
+import io
 import shutil
 
 import pytest
-from conftest import ROOT
+from conftest import ROOT, UR5E_URDF
 
 from ftcollide.robot.load import load_model
 from ftcollide.run import RunOptions, run_pipeline
@@ -17,40 +19,118 @@ BROWSER = shutil.which("chromium-headless-shell") or shutil.which("chromium")
 playwright = pytest.importorskip("playwright.sync_api")
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(BROWSER is None, reason="no chromium-headless-shell (apt-get install it)")]
+SCREENS = {"desktop-1280": {"viewport": {"width": 1280, "height": 900}},
+           "phone-390": {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 3, "is_mobile": True,
+                         "has_touch": True}}
+# every element drawn on the page that reaches past either side of the screen (plotly's off-screen text
+# measurer, which it keeps at -10000 px, excepted)
+PAST_EDGE = """(() => { const W = window.innerWidth, out = [];
+  for (const el of document.body.querySelectorAll('*')) {
+    if (el.closest('#js-plotly-tester')) continue;
+    const r = el.getBoundingClientRect(), st = getComputedStyle(el);
+    if ((r.width === 0 && r.height === 0) || st.visibility === 'hidden' || st.display === 'none') continue;
+    if (r.right > W + 0.5 || r.left < -0.5) {
+      out.push(el.tagName + ' ' + Math.round(r.left) + '..' + Math.round(r.right));
+    }
+  } return out; })()"""
+FIGURES = """[...document.querySelectorAll('img, .plot, .plot3d, canvas')].filter(e => !e.closest('#js-plotly-tester'))
+  .map(e => e.getBoundingClientRect().width)"""
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report") / "out"
-    run_pipeline(ROOT / "samples" / "logs" / "demo.parquet", load_model(ROOT / "samples" / "models" / "aubo_i5.toml"),
-                 out, ROOT / "samples" / "logs" / "demo_truth.csv", options=RunOptions(events_mcap=False))
-    return out / "report.html"
+def pages(tmp_path_factory) -> dict[str, str]:
+    import pandas as pd
+
+    from ftcollide.batch import run_batch
+    from ftcollide.sim.scenario import load_scenario, run_scenario
+
+    root = tmp_path_factory.mktemp("report")
+    demo = ROOT / "samples" / "logs" / "demo.parquet"
+    model = ROOT / "samples" / "models" / "aubo_i5.toml"
+    run_pipeline(demo, load_model(model), root / "demo", ROOT / "samples" / "logs" / "demo_truth.csv",
+                 options=RunOptions(events_mcap=False))
+    scenario = root / "ur5e.toml"
+    scenario.write_text(f'model = "{UR5E_URDF}"\nduration_s = 3.0\nrate_hz = 500.0\nseed = 3\n'
+                        '[motion]\nkind = "sines"\namplitude = 0.3\nspeed = 0.5\nrest_s = 0.8\n'
+                        '[[contacts]]\nid = "forearm"\nlink = "forearm_link"\naim = [-0.2, 0.0, 0.0]\n'
+                        'direction = [0.0, 0.0, -1.0]\nforce_n = 30.0\nt_start = 1.5\nt_end = 1.9\n')
+    rec = run_scenario(load_scenario(scenario))
+    pd.DataFrame(rec.columns).to_parquet(root / "ur5e.parquet")
+    pd.DataFrame(rec.truth).to_csv(root / "ur5e_truth.csv", index=False)
+    run_pipeline(root / "ur5e.parquet", load_model(UR5E_URDF), root / "ur5e", root / "ur5e_truth.csv",
+                 options=RunOptions(events_mcap=False))
+    for name in ("a", "b"):
+        shutil.copy(demo, root / f"{name}.parquet")
+    fleet = run_batch([str(root / "a.parquet"), str(root / "b.parquet")], load_model(model), root / "fleet",
+                      use_dask=False).fleet
+    return {"demo": (root / "demo" / "report.html").as_uri(), "ur5e": (root / "ur5e" / "report.html").as_uri(),
+            "fleet": (fleet / "report.html").as_uri()}
 
 
-@pytest.mark.parametrize("screen", ["desktop-1280", "phone-390"])
-def test_the_report_reads_on_every_screen_without_errors_requests_or_overflow(report, screen):
-    url = report.as_uri()
+def _colours(png: bytes) -> int:
+    from PIL import Image
+
+    return len(Image.open(io.BytesIO(png)).convert("RGB").getcolors(1 << 24) or [])
+
+
+@pytest.mark.parametrize("screen", list(SCREENS))
+@pytest.mark.parametrize("name", ["demo", "ur5e", "fleet"])
+def test_the_report_fits_every_screen_draws_its_3d_view_and_needs_no_network(pages, screen, name):
+    url = pages[name]
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=BROWSER, args=["--no-sandbox"])
-        if screen == "phone-390":
-            context = browser.new_context(viewport={"width": 390, "height": 844}, device_scale_factor=3,
-                                          is_mobile=True, has_touch=True)
-        else:
-            context = browser.new_context(viewport={"width": 1280, "height": 900})
-        page = context.new_page()
+        page = browser.new_context(**SCREENS[screen]).new_page()
         errors, requests = [], []
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.on("request", lambda r: requests.append(r.url))
         page.goto(url)
         page.wait_for_load_state("load")
+        page.wait_for_timeout(800)
+        width = page.evaluate("window.innerWidth")
         assert errors == []
         assert [u for u in requests if not u.startswith("data:")] == [url]  # self-contained: the file alone
-        width = page.evaluate("document.documentElement.scrollWidth")
-        assert width <= page.evaluate("window.innerWidth")  # nothing overflows the page sideways
+        assert page.evaluate("document.documentElement.scrollWidth") <= width  # no sideways scroll
+        assert page.evaluate(PAST_EDGE) == []
+        assert all(w <= width for w in page.evaluate(FIGURES))
+        assert page.evaluate("document.querySelector('meta[name=viewport]') !== null")
+        if name == "fleet":
+            links = page.evaluate("[...document.querySelectorAll('a')].map(a => a.href)")
+            assert len(links) == 2 and all(u.endswith("/report.html") for u in links)  # each log's own report
+            browser.close()
+            return
         images = page.evaluate("""[...document.images].map(i => ({ok: i.complete && i.naturalWidth > 0,
                                    w: i.getBoundingClientRect().width, alt: i.alt}))""")
-        assert len(images) >= 6 and all(i["ok"] and i["w"] > 0 for i in images)
-        assert all(len(i["alt"]) > 20 for i in images)  # they say what they show
-        assert page.evaluate("document.querySelector('meta[name=viewport]') !== null")
+        assert images and all(i["ok"] and i["w"] > 0 and len(i["alt"]) > 20 for i in images)  # they say what they show
+        assert page.evaluate("!!document.querySelector('#timeline .main-svg')")  # the timeline is drawn
+        view = page.locator("#view3d")
+        view.scroll_into_view_if_needed()
+        assert page.evaluate("!!document.querySelector('#view3d canvas')")  # a WebGL scene
+        before = view.screenshot()
+        assert _colours(before) > 50  # drawn: shaded links, not a blank canvas
+        box = view.bounding_box()
+        assert box is not None
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 80, y + 40, steps=8)
+        page.mouse.up()
+        page.wait_for_timeout(300)
+        assert view.screenshot() != before  # it turned
+        browser.close()
+
+
+def test_choosing_an_event_in_the_table_or_the_timeline_brings_up_its_3d_view(pages):
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=BROWSER, args=["--no-sandbox"])
+        page = browser.new_context(**SCREENS["desktop-1280"]).new_page()
+        page.goto(pages["demo"])
+        page.wait_for_load_state("load")
+        assert page.evaluate("document.getElementById('event-pick').options.length") == 4
+        first = page.locator("#view3d").screenshot()
+        page.locator("tr[data-event='e3']").click()
+        page.wait_for_timeout(300)
+        assert page.evaluate("document.getElementById('event-pick').selectedOptions[0].textContent").startswith("e3")
+        assert page.locator("tr.chosen").get_attribute("data-event") == "e3"
+        assert page.locator("#view3d").screenshot() != first  # another pose, another link
         browser.close()

@@ -161,8 +161,19 @@ STYLE = ("body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:1150
          "line-height:1.4}table{border-collapse:collapse;font-size:14px}td,th{border:1px solid #ccc;"
          "padding:4px 8px;text-align:left;white-space:nowrap}th{background:#f2f2f2}"
          ".box{overflow-x:auto;max-width:100%;margin:1em 0}.figs{display:flex;flex-wrap:wrap;gap:8px}"
-         "table.wrap th,table.wrap td{white-space:normal}img{display:block}code{overflow-wrap:anywhere}"
-         "@media (max-width:600px){body{margin:.5em auto}h1{font-size:1.5em}}")
+         "table.wrap th,table.wrap td{white-space:normal}img{display:block;max-width:100%;height:auto}"
+         "code{overflow-wrap:anywhere}p,li{overflow-wrap:anywhere}"
+         "tr[data-event]{cursor:pointer}tr.chosen td{background:#fdebd0}"
+         ".plot{width:100%;height:320px}.plot3d{width:100%;height:min(75vh,560px);border:1px solid #ddd}"
+         ".pick{display:flex;flex-wrap:wrap;gap:.5em;align-items:center;margin:.5em 0}"
+         ".pick select{max-width:100%;min-width:0;flex:1 1 12em}.hint{color:#555;font-size:14px}"
+         "@media (max-width:600px){body{margin:.5em auto}h1{font-size:1.5em}"
+         "table.cards,table.cards tbody,table.cards tr,table.cards td{display:block;width:auto}"
+         "table.cards tr:first-child{display:none}table.cards tr{border:1px solid #ccc;margin:0 0 .6em;"
+         "padding:.2em 0}table.cards td{border:none;white-space:normal;padding:2px 8px}"
+         "table.cards td::before{content:attr(data-label) ': ';font-weight:600;color:#555}"
+         "td,th{white-space:normal;overflow-wrap:anywhere}.box{overflow-x:visible}.plot{height:260px}}"
+         "@media print{.plot,.plot3d,.pick,.hint{display:none}}")
 
 
 def _png_size(png: bytes) -> tuple[int, int]:
@@ -170,28 +181,38 @@ def _png_size(png: bytes) -> tuple[int, int]:
     return int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
 
 
-def _table(head: list[str], rows: list[list[str]], th_rows: bool = False) -> str:
+def _table(head: list[str], rows: list[list[str]], th_rows: bool = False, row_ids: list[str] | None = None) -> str:
+    """A table; one with a header is read as one card per row on a narrow screen (each cell labelled)."""
     esc = html.escape
-    out = ["<div class='box'><table class='wrap'>" if th_rows else "<div class='box'><table>"]
+    kind = "wrap" if th_rows else "cards" if head else ""
+    out = [f"<div class='box'><table class='{kind}'>"]
     if head:
         out.append("<tr>" + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>")
-    for r in rows:
-        first = f"<th>{esc(r[0])}</th>" if th_rows else f"<td>{esc(r[0])}</td>"
-        out.append("<tr>" + first + "".join(f"<td>{esc(c)}</td>" for c in r[1:]) + "</tr>")
+    labels = head or [""] * max((len(r) for r in rows), default=0)
+    for n, r in enumerate(rows):
+        mark = f" data-event='{esc(row_ids[n], quote=True)}'" if row_ids else ""
+        label = esc(labels[0], quote=True)
+        first = f"<th>{esc(r[0])}</th>" if th_rows else f"<td data-label='{label}'>{esc(r[0])}</td>"
+        out.append(f"<tr{mark}>" + first + "".join(f"<td data-label='{esc(h, quote=True)}'>{esc(c)}</td>"
+                                                  for h, c in zip(labels[1:], r[1:], strict=False)) + "</tr>")
     out.append("</table></div>")
     return "".join(out)
 
 
 def _figure(png: bytes, alt: str) -> str:
-    """A figure drawn at 2x, shown at its natural size (its text stays legible), scrolling in its box if need be."""
+    """A figure drawn at 2x, shown at its natural size where the screen is wide enough, scaled to its width
+    where not."""
     w, h = _png_size(png)
     data = base64.b64encode(png).decode()
     return (f"<div class='box'><img alt='{html.escape(alt, quote=True)}' width='{w // 2}' height='{h // 2}' "
             f"src='data:image/png;base64,{data}'></div>")
 
 
-def html_document(report: EventsDocument, figures: list[tuple[str, bytes]]) -> str:
-    """The self-contained report.html: what report.md holds, with the figures; readable at 390 px and at 1280 px."""
+def html_document(report: EventsDocument, figures: list[tuple[str, bytes]], interactive: str | None = None) -> str:
+    """The self-contained report.html: what report.md holds, with the figures; readable at 390 px and at 1280 px.
+
+    ``interactive``: the timeline and 3D view (`ftcollide.report.interactive`), after the events.
+    """
     s = report["summary"]
     esc = html.escape
     parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>",
@@ -203,7 +224,8 @@ def html_document(report: EventsDocument, figures: list[tuple[str, bytes]]) -> s
              + (f", ground truth <code>{esc(s['truth'])}</code>" if s.get("truth") else "") + ".</p>",
              "<h2>Summary</h2>", _table([], [list(r) for r in summary_rows(s)], th_rows=True)]
     head, body = event_rows(report)
-    parts += ["<h2>Events</h2>", _table(head, body)]
+    ids = [e["id"] for e in report["events"]] if len(body) == len(report["events"]) else None
+    parts += ["<h2>Events</h2>", _table(head, body, row_ids=ids)]
     if s.get("missed_ids"):
         parts.append(f"<p>Missed true contacts: {esc(', '.join(s['missed_ids']))}</p>")
     head, rows = baseline_rows(report)
@@ -211,6 +233,8 @@ def html_document(report: EventsDocument, figures: list[tuple[str, bytes]]) -> s
         parts += ["<h2>Baseline shifts and payloads (not collisions)</h2>", _table(head, rows)]
     for title, head, rows in breakdowns(s):
         parts += [f"<h2>{esc(title)}</h2>", _table(head, rows)]
+    if interactive:
+        parts.append(interactive)
     by_name = dict(figures)
     if "timeline" in by_name:
         parts += ["<h2>Residual over time</h2>",

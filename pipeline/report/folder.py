@@ -26,6 +26,7 @@ from .documents import annotations_csv, html_document, markdown
 from .evaluate import true_point_at_peak
 from .events_mcap import write_mcap
 from .figures import error_figure, event_figure, timeline_figure
+from .interactive import interactive_section, page_data
 
 MAX_EVENT_FIGURES = 12
 
@@ -73,10 +74,11 @@ def write_outputs(out_dir: str | Path, report: EventsDocument, model: RobotModel
     text("events.csv", to_csv(report))
     text("summary.json", json.dumps(report["summary"], indent=2, allow_nan=False) + "\n")
     text("report.md", markdown(report))
-    text("report.html", html_document(report, figures))
-    text("annotations.csv", annotations_csv(report))
     true_points = {e["id"]: true_point_at_peak(model, e, truth_by_id[e["truth_id"]]) for e in report["events"]
                    if e.get("truth_id") in truth_by_id}
+    explore = interactive_section(page_data(report, model, timeline, true_points, truth_rows))
+    text("report.html", html_document(report, figures, explore))
+    text("annotations.csv", annotations_csv(report))
     if mcap:
         write_mcap(out / "events.mcap", report, residual_path, model, true_points)
         written.append(out / "events.mcap")
