@@ -585,6 +585,63 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
           f"{float(np.median(walls)):.2f} s), start-up included")
 
 
+def _stamps_scenario(path: Path, seconds: float, latency_s: float, recorder: bool) -> None:
+    """A fast AUBO-i5 recording's scenario file: sines to 5.8 rad/s, a push every 5.8 s on a random link,
+    joints at 500 Hz; the wrench stamped ``latency_s`` late and, with ``recorder``, jittered (0.2 ms), 1 %
+    of its messages lost and two bursts of 30 ms."""
+    rng = np.random.default_rng(11)
+    links = ["upperArm_Link", "foreArm_Link", "wrist1_Link", "wrist2_Link", "wrist3_Link"]
+    lines = [f'model = "{MODEL_PATH}"', f"duration_s = {seconds}", "rate_hz = 1000.0", "seed = 5",
+             "[motion]", 'kind = "sines"', "amplitude = 1.0", "speed = 2.0", "rest_s = 1.0",
+             "[sensor]", "bias = [3.0, -2.0, 10.0, 0.3, -0.2, 0.1]", "noise = [0.2, 0.2, 0.2, 0.02, 0.02, 0.02]",
+             "resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]", f"latency_s = {latency_s}",
+             "[encoders]", "bits = 19", "rate_hz = 500.0"]
+    if recorder:
+        lines += ["[streams]", "jitter_s = 0.0002", "drop = 0.01",
+                  f"gaps = [[{seconds / 4:.1f}, 0.03], [{seconds * 0.6:.1f}, 0.03]]"]
+    for k in range(int((seconds - 4) // 5.8)):
+        t0 = 3.0 + 5.8 * k + rng.uniform(0, 1.5)
+        lines += ["[[contacts]]", f'id = "c{k + 1}"', f'link = "{links[k % 5]}"',
+                  f"angle = {rng.uniform(0, 2 * np.pi):.3f}", f"along = {rng.uniform(0.3, 0.7):.3f}",
+                  f"force_n = {rng.uniform(30, 60):.1f}", f"t_start = {t0:.3f}", f"t_end = {t0 + 0.4:.3f}"]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def bench_recorder_stamps(quick: bool) -> None:
+    """A recorder's stamps (lag, jitter, lost messages) on a fast MuJoCo bag, against the true stamps."""
+    import json
+
+    from ftcollide.run import run_pipeline
+    from ftcollide.io.options import ReadOptions
+    from ftcollide.sim.scenario import load_scenario, run_scenario, write_recording
+
+    seconds = 40.0 if quick else 120.0
+    print(f"\n## Recorder stamps: a MuJoCo AUBO-i5, {seconds:.0f} s of fast sines (to 5.8 rad/s), a push every "
+          "5.8 s, joints at 500 Hz, wrench at 1 kHz (MCAP), q and dq logged")
+    model = load_model(MODEL_PATH)
+    cases = [("true stamps", 0.0, False, None),
+             ("8 ms late, jittered 0.2 ms, 1 % lost + two 30 ms bursts", 0.008, True, None),
+             ("the same, --wrench-delay 0 (lag kept)", 0.008, True, 0.0)]
+    print("  stamps                                                  lag found  recall  false  median / p95 / max")
+    with tempfile.TemporaryDirectory() as d:
+        for label, latency, recorder, delay in cases:
+            root = Path(d) / f"{latency}-{recorder}-{delay}"
+            root.mkdir()
+            _stamps_scenario(root / "s.toml", seconds, latency, recorder)
+            scenario = load_scenario(root / "s.toml")
+            write_recording(root / "sim", scenario, run_scenario(scenario))
+            options = RunOptions(read=ReadOptions(wrench_delay_s=delay), events_mcap=False)
+            run_pipeline(root / "sim" / "log.mcap", model, root / "out", root / "sim" / "truth.csv", options)
+            s = json.loads((root / "out" / "summary.json").read_text())
+            e = s["distance_error_m"]
+            lag = s.get("wrench_delay_s")
+            lag_text = "—" if delay is not None else f"{1e3 * (lag or 0.0):.2f} ms"
+            print(f"  {label:<56} {lag_text:>9}  {s['recall']:6.2f}  {s['false_alarms']:5d}  "
+                  f"{1e3 * e['median']:.2f} / {1e3 * e['p95']:.2f} / {1e3 * e['max']:.2f} mm")
+    print("  (its contacts are drawn at random on the links' surfaces: some lie under another link, where the "
+          "line of action meets that one first; those set the p95 and max with any stamps)")
+
+
 def bench_derivatives(model) -> None:
     print("\n## Derivative window: accuracy vs noise (1 kHz, 19-bit encoder quantization, AUBO-i5 sines)")
     t = np.arange(20_000) / 1000.0
@@ -641,6 +698,7 @@ def main() -> None:
     bench_causal(args.quick)
     bench_cabled_cell(args.quick)
     bench_overlapping(args.quick)
+    bench_recorder_stamps(args.quick)
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 

@@ -116,6 +116,7 @@ def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, wor
         wrenches = []
     if case == "duplicate_time":
         wrenches[10] = (wrenches[9][0], wrenches[10][1])
+        opts = {"strict": True}
     if case == "nan":
         wrenches[20] = (wrenches[20][0], np.r_[np.nan, wrenches[20][1][1:]])
     if case == "degrees":
@@ -143,6 +144,20 @@ def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, wor
         else:
             load_mcap(path, model, **opts)
     assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_message_repeating_the_stamp_before_it_is_dropped_and_said(model, recording, tmp_path):
+    """A recorder whose clock ticks coarser than the messages come stamps two alike: the first is kept, as a
+    table's repeated time is (refused with ``strict``: `test_bad_mcap_input_is_one_clear_error`)."""
+    joints, wrenches = streams_from_columns(recording.columns, model.joint_names)
+    joints, wrenches = joints[:400], wrenches[:400]
+    for k in (10, 200):
+        wrenches[k] = (wrenches[k - 1][0], wrenches[k][1])
+    log = load_mcap(write_plain(tmp_path / "dup.mcap", joints, wrenches), model)
+    assert log.t.size == 398 and np.all(np.diff(log.t) > 0)
+    np.testing.assert_array_equal(log.wrench[:, 10], wrenches[11][1])  # the one after the dropped one
+    said = [n for n in log.notes if "repeating the stamp" in n]
+    assert len(said) == 1 and said[0].startswith("2 message(s) on /wrench") and "read.strict" in said[0]
 
 
 def test_topics_are_chosen_by_option(model, recording, tmp_path):

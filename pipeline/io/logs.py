@@ -183,6 +183,7 @@ class LogReader:
                 self.mcap_log = BagStream(self.path, self.model, o.joint_topic, o.wrench_topic, self._joint_shift)
             else:  # streamed: one group of chunks at a time
                 self.mcap_log = McapStream(self.path, self.model, o.joint_topic, o.wrench_topic, self._joint_shift)
+            self.mcap_log.strict = bool(o.strict)
             self._pieces = iter(self.mcap_log)
             self._first_piece = next(self._pieces, None)  # its velocities decide the columns
             if self._first_piece is None:
@@ -528,6 +529,7 @@ class SplitStream:
         self.joints, self.wrench, self.model, self.delay_s = joints, wrench, model, delay_s
         self.rows, self.gap_factor = rows, gap_factor
         self.notes: list[str] = []
+        self.strict = False  # (tables' repeated times are the reader's to drop or refuse)
 
     def close(self) -> None:
         pass

@@ -34,6 +34,9 @@ from .mcap_records import (
     read_definition,
     top_level,
 )
+from .retime import STEP as RETIME_STEP
+from .retime import WINDOW as RETIME_WINDOW
+from .retime import Retimer
 
 
 @dataclass
@@ -126,15 +129,18 @@ def load_mcap(
     wrench_topic: str | None = None,
     joint_delay_s: float = 0.0,
     gap_factor: float = 5.0,
+    strict: bool = False,
 ) -> McapLog:
     """Read joints and wrench from an MCAP file and bring the joints onto the wrench timestamps, whole.
 
-    The same as `McapStream`, its pieces joined (for small files, tests and `collide inspect`).
+    The same as `McapStream`, its pieces joined (for small files, tests and `collide inspect`). A message
+    repeating the stamp of the one before it is dropped and said in the notes (``strict``: refused).
 
     Raises:
-        InputError: no usable channels, missing joint names, duplicate times, bad values.
+        InputError: no usable channels, missing joint names, duplicate times with ``strict``, bad values.
     """
     with McapStream(path, model, joint_topic, wrench_topic, joint_delay_s, gap_factor) as stream:
+        stream.strict = strict
         pieces = list(stream)
     t = np.concatenate([p[0] for p in pieces])
     q = np.concatenate([p[1] for p in pieces], axis=1)
@@ -155,12 +161,14 @@ GROUP_BYTES = 16 << 20  # decompressed bytes decoded together
 class Ordered:
     """One stream's samples put in time order across groups of chunks, then handed on."""
 
-    def __init__(self, source: str, topic: str) -> None:
-        self.source, self.topic = source, topic
+    def __init__(self, source: str, topic: str, strict: bool = False) -> None:
+        self.source, self.topic, self.strict = source, topic, strict
         self.t = np.zeros(0)
         self.values: list[np.ndarray] | None = None
         self.last = -np.inf
         self.count = 0
+        self.repeated = 0  # messages dropped for repeating the stamp of the one before them
+        self.first_repeat: float | None = None
 
     def push(self, t: np.ndarray, values: list[np.ndarray]) -> None:
         self.count += t.size
@@ -169,10 +177,17 @@ class Ordered:
             values = [np.concatenate([a, b]) for a, b in zip(self.values, values, strict=True)]
         order = np.argsort(t, kind="stable")
         self.t, self.values = t[order], [v[order] for v in values]
-        dup = np.flatnonzero(np.diff(self.t) <= 0)
-        if dup.size:
+        dup = np.flatnonzero(np.diff(self.t) <= 0) + 1
+        if dup.size and self.strict:
             raise InputError(self.source, f"topic {self.topic} at t = {self.t[dup[0]]:.9f} s",
                              f"distinct timestamps, got a duplicate of {self.t[dup[0]]:.9f} s")
+        if dup.size:  # a recorder's clock ticking coarser than the messages come: the first is kept, as in tables
+            self.repeated += int(dup.size)
+            if self.first_repeat is None:
+                self.first_repeat = float(self.t[dup[0]])
+            keep = np.ones(self.t.size, dtype=bool)
+            keep[dup] = False
+            self.t, self.values = self.t[keep], [v[keep] for v in self.values]
         if self.t.size and self.t[0] <= self.last:
             raise InputError(self.source, f"topic {self.topic} at t = {self.t[0]:.9f} s",
                              f"messages within {SLACK_S:g} s of time order (it comes after t = {self.last:.9f} s)")
@@ -315,6 +330,7 @@ class AlignedStream:
         self.dropped = 0
         self.joint_rate_hz = self.wrench_rate_hz = float("nan")
         self.wrench_frame: str | None = None  # the wrench messages' header.frame_id, when they name one
+        self.strict = False  # refuse messages that repeat a stamp (``read.strict``) instead of dropping them
 
     def batches(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray,
                                         np.ndarray | None, float | None]]:
@@ -325,21 +341,23 @@ class AlignedStream:
         raise NotImplementedError
 
     def __iter__(self):
-        joints = Ordered(self.source, self.joint_topic)
-        wrench = Ordered(self.source, self.wrench_topic)
+        joints = Ordered(self.source, self.joint_topic, self.strict)
+        wrench = Ordered(self.source, self.wrench_topic, self.strict)
         aligner = Aligner(self.model.n_coordinates, self.gap_factor)
+        retime_j, retime_w = Retimer(), Retimer()
         wrench_times: list[np.ndarray] = []
         pending = []
         for tj, qj, vj, tw, ww, tw_ns, later_s in self.batches():
             joints.push(tj, [qj, vj if vj is not None else np.full_like(qj, np.nan)])
             wrench.push(tw, [ww] if tw_ns is None else [ww, tw_ns])
             before = None if later_s is None else later_s - SLACK_S
-            tj_out, jv = joints.pop(None if before is None else before - self.joint_delay_s)
-            tw_out, wv = wrench.pop(before)
+            final = later_s is None
+            tj_out, jv = self._retimed(retime_j, *joints.pop(None if before is None else before - self.joint_delay_s),
+                                       final, with_ns=False)
+            tw_out, wv = self._retimed(retime_w, *wrench.pop(before), final, with_ns=True)
             if sum(x.size for x in wrench_times) <= 1000:
                 wrench_times.append(tw_out)
             aligner.add(tj_out, jv, tw_out, wv)
-            final = later_s is None
             if final and (joints.count < 2 or wrench.count < 2):
                 raise InputError(self.source, "", f"at least 2 messages on {self.joint_topic} and on "
                                  f"{self.wrench_topic} (found {joints.count} and {wrench.count})")
@@ -350,8 +368,34 @@ class AlignedStream:
             while len(pending) > 1:
                 yield self._shape(pending.pop(0), aligner)
         self._finish(aligner, wrench_times)
+        for stream, retimer in ((joints, retime_j), (wrench, retime_w)):
+            if retimer.blocks and retimer.period:
+                self.notes.append(f"the stamps on {stream.topic} scatter {1e3 * retimer.jitter_s:.2f} ms rms about the "
+                                  f"sender's own {1 / retimer.period:.3f} Hz (stamped on receipt): each put on that "
+                                  f"clock, fitted on the last {RETIME_WINDOW:,} messages every {RETIME_STEP}")
+        for stream in (joints, wrench):
+            if stream.repeated:
+                self.notes.append(f"{stream.repeated:,} message(s) on {stream.topic} repeating the stamp of the one "
+                                  f"before them dropped (the first at t = {stream.first_repeat:.9f} s); pass "
+                                  f"{option('read.strict', True)} to refuse such a recording instead")
         for piece in pending:
             yield self._shape(piece, aligner)
+
+    @staticmethod
+    def _retimed(retimer: Retimer, t: np.ndarray, values: list[np.ndarray] | None, final: bool, with_ns: bool):
+        """A stream's popped samples through its `Retimer` (held back to whole blocks until the last); ``with_ns``:
+        the wrench stream, whose values end with the stamps in integer ns when the recording gave them."""
+        if values is None:
+            return t, values
+        with_ns = with_ns and len(values) == 2
+        main = values[:-1] if with_ns else values
+        t, main, ns = retimer.push(t, main, values[-1] if with_ns else None)
+        if final:
+            t2, main2, ns2 = retimer.flush()
+            t = np.concatenate([t, t2])
+            main = [np.concatenate([a, b]) for a, b in zip(main, main2, strict=True)]
+            ns = None if ns is None or ns2 is None else np.concatenate([ns, ns2])
+        return t, main + ([ns] if with_ns and ns is not None else [])
 
     @staticmethod
     def _shape(piece, aligner):

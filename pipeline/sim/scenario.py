@@ -148,10 +148,12 @@ class Streams:
         return keep
 
     def stamps(self, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The wrench stamps as the recorder writes them (still in order)."""
+        """The wrench stamps as the recorder writes them: in order, each at least a microsecond after the one
+        before (a receipt clock's tick), however far the jitter would put it back."""
         if self.jitter_s <= 0:
             return t
-        return np.maximum.accumulate(t + rng.normal(size=t.size) * self.jitter_s)
+        tick = 1e-6 * np.arange(t.size)
+        return np.maximum.accumulate(t + rng.normal(size=t.size) * self.jitter_s - tick) + tick
 
 
 @dataclass(frozen=True)

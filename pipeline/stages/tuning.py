@@ -154,6 +154,27 @@ def _candidates(options: DerivativeOptions, dt: float, n_samples: int) -> list[D
     return out
 
 
+def _resampled(t: np.ndarray, q: np.ndarray, dt: float, points: np.ndarray, reach: int,
+               causal: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """For a stretch whose steps stray from ``dt`` (messages lost, stamps re-timed or jittered): around each
+    point, ``reach`` positions every ``dt`` up to it (causal) or about it, the joint positions there from a
+    cubic spline through the samples, laid end to end; and each point's place in that array. The filters'
+    uniform weights then hold at every point. None for a stretch on its nominal period."""
+    from .derivatives import UNIFORM_TOLERANCE
+
+    if np.all(np.abs(np.diff(t) - dt) <= UNIFORM_TOLERANCE * dt):
+        return None
+    from scipy.interpolate import CubicSpline
+
+    centre = reach - 1 if causal else reach // 2
+    offsets = (np.arange(reach) - centre) * dt
+    at = (t[points][:, None] + offsets[None, :]).ravel()
+    x = CubicSpline(t, q, axis=1)(at)
+    place = np.arange(points.size) * reach + centre
+    x[:, place] = q[:, points]  # the samples themselves, as they are
+    return np.ascontiguousarray(x), place.astype(np.int64)
+
+
 def _derivatives_at(x: np.ndarray, n: int, W: int, order: int, causal: bool, dt: float, points: np.ndarray):
     """dq and ddq of ``n`` rows (`fir.sample_major`) at sample indices ``points`` (each with a whole window there)."""
     pos = W - 1 if causal else W // 2
@@ -235,11 +256,14 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     q_at = np.ascontiguousarray(q[:, points])
     logged_dq = None if stretch.get("dq") is None else np.ascontiguousarray(stretch["dq"][:, points])
     w_at = wrench[:, points]
-    x = sample_major(q)
+    x, where = sample_major(q), points  # the array the filters run on, and the points' places in it
+    resampled = _resampled(t, q, dt, points, reach, options.causal)
+    if resampled is not None:
+        x, where = sample_major(resampled[0]), resampled[1]
 
     def residual(c: DerivativeOptions) -> np.ndarray:
         assert c.order is not None  # candidates are whole filters
-        dq, ddq = _derivatives_at(x, q.shape[0], 2 * c.half_width(dt) + 1, c.order, c.causal, dt, points)
+        dq, ddq = _derivatives_at(x, q.shape[0], 2 * c.half_width(dt) + 1, c.order, c.causal, dt, where)
         return w_at - _predict(model, q_at, logged_dq if logged_dq is not None else dq, ddq)
 
     residuals = np.stack(_on_both_cores(residual, cands))  # (C, 6, P)
