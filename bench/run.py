@@ -611,8 +611,8 @@ def bench_recorder_stamps(quick: bool) -> None:
     """A recorder's stamps (lag, jitter, lost messages) on a fast MuJoCo bag, against the true stamps."""
     import json
 
-    from ftcollide.run import run_pipeline
     from ftcollide.io.options import ReadOptions
+    from ftcollide.run import run_pipeline
     from ftcollide.sim.scenario import load_scenario, run_scenario, write_recording
 
     seconds = 40.0 if quick else 120.0

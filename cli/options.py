@@ -134,8 +134,11 @@ COLUMNS = Flag("column", option_type(list[str] | None, "A table column for a rol
                                      "joint_1, Fx, force.x, …) are recognised without it.", metavar="ROLE=COLUMN"),
                "read.columns", lambda pairs: [f"{r}={c}" for r, c in pairs] or None, _column_pairs)
 STRICT = Flag("strict", Annotated[bool, typer.Option("--strict", help="Refuse a table with a row that has a missing "
-                                                     "or non-finite value or repeats the time before it (by default "
-                                                     "such rows are dropped, counted and said).")], "read.strict")
+                                                     "or non-finite value or repeats the time before it, or a "
+                                                     "recording with a message repeating the stamp before it (by "
+                                                     "default such rows and messages are dropped, counted and "
+                                                     "said).")],
+               "read.strict")
 FORCE_UNIT = Flag("force_unit", option_type(str, "Unit of the force columns: N, mN or kN."), "read.force_unit")
 MOMENT_UNIT = Flag("moment_unit", option_type(str, "Unit of the moment columns: Nm, Nmm or mNm."),
                    "read.moment_unit")

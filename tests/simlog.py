@@ -135,3 +135,23 @@ def heavy_fast_recording(model: RobotModel, encoder_step: float = 0.0):
                    encoder_step=encoder_step, with_dq=False)
     return heavy, rec
 
+
+
+def ur5e_mesh_log(root: Path) -> tuple[Path, Path]:
+    """A 3 s UR5e recording (vendor meshes only) with one push on its forearm, by `collide simulate`'s
+    scenario machinery: ``(log.parquet, truth.csv)`` in ``root``."""
+    import pandas as pd
+    from conftest import UR5E_URDF
+
+    from ftcollide.sim.scenario import load_scenario, run_scenario
+
+    scenario = root / "ur5e.toml"
+    scenario.write_text(f'model = "{UR5E_URDF}"\nduration_s = 3.0\nrate_hz = 500.0\nseed = 3\n'
+                        '[motion]\nkind = "sines"\namplitude = 0.3\nspeed = 0.5\nrest_s = 0.8\n'
+                        '[[contacts]]\nid = "forearm"\nlink = "forearm_link"\naim = [-0.2, 0.0, 0.0]\n'
+                        'direction = [0.0, 0.0, -1.0]\nforce_n = 30.0\nt_start = 1.5\nt_end = 1.9\n')
+    rec = run_scenario(load_scenario(scenario))
+    log, truth = root / "ur5e.parquet", root / "ur5e_truth.csv"
+    pd.DataFrame(rec.columns).to_parquet(log)
+    pd.DataFrame(rec.truth).to_csv(truth, index=False)
+    return log, truth

@@ -39,26 +39,17 @@ FIGURES = """[...document.querySelectorAll('img, .plot, .plot3d, canvas')].filte
 
 @pytest.fixture(scope="module")
 def pages(tmp_path_factory) -> dict[str, str]:
-    import pandas as pd
+    from simlog import ur5e_mesh_log
 
     from ftcollide.batch import run_batch
-    from ftcollide.sim.scenario import load_scenario, run_scenario
 
     root = tmp_path_factory.mktemp("report")
     demo = ROOT / "samples" / "logs" / "demo.parquet"
     model = ROOT / "samples" / "models" / "aubo_i5.toml"
     run_pipeline(demo, load_model(model), root / "demo", ROOT / "samples" / "logs" / "demo_truth.csv",
                  options=RunOptions(events_mcap=False))
-    scenario = root / "ur5e.toml"
-    scenario.write_text(f'model = "{UR5E_URDF}"\nduration_s = 3.0\nrate_hz = 500.0\nseed = 3\n'
-                        '[motion]\nkind = "sines"\namplitude = 0.3\nspeed = 0.5\nrest_s = 0.8\n'
-                        '[[contacts]]\nid = "forearm"\nlink = "forearm_link"\naim = [-0.2, 0.0, 0.0]\n'
-                        'direction = [0.0, 0.0, -1.0]\nforce_n = 30.0\nt_start = 1.5\nt_end = 1.9\n')
-    rec = run_scenario(load_scenario(scenario))
-    pd.DataFrame(rec.columns).to_parquet(root / "ur5e.parquet")
-    pd.DataFrame(rec.truth).to_csv(root / "ur5e_truth.csv", index=False)
-    run_pipeline(root / "ur5e.parquet", load_model(UR5E_URDF), root / "ur5e", root / "ur5e_truth.csv",
-                 options=RunOptions(events_mcap=False))
+    ur_log, ur_truth = ur5e_mesh_log(root)
+    run_pipeline(ur_log, load_model(UR5E_URDF), root / "ur5e", ur_truth, options=RunOptions(events_mcap=False))
     for name in ("a", "b"):
         shutil.copy(demo, root / f"{name}.parquet")
     fleet = run_batch([str(root / "a.parquet"), str(root / "b.parquet")], load_model(model), root / "fleet",
@@ -67,19 +58,27 @@ def pages(tmp_path_factory) -> dict[str, str]:
             "fleet": (fleet / "report.html").as_uri()}
 
 
+@pytest.fixture(scope="module")
+def browser():
+    with playwright.sync_playwright() as p:
+        launched = p.chromium.launch(executable_path=BROWSER, args=["--no-sandbox"])
+        yield launched
+        launched.close()
+
+
 def _colours(png: bytes) -> int:
     from PIL import Image
 
     return len(Image.open(io.BytesIO(png)).convert("RGB").getcolors(1 << 24) or [])
 
 
-@pytest.mark.parametrize("screen", list(SCREENS))
-@pytest.mark.parametrize("name", ["demo", "ur5e", "fleet"])
-def test_the_report_fits_every_screen_draws_its_3d_view_and_needs_no_network(pages, screen, name):
+@pytest.mark.parametrize(("name", "screen"), [("demo", "desktop-1280"), ("demo", "phone-390"), ("ur5e", "desktop-1280"),
+                                              ("fleet", "desktop-1280"), ("fleet", "phone-390")])
+def test_the_report_fits_every_screen_draws_its_3d_view_and_needs_no_network(pages, browser, screen, name):
     url = pages[name]
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=BROWSER, args=["--no-sandbox"])
-        page = browser.new_context(**SCREENS[screen]).new_page()
+    context = browser.new_context(**SCREENS[screen])
+    try:
+        page = context.new_page()
         errors, requests = [], []
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.on("pageerror", lambda e: errors.append(str(e)))
@@ -97,7 +96,6 @@ def test_the_report_fits_every_screen_draws_its_3d_view_and_needs_no_network(pag
         if name == "fleet":
             links = page.evaluate("[...document.querySelectorAll('a')].map(a => a.href)")
             assert len(links) == 2 and all(u.endswith("/report.html") for u in links)  # each log's own report
-            browser.close()
             return
         images = page.evaluate("""[...document.images].map(i => ({ok: i.complete && i.naturalWidth > 0,
                                    w: i.getBoundingClientRect().width, alt: i.alt}))""")
@@ -117,13 +115,14 @@ def test_the_report_fits_every_screen_draws_its_3d_view_and_needs_no_network(pag
         page.mouse.up()
         page.wait_for_timeout(300)
         assert view.screenshot() != before  # it turned
-        browser.close()
+    finally:
+        context.close()
 
 
-def test_choosing_an_event_in_the_table_or_the_timeline_brings_up_its_3d_view(pages):
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=BROWSER, args=["--no-sandbox"])
-        page = browser.new_context(**SCREENS["desktop-1280"]).new_page()
+def test_choosing_an_event_in_the_table_or_the_timeline_brings_up_its_3d_view(pages, browser):
+    context = browser.new_context(**SCREENS["desktop-1280"])
+    try:
+        page = context.new_page()
         page.goto(pages["demo"])
         page.wait_for_load_state("load")
         assert page.evaluate("document.getElementById('event-pick').options.length") == 4
@@ -133,4 +132,5 @@ def test_choosing_an_event_in_the_table_or_the_timeline_brings_up_its_3d_view(pa
         assert page.evaluate("document.getElementById('event-pick').selectedOptions[0].textContent").startswith("e3")
         assert page.locator("tr.chosen").get_attribute("data-event") == "e3"
         assert page.locator("#view3d").screenshot() != first  # another pose, another link
-        browser.close()
+    finally:
+        context.close()

@@ -36,23 +36,14 @@ def _run(log: Path, model_path: Path, out: Path, truth: Path | None = None) -> P
 def runs(tmp_path_factory) -> dict[str, tuple[Path, Path, Path]]:
     """name -> (input log, model, output folder)."""
     from mcaplogs import streams_from_columns, write_rosbags
-
-    from ftcollide.sim.scenario import load_scenario, run_scenario
+    from simlog import ur5e_mesh_log
 
     root = tmp_path_factory.mktemp("viewers")
     cols = {c: v.to_numpy() for c, v in pd.read_parquet(DEMO).items()}
     cols["t"] = cols["t"] + EPOCH_S
     names = load_model(MODEL).coordinate_names
     bag = write_rosbags(root / "epoch_bag", *streams_from_columns(cols, names, joint_every=2))
-    scenario = root / "ur5e.toml"
-    scenario.write_text(f'model = "{UR5E_URDF}"\nduration_s = 3.0\nrate_hz = 500.0\nseed = 3\n'
-                        '[motion]\nkind = "sines"\namplitude = 0.3\nspeed = 0.5\nrest_s = 0.8\n'
-                        '[[contacts]]\nid = "forearm"\nlink = "forearm_link"\naim = [-0.2, 0.0, 0.0]\n'
-                        'direction = [0.0, 0.0, -1.0]\nforce_n = 30.0\nt_start = 1.5\nt_end = 1.9\n')
-    rec = run_scenario(load_scenario(scenario))
-    ur_log, ur_truth = root / "ur5e.parquet", root / "ur5e_truth.csv"
-    pd.DataFrame(rec.columns).to_parquet(ur_log)
-    pd.DataFrame(rec.truth).to_csv(ur_truth, index=False)
+    ur_log, ur_truth = ur5e_mesh_log(root)
     truth = ROOT / "samples" / "logs" / "demo_truth.csv"
     logs = {"demo.parquet": (DEMO, MODEL, truth), "demo.mcap": (DEMO.with_suffix(".mcap"), MODEL, truth),
             "ur5e": (ur_log, UR5E_URDF, ur_truth), "epoch bag": (bag, MODEL, None)}

@@ -35,7 +35,8 @@ class ReadOptions:
         force_unit, moment_unit: the wrench's units, ``N``, ``mN`` or ``kN`` and ``Nm``, ``Nmm`` or
             ``mNm`` (converted to N and N·m).
         strict: refuse a table with a row that has a missing or non-finite value, or repeats the time of the
-            row before it (by default such rows are dropped, counted and said).
+            row before it, or a recording with a message repeating the stamp before it on its topic (by
+            default such rows and messages are dropped, counted and said).
         columns: ``(role, column)`` pairs (or a mapping) naming the columns of a table for roles
             (``t``, ``q1``…, ``dq1``…, ``ddq1``…, ``fx``…``mz``) where the names are a logger's own
             (`ftcollide.io.columns`).
