@@ -586,25 +586,44 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
 
 
 def _stamps_scenario(path: Path, seconds: float, latency_s: float, recorder: bool) -> None:
-    """A fast AUBO-i5 recording's scenario file: sines to 5.8 rad/s, a push every 5.8 s on a random link,
-    joints at 500 Hz; the wrench stamped ``latency_s`` late and, with ``recorder``, jittered (0.2 ms), 1 %
-    of its messages lost and two bursts of 30 ms."""
+    """A fast AUBO-i5 recording's scenario file: sines to 5.8 rad/s, a push every 5.8 s on a random link
+    where a push can reach it (no other link in the way at that moment), joints at 500 Hz; the wrench
+    stamped ``latency_s`` late and, with ``recorder``, jittered (0.2 ms), 1 % of its messages lost and two
+    bursts of 30 ms."""
+    from ftcollide.robot.kinematics import forward_kinematics
+    from ftcollide.sim.scenario import load_scenario, motion
+    from ftcollide.sim.simulate import first_material_along
+
     rng = np.random.default_rng(11)
     links = ["upperArm_Link", "foreArm_Link", "wrist1_Link", "wrist2_Link", "wrist3_Link"]
-    lines = [f'model = "{MODEL_PATH}"', f"duration_s = {seconds}", "rate_hz = 1000.0", "seed = 5",
-             "[motion]", 'kind = "sines"', "amplitude = 1.0", "speed = 2.0", "rest_s = 1.0",
-             "[sensor]", "bias = [3.0, -2.0, 10.0, 0.3, -0.2, 0.1]", "noise = [0.2, 0.2, 0.2, 0.02, 0.02, 0.02]",
-             "resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]", f"latency_s = {latency_s}",
-             "[encoders]", "bits = 19", "rate_hz = 500.0"]
+    head = [f'model = "{MODEL_PATH}"', f"duration_s = {seconds}", "rate_hz = 1000.0", "seed = 5",
+            "[motion]", 'kind = "sines"', "amplitude = 1.0", "speed = 2.0", "rest_s = 1.0",
+            "[sensor]", "bias = [3.0, -2.0, 10.0, 0.3, -0.2, 0.1]", "noise = [0.2, 0.2, 0.2, 0.02, 0.02, 0.02]",
+            "resolution = [0.6, 0.6, 1.2, 0.06, 0.06, 0.06]", f"latency_s = {latency_s}",
+            "[encoders]", "bits = 19", "rate_hz = 500.0"]
     if recorder:
-        lines += ["[streams]", "jitter_s = 0.0002", "drop = 0.01",
-                  f"gaps = [[{seconds / 4:.1f}, 0.03], [{seconds * 0.6:.1f}, 0.03]]"]
+        head += ["[streams]", "jitter_s = 0.0002", "drop = 0.01",
+                 f"gaps = [[{seconds / 4:.1f}, 0.03], [{seconds * 0.6:.1f}, 0.03]]"]
+    contacts: list[str] = []
     for k in range(int((seconds - 4) // 5.8)):
         t0 = 3.0 + 5.8 * k + rng.uniform(0, 1.5)
-        lines += ["[[contacts]]", f'id = "c{k + 1}"', f'link = "{links[k % 5]}"',
-                  f"angle = {rng.uniform(0, 2 * np.pi):.3f}", f"along = {rng.uniform(0.3, 0.7):.3f}",
-                  f"force_n = {rng.uniform(30, 60):.1f}", f"t_start = {t0:.3f}", f"t_end = {t0 + 0.4:.3f}"]
-    path.write_text("\n".join(lines) + "\n")
+        for _ in range(50):  # until a push that nothing else stands in front of
+            block = ["[[contacts]]", f'id = "c{k + 1}"', f'link = "{links[rng.integers(len(links))]}"',
+                     f"angle = {rng.uniform(0, 2 * np.pi):.3f}", f"along = {rng.uniform(0.3, 0.7):.3f}",
+                     f"force_n = {rng.uniform(30, 60):.1f}", f"t_start = {t0:.3f}", f"t_end = {t0 + 0.4:.3f}"]
+            path.write_text("\n".join(head + block) + "\n")
+            sc = load_scenario(path)
+            c = sc.contacts[0]
+            q = motion(sc, np.array([t0 + 0.2]))[0][0]
+            R, o = forward_kinematics(sc.model, q[None])
+            b, T = sc.model.frames[c.link]
+            T = np.asarray(T)
+            p_b = R[0, b] @ (T[:3, :3] @ np.asarray(c.point_link) + T[:3, 3]) + o[0, b]
+            first = first_material_along(sc.model, q, p_b, R[0, b] @ T[:3, :3] @ np.asarray(c.direction))
+            if first is not None and np.linalg.norm(first - p_b) < 1e-3:
+                contacts += block
+                break
+    path.write_text("\n".join(head + contacts) + "\n")
 
 
 def bench_recorder_stamps(quick: bool) -> None:
@@ -638,8 +657,6 @@ def bench_recorder_stamps(quick: bool) -> None:
             lag_text = "—" if delay is not None else f"{1e3 * (lag or 0.0):.2f} ms"
             print(f"  {label:<56} {lag_text:>9}  {s['recall']:6.2f}  {s['false_alarms']:5d}  "
                   f"{1e3 * e['median']:.2f} / {1e3 * e['p95']:.2f} / {1e3 * e['max']:.2f} mm")
-    print("  (its contacts are drawn at random on the links' surfaces: some lie under another link, where the "
-          "line of action meets that one first; those set the p95 and max with any stamps)")
 
 
 def bench_derivatives(model) -> None:
