@@ -1030,9 +1030,13 @@ def bench_cabled_cell(quick: bool) -> None:
     sensor = SensorModel(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2,) * 3 + (0.02,) * 3,
                          resolution=(0.05, 0.05, 0.1, 0.005, 0.005, 0.005), hum=(0.3, 0.3, 0.3, 0.0, 0.0, 0.0),
                          resonance_hz=18.0)
+    fz_range = round(model.total_mass * 9.80665 + 80.0)  # the arm's weight and 80 N: impacts clip, pushes do not
+    test_sensor = dataclasses.replace(sensor, full_scale=(2000.0, 2000.0, fz_range, 200.0, 200.0, 200.0))
     commission_s, test_s, n = (120.0, 120.0, 10) if quick else (300.0, 1200.0, 30)
     print(f"\n## A cabled cell: {commission_s:g} s of contact-free excitation to commission on, {test_s:g} s of "
-          f"other motion with {n} pushes (MuJoCo; cable 3.4-9 N, 0.3 N hum at 50 Hz, 18 Hz mount mode)")
+          f"other motion with {n} pushes, three of them impacts of 150-250 N in 50 ms (MuJoCo; cable 3.4-9 N, "
+          f"0.3 N hum at 50 Hz, 18 Hz mount mode; in the test, fz reads at most ±{fz_range} N, the arm's weight "
+          "and 80 N)")
 
     def write(path, rec):
         pq.write_table(pa.table({k: v for k, v in rec.columns.items() if not k.startswith("dq")}), path)
@@ -1047,13 +1051,20 @@ def bench_cabled_cell(quick: bool) -> None:
         q, dq, ddq = joint_sines(model, t, seed=5, amplitude=0.5)
         rng = np.random.default_rng(2)
         pushes = []
+        impacts = {n // 4, n // 2, 3 * n // 4}
         for k in range(n):
             start = 5.0 + k * (test_s - 10.0) / n
+            hard = k in impacts
             found = exposed_contacts(model, q[int((start + 0.15) * 1000)], rng, 1, t0=start, spacing=0,
-                                     duration=0.3, magnitudes=(20.0, 60.0))
-            pushes += [dataclasses.replace(found[0], id=f"c{k + 1}")] if found else []
-        rec = simulate(model, t, q, dq, ddq, pushes, sensor, np.random.default_rng(3),
+                                     duration=0.05 if hard else 0.3,
+                                     magnitudes=(150.0, 250.0) if hard else (20.0, 60.0))
+            shape = {"profile": "half-sine"} if hard else {}
+            pushes += [dataclasses.replace(found[0], id=f"c{k + 1}", **shape)] if found else []
+        rec = simulate(model, t, q, dq, ddq, pushes, test_sensor, np.random.default_rng(3),
                        encoder_step=2 * np.pi / 2**19, cables=(cable,))
+        fz = rec.columns["fz"]
+        clipped = {c.id for c in pushes
+                   if np.any(np.abs(fz[int(c.t_start * 1000):int(c.t_end * 1000) + 20]) >= fz_range - 1e-9)}
         write(tmp / "test.parquet", rec)
         pd.DataFrame(rec.truth).to_csv(tmp / "truth.csv", index=False)
         began = time.perf_counter()
@@ -1062,14 +1073,19 @@ def bench_cabled_cell(quick: bool) -> None:
         (tmp / "cal.toml").write_text(calibrated_model_text(cal, model, ["commission.parquet"]))
         print(f"calibrate: {took:.0f} s; cell term {'fitted' if cal.model.cell is not None else 'not fitted'}; "
               "residual RMS / noise " + " ".join(f"{v:.2f}" for v in cal.rms_after / np.asarray(sensor.noise)))
-        print("| model | recall | false alarms | median mm | p95 mm |\n|---|---|---|---|---|")
+        print(f"pushes whose fz reading sat at the range: {', '.join(sorted(clipped)) or 'none'}")
+        print("| model | recall | false alarms | median mm | p95 mm | flagged saturated (of those clipped) | "
+              "flagged but not clipped |\n|---|---|---|---|---|---|---|")
         for name, m in (("URDF (baseline)", model), ("calibrated", load_model(tmp / "cal.toml"))):
+            m = m.with_sensor(dataclasses.replace(m.sensor, range=test_sensor.full_scale))  # the sensor's range
             run_pipeline(tmp / "test.parquet", m, tmp / name[:4], truth=tmp / "truth.csv")
             summary = json.loads((tmp / name[:4] / "summary.json").read_text())
+            events = json.loads((tmp / name[:4] / "events.json").read_text())["events"]
+            flagged = {e.get("truth_id") or e["id"] for e in events if e.get("saturated")}
             err = summary["distance_error_m"]
             fmt = (lambda v: "-" if v is None else f"{1000 * v:.2f}")  # noqa: E731
             print(f"| {name} | {summary['recall']:.2f} | {summary['false_alarms']} | {fmt(err['median'])} | "
-                  f"{fmt(err['p95'])} |")
+                  f"{fmt(err['p95'])} | {len(flagged & clipped)} of {len(clipped)} | {len(flagged - clipped)} |")
 
 
 def bench_overlapping(quick: bool) -> None:
