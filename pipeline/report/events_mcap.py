@@ -104,8 +104,7 @@ class EventTimes:
 def _pose(T: np.ndarray) -> dict:
     from scipy.spatial.transform import Rotation
 
-    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
-    return {"position": _xyz(T[:3, 3]), "orientation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}}
+    return {"position": _xyz(T[:3, 3]), "orientation": _quaternion(Rotation.from_matrix(T[:3, :3]).as_quat())}
 
 
 def _xyz(v) -> dict:
@@ -226,7 +225,7 @@ def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, m
                     for k, frames in zip(due, transforms(model, q[:, due], frame), strict=True):
                         put(ch_t, t_ns[k], {"transforms": [
                             {"timestamp": stamp(t_ns[k]), "parent_frame_id": model.base.name, "child_frame_id": name,
-                             **_transform(T)} for name, T in frames]})
+                             "translation": _xyz(p), "rotation": _quaternion(quat)} for name, p, quat in frames]})
                     next_tf = int(slot[due[-1]])
             r = residual_s.T.tolist()
             for i in range(t.size):
@@ -246,6 +245,5 @@ def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, m
         w.finish()
 
 
-def _transform(T: np.ndarray) -> dict:
-    pose = _pose(T)
-    return {"translation": pose["position"], "rotation": pose["orientation"]}
+def _quaternion(x) -> dict:
+    return {"x": float(x[0]), "y": float(x[1]), "z": float(x[2]), "w": float(x[3])}

@@ -64,12 +64,9 @@ class _Messages:
     def cdr(self, msg, msgtype: str) -> bytes:
         return bytes(self.store.serialize_cdr(msg, msgtype))
 
-    def time(self, ns: int):
-        return self.T["builtin_interfaces/msg/Time"](sec=int(ns) // 1_000_000_000, nanosec=int(ns) % 1_000_000_000)
-
-    def duration(self, ns: int):
-        return self.T["builtin_interfaces/msg/Duration"](sec=int(ns) // 1_000_000_000,
-                                                        nanosec=int(ns) % 1_000_000_000)
+    def time(self, ns: int, kind: str = "Time"):
+        """A ``builtin_interfaces`` Time (or Duration, ``kind``) of ``ns`` integer nanoseconds."""
+        return self.T[f"builtin_interfaces/msg/{kind}"](sec=int(ns) // 1_000_000_000, nanosec=int(ns) % 1_000_000_000)
 
     def header(self, ns: int, frame: str):
         return self.T["std_msgs/msg/Header"](stamp=self.time(ns), frame_id=frame)
@@ -96,9 +93,10 @@ class _Messages:
         T = self.T
         transforms = [T["geometry_msgs/msg/TransformStamped"](
             header=self.header(ns, parent), child_frame_id=name,
-            transform=T["geometry_msgs/msg/Transform"](translation=self.vector(P[:3, 3]),
-                                                       rotation=self.quaternion(P[:3, :3])))
-            for name, P in frames]
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=self.vector(p), rotation=T["geometry_msgs/msg/Quaternion"](
+                    x=float(x[0]), y=float(x[1]), z=float(x[2]), w=float(x[3]))))
+            for name, p, x in frames]
         return self.cdr(T["tf2_msgs/msg/TFMessage"](transforms=transforms), "tf2_msgs/msg/TFMessage")
 
     def string(self, text: str) -> bytes:
@@ -137,7 +135,7 @@ class _Messages:
                                              orientation=self.quaternion(s.pose[:3, :3])),
             scale=self.vector(scale), color=T["std_msgs/msg/ColorRGBA"](r=s.rgba[0], g=s.rgba[1], b=s.rgba[2],
                                                                          a=s.rgba[3]),
-            lifetime=self.duration(lifetime_ns), frame_locked=frame_locked, points=points, colors=[],
+            lifetime=self.time(lifetime_ns, "Duration"), frame_locked=frame_locked, points=points, colors=[],
             texture_resource="", texture=T["sensor_msgs/msg/CompressedImage"](
                 header=self.header(0, ""), format="", data=np.zeros(0, dtype=np.uint8)),
             uv_coordinates=[], text=s.text, mesh_resource="",

@@ -84,21 +84,29 @@ def link_frames(model: RobotModel) -> list[tuple[str, int, np.ndarray]]:
     return [(name, b, np.asarray(pose)) for name, (b, pose) in model.frames.items() if name != base]
 
 
-def transforms(model: RobotModel, q: np.ndarray, sensor_frame: str | None) -> list[list[tuple[str, np.ndarray]]]:
-    """For each column of the joint positions ``q`` (n, N): ``(frame, pose in the base frame)`` of every link
-    frame, and of ``sensor_frame`` (when it is not the base)."""
+def transforms(model: RobotModel, q: np.ndarray,
+               sensor_frame: str | None) -> list[list[tuple[str, np.ndarray, np.ndarray]]]:
+    """For each column of the joint positions ``q`` (n, N): ``(frame, translation, quaternion x y z w)`` in the
+    base frame of every link frame, and of ``sensor_frame`` (when it is not the base); the rotations of all
+    of them turned into quaternions at once."""
+    from scipy.spatial.transform import Rotation
+
     from ..robot.kinematics import forward_kinematics
 
     R, o = forward_kinematics(model, q.T)
     links = link_frames(model)
-    T_S = np.asarray(model.sensor.T_B_S)
-    out = []
-    for i in range(q.shape[1]):
-        frames = [(name, _posed(R[i, b] @ pose[:3, :3], R[i, b] @ pose[:3, 3] + o[i, b])) for name, b, pose in links]
-        if sensor_frame and sensor_frame != model.base.name and sensor_frame not in model.frames:
-            frames.append((sensor_frame, T_S))
-        out.append(frames)
-    return out
+    names = [name for name, _b, _pose in links]
+    rot = [np.einsum("nij,jk->nik", R[:, b], pose[:3, :3]) for _name, b, pose in links]
+    pos = [np.einsum("nij,j->ni", R[:, b], pose[:3, 3]) + o[:, b] for _name, b, pose in links]
+    if sensor_frame and sensor_frame != model.base.name and sensor_frame not in model.frames:
+        T_S = np.asarray(model.sensor.T_B_S)
+        names.append(sensor_frame)
+        rot.append(np.broadcast_to(T_S[:3, :3], (q.shape[1], 3, 3)))
+        pos.append(np.broadcast_to(T_S[:3, 3], (q.shape[1], 3)))
+    rotations = np.stack(rot, axis=1)  # (N, frames, 3, 3)
+    quats = Rotation.from_matrix(rotations.reshape(-1, 3, 3)).as_quat().reshape(q.shape[1], len(names), 4)
+    positions = np.stack(pos, axis=1)
+    return [[(name, positions[i, f], quats[i, f]) for f, name in enumerate(names)] for i in range(q.shape[1])]
 
 
 def _surface_shapes(surface, rgba) -> list[Shape]:
