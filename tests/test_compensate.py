@@ -100,7 +100,9 @@ def test_a_sensor_reporting_the_opposite_sign_is_handled_by_the_model(aubo, tmp_
 
 
 def test_degrees_are_accepted_only_when_declared(aubo, tmp_path):
-    path, *_ = simulated_log(aubo, tmp_path / "log.parquet")
+    # with sensor noise: on a noise-free log every filter leaves round-off, and which one the tuning keeps
+    # then turns on the last bit of q (the degrees' conversion)
+    path, *_ = simulated_log(aubo, tmp_path / "log.parquet", noise=(0.2, 0.02))
     table = {k: np.asarray(v) for k, v in pq.read_table(path).to_pydict().items()}
     for k in range(6):
         table[f"q{k + 1}"] = np.degrees(table[f"q{k + 1}"])

@@ -160,10 +160,11 @@ def test_the_end_fits_agree_with_the_matrix_product():
 
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 30_000), st.integers(1, 20_000), st.sampled_from([(0.25, 3, False), (0.45, 5, False),
-                                                                       (0.3, 4, True)]))
-def test_long_windows_by_fft_blocks_give_the_same_bits_in_any_piece_and_match_the_direct_sum(lo, size, filt):
+                                                                       (0.3, 4, True)]), st.booleans())
+def test_long_windows_by_fft_blocks_give_the_same_bits_in_any_piece_and_match_the_direct_sum(lo, size, filt,
+                                                                                              compiled):
     """A piece with its margins filters each of its samples as the whole log does (the blocks sit on the log's
-    sample index), and the FFT's outputs are the direct sums' to rounding."""
+    sample index), and the FFT's outputs are the direct sums' to rounding: compiled, and in plain numpy."""
     from ftcollide.stages.fftfir import FFT_MIN_TAPS, block_margin
 
     window, order, causal = filt
@@ -176,13 +177,13 @@ def test_long_windows_by_fft_blocks_give_the_same_bits_in_any_piece_and_match_th
     h = o.half_width(dt)
     W = 2 * h + 1
     assert W >= FFT_MIN_TAPS
-    whole = savgol_derivatives(t, q, o, h, dt, axis=-1, origin=0)
-    direct = savgol_derivatives(t, q, o, h, dt, axis=-1)
+    whole = savgol_derivatives(t, q, o, h, dt, axis=-1, origin=0, compiled=compiled)
+    direct = savgol_derivatives(t, q, o, h, dt, axis=-1, compiled=compiled)
     hi = min(lo + size, N)
     m = W + block_margin(W)
     a, b = max(lo - m, 0), min(hi + m, N)
     piece = savgol_derivatives(t[a:b], q[:, a:b], o, h, dt, axis=-1, ends=(a == 0, b == N), origin=a,
-                               wanted=(lo - a, hi - a))
+                               wanted=(lo - a, hi - a), compiled=compiled)
     for p, w, d in zip(piece, whole, direct, strict=True):
         np.testing.assert_array_equal(p[:, lo - a:hi - a], w[:, lo:hi])
         assert np.abs(w - d).max() <= 1e-11 * np.abs(d).max()

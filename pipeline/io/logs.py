@@ -29,6 +29,9 @@ if TYPE_CHECKING:
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 DEFAULT_CHUNK_ROWS = 1 << 17
+# bytes a sample takes at least, to guess a log's length from its size: a CSV row (six joints: 290 in the sample
+# log, 100 with fewer digits), the two messages of a sample in an MCAP file or a bag (60 in the zstd sample)
+BYTES_PER_ROW = {"csv": 100, "messages": 40}
 # A revolute joint may overshoot its limits by this much (rad) before the log is refused.
 LIMIT_SLACK = 0.1
 ABSURD = 1e9  # no joint (rad, m) or sensor (N, N·m) reads a value this large: damaged data, like a NaN
@@ -230,6 +233,19 @@ class LogReader:
         if self.mcap_log is not None:
             return int(self.mcap_log.t.size) if hasattr(self.mcap_log, "t") else None
         return self.table.rows if self.table is not None else None
+
+    def size_hint(self) -> int:
+        """About how many samples the log holds, once open: `n_rows` where the format says so, else from its
+        bytes on disk (`BYTES_PER_ROW`: rather too many than too few)."""
+        rows = self.n_rows
+        if rows is not None:
+            return rows
+        files = [self.path] + ([Path(self.read.wrench_file)] if self.read.wrench_file is not None else [])
+        size = 0
+        for f in files:
+            inside = f.rglob("*") if f.is_dir() else [f]  # a rosbag2 folder: its files
+            size += sum(x.stat().st_size for x in inside if x.is_file())
+        return size // BYTES_PER_ROW["csv" if self.kind == "csv" else "messages"]
 
     def place(self, row: int) -> str:
         """Where 0-based data row ``row`` is, as the user would look it up."""

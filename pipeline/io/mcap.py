@@ -24,6 +24,7 @@ from ..errors import InputError, check_input_file, option
 from .cdr import decode_joint_state, decode_json, decode_wrench, wrench_frame_id
 from .mcap_records import (
     AXES,
+    COMPILED_MIN_BYTES,
     JOINT_STATE,
     WRENCH_STAMPED,
     ChannelInfo,
@@ -440,6 +441,7 @@ class McapStream(AlignedStream):
                  joint_delay_s: float = 0.0, gap_factor: float = 5.0) -> None:
         path = check_input_file(path, "an MCAP recording")
         self._setup(str(path), model, joint_delay_s, gap_factor)
+        self.compiled = os.path.getsize(path) >= COMPILED_MIN_BYTES  # records framed by numba, else in Python
         self._fh = open(path, "rb")  # noqa: SIM115 - closed by close()
         try:
             self._mm = mmap.mmap(self._fh.fileno(), 0, access=mmap.ACCESS_READ)
@@ -472,7 +474,7 @@ class McapStream(AlignedStream):
             for rec in self.records:
                 if rec[0] == "chunk":
                     data = self._decompressed(rec[1])
-                    for at, length in zip(*definition_records(data), strict=True):
+                    for at, length in zip(*definition_records(data, self.compiled), strict=True):
                         try:
                             self._define(read_definition(data, at, length))
                         except (struct.error, UnicodeDecodeError, ValueError):
@@ -540,7 +542,7 @@ class McapStream(AlignedStream):
                 if rec[1] in want:
                     raw.setdefault(rec[1], RawMessages()).loose.append((rec[3], rec[2]))
                 continue
-            add_framed(raw, self._decompressed(rec[1]), want)
+            add_framed(raw, self._decompressed(rec[1]), want, self.compiled)
         return raw
 
     def _decode(self, raw: dict[int, RawMessages], counts: dict[str, int]):

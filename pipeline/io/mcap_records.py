@@ -1,8 +1,10 @@
 """The MCAP file itself: its records, chunks and channels, read in bulk.
 
 Chunk records come from the `mcap` library's record-level reader and are
-decompressed here; a small numba pass frames the records of a chunk into
-per-channel payload offsets (`RawMessages`), which `ftcollide.io.cdr` decodes.
+decompressed here; a small numba pass (`ftcollide.io.mcap_framing`; in
+Python for a file under `COMPILED_MIN_BYTES`, the same records) frames the
+records of a chunk into per-channel payload offsets (`RawMessages`), which
+`ftcollide.io.cdr` decodes.
 `scan` walks a whole file one chunk at a time for `collide inspect`. A
 truncated file yields every complete message before the damage, and the
 reader says what was lost.
@@ -17,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from ..errors import InputError, check_input_file
 
@@ -105,76 +106,69 @@ class Scan:
     messages: int
 
 
-@njit(cache=True, inline="always")
-def _record_length(buf, p, n):  # pragma: no cover - compiled
-    """Length of the record at ``p``, or -1 where a damaged length (negative, past the end) ends framing."""
-    length = np.int64(0)
-    for k in range(8):
-        length |= np.int64(buf[p + 1 + k]) << (8 * k)
-    if length < 0 or length > n - p - 9:
-        return -1
-    return length
+COMPILED_MIN_BYTES = 8 << 20  # a smaller file is framed in Python: loading numba would cost more (0.9 s)
 
 
-@njit(cache=True)
-def _frame(buf, want):  # pragma: no cover - compiled
-    """Message records of a decompressed chunk: channel, log time, payload offset and length."""
-    n = buf.shape[0]
+def _frame_plain(buf: np.ndarray, want: np.ndarray):
+    """`ftcollide.io.mcap_framing.frame` in Python: the same records, for a small file."""
+    data = buf.tobytes()
+    n = len(data)
+    wanted = {int(w) for w in want}
+    chan: list[int] = []
+    times: list[int] = []
+    offs: list[int] = []
+    lens: list[int] = []
     p = 0
-    count = 0
-    # first pass: count, so the outputs are allocated once
     while p + 9 <= n:
-        length = _record_length(buf, p, n)
-        if length < 0:
+        op, length = struct.unpack_from("<BQ", data, p)
+        if length > n - p - 9:  # a damaged length ends framing
             break
-        if buf[p] == 5 and length >= 22:
-            count += 1
+        if op == 5 and length >= 22:
+            c = data[p + 9] | data[p + 10] << 8
+            if c in wanted:
+                chan.append(c)
+                times.append(struct.unpack_from("<q", data, p + 15)[0])
+                offs.append(p + 31)
+                lens.append(length - 22)
         p += 9 + length
-    chan = np.empty(count, np.int64)
-    times = np.empty(count, np.int64)
-    offs = np.empty(count, np.int64)
-    lens = np.empty(count, np.int64)
-    p = 0
-    i = 0
-    while p + 9 <= n and i < count:
-        length = _record_length(buf, p, n)
-        if length < 0:
-            break
-        if buf[p] == 5 and length >= 22:
-            c = np.int64(buf[p + 9]) | (np.int64(buf[p + 10]) << 8)
-            t = np.int64(0)
-            for k in range(8):
-                t |= np.int64(buf[p + 15 + k]) << (8 * k)
-            chan[i] = c
-            times[i] = t
-            offs[i] = p + 31
-            lens[i] = length - 22
-            i += 1
-        p += 9 + length
-    keep = np.zeros(count, np.bool_)
-    for j in range(count):
-        for w in want:
-            if chan[j] == w:
-                keep[j] = True
-    return chan[keep], times[keep], offs[keep], lens[keep]
+    return tuple(np.array(x, dtype=np.int64) for x in (chan, times, offs, lens))
 
 
-@njit(cache=True)
-def definition_records(buf):  # pragma: no cover - compiled
-    """Offsets and lengths of the Schema (0x03) and Channel (0x04) records inside a chunk."""
-    n = buf.shape[0]
+def _definitions_plain(buf: np.ndarray) -> tuple[list[int], list[int]]:
+    """`ftcollide.io.mcap_framing.definition_records` in Python."""
+    data = buf.tobytes()
+    n = len(data)
+    out_o: list[int] = []
+    out_l: list[int] = []
     p = 0
-    out_o = []
-    out_l = []
     while p + 9 <= n:
-        length = _record_length(buf, p, n)
-        if length < 0:
+        op, length = struct.unpack_from("<BQ", data, p)
+        if length > n - p - 9:
             break
-        if buf[p] == 3 or buf[p] == 4:
+        if op in (3, 4):
             out_o.append(p)
             out_l.append(length)
         p += 9 + length
     return out_o, out_l
+
+
+def frame(buf: np.ndarray, want: np.ndarray, compiled: bool = True):
+    """Message records of a decompressed chunk: channel, log time, payload offset and length (int64 arrays), of
+    the channels ``want``; ``compiled``: by the numba pass (a large file), else in Python."""
+    if not compiled:
+        return _frame_plain(buf, want)
+    from .mcap_framing import frame as framed
+
+    return framed(buf, want)
+
+
+def definition_records(buf: np.ndarray, compiled: bool = True):
+    """Offsets and lengths of the Schema (0x03) and Channel (0x04) records inside a chunk."""
+    if not compiled:
+        return _definitions_plain(buf)
+    from .mcap_framing import definition_records as found
+
+    return found(buf)
 
 
 def read_definition(buf: np.ndarray, at: int, length: int):
@@ -315,9 +309,10 @@ def top_level(mm) -> tuple[list, str | None]:
     return out, problem
 
 
-def add_framed(raw: dict[int, RawMessages], data: np.ndarray, want: np.ndarray) -> dict[int, int]:
+def add_framed(raw: dict[int, RawMessages], data: np.ndarray, want: np.ndarray,
+               compiled: bool = True) -> dict[int, int]:
     """Frame a decompressed chunk's messages of the ``want`` channels into ``raw``; their count per channel."""
-    chan, times, offs, lens = _frame(data, want)
+    chan, times, offs, lens = frame(data, want, compiled)
     counts = {}
     for cid in np.unique(chan):
         sel = chan == cid
@@ -359,6 +354,7 @@ def scan(path: str | Path) -> Scan:
             e.first = bytes(payload)
         return e
 
+    compiled = os.path.getsize(path) >= COMPILED_MIN_BYTES
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         if hasattr(mmap, "MADV_RANDOM"):  # as in McapStream: the walk maps no more than it reads
             mm.madvise(mmap.MADV_RANDOM)
@@ -396,12 +392,12 @@ def scan(path: str | Path) -> Scan:
             except (InputError, OSError):  # a damaged chunk (its CRC, its compression): say so, describe the rest
                 lost_chunks += 1
                 continue
-            for at, length in zip(*definition_records(data), strict=True):
+            for at, length in zip(*definition_records(data, compiled), strict=True):
                 try:
                     define(read_definition(data, at, length))
                 except (struct.error, UnicodeDecodeError, ValueError):
                     continue
-            chan, log_times, offs, lens = _frame(data, np.array(list(channels), dtype=np.int64))
+            chan, log_times, offs, lens = frame(data, np.array(list(channels), dtype=np.int64), compiled)
             for cid in map(int, np.unique(chan)):
                 sel = np.flatnonzero(chan == cid)
                 o, n = int(offs[sel[0]]), int(lens[sel[0]])

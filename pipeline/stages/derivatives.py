@@ -26,7 +26,8 @@ order suit a log is measured on the log itself (`ftcollide.stages.tuning`).
 Windows of `FFT_MIN_TAPS` samples or more are filtered by FFT in blocks fixed
 on the log's sample index when the caller gives it (``origin``), the direct
 sum otherwise (`ftcollide.stages.fftfir`): the same bits for any chunking
-either way.
+either way. ``compiled=False`` sums in plain numpy (`ftcollide.stages.fir_numpy`), without loading numba:
+the same bits for any chunking too, other last bits than the compiled sums.
 """
 
 from __future__ import annotations
@@ -37,8 +38,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import legendre
 
-from .fftfir import FFT_MIN_TAPS, correlate_blocks  # noqa: F401  (FFT_MIN_TAPS: named above)
-from .fir import correlate_two, correlate_two_range, weigh_windows
+from .fftfir import FFT_MIN_TAPS, correlate_blocks, direct_sums  # noqa: F401  (FFT_MIN_TAPS: named above)
 from .options import MAX_WINDOW_S, DerivativeOptions  # noqa: F401  (DerivativeOptions: the stage's own)
 
 UNIFORM_TOLERANCE = 1e-3
@@ -70,13 +70,22 @@ def savgol_matrix(W: int, order: int, deriv: int, first: int, stop: int, dt: flo
     x = (np.arange(W) - half) / half
     V = legendre.legvander(x, order)  # (W, p+1)
     x0 = (np.arange(first, stop) - half) / half
-    rows = np.stack([legendre.legval(x0, legendre.legder(np.eye(order + 1)[k], deriv)) if deriv <= k
+    rows = np.stack([legendre.legval(x0, _derivative_of_basis(order, k, deriv)) if deriv <= k
                      else np.zeros(x0.size) for k in range(order + 1)], axis=1)  # (positions, p+1)
     Q, R = np.linalg.qr(V)
     # each row: V (VᵀV)⁻¹ row; einsum, not BLAS: its bits do not depend on the thread count (see fir.weigh_windows)
     weights = np.einsum("wi,ic->cw", Q, np.linalg.solve(R.T, rows.T)) / (half * dt) ** deriv
     weights.setflags(write=False)
     return weights
+
+
+@lru_cache(maxsize=256)
+def _derivative_of_basis(order: int, k: int, deriv: int) -> np.ndarray:
+    """The Legendre coefficients of the ``deriv``-th derivative of ``P_k`` (as a series of ``order + 1`` terms):
+    the same for every window, so computed once (the tuning asks for a hundred windows and orders)."""
+    out = legendre.legder(np.eye(order + 1)[k], deriv)
+    out.setflags(write=False)
+    return out
 
 
 def _fit_at(tau: np.ndarray, y: np.ndarray, order: int, scale: float) -> np.ndarray:
@@ -98,6 +107,7 @@ def savgol_derivatives(
     ends: tuple[bool, bool] = (True, True),
     origin: int | None = None,
     wanted: tuple[int, int] | None = None,
+    compiled: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """First and second time derivatives of ``q`` sampled at times ``t`` (N,).
 
@@ -118,6 +128,7 @@ def savgol_derivatives(
             log with enough margin (`block_margin`); None sums every window directly.
         wanted: the columns ``[lo, hi)`` whose derivatives are wanted (a piece's own samples, without its
             margins): the others may be left uncomputed (NaN). None: all.
+        compiled: the compiled sums (numba), or plain numpy ones for a log too short to be worth loading it.
 
     Raises:
         ValueError: fewer than 3 samples, an axis other than 0 or -1, or options still to be tuned.
@@ -128,7 +139,7 @@ def savgol_derivatives(
         raise ValueError("axis is 0 for (N, n) or -1 for (n, N)")
     if axis == 0:
         dq, ddq = savgol_derivatives(t, np.ascontiguousarray(q.T), options, half_width, step, -1, ends, origin,
-                                     wanted)
+                                     wanted, compiled)
         return dq.T, ddq.T
     N = t.shape[0]
     if N < 3:
@@ -138,7 +149,7 @@ def savgol_derivatives(
     breaks = np.flatnonzero(dt_all > GAP_FACTOR * dt) + 1
     span = Span(origin, (0, N) if wanted is None else wanted)
     if breaks.size:
-        return _by_segment(t, q, options, half_width, dt, ends, breaks, span)
+        return _by_segment(t, q, options, half_width, dt, ends, breaks, span, compiled)
     h = options.half_width(dt) if half_width is None else half_width
     if N < 2 * h + 1:
         h = (N - 1) // 2
@@ -148,10 +159,10 @@ def savgol_derivatives(
     pos = W - 1 if options.causal else h
     jittered = np.abs(dt_all - dt) > UNIFORM_TOLERANCE * dt  # the steps off the nominal period
     if not jittered.any():
-        return _uniform_rows(q, W, order, pos, dt, ends, span)
+        return _uniform_rows(q, W, order, pos, dt, ends, span, compiled)
     if jittered.all():
         return _nonuniform(t, q, W, order, pos, dt, ends)
-    return _mixed(t, q, W, order, pos, dt, ends, jittered, span)
+    return _mixed(t, q, W, order, pos, dt, ends, jittered, span, compiled)
 
 
 @dataclass(frozen=True)
@@ -169,7 +180,7 @@ class Span:
 
 
 def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool], jittered: np.ndarray,
-           span: Span):
+           span: Span, compiled: bool = True):
     """The weights where a window's steps are all nominal, the fit on the actual times where one is not.
 
     Decided window by window, not for the whole array: a piece of a log then
@@ -177,7 +188,7 @@ def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool
     the slow fit only of the windows it lies in.
     """
     N = t.size
-    dq, ddq = _uniform_rows(q, W, order, pos, dt, ends, span)
+    dq, ddq = _uniform_rows(q, W, order, pos, dt, ends, span, compiled)
     seen = np.r_[0, np.cumsum(jittered)]
     starts = np.arange(N - W + 1)
     bad = seen[starts + W - 1] > seen[starts]  # window s (samples s … s + W − 1) holds a jittered step
@@ -191,7 +202,7 @@ def _mixed(t, q, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool
     return dq, ddq
 
 
-def _by_segment(t, q, options, half_width, dt, ends, breaks, span: Span):
+def _by_segment(t, q, options, half_width, dt, ends, breaks, span: Span, compiled: bool = True):
     """Each stretch between gaps filtered on its own, its ends fitted like a log's ends."""
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
@@ -207,13 +218,14 @@ def _by_segment(t, q, options, half_width, dt, ends, breaks, span: Span):
             dq[:, seg] = ddq[:, seg] = np.nan  # not wanted
             continue
         dq[:, seg], ddq[:, seg] = savgol_derivatives(t[seg], q[:, seg], options, half_width, dt, -1, seg_ends,
-                                                     part.origin, part.wanted)
+                                                     part.origin, part.wanted, compiled)
     return dq, ddq
 
 
 def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float, ends: tuple[bool, bool],
-                  span: Span | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  span: Span | None = None, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Both derivatives of (n, N) rows sampled every ``dt``, evaluated at window position ``pos``."""
+    sums = direct_sums(compiled)
     c1 = savgol_weights(W, order, 1, pos, dt)
     c2 = savgol_weights(W, order, 2, pos, dt) if order >= 2 else np.zeros(W)
     q = np.ascontiguousarray(q)
@@ -221,15 +233,15 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float, ends: 
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
     if span is None or (span.origin is None and span.wanted == (0, N)):
-        correlate_two(q, c1, c2, pos, dq, ddq)
+        sums.correlate_two(q, c1, c2, pos, dq, ddq)
     else:
         lo, hi = span.wanted
         for d in (dq, ddq):  # the columns not wanted: never used, make any use loud
             d[:, :lo] = d[:, hi:] = np.nan
         if span.origin is None:
-            correlate_two_range(q, c1, c2, pos, dq, ddq, lo, hi)
+            sums.correlate_two_range(q, c1, c2, pos, dq, ddq, lo, hi)
         else:
-            correlate_blocks(q, c1, c2, pos, dq, ddq, span.origin, lo, hi)
+            correlate_blocks(q, c1, c2, pos, dq, ddq, span.origin, lo, hi, compiled)
     # samples without a whole window at their position: the first (last) window, evaluated there
     for wanted, first, count in ((ends[0], 0, pos), (ends[1], N - W, W - 1 - pos)):
         if count == 0:
@@ -241,9 +253,9 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float, ends: 
             continue
         window = np.ascontiguousarray(q[:, first:first + W])
         lo_p, hi_p = int(at[0]), int(at[-1]) + 1
-        weigh_windows(window, savgol_matrix(W, order, 1, lo_p, hi_p, dt), dq, int(cols[0]))
+        sums.weigh_windows(window, savgol_matrix(W, order, 1, lo_p, hi_p, dt), dq, int(cols[0]))
         if order >= 2:
-            weigh_windows(window, savgol_matrix(W, order, 2, lo_p, hi_p, dt), ddq, int(cols[0]))
+            sums.weigh_windows(window, savgol_matrix(W, order, 2, lo_p, hi_p, dt), ddq, int(cols[0]))
         else:
             ddq[:, cols] = 0.0
     return dq, ddq

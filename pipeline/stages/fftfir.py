@@ -22,13 +22,22 @@ scales with the motion within the block rather than with the joint angle.
 from __future__ import annotations
 
 from functools import lru_cache
+from types import ModuleType
 
 import numpy as np
 
-from .fir import correlate_two_range
-
 # shorter windows are summed directly: faster there (docs/measured.md, "The derivative filter by FFT")
 FFT_MIN_TAPS = 201
+
+
+def direct_sums(compiled: bool = True) -> ModuleType:
+    """The direct sums: compiled (`ftcollide.stages.fir`, which loads numba) or plain numpy
+    (`ftcollide.stages.fir_numpy`, for logs too short to be worth loading it)."""
+    if compiled:
+        from . import fir
+        return fir
+    from . import fir_numpy
+    return fir_numpy
 
 
 def fft_length(W: int) -> int:
@@ -56,9 +65,11 @@ def _spectra(c1: bytes, c2: bytes, L: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def correlate_blocks(q: np.ndarray, c1: np.ndarray, c2: np.ndarray, pos: int, d1: np.ndarray, d2: np.ndarray,
-                     origin: int, first: int, stop: int) -> None:
+                     origin: int, first: int, stop: int, compiled: bool = True) -> None:
     """``d1[k, i] = Σ_j c1[j] q[k, i − pos + j]`` (``d2`` with ``c2``) for ``first ≤ i < stop``, within the
-    whole windows of ``q`` (n, N), whose column 0 is the log's sample ``origin``."""
+    whole windows of ``q`` (n, N), whose column 0 is the log's sample ``origin``; the outputs without a whole
+    block by the direct sums (`direct_sums`)."""
+    correlate_two_range = direct_sums(compiled).correlate_two_range
     W = c1.shape[0]
     n, N = q.shape
     last = N - (W - 1 - pos)  # one past the last output with a whole window
@@ -68,8 +79,6 @@ def correlate_blocks(q: np.ndarray, c1: np.ndarray, c2: np.ndarray, pos: int, d1
     if W < FFT_MIN_TAPS:
         correlate_two_range(q, c1, c2, pos, d1, d2, first, stop)
         return
-    import scipy.fft as sfft  # here: its import is a fifth of a second that short logs do not need
-
     L = fft_length(W)
     B = L - W + 1
     k_min = -(-(origin + pos) // B)  # the first block whose inputs all lie in the array
@@ -79,6 +88,10 @@ def correlate_blocks(q: np.ndarray, c1: np.ndarray, c2: np.ndarray, pos: int, d1
     if k_hi < k_lo:
         correlate_two_range(q, c1, c2, pos, d1, d2, first, stop)
         return
+    if compiled:
+        import scipy.fft as sfft  # here: its import is a fifth of a second that short logs do not need
+    else:
+        sfft = np.fft  # numba's companion left out too: numpy's own transform (other last bits)
     s0, s1 = k_lo * B - origin, (k_hi + 1) * B - origin
     correlate_two_range(q, c1, c2, pos, d1, d2, first, max(first, s0))
     correlate_two_range(q, c1, c2, pos, d1, d2, min(stop, s1), stop)

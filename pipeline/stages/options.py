@@ -7,13 +7,16 @@ its flags' defaults from these classes when it starts, before any stage is impor
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from ..contract import STAGES
 from ..errors import OptionError, check_number, option
 
 MAX_WINDOW_S = 60.0  # the longest derivative window (s)
 BASELINE_MODES = ("track", "constant")
+# a log shorter than this is compensated in plain numpy: loading numba and its cached kernels (0.9 s) costs more
+# than its samples do there (docs/measured.md, "Start-up")
+COMPILED_MIN_SAMPLES = 100_000
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,9 @@ class CompensationOptions:
         bias_window_s: length of the rest window at the start used to estimate the bias.
         derivatives: the Savitzky–Golay window, order and causality for missing ``dq``/``ddq``
             (a window or order left None is tuned on the log: `ftcollide.stages.tuning`).
-        backend: ``"auto"`` (compiled kernel where the model allows), ``"numba"`` or ``"numpy"``.
+        backend: ``"auto"``: compiled code (numba) where the model allows, but plain numpy for a log of fewer
+            than `COMPILED_MIN_SAMPLES` samples (loading numba costs more than such a log's samples);
+            ``"numba"``: compiled always; ``"numpy"``: never (numba is not loaded).
         threads: threads for the compiled kernel.
     """
 
@@ -92,6 +97,18 @@ class CompensationOptions:
         check_number("compensation.threads", self.threads, 1, 256, integer=True)
         if self.backend not in ("auto", "numba", "numpy"):
             raise OptionError("compensation.backend", f"auto, numba or numpy, got {self.backend!r}")
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the filter and the per-sample passes run compiled (numba)."""
+        return self.backend != "numpy"
+
+    def for_log(self, samples: int | None) -> CompensationOptions:
+        """These options for a log of about ``samples`` samples (None: not known): ``"auto"`` becomes
+        ``"numpy"`` for a short one."""
+        if self.backend == "auto" and samples is not None and samples < COMPILED_MIN_SAMPLES:
+            return replace(self, backend="numpy")
+        return self
 
 
 @dataclass(frozen=True)

@@ -30,14 +30,13 @@ from ..robot import kernels
 from ..robot.dynamics import base_wrench_parts
 from ..robot.model import RobotModel
 from .derivatives import DEFAULT, GAP_FACTOR, DerivativeOptions, savgol_weights
-from .fir import correlate_at, sample_major
 
 CANDIDATE_WINDOWS_S = (0.01, 0.014, 0.02, 0.028, 0.04, 0.05, 0.056, 0.08, 0.11, 0.16, 0.22, 0.32, 0.45)
 CANDIDATE_ORDERS = (2, 3, 4, 5, 6, 7)
 TUNE_S = 60.0  # seconds of motion the candidates are tried on
 SCAN_S = 600.0  # a log still at rest this long after its start is not read further for tuning
 GRID_POINTS = 2000  # samples of that stretch the residual is evaluated at
-GRID_POINTS_GENERAL = 300  # as many, for a model beyond the compiled kernel (evaluated in numpy, far slower)
+GRID_POINTS_GENERAL = 300  # as many where the model is evaluated in numpy: beyond the kernel, or a short log
 MOVING_RAD_S = 0.05  # a joint faster than this is moving
 CONTACT_K = 8.0  # a residual this many robust σ from its median is a contact (masked, with a margin)
 CONTACT_MARGIN_S = 0.3
@@ -180,9 +179,30 @@ def _derivatives_at(x: np.ndarray, n: int, W: int, order: int, causal: bool, dt:
     pos = W - 1 if causal else W // 2
     d1 = np.empty((n, points.size))
     d2 = np.empty_like(d1)
-    correlate_at(x, n, savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt), pos, points,
-                 d1, d2)
+    c1, c2 = savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt)
+    from .fir import correlate_at
+
+    correlate_at(x, n, c1, c2, pos, points, d1, d2)
     return d1, d2
+
+
+def _derivatives_of_each(q: np.ndarray, cands: list[DerivativeOptions], dt: float, points: np.ndarray) -> list:
+    """`_derivatives_at` of each candidate in numpy, on the rows ``q`` themselves: the windows of one length
+    gathered once for all its orders."""
+    from .fir_numpy import correlate_at
+
+    out: list = [None] * len(cands)
+    lengths: dict[tuple[int, int], list[int]] = {}
+    for k, c in enumerate(cands):
+        W = 2 * c.half_width(dt) + 1
+        lengths.setdefault((W, W - 1 if c.causal else W // 2), []).append(k)
+    for (W, pos), which in lengths.items():
+        orders = [cands[k].order or 0 for k in which]
+        d1, d2 = correlate_at(q, np.stack([savgol_weights(W, o, 1, pos, dt) for o in orders]),
+                              np.stack([savgol_weights(W, o, 2, pos, dt) for o in orders]), pos, points)
+        for f, k in enumerate(which):
+            out[k] = (d1[f], d2[f])
+    return out
 
 
 def _on_both_cores(fn, items: list) -> list:
@@ -201,13 +221,50 @@ def _on_both_cores(fn, items: list) -> list:
 
 
 def _predict(model: RobotModel, q, dq, ddq) -> np.ndarray:
-    if kernels.supports(model):
-        g, i = kernels.base_wrench_joint_major(model, q, dq, ddq)
-        w = g + i
-    else:
-        g, i = base_wrench_parts(model, q.T, dq.T, ddq.T, frame="sensor")
-        w = (g + i).T
+    """The model's wrench by the compiled kernel (a model it covers)."""
+    g, i = kernels.base_wrench_joint_major(model, q, dq, ddq)
+    w = g + i
     return w if model.cell is None else w + model.cell.wrench(q)
+
+
+def _predict_numpy(model: RobotModel, q, dq, ddq) -> np.ndarray:
+    """The model's wrench by the numpy dynamics, (6, P) from (n, P) joints."""
+    g, i = base_wrench_parts(model, q.T, dq.T, ddq.T, frame="sensor")
+    w = (g + i).T
+    return w if model.cell is None else w + model.cell.wrench(q)
+
+
+def _wrench_forms(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The model's wrench at the poses ``q`` (n, P) as forms in the rates: gravity (with the cell term) (6, P),
+    and the inertia's ``A`` (6, n, P) and ``Q`` (6, n, n, P, symmetric in its joints), so that the inertial
+    wrench is ``Σ_j A_j q̈_j + Σ_jk Q_jk q̇_j q̇_k`` (rigid bodies: linear in q̈, quadratic in q̇, exactly).
+
+    ``n (n + 3) / 2`` evaluations of the numpy model per pose, whatever the number of filters tried with
+    them (66 on a short log: 2.4 times fewer for six joints); used where that is fewer than the filters.
+    """
+    n, P = q.shape
+    eye = np.eye(n)
+    pairs = [(j, k) for j in range(n) for k in range(j + 1, n)]
+    dq_units = [np.zeros(n)] * n + [eye[j] for j in range(n)] + [eye[j] + eye[k] for j, k in pairs]
+    ddq_units = [eye[j] for j in range(n)] + [np.zeros(n)] * (n + len(pairs))
+    K = len(dq_units)
+    rates = lambda units: np.repeat(np.array(units), P, axis=0)  # noqa: E731  (K·P, n), unit by unit
+    g, i = base_wrench_parts(model, np.tile(q.T, (K, 1)), rates(dq_units), rates(ddq_units), frame="sensor")
+    i = i.reshape(K, P, 6).transpose(0, 2, 1)  # (K, 6, P)
+    grav = g[:P].T + (0.0 if model.cell is None else model.cell.wrench(q))
+    A = i[:n].transpose(1, 0, 2)  # (6, n, P)
+    D = i[n:2 * n]  # q̇ = e_j: Q_jj
+    Q = np.empty((6, n, n, P))
+    for j in range(n):
+        Q[:, j, j] = D[j]
+    for m, (j, k) in enumerate(pairs):
+        Q[:, j, k] = Q[:, k, j] = 0.5 * (i[2 * n + m] - D[j] - D[k])
+    return grav, A, Q
+
+
+def _inertia(A: np.ndarray, Q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """The inertial wrench (6, P) of `_wrench_forms` at the rates ``dq``, ``ddq`` (n, P)."""
+    return np.einsum("ajp,jp->ap", A, ddq) + np.einsum("ajkp,jp,kp->ap", Q, dq, dq)
 
 
 def _from_default(c: DerivativeOptions) -> float:
@@ -217,13 +274,16 @@ def _from_default(c: DerivativeOptions) -> float:
     return abs(float(np.log(c.window_s / DEFAULT.window_s))) + abs(c.order - DEFAULT.order)
 
 
-def tune_derivatives(model: RobotModel, stretch: dict | None, options: DerivativeOptions) -> Tuning:
+def tune_derivatives(model: RobotModel, stretch: dict | None, options: DerivativeOptions,
+                     compiled: bool = True) -> Tuning:
     """Choose the derivative filter's window and order (those not given) on a stretch of motion.
 
     Args:
         model: the robot, as it is to be compensated.
         stretch: `motion_stretch`'s ``{"t", "q", "dq", "wrench"}`` (wrench in S, contract sign), or None.
         options: what is fixed already (a given window or order, causality).
+        compiled: the compiled filter sums and kernel (numba), or plain numpy for a log too short to be worth
+            loading them (the residual is then evaluated on `GRID_POINTS_GENERAL` samples).
 
     Returns:
         The choice and its record; `DEFAULT` (with the asked causality) when there is nothing to measure.
@@ -249,24 +309,44 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
         valid = valid[~near[valid]]
     if valid.size < 100:
         return Tuning(fallback, "default", f"{fallback.describe()}: too little gap-free motion to tune it")
-    budget = GRID_POINTS if kernels.supports(model) else GRID_POINTS_GENERAL
+    budget = GRID_POINTS if compiled and kernels.supports(model) else GRID_POINTS_GENERAL
     points = valid[np.unique(np.linspace(0, valid.size - 1, min(budget, valid.size)).astype(int))]
     q = np.ascontiguousarray(q)
     points = points.astype(np.int64)
     q_at = np.ascontiguousarray(q[:, points])
     logged_dq = None if stretch.get("dq") is None else np.ascontiguousarray(stretch["dq"][:, points])
     w_at = wrench[:, points]
-    x, where = sample_major(q), points  # the array the filters run on, and the points' places in it
+    rows, where = q, points  # the rows the filters run on, and the points' places in them
     resampled = _resampled(t, q, dt, points, reach, options.causal)
     if resampled is not None:
-        x, where = sample_major(resampled[0]), resampled[1]
+        rows, where = resampled
+    if compiled:
+        from .fir import sample_major
+
+        x = sample_major(rows)
+    else:
+        x = rows
 
     def residual(c: DerivativeOptions) -> np.ndarray:
         assert c.order is not None  # candidates are whole filters
         dq, ddq = _derivatives_at(x, q.shape[0], 2 * c.half_width(dt) + 1, c.order, c.causal, dt, where)
         return w_at - _predict(model, q_at, logged_dq if logged_dq is not None else dq, ddq)
 
-    residuals = np.stack(_on_both_cores(residual, cands))  # (C, 6, P)
+    if compiled and kernels.supports(model):
+        residuals = np.stack(_on_both_cores(residual, cands))  # (C, 6, P)
+    else:  # the model in numpy
+        if compiled:
+            steps = [_derivatives_at(x, q.shape[0], 2 * c.half_width(dt) + 1, c.order or 0, c.causal, dt, where)
+                     for c in cands]
+        else:
+            steps = _derivatives_of_each(x, cands, dt, where)
+        rates = [(logged_dq if logged_dq is not None else d1, d2) for d1, d2 in steps]
+        n = q.shape[0]
+        if n * (n + 3) // 2 < len(cands):  # evaluated once at the points, then each candidate's rates applied
+            grav, A, Q = _wrench_forms(model, q_at)
+            residuals = np.stack([w_at - grav - _inertia(A, Q, d1, d2) for d1, d2 in rates])
+        else:  # many joints: candidate by candidate
+            residuals = np.stack([w_at - _predict_numpy(model, q_at, d1, d2) for d1, d2 in rates])
     # contacts, found on the residual of the candidate nearest the default, are left out (with a margin)
     near_default = int(np.argmin([_from_default(c) for c in cands]))
     ref = residuals[near_default]
@@ -286,7 +366,9 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     r = residuals[:, :, quiet]
     var = np.var(r, axis=2)  # (C, 6)
     score = np.mean(var / np.maximum(var.min(axis=0, keepdims=True), 1e-300), axis=1)
-    order = np.argsort(score, kind="stable")
+    # scores equal to rounding are one filter (centred, orders 2k and 2k + 1 give the same second derivative,
+    # and with dq logged nothing else is used): the lower order, tried first, is kept, whatever the last bits
+    order = np.argsort(np.round(score / score.min(), 9), kind="stable")
     if score[near_default] <= TIE * score[order[0]]:  # no measurable gain: keep the familiar setting
         order = np.r_[near_default, order[order != near_default]]
     best = cands[int(order[0])]

@@ -9,44 +9,17 @@ axis, a unit a thousand times off, a dead channel). Both fold in every
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ...contract import WRENCH_COLUMNS
 from ...errors import option
 from ...robot.model import RobotModel
+from .sums_numpy import passes
 
 OFFSET_GATE_N = 3.0  # samples whose residual force is above this are left out of the offset fit (contacts)
 OFFSET_WARN_M = 0.005  # an offset this large, and well determined, is worth a warning
 OFFSET_STRIDE = 8  # three unknowns: every 8th sample identifies them as well, for an eighth of the time
 
 
-@njit(cache=True, nogil=True)
-def _offset_sums(grav, iner, residual, f_rest, first, stride, gate2, acc):  # pragma: no cover - compiled
-    # Over every stride-th sample whose residual force is below the gate: Σ (|Δf|² I − Δf Δfᵀ),
-    # Σ m × Δf, Σ |m|² and the count (`OffsetFit`), Δf the model's force less the rest pose's.
-    for j in range(first, residual.shape[1], stride):
-        fr = residual[0, j] ** 2 + residual[1, j] ** 2 + residual[2, j] ** 2
-        if fr >= gate2:
-            continue
-        d0 = grav[0, j] + iner[0, j] - f_rest[0]
-        d1 = grav[1, j] + iner[1, j] - f_rest[1]
-        d2 = grav[2, j] + iner[2, j] - f_rest[2]
-        m0, m1, m2 = residual[3, j], residual[4, j], residual[5, j]
-        dd = d0 * d0 + d1 * d1 + d2 * d2
-        acc[0] += dd - d0 * d0
-        acc[1] -= d0 * d1
-        acc[2] -= d0 * d2
-        acc[3] -= d1 * d0
-        acc[4] += dd - d1 * d1
-        acc[5] -= d1 * d2
-        acc[6] -= d2 * d0
-        acc[7] -= d2 * d1
-        acc[8] += dd - d2 * d2
-        acc[9] += m1 * d2 - m2 * d1
-        acc[10] += m2 * d0 - m0 * d2
-        acc[11] += m0 * d1 - m1 * d0
-        acc[12] += m0 * m0 + m1 * m1 + m2 * m2
-        acc[13] += 1.0
 
 
 class OffsetFit:
@@ -61,8 +34,9 @@ class OffsetFit:
     of its motion identify the components they are perpendicular to.
     """
 
-    def __init__(self, f_rest: np.ndarray) -> None:
+    def __init__(self, f_rest: np.ndarray, compiled: bool = True) -> None:
         self.f_rest = np.asarray(f_rest, dtype=float)
+        self.passes = passes(compiled)
         self.normal = np.zeros((3, 3))
         self.rhs = np.zeros(3)
         self.mm = 0.0
@@ -73,8 +47,8 @@ class OffsetFit:
         wrench, its residual): every `OFFSET_STRIDE`-th sample of the log, by its index, so any chunking
         folds in the same ones."""
         acc = np.zeros(14)  # normal (9), rhs (3), Σ|m|², count
-        _offset_sums(grav, iner, residual, self.f_rest, (-start) % OFFSET_STRIDE, OFFSET_STRIDE,
-                     OFFSET_GATE_N**2, acc)
+        self.passes.offset_sums(grav, iner, residual, self.f_rest, (-start) % OFFSET_STRIDE, OFFSET_STRIDE,
+                                OFFSET_GATE_N**2, acc)
         self.normal += acc[:9].reshape(3, 3)
         self.rhs += acc[9:12]
         self.mm += acc[12]
@@ -116,21 +90,6 @@ SCALE_MOTION = (2.0, 2.0, 2.0, 0.2, 0.2, 0.2)  # N, N·m: the model's wrench mus
 SCALE_GATE = np.array([3.0, 3.0, 3.0, 0.3, 0.3, 0.3])  # N, N·m: a residual within this is no contact (`ScaleFit`)
 
 
-@njit(cache=True, nogil=True)
-def _scale_sums(grav, iner, residual, first, stride, gate, acc):  # pragma: no cover - compiled
-    # per axis, over every stride-th sample, the residual within the gate (0) or not (1): Σp, Σp², Σe, Σe·p,
-    # the count and Σe², p the model's wrench, e the residual
-    for i in range(residual.shape[0]):
-        for j in range(first, residual.shape[1], stride):
-            p = grav[i, j] + iner[i, j]
-            e = residual[i, j]
-            g = 0 if abs(e) < gate[i] else 1
-            acc[i, g, 0] += p
-            acc[i, g, 1] += p * p
-            acc[i, g, 2] += e
-            acc[i, g, 3] += e * p
-            acc[i, g, 4] += 1.0
-            acc[i, g, 5] += e * e
 
 
 class ScaleFit:
@@ -157,12 +116,13 @@ class ScaleFit:
     every `SCALE_STRIDE`-th of the log, so any chunking gives the same fit.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, compiled: bool = True) -> None:
         self.acc = np.zeros((6, 2, 6))
+        self.passes = passes(compiled)
 
     def add(self, grav: np.ndarray, iner: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
         """Fold in a piece whose first sample is the log's ``start``-th."""
-        _scale_sums(grav, iner, residual, (-start) % SCALE_STRIDE, SCALE_STRIDE, SCALE_GATE, self.acc)
+        self.passes.scale_sums(grav, iner, residual, (-start) % SCALE_STRIDE, SCALE_STRIDE, SCALE_GATE, self.acc)
 
     def _sums(self) -> np.ndarray:
         """Per axis (6, 6) the sums of the samples within the gate, or of all where fewer than half are."""

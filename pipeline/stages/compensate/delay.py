@@ -55,7 +55,7 @@ def estimate_wrench_delay(model: RobotModel, stretch: dict | None, derivatives: 
     t, q, w = stretch["t"], stretch["q"], stretch["wrench"]
     dt = float(np.median(np.diff(t)))
     filt = replace(derivatives if derivatives.fixed else DEFAULT, causal=False)
-    dq, ddq = savgol_derivatives(t, q, filt, None, dt, axis=-1)
+    dq, ddq = savgol_derivatives(t, q, filt, None, dt, axis=-1, compiled=options.compiled)
     if stretch.get("dq") is not None:
         dq = stretch["dq"]
     grav, iner = predict(model, np.ascontiguousarray(q), np.ascontiguousarray(dq), np.ascontiguousarray(ddq),

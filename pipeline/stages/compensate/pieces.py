@@ -202,7 +202,7 @@ class PieceCompensator:
         else:
             dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives, self.half_width,
                                          self.step, axis=-1, ends=piece.ends, origin=piece.origin,
-                                         wanted=(lo, hi))
+                                         wanted=(lo, hi), compiled=self.options.compiled)
             dq, ddq = dq[:, lo:hi], ddq[:, lo:hi]
             if piece.dq is not None:
                 dq = piece.dq

@@ -32,7 +32,7 @@ class CompensatedPiece(NamedTuple):
 
 @dataclass
 class StageStats:
-    """Running RMS and peak of |residual| per axis after each stage (folded in by `_subtract_stages`)."""
+    """Running RMS and peak of |residual| per axis after each stage (folded in by `sums.subtract_stages`)."""
 
     names: tuple[str, ...]
     count: int = 0

@@ -26,7 +26,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from ...atomic import refuse_overwriting_inputs
 from ...contract import STAGES
@@ -42,57 +41,7 @@ from .delay import estimate_wrench_delay
 from .options import CompensationOptions
 from .pieces import PIECE_ROWS, PieceCompensator, ReadAhead, compensated_pieces
 from .results import CompensatedPiece, CompensationResult, StageStats, Timings
-
-
-@njit(cache=True, nogil=True)
-def _subtract_stages(residual, bias, grav, iner, use_bias, use_grav, use_iner, sumsq, peak):  # pragma: no cover
-    # The stages subtracted in order, in place, and each one's running statistics (row 0: the raw
-    # reading) folded in, in one pass over each axis. The same operations in the same order as
-    # subtracting whole arrays: the same bits.
-    for i in range(residual.shape[0]):
-        row = residual[i]
-        b = bias[i]
-        s0 = s1 = s2 = s3 = 0.0
-        m0, m1, m2, m3 = peak[0, i], 0.0, 0.0, 0.0
-        k1 = 1
-        k2 = k1 + (1 if use_bias else 0)
-        k3 = k2 + (1 if use_grav else 0)
-        if use_bias:
-            m1 = peak[k1, i]
-        if use_grav:
-            m2 = peak[k2, i]
-        if use_iner:
-            m3 = peak[k3, i]
-        for j in range(row.shape[0]):
-            v = row[j]
-            s0 += v * v
-            m0 = max(m0, abs(v))
-            if use_bias:
-                v = v - b
-                s1 += v * v
-                m1 = max(m1, abs(v))
-            if use_grav:
-                v = v - grav[i, j]
-                s2 += v * v
-                m2 = max(m2, abs(v))
-            if use_iner:
-                v = v - iner[i, j]
-                s3 += v * v
-                m3 = max(m3, abs(v))
-            row[j] = v
-        sumsq[0, i] += s0
-        peak[0, i] = m0
-        if use_bias:
-            sumsq[k1, i] += s1
-            peak[k1, i] = m1
-        if use_grav:
-            sumsq[k2, i] += s2
-            peak[k2, i] = m2
-        if use_iner:
-            sumsq[k3, i] += s3
-            peak[k3, i] = m3
-
-
+from .sums_numpy import passes
 
 
 def _first_seconds(chunks: Iterable[LogChunk], seconds: float) -> list[LogChunk]:
@@ -182,6 +131,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
             keep_s = self.options.bias_window_s + 1.0
             reader = self._reader = LogReader(self.path, self.model, self.read, self.chunk_rows)
             reader.open()
+            self.options = self.options.for_log(reader.size_hint())
             recorder = self._recorder = _Recorder(reader, REPLAY_ROWS)
             assert reader.columns is not None  # the reader is open
             logged = reader.columns.dq is not None and reader.columns.ddq is not None
@@ -197,7 +147,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
             self.head, stretch = motion_stretch(recorder, keep_s=keep_s)
             self._stretch = self._signed(stretch)
             self._read_on(recorder)  # the log is read on while the filter is tuned and the bias estimated
-            return tune_derivatives(self.model, stretch, d), None
+            return tune_derivatives(self.model, stretch, d, self.options.compiled), None
         else:
             it = iter(self.path)
             first = next(it)
@@ -209,7 +159,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
             chunks = itertools.chain(read, it)
         if stretch is not None:
             stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
-        return tune_derivatives(self.model, stretch, d), chunks
+        return tune_derivatives(self.model, stretch, d, self.options.compiled), chunks
 
     def _signed(self, stretch: dict | None) -> dict | None:
         """The stretch's reading in the contract's sign (in place)."""
@@ -291,7 +241,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         stages = tuple(s for s in STAGES if s in options.stages)
         warnings: list[str] = []
         offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
-        scales = ScaleFit() if {"gravity", "inertia"} <= set(stages) else None
+        scales = ScaleFit(options.compiled) if {"gravity", "inertia"} <= set(stages) else None
         poses = PoseFit() if {"bias", "gravity", "inertia"} <= set(stages) else None
         saturation = SaturationTracker(model.sensor.range)
         if "bias" in stages:
@@ -307,7 +257,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
                     self._abandon()
                     raise
                 self.head = None
-                offsets = OffsetFit(at_rest[:3])
+                offsets = OffsetFit(at_rest[:3], options.compiled)
                 bias_source = f"mean over the first {options.bias_window_s:g} s"
         else:
             bias, bias_source = np.zeros(6), "not subtracted"
@@ -316,6 +266,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         t_start = t_end = float("nan")
         name = str(self.path) if isinstance(self.path, str | Path) else "the stream"
         pieces = PieceCompensator(model, options, timings, name)
+        subtract_stages = passes(options.compiled).subtract_stages
         with contextlib.ExitStack() as stack:
             read_ahead = True
             stamps = None
@@ -343,8 +294,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 saturation.add(t, reading)
                 residual = reading  # a new array (`PieceCompensator.predict`): subtracted from in place
                 parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
-                _subtract_stages(residual, bias, grav, iner, "bias" in stages, "gravity" in stages,
-                                 "inertia" in stages, stats.sumsq, stats.peak)
+                subtract_stages(residual, bias, grav, iner, "bias" in stages, "gravity" in stages,
+                                "inertia" in stages, stats.sumsq, stats.peak)
                 if offsets is not None:
                     offsets.add(grav, iner, residual, start)
                 if scales is not None:
