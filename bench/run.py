@@ -575,14 +575,23 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
     small = tmp / "small.parquet"
     synthetic_log(small, 2000, speed=0.15)
     exe = Path(sys.executable).with_name("collide")
-    walls = []
-    for _ in range(5):
+    compiled = ("import sys; from ftcollide.cli.main import run; from ftcollide.stages.options import "
+                "CompensationOptions as C; C.for_log = lambda self, n: self; sys.argv[0] = 'collide'; run()")
+    commands = {"collide compensate": [str(exe), "compensate"],
+                "the same, compiled kernels forced": [sys.executable, "-c", compiled, "compensate"]}
+    walls: dict[str, list[float]] = {"collide --version": [], **{k: [] for k in commands}}
+    for _ in range(7):  # interleaved: the machine's speed drifts
         t0 = time.perf_counter()
-        subprocess.run([str(exe), "compensate", str(small), "-m", str(MODEL_PATH), "-o", str(tmp / "small_r.parquet")],
-                       capture_output=True, check=True)
-        walls.append(time.perf_counter() - t0)
-    print(f"  collide compensate on a 2,000-sample log: {min(walls):.2f} s wall (best of 5; median "
-          f"{float(np.median(walls)):.2f} s), start-up included")
+        subprocess.run([str(exe), "--version"], capture_output=True, check=True)
+        walls["collide --version"].append(time.perf_counter() - t0)
+        for label, command in commands.items():
+            t0 = time.perf_counter()
+            subprocess.run([*command, str(small), "-m", str(MODEL_PATH), "-o", str(tmp / "small_r.parquet")],
+                           capture_output=True, check=True)
+            walls[label].append(time.perf_counter() - t0)
+    print("  on a 2,000-sample log (best of 7, median), start-up included:")
+    for label, w in walls.items():
+        print(f"    {label:<36} {min(w):.2f} s, {float(np.median(w)):.2f} s")
 
 
 def _stamps_scenario(path: Path, seconds: float, latency_s: float, recorder: bool) -> None:

@@ -233,9 +233,11 @@ def test_pieces_tile_the_log_once_with_their_context_for_any_chunk_sizes(sizes, 
     assert last.ends[1] or not after  # the log's last samples are fitted at its end
 
 
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
 @pytest.mark.parametrize(("causal", "window"), [(False, 0.1), (True, 0.1), (False, 0.35), (True, 0.35)],
                          ids=["centred", "causal", "centred, long window (FFT)", "causal, long window (FFT)"])
-def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunking(aubo, tmp_path, causal, window):
+def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunking(aubo, tmp_path, causal, window,
+                                                                                   backend):
     import pyarrow as pa
 
     from ftcollide.stages.derivatives import DerivativeOptions
@@ -250,7 +252,7 @@ def test_a_log_with_a_gap_and_late_timestamps_gives_the_same_bits_for_any_chunki
     cols = {"t": t} | {f"q{k + 1}": q[:, k] for k in range(6)} | {c: rng.normal(size=n) for c in COLUMNS}
     log = tmp_path / "log.parquet"
     pq.write_table(pa.table(cols), log)
-    options = CompensationOptions(bias=(0.0,) * 6, derivatives=DerivativeOptions(window, 3, causal))
+    options = CompensationOptions(bias=(0.0,) * 6, derivatives=DerivativeOptions(window, 3, causal), backend=backend)
     runs = [compensate_log(log, aubo, options, keep=True, chunk_rows=rows).residual for rows in (97, 1000, 1 << 20)]
     assert np.isfinite(runs[0]["fx"]).all()
     for run in runs[1:]:

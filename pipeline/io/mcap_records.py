@@ -106,7 +106,9 @@ class Scan:
     messages: int
 
 
-COMPILED_MIN_BYTES = 8 << 20  # a smaller file is framed in Python: loading numba would cost more (0.9 s)
+# a smaller file is framed in Python: loading numba would cost more (0.9 s); about the size of the shortest
+# log compensated compiled (`ftcollide.stages.options.COMPILED_MIN_SAMPLES` at 40 bytes a sample)
+COMPILED_MIN_BYTES = 2 << 20
 
 
 def _frame_plain(buf: np.ndarray, want: np.ndarray):

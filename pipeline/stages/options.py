@@ -16,7 +16,7 @@ MAX_WINDOW_S = 60.0  # the longest derivative window (s)
 BASELINE_MODES = ("track", "constant")
 # a log shorter than this is compensated in plain numpy: loading numba and its cached kernels (0.9 s) costs more
 # than its samples do there (docs/measured.md, "Start-up")
-COMPILED_MIN_SAMPLES = 100_000
+COMPILED_MIN_SAMPLES = 50_000
 
 
 @dataclass(frozen=True)
