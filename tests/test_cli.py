@@ -183,6 +183,43 @@ def test_bad_log_gets_one_clear_line_exit_2_and_no_output(name, good_columns, tm
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before  # inputs are never modified
 
 
+def test_a_residual_table_is_refused_where_a_raw_log_is_compensated_and_located_where_it_is_asked(tmp_path):
+    """Compensating a residual again took the robot's wrench off twice: the demo's gave half its events."""
+    from conftest import MODEL
+
+    residual = tmp_path / "residual.parquet"
+    assert runner.invoke(app, ["compensate", str(DEMO), "-m", str(MODEL), "-o", str(residual)]).exit_code == 0
+    before = hashlib.sha256(residual.read_bytes()).hexdigest()
+    for command in (["run", str(residual), "-m", str(MODEL), "--out", str(tmp_path / "run")],
+                    ["compensate", str(residual), "-m", str(MODEL), "-o", str(tmp_path / "again.parquet")],
+                    ["calibrate", str(residual), "-m", str(MODEL), "-o", str(tmp_path / "cal.toml")]):
+        result = runner.invoke(app, command)
+        assert result.exit_code == 2, (command, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"error: {residual}" in lines[0] and "collide locate" in lines[0], lines
+    assert not (tmp_path / "run").exists() and not (tmp_path / "again.parquet").exists()
+    assert not (tmp_path / "cal.toml").exists()
+    assert hashlib.sha256(residual.read_bytes()).hexdigest() == before
+    located = runner.invoke(app, ["locate", str(residual), "-m", str(MODEL), "-o", str(tmp_path / "events.json")])
+    assert located.exit_code == 0, located.stderr
+    events = json.loads((tmp_path / "events.json").read_text())["events"]
+    assert [round(e["t_onset"], 3) for e in events] == [2.0, 4.0, 6.0, 8.0]  # the demo's four pushes
+
+
+def test_the_sensor_pose_option_moves_the_sensor_and_keeps_its_range(tmp_path):
+    from conftest import MODEL
+
+    from ftcollide.robot.load import load_model
+
+    text = (MODEL.read_text().replace('urdf = "', f'urdf = "{MODEL.parent}/'))
+    assert "[sensor]" in text
+    text = text.replace("[sensor]", "[sensor]\nrange = [500, 500, 1000, 40, 40, 30]")
+    (tmp_path / "m.toml").write_text(text)
+    model = load_model(tmp_path / "m.toml", sensor_pose=(0.0, 0.0, -0.03, 0.0, 0.0, 0.0))
+    assert model.sensor.range == (500.0, 500.0, 1000.0, 40.0, 40.0, 30.0)
+    assert np.allclose(np.asarray(model.sensor.T_B_S)[:3, 3], [0.0, 0.0, -0.03])
+
+
 @pytest.mark.parametrize("args, words", [
     (["-m", "nope.urdf"], "a URDF (.urdf) or model file"),
     (["-m", str(AUBO_URDF), "--stages", "gravity,magic"], "stages among"),

@@ -123,7 +123,25 @@ def table_derivatives(path: str | Path) -> dict[str, Any] | None:
 def is_residual_table(path: str | Path) -> bool:
     """Whether a table is a residual of `collide compensate`: it has stage columns (``bias_fx`` in every
     version of the table, ``gravity_fx`` … when they were asked for)."""
-    return any(n.split("_")[0] in STAGES and n.endswith(WRENCH_COLUMNS) for n in column_names(path))
+    return has_stage_columns(column_names(path))
+
+
+def has_stage_columns(names: list[str]) -> bool:
+    """Whether a table's columns are a residual table's (`is_residual_table`)."""
+    return any(n.split("_")[0] in STAGES and n.endswith(WRENCH_COLUMNS) for n in names)
+
+
+def refuse_residual_table(source: str | Path, names: list[str]) -> None:
+    """Refuse to compensate (or calibrate on) a residual table: its wrench is the robot's own wrench taken off
+    already, and taking it off again gave the demo's residual table half its events and 130 mm errors.
+
+    Raises:
+        InputError: the columns are a residual table's.
+    """
+    if has_stage_columns(names):
+        raise InputError(source, "columns bias_fx …", "a raw log (the sensor's reading); this is a residual table "
+                         "of collide compensate, the robot's own wrench taken off already: locate its events with "
+                         "`collide locate`, or give the log it was made from")
 
 
 def residual_wrench(path: str | Path, rows: int = 65536, joints: int = 0

@@ -519,13 +519,15 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     inertial fit and the offset fit are made in turn, the model's mount
     moved each time, until the offset stops changing (0.1 mm).
     """
-    from ..io.logs import read_log
+    from ..io.logs import column_names, read_log
+    from ..io.residual import refuse_residual_table
     from .derivatives import DEFAULT, DerivativeOptions, savgol_derivatives
     from .tuning import fixed_tuning, motion_stretch, tune_derivatives
 
     chunks = []
     for p in paths:
         chunk = read_log(p, model, read)
+        refuse_residual_table(p, column_names(p))  # (after reading: a missing file is said as such)
         if len(chunk) < MIN_SAMPLES:
             from ..errors import InputError
 

@@ -32,7 +32,14 @@ from ...contract import STAGES
 from ...errors import option
 from ...io.columns import beyond_note
 from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, ReadOptions
-from ...io.residual import GROUP_ROWS, ResidualWriter, model_record, residual_columns, residual_metadata
+from ...io.residual import (
+    GROUP_ROWS,
+    ResidualWriter,
+    model_record,
+    refuse_residual_table,
+    residual_columns,
+    residual_metadata,
+)
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
@@ -131,6 +138,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
             keep_s = self.options.bias_window_s + 1.0
             reader = self._reader = LogReader(self.path, self.model, self.read, self.chunk_rows)
             reader.open()
+            if reader.table is not None:
+                refuse_residual_table(self.path, reader.table.names)
             self.options = self.options.for_log(reader.size_hint())
             recorder = self._recorder = _Recorder(reader, REPLAY_ROWS)
             assert reader.columns is not None  # the reader is open
