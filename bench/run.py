@@ -1085,16 +1085,34 @@ def bench_cabled_cell(quick: bool) -> None:
         print(f"pushes whose fz reading sat at the range: {', '.join(sorted(clipped)) or 'none'}")
         print("| model | recall | false alarms | median mm | p95 mm | flagged saturated (of those clipped) | "
               "flagged but not clipped |\n|---|---|---|---|---|---|---|")
-        for name, m in (("URDF (baseline)", model), ("calibrated", load_model(tmp / "cal.toml"))):
+        from ftcollide.robot.mount import MountMode
+
+        calibrated = load_model(tmp / "cal.toml")
+        variants = [("URDF (baseline)", model), ("calibrated", calibrated),
+                    ("calibrated, with the mode it found", None)]
+        found = None
+        for k, (name, m) in enumerate(variants):
+            if m is None:  # the user's next step: the mode the run said, stated in the model file
+                if found is None:
+                    print(f"| {name} | the calibrated run found no ringing |")
+                    continue
+                m = calibrated.with_sensor(dataclasses.replace(calibrated.sensor, mode=MountMode(
+                    found["frequency_hz"], found["damping"])))
             m = m.with_sensor(dataclasses.replace(m.sensor, range=test_sensor.full_scale))  # the sensor's range
-            run_pipeline(tmp / "test.parquet", m, tmp / name[:4], truth=tmp / "truth.csv")
-            summary = json.loads((tmp / name[:4] / "summary.json").read_text())
-            events = json.loads((tmp / name[:4] / "events.json").read_text())["events"]
+            run_pipeline(tmp / "test.parquet", m, tmp / f"run{k}", truth=tmp / "truth.csv")
+            summary = json.loads((tmp / f"run{k}" / "summary.json").read_text())
+            events = json.loads((tmp / f"run{k}" / "events.json").read_text())["events"]
+            if name == "calibrated":
+                found = summary.get("mount_ringing")
             flagged = {e.get("truth_id") or e["id"] for e in events if e.get("saturated")}
             err = summary["distance_error_m"]
             fmt = (lambda v: "-" if v is None else f"{1000 * v:.2f}")  # noqa: E731
             print(f"| {name} | {summary['recall']:.2f} | {summary['false_alarms']} | {fmt(err['median'])} | "
                   f"{fmt(err['p95'])} | {len(flagged & clipped)} of {len(clipped)} | {len(flagged - clipped)} |")
+        if found is not None:
+            print(f"the calibrated run found the mount ringing at {found['frequency_hz']} Hz, damping "
+                  f"{found['damping']} ({found['peak_db']} dB, {found['events']} events; the simulated mount: 18 Hz, "
+                  f"0.05)")
 
 
 def bench_overlapping(quick: bool) -> None:

@@ -114,6 +114,8 @@ def run_pipeline(
         if truth_table is not None:
             report = evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
             result.warnings.extend(report["summary"].get("warnings", []))
+        if options.residual and model.sensor.mode is None:
+            _say_ringing(report, result, residual_path)
         if progress is not None:
             progress(result.samples, result.samples, "writing the report")
         kept = [residual_path] if options.residual else []
@@ -122,6 +124,33 @@ def run_pipeline(
                                         mcap=options.events_mcap, ros2=options.events_ros2,
                                         residual_path=residual_path if options.residual else None)]
     return RunResult(report, result, [out / f.name for f in staged])
+
+
+def _say_ringing(report: EventsDocument, result: CompensationResult, residual_path: Path) -> None:
+    """Say when the residual rings after the events at a mode the model does not state (`ftcollide.stages.ringing`):
+    in the warnings, and as ``summary.mount_ringing``."""
+    import pyarrow.parquet as pq
+
+    from .stages.ringing import find_ringing
+
+    events = [(float(e["t_onset"]), float(e["t_end"])) for e in report["events"]]
+    if len(events) < 3 or not residual_path.exists():
+        return
+    table = pq.read_table(residual_path, columns=["t", "fx", "fy", "fz"])
+    found = find_ringing(table.column("t").to_numpy(), np.stack([table.column(c).to_numpy()
+                                                                for c in ("fx", "fy", "fz")]), events)
+    if found is None:
+        return
+    mode = found.mode()
+    report["summary"]["mount_ringing"] = {"frequency_hz": mode.frequency_hz, "damping": mode.damping,
+                                          "peak_db": round(found.excess_db, 1), "events": found.events}
+    said = (f"the residual rings at {mode.frequency_hz:g} Hz (damping {mode.damping:g}) after {found.events} events, "
+            f"{found.excess_db:.0f} dB above the contact-free stretches: the sensor's mount has a mode, which bends "
+            "each contact's line of action; state it in the model file ([sensor] mode = {frequency_hz = "
+            f"{mode.frequency_hz:g}, damping = {mode.damping:g}}}) and it is taken out (docs/sensors.md, "
+            "\"The mount's mode\")")
+    result.warnings.append(said)
+    report["summary"].setdefault("warnings", []).append(said)
 
 
 def _record_delay(report: EventsDocument, result: CompensationResult) -> None:

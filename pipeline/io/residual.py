@@ -85,7 +85,8 @@ def model_record(model: RobotModel) -> dict[str, Any]:
     """What a residual table says of the model that made it: its file, fingerprint and sensor mount."""
     return {"source": model.source or model.name, "fingerprint": model.fingerprint(),
             "T_B_S": np.asarray(model.sensor.T_B_S).round(12).tolist(), "sign": int(model.sensor.sign),
-            "cell": None if model.cell is None else model.cell.digest()}
+            "cell": None if model.cell is None else model.cell.digest(),
+            "mount_mode": None if model.sensor.mode is None else model.sensor.mode.as_dict()}
 
 
 def table_model(path: str | Path) -> dict[str, Any] | None:
@@ -96,11 +97,16 @@ def table_model(path: str | Path) -> dict[str, Any] | None:
     return None if raw is None else json.loads(raw)
 
 
+def _mode(record: dict | None) -> tuple | None:
+    return None if record is None else (record.get("frequency_hz"), record.get("damping"))
+
+
 def model_mismatch(path: str | Path, model: RobotModel) -> str | None:
     """A warning when a residual table was compensated with another model or sensor mount than ``model``."""
     made = table_model(path)
     if made is None or (made.get("fingerprint") == model.fingerprint()
-                        and made.get("cell") == model_record(model)["cell"]):
+                        and made.get("cell") == model_record(model)["cell"]
+                        and _mode(made.get("mount_mode")) == _mode(model_record(model)["mount_mode"])):
         return None
     now = model_record(model)
     if made.get("T_B_S") != now["T_B_S"] or made.get("sign") != now["sign"]:

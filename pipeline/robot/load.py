@@ -52,7 +52,8 @@ def load_model(
                 or max(map(abs, vals[3:])) > 100.0:
             raise OptionError("sensor_pose", "six numbers x y z roll pitch yaw: a position within 100 m of "
                               "the base, angles in rad (at most 100 in size)")
-        sensor = SensorMount.from_pose(vals[:3], vals[3:], model.sensor.sign, model.sensor.range)  # the pose moves
+        sensor = dataclasses.replace(SensorMount.from_pose(vals[:3], vals[3:], model.sensor.sign, model.sensor.range),
+                                     mode=model.sensor.mode)  # the pose alone moves
     elif sensor_mount is not None:
         sensor = load_sensor_mount(sensor_mount)
     if sensor is not None:

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ModelError, UnknownLinkError
+from .mount import MountMode
 from .spatial import transform_xyz_rpy
 
 if TYPE_CHECKING:
@@ -158,6 +159,7 @@ class SensorMount:
     sign: int = 1
     stated: bool = False
     range: tuple[float, ...] | None = None  # per axis fx..mz (N, N·m): the sensor reads no more; None: not known
+    mode: MountMode | None = None  # the mount's dominant mode, the reading rings with (`ftcollide.robot.mount`)
 
     @classmethod
     def from_pose(cls, xyz: Sequence[float], rpy: Sequence[float], sign: int = 1,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -33,6 +34,7 @@ from .model import (
     combine,
     frozen,
 )
+from .mount import MountMode
 from .spatial import inertia_matrix, matrix_to_rpy, rot_x, rot_z, transform, transform_xyz_rpy
 from .urdf import load_meshes, load_urdf
 
@@ -170,8 +172,21 @@ def _sensor_from_dict(d: Mapping, source: str, place: str) -> SensorMount:
         span = _get(d, "range", source, place, 6)
         if min(span) <= 0:
             raise ModelError(source, f"{place} range", "six positive limits fx fy fz mx my mz (N, N·m)")
-    return SensorMount.from_pose(_get(d, "xyz", source, place, 3, (0, 0, 0)),
-                                 _get(d, "rpy", source, place, 3, (0, 0, 0)), int(sign), span)
+    mount = SensorMount.from_pose(_get(d, "xyz", source, place, 3, (0, 0, 0)),
+                                  _get(d, "rpy", source, place, 3, (0, 0, 0)), int(sign), span)
+    mode = d.get("mode")
+    if mode is None:
+        return mount
+    where = f"{place} mode".strip()
+    if not isinstance(mode, Mapping):
+        raise ModelError(source, where, "a table with frequency_hz and damping")
+    for name in ("frequency_hz", "damping"):
+        v = mode.get(name)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+            raise ModelError(source, f"{where} {name}", f"a positive number, got {v!r}")
+    fitted = mode.get("fitted", {})
+    return dataclasses.replace(mount, mode=MountMode(float(mode["frequency_hz"]), float(mode["damping"]),
+                                                     dict(fitted) if isinstance(fitted, Mapping) else {}))
 
 
 def load_model_file(path: str | Path) -> RobotModel:
@@ -310,7 +325,8 @@ def model_to_dict(model: RobotModel) -> dict:
         "kinematics": "urdf",
         "gravity": [float(v) for v in model.gravity],
         "sensor": {"xyz": sxyz, "rpy": srpy, "sign": model.sensor.sign,
-                   **({"range": list(model.sensor.range)} if model.sensor.range is not None else {})},
+                   **({"range": list(model.sensor.range)} if model.sensor.range is not None else {}),
+                   **({"mode": model.sensor.mode.as_dict()} if model.sensor.mode is not None else {})},
         "links": [link_dict(b) for b in model.bodies],
         "joints": joints,
         **({"columns": dict(model.columns)} if model.columns else {}),

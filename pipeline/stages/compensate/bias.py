@@ -63,7 +63,7 @@ def _bias_over(chunks, path, model: RobotModel, options: CompensationOptions):
     t0 = None
     fast = 0.0
     covered = False
-    for t, _q, dq, reading, grav, iner, _ddq in compensated_pieces(chunks, pieces):
+    for t, _q, dq, reading, grav, iner, _ddq, _ring in compensated_pieces(chunks, pieces):  # at rest: raw
         t0 = t[0] if t0 is None else t0
         inside = t < t0 + options.bias_window_s
         model_part = (grav if "gravity" in options.stages else 0) + \

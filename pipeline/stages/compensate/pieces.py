@@ -18,12 +18,15 @@ import numpy as np
 
 from ...io.logs import PERIOD_SAMPLES, LogChunk, checked_period
 from ...robot.model import RobotModel
-from ..derivatives import savgol_derivatives
+from ..derivatives import DerivativeOptions, savgol_derivatives
 from ..fftfir import block_length, block_margin
 from .options import CompensationOptions, predict
 from .results import Timings
 
 PIECE_ROWS = 1 << 15  # samples a piece of a stream holds at most (chunks are read larger): bounded memory
+# the reading's derivatives, for a mount mode (`ftcollide.robot.mount`): a short fit, so that a contact's own
+# rise is followed (on a MuJoCo cell with an 18 Hz mode: median error 0.26 mm with it, 0.38 mm with 11 ms)
+MODE_FILTER = DerivativeOptions(0.021, 3)
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,8 @@ class PieceCompensator:
         self.source = source
         self.half_width: int | None = None
         self.step: float | None = None
+        self.rows = model.n_joints  # rows of joints in a piece's q (`margin`); with a mount mode the reading below
+        self.mode_width: int | None = None  # the reading's filter half-width (samples), with a mount mode
         self.block = 0  # the derivative filter's FFT block (0: summed directly), fixed by `margin`
         self.timings = timings if timings is not None else Timings()
 
@@ -176,52 +181,71 @@ class PieceCompensator:
         steps (``t_head``), not of its first chunk, so that any chunking filters
         with the same weights.
         """
-        dt = checked_period(self.source, t_head)
-        if first.dq is not None and first.ddq is not None:
-            return 0, 0
-        dt = dt or 1.0
-        self.half_width = self.options.derivatives.half_width(dt)
+        dt = checked_period(self.source, t_head) or 1.0
         self.step = dt
+        self.rows = first.q.shape[0]
+        mode_margin = 0
+        if self.model.sensor.mode is not None:
+            self.mode_width = MODE_FILTER.half_width(dt)
+            mode_margin = 2 * self.mode_width + 1
+        if first.dq is not None and first.ddq is not None:
+            return mode_margin, mode_margin
+        self.half_width = self.options.derivatives.half_width(dt)
         # a whole window on each side, and one sample more for the step into it: a centred fit needs half
         # a window each side and a causal one a whole window before, but next to a gap in the samples (and
         # at a log's ends) the fit is that of the whole window after (or before) the gap, which reaches that
         # far, the causal one's too; a long window's FFT blocks need one block more (`block_margin`)
-        margin = 2 * self.half_width + 1 + block_margin(2 * self.half_width + 1)
+        margin = max(2 * self.half_width + 1 + block_margin(2 * self.half_width + 1), mode_margin)
         self.block = block_length(2 * self.half_width + 1)
         return margin, margin
 
     def derive(self, piece: Piece):
-        """``(piece, dq, ddq, reading)``: the piece's velocities and accelerations (logged or estimated), and
-        its reading in the contract's sign (its own array, the caller's to change)."""
+        """``(piece, dq, ddq, reading, ring)``: the piece's velocities and accelerations (logged or estimated),
+        its reading in the contract's sign (its own array, the caller's to change), and with a mount mode what
+        reading it back through the mode adds to it (``(2ζ/ω) ṙ + r̈ / ω²``, else None)."""
         clock = time.perf_counter()
         lo, hi = piece.lo, piece.hi
+        q = piece.q[:self.rows]
         if piece.dq is not None and piece.ddq is not None:
             dq, ddq = piece.dq, piece.ddq
         elif len(piece.t) < 3:
-            dq = ddq = np.zeros((piece.q.shape[0], hi - lo))
+            dq = ddq = np.zeros((q.shape[0], hi - lo))
         else:
-            dq, ddq = savgol_derivatives(piece.t, piece.q, self.options.derivatives, self.half_width,
+            dq, ddq = savgol_derivatives(piece.t, q, self.options.derivatives, self.half_width,
                                          self.step, axis=-1, ends=piece.ends, origin=piece.origin,
                                          wanted=(lo, hi), compiled=self.options.compiled)
             dq, ddq = dq[:, lo:hi], ddq[:, lo:hi]
             if piece.dq is not None:
                 dq = piece.dq
         reading = piece.wrench
+        ring = None
+        mode = self.model.sensor.mode
+        if mode is not None and len(piece.t) >= 3:  # read back through the mount's mode: r + (2ζ/ω) ṙ + r̈ / ω²
+            filt = DerivativeOptions(MODE_FILTER.window_s, MODE_FILTER.order, self.options.derivatives.causal)
+            d1, d2 = savgol_derivatives(piece.t, piece.q[self.rows:], filt, self.mode_width, self.step, axis=-1,
+                                        ends=piece.ends, origin=piece.origin, wanted=(lo, hi),
+                                        compiled=self.options.compiled)
+            c1, c2 = mode.inverse
+            ring = c1 * d1[:, lo:hi] + c2 * d2[:, lo:hi]
         if self.model.sensor.sign != 1:
             reading *= float(self.model.sensor.sign)
+            if ring is not None:
+                ring *= float(self.model.sensor.sign)
         self.timings.derivatives += time.perf_counter() - clock
-        return piece, dq, ddq, reading
+        return piece, dq, ddq, reading, ring
 
-    def predict(self, piece: Piece, dq: np.ndarray, ddq: np.ndarray, reading: np.ndarray):
-        """Times, joints, velocities, reading, the two predictions and accelerations of the piece."""
+    def predict(self, piece: Piece, dq: np.ndarray, ddq: np.ndarray, reading: np.ndarray,
+                ring: np.ndarray | None = None):
+        """Times, joints, velocities, reading, the two predictions, accelerations and the mount mode's
+        correction (`derive`) of the piece."""
         clock = time.perf_counter()
-        q = piece.q[:, piece.lo:piece.hi]
+        q = piece.q[:self.rows, piece.lo:piece.hi]
         if "inertia" in self.options.stages or "bias" in self.options.stages:
             grav, iner = predict(self.model, q, dq, ddq, self.options)
         else:
             grav, iner = predict(self.model, q, None, None, self.options)
         self.timings.dynamics += time.perf_counter() - clock
-        return piece.t[piece.lo:piece.hi], q, dq, reading, grav, iner, ddq
+        return piece.t[piece.lo:piece.hi], q, dq, reading, grav, iner, ddq, ring
 
     def evaluate(self, piece: Piece):
         """`derive` then `predict`, in this thread."""
@@ -312,7 +336,12 @@ def _pieces_of(reader: Iterable[LogChunk], pieces: PieceCompensator, prefetch: b
         count += len(nxt)
     before, after = pieces.margin(first, np.concatenate([c.t for c in head])[:PERIOD_SAMPLES + 1])
     span = 0 if pieces.half_width is None else 2 * pieces.half_width + 2
-    cut = with_margins(split_chunks(itertools.chain(head, it), piece_rows), before, after, span, pieces.block)
+    chunks: Iterator[LogChunk] = split_chunks(itertools.chain(head, it), piece_rows)
+    if pieces.model.sensor.mode is not None:  # the reading carried with its context, as rows below the joints
+        chunks = (LogChunk(c.t, np.concatenate([c.q, c.wrench]), c.dq, c.ddq, c.wrench, c.first_row)
+                  for c in chunks)
+        span = max(span, 2 * (pieces.mode_width or 0) + 2)
+    cut = with_margins(chunks, before, after, span, pieces.block)
     if not prefetch:
         for piece in cut:
             yield pieces.evaluate(piece)

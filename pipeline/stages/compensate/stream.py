@@ -291,7 +291,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 first = next(chunks)
                 estimated, total = first.ddq is None, None
                 source = itertools.chain([first], chunks)
-            for t, q, dq, reading, grav, iner, ddq in compensated_pieces(source, pieces, prefetch=True,
+            for t, q, dq, reading, grav, iner, ddq, ring in compensated_pieces(source, pieces, prefetch=True,
                                                                     read_ahead=read_ahead,
                                                                     piece_rows=self.piece_rows):
                 clock = time.perf_counter()
@@ -300,7 +300,9 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 t_end = float(t[-1])
                 start = stats.count
                 stats.count += len(t)
-                saturation.add(t, reading)
+                saturation.add(t, reading)  # as the sensor gave it
+                if ring is not None:  # read back through the mount's mode
+                    reading += ring
                 residual = reading  # a new array (`PieceCompensator.predict`): subtracted from in place
                 parts = {"bias": bias[:, None], "gravity": grav, "inertia": iner}
                 subtract_stages(residual, bias, grav, iner, "bias" in stages, "gravity" in stages,
@@ -330,6 +332,10 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 else None
             if beyond is not None:
                 warnings.append(beyond)
+        if model.sensor.mode is not None:
+            mode = model.sensor.mode
+            notes.append(f"the reading is taken back through the mount's mode ({mode.frequency_hz:g} Hz, damping "
+                         f"{mode.damping:g}: the model's [sensor] mode)")
         offset_warning = None if offsets is None else offsets.warning(model)
         if offset_warning is not None:
             warnings.append(offset_warning)
