@@ -17,8 +17,12 @@ from ftcollide.stages.options import COMPILED_MIN_SAMPLES
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
 
-def test_the_backend_follows_the_log_s_length():
+def test_the_backend_follows_the_log_s_length_and_what_the_process_has_loaded(monkeypatch):
+    import numba  # noqa: F401  (loaded: compiled at any length)
+
     auto = CompensationOptions()
+    assert auto.for_log(10).backend == "auto"
+    monkeypatch.delitem(sys.modules, "numba")  # as in a fresh process
     assert auto.for_log(COMPILED_MIN_SAMPLES - 1).backend == "numpy"
     assert auto.for_log(COMPILED_MIN_SAMPLES).backend == "auto"
     assert auto.for_log(None).backend == "auto"  # a stream of unknown length: compiled

@@ -73,8 +73,9 @@ class CompensationOptions:
         derivatives: the Savitzky–Golay window, order and causality for missing ``dq``/``ddq``
             (a window or order left None is tuned on the log: `ftcollide.stages.tuning`).
         backend: ``"auto"``: compiled code (numba) where the model allows, but plain numpy for a log of fewer
-            than `COMPILED_MIN_SAMPLES` samples (loading numba costs more than such a log's samples);
-            ``"numba"``: compiled always; ``"numpy"``: never (numba is not loaded).
+            than `COMPILED_MIN_SAMPLES` samples in a process that has not loaded numba yet (loading it costs
+            more than such a log's samples; the two agree to 10⁻¹¹ N); ``"numba"``: compiled always;
+            ``"numpy"``: never (numba is not loaded).
         threads: threads for the compiled kernel.
     """
 
@@ -105,8 +106,12 @@ class CompensationOptions:
 
     def for_log(self, samples: int | None) -> CompensationOptions:
         """These options for a log of about ``samples`` samples (None: not known): ``"auto"`` becomes
-        ``"numpy"`` for a short one."""
-        if self.backend == "auto" and samples is not None and samples < COMPILED_MIN_SAMPLES:
+        ``"numpy"`` for a short one, unless this process has loaded numba already (then the compiled code
+        costs nothing more to start and is faster at any length)."""
+        import sys
+
+        if self.backend == "auto" and samples is not None and samples < COMPILED_MIN_SAMPLES \
+                and "numba" not in sys.modules:
             return replace(self, backend="numpy")
         return self
 
