@@ -116,6 +116,9 @@ def run_pipeline(
             result.warnings.extend(report["summary"].get("warnings", []))
         if options.residual and model.sensor.mode is None:
             _say_ringing(report, result, residual_path)
+        said = list(dict.fromkeys([*result.warnings, *report["summary"].get("warnings", [])]))
+        if said:  # the compensation's warnings too: the report is read after the run
+            report["summary"]["warnings"] = said
         if progress is not None:
             progress(result.samples, result.samples, "writing the report")
         kept = [residual_path] if options.residual else []
@@ -150,7 +153,6 @@ def _say_ringing(report: EventsDocument, result: CompensationResult, residual_pa
             f"{mode.frequency_hz:g}, damping = {mode.damping:g}}}) and it is taken out (docs/sensors.md, "
             "\"The mount's mode\")")
     result.warnings.append(said)
-    report["summary"].setdefault("warnings", []).append(said)
 
 
 def _record_delay(report: EventsDocument, result: CompensationResult) -> None:

@@ -155,3 +155,20 @@ def ur5e_mesh_log(root: Path) -> tuple[Path, Path]:
     pd.DataFrame(rec.columns).to_parquet(log)
     pd.DataFrame(rec.truth).to_csv(truth, index=False)
     return log, truth
+
+
+def pushes_in_motion(model: RobotModel, q: np.ndarray, count: int, first_s: float, every_s: float) -> list:
+    """``count`` pushes of 25-60 N for 0.3 s, one every ``every_s`` from ``first_s``, each on a link a push can
+    reach in the pose ``q`` (N, n) at 1 kHz puts it in then; ids c1, c2, …"""
+    import dataclasses
+
+    from ftcollide.sim.simulate import exposed_contacts
+
+    rng = np.random.default_rng(2)
+    pushes = []
+    for k in range(count):
+        start = first_s + every_s * k
+        found = exposed_contacts(model, q[int((start + 0.15) * 1000)], rng, 1, t0=start, spacing=0, duration=0.3,
+                                 magnitudes=(25.0, 60.0))
+        pushes += [dataclasses.replace(found[0], id=f"c{k + 1}")] if found else []
+    return pushes

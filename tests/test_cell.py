@@ -9,13 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import MODEL, random_states
-from simlog import write_log
+from simlog import pushes_in_motion, write_log
 
 from ftcollide.robot.cell import CellTerm, cell_basis, term_labels
 from ftcollide.robot.load import load_model
 from ftcollide.robot.model import frozen
 from ftcollide.robot.modelfile import model_to_dict
-from ftcollide.sim.simulate import Cable, SensorModel, exposed_contacts, fourier_excitation, simulate
+from ftcollide.sim.simulate import Cable, SensorModel, fourier_excitation, simulate
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 from ftcollide.stages.compensate.checks import PoseFit
 from ftcollide.stages.compensate.options import predict
@@ -94,13 +94,7 @@ def cabled_cell(tmp_path_factory):
     commission = write_log(tmp / "commission.parquet", rec.columns)
     t = np.arange(40_000) / 1000.0
     q, dq, ddq = joint_sines(model, t, seed=5, amplitude=0.5)
-    rng = np.random.default_rng(2)
-    pushes = []
-    for k in range(6):
-        start = 4.0 + 6.0 * k
-        found = exposed_contacts(model, q[int((start + 0.15) * 1000)], rng, 1, t0=start, spacing=0, duration=0.3,
-                                 magnitudes=(25.0, 60.0))
-        pushes += [dataclasses.replace(found[0], id=f"c{k + 1}")] if found else []
+    pushes = pushes_in_motion(model, q, 6, 4.0, 6.0)
     rec = simulate(model, t, q, dq, ddq, pushes, SENSOR, np.random.default_rng(3), cables=(CABLE,), with_dq=False)
     log = write_log(tmp / "pushes.parquet", rec.columns)
     truth = tmp / "truth.csv"

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import DEMO, MODEL
-from simlog import write_log
+from simlog import pushes_in_motion, write_log
 
 from ftcollide.errors import ModelError
 from ftcollide.robot.load import load_model
@@ -24,19 +24,13 @@ SENSOR = dict(bias=(2.0, -1.0, 8.0, 0.2, -0.1, 0.05), noise=(0.2,) * 3 + (0.02,)
 def ringing_cell(tmp_path_factory):
     """30 s of joint sines on an AUBO-i5 whose mount rings at 18 Hz (damping 0.05), 8 pushes of 25-60 N."""
     from ftcollide.sim.campaigns import joint_sines
-    from ftcollide.sim.simulate import SensorModel, exposed_contacts, simulate
+    from ftcollide.sim.simulate import SensorModel, simulate
 
     model = load_model(MODEL)
     tmp = tmp_path_factory.mktemp("mount")
     t = np.arange(30_000) / 1000.0
     q, dq, ddq = joint_sines(model, t, seed=5, amplitude=0.5)
-    rng = np.random.default_rng(2)
-    pushes = []
-    for k in range(8):
-        start = 2.0 + 3.4 * k
-        found = exposed_contacts(model, q[int((start + 0.15) * 1000)], rng, 1, t0=start, spacing=0, duration=0.3,
-                                 magnitudes=(25.0, 60.0))
-        pushes += [dataclasses.replace(found[0], id=f"c{k + 1}")] if found else []
+    pushes = pushes_in_motion(model, q, 8, 2.0, 3.4)
     rec = simulate(model, t, q, dq, ddq, pushes, SensorModel(**SENSOR, resonance_hz=18.0), np.random.default_rng(3),
                    with_dq=False)
     log = write_log(tmp / "pushes.parquet", rec.columns)
