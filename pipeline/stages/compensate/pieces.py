@@ -25,7 +25,8 @@ from .results import Timings
 
 PIECE_ROWS = 1 << 15  # samples a piece of a stream holds at most (chunks are read larger): bounded memory
 # the reading's derivatives, for a mount mode (`ftcollide.robot.mount`): a short fit, so that a contact's own
-# rise is followed (on a MuJoCo cell with an 18 Hz mode: median error 0.26 mm with it, 0.38 mm with 11 ms)
+# rise is followed (the 2-minute cabled MuJoCo cell, 18 Hz mode, read back offline: median error 0.26 mm with
+# this one, 0.38 mm with 11 ms, 0.25 mm with 51 ms of order 4)
 MODE_FILTER = DerivativeOptions(0.021, 3)
 
 
