@@ -252,13 +252,21 @@ class PoseFit:
 
     def add(self, q: np.ndarray, residual: np.ndarray, start: int = 0) -> None:
         """Fold in a piece (joints (n, N), residual (6, N)) whose first sample is the log's ``start``-th."""
-        pick = np.arange((-start) % POSE_STRIDE, residual.shape[1], POSE_STRIDE)
-        e = residual[:, pick]
-        inside = np.all(np.abs(e) < POSE_GATE[:, None], axis=0)
-        if not inside.any():
+        first = (-start) % POSE_STRIDE
+        e = residual[:, first::POSE_STRIDE]
+        inside = (np.abs(e) < POSE_GATE[:, None]).all(axis=0)
+        count = int(np.count_nonzero(inside))
+        if not count:
             return
-        e, qq = e[:, inside], q[:, pick[inside]]
-        phi = np.vstack([np.ones(qq.shape[1]), np.cos(qq), np.sin(qq)])
+        qq = q[:, first::POSE_STRIDE]
+        if count < inside.size:
+            e, qq = e[:, inside], qq[:, inside]
+        n = qq.shape[0]
+        phi = np.empty((2 * n + 1, count))  # the degree-1 cell basis: 1, cos q, sin q
+        phi[0] = 1.0
+        np.cos(qq, out=phi[1:n + 1])
+        np.sin(qq, out=phi[n + 1:])
+        e = np.ascontiguousarray(e)
         if not self.n:
             self.normal, self.rhs = np.zeros((phi.shape[0],) * 2), np.zeros((phi.shape[0], 6))
         self.normal += phi @ phi.T
