@@ -9,8 +9,8 @@ that best fits the events' tails (after each event's end, where the contact
 has let go and the mount rings on by itself).
 
 On a MuJoCo cell with an 18 Hz mode, damping 0.05 and ten pushes, this found
-18.07 Hz and 0.052, the peak 31 dB above its neighbourhood; on the rigid
-demo cell, no peak.
+18.01 Hz and 0.051, the peak 31.5 dB above its neighbourhood (18.16 Hz, 0.051
+on 30 pushes in 20 minutes); on the rigid demo cell, no peak.
 """
 
 from __future__ import annotations
@@ -38,9 +38,8 @@ class Ringing:
     events: int
 
     def mode(self) -> MountMode:
-        return MountMode(round(self.frequency_hz, 2), round(self.damping, 3),
-                         {"found_on": f"the residual's ringing after {self.events} events",
-                          "peak_db": round(self.excess_db, 1)})
+        """The mode to state in the model file, to the digits the spectrum and the tails can tell."""
+        return MountMode(round(self.frequency_hz, 2), round(self.damping, 3))
 
 
 def _spectrum(t: np.ndarray, f: np.ndarray, windows: list[tuple[float, float]]) -> tuple[np.ndarray, int]:

@@ -15,8 +15,8 @@ def predict(model: RobotModel, q, dq, ddq, options: CompensationOptions) -> tupl
 
     The gravity part holds the model's cell term too (`ftcollide.robot.cell`), when it has one.
     """
+    # "numpy" (a short log's in a fresh process): the kernel, and numba with it, is not loaded
     use_kernel = options.backend == "numba" or (options.backend == "auto" and kernels.supports(model))
-    # "numpy" (a short log's): the kernel is not loaded
     if use_kernel:
         grav, iner = kernels.base_wrench_joint_major(model, q, dq, ddq, threads=options.threads)
     else:
