@@ -160,12 +160,13 @@ def test_the_end_fits_agree_with_the_matrix_product():
 
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 30_000), st.integers(1, 20_000), st.sampled_from([(0.25, 3, False), (0.45, 5, False),
-                                                                       (0.3, 4, True)]), st.booleans())
-def test_long_windows_by_fft_blocks_give_the_same_bits_in_any_piece_and_match_the_direct_sum(lo, size, filt,
-                                                                                              compiled):
-    """A piece with its margins filters each of its samples as the whole log does (the blocks sit on the log's
-    sample index), and the FFT's outputs are the direct sums' to rounding: compiled, and in plain numpy."""
-    from ftcollide.stages.fftfir import FFT_MIN_TAPS, block_margin
+                                                                       (0.3, 4, True), (0.45, 2, False)]),
+       st.booleans(), st.sampled_from(["split", "fft"]))
+def test_long_windows_give_the_same_bits_in_any_piece_and_match_the_direct_sum(lo, size, filt, compiled, how):
+    """A piece with its margins filters each of its samples as the whole log does, whether its windows are cut
+    into teeth or summed by FFT blocks (which sit on the log's sample index), and the outputs are the direct
+    sums' to rounding: compiled, and in plain numpy."""
+    from ftcollide.stages import fftfir
 
     window, order, causal = filt
     dt = 1e-3
@@ -176,14 +177,33 @@ def test_long_windows_by_fft_blocks_give_the_same_bits_in_any_piece_and_match_th
     o = DerivativeOptions(window, order, causal)
     h = o.half_width(dt)
     W = 2 * h + 1
-    assert W >= FFT_MIN_TAPS
-    whole = savgol_derivatives(t, q, o, h, dt, axis=-1, origin=0, compiled=compiled)
-    direct = savgol_derivatives(t, q, o, h, dt, axis=-1, compiled=compiled)
+    assert W >= fftfir.FFT_MIN_TAPS
+    kept = fftfir.METHODS
+    try:
+        fftfir.METHODS = (how,)
+        assert fftfir.method(W, order) == how
+        whole = savgol_derivatives(t, q, o, h, dt, axis=-1, origin=0, compiled=compiled)
+        m = W + fftfir.block_margin(W, order)
+        a, b = max(lo - m, 0), min(lo + size + m, N)
+        piece = savgol_derivatives(t[a:b], q[:, a:b], o, h, dt, axis=-1, ends=(a == 0, b == N), origin=a,
+                                   wanted=(lo - a, min(lo + size, N) - a), compiled=compiled)
+        fftfir.METHODS = ("direct",)
+        direct = savgol_derivatives(t, q, o, h, dt, axis=-1, compiled=compiled)
+    finally:
+        fftfir.METHODS = kept
     hi = min(lo + size, N)
-    m = W + block_margin(W)
-    a, b = max(lo - m, 0), min(hi + m, N)
-    piece = savgol_derivatives(t[a:b], q[:, a:b], o, h, dt, axis=-1, ends=(a == 0, b == N), origin=a,
-                               wanted=(lo - a, hi - a), compiled=compiled)
     for p, w, d in zip(piece, whole, direct, strict=True):
         np.testing.assert_array_equal(p[:, lo - a:hi - a], w[:, lo:hi])
         assert np.abs(w - d).max() <= 1e-11 * np.abs(d).max()
+        assert not np.array_equal(w, d)  # summed another way than directly: other last bits
+
+
+def test_the_cheapest_way_is_taken_for_each_window():
+    """The cost model sends short windows to the direct sum, long low-order ones to teeth and long high-order
+    ones to FFT blocks, and a piece needs FFT margins only for the last."""
+    from ftcollide.stages.fftfir import block_margin, method
+
+    assert method(51, 3) == "direct"  # the default 50 ms at 1 kHz
+    assert method(451, 2) == "split" and block_margin(451, 2) == 0
+    assert method(451, 7) == "fft" and block_margin(451, 7) > 0
+    assert method(1801, 3) == "fft"  # 0.45 s at 4 kHz: the teeth grow with the window, the FFT does not

@@ -38,8 +38,9 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import legendre
 
-from .fftfir import FFT_MIN_TAPS, correlate_blocks, direct_sums  # noqa: F401  (FFT_MIN_TAPS: named above)
+from .fftfir import FFT_MIN_TAPS, correlate_blocks, direct_sums, method  # noqa: F401  (FFT_MIN_TAPS: named above)
 from .options import MAX_WINDOW_S, DerivativeOptions  # noqa: F401  (DerivativeOptions: the stage's own)
+from .splitfir import split_plan
 
 UNIFORM_TOLERANCE = 1e-3
 GAP_FACTOR = 5.0  # a step longer than this many nominal periods is a gap: no filter spans it
@@ -232,16 +233,21 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float, ends: 
     N = q.shape[1]
     dq = np.empty_like(q)
     ddq = np.empty_like(q)
+    how = method(W, order)
     if span is None or (span.origin is None and span.wanted == (0, N)):
-        sums.correlate_two(q, c1, c2, pos, dq, ddq)
+        lo, hi = 0, N
     else:
         lo, hi = span.wanted
         for d in (dq, ddq):  # the columns not wanted: never used, make any use loud
             d[:, :lo] = d[:, hi:] = np.nan
-        if span.origin is None:
-            sums.correlate_two_range(q, c1, c2, pos, dq, ddq, lo, hi)
-        else:
-            correlate_blocks(q, c1, c2, pos, dq, ddq, span.origin, lo, hi, compiled)
+    if how == "split":  # within the whole windows
+        plan = split_plan(W, order, pos, dt)
+        sums.correlate_split(q, plan.moments, plan.offsets, plan.w1, plan.w2, W, pos, plan.span, plan.tile, dq, ddq,
+                             max(lo, pos), min(hi, N - (W - 1 - pos)))
+    elif how == "fft" and span is not None and span.origin is not None:
+        correlate_blocks(q, c1, c2, pos, dq, ddq, span.origin, lo, hi, compiled)
+    else:
+        sums.correlate_two_range(q, c1, c2, pos, dq, ddq, max(lo, pos), min(hi, N - (W - 1 - pos)))
     # samples without a whole window at their position: the first (last) window, evaluated there
     for wanted, first, count in ((ends[0], 0, pos), (ends[1], N - W, W - 1 - pos)):
         if count == 0:

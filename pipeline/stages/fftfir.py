@@ -26,8 +26,24 @@ from types import ModuleType
 
 import numpy as np
 
-# shorter windows are summed directly: faster there (docs/measured.md, "The derivative filter by FFT")
+from .splitfir import split_cost
+
+# shorter windows are summed directly or cut into teeth: faster there (docs/measured.md, "The derivative
+# filter's long windows")
 FFT_MIN_TAPS = 201
+FFT_TAPS = 185  # an FFT block's cost per output, in taps of the direct sum (ibid.)
+METHODS = ("direct", "split", "fft")  # the ways a window may be summed (`method`): fewer to compare them
+
+
+def method(W: int, order: int) -> str:
+    """How a window of ``W`` taps of ``order`` is summed, the cheapest way: ``"direct"`` (`direct_sums`),
+    ``"split"`` (cut into teeth, `ftcollide.stages.splitfir`) or ``"fft"`` (blocks fixed on the log's sample
+    index). It depends on the window alone, so every piece of a log sums alike."""
+    costs = {"direct": float(W), "split": split_cost(W, order)[0], "fft": float(FFT_TAPS)}
+    if W < FFT_MIN_TAPS:
+        del costs["fft"]
+    allowed = [m for m in costs if m in METHODS] or ["direct"]
+    return min(allowed, key=costs.__getitem__)
 
 
 def direct_sums(compiled: bool = True) -> ModuleType:
@@ -46,15 +62,15 @@ def fft_length(W: int) -> int:
     return int(np.clip(1 << int(np.ceil(np.log2(16 * W))), 2048, 16384))
 
 
-def block_length(W: int) -> int:
-    """Outputs per block (0 where the direct sum is used)."""
-    return fft_length(W) - W + 1 if W >= FFT_MIN_TAPS else 0
+def block_length(W: int, order: int) -> int:
+    """Outputs per block (0 where the window is not summed by FFT)."""
+    return fft_length(W) - W + 1 if method(W, order) == "fft" else 0
 
 
-def block_margin(W: int) -> int:
+def block_margin(W: int, order: int) -> int:
     """Samples of context a piece needs on each side, beyond the window's own, for its outputs to come from
-    whole blocks (0 where the direct sum is used)."""
-    return fft_length(W) if W >= FFT_MIN_TAPS else 0
+    whole blocks (0 where the window is not summed by FFT)."""
+    return fft_length(W) if method(W, order) == "fft" else 0
 
 
 @lru_cache(maxsize=64)

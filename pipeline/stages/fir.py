@@ -33,16 +33,18 @@ def _contiguous(*arrays) -> bool:
                for a in arrays)
 
 
-def _emit_fir(builder: ir.IRBuilder, x, c1, c2, width, bases: list, stride: int) -> list:
-    """The tap loop: vector ``v`` of each filter sums ``c[j] · x[bases[v] + j · stride … + LANES]`` over j.
+def _emit_fir(builder: ir.IRBuilder, x, weights: list, width, bases: list, stride: int, offsets=None) -> list:
+    """The tap loop: vector ``v`` of each filter ``c`` of ``weights`` sums ``c[j] · x[bases[v] + j · stride …
+    + LANES]`` over j (``x[bases[v] + offsets[j] …]`` where ``offsets`` points to the taps' offsets).
 
-    Returns the ``2 · len(bases)`` sums (those of ``c1``, then those of ``c2``), each a vector of LANES.
+    Returns the ``len(weights) · len(bases)`` sums, filter by filter, each a vector of LANES.
     """
     i64 = ir.IntType(64)
     vec = ir.VectorType(ir.DoubleType(), LANES)
     vfma = vector_fma(builder.module, vec)
     zero = ir.Constant(vec, [0.0] * LANES)
     count = len(bases)
+    sums = len(weights) * count
 
     entry = builder.basic_block
     loop = builder.append_basic_block("fir.loop")
@@ -51,19 +53,18 @@ def _emit_fir(builder: ir.IRBuilder, x, c1, c2, width, bases: list, stride: int)
 
     builder.position_at_end(loop)
     j = builder.phi(i64)
-    acc = [builder.phi(vec) for _ in range(2 * count)]
+    acc = [builder.phi(vec) for _ in range(sums)]
     j.add_incoming(ir.Constant(i64, 0), entry)
     for a in acc:
         a.add_incoming(zero, entry)
-    w1 = splat(builder, builder.load(builder.gep(c1, [j])), vec)
-    w2 = splat(builder, builder.load(builder.gep(c2, [j])), vec)
-    step = builder.mul(j, ir.Constant(i64, stride))
-    new = [None] * (2 * count)
+    w = [splat(builder, builder.load(builder.gep(c, [j])), vec) for c in weights]
+    step = builder.mul(j, ir.Constant(i64, stride)) if offsets is None else builder.load(builder.gep(offsets, [j]))
+    new = [None] * sums
     for v, base in enumerate(bases):
         p = builder.gep(x, [builder.add(base, step)])
         xv = builder.load(builder.bitcast(p, vec.as_pointer()), align=8)
-        new[v] = builder.call(vfma, [w1, xv, acc[v]])
-        new[count + v] = builder.call(vfma, [w2, xv, acc[count + v]])
+        for f, wf in enumerate(w):
+            new[f * count + v] = builder.call(vfma, [wf, xv, acc[f * count + v]])
     j_next = builder.add(j, ir.Constant(i64, 1))
     body_end = builder.basic_block
     j.add_incoming(j_next, body_end)
@@ -72,7 +73,7 @@ def _emit_fir(builder: ir.IRBuilder, x, c1, c2, width, bases: list, stride: int)
     builder.cbranch(builder.icmp_signed("<", j_next, width), loop, done)
 
     builder.position_at_end(done)
-    final = [builder.phi(vec) for _ in range(2 * count)]
+    final = [builder.phi(vec) for _ in range(sums)]
     for f, n in zip(final, new, strict=True):
         f.add_incoming(zero, entry)
         f.add_incoming(n, body_end)
@@ -101,7 +102,53 @@ def _fir_tile(typingctx, row, base, c1, c2, out1, out2, at):
         base, at = args[1], args[6]
         i64 = ir.IntType(64)
         bases = [builder.add(base, ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
-        final = _emit_fir(builder, x, pc1, pc2, width, bases, 1)
+        final = _emit_fir(builder, x, [pc1, pc2], width, bases, 1)
+        for v in range(VECTORS):
+            place = builder.add(at, ir.Constant(i64, v * LANES))
+            _store(builder, po1, place, final[v])
+            _store(builder, po2, place, final[VECTORS + v])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _fir_tile_one(typingctx, row, base, c, out, at):
+    """`_fir_tile` with one filter: ``out[at + l] = Σ_j c[j] x[base + l + j]`` (an odd moment filter left over)."""
+    if not _contiguous(row, c, out):
+        return None
+    sig = types.void(row, base, c, out, at)
+
+    def codegen(context, builder, signature, args):
+        x, pc, po = _pointers(context, builder, signature, args, (0, 2, 3))
+        width = builder.extract_value(context.make_array(signature.args[2])(context, builder, args[2]).shape, 0)
+        base, at = args[1], args[4]
+        i64 = ir.IntType(64)
+        bases = [builder.add(base, ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
+        final = _emit_fir(builder, x, [pc], width, bases, 1)
+        for v in range(VECTORS):
+            _store(builder, po, builder.add(at, ir.Constant(i64, v * LANES)), final[v])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _sparse_tile(typingctx, row, base, offsets, c1, c2, out1, out2, at):
+    """``out1[at + l] = Σ_t c1[t] x[base + l + offsets[t]]`` (and ``out2`` with ``c2``) for the `TILE` lanes l:
+    `_fir_tile` with taps at any offsets (the second pass of `correlate_split`)."""
+    if not _contiguous(row, c1, c2, out1, out2) or not (isinstance(offsets, types.Array) and offsets.ndim == 1
+                                                        and offsets.layout == "C" and offsets.dtype == types.int64):
+        return None
+    sig = types.void(row, base, offsets, c1, c2, out1, out2, at)
+
+    def codegen(context, builder, signature, args):
+        x, poff, pc1, pc2, po1, po2 = _pointers(context, builder, signature, args, (0, 2, 3, 4, 5, 6))
+        width = builder.extract_value(context.make_array(signature.args[3])(context, builder, args[3]).shape, 0)
+        base, at = args[1], args[7]
+        i64 = ir.IntType(64)
+        bases = [builder.add(base, ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
+        final = _emit_fir(builder, x, [pc1, pc2], width, bases, 1, poff)
         for v in range(VECTORS):
             place = builder.add(at, ir.Constant(i64, v * LANES))
             _store(builder, po1, place, final[v])
@@ -122,7 +169,7 @@ def _fir_points(typingctx, x, b0, b1, b2, b3, c1, c2, out1, out2, at):
     def codegen(context, builder, signature, args):
         px, pc1, pc2, po1, po2 = _pointers(context, builder, signature, args, (0, 5, 6, 7, 8))
         width = builder.extract_value(context.make_array(signature.args[5])(context, builder, args[5]).shape, 0)
-        final = _emit_fir(builder, px, pc1, pc2, width, list(args[1:5]), LANES)
+        final = _emit_fir(builder, px, [pc1, pc2], width, list(args[1:5]), LANES)
         i64 = ir.IntType(64)
         for v in range(4):
             place = builder.mul(builder.add(args[9], ir.Constant(i64, v)), ir.Constant(i64, LANES))
@@ -231,3 +278,75 @@ def weigh_windows(x, m, out, first):  # pragma: no cover - compiled
             for j in range(W):
                 a = fma(m[c, j], x[k, j], a)
             out[k, first + c] = a
+
+
+@njit(cache=True, nogil=True)
+def correlate_split(q, moments, offsets, w1, w2, W, pos, span, tile, d1, d2, first, stop):  # pragma: no cover
+    """``d1[k, i] = Σ_j c1[j] q[k, i − pos + j]`` (``d2`` with ``c2``) for ``first ≤ i < stop``, the window
+    cut into teeth (`ftcollide.stages.splitfir`): ``moments`` are the first pass's filters, ``offsets``,
+    ``w1`` and ``w2`` the second pass's taps and their weights.
+
+    The outputs go ``tile`` at a time. For each tile a buffer holds each
+    moment filter over the samples the tile's windows reach (``span`` of
+    them, one filter after the other), then the samples themselves (the
+    tile's outputs + W − 1, for the taps left over after the teeth). Every
+    sum runs over its taps in their order with fused multiply-adds, whichever
+    lane, tile or piece computes it: the same bits for any chunking.
+    """
+    n = q.shape[0]
+    nm, M = moments.shape
+    count = stop - first
+    if count <= 0:
+        return
+    width = offsets.shape[0]
+    z = np.zeros(nm * span + tile + W)
+    for k in range(n):
+        row = q[k]
+        o1 = d1[k]
+        o2 = d2[k]
+        for i0 in range(first, stop, tile):
+            cnt = min(tile, stop - i0)
+            s_lo = i0 - pos
+            ns = cnt + span - tile  # first-pass outputs the tile needs
+            for m in range(0, nm, 2):  # two moments at a time, an odd one left on its own
+                za = z[m * span:(m + 1) * span]
+                pair = m + 1 < nm
+                zb = z[(m + 1) * span:(m + 2) * span] if pair else za
+                if ns >= TILE:
+                    i = 0
+                    while i < ns:
+                        at = min(i, ns - TILE)
+                        if pair:
+                            _fir_tile(row, s_lo + at, moments[m], moments[m + 1], za, zb, at)
+                        else:
+                            _fir_tile_one(row, s_lo + at, moments[m], za, at)
+                        i = at + TILE
+                else:
+                    for i in range(ns):
+                        a = 0.0
+                        b = 0.0
+                        for j in range(M):
+                            v = row[s_lo + i + j]
+                            a = fma(moments[m, j], v, a)
+                            if pair:
+                                b = fma(moments[m + 1, j], v, b)
+                        za[i] = a
+                        if pair:
+                            zb[i] = b
+            z[nm * span:nm * span + cnt + W - 1] = row[s_lo:s_lo + cnt + W - 1]
+            if cnt >= TILE:
+                i = 0
+                while i < cnt:
+                    at = min(i, cnt - TILE)
+                    _sparse_tile(z, at, offsets, w1, w2, o1, o2, i0 + at)
+                    i = at + TILE
+            else:
+                for i in range(cnt):
+                    a = 0.0
+                    b = 0.0
+                    for t in range(width):
+                        v = z[offsets[t] + i]
+                        a = fma(w1[t], v, a)
+                        b = fma(w2[t], v, b)
+                    o1[i0 + i] = a
+                    o2[i0 + i] = b

@@ -52,3 +52,29 @@ def correlate_at(q, c1, c2, pos, points) -> tuple[np.ndarray, np.ndarray]:
     F (the tuning tries several orders of each length); not BLAS, so the bits do not depend on its threads."""
     windows = q[:, points[:, None] - pos + np.arange(c1.shape[1])]  # (n, P, W)
     return np.einsum("kpw,fw->fkp", windows, c1), np.einsum("kpw,fw->fkp", windows, c2)
+
+
+def correlate_split(q, moments, offsets, w1, w2, W, pos, span, tile, d1, d2, first, stop) -> None:
+    """`ftcollide.stages.fir.correlate_split`: a window cut into teeth (`ftcollide.stages.splitfir`), both passes
+    summed over their taps in order, ``tile`` outputs at a time."""
+    n = q.shape[0]
+    rows, M = moments.shape
+    for i0 in range(first, stop, tile):
+        count = min(tile, stop - i0)
+        s_lo = i0 - pos
+        needed = count + span - tile  # first-pass outputs the tile needs
+        z = np.zeros((n, rows * span + tile + W))
+        for m in range(rows):
+            acc = np.zeros((n, needed))
+            for j in range(M):
+                acc += moments[m, j] * q[:, s_lo + j:s_lo + j + needed]
+            z[:, m * span:m * span + needed] = acc
+        z[:, rows * span:rows * span + count + W - 1] = q[:, s_lo:s_lo + count + W - 1]
+        a = np.zeros((n, count))
+        b = np.zeros_like(a)
+        for t in range(offsets.shape[0]):
+            x = z[:, offsets[t]:offsets[t] + count]
+            a += w1[t] * x
+            b += w2[t] * x
+        d1[:, i0:i0 + count] = a
+        d2[:, i0:i0 + count] = b

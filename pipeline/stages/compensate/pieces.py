@@ -196,8 +196,10 @@ class PieceCompensator:
         # a window each side and a causal one a whole window before, but next to a gap in the samples (and
         # at a log's ends) the fit is that of the whole window after (or before) the gap, which reaches that
         # far, the causal one's too; a long window's FFT blocks need one block more (`block_margin`)
-        margin = max(2 * self.half_width + 1 + block_margin(2 * self.half_width + 1), mode_margin)
-        self.block = block_length(2 * self.half_width + 1)
+        W, order = 2 * self.half_width + 1, self.options.derivatives.order
+        assert order is not None, "a tuned filter"
+        margin = max(W + block_margin(W, order), mode_margin)
+        self.block = block_length(W, order)
         return margin, margin
 
     def derive(self, piece: Piece):
