@@ -67,8 +67,8 @@ class SplitPlan:
     offsets: np.ndarray
     w1: np.ndarray
     w2: np.ndarray
-    span: int  # first-pass outputs a tile of `TILE_OUTPUTS` needs
-    tile: int = TILE_OUTPUTS
+    span: int  # first-pass outputs a tile needs
+    tile: int  # outputs computed together
 
 
 def _fit_polynomial(W: int, order: int, deriv: int, pos: int, dt: float) -> np.ndarray:
@@ -114,4 +114,4 @@ def split_plan(W: int, order: int, pos: int, dt: float, M: int | None = None) ->
                                                             (w2, float))]
     for array in arrays:
         array.setflags(write=False)
-    return SplitPlan(W, pos, arrays[0], arrays[1], arrays[2], arrays[3], span)
+    return SplitPlan(W, pos, arrays[0], arrays[1], arrays[2], arrays[3], span, TILE_OUTPUTS)
