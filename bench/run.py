@@ -247,19 +247,15 @@ if {retain}:
     retain_freed_memory()
 m, log, tmp = load_model({model!r}), {log!r}, Path({tmp!r})
 settings = {settings!r}
-if {pkg!r} == "ftcollide":
-    from {pkg}.stages.fftfir import FFT_MIN_TAPS
 lean = "stage_columns" in inspect.signature(compensate_log).parameters  # older versions wrote every stage
 
 
 def options(fixed):
-    if fixed == "direct":  # the default filter, its long windows summed directly as before the FFT blocks
+    if {pkg!r} == "ftcollide":  # the ways a window may be summed: all of them, or those a setting names
         import {pkg}.stages.fftfir as fftfir
-        fftfir.FFT_MIN_TAPS = 10**9
+        fftfir.METHODS = {{"direct": ("direct",), "fft": ("direct", "fft")}}.get(fixed, ("direct", "split", "fft"))
+    if fixed in ("direct", "fft"):  # the default filter, its long windows summed directly, or by FFT blocks
         return CompensationOptions()
-    if {pkg!r} == "ftcollide":
-        import {pkg}.stages.fftfir as fftfir
-        fftfir.FFT_MIN_TAPS = FFT_MIN_TAPS
     if not fixed:
         return CompensationOptions()
     from {pkg}.stages.derivatives import DerivativeOptions
@@ -558,6 +554,7 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
     q, dq, ddq = states(50_000)
     pin_rate = pinocchio_loop_rate(q, dq, ddq, 50_000)
     settings = [("default (filter tuned on the log)", False, False), ("filter fixed at 50 ms / 3", True, False),
+                ("default, long windows by FFT blocks", "fft", False),
                 ("default, long windows summed directly", "direct", False)]
     runs: dict[str, list[dict]] = {}
     for _ in range(2):
@@ -571,7 +568,8 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
         print(f"  {label:<36} {r / 1e6:5.2f} M samples/s, {r / pin_rate:5.1f}x the Pinocchio per-sample loop "
               f"({pin_rate / 1e6:.3f} M samples/s, this process)")
     print(f"  the default runs at {rates[settings[0][0]] / rates[settings[1][0]]:.0%} of the fixed filter's rate, "
-          f"{rates[settings[0][0]] / rates[settings[2][0]]:.2f}x the rate with its long windows summed directly")
+          f"{rates[settings[0][0]] / rates[settings[2][0]]:.2f}x the rate with its long windows by FFT blocks, "
+          f"{rates[settings[0][0]] / rates[settings[3][0]]:.2f}x summed directly")
     small = tmp / "small.parquet"
     synthetic_log(small, 2000, speed=0.15)
     exe = Path(sys.executable).with_name("collide")
@@ -668,6 +666,58 @@ def bench_recorder_stamps(quick: bool) -> None:
                   f"{1e3 * e['median']:.2f} / {1e3 * e['p95']:.2f} / {1e3 * e['max']:.2f} mm")
 
 
+def _filter_ways(q: np.ndarray, W: int, order: int, pos: int, first: int, stop: int) -> dict:
+    """The three ways to sum one window over ``q``'s outputs ``first … stop − 1``, each ``fn(dq, ddq)``."""
+    from ftcollide.stages import fftfir, fir
+    from ftcollide.stages.derivatives import savgol_weights
+    from ftcollide.stages.splitfir import split_plan
+
+    c1, c2 = savgol_weights(W, order, 1, pos, 1e-3), savgol_weights(W, order, 2, pos, 1e-3)
+    plan = split_plan(W, order, pos, 1e-3)
+    return {"direct": lambda a, b: fir.correlate_two_range(q, c1, c2, pos, a, b, first, stop),
+            "teeth": lambda a, b: fir.correlate_split(q, plan.moments, plan.offsets, plan.w1, plan.w2, W, pos,
+                                                      plan.span, plan.tile, a, b, first, stop),
+            "FFT": lambda a, b: fftfir.correlate_blocks(q, c1, c2, pos, a, b, 0, first, stop)}
+
+
+def bench_filter_ways(quick: bool) -> None:
+    """The derivative filter's three ways to sum a window (direct, cut into teeth, FFT blocks): rate and
+    rounding against a long-double direct sum, and the way the cost model picks."""
+    from ftcollide.stages import fftfir
+    from ftcollide.stages.derivatives import savgol_weights
+
+    N = 100_000 if quick else 400_000
+    print(f"\n## The derivative filter's ways to sum a window: six rows of {N:,} samples of 19-bit encoder positions, "
+          "one core, best of 3; error: largest |output - long-double direct sum| over the output's rms, "
+          "velocity / acceleration")
+    t = np.arange(N) / 1000
+    w = 0.15 * np.array([0.7, 1.1, 0.9, 1.7, 2.1, 2.9])
+    step = 2 * np.pi / 2**19
+    q = np.ascontiguousarray(np.round(0.8 * np.sin(np.outer(w, t)) / step) * step)
+    print("  taps  order   direct: M samples/s, error       teeth: M samples/s, error       FFT blocks: M samples/s, "
+          "error       picked")
+    for W, order in [(51, 3), (101, 3), (201, 3), (301, 2), (451, 2), (451, 3), (451, 5), (451, 7), (901, 3)]:
+        pos = (W - 1) // 2
+        c1, c2 = savgol_weights(W, order, 1, pos, 1e-3), savgol_weights(W, order, 2, pos, 1e-3)
+        first, stop = pos + 20_000, N - 20_000  # whole FFT blocks on both sides
+        idx = np.arange(first, stop, 101)
+        windows = q.astype(np.longdouble)[:, idx[:, None] - pos + np.arange(W)]
+        refs = [(windows * c.astype(np.longdouble)).sum(-1) for c in (c1, c2)]
+        ways = _filter_ways(q, W, order, pos, first, stop)
+        cells = []
+        for way, fn in ways.items():
+            if way == "FFT" and W < fftfir.FFT_MIN_TAPS:  # shorter windows than its blocks are made for
+                cells.append("—")
+                continue
+            d1, d2 = np.zeros_like(q), np.zeros_like(q)
+            rate = best_rate(lambda: fn(d1, d2), stop - first)  # noqa: B023
+            errs = [float(np.abs(d[:, idx] - r).max() / np.sqrt(np.mean(r.astype(float) ** 2)))
+                    for d, r in zip((d1, d2), refs, strict=True)]
+            cells.append(f"{rate / 1e6:6.1f}, {errs[0]:.0e} / {errs[1]:.0e}")
+        how = {"direct": "direct", "split": "teeth", "fft": "FFT"}[fftfir.method(W, order)]
+        print(f"  {W:4d}  {order:5d}   {cells[0]:<28} {cells[1]:<31} {cells[2]:<34} {how}")
+
+
 def bench_derivatives(model) -> None:
     print("\n## Derivative window: accuracy vs noise (1 kHz, 19-bit encoder quantization, AUBO-i5 sines)")
     t = np.arange(20_000) / 1000.0
@@ -710,6 +760,7 @@ def main() -> None:
         tmp = Path(d)
         bench_kernels(model, N)
         bench_end_to_end(model, N, tmp)
+        bench_filter_ways(args.quick)
         bench_realistic_compensate(args.quick, tmp)
         bench_memory(200_000 if args.quick else 10_000_000, tmp)
     with tempfile.TemporaryDirectory() as d:
