@@ -23,10 +23,10 @@ the fit, growing with window length; encoder noise is amplified by roughly
 ``1/window`` for ``dq`` and ``1/window²`` for ``ddq``. Which window and
 order suit a log is measured on the log itself (`ftcollide.stages.tuning`).
 
-Windows of `FFT_MIN_TAPS` samples or more are filtered by FFT in blocks fixed
-on the log's sample index when the caller gives it (``origin``), the direct
-sum otherwise (`ftcollide.stages.fftfir`): the same bits for any chunking
-either way. ``compiled=False`` sums in plain numpy (`ftcollide.stages.fir_numpy`), without loading numba:
+Long windows are cut into teeth (`ftcollide.stages.splitfir`) or, long and of
+high order, filtered by FFT in blocks fixed on the log's sample index when the
+caller gives it (``origin``; `ftcollide.stages.fftfir`), whichever costs less
+(`ftcollide.stages.fftfir.method`): the same bits for any chunking each way. ``compiled=False`` sums in plain numpy (`ftcollide.stages.fir_numpy`), without loading numba:
 the same bits for any chunking too, other last bits than the compiled sums.
 """
 

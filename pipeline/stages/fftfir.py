@@ -1,9 +1,12 @@
-"""The derivative filter's long windows by FFT, in blocks fixed on the log's sample index.
+"""The derivative filter's long windows by FFT, in blocks fixed on the log's sample index; and which way
+each window is summed (`method`).
 
 A tuned Savitzky–Golay window can be long (0.45 s at 1 kHz: 451 taps), and the
-direct sum (`ftcollide.stages.fir`) costs its length per sample. Here a block
-of ``B`` consecutive outputs is one FFT convolution of length ``L = B + W − 1``
-(overlap-save): its cost per sample grows with ``log L``, not with ``W``.
+direct sum (`ftcollide.stages.fir`) costs its length per sample. Cut into
+teeth (`ftcollide.stages.splitfir`) it costs about its square root times the
+order; here a block of ``B`` consecutive outputs is one FFT convolution of
+length ``L = B + W − 1`` (overlap-save), whose cost per sample grows with
+``log L`` alone: the cheapest for long windows of high order.
 
 What keeps compensation bit-identical for any chunking: block ``k`` always
 holds the log's samples ``k·B … k·B + B − 1`` and is transformed from exactly
@@ -31,7 +34,7 @@ from .splitfir import split_cost
 # shorter windows are summed directly or cut into teeth: faster there (docs/measured.md, "The derivative
 # filter's long windows")
 FFT_MIN_TAPS = 201
-FFT_TAPS = 185  # an FFT block's cost per output, in taps of the direct sum (ibid.)
+FFT_TAPS = 205  # an FFT block's cost per output, in taps of the direct sum (ibid.: 209 measured at 451 taps)
 METHODS = ("direct", "split", "fft")  # the ways a window may be summed (`method`): fewer to compare them
 
 
