@@ -26,8 +26,10 @@ order suit a log is measured on the log itself (`ftcollide.stages.tuning`).
 Long windows are cut into teeth (`ftcollide.stages.splitfir`) or, long and of
 high order, filtered by FFT in blocks fixed on the log's sample index when the
 caller gives it (``origin``; `ftcollide.stages.fftfir`), whichever costs less
-(`ftcollide.stages.fftfir.method`): the same bits for any chunking each way. ``compiled=False`` sums in plain numpy (`ftcollide.stages.fir_numpy`), without loading numba:
-the same bits for any chunking too, other last bits than the compiled sums.
+(`ftcollide.stages.fftfir.method`): the same bits for any chunking each way.
+``compiled=False`` sums in plain numpy (`ftcollide.stages.fir_numpy`), without
+loading numba: the same bits for any chunking too, other last bits than the
+compiled sums.
 """
 
 from __future__ import annotations
