@@ -207,3 +207,44 @@ def test_the_cheapest_way_is_taken_for_each_window():
     assert method(451, 2) == "split" and block_margin(451, 2) == 0
     assert method(451, 7) == "fft" and block_margin(451, 7) > 0
     assert method(1801, 3) == "fft"  # 0.45 s at 4 kHz: the teeth grow with the window, the FFT does not
+
+
+@pytest.mark.parametrize("W, order, causal, M", [(21, 3, False, 4), (41, 2, True, 6), (101, 4, False, 10),
+                                                 (451, 2, False, None), (451, 7, True, None)])
+def test_windows_cut_into_teeth_sum_as_the_direct_sum_and_the_same_bits_for_any_range(W, order, causal, M):
+    """Both passes of a window cut into teeth round no worse than the direct sum does (against a long-double
+    sum; compiled and numpy), and any range of outputs has the bits the whole range has: ranges shorter than
+    a vector's tile, and first passes shorter than one (short teeth), go by the scalar loops, which round
+    alike."""
+    from ftcollide.stages import fir, fir_numpy
+    from ftcollide.stages.derivatives import savgol_weights
+    from ftcollide.stages.splitfir import split_plan
+
+    dt, N = 1e-3, 30_000
+    rng = np.random.default_rng(W + order)
+    t = np.arange(N) * dt
+    q = np.ascontiguousarray(np.stack([np.sin((k + 1) * 0.7 * t) + 1.5 + 1e-5 * rng.standard_normal(N)
+                                       for k in range(3)]))
+    pos = W - 1 if causal else W // 2
+    plan = split_plan(W, order, pos, dt, M)
+    args = (plan.moments, plan.offsets, plan.w1, plan.w2, W, pos, plan.span, plan.tile)
+    first, stop = pos, N - (W - 1 - pos)
+    c1, c2 = savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt)
+    direct = [np.zeros_like(q), np.zeros_like(q)]
+    fir.correlate_two_range(q, c1, c2, pos, *direct, first, stop)
+    at = np.arange(first, stop, 37)
+    windows = q.astype(np.longdouble)[:, at[:, None] - pos + np.arange(W)]
+    exact = [(windows * c.astype(np.longdouble)).sum(-1) for c in (c1, c2)]
+    rounding = [float(np.abs(d[:, at] - e).max()) for d, e in zip(direct, exact, strict=True)]
+    for sums in (fir, fir_numpy):
+        whole = [np.zeros_like(q), np.zeros_like(q)]
+        sums.correlate_split(q, *args, *whole, first, stop)
+        for w, e, r in zip(whole, exact, rounding, strict=True):
+            assert float(np.abs(w[:, at] - e).max()) <= 4 * r
+        for lo, size in ((first, 1), (first + 7, 5), (stop - 3, 3), (12_345, 31), (12_345, 33), (9_000, 9_000)):
+            part = [np.full_like(q, np.nan), np.full_like(q, np.nan)]
+            hi = min(lo + size, stop)
+            sums.correlate_split(q, *args, *part, lo, hi)
+            for p, w in zip(part, whole, strict=True):
+                np.testing.assert_array_equal(p[:, lo:hi], w[:, lo:hi])
+                assert np.isnan(p[:, :lo]).all() and np.isnan(p[:, hi:]).all()
