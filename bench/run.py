@@ -552,22 +552,26 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
     log = tmp / "realistic.parquet"
     synthetic_log(log, N, speed=0.15)
     q, dq, ddq = states(50_000)
-    pin_rate = pinocchio_loop_rate(q, dq, ddq, 50_000)
     settings = [("default (filter tuned on the log)", False, False), ("filter fixed at 50 ms / 3", True, False),
                 ("default, long windows by FFT blocks", "fft", False),
                 ("default, long windows summed directly", "direct", False)]
     runs: dict[str, list[dict]] = {}
-    for _ in range(2):
+    pin_rates = []
+    for _ in range(1 if quick else 3):  # rounds, the Pinocchio loop in each: this machine's speed drifts
+        pin_rates.append(pinocchio_loop_rate(q, dq, ddq, 50_000))
         for label, rows in _e2e_child(ROOT, True, log, tmp, settings, reps=1).items():
             runs.setdefault(label, []).extend(rows)
+    pin_rate = float(np.median(pin_rates))
     chosen = runs[settings[0][0]][0]["filter"] or {}
     print(f"  the tuned filter: {chosen.get('window_s', float('nan')):.2f} s, order {chosen.get('order')} "
           f"({2 * round(chosen.get('window_s', 0) * 500) + 1} taps)")
     rates = {label: N / float(np.median([r["wall"] for r in rows])) for label, rows in runs.items()}
     for label, r in rates.items():
         print(f"  {label:<36} {r / 1e6:5.2f} M samples/s, {r / pin_rate:5.1f}x the Pinocchio per-sample loop "
-              f"({pin_rate / 1e6:.3f} M samples/s, this process)")
-    print(f"  the default runs at {rates[settings[0][0]] / rates[settings[1][0]]:.0%} of the fixed filter's rate, "
+              f"({pin_rate / 1e6:.3f} M samples/s, this process, median of its rounds)")
+    each = [f"{f['wall'] / d['wall']:.0%}" for d, f in zip(runs[settings[0][0]], runs[settings[1][0]], strict=True)]
+    print(f"  the default runs at {rates[settings[0][0]] / rates[settings[1][0]]:.0%} of the fixed filter's rate "
+          f"(round by round {', '.join(each)}), "
           f"{rates[settings[0][0]] / rates[settings[2][0]]:.2f}x the rate with its long windows by FFT blocks, "
           f"{rates[settings[0][0]] / rates[settings[3][0]]:.2f}x summed directly")
     small = tmp / "small.parquet"
