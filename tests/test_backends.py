@@ -30,29 +30,33 @@ def test_the_backend_follows_the_log_s_length_and_what_the_process_has_loaded(mo
     assert not CompensationOptions(backend="numpy").compiled
 
 
-@pytest.mark.parametrize("kind", ["parquet", "csv"])
+@pytest.mark.parametrize("kind", ["parquet", "csv", "mcap"])
 def test_a_short_log_is_compensated_without_loading_numba_or_scipy(tmp_path, kind):
+    """A short log's compensation imports neither numba nor scipy (an MCAP recording's joints are put on the
+    wrench's stamps by the numpy spline)."""
     table = pq.read_table(DEMO).slice(0, 3000)
     log = tmp_path / f"log.{kind}"
     if kind == "parquet":
         pq.write_table(table, log)
-    else:
+    elif kind == "csv":
         import pyarrow.csv as pacsv
 
         pacsv.write_csv(table, log)
+    else:
+        log = DEMO.with_suffix(".mcap")
     code = ("import sys; from ftcollide.robot.load import load_model; "
             "from ftcollide.stages.compensate import compensate_log; "
             f"compensate_log({str(log)!r}, load_model({str(MODEL)!r}), out={str(tmp_path / 'r.parquet')!r}); "
             "print(sorted(m for m in ('numba', 'llvmlite', 'scipy') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
-    assert pq.read_metadata(tmp_path / "r.parquet").num_rows == 3000
+    assert pq.read_metadata(tmp_path / "r.parquet").num_rows == (3000 if kind != "mcap" else 9997)
 
 
 def test_numpy_and_compiled_compensation_agree_on_the_same_log(model, tmp_path):
     """The filter's sums round differently (no fused multiply-add in numpy); nothing else differs."""
     pq.write_table(pq.read_table(DEMO).slice(0, 6000), tmp_path / "log.parquet")
-    fixed = DerivativeOptions(0.3, 5)  # 301 taps: the FFT blocks too, by numpy's transform and by scipy's
+    fixed = DerivativeOptions(0.3, 7)  # 301 taps of order 7: the FFT blocks too, by numpy's transform and scipy's
     runs = {b: compensate_log(tmp_path / "log.parquet", model, CompensationOptions(derivatives=fixed, backend=b),
                               keep=True) for b in ("numpy", "numba")}
     a, b = runs["numpy"], runs["numba"]

@@ -10,6 +10,7 @@ the file, the row (CSV: its line number) and what was expected.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -551,12 +552,13 @@ class SplitStream:
         pass
 
     def __iter__(self):
-        from .mcap import OVERLAP_KNOTS, Aligner
+        from .mcap import COMPILED_MIN_BYTES, OVERLAP_KNOTS, Aligner
 
         cm, n = self.cm, self.model.n_coordinates
         jt, wm = cm.t, self.wm
         jit = _table_chunks(self.joints, [jt, *cm.q, *(cm.dq or [])], self.rows, jt)
-        aligner = Aligner(n, self.gap_factor)
+        small = os.path.getsize(self.joints) + os.path.getsize(self.wrench) < COMPILED_MIN_BYTES
+        aligner = Aligner(n, self.gap_factor, plain=small)  # small files: the splines in numpy, no scipy to load
         counts = [0, 0]
         joints_left = True
         no_wrench = (np.zeros(0), [np.zeros((0, 6))])

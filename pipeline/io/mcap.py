@@ -38,6 +38,7 @@ from .mcap_records import (
 from .retime import STEP as RETIME_STEP
 from .retime import WINDOW as RETIME_WINDOW
 from .retime import Retimer
+from .spline import cubic_spline
 
 
 @dataclass
@@ -210,11 +211,13 @@ class Aligner:
 
     A window's spline reaches `OVERLAP_KNOTS` joint samples beyond the wrench samples it
     serves on both sides, where the end conditions' influence has decayed (by about
-    0.27 per knot) below round-off: the whole-stretch spline's values, to rounding.
+    0.27 per knot) below round-off: the whole-stretch spline's values, to rounding. ``plain``: the
+    splines in numpy (`ftcollide.io.spline`), for a small file, without importing scipy's.
     """
 
-    def __init__(self, n: int, gap_factor: float) -> None:
+    def __init__(self, n: int, gap_factor: float, plain: bool = False) -> None:
         self.gap_factor = gap_factor
+        self.plain = plain
         self.tj = np.zeros(0)
         self.qj = np.zeros((0, n))
         self.vj: np.ndarray | None = None
@@ -247,8 +250,6 @@ class Aligner:
     def emit(self, final: bool):
         """Aligned ``(t, q (n, N), dq or None, wrench (6, N), stamps_ns or None)`` for the wrench samples that
         can be served now (``stamps_ns``: their stamps in integer ns, when the recording gave them)."""
-        from scipy.interpolate import CubicSpline
-
         if self.tj.size < 2 or self.tw.size == 0:
             if final:
                 self.dropped += self.tw.size
@@ -287,9 +288,9 @@ class Aligner:
             first_knot = int(np.searchsorted(self.tj, tw[seg][0]))
             last_knot = int(np.searchsorted(self.tj, tw[seg][-1]))
             a, b = max(lo, first_knot - OVERLAP_KNOTS), min(hi, last_knot + OVERLAP_KNOTS + 1)
-            q[seg] = CubicSpline(self.tj[a:b], self.qj[a:b], axis=0)(tw[seg])
+            q[seg] = cubic_spline(self.tj[a:b], self.qj[a:b], tw[seg], self.plain)
             if dq is not None and self.vj is not None:
-                dq[seg] = CubicSpline(self.tj[a:b], self.vj[a:b], axis=0)(tw[seg])
+                dq[seg] = cubic_spline(self.tj[a:b], self.vj[a:b], tw[seg], self.plain)
         self.dropped += int((~keep).sum())
         self.tw, self.ww = self.tw[m:], self.ww[m:]
         if self.nw is not None:
@@ -344,7 +345,8 @@ class AlignedStream:
     def __iter__(self):
         joints = Ordered(self.source, self.joint_topic, self.strict)
         wrench = Ordered(self.source, self.wrench_topic, self.strict)
-        aligner = Aligner(self.model.n_coordinates, self.gap_factor)
+        # a small recording's splines in numpy (as its records are framed in Python): no scipy to import
+        aligner = Aligner(self.model.n_coordinates, self.gap_factor, plain=not getattr(self, "compiled", True))
         retime_j, retime_w = Retimer(), Retimer()
         wrench_times: list[np.ndarray] = []
         pending = []

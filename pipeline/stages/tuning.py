@@ -154,21 +154,22 @@ def _candidates(options: DerivativeOptions, dt: float, n_samples: int) -> list[D
 
 
 def _resampled(t: np.ndarray, q: np.ndarray, dt: float, points: np.ndarray, reach: int,
-               causal: bool) -> tuple[np.ndarray, np.ndarray] | None:
+               causal: bool, plain: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
     """For a stretch whose steps stray from ``dt`` (messages lost, stamps re-timed or jittered): around each
     point, ``reach`` positions every ``dt`` up to it (causal) or about it, the joint positions there from a
     cubic spline through the samples, laid end to end; and each point's place in that array. The filters'
-    uniform weights then hold at every point. None for a stretch on its nominal period."""
+    uniform weights then hold at every point. None for a stretch on its nominal period. ``plain``: the
+    spline in numpy (`ftcollide.io.spline`: a short log's, without importing scipy's)."""
     from .derivatives import UNIFORM_TOLERANCE
 
     if np.all(np.abs(np.diff(t) - dt) <= UNIFORM_TOLERANCE * dt):
         return None
-    from scipy.interpolate import CubicSpline
+    from ..io.spline import cubic_spline
 
     centre = reach - 1 if causal else reach // 2
     offsets = (np.arange(reach) - centre) * dt
     at = (t[points][:, None] + offsets[None, :]).ravel()
-    x = CubicSpline(t, q, axis=1)(at)
+    x = cubic_spline(t, q.T, at, plain).T
     place = np.arange(points.size) * reach + centre
     x[:, place] = q[:, points]  # the samples themselves, as they are
     return np.ascontiguousarray(x), place.astype(np.int64)
@@ -317,7 +318,7 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     logged_dq = None if stretch.get("dq") is None else np.ascontiguousarray(stretch["dq"][:, points])
     w_at = wrench[:, points]
     rows, where = q, points  # the rows the filters run on, and the points' places in them
-    resampled = _resampled(t, q, dt, points, reach, options.causal)
+    resampled = _resampled(t, q, dt, points, reach, options.causal, plain=not compiled)
     if resampled is not None:
         rows, where = resampled
     if compiled:
