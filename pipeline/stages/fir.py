@@ -89,27 +89,34 @@ def _pointers(context, builder, signature, args, which):
     return [context.make_array(signature.args[k])(context, builder, args[k]).data for k in which]
 
 
+def _tile_codegen(x: int, weights: tuple, outs: tuple, base: int, at: int, offsets: int | None = None):
+    """The code of a tile: `TILE` consecutive outputs of each filter (the arguments ``weights``) over the row
+    (argument ``x``) from ``base``, stored at ``at`` in the arguments ``outs``; the taps at the offsets in
+    argument ``offsets``, else consecutive."""
+    def codegen(context, builder, signature, args):
+        px, = _pointers(context, builder, signature, args, (x,))
+        pw = _pointers(context, builder, signature, args, weights)
+        po = _pointers(context, builder, signature, args, outs)
+        poff = None if offsets is None else _pointers(context, builder, signature, args, (offsets,))[0]
+        width = builder.extract_value(context.make_array(signature.args[weights[0]])(context, builder,
+                                                                                      args[weights[0]]).shape, 0)
+        i64 = ir.IntType(64)
+        bases = [builder.add(args[base], ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
+        final = _emit_fir(builder, px, pw, width, bases, 1, poff)
+        for f, out in enumerate(po):
+            for v in range(VECTORS):
+                _store(builder, out, builder.add(args[at], ir.Constant(i64, v * LANES)), final[f * VECTORS + v])
+        return context.get_dummy_value()
+
+    return codegen
+
+
 @intrinsic
 def _fir_tile(typingctx, row, base, c1, c2, out1, out2, at):
     """``out1[at + l] = Σ_j c1[j] x[base + l + j]`` (and ``out2`` with ``c2``) for the `TILE` lanes l."""
     if not _contiguous(row, c1, c2, out1, out2):
         return None  # the pointer arithmetic below assumes contiguous float64 rows
-    sig = types.void(row, base, c1, c2, out1, out2, at)
-
-    def codegen(context, builder, signature, args):
-        x, pc1, pc2, po1, po2 = _pointers(context, builder, signature, args, (0, 2, 3, 4, 5))
-        width = builder.extract_value(context.make_array(signature.args[2])(context, builder, args[2]).shape, 0)
-        base, at = args[1], args[6]
-        i64 = ir.IntType(64)
-        bases = [builder.add(base, ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
-        final = _emit_fir(builder, x, [pc1, pc2], width, bases, 1)
-        for v in range(VECTORS):
-            place = builder.add(at, ir.Constant(i64, v * LANES))
-            _store(builder, po1, place, final[v])
-            _store(builder, po2, place, final[VECTORS + v])
-        return context.get_dummy_value()
-
-    return sig, codegen
+    return types.void(row, base, c1, c2, out1, out2, at), _tile_codegen(0, (2, 3), (4, 5), 1, 6)
 
 
 @intrinsic
@@ -117,20 +124,7 @@ def _fir_tile_one(typingctx, row, base, c, out, at):
     """`_fir_tile` with one filter: ``out[at + l] = Σ_j c[j] x[base + l + j]`` (an odd moment filter left over)."""
     if not _contiguous(row, c, out):
         return None
-    sig = types.void(row, base, c, out, at)
-
-    def codegen(context, builder, signature, args):
-        x, pc, po = _pointers(context, builder, signature, args, (0, 2, 3))
-        width = builder.extract_value(context.make_array(signature.args[2])(context, builder, args[2]).shape, 0)
-        base, at = args[1], args[4]
-        i64 = ir.IntType(64)
-        bases = [builder.add(base, ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
-        final = _emit_fir(builder, x, [pc], width, bases, 1)
-        for v in range(VECTORS):
-            _store(builder, po, builder.add(at, ir.Constant(i64, v * LANES)), final[v])
-        return context.get_dummy_value()
-
-    return sig, codegen
+    return types.void(row, base, c, out, at), _tile_codegen(0, (2,), (3,), 1, 4)
 
 
 @intrinsic
@@ -140,22 +134,7 @@ def _sparse_tile(typingctx, row, base, offsets, c1, c2, out1, out2, at):
     if not _contiguous(row, c1, c2, out1, out2) or not (isinstance(offsets, types.Array) and offsets.ndim == 1
                                                         and offsets.layout == "C" and offsets.dtype == types.int64):
         return None
-    sig = types.void(row, base, offsets, c1, c2, out1, out2, at)
-
-    def codegen(context, builder, signature, args):
-        x, poff, pc1, pc2, po1, po2 = _pointers(context, builder, signature, args, (0, 2, 3, 4, 5, 6))
-        width = builder.extract_value(context.make_array(signature.args[3])(context, builder, args[3]).shape, 0)
-        base, at = args[1], args[7]
-        i64 = ir.IntType(64)
-        bases = [builder.add(base, ir.Constant(i64, v * LANES)) for v in range(VECTORS)]
-        final = _emit_fir(builder, x, [pc1, pc2], width, bases, 1, poff)
-        for v in range(VECTORS):
-            place = builder.add(at, ir.Constant(i64, v * LANES))
-            _store(builder, po1, place, final[v])
-            _store(builder, po2, place, final[VECTORS + v])
-        return context.get_dummy_value()
-
-    return sig, codegen
+    return types.void(row, base, offsets, c1, c2, out1, out2, at), _tile_codegen(0, (3, 4), (5, 6), 1, 7, 2)
 
 
 @intrinsic
@@ -281,6 +260,19 @@ def weigh_windows(x, m, out, first):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _two_sums(x, start, offsets, c1, c2):  # pragma: no cover - compiled
+    """``(Σ_t c1[t] x[start + offsets[t]], the same with c2)``, in the order of t with fused multiply-adds:
+    one lane of `_sparse_tile` (and, with consecutive offsets, of `_fir_tile`)."""
+    a = 0.0
+    b = 0.0
+    for t in range(offsets.shape[0]):
+        v = x[start + offsets[t]]
+        a = fma(c1[t], v, a)
+        b = fma(c2[t], v, b)
+    return a, b
+
+
+@njit(cache=True, nogil=True)
 def correlate_split(q, moments, offsets, w1, w2, W, pos, span, tile, d1, d2, first, stop):  # pragma: no cover
     """``d1[k, i] = Σ_j c1[j] q[k, i − pos + j]`` (``d2`` with ``c2``) for ``first ≤ i < stop``, the window
     cut into teeth (`ftcollide.stages.splitfir`): ``moments`` are the first pass's filters, ``offsets``,
@@ -298,7 +290,7 @@ def correlate_split(q, moments, offsets, w1, w2, W, pos, span, tile, d1, d2, fir
     count = stop - first
     if count <= 0:
         return
-    width = offsets.shape[0]
+    taps = np.arange(M)
     z = np.zeros(nm * span + tile + W)
     for k in range(n):
         row = q[k]
@@ -321,18 +313,9 @@ def correlate_split(q, moments, offsets, w1, w2, W, pos, span, tile, d1, d2, fir
                         else:
                             _fir_tile_one(row, s_lo + at, moments[m], za, at)
                         i = at + TILE
-                else:
+                else:  # too few for a tile: the same sums, one output at a time
                     for i in range(ns):
-                        a = 0.0
-                        b = 0.0
-                        for j in range(M):
-                            v = row[s_lo + i + j]
-                            a = fma(moments[m, j], v, a)
-                            if pair:
-                                b = fma(moments[m + 1, j], v, b)
-                        za[i] = a
-                        if pair:
-                            zb[i] = b
+                        za[i], zb[i] = _two_sums(row, s_lo + i, taps, moments[m], moments[m + 1 if pair else m])
             z[nm * span:nm * span + cnt + W - 1] = row[s_lo:s_lo + cnt + W - 1]
             if cnt >= TILE:
                 i = 0
@@ -342,11 +325,4 @@ def correlate_split(q, moments, offsets, w1, w2, W, pos, span, tile, d1, d2, fir
                     i = at + TILE
             else:
                 for i in range(cnt):
-                    a = 0.0
-                    b = 0.0
-                    for t in range(width):
-                        v = z[offsets[t] + i]
-                        a = fma(w1[t], v, a)
-                        b = fma(w2[t], v, b)
-                    o1[i0 + i] = a
-                    o2[i0 + i] = b
+                    o1[i0 + i], o2[i0 + i] = _two_sums(z, i, offsets, w1, w2)
