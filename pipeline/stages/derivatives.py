@@ -40,7 +40,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import legendre
 
-from .fftfir import FFT_MIN_TAPS, correlate_blocks, direct_sums, method  # noqa: F401  (FFT_MIN_TAPS: named above)
+from .fftfir import correlate_blocks, direct_sums, method
 from .options import MAX_WINDOW_S, DerivativeOptions  # noqa: F401  (DerivativeOptions: the stage's own)
 from .splitfir import split_plan
 

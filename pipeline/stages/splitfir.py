@@ -12,9 +12,10 @@ the tooth is exact, ``c(X_a + β_b) = Σ_m G_m(a) β_b^m``, so
 ``p + 1`` moment filters of ``M`` taps over the samples (shared by both
 derivatives), then ``(p + 1)·P`` taps over the moments and ``r`` over the
 samples, for the two derivatives at once. About ``M·(p + 1)/2 + (p + 1)·P + r``
-two-filter multiply-adds per output where the direct sum takes ``W``: 104
-against 451 for 0.45 s at 1 kHz, order 2 (docs/measured.md, "The derivative
-filter's long windows").
+two-filter multiply-adds per output where the direct sum takes ``W``: 93
+against 451 for 0.45 s at 1 kHz, order 2, the tiles' bookkeeping besides
+(`split_cost`; the speeds are in docs/measured.md, "The derivative filter's
+long windows").
 
 Every sum runs over its taps in a fixed order with fused multiply-adds
 (`ftcollide.stages.fir.correlate_split`), so an output's bits depend on the
