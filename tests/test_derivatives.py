@@ -76,16 +76,16 @@ def test_no_filter_spans_a_gap_in_the_samples():
 @pytest.mark.parametrize("W, pos", [(51, 25), (161, 80), (161, 160), (7, 3)])
 def test_every_output_of_the_vector_filter_has_the_bits_of_the_scalar_one(W, pos):
     from ftcollide.stages.derivatives import savgol_weights
-    from ftcollide.stages.fir import TILE, correlate_two
+    from ftcollide.stages.fir import TILE, correlate_two_range
 
     q = np.random.default_rng(3).standard_normal((2, 3000)).cumsum(axis=1)
     c1, c2 = savgol_weights(W, 3, 1, pos, 1e-3), savgol_weights(W, 3, 2, pos, 1e-3)
     d1, d2 = np.full_like(q, np.nan), np.full_like(q, np.nan)
-    correlate_two(q, c1, c2, pos, d1, d2)  # tiles of 32 outputs in vector registers
+    correlate_two_range(q, c1, c2, pos, d1, d2, pos, q.shape[1] - (W - 1 - pos))  # tiles of 32 in vector registers
     for i in range(pos, q.shape[1] - (W - 1 - pos), 97):
         window = np.ascontiguousarray(q[:, i - pos:i - pos + W + TILE - 2])  # too short for a tile: scalar
         e1, e2 = np.full_like(window, np.nan), np.full_like(window, np.nan)
-        correlate_two(window, c1, c2, pos, e1, e2)
+        correlate_two_range(window, c1, c2, pos, e1, e2, pos, window.shape[1] - (W - 1 - pos))
         assert np.array_equal(e1[:, pos], d1[:, i]) and np.array_equal(e2[:, pos], d2[:, i])
     assert np.isnan(d1[:, :pos]).all() and np.isnan(d1[:, q.shape[1] - (W - 1 - pos):]).all()
     np.testing.assert_allclose(d1[:, pos + 5], q[:, 5:5 + W] @ c1, rtol=1e-12)

@@ -196,20 +196,10 @@ def correlate_at(x, n, c1, c2, pos, points, d1, d2):  # pragma: no cover - compi
 
 
 @njit(cache=True, nogil=True)
-def correlate_two(q, c1, c2, pos, d1, d2):  # pragma: no cover - compiled
-    """Both filters over each contiguous row of ``q`` (n, N), where the window is whole.
-
-    ``d1[k, i] = Σ_j c1[j] q[k, i − pos + j]`` for ``pos ≤ i < N − (W − 1 − pos)``
-    (``d2`` likewise with ``c2``); other columns are left as they are.
-    """
-    W = c1.shape[0]
-    correlate_two_range(q, c1, c2, pos, d1, d2, pos, q.shape[1] - (W - 1 - pos))
-
-
-@njit(cache=True, nogil=True)
 def correlate_two_range(q, c1, c2, pos, d1, d2, first, stop):  # pragma: no cover - compiled
-    """`correlate_two` for the outputs ``first ≤ i < stop`` only (within the whole windows): each the same
-    bits as there."""
+    """Both filters over each contiguous row of ``q`` (n, N) for the outputs ``first ≤ i < stop`` (within the
+    whole windows): ``d1[k, i] = Σ_j c1[j] q[k, i − pos + j]`` (``d2`` likewise with ``c2``); other columns are
+    left as they are. Each output has the same bits whatever the range it is computed in."""
     W = c1.shape[0]
     n = q.shape[0]
     count = stop - first

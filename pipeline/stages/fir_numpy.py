@@ -31,11 +31,6 @@ def correlate_two_range(q, c1, c2, pos, d1, d2, first, stop) -> None:
     d2[:, first:stop] = b
 
 
-def correlate_two(q, c1, c2, pos, d1, d2) -> None:
-    """Both filters over each row of ``q`` (n, N) where the window is whole; other columns are left as they are."""
-    correlate_two_range(q, c1, c2, pos, d1, d2, pos, q.shape[1] - (c1.shape[0] - 1 - pos))
-
-
 def weigh_windows(x, m, out, first) -> None:
     """``out[k, first + c] = Σ_j m[c, j] · x[k, j]``, summed in the order of ``j`` (not a matrix product: BLAS
     splits the sum by its thread count)."""
