@@ -55,6 +55,19 @@ def random_states(model: RobotModel, n: int, seed: int = 0):
     return q, rng.uniform(-2.5, 2.5, (n, k)), rng.uniform(-8.0, 8.0, (n, k))
 
 
+def write_table(table, path: Path) -> Path:
+    """A pyarrow table written as the log its suffix names (``.parquet`` or ``.csv``)."""
+    if path.suffix == ".csv":
+        import pyarrow.csv as pacsv
+
+        pacsv.write_csv(table, path)
+    else:
+        import pyarrow.parquet as pq
+
+        pq.write_table(table, path)
+    return path
+
+
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     """Largest deviation relative to the largest magnitude of the reference, per sample."""
     scale = np.maximum(np.abs(b).max(axis=-1, keepdims=True), 1e-12)

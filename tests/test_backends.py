@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import DEMO, MODEL
+from conftest import DEMO, MODEL, write_table
 
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 from ftcollide.stages.derivatives import DerivativeOptions, savgol_weights
@@ -34,16 +34,10 @@ def test_the_backend_follows_the_log_s_length_and_what_the_process_has_loaded(mo
 def test_a_short_log_is_compensated_without_loading_numba_or_scipy(tmp_path, kind):
     """A short log's compensation imports neither numba nor scipy (an MCAP recording's joints are put on the
     wrench's stamps by the numpy spline)."""
-    table = pq.read_table(DEMO).slice(0, 3000)
-    log = tmp_path / f"log.{kind}"
-    if kind == "parquet":
-        pq.write_table(table, log)
-    elif kind == "csv":
-        import pyarrow.csv as pacsv
-
-        pacsv.write_csv(table, log)
-    else:
+    if kind == "mcap":
         log = DEMO.with_suffix(".mcap")
+    else:
+        log = write_table(pq.read_table(DEMO).slice(0, 3000), tmp_path / f"log.{kind}")
     code = ("import sys; from ftcollide.robot.load import load_model; "
             "from ftcollide.stages.compensate import compensate_log; "
             f"compensate_log({str(log)!r}, load_model({str(MODEL)!r}), out={str(tmp_path / 'r.parquet')!r}); "

@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
-from conftest import DEMO, MODEL, ROOT
+from conftest import DEMO, MODEL, ROOT, write_table
 from typer.testing import CliRunner
 
 from ftcollide.cli.main import app, main
@@ -401,10 +401,8 @@ def test_damaged_logs_give_only_collide_errors_through_every_reader(model, demo_
 
     small = demo_table.slice(0, 600)
     source = tmp_path / f"source{suffix}"
-    if suffix == ".csv":
-        pacsv.write_csv(small, source)
-    elif suffix == ".parquet":
-        pq.write_table(small, source)
+    if suffix in (".csv", ".parquet"):
+        write_table(small, source)
     else:
         source = ROOT / "tests" / "data" / "good_small.mcap"
         if not source.exists():
