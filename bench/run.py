@@ -399,7 +399,7 @@ def bench_memory(N: int, tmp: Path) -> None:
     code = (
         "import sys, time; sys.path.insert(0, {!r})\n"
         "from ftcollide.robot.load import load_model; from ftcollide.stages.compensate import compensate_log\n"
-        "from ftcollide.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
+        "from ftcollide.base.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
         "m = load_model({!r}); t0 = time.perf_counter()\n"
         "r = compensate_log({!r}, m, out={!r})\n"
         # VmHWM, not ru_maxrss: ru_maxrss survives execve and would report the parent's peak
@@ -517,7 +517,7 @@ def bench_mcap_stream(minutes: tuple[float, ...]) -> None:
             code = (
                 f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
                 "from ftcollide.robot.load import load_model; from ftcollide.stages.compensate import compensate_log\n"
-                "from ftcollide.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
+                "from ftcollide.base.memory import retain_freed_memory; retain_freed_memory()  # as collide runs\n"
                 f"m = load_model({str(MODEL_PATH)!r}); t0 = time.perf_counter(); r = compensate_log({str(path)!r}, m)\n"
                 "hwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]\n"
                 "print(r.samples, time.perf_counter() - t0, hwm)\n"

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated, cast
 import typer
 from rich.table import Table
 
-from .app import app, err, log_progress, note, out, progress_bar, user_errors, warn, warn_later
+from .app import app, err, log_progress, note, out, progress_bar, robot_from_options, user_errors, warn, warn_later
 
 if TYPE_CHECKING:
     from ftcollide.stages.events import EventsDocument
@@ -25,7 +25,6 @@ from .options import (
     SensorPoseOpt,
     SensorSignOpt,
     StageColumnsOpt,
-    robot_from_options,
     run_options,
     with_flags,
 )
@@ -51,7 +50,7 @@ def compensate(
         collide compensate samples/logs/demo.parquet \\
             -m samples/models/aubo_i5.toml -o residual.parquet
     """
-    from ftcollide.contract import WRENCH_COLUMNS
+    from ftcollide.base.contract import WRENCH_COLUMNS
     from ftcollide.stages.compensate import compensate_log
 
     with user_errors():
@@ -283,7 +282,7 @@ def report(
 
 
 def _read_events(path: Path) -> EventsDocument:
-    from ftcollide.errors import InputError
+    from ftcollide.base.errors import InputError
 
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))

@@ -8,17 +8,21 @@ from __future__ import annotations
 
 import sys
 from contextlib import contextmanager
-from typing import Annotated
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ftcollide import __version__
-from ftcollide.errors import CollideError
-from ftcollide.memory import retain_freed_memory
+from ftcollide.base.errors import CollideError
+from ftcollide.base.memory import retain_freed_memory
 
 from .options import for_command_line
+
+if TYPE_CHECKING:
+    from ftcollide.robot.model import RobotModel
 
 
 def _plain_help_labels() -> None:
@@ -84,6 +88,17 @@ def warn_later(message: str) -> None:
     _pending.append(message)
 
 
+def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None) -> RobotModel:
+    """The model with the sensor options applied; says so on stderr when nothing states the sensor mount."""
+    from ftcollide.robot.load import load_model
+
+    robot = load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
+    mount = robot.mount_warning()
+    if mount:
+        warn_later(mount)
+    return robot
+
+
 @contextmanager
 def user_errors():
     try:
@@ -92,7 +107,7 @@ def user_errors():
         _pending.clear()
         fail(exc)
     except OSError as exc:  # the machine's answer (a full disk, no permission) on a path the library did not name
-        from ftcollide.atomic import OutputError, describe
+        from ftcollide.base.atomic import OutputError, describe
 
         _pending.clear()
         fail(OutputError(exc.filename or "collide", describe(exc)))

@@ -27,11 +27,11 @@ def _stop(signum, _frame) -> None:
     """A termination signal: this process's temporary outputs go, one line is said, the process ends now.
 
     (An exception raised here could land in a finalizer and be ignored; ending
-    at once, after removing what `ftcollide.atomic` staged, cannot.)
+    at once, after removing what `ftcollide.base.atomic` staged, cannot.)
     """
     import os
 
-    from ftcollide.atomic import remove_active
+    from ftcollide.base.atomic import remove_active
 
     remove_active()
     _line(f"stopped by {signal.Signals(signum).name}; nothing was written")
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         _line("not enough memory for this job (try smaller logs or fewer kernel threads)")
         return 2
     except OSError as exc:
-        from ftcollide.atomic import describe
+        from ftcollide.base.atomic import describe
 
         _line(f"{exc.filename or 'collide'}: {describe(exc)}")
         return 2

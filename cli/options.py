@@ -16,7 +16,7 @@ import re
 from collections.abc import Callable, Mapping
 from inspect import Parameter, signature
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 import typer
 
@@ -29,10 +29,6 @@ from ftcollide.stages.options import (
     DetectionOptions,
     LocateOptions,
 )
-
-if TYPE_CHECKING:
-    from ftcollide.robot.model import RobotModel
-
 
 LogArg = Annotated[Path, typer.Argument(metavar="LOG", help="Log: CSV or Parquet (t, q1..qN, fx..mz), or a ROS 2 / "
                                         "JSON MCAP recording.")]
@@ -69,7 +65,7 @@ def _number_or_auto(kind: type, field: str, expected: str) -> Callable[[str], An
         try:
             return kind(text)
         except ValueError:
-            from ftcollide.errors import OptionError
+            from ftcollide.base.errors import OptionError
 
             raise OptionError(field, f"{expected} or auto, got {text!r}") from None
     return parse
@@ -122,7 +118,7 @@ def _column_pairs(given: list[str] | None) -> tuple[tuple[str, str], ...]:
     for text in given or ():
         role, sep, column = text.partition("=")
         if not sep or not role.strip() or not column.strip():
-            from ftcollide.errors import OptionError
+            from ftcollide.base.errors import OptionError
 
             raise OptionError("read.columns", f"ROLE=COLUMN (t=stamp, q1=shoulder, fx=Force_X), got {text!r}")
         pairs.append((role.strip(), column.strip()))
@@ -280,6 +276,8 @@ def for_command_line(message: str) -> str:
         value = m.group(2)
         if value is None:
             return name
+        if value == "True":  # a switch: the flag alone
+            return name
         if value.startswith("{"):  # a mapping of roles to columns: one flag per pair
             import ast
 
@@ -332,16 +330,3 @@ def with_flags(flags: tuple[Flag, ...]):
         return wrapper
 
     return decorate
-
-
-def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None) -> RobotModel:
-    """The model with the sensor options applied; says so on stderr when nothing states the sensor mount."""
-    from ftcollide.robot.load import load_model
-
-    from .app import warn_later
-
-    robot = load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
-    mount = robot.mount_warning()
-    if mount:
-        warn_later(mount)
-    return robot

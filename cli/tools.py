@@ -10,9 +10,9 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from ftcollide.errors import CollideError
+from ftcollide.base.errors import CollideError
 
-from .app import app, out, user_errors
+from .app import app, out, robot_from_options, user_errors
 from .options import (
     CALIBRATE_FLAGS,
     INSPECT_FLAGS,
@@ -22,7 +22,6 @@ from .options import (
     SensorPoseOpt,
     SensorSignOpt,
     option_type,
-    robot_from_options,
     run_options,
     with_flags,
 )
@@ -94,8 +93,8 @@ def calibrate(
         collide calibrate samples/logs/excitation.parquet \\
             -m samples/models/aubo_i5.toml -o calibrated.toml
     """
-    from ftcollide.atomic import write_text_atomic
-    from ftcollide.contract import WRENCH_COLUMNS
+    from ftcollide.base.atomic import write_text_atomic
+    from ftcollide.base.contract import WRENCH_COLUMNS
     from ftcollide.robot.load import load_model
     from ftcollide.stages.compensate import CompensationOptions, compensate_log
     from ftcollide.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
@@ -186,7 +185,7 @@ def excite(
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from ftcollide.atomic import atomic_path
+    from ftcollide.base.atomic import atomic_path
     from ftcollide.robot.load import load_model
     from ftcollide.sim.simulate import ExcitationOptions, excitation_trajectory
 

@@ -21,8 +21,8 @@ The names a script or a notebook calls (imported when first used, so that
 - errors: `CollideError` and its kinds `InputError`, `OptionError`, `ModelError`, `UnknownLinkError`,
   `OutputError`.
 
-Subsystems, each a package that imports only those listed before it: the ground modules (``errors``,
-``atomic``, ``memory``, ``cache``, ``fused``, ``contract``); ``robot`` (the model and its mechanics);
+Subsystems, each a package that imports only those listed before it: ``base`` (errors, whole-or-nothing
+outputs, the data contract's names, the allocator and cache settings); ``robot`` (the model and its mechanics);
 ``io`` (reading logs, the residual table); ``stages`` (derivatives → compensate → detect → locate, the
 streaming driver, the events document, calibration); ``report`` and ``sim``; ``run``, ``batch`` and
 ``api`` on top. ``tests/test_layering.py`` holds the layering true.
@@ -33,7 +33,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from .cache import ensure_numba_cache
+from .base.cache import ensure_numba_cache
 
 __version__ = "0.1.0"
 
@@ -61,12 +61,12 @@ _EXPORTS = {
     "Events": "report.records",
     "Event": "report.records",
     "EventsDocument": "stages.events",
-    "CollideError": "errors",
-    "InputError": "errors",
-    "OptionError": "errors",
-    "ModelError": "errors",
-    "UnknownLinkError": "errors",
-    "OutputError": "atomic",
+    "CollideError": "base.errors",
+    "InputError": "base.errors",
+    "OptionError": "base.errors",
+    "ModelError": "base.errors",
+    "UnknownLinkError": "base.errors",
+    "OutputError": "base.atomic",
 }
 
 __all__ = [
@@ -116,8 +116,8 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # the names, for type checkers and editors
     from .api import evaluate, locate
-    from .atomic import OutputError
-    from .errors import CollideError, InputError, ModelError, OptionError, UnknownLinkError
+    from .base.atomic import OutputError
+    from .base.errors import CollideError, InputError, ModelError, OptionError, UnknownLinkError
     from .io.logs import ReadOptions
     from .report.evaluate import read_truth
     from .report.records import Event, Events

@@ -25,8 +25,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .atomic import write_text_atomic
-from .errors import CollideError, InputError, OptionError
+from .base.atomic import write_text_atomic
+from .base.errors import CollideError, InputError, OptionError
 from .io.tables import TableFile
 from .robot.model import RobotModel
 from .robot.modelfile import model_to_dict
@@ -129,7 +129,7 @@ def _folder_name(path: Path, key: str) -> str:
 
 def process_log(log: str, model: RobotModel, options: RunOptions, folder: str, key: str) -> LogResult:
     """One log, as `collide run` would; runs on a Dask worker or in this process. Never raises."""
-    from .memory import retain_freed_memory
+    from .base.memory import retain_freed_memory
     from .run import run_pipeline
 
     retain_freed_memory()  # once per worker process
@@ -273,7 +273,7 @@ def write_fleet(out: Path, results: list[LogResult]) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .atomic import atomic_path
+    from .base.atomic import atomic_path
 
     fleet = out / FLEET
     events_dir = fleet / "events"

@@ -11,9 +11,9 @@ import pytest
 from conftest import MODEL, ROOT
 from typer.testing import CliRunner
 
+from ftcollide.base.errors import InputError
 from ftcollide.batch import BATCH_OPTIONS, find_logs, run_batch
 from ftcollide.cli.main import app
-from ftcollide.errors import InputError
 from ftcollide.robot.load import load_model
 from ftcollide.run import RunOptions, run_pipeline
 

@@ -57,7 +57,7 @@ def test_a_cell_term_is_written_in_the_model_file_read_back_and_added_to_the_gra
 
 
 def test_a_cell_table_that_names_no_joint_of_the_model_is_refused(tmp_path):
-    from ftcollide.errors import ModelError
+    from ftcollide.base.errors import ModelError
 
     doc = model_to_dict(load_model(MODEL))
     doc["cell"] = {"joints": ["elbow"], "degree": 1, **{a: [0.0, 0.0] for a in ("fx", "fy", "fz", "mx", "my", "mz")}}

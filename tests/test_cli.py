@@ -299,8 +299,8 @@ def test_every_flag_takes_its_default_from_the_library_option_it_sets():
 
 
 def test_a_library_message_names_option_fields_and_the_command_line_shows_flags():
+    from ftcollide.base.errors import OptionError
     from ftcollide.cli.options import for_command_line
-    from ftcollide.errors import OptionError
     from ftcollide.stages.detect import DetectionOptions
 
     with pytest.raises(OptionError) as caught:

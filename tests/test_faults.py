@@ -334,7 +334,7 @@ def test_calibrate_refuses_a_one_row_log_and_a_zero_stride(demo_table, tmp_path)
 
 
 def test_without_a_writable_cache_numba_gets_a_folder_of_its_own(monkeypatch, tmp_path):
-    import ftcollide.cache as cache
+    import ftcollide.base.cache as cache
 
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setenv("COLLIDE_CACHE_DIR", "/proc/collide-cache")  # never writable
@@ -395,7 +395,7 @@ def _mutants(blob: bytes, rng: np.random.Generator, n: int):
 @pytest.mark.parametrize("suffix", [".csv", ".parquet", ".mcap"])
 def test_damaged_logs_give_only_collide_errors_through_every_reader(model, demo_table, tmp_path, suffix):
     """A fixed-seed campaign: every mutant is read by compensation, by the split-file reader and by inspect."""
-    from ftcollide.errors import CollideError
+    from ftcollide.base.errors import CollideError
     from ftcollide.io.inspect import inspect_log
     from ftcollide.io.logs import ReadOptions
 

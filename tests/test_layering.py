@@ -16,19 +16,19 @@ ROOT = Path(__file__).resolve().parents[1] / "pipeline"
 PACKAGE = "ftcollide"  # what pipeline/ installs as (pyproject.toml, [tool.setuptools.package-dir])
 
 # Each layer may import itself and the layers below it; `report` and `sim` stand side by side.
-GROUND = ("errors", "atomic", "memory", "cache", "fused", "contract", "__init__")
 ALLOWED = {
-    "ground": set(),
-    "robot": {"ground"},
-    "io": {"ground", "robot"},
-    "stages": {"ground", "robot", "io"},
-    "report": {"ground", "robot", "io", "stages"},
-    "sim": {"ground", "robot", "io", "stages"},
-    "top": {"ground", "robot", "io", "stages", "report", "sim"},
-    "facade": {"ground", "robot", "io", "stages", "report", "sim", "top"},
-    "cli": {"ground", "robot", "io", "stages", "report", "sim", "top", "facade"},
+    "base": set(),
+    "robot": {"base"},
+    "io": {"base", "robot"},
+    "stages": {"base", "robot", "io"},
+    "report": {"base", "robot", "io", "stages"},
+    "sim": {"base", "robot", "io", "stages"},
+    "top": {"base", "robot", "io", "stages", "report", "sim"},
+    "facade": {"base", "robot", "io", "stages", "report", "sim", "top"},
+    "cli": {"base", "robot", "io", "stages", "report", "sim", "top", "facade"},
 }
-TOP = ("run", "batch", "api", "options")
+TOP = ("run", "batch", "api", "options")  # the drivers: the package's only modules beside its __init__
+MAX_TOP_MODULES = 8
 
 
 def module_name(path: Path, root: Path = ROOT) -> str:
@@ -40,10 +40,8 @@ def layer_of(module: str) -> str:
     parts = module.split(".")
     if len(parts) == 1:
         return "facade"  # the package itself: its __init__ names the public API, which lives in every layer
-    if parts[1] in ALLOWED and parts[1] not in ("ground", "top", "facade"):  # a subpackage, or the command line
+    if parts[1] in ALLOWED and parts[1] not in ("top", "facade"):  # a subpackage, or the command line
         return parts[1]
-    if parts[1] in GROUND:
-        return "ground"
     if parts[1] in TOP:
         return "top"
     raise AssertionError(f"{module}: a module outside every layer; give it a package or a place in the table")
@@ -128,6 +126,35 @@ def test_no_package_imports_a_package_above_it():
 
 def test_no_import_cycles_between_modules():
     assert cycles(graph()) == []
+
+
+def test_the_top_level_holds_the_entry_points_only():
+    """Beside its ``__init__`` the package's top level holds the drivers (`TOP`), at most `MAX_TOP_MODULES`
+    modules in all: everything else sits in the subpackage of its subsystem."""
+    top = sorted(p.stem for p in ROOT.glob("*.py"))
+    assert len(top) <= MAX_TOP_MODULES, top
+    assert set(top) <= {"__init__", *TOP}, top
+
+
+def test_no_import_cycles_in_the_command_line():
+    cli = ROOT.parent / "cli"
+    g = {f"{PACKAGE}.cli.{f.stem}": _cli_imports(f) for f in sorted(cli.glob("*.py")) if f.stem != "__init__"}
+    assert cycles(g, cli) == []
+
+
+def _cli_imports(path: Path) -> list[tuple[int, str]]:
+    """``(line, module)`` for every import in a module of ``cli/`` of another module of ``cli/``, lazy ones
+    included (``from .app import warn`` names ``ftcollide.cli.app``)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 1 and node.module:
+                found.append((node.lineno, f"{PACKAGE}.cli.{node.module}"))
+            elif node.level == 1:
+                found += [(node.lineno, f"{PACKAGE}.cli.{a.name}") for a in node.names]
+            elif (node.module or "").startswith(f"{PACKAGE}.cli."):
+                found.append((node.lineno, node.module or ""))
+    return found
 
 
 def test_every_module_belongs_to_a_layer():

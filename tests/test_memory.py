@@ -12,7 +12,7 @@ CHILD = """
 import resource, sys
 sys.path.insert(0, {root!r})
 import numpy as np
-from ftcollide.memory import retain_freed_memory
+from ftcollide.base.memory import retain_freed_memory
 if {retain}:
     assert retain_freed_memory()
 def chunk():  # what one chunk of a stream allocates: several 8 MB arrays, then all freed

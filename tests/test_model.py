@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import AUBO_URDF, BRANCHY_URDF, ROOT
 
-from ftcollide.errors import ModelError, UnknownLinkError
+from ftcollide.base.errors import ModelError, UnknownLinkError
 from ftcollide.robot.dynamics import base_wrench
 from ftcollide.robot.kinematics import forward_kinematics
 from ftcollide.robot.load import load_model

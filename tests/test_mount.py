@@ -10,7 +10,7 @@ import pytest
 from conftest import DEMO, MODEL
 from simlog import pushes_in_motion, write_log
 
-from ftcollide.errors import ModelError
+from ftcollide.base.errors import ModelError
 from ftcollide.robot.load import load_model
 from ftcollide.robot.modelfile import model_to_dict
 from ftcollide.robot.mount import MountMode

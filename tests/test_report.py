@@ -11,8 +11,8 @@ from conftest import DEMO, MODEL, ROOT
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
+from ftcollide.base.errors import InputError
 from ftcollide.cli.main import app
-from ftcollide.errors import InputError
 from ftcollide.report.evaluate import Truth, evaluate, match_events, read_truth
 
 runner = CliRunner()

@@ -11,8 +11,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from typer.testing import CliRunner
 
+from ftcollide.base.errors import InputError
 from ftcollide.cli.main import app
-from ftcollide.errors import InputError
 from ftcollide.sim.scenario import load_scenario, run_scenario
 
 SCENARIO = ROOT / "samples" / "scenarios" / "pushes.toml"

@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import PANDA_URDF, UR5E_URDF
 
-from ftcollide.errors import ModelError
+from ftcollide.base.errors import ModelError
 from ftcollide.report.evaluate import evaluate, read_truth
 from ftcollide.robot.bvh import build_bvh, line_crossings, line_nearest
 from ftcollide.robot.load import load_model

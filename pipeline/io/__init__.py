@@ -2,5 +2,5 @@
 
 Readers stream a log in chunks of canonical columns (``t``, ``q``, the wrench), whatever its format.
 
-May import: ``ftcollide.robot`` (joint names and counts) and the ground modules.
+May import: ``ftcollide.robot`` (joint names and counts) and ``ftcollide.base``.
 """

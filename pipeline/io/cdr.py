@@ -15,7 +15,7 @@ import struct
 
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from .mcap_records import RawMessages
 
 

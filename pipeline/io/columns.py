@@ -24,8 +24,8 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..contract import WRENCH_COLUMNS
-from ..errors import InputError, option
+from ..base.contract import WRENCH_COLUMNS
+from ..base.errors import InputError, option
 from ..robot.model import RobotModel
 
 _SEPARATORS = re.compile(r"[\s./:\-\[\]()]+")

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, check_input_file
+from ..base.errors import InputError, check_input_file
 from ..robot.model import RobotModel
 from .columns import find_time_column
 from .logs import ReadOptions

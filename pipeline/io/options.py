@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import OptionError, check_number
+from ..base.errors import OptionError, check_number
 
 ANGLE_UNITS = ("rad", "deg")
 TIME_UNITS = {"s": 1, "ms": 10**3, "us": 10**6, "ns": 10**9}  # unit: its count in a second

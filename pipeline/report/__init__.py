@@ -1,4 +1,4 @@
 """Evaluation against ground truth (``evaluate``) and the report folder (markdown, HTML, figures, events.mcap).
 
-May import: ``ftcollide.stages``, ``ftcollide.io``, ``ftcollide.robot`` and the ground modules; not ``ftcollide.sim``.
+May import: ``ftcollide.stages``, ``ftcollide.io``, ``ftcollide.robot`` and ``ftcollide.base``; not ``ftcollide.sim``.
 """

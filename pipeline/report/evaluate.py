@@ -32,7 +32,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 from scipy.optimize import linear_sum_assignment
 
-from ..errors import InputError, check_input_file
+from ..base.errors import InputError, check_input_file
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from ..stages.events import EventRecord, EventsDocument

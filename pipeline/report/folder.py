@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import staged_folder
+from ..base.atomic import staged_folder
 from ..robot.model import RobotModel
 from ..stages.events import EventsDocument, to_csv
 from .documents import annotations_csv, html_document, markdown

@@ -4,5 +4,5 @@
 (collision meshes and their bounding primitives), ``spatial`` (rotations and transforms), ``kinematics``,
 ``dynamics`` (Kane's method, the base wrench) and ``kernels`` (the same, generated and compiled per model).
 
-May import: the ground modules only (``ftcollide.errors``, ``ftcollide.cache``, …).
+May import: ``ftcollide.base`` only.
 """

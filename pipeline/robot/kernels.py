@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cache import cache_dir
+from ..base.cache import cache_dir
 from .model import RobotModel
 from .spatial import skew
 
@@ -81,7 +81,7 @@ Do not edit: regenerated whenever the model or the generator changes.
 import numpy as np
 from numba import njit, prange
 
-from ftcollide.fused import fma, prefer_wide_vectors
+from ftcollide.base.fused import fma, prefer_wide_vectors
 
 # Reassociation is left out on purpose: it would undo the Cody-Waite reduction. So is FMA
 # contraction: where LLVM fuses depends on how the code was compiled, and a process that

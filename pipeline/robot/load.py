@@ -7,7 +7,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..errors import ModelError, OptionError
+from ..base.errors import ModelError, OptionError
 from .model import RobotModel, SensorMount
 from .modelfile import load_model_file, load_sensor_mount
 from .urdf import load_urdf

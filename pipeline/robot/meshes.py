@@ -11,7 +11,7 @@ mesh would be off.
 Reading is trimesh's (STL, OBJ, and Collada through pycollada, its units
 applied; the scene graph of a Collada file is flattened with its node
 transforms). A prepared mesh (triangles, box tree, bounding primitive) is
-cached by the file's content and scale under `ftcollide.cache.cache_dir`, so
+cached by the file's content and scale under `ftcollide.base.cache.cache_dir`, so
 a cached load neither parses the file nor imports trimesh.
 
 A mesh file is found from ``package://PKG/rest`` by looking for a folder
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cache import cache_dir
+from ..base.cache import cache_dir
 from .bvh import Bvh, build_bvh
 
 SURFACE_SAMPLES = 4000  # points on the primitive for its gap to the mesh

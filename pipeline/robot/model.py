@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ModelError, UnknownLinkError
+from ..base.errors import ModelError, UnknownLinkError
 from .mount import MountMode
 from .spatial import transform_xyz_rpy
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ModelError, finite_vector
+from ..base.errors import ModelError, finite_vector
 from .cell import DEGREES, CellTerm, n_terms, term_labels
 from .model import (
     DEFAULT_GRAVITY,

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ModelError
+from ..base.errors import ModelError
 from .model import (
     MOVABLE_JOINTS,
     Link,

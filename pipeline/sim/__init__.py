@@ -1,5 +1,5 @@
 """Simulated recordings with known contacts: motions, the sensor model, MuJoCo or Kane physics, scenarios.
 
 May import: ``ftcollide.stages`` (surface geometry for contact placement, the calibration regressor for
-excitation design), ``ftcollide.io``, ``ftcollide.robot`` and the ground modules; not ``ftcollide.report``.
+excitation design), ``ftcollide.io``, ``ftcollide.robot`` and ``ftcollide.base``; not ``ftcollide.report``.
 """

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import CollideError, option
+from ..base.errors import CollideError, option
 from ..robot.dynamics import to_sensor_frame
 from ..robot.model import RobotModel
 

@@ -96,7 +96,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, OptionError, check_input_file, finite_vector, option
+from ..base.errors import InputError, OptionError, check_input_file, finite_vector, option
 from ..robot.load import load_model
 from ..robot.model import RobotModel
 from .simulate import (
@@ -549,7 +549,7 @@ def write_mcap(path: Path, rec: Recording, model: RobotModel, joint_rate_hz: flo
     """The recording as ROS 2 MCAP: JointState at the encoder rate, WrenchStamped at the sensor rate."""
     from mcap.writer import CompressionType, Writer
 
-    from ..atomic import atomic_path
+    from ..base.atomic import atomic_path
 
     t = rec.columns["t"]
     n = model.n_joints
@@ -583,7 +583,7 @@ def write_recording(out_dir: str | Path, sc: Scenario, rec: Recording) -> list[P
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from ..atomic import staged_folder
+    from ..base.atomic import staged_folder
 
     names = ("log.parquet", "log.csv", "log.mcap", "truth.csv")
     with staged_folder(out_dir, names) as out:

@@ -4,5 +4,5 @@
 lines of action and surfaces); ``stream`` drives detection and localization chunk by chunk, ``events`` turns
 the result into the events document, ``identify`` calibrates the inertial parameters.
 
-May import: ``ftcollide.robot``, ``ftcollide.io`` and the ground modules.
+May import: ``ftcollide.robot``, ``ftcollide.io`` and ``ftcollide.base``.
 """

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, option
+from ..base.errors import InputError, option
 from ..io.logs import PERIOD_SAMPLES, time_unit_hint
 from .options import DetectionOptions  # noqa: F401  (the stage's own options)
 

@@ -18,8 +18,8 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ..contract import WRENCH_COLUMNS
+from ..base.atomic import atomic_path
+from ..base.contract import WRENCH_COLUMNS
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from .detect import Detection, DetectionOptions

@@ -21,7 +21,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from ..fused import fma, splat, vector_fma
+from ..base.fused import fma, splat, vector_fma
 
 LANES = 8  # doubles per vector
 VECTORS = 4  # vectors per filter in a tile: eight independent chains hide the multiply-add's latency

@@ -36,7 +36,6 @@ CYLINDER_CASES = (
     "miss-parallel",    # a = 0 outside the radius
     "miss",             # Δ < 0: the line passes beside the cylinder
 )
-HIT_CASES = frozenset(CYLINDER_CASES[:6])
 
 
 @dataclass(frozen=True)

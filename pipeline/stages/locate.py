@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..robot.bvh import line_crossings, line_nearest, triangle_normals
 from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics

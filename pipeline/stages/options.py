@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from ..contract import STAGES
-from ..errors import OptionError, check_number, option
+from ..base.contract import STAGES
+from ..base.errors import OptionError, check_number, option
 
 MAX_WINDOW_S = 60.0  # the longest derivative window (s)
 BASELINE_MODES = ("track", "constant")

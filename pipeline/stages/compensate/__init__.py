@@ -15,7 +15,7 @@ model), ``results`` (what is yielded and measured), ``stream``
 (`CompensationStream`, `compensate_log`). The residual table's format is
 `ftcollide.io.residual`.
 
-May import: ``ftcollide.robot``, ``ftcollide.io``, the stages before it and the ground modules.
+May import: ``ftcollide.robot``, ``ftcollide.io``, the stages before it and ``ftcollide.base``.
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...contract import WRENCH_COLUMNS
-from ...errors import option
+from ...base.contract import WRENCH_COLUMNS
+from ...base.errors import option
 from ...robot.model import RobotModel
 from .sums_numpy import passes
 

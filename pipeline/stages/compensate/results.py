@@ -7,7 +7,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ...contract import WRENCH_COLUMNS
+from ...base.contract import WRENCH_COLUMNS
 
 
 class CompensatedPiece(NamedTuple):
