@@ -2,7 +2,7 @@
 
 `RunOptions` holds every option of a run, one frozen object per stage, with
 the defaults declared there once. Outputs are staged in a folder beside the
-output folder (`ftcollide.atomic.staged_folder`) and moved into place only
+output folder (`ftcollide.base.atomic.staged_folder`) and moved into place only
 when every stage has succeeded, so a run that fails leaves no half report,
 and a rerun no stale mix of old and new files.
 """
@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import refuse_overwriting_inputs, staged_folder
+from .base.atomic import refuse_overwriting_inputs, staged_folder
 from .io.logs import DEFAULT_CHUNK_ROWS
-from .io.residual import ResidualWriter, is_residual_table, model_mismatch, table_bias, table_derivatives
+from .io.residual import ResidualWriter
+from .io.source import Source, open_input
 from .options import RunOptions
 from .report.evaluate import evaluate, read_truth
 from .report.folder import write_outputs
@@ -54,7 +55,7 @@ class RunResult:
 
 
 def run_pipeline(
-    log: str | Path,
+    log: Source,
     model: RobotModel,
     out_dir: str | Path,
     truth: str | Path | None = None,
@@ -69,7 +70,9 @@ def run_pipeline(
     stays bounded whatever the log's length.
 
     Args:
-        log: a CSV, Parquet or MCAP log (the joint log, with ``options.read.wrench_file``).
+        log: a CSV, Parquet or MCAP log or a bag (the joint log, with ``options.read.wrench_file``), a pandas
+            DataFrame or a mapping of column names to arrays (the columns of a CSV log), or an input opened
+            already (`ftcollide.io.source.open_input`).
         model: the robot.
         out_dir: the report folder, written whole or not at all.
         truth: a ground-truth table to evaluate against.
@@ -83,10 +86,12 @@ def run_pipeline(
     options = options if options is not None else RunOptions()
     out = Path(out_dir)
     refuse_overwriting_inputs([out, *(out / n for n in RUN_OUTPUTS)], [log, truth, options.read.wrench_file])
+    opened = open_input(log, options.read)
+    opened.refuse_residual()
     truth_table = read_truth(truth, model) if truth is not None else None
     with staged_folder(out, RUN_OUTPUTS) as staging:
         residual_path = staging / "residual.parquet"
-        stream = CompensationStream(log, model, options.compensation, options.read, chunk_rows, progress)
+        stream = CompensationStream(opened, model, options.compensation, options.read, chunk_rows, progress)
 
         def chunks() -> Generator[Chunk, None, None]:
             writer = ResidualWriter(residual_path, stream.table_metadata) if options.residual else None
@@ -99,12 +104,12 @@ def run_pipeline(
         pieces = chunks()
         try:
             found, located, timeline = stream_events(pieces, model, options.detection, options.locate,
-                                                     source=str(log), baseline=options.baseline)
+                                                     source=opened.name, baseline=options.baseline)
         finally:
             pieces.close()  # now, while the staging folder is there: its residual file is dropped with it
         result = stream.result
         assert result is not None  # the stream has run to its end
-        source = {"input": str(log), "model": model_path or model.source or model.name, "kind": "log",
+        source = {"input": opened.name, "model": model_path or model.source or model.name, "kind": "log",
                   **({"columns": result.columns} if result.columns else {})}
         report = build_report(model, timeline, found, located, source,
                               options.detection, options.locate, start_bias=result.bias,
@@ -165,7 +170,7 @@ def _record_delay(report: EventsDocument, result: CompensationResult) -> None:
 
 
 def locate_input(
-    path: str | Path,
+    path: Source,
     model: RobotModel,
     options: RunOptions | None = None,
     chunk_rows: int | None = None,
@@ -181,24 +186,26 @@ def locate_input(
         ``(report, timeline, detection, located)``; ``report`` is the events.json document.
     """
     options = options if options is not None else RunOptions()
+    opened = open_input(path, options.read)
     chunks: Iterator[Chunk]
     stream = None
     warnings: list[str] = []
-    if is_residual_table(path):
-        chunks, start_bias = residual_chunks(path, model, chunk_rows=chunk_rows), table_bias(path)
-        derivatives = table_derivatives(path)
-        mismatch = model_mismatch(path, model)
+    if opened.residual is not None:
+        chunks, start_bias = residual_chunks(opened, model, chunk_rows=chunk_rows), opened.residual.bias
+        derivatives = opened.residual.derivatives
+        mismatch = opened.residual.model_mismatch(model)
         if mismatch is not None:
             warnings.append(mismatch)
     else:
-        stream = CompensationStream(path, model, options.compensation, options.read, chunk_rows or DEFAULT_CHUNK_ROWS)
+        stream = CompensationStream(opened, model, options.compensation, options.read,
+                                    chunk_rows or DEFAULT_CHUNK_ROWS)
         chunks = ((p.t, p.q, p.residual, p.dq, p.ddq) for p in stream)
-    detection, located, timeline = stream_events(chunks, model, options.detection, options.locate, source=str(path),
+    detection, located, timeline = stream_events(chunks, model, options.detection, options.locate, source=opened.name,
                                                  baseline=options.baseline)
     if stream is not None:
         assert stream.result is not None  # the stream has run to its end
         start_bias, derivatives = stream.result.bias, stream.result.derivatives
-    source: dict[str, Any] = {"input": str(path), "model": model.source or model.name,
+    source: dict[str, Any] = {"input": opened.name, "model": model.source or model.name,
                               "kind": "log" if stream is not None else "residual"}
     if stream is not None and stream.result is not None and stream.result.columns:
         source["columns"] = stream.result.columns

@@ -68,9 +68,10 @@ def write_rosbags(bag_dir: Path, joints, wrenches) -> Path:
     return next(bag_dir.glob("*.mcap"))
 
 
-def write_bag(path: Path, joints, wrenches, kind: str) -> Path:
+def write_bag(path: Path, joints, wrenches, kind: str, silent: tuple[str, ...] = ()) -> Path:
     """A bag as ROS records it, by rosbags' writers: ``mcap`` or ``sqlite3`` (rosbag2 folders) or ``ros1``
-    (a ``.bag``). Returns the folder, or the ``.bag`` file."""
+    (a ``.bag``). Returns the folder, or the ``.bag`` file. ``silent``: wrench topics advertised and never
+    published on (what ``ros2 bag record -a`` leaves of a node that stayed quiet)."""
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -80,6 +81,8 @@ def write_bag(path: Path, joints, wrenches, kind: str) -> Path:
         with Writer1(path) as writer:
             cj = writer.add_connection("/joint_states", JS, typestore=store)
             cw = writer.add_connection("/wrench", WS, typestore=store)
+            for topic in silent:
+                writer.add_connection(topic, WS, typestore=store)
             for t, k, m in events:
                 msg = joint_msg(t, *m) if k == 0 else wrench_msg(t, *m)
                 ros1 = _as_ros1(msg, store)
@@ -90,6 +93,8 @@ def write_bag(path: Path, joints, wrenches, kind: str) -> Path:
     with Writer(path, version=8, storage_plugin=plugin) as writer:
         cj = writer.add_connection("/joint_states", JS, typestore=TYPESTORE)
         cw = writer.add_connection("/wrench", WS, typestore=TYPESTORE)
+        for topic in silent:
+            writer.add_connection(topic, WS, typestore=TYPESTORE)
         for t, k, m in events:
             msg = joint_msg(t, *m) if k == 0 else wrench_msg(t, *m)
             writer.write(cj if k == 0 else cw, int(round(t * 1e9)), TYPESTORE.serialize_cdr(msg, JS if k == 0 else WS))
@@ -140,8 +145,10 @@ def write_mcap_ros2(path: Path, joints, wrenches) -> Path:
 
 
 def write_plain(path: Path, joints, wrenches, encoding: str = "cdr", schema_encoding: str = "ros2idl",
-                compression: str = "zstd", chunked: bool = True) -> Path:
+                compression: str = "zstd", chunked: bool = True, silent: tuple[str, ...] = ()) -> Path:
     """Plain mcap writer: CDR with an IDL-only (here: unparseable) schema, or none; or JSON channels.
+
+    ``silent``: more wrench channels (CDR), advertised and never published on.
 
     ``chunked=False`` writes every message as a top-level record, outside any chunk.
     """
@@ -162,6 +169,8 @@ def write_plain(path: Path, joints, wrenches, encoding: str = "cdr", schema_enco
             sw = w.register_schema(WS, schema_encoding, data) if schema_encoding else 0
             cj = w.register_channel("/joint_states", "cdr", sj)
             cw = w.register_channel("/wrench", "cdr", sw)
+            for topic in silent:
+                w.register_channel(topic, "cdr", sw)
         events = [(t, 0, m) for t, *m in joints] + [(t, 1, m) for t, *m in wrenches]
         for t, kind, m in sorted(events, key=lambda e: (e[0], e[1])):
             ns = int(round(t * 1e9))

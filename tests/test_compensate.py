@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from simlog import COLUMNS, simulated_log, write_log
 
-from ftcollide.errors import InputError
+from ftcollide.base.errors import InputError
 from ftcollide.io.logs import ReadOptions
 from ftcollide.stages.compensate import CompensationOptions, compensate_log
 
@@ -174,7 +174,7 @@ def test_parquet_output_compresses_only_the_columns_that_compress(aubo, tmp_path
 
 
 def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, tmp_path):
-    from ftcollide.io.residual import is_residual_table, table_bias
+    from ftcollide.io.source import open_input
     from ftcollide.stages.stream import residual_chunks
 
     path, *_ = simulated_log(aubo, tmp_path / "log.parquet", duration_s=1.0)
@@ -187,8 +187,9 @@ def test_the_default_residual_table_is_lean_and_still_read_as_a_residual(aubo, t
         else:
             names = open(lean).readline().strip().replace('"', "").split(",")
         assert names == ["t", *(f"q{k + 1}" for k in range(aubo.n_joints)), *COLUMNS, *(f"bias_{c}" for c in COLUMNS)]
-        assert is_residual_table(lean)
-        np.testing.assert_array_equal(table_bias(lean), result.bias)
+        opened = open_input(lean)
+        assert opened.kind == "residual"
+        np.testing.assert_array_equal(opened.residual.bias, result.bias)
         (_, q_lean, w_lean, *_), = list(residual_chunks(lean, aubo, chunk_rows=1 << 20))
         (_, q_full, w_full, *_), = list(residual_chunks(full, aubo, chunk_rows=1 << 20))
         np.testing.assert_array_equal(w_lean, w_full)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from mcaplogs import streams_from_columns, write_mcap_ros2, write_plain, write_rosbags
 from simlog import write_log
 
-from ftcollide.errors import CollideError, InputError
+from ftcollide.base.errors import CollideError, InputError
 from ftcollide.io.logs import ReadOptions
 from ftcollide.io.mcap import load_mcap
 from ftcollide.sim.simulate import SensorModel, simulate, sine_motion
@@ -117,8 +117,9 @@ def test_bad_mcap_input_is_one_clear_error(model, recording, tmp_path, case, wor
     if case == "duplicate_time":
         wrenches[10] = (wrenches[9][0], wrenches[10][1])
         opts = {"strict": True}
-    if case == "nan":
+    if case == "nan":  # refused under --strict (dropped and said otherwise: tests/test_blank_cells.py)
         wrenches[20] = (wrenches[20][0], np.r_[np.nan, wrenches[20][1][1:]])
+        opts = {"strict": True}
     if case == "degrees":
         joints = [(t, names, np.degrees(q), dq) for t, names, q, dq in joints]
     path = write_plain(tmp_path / "bad.mcap", joints, wrenches)

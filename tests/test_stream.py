@@ -7,7 +7,7 @@ import pytest
 from simlog import moving_recording, write_log
 
 from ftcollide.io.logs import read_log
-from ftcollide.io.residual import table_bias, table_derivatives
+from ftcollide.io.source import open_input
 from ftcollide.run import RunOptions, locate_input
 from ftcollide.stages.baseline import BaselineOptions
 from ftcollide.stages.compensate import compensate_log
@@ -45,7 +45,7 @@ def whole_log_report(model, path, detect, locate):
     timeline.add(chunk.t, chunk.wrench)
     report = build_report(model, timeline, detection, located, {"input": str(path), "model": model.source,
                                                                  "kind": "residual"}, detect, locate,
-                          table_bias(path), table_derivatives(path))
+                          open_input(path).residual.bias, open_input(path).residual.derivatives)
     mark_saturation(report, None)  # a residual table holds no raw reading: not known
     return report
 

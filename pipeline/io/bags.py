@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, option
+from ..base.errors import InputError, option
 from .mcap import AlignedStream
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -98,13 +98,18 @@ class _Any:
         self._reader.close()
 
 
-def _pick(topics: dict[str, tuple[Any, str]], kind: str, wanted: str | None, source: str, field: str) -> str:
+def _pick(topics: dict[str, tuple[Any, str]], kind: str, wanted: str | None, source: str, field: str,
+          counts: dict[str, int] | None = None) -> str:
+    """The topic of messages of ``kind``: the one ``wanted``, or the one topic of that type; a topic without
+    messages (advertised by a recorder, never published on) counts only when no topic of the type has any."""
     if wanted is not None:
         if wanted not in topics:
             raise InputError(source, option(field), f"a topic '{wanted}' in the bag; it has "
                              f"{', '.join(sorted(topics))}")
         return wanted
     found = [t for t, (_c, msgtype) in topics.items() if msgtype == kind]
+    if counts is not None and any(counts.get(t, 0) for t in found):
+        found = [t for t in found if counts.get(t, 0)]
     if len(found) != 1:
         listing = "; ".join(f"{t} ({msgtype})" for t, (_c, msgtype) in sorted(topics.items()))
         what = "none" if not found else f"{len(found)}: {', '.join(found)} (choose with {option(field)})"
@@ -135,9 +140,11 @@ class BagStream(AlignedStream):
         self._setup(str(self.path), model, joint_delay_s, gap_factor)
         self._bag = open_bag(self.path)
         try:
-            self.joint_topic = _pick(self._bag.topics, JOINT_STATE, joint_topic, self.source, "read.joint_topic")
+            counts = {t: n for t, n, _kind in self._bag.topic_counts()}
+            self.joint_topic = _pick(self._bag.topics, JOINT_STATE, joint_topic, self.source, "read.joint_topic",
+                                     counts)
             self.wrench_topic = _pick(self._bag.topics, WRENCH_STAMPED, wrench_topic, self.source,
-                                      "read.wrench_topic")
+                                      "read.wrench_topic", counts)
         except BaseException:
             self.close()
             raise
@@ -205,13 +212,6 @@ class BagStream(AlignedStream):
     def _arrays(self, tj, qj, vj, tw, ww, n: int):
         q = np.array(qj).reshape(-1, n)
         w = np.array(ww, dtype=float).reshape(-1, 6)
-        for name, arr, topic in (("joint", q, self.joint_topic), ("wrench", w, self.wrench_topic)):
-            bad = ~np.isfinite(arr).all(axis=1)
-            if bad.any():
-                k = int(np.argmax(bad))
-                at = tj[k] if name == "joint" else tw[k] * 1e-9
-                raise InputError(self.source, f"topic {topic} near t = {at:.9f} s",
-                                 f"finite {name} values, got [{', '.join(f'{v:.6g}' for v in arr[k])}]")
         tw_ns = np.asarray(tw, dtype=np.int64)
         return (np.asarray(tj, dtype=float) - self.joint_delay_s, q, np.array(vj).reshape(-1, n),
                 tw_ns * 1e-9, w, tw_ns)

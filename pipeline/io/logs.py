@@ -18,11 +18,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import InputError, check_input_file, option
+from ..base.errors import InputError, check_input_file, option
 from ..robot.model import RobotModel
 from .columns import ColumnMap, resolve_columns
 from .options import FORCE_UNITS, MOMENT_UNITS, TIME_UNITS, ReadOptions  # noqa: F401  (ReadOptions: re-exported)
-from .tables import TableFile
+from .tables import MemoryTable, TableFile
 
 if TYPE_CHECKING:
     from .bags import BagStream
@@ -97,11 +97,42 @@ class Stamps:
         return out[0] if len(out) == 1 else np.concatenate(out) if out else np.zeros(0, np.int64)
 
 
+LOG_SUFFIXES = {".csv": "csv", ".gz": "csv", ".parquet": "parquet", ".pq": "parquet", ".mcap": "mcap"}
+
+
+def log_kind(path: Path) -> str:
+    """What kind of log a path names: ``csv`` (``.csv``, ``.csv.gz``), ``parquet``, ``mcap`` or ``bag`` (a
+    rosbag2 folder, ``.db3``, a ROS 1 ``.bag``).
+
+    Raises:
+        InputError: no such file, a folder of other files, or a name of no log kind.
+    """
+    from .bags import is_bag
+
+    source = str(path)
+    if not path.exists():
+        if path.is_symlink():
+            raise InputError(source, "", "a log file; this is a symbolic link that loops or leads nowhere")
+        raise InputError(source, "", "a log file; there is none by that name (not found)")
+    if is_bag(path):
+        return "bag"
+    if path.is_dir():
+        raise InputError(source, "", "a log file, or a rosbag2 folder (with its metadata.yaml), not a folder of "
+                         "other files")
+    suffix = path.suffix.lower()
+    kind = LOG_SUFFIXES.get(suffix)
+    if kind is None or (suffix == ".gz" and not path.name.lower().endswith(".csv.gz")):
+        raise InputError(source, "", "a log ending in .csv, .parquet, .mcap, .db3 or .bag, or a rosbag2 folder (a "
+                         "CSV may be gzip-compressed: .csv.gz)")
+    return kind
+
+
 class LogReader:
     """Stream a canonical CSV or Parquet log in validated chunks.
 
     Args:
-        path: ``.csv`` or ``.parquet`` file.
+        path: the log (CSV, Parquet, MCAP, a bag), or a table opened already (`TableFile`, `MemoryTable`:
+            `ftcollide.io.source.open_input` opens an input once and hands it on).
         model: the robot, for the joint count, names and limits.
         read: the joint columns' unit, and separate streams (`ReadOptions`).
         chunk_rows: samples per chunk.
@@ -113,15 +144,21 @@ class LogReader:
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | TableFile | MemoryTable,
         model: RobotModel,
         read: ReadOptions | None = None,
         chunk_rows: int = DEFAULT_CHUNK_ROWS,
     ) -> None:
-        self.path = Path(path)
         self.read = read if read is not None else ReadOptions()
+        self._given: TableFile | MemoryTable | None = None  # a table opened already (`ftcollide.io.source`)
+        if isinstance(path, TableFile | MemoryTable):
+            self._given = path
+            self.path = Path(path.source) if path.path is None else path.path
+            self.source = path.source
+        else:
+            self.path = Path(path)
+            self.source = str(self.path)
         self.mcap_log: SplitStream | McapStream | BagStream | None = None
-        self.source = str(self.path)
         self.model = model
         self.angle_scale = math.pi / 180.0 if self.read.angles == "deg" else 1.0
         f, m = FORCE_UNITS[self.read.force_unit], MOMENT_UNITS[self.read.moment_unit]
@@ -129,35 +166,14 @@ class LogReader:
         self.angles = self.read.angles
         self.chunk_rows = int(chunk_rows)
         self.stamps = Stamps()  # the exact stamps of the samples handed on, for sources that have them
-        self.kind = self._kind()
+        self.kind = self._given.kind if self._given is not None else log_kind(self.path)
         self.columns: ColumnMap | None = None
-        self.table: TableFile | None = None
+        self.table: TableFile | MemoryTable | None = None
         self._last_t: float | None = None
         self._last_row: np.ndarray | None = None  # the last kept sample's values, to tell an exact repeat
         self._rows = 0  # samples kept so far
         self._read = 0  # data rows read so far (kept or dropped)
         self.drops: dict[str, list] = {}  # why rows were dropped: kind -> [count, first place, what]
-
-    def _kind(self) -> str:
-        from .bags import is_bag
-
-        if not self.path.exists():
-            if self.path.is_symlink():
-                raise InputError(self.source, "", "a log file; this is a symbolic link that loops or leads nowhere")
-            raise InputError(self.source, "", "a log file; there is none by that name (not found)")
-        if is_bag(self.path):
-            return "bag"
-        if self.path.is_dir():
-            raise InputError(self.source, "", "a log file, or a rosbag2 folder (with its metadata.yaml), not a "
-                             "folder of other files")
-        suffix = self.path.suffix.lower()
-        if suffix == ".csv":
-            return "csv"
-        if suffix in (".parquet", ".pq"):
-            return "parquet"
-        if suffix == ".mcap":
-            return "mcap"
-        raise InputError(self.source, "", "a log ending in .csv, .parquet, .mcap, .db3 or .bag, or a rosbag2 folder")
 
     # -- context manager ------------------------------------------------
     def __enter__(self) -> LogReader:
@@ -168,7 +184,7 @@ class LogReader:
         self.close()
 
     def open(self) -> None:
-        if self.path.is_file() and self.path.stat().st_size == 0:
+        if self._given is None and self.path.is_file() and self.path.stat().st_size == 0:
             raise InputError(self.source, "", "a log with a header and data rows; the file is empty")
         if self.kind in ("mcap", "bag") or self.read.wrench_file is not None:
             from .mcap import McapStream
@@ -199,7 +215,7 @@ class LogReader:
                 names += [f"dq{k + 1}" for k in range(n)]
             self.columns = resolve_columns([*names, *WRENCH_COLUMNS], self.model, self.source)
             return
-        self.table = TableFile(self.path)
+        self.table = self._given if self._given is not None else TableFile(self.path)
         self.columns = resolve_columns(self.table.names, self.model, self.source, self.given_columns)
         self.table.time_column = self.columns.t
         self.table.time_divisor = TIME_UNITS[self.read.time_unit]
@@ -307,12 +323,31 @@ class LogReader:
                 continue
             empty = False
             chunk = self._validate(cols, cm)
+            self._refuse_repeated_times()
             if chunk is None:
                 continue
             self._rows += len(chunk)
             yield chunk
         if empty:
             raise InputError(self.source, "", "at least one data row after the header")
+
+    def _refuse_repeated_times(self) -> None:
+        """Refuse a log where most rows repeat the time of the row before: not a few duplicated samples to drop
+        but a time column that does not increase (every value equal, or a unit far coarser than the samples).
+
+        Raises:
+            InputError: more than half of the rows read so far repeat the time before them, naming the first.
+        """
+        repeats = [self.drops[k] for k in ("exact", "time") if k in self.drops]
+        count = sum(r[0] for r in repeats)
+        if count * 2 <= self._read or count < 2:
+            return
+        assert self.columns is not None, "the reader is open"
+        place = min((r[1] for r in repeats), key=lambda p: int(p.split()[-1]))
+        raise InputError(self.source, f"{place} column {self.columns.t}",
+                         f"time increasing from row to row; {count:,} of the {self._read:,} rows read repeat the time "
+                         "of the row before them (a time column that does not change, or in a unit far coarser "
+                         f"than the samples: {option('read.time_unit')})")
 
     def _drop(self, kind: str, rows: np.ndarray, first: int, what: str) -> None:
         """Count rows dropped for ``kind``; the first one's place is kept for the warning."""
@@ -333,7 +368,9 @@ class LogReader:
                     raise InputError(self.source, f"{self.place(first + r)} column {name}",
                                      f"a finite number{'' if name == cm.t else f' of at most {ABSURD:g} in size'}, "
                                      f"got {cols[name][r]}")
-                self._drop("value", np.flatnonzero(bad & finite), first, f"column {name}")
+                newly = bad & finite  # a row blank in several columns is counted once, at the first
+                if newly.any():
+                    self._drop("value", np.flatnonzero(newly), first, f"column {name}")
                 finite &= ~bad
         rows = np.flatnonzero(finite)
         t = cols[cm.t][rows]
@@ -435,10 +472,15 @@ class LogReader:
                              f"got {float(value)!r}{hint}")
 
 
-def read_log(path: str | Path, model: RobotModel, read: ReadOptions | None = None) -> LogChunk:
+def read_log(path: str | Path | TableFile | MemoryTable, model: RobotModel,
+             read: ReadOptions | None = None) -> LogChunk:
     """The whole log in one chunk (for small logs and tests)."""
     with LogReader(path, model, read) as reader:
-        chunks = list(reader)
+        return joined(list(reader))
+
+
+def joined(chunks: list[LogChunk]) -> LogChunk:
+    """Consecutive chunks of a log as one."""
     if len(chunks) == 1:
         return chunks[0]
     cat = lambda xs: None if xs[0] is None else np.concatenate(xs, axis=1)  # noqa: E731
@@ -501,34 +543,64 @@ def split_columns(joints: Path, wrench: Path, model: RobotModel,
     return jm, wm
 
 
-def _table_chunks(path: Path, columns: list[str], rows: int, time: str = "t") -> Iterator[dict[str, np.ndarray]]:
+class RowDrops:
+    """Rows of a table dropped for a missing or non-finite value: how many, and where the first was."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first: str | None = None
+
+    def note(self, source: str) -> str | None:
+        if not self.count:
+            return None
+        return (f"{source}: {self.count:,} row(s) with a missing or non-finite value dropped (the first at "
+                f"{self.first}); pass {option('read.strict', True)} to refuse such a log instead")
+
+
+def _table_chunks(path: Path, columns: list[str], rows: int, time: str = "t",
+                  drops: RowDrops | None = None) -> Iterator[dict[str, np.ndarray]]:
     """A CSV or Parquet table's ``columns`` in chunks of about ``rows``: finite, the ``time`` column strictly
-    increasing.
+    increasing. With ``drops``, a row with a missing or non-finite value (the time's excepted) is dropped and
+    counted there; without, it is refused.
 
     Raises:
-        InputError: unreadable, a column missing, a value not finite, time not increasing.
+        InputError: unreadable, a column missing, a value not finite (a time, or any without ``drops``), time
+            not increasing.
     """
     check_input_file(path, "a table with a header and rows")
     table = TableFile(path)
     table.time_column = time
+    table.nulls_as_nan = drops is not None
     source = table.source
     missing = [c for c in columns if c not in table.names]
     if missing:
         raise InputError(source, "header", f"columns {', '.join(columns)}; missing {', '.join(missing)}")
     done, last_t = 0, None
     for cols in table.chunks(columns, rows):
+        read = cols[time].size
+        keep = np.ones(read, dtype=bool)
         for c in columns:
             bad = ~np.isfinite(cols[c])
             if bad.any():
-                raise InputError(source, f"{table.place(done + int(np.argmax(bad)))} column {c}", "a finite number")
+                if drops is None or c == time:
+                    raise InputError(source, f"{table.place(done + int(np.argmax(bad)))} column {c}",
+                                     "a finite number")
+                if drops.first is None:
+                    drops.first = f"{table.place(done + int(np.argmax(bad)))} column {c}"
+                keep &= ~bad
+        index = np.flatnonzero(keep)  # the kept rows' places in the chunk
+        if not keep.all():
+            drops.count += int((~keep).sum())  # type: ignore[union-attr]  # drops is given: checked above
+            cols = {c: v[keep] for c, v in cols.items()}
         t = cols[time]
         steps = np.diff(np.r_[last_t, t]) if last_t is not None else np.diff(t)
         if np.any(steps <= 0):
             k = int(np.argmax(steps <= 0)) + (0 if last_t is not None else 1)
-            raise InputError(source, f"{table.place(done + k)} column {time}", "time strictly increasing")
+            raise InputError(source, f"{table.place(done + int(index[k]))} column {time}",
+                             "time strictly increasing")
+        done += read
         if t.size:
             last_t = float(t[-1])
-            done += t.size
             yield cols
 
 
@@ -546,7 +618,7 @@ class SplitStream:
         self.joints, self.wrench, self.model, self.delay_s = joints, wrench, model, delay_s
         self.rows, self.gap_factor = rows, gap_factor
         self.notes: list[str] = []
-        self.strict = False  # (tables' repeated times are the reader's to drop or refuse)
+        self.strict = False  # refuse rows with a value that is not finite instead of dropping them (read.strict)
 
     def close(self) -> None:
         pass
@@ -556,13 +628,14 @@ class SplitStream:
 
         cm, n = self.cm, self.model.n_coordinates
         jt, wm = cm.t, self.wm
-        jit = _table_chunks(self.joints, [jt, *cm.q, *(cm.dq or [])], self.rows, jt)
+        drops = {"joints": None if self.strict else RowDrops(), "wrench": None if self.strict else RowDrops()}
+        jit = _table_chunks(self.joints, [jt, *cm.q, *(cm.dq or [])], self.rows, jt, drops["joints"])
         small = os.path.getsize(self.joints) + os.path.getsize(self.wrench) < COMPILED_MIN_BYTES
         aligner = Aligner(n, self.gap_factor, plain=small)  # small files: the splines in numpy, no scipy to load
         counts = [0, 0]
         joints_left = True
         no_wrench = (np.zeros(0), [np.zeros((0, 6))])
-        for wc in _table_chunks(self.wrench, [wm.t, *wm.wrench], self.rows, wm.t):
+        for wc in _table_chunks(self.wrench, [wm.t, *wm.wrench], self.rows, wm.t, drops["wrench"]):
             # joints until they reach past this wrench chunk by the spline's overlap, or run out
             while joints_left and (aligner.tj.size <= OVERLAP_KNOTS + 1
                                    or aligner.tj[-OVERLAP_KNOTS - 1] < wc[wm.t][-1]):
@@ -584,6 +657,10 @@ class SplitStream:
         piece = aligner.emit(final=True)
         if piece is not None:
             yield piece
+        for path, dropped in ((self.joints, drops["joints"]), (self.wrench, drops["wrench"])):
+            said = None if dropped is None else dropped.note(str(path))
+            if said is not None:
+                self.notes.append(said)
         if aligner.gaps:
             self.notes.append(f"{len(aligner.gaps)} joint dropout(s) longer than {self.gap_factor:g} periods: not "
                               f"interpolated, {aligner.dropped} wrench samples outside joint coverage dropped")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, check_input_file, option
+from ..base.errors import InputError, check_input_file, option
 from .cdr import decode_joint_state, decode_json, decode_wrench, wrench_frame_id
 from .mcap_records import (
     AXES,
@@ -71,12 +71,12 @@ def _pick(channels: dict[int, ChannelInfo], kind: str, wanted: str | None, sourc
         return _one_channel(found, source)
     ros = JOINT_STATE if kind == "joint" else WRENCH_STAMPED
     names = (ros, ros.replace("/msg/", "/"))
-    # a channel without messages cannot be the one meant
-    channels = {k: c for k, c in channels.items() if c.count or not any(x.count for x in channels.values())}
     found = [c for c in channels.values() if c.schema_name in names]
     if not found:  # JSON channels, and CDR channels recorded without their definitions: by topic name
         found = [c for c in channels.values() if _json_kind(c) == kind
                  and (c.message_encoding == "json" or (c.message_encoding == "cdr" and not c.schema_name))]
+    if any(c.count for c in found):  # a channel advertised and never published on is not the one meant
+        found = [c for c in found if c.count]
     if not found:
         listing = "; ".join(f"{c.topic} ({c.schema_name or c.message_encoding})" for c in channels.values())
         raise InputError(source, "", f"a {ros} channel (or a JSON channel with the canonical fields); "
@@ -307,6 +307,37 @@ class Aligner:
                 np.ascontiguousarray(ww[keep].T), None if nw is None else nw[keep])
 
 
+class Lost:
+    """A stream's messages dropped for a value that is not finite (NaN where a driver lost a reading)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first: float | None = None
+
+    def finite(self, stream: AlignedStream, kind: str, t: np.ndarray, values: np.ndarray,
+               carried: list[np.ndarray | None]) -> tuple[np.ndarray, list[np.ndarray | None]]:
+        """``t`` and the ``carried`` arrays without the messages whose ``values`` (N, k) are not all finite;
+        with ``stream.strict``, the first such message is refused instead.
+
+        Raises:
+            InputError: a message with a value that is not finite, under ``read.strict``.
+        """
+        bad = ~np.isfinite(values).all(axis=1) if values.size else np.zeros(t.size, dtype=bool)
+        if not bad.any():
+            return t, carried
+        k = int(np.argmax(bad))
+        topic = stream.joint_topic if kind == "joint" else stream.wrench_topic
+        if stream.strict:
+            shown = ", ".join(f"{v:.6g}" for v in values[k])
+            raise InputError(stream.source, f"topic {topic} at t = {float(t[k]):.9f} s",
+                             f"finite {kind} values, got [{shown}]")
+        if self.first is None:
+            self.first = float(t[k])
+        self.count += int(bad.sum())
+        keep = ~bad
+        return t[keep], [None if a is None else a[keep] for a in carried]
+
+
 class AlignedStream:
     """Two streams (joints, wrench) of a recording brought onto the wrench timestamps, in pieces: the
     driver shared by MCAP recordings (`McapStream`) and ROS bags (`ftcollide.io.bags.BagStream`).
@@ -350,7 +381,10 @@ class AlignedStream:
         retime_j, retime_w = Retimer(), Retimer()
         wrench_times: list[np.ndarray] = []
         pending = []
+        lost = {"joint": Lost(), "wrench": Lost()}  # messages with a value that is not finite
         for tj, qj, vj, tw, ww, tw_ns, later_s in self.batches():
+            tj, (qj, vj) = lost["joint"].finite(self, "joint", tj, qj, [qj, vj])
+            tw, (ww, tw_ns) = lost["wrench"].finite(self, "wrench", tw, ww, [ww, tw_ns])
             joints.push(tj, [qj, vj if vj is not None else np.full_like(qj, np.nan)])
             wrench.push(tw, [ww] if tw_ns is None else [ww, tw_ns])
             before = None if later_s is None else later_s - SLACK_S
@@ -376,7 +410,11 @@ class AlignedStream:
                 self.notes.append(f"the stamps on {stream.topic} scatter {1e3 * retimer.jitter_s:.2f} ms rms about the "
                                   f"sender's own {1 / retimer.period:.3f} Hz (stamped on receipt): each put on that "
                                   f"clock, fitted on the last {RETIME_WINDOW:,} messages every {RETIME_STEP}")
-        for stream in (joints, wrench):
+        for kind, stream in (("joint", joints), ("wrench", wrench)):
+            if lost[kind].count:
+                self.notes.append(f"{lost[kind].count:,} message(s) on {stream.topic} with a missing or non-finite "
+                                  f"{kind} value dropped (the first at t = {lost[kind].first:.9f} s); pass "
+                                  f"{option('read.strict', True)} to refuse such a recording instead")
             if stream.repeated:
                 self.notes.append(f"{stream.repeated:,} message(s) on {stream.topic} repeating the stamp of the one "
                                   f"before them dropped (the first at t = {stream.first_repeat:.9f} s); pass "
@@ -484,9 +522,29 @@ class McapStream(AlignedStream):
         if not self.channels:
             extra = f" ({self.truncated})" if self.truncated else ""
             raise InputError(self.source, "", "an MCAP recording with channels" + extra)
+        self._count_messages()
         self.jc = _pick(self.channels, "joint", joint_topic, self.source, option("read.joint_topic"))
         self.wc = _pick(self.channels, "wrench", wrench_topic, self.source, option("read.wrench_topic"))
         self.joint_topic, self.wrench_topic = self.jc.topic, self.wc.topic
+
+    def _count_messages(self) -> None:
+        """Each channel's message count, from the summary's statistics, else the chunks' message indexes and the
+        loose messages (none of them: the counts stay 0 and no channel is told apart by them). A channel a
+        recorder advertised and never published on (``ros2 bag record -a``) then counts for nothing."""
+        counts: dict[int, int] = {}
+        kinds = [r for r in self.records if r[0] == "counts"]
+        stats = [r[1] for r in kinds if r[2] == "statistics"]
+        if stats:
+            counts = dict(stats[-1])
+        else:
+            for r in kinds:
+                for cid, n in r[1].items():
+                    counts[cid] = counts.get(cid, 0) + n
+            for r in self.records:
+                if r[0] == "message":
+                    counts[r[1]] = counts.get(r[1], 0) + 1
+        for cid, c in self.channels.items():
+            c.count = counts.get(cid, 0)
 
     def _usable(self) -> bool:
         try:
@@ -581,14 +639,6 @@ class McapStream(AlignedStream):
             tw = _seconds(tw_ns)
             if self.wrench_frame is None and (rw.loose or any(o.size for o in rw.offsets)):
                 self.wrench_frame = wrench_frame_id(rw)
-        for name, arr, topic, seen in (("joint", qj, jc.topic, counts["joint"]),
-                                       ("wrench", ww, wc.topic, counts["wrench"])):
-            bad = ~np.isfinite(arr)
-            if bad.any():
-                k = int(np.argmax(bad.any(axis=1)))
-                shown = ", ".join(f"{v:.6g}" for v in arr[k])
-                raise InputError(source, f"topic {topic} message {seen + k + 1}",
-                                 f"finite {name} values, got [{shown}]")
         return tj - self.joint_delay_s, qj, vj, tw, ww, tw_ns
 
     def batches(self):

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, check_input_file
+from ..base.errors import InputError, check_input_file
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
@@ -232,6 +232,7 @@ def decompress(chunk, data, source: str) -> bytes:
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_STATISTICS = 0x07, 0x0B
 
 
 @dataclass
@@ -258,7 +259,10 @@ def top_level(mm) -> tuple[list, str | None]:
 
     mcap's StreamReader parses every record, the message indexes after each
     chunk included, in Python: most of the reading time for a file of small
-    messages. The layout is simple enough to walk directly.
+    messages. The layout is simple enough to walk directly. How many messages
+    each channel holds comes as ``("counts", {channel: n}, source)`` records:
+    from the summary's Statistics (``source`` "statistics") or from each
+    chunk's message index (only its length is read; "index").
     """
     n = len(mm)
     if n < 8 or mm[:8] != MAGIC:
@@ -299,6 +303,14 @@ def top_level(mm) -> tuple[list, str | None]:
             elif op == OP_MESSAGE:
                 cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", body, 0)
                 out.append(("message", cid, log_time, bytes(body[22:])))
+            elif op == OP_MESSAGE_INDEX:  # channel id, then its (log time, offset) pairs: 16 bytes each
+                cid, size = struct.unpack_from("<HI", body, 0)
+                out.append(("counts", {cid: size // 16}, "index"))
+            elif op == OP_STATISTICS:  # counts, times, then channel_message_counts: a map of u16 -> u64
+                q = 8 + 2 + 4 * 4 + 8 + 8
+                size = struct.unpack_from("<I", body, q)[0]
+                pairs = [struct.unpack_from("<HQ", body, q + 4 + 10 * k) for k in range(size // 10)]
+                out.append(("counts", dict(pairs), "statistics"))
             elif op == 0x02:  # footer: the end
                 break
         except (struct.error, ValueError) as exc:
@@ -386,6 +398,8 @@ def scan(path: str | Path) -> Scan:
                             e.loose_stamps.append(int(one[0]))
                     ch.count += 1
                     messages += 1
+                continue
+            if rec[0] != "chunk":  # message counts: scan counts the messages themselves
                 continue
             chunk = rec[1]
             try:

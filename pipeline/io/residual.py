@@ -9,6 +9,7 @@ import json
 import time
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,12 +18,11 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from ..atomic import atomic_path
-from ..contract import STAGES, WRENCH_COLUMNS
-from ..errors import InputError
+from ..base.atomic import atomic_path
+from ..base.contract import STAGES, WRENCH_COLUMNS
+from ..base.errors import InputError
 from ..robot.model import RobotModel
-from .logs import column_names
-from .tables import arrow_table, plain_numpy
+from .tables import MemoryTable, TableFile, arrow_table, plain_numpy
 
 RESIDUAL_FORMAT = "collide-residual/2"  # Parquet metadata ``collide.format``
 GROUP_ROWS = 1 << 17  # rows of a Parquet row group the writer aims at; it hands on at least half as many at once
@@ -73,14 +73,6 @@ def residual_metadata(derivatives: Mapping[str, Any], model: Mapping[str, Any] |
     return meta
 
 
-def table_frame(path: str | Path) -> str | None:
-    """The sensor frame a Parquet residual table's recording named (None when it named none)."""
-    if not str(path).lower().endswith((".parquet", ".pq")):
-        return None
-    raw = (pq.ParquetFile(path).schema_arrow.metadata or {}).get(b"collide.frame_id")
-    return None if raw is None else raw.decode("utf-8")
-
-
 def model_record(model: RobotModel) -> dict[str, Any]:
     """What a residual table says of the model that made it: its file, fingerprint and sensor mount."""
     return {"source": model.source or model.name, "fingerprint": model.fingerprint(),
@@ -89,65 +81,64 @@ def model_record(model: RobotModel) -> dict[str, Any]:
             "mount_mode": None if model.sensor.mode is None else model.sensor.mode.as_dict()}
 
 
-def table_model(path: str | Path) -> dict[str, Any] | None:
-    """The `model_record` of a Parquet residual table (None for CSV or older tables)."""
-    if not str(path).lower().endswith((".parquet", ".pq")):
-        return None
-    raw = (pq.ParquetFile(path).schema_arrow.metadata or {}).get(b"collide.model")
-    return None if raw is None else json.loads(raw)
+@dataclass(frozen=True)
+class ResidualInfo:
+    """What a residual table says of itself, read once when it is opened (`residual_info`).
+
+    Attributes:
+        source: the table, as messages name it.
+        bias: (6,) the sensor bias it was compensated with (its ``bias_fx`` … columns), or None.
+        derivatives: how its derivatives were estimated (``collide.derivatives``), or None (CSV, older tables).
+        model: the `model_record` of the model that made it, or None.
+        frame_id: the sensor frame its recording named, or None.
+    """
+
+    source: str
+    bias: np.ndarray | None
+    derivatives: dict[str, Any] | None
+    model: dict[str, Any] | None
+    frame_id: str | None
+
+    def model_mismatch(self, model: RobotModel) -> str | None:
+        """A warning when the table was compensated with another model or sensor mount than ``model``."""
+        made, now = self.model, model_record(model)
+        if made is None or (made.get("fingerprint") == now["fingerprint"] and made.get("cell") == now["cell"]
+                            and _mode(made.get("mount_mode")) == _mode(now["mount_mode"])):
+            return None
+        if made.get("T_B_S") != now["T_B_S"] or made.get("sign") != now["sign"]:
+            what = "another sensor mount (or sign)"
+        else:
+            what = f"another model ({made.get('source')})"
+        return (f"{self.source} was compensated with {what} than the one given ({now['source']}): its residual "
+                "holds the errors of that one; compensate again with this model, or locate with that one")
 
 
 def _mode(record: dict | None) -> tuple | None:
     return None if record is None else (record.get("frequency_hz"), record.get("damping"))
 
 
-def model_mismatch(path: str | Path, model: RobotModel) -> str | None:
-    """A warning when a residual table was compensated with another model or sensor mount than ``model``."""
-    made = table_model(path)
-    if made is None or (made.get("fingerprint") == model.fingerprint()
-                        and made.get("cell") == model_record(model)["cell"]
-                        and _mode(made.get("mount_mode")) == _mode(model_record(model)["mount_mode"])):
-        return None
-    now = model_record(model)
-    if made.get("T_B_S") != now["T_B_S"] or made.get("sign") != now["sign"]:
-        what = "another sensor mount (or sign)"
-    else:
-        what = f"another model ({made.get('source')})"
-    return (f"{path} was compensated with {what} than the one given ({now['source']}): its residual holds the "
-            "errors of that one; compensate again with this model, or locate with that one")
+def residual_info(table: TableFile | MemoryTable) -> ResidualInfo:
+    """What an opened residual table says of itself: its metadata (Parquet), and the bias of its first row."""
+    meta = table.metadata
 
+    def record(key: bytes) -> Any:
+        raw = meta.get(key)
+        return None if raw is None else json.loads(raw)
 
-def table_derivatives(path: str | Path) -> dict[str, Any] | None:
-    """The derivative record of a residual table (None for CSV or older tables)."""
-    if not str(path).lower().endswith((".parquet", ".pq")):
-        return None
-    meta = pq.ParquetFile(path).schema_arrow.metadata or {}
-    raw = meta.get(b"collide.derivatives")
-    return None if raw is None else json.loads(raw)
-
-
-def is_residual_table(path: str | Path) -> bool:
-    """Whether a table is a residual of `collide compensate`: it has stage columns (``bias_fx`` in every
-    version of the table, ``gravity_fx`` … when they were asked for)."""
-    return has_stage_columns(column_names(path))
+    names = [f"bias_{c}" for c in WRENCH_COLUMNS]
+    bias = None
+    if set(names) <= set(table.names):
+        first = next(table.chunks(names, 1), None)
+        if first is not None and all(first[n].size for n in names):
+            bias = np.array([float(first[n][0]) for n in names])
+    frame = meta.get(b"collide.frame_id")
+    return ResidualInfo(table.source, bias, record(b"collide.derivatives"), record(b"collide.model"),
+                        None if frame is None else frame.decode("utf-8"))
 
 
 def has_stage_columns(names: list[str]) -> bool:
     """Whether a table's columns are a residual table's (`is_residual_table`)."""
     return any(n.split("_")[0] in STAGES and n.endswith(WRENCH_COLUMNS) for n in names)
-
-
-def refuse_residual_table(source: str | Path, names: list[str]) -> None:
-    """Refuse to compensate (or calibrate on) a residual table: its wrench is the robot's own wrench taken off
-    already, and taking it off again gave the demo's residual table half its events and 130 mm errors.
-
-    Raises:
-        InputError: the columns are a residual table's.
-    """
-    if has_stage_columns(names):
-        raise InputError(source, "columns bias_fx …", "a raw log (the sensor's reading); this is a residual table "
-                         "of collide compensate, the robot's own wrench taken off already: locate its events with "
-                         "`collide locate`, or give the log it was made from")
 
 
 def residual_wrench(path: str | Path, rows: int = 65536, joints: int = 0
@@ -163,18 +154,6 @@ def residual_wrench(path: str | Path, rows: int = 65536, joints: int = 0
         q = np.stack([batch.column(7 + k).to_numpy() for k in range(len(qs))]) if qs else None
         t_ns = batch.column(7 + len(qs)).to_numpy() if exact else None
         yield (batch.column(0).to_numpy(), q, np.stack([batch.column(k + 1).to_numpy() for k in range(6)]), t_ns)
-
-
-def table_bias(path: str | Path) -> np.ndarray | None:
-    """The sensor bias a residual table was compensated with (its ``bias_fx`` … columns), when it has them."""
-    names = [f"bias_{c}" for c in WRENCH_COLUMNS]
-    if not set(names) <= set(column_names(path)):
-        return None
-    if str(path).lower().endswith((".parquet", ".pq")):
-        first = next(pq.ParquetFile(path).iter_batches(batch_size=1, columns=names))
-        return np.array([first.column(k)[0].as_py() for k in range(6)], dtype=float)
-    table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(include_columns=names))
-    return np.array([table.column(n)[0].as_py() for n in names], dtype=float)
 
 
 def _compression(batch: pa.Table) -> dict[str, str]:

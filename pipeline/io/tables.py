@@ -3,6 +3,8 @@
 What `TableFile` holds to, for every table collide reads (logs, split joint
 and wrench files, residual tables):
 
+- compression: a gzip-compressed CSV (``.csv.gz``, or gzip content under a plain ``.csv`` name) is read
+  through gzip, as it would be decompressed;
 - the header: names stripped of spaces (``t, q1, …`` is ``t,q1,…``), none
   empty, none twice; a header line that is not UTF-8 is read with its bytes
   replaced, so the message can still name the columns;
@@ -24,6 +26,8 @@ Errors are `InputError`s naming the file, the column and the line or row.
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -33,7 +37,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from ..errors import InputError
+from ..base.errors import InputError
 
 CSV_BLOCK = 1 << 22
 MAX_COMMENT_LINES = 20  # comment lines (#) read past before the header
@@ -97,6 +101,18 @@ def _looks_like_time(cell: str) -> bool:
         return False
 
 
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def is_gzip(path: str | Path) -> bool:
+    """Whether a file's content is gzip-compressed (its first two bytes), whatever its name."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(2) == GZIP_MAGIC
+    except OSError:
+        return False
+
+
 TRAILING = "\x00 after the last comma"  # the CSV reader's name for an unnamed empty last column
 
 
@@ -116,6 +132,7 @@ class TableFile:
         self._skipped = 0  # comment lines before the header
         self._units = False  # a units row under the header
         self.notes: list[str] = []
+        self.compressed = self.kind == "csv" and is_gzip(self.path)
         try:
             if self.kind == "parquet":
                 self._parquet = pq.ParquetFile(self.path, pre_buffer=False, buffer_size=1 << 20)
@@ -125,8 +142,11 @@ class TableFile:
             else:
                 self.names = self._csv_header()
                 self.types = {}
-        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
-            raise InputError(self.source, "", f"a readable {self.kind.upper()} file ({arrow_message(exc)})") from None
+        except (pa.ArrowInvalid, pa.ArrowException, OSError, EOFError) as exc:
+            what = "gzip-compressed CSV file" if self.compressed else f"{self.kind.upper()} file"
+            raise InputError(self.source, "", f"a readable {what} ({arrow_message(exc)})") from None
+        if self.compressed:
+            self.notes.append(f"{self.source}: gzip-compressed, read decompressed")
         self._read_names = list(self.names)  # as the file has them, for the CSV reader
         if self.kind == "csv" and len(self.names) > 1 and self.names[-1] == "" and all(self.names[:-1]):
             # every line ends with a comma (some loggers export so): an unnamed empty last column, not read
@@ -147,8 +167,13 @@ class TableFile:
             raise InputError(self.source, "header", f"each column named once; {', '.join(twice)} appear(s) more "
                              "than once")
 
+    def _text(self) -> io.TextIOBase:
+        """The CSV's text (decompressed when it is gzip), for the rare paths that read it line by line."""
+        raw = gzip.open(self.path, "rb") if self.compressed else open(self.path, "rb")  # noqa: SIM115
+        return io.TextIOWrapper(raw, encoding="utf-8-sig", errors="replace", newline="")
+
     def _csv_header(self) -> list[str]:
-        with open(self.path, "rb") as fh:
+        with (gzip.open(self.path, "rb") if self.compressed else open(self.path, "rb")) as fh:
             lines = [fh.readline().decode("utf-8-sig" if k == 0 else "utf-8", errors="replace").strip("\r\n")
                      for k in range(MAX_COMMENT_LINES + 3)]
         while self._skipped < MAX_COMMENT_LINES and lines[self._skipped].lstrip().startswith("#"):
@@ -181,10 +206,10 @@ class TableFile:
         """A CSV whose time column's first value is an integer literal (stamps: read as int64, exactly)."""
         if self.time_column not in self.names:
             return False
-        with open(self.path, encoding="utf-8-sig", errors="replace") as fh:
+        with self._text() as fh:
             for _ in range(self.header_lines):
                 next(fh, "")
-            cells = self._split(next(fh, ""))
+            cells = self._split(next(fh, "").rstrip("\r\n"))
         k = self.names.index(self.time_column)
         return k < len(cells) and re.fullmatch(r"\s*[-+]?\d+\s*", cells[k]) is not None
 
@@ -202,6 +227,13 @@ class TableFile:
 
     def _number_or_time(self, cell: str) -> bool:
         return not cell.strip() or self._number(cell) or _looks_like_time(cell)
+
+    @property
+    def metadata(self) -> dict[bytes, bytes]:
+        """A Parquet file's key-value metadata (a residual table's ``collide.*`` records); empty for a CSV."""
+        if self._parquet is None:
+            return {}
+        return dict(self._parquet.schema_arrow.metadata or {})
 
     @property
     def header_lines(self) -> int:
@@ -245,9 +277,16 @@ class TableFile:
                     pending, count = (rest.to_batches() if rest.num_rows else []), rest.num_rows
             if count:
                 yield self._arrays(pa.Table.from_batches(pending).combine_chunks(), columns, done)
-        except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
+        except (pa.ArrowInvalid, pa.ArrowException, OSError, EOFError) as exc:
             if self.kind == "csv":
-                self._raise_csv_problem()
+                try:
+                    self._raise_csv_problem()
+                except (OSError, EOFError):  # the text itself ends early: a compressed stream cut short
+                    pass
+            if self.compressed:
+                raise InputError(self.source, f"after {self.place(done)}" if done else "",
+                                 "a complete gzip stream (the file is cut short or damaged: "
+                                 f"{arrow_message(exc)})") from None
             raise InputError(self.source, f"after {self.place(done)}" if done else "",
                              f"numbers in every column ({arrow_message(exc)})") from None
 
@@ -263,7 +302,7 @@ class TableFile:
         elif self.time_divisor > 1 and self.time_column in types and self._integer_times:
             types[self.time_column] = pa.int64()  # stamps in ns since the epoch exceed a float's 53 bits
         reader = pacsv.open_csv(
-            self.path,
+            pa.input_stream(str(self.path), compression="gzip" if self.compressed else None),
             read_options=pacsv.ReadOptions(block_size=CSV_BLOCK, column_names=self._read_names,
                                            skip_rows=self.header_lines),
             parse_options=pacsv.ParseOptions(delimiter=self.delimiter),
@@ -296,7 +335,7 @@ class TableFile:
         """What data row ``row`` holds in ``column``, for a message: a CSV's text ('nan', 'NULL' and the like
         read as missing), or an empty cell."""
         if self.kind == "csv":
-            with open(self.path, newline="", encoding="utf-8-sig", errors="replace") as fh:
+            with self._text() as fh:
                 for line, cells in enumerate(csv.reader(fh, delimiter=self.delimiter, skipinitialspace=True)):
                     if line == row + self.header_lines:
                         at = self.names.index(column) if column in self.names else -1
@@ -307,7 +346,7 @@ class TableFile:
     def _raise_csv_problem(self) -> None:
         """Find the first cell that is not a number (rare path: the fast reader only says 'invalid')."""
         separated = {",": "comma", ";": "semicolon", "\t": "tab"}[self.delimiter]
-        with open(self.path, newline="", encoding="utf-8-sig", errors="replace") as fh:
+        with self._text() as fh:
             for _ in range(self._skipped):
                 next(fh, "")
             header = [c.strip().strip('"') for c in self._split(next(fh, ""))]
@@ -323,3 +362,106 @@ class TableFile:
                         continue
                     if not self._number(cell):
                         raise InputError(self.source, f"line {line} column {name}", f"a number, got {cell!r}")
+
+
+class MemoryTable:
+    """A table already in memory (a pandas DataFrame, or a mapping of column names to 1-D arrays), read as
+    `TableFile` reads a file: the same header and type checks, the same chunks, rows named ``row N``.
+
+    Args:
+        data: a DataFrame or a mapping of equal-length 1-D arrays (lists are taken too).
+        source: how messages name it.
+
+    Raises:
+        InputError: columns of unequal lengths, not one-dimensional, or a header that is not names.
+    """
+
+    kind = "memory"
+
+    def __init__(self, data: object, source: str = "the table given") -> None:
+        self.path = None
+        self.source = source
+        self.time_column = "t"
+        self.time_divisor = 1
+        self.nulls_as_nan = False
+        self.compressed = False
+        self.notes: list[str] = []
+        columns = _memory_columns(data, source)
+        self.names = [str(n).strip() for n in columns]
+        blank = [i + 1 for i, n in enumerate(self.names) if not n]
+        if blank:
+            raise InputError(source, "header", f"a name for every column; column {blank[0]} has none")
+        if len(set(self.names)) != len(self.names):
+            twice = sorted({n for n in self.names if self.names.count(n) > 1})
+            raise InputError(source, "header", f"each column named once; {', '.join(twice)} appear(s) more "
+                             "than once")
+        self._columns = dict(zip(self.names, columns.values(), strict=True))
+        lengths = {n: v.shape[0] for n, v in self._columns.items()}
+        if len(set(lengths.values())) > 1:
+            first = next(iter(lengths))
+            other = next(n for n, k in lengths.items() if k != lengths[first])
+            raise InputError(source, f"column {other}", f"as many rows as column {first} ({lengths[first]}), "
+                             f"got {lengths[other]}")
+        self.types = {n: v.dtype for n, v in self._columns.items()}
+
+    metadata: dict[bytes, bytes] = {}  # (a file's key-value metadata: data in memory has none)
+
+    @property
+    def rows(self) -> int:
+        return next(iter(self._columns.values())).shape[0] if self._columns else 0
+
+    def place(self, row: int) -> str:
+        return f"row {row + 1}"
+
+    def check_columns(self, columns: list[str]) -> None:
+        """The columns to read are numbers (``t`` may be a datetime)."""
+        for c in columns:
+            kind = self.types[c].kind
+            if kind in "iufb" or (c == self.time_column and kind == "M"):
+                continue
+            raise InputError(self.source, f"column {c}", f"numbers, got {self.types[c]} values")
+
+    def chunks(self, columns: list[str], rows: int) -> Iterator[dict[str, np.ndarray]]:
+        """The columns as float64 arrays, ``rows`` per chunk (the last one shorter); ``t`` in s."""
+        self.check_columns(columns)
+        for start in range(0, self.rows, rows):
+            out = {}
+            for c in columns:
+                x = self._columns[c][start:start + rows]
+                if x.dtype.kind == "M":  # a time: seconds since the Unix epoch
+                    out[c] = _seconds(x.astype("datetime64[ns]").astype(np.int64), 10**9)
+                elif c == self.time_column and self.time_divisor > 1:
+                    out[c] = _seconds(x, self.time_divisor) if x.dtype.kind in "iu" else \
+                        x.astype(np.float64) / self.time_divisor
+                else:
+                    out[c] = x.astype(np.float64, copy=False)
+                    if not self.nulls_as_nan and np.isnan(out[c]).any():
+                        r = start + int(np.argmax(np.isnan(out[c])))
+                        raise InputError(self.source, f"{self.place(r)} column {c}", "a number, found a missing value")
+            yield out
+
+
+def _memory_columns(data: object, source: str) -> dict[object, np.ndarray]:
+    """The columns of a DataFrame or a mapping, each a 1-D NumPy array (pandas' missing values as NaN)."""
+    frame_columns = getattr(data, "columns", None)
+    if frame_columns is not None and hasattr(data, "to_numpy") and hasattr(data, "__getitem__"):
+        pairs = [(name, data[name]) for name in frame_columns]
+    elif hasattr(data, "items"):
+        pairs = list(data.items())
+    else:
+        raise InputError(source, "", "a log: a path, a pandas DataFrame or a mapping of column names to arrays, "
+                         f"got {type(data).__name__}")
+    out: dict[object, np.ndarray] = {}
+    for name, values in pairs:
+        if hasattr(values, "to_numpy"):  # a pandas Series: nullable numbers become floats with NaN
+            kind = getattr(getattr(values, "dtype", None), "kind", "O")
+            values = values.to_numpy(dtype=float, na_value=np.nan) if kind in "iufb" and getattr(
+                values, "hasnans", False) else values.to_numpy()
+        try:
+            arr = np.asarray(values)
+        except (TypeError, ValueError):
+            raise InputError(source, f"column {name}", "a 1-D array of numbers") from None
+        if arr.ndim != 1:
+            raise InputError(source, f"column {name}", f"a 1-D array of numbers, got shape {arr.shape}")
+        out[name] = arr
+    return out

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
+from ..base.atomic import atomic_path
 from ..robot.model import RobotModel
 from ..stages.events import EventsDocument
 from .mcap_schemas import EVENT, FRAME_TRANSFORMS, LOG, SCENE_UPDATE, WRENCH_STAMPED
@@ -45,36 +45,36 @@ class ResidualSamples:
     ``frame`` is the sensor frame the recording named (None when it named none), known once read."""
 
     def __init__(self, path: Path | None, model: RobotModel | None) -> None:
-        self.path, self.model = path, model
-        self.frame: str | None = None
-        if path is not None and Path(path).suffix.lower() in (".parquet", ".pq"):
-            from ..io.residual import is_residual_table, table_frame
+        from ..io.source import open_input
 
-            if is_residual_table(path):
-                self.frame = table_frame(path)
+        self.model = model
+        self.input = None if path is None else open_input(path)
+        self.frame: str | None = None if self.input is None or self.input.residual is None \
+            else self.input.residual.frame_id
 
     def __iter__(self) -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]]:
-        path, model = self.path, self.model
-        if path is None:
+        opened, model = self.input, self.model
+        if opened is None:
             return
-        from ..io.residual import is_residual_table, residual_wrench
+        from ..io.residual import residual_wrench
 
         exact = lambda t, ns: ns if ns is not None else np.round(t * 1e9).astype(np.int64)  # noqa: E731
-        if Path(path).suffix.lower() in (".parquet", ".pq") and is_residual_table(path):
-            for t, q, w, ns in residual_wrench(path, joints=model.n_joints if model is not None else 0):
+        if opened.kind == "residual" and opened.table is not None and opened.table.kind == "parquet":
+            assert opened.path is not None  # a Parquet file: ours, read directly
+            for t, q, w, ns in residual_wrench(opened.path, joints=model.n_joints if model is not None else 0):
                 yield t, q, w, exact(t, ns)
             return
         if model is None:
             raise ValueError("a raw log or CSV residual table needs the model to be read")
-        if is_residual_table(path):
+        if opened.kind == "residual":
             from ..stages.stream import residual_chunks
 
-            for t, q, w, _dq, _ddq in residual_chunks(path, model):
+            for t, q, w, _dq, _ddq in residual_chunks(opened, model):
                 yield t, q, w, exact(t, None)
             return
         from ..stages.compensate import CompensationOptions, CompensationStream
 
-        stream = CompensationStream(path, model, CompensationOptions())
+        stream = CompensationStream(opened, model, CompensationOptions())
         for p in stream:
             self.frame = stream.frame_id
             yield p.t, p.q, p.residual, exact(p.t, p.t_ns)

@@ -519,17 +519,17 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     inertial fit and the offset fit are made in turn, the model's mount
     moved each time, until the offset stops changing (0.1 mm).
     """
-    from ..io.logs import column_names, read_log
-    from ..io.residual import refuse_residual_table
+    from ..io.source import open_input
     from .derivatives import DEFAULT, DerivativeOptions, savgol_derivatives
     from .tuning import fixed_tuning, motion_stretch, tune_derivatives
 
     chunks = []
     for p in paths:
-        chunk = read_log(p, model, read)
-        refuse_residual_table(p, column_names(p))  # (after reading: a missing file is said as such)
+        opened = open_input(p, read)
+        opened.refuse_residual()
+        chunk = opened.read_all(model, read)
         if len(chunk) < MIN_SAMPLES:
-            from ..errors import InputError
+            from ..base.errors import InputError
 
             raise InputError(p, "", f"a contact-free log of at least {MIN_SAMPLES} samples to calibrate on, got "
                              f"{len(chunk)}")

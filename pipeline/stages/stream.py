@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import InputError
+from ..base.errors import InputError
 from ..io.logs import PERIOD_SAMPLES
 from ..robot.model import RobotModel
 from .baseline import BaselineOptions, BaselineTracker, take_up_transients
@@ -432,18 +432,19 @@ def stream_events(chunks: Iterable[tuple], model: RobotModel,
 
 def residual_chunks(path, model: RobotModel, compensation=None, read=None, chunk_rows: int | None = None):
     """``(t, q, residual, dq, ddq)`` chunks of a residual table (no derivatives: None), or of a raw log
-    compensated on the way."""
-    from ..io.logs import DEFAULT_CHUNK_ROWS, LogReader
-    from ..io.residual import is_residual_table
+    compensated on the way; ``path``: anything `ftcollide.io.source.open_input` takes."""
+    from ..io.logs import DEFAULT_CHUNK_ROWS
+    from ..io.source import open_input
     from .compensate import CompensationOptions, CompensationStream
 
     rows = chunk_rows or DEFAULT_CHUNK_ROWS
-    if is_residual_table(path):
-        with LogReader(path, model, chunk_rows=rows) as reader:
+    opened = open_input(path, read)
+    if opened.kind == "residual":
+        with opened.reader(model, chunk_rows=rows) as reader:
             for c in reader:
                 yield c.t, c.q, c.wrench, None, None
     else:
-        for p in CompensationStream(path, model, compensation or CompensationOptions(), read, rows):
+        for p in CompensationStream(opened, model, compensation or CompensationOptions(), read, rows):
             yield p.t, p.q, p.residual, p.dq, p.ddq
 
 

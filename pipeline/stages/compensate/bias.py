@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from ...errors import InputError, option
-from ...io.logs import LogChunk, LogReader, ReadOptions
+from ...base.errors import InputError, option
+from ...io.logs import LogChunk, ReadOptions
+from ...io.source import Input
 from ...robot.model import RobotModel
 from .options import CompensationOptions
 from .pieces import PieceCompensator, compensated_pieces, slice_chunk
@@ -16,22 +15,23 @@ REST_SPEED = 0.05  # rad/s: above this in the bias window, the robot is not at r
 
 
 def estimate_bias(
-    path: str | Path, model: RobotModel, options: CompensationOptions, read: ReadOptions | None = None,
+    source: Input, model: RobotModel, options: CompensationOptions, read: ReadOptions | None = None,
     chunk_rows: int = 8192, head: list[LogChunk] | None = None,
 ) -> tuple[np.ndarray, list[str], np.ndarray]:
     """Mean of ``reading − model`` over the rest window at the start of the log.
 
     ``head``: the log's first chunks, already read (by the filter's tuning);
-    the file is opened again only when they do not cover the window.
+    the input is read again only when they do not cover the window.
 
     Raises:
         InputError: the log is shorter than the window.
     """
+    path = source.name
     if head:
         found = _bias_over(iter(_window_head(head, options)), path, model, options)
         if found is not None:
             return found
-    with LogReader(path, model, read, chunk_rows) as reader:
+    with source.reader(model, read, chunk_rows) as reader:
         found = _bias_over(reader, path, model, options)
     if found is None:
         raise InputError(path, "", f"a log longer than the {options.bias_window_s:g} s rest window used "

@@ -27,19 +27,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ...atomic import refuse_overwriting_inputs
-from ...contract import STAGES
-from ...errors import option
+from ...base.atomic import refuse_overwriting_inputs
+from ...base.contract import STAGES
+from ...base.errors import option
 from ...io.columns import beyond_note
 from ...io.logs import DEFAULT_CHUNK_ROWS, LogChunk, LogReader, ReadOptions
 from ...io.residual import (
     GROUP_ROWS,
     ResidualWriter,
     model_record,
-    refuse_residual_table,
     residual_columns,
     residual_metadata,
 )
+from ...io.source import Input, Source, is_input, open_input
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
@@ -107,11 +107,17 @@ class CompensationStream(Iterable[CompensatedPiece]):
     first motion comes after more than `REPLAY_ROWS` samples is opened a second time.
     """
 
-    def __init__(self, path: str | Path, model: RobotModel, options: CompensationOptions = CompensationOptions(),
-                 read: ReadOptions | None = None, chunk_rows: int = DEFAULT_CHUNK_ROWS,
-                 progress: Callable[[int, int | None], None] | None = None, piece_rows: int = PIECE_ROWS) -> None:
-        self.path, self.model, self.options = path, model, options
+    def __init__(self, path: Source | Iterable[LogChunk], model: RobotModel,
+                 options: CompensationOptions = CompensationOptions(), read: ReadOptions | None = None,
+                 chunk_rows: int = DEFAULT_CHUNK_ROWS, progress: Callable[[int, int | None], None] | None = None,
+                 piece_rows: int = PIECE_ROWS) -> None:
+        self.model, self.options = model, options
         self.read = read if read is not None else ReadOptions()
+        # a file, a table in memory or an input opened already: opened (once) here; else chunks of a stream
+        self.input: Input | None = open_input(path, self.read) if is_input(path) else None
+        if self.input is not None:
+            self.input.refuse_residual()
+        self.path = self.input.name if self.input is not None else path
         self.piece_rows = piece_rows
         self.chunk_rows, self.progress = min(chunk_rows, rows_for(model)), progress
         self.result: CompensationResult | None = None
@@ -132,14 +138,12 @@ class CompensationStream(Iterable[CompensatedPiece]):
         (`ftcollide.stages.tuning`); a log that carries dq and ddq needs no filter.
         """
         d, chunks = self.options.derivatives, None
-        if isinstance(self.path, str | Path):
+        if self.input is not None:
             # the first chunks are kept: the bias window is taken from them and the main pass replays
             # them (opening an MCAP file costs a scan of it, a Parquet one the decoding of a row group)
             keep_s = self.options.bias_window_s + 1.0
-            reader = self._reader = LogReader(self.path, self.model, self.read, self.chunk_rows)
+            reader = self._reader = self.input.reader(self.model, self.read, self.chunk_rows)
             reader.open()
-            if reader.table is not None:
-                refuse_residual_table(self.path, reader.table.names)
             self.options = self.options.for_log(reader.size_hint())
             recorder = self._recorder = _Recorder(reader, REPLAY_ROWS)
             assert reader.columns is not None  # the reader is open
@@ -184,7 +188,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         tuning, chunks = self._tuning()
         self.delay = {"wrench_delay_s": self.read.wrench_delay_s or 0.0,
                       "source": "given" if self.read.wrench_delay_s is not None else "not estimated"}
-        if not isinstance(self.path, str | Path) or self.read.wrench_delay_s is not None \
+        if self.input is None or self.read.wrench_delay_s is not None \
                 or self._reader is None or self._reader.mcap_log is None:
             return tuning, chunks
         fit = estimate_wrench_delay(self.model, self._stretch, tuning.options, self.options)
@@ -234,7 +238,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
         if recorder.chunks is not None:
             return reader, _replayed(recorder.chunks, recorder.rest), ahead is None
         reader.close()  # too much was read to keep it: from the start again
-        reader = stack.enter_context(LogReader(self.path, self.model, self.read, self.chunk_rows))
+        assert self.input is not None, "a file is read again"
+        reader = stack.enter_context(self.input.reader(self.model, self.read, self.chunk_rows))
         return reader, reader, True
 
     def __iter__(self) -> Iterator[CompensatedPiece]:
@@ -254,13 +259,14 @@ class CompensationStream(Iterable[CompensatedPiece]):
         poses = PoseFit() if {"bias", "gravity", "inertia"} <= set(stages) else None
         saturation = SaturationTracker(model.sensor.range)
         if "bias" in stages:
-            if options.bias is None and not isinstance(self.path, str | Path):
+            if options.bias is None and self.input is None:
                 raise ValueError("a stream of chunks needs a given bias (options.bias) or no bias stage")
             if options.bias is not None:
                 bias, bias_source = np.asarray(options.bias, dtype=float), "given"
             else:
+                assert self.input is not None  # (checked above)
                 try:
-                    bias, warnings, at_rest = estimate_bias(self.path, model, options, self.read,
+                    bias, warnings, at_rest = estimate_bias(self.input, model, options, self.read,
                                                             min(self.chunk_rows, 8192), self.head)
                 except BaseException:
                     self._abandon()
@@ -273,13 +279,13 @@ class CompensationStream(Iterable[CompensatedPiece]):
         timings.bias = time.perf_counter() - began - timings.tuning
         stats = StageStats(("raw", *stages))
         t_start = t_end = float("nan")
-        name = str(self.path) if isinstance(self.path, str | Path) else "the stream"
+        name = self.input.name if self.input is not None else "the stream"
         pieces = PieceCompensator(model, options, timings, name)
         subtract_stages = passes(options.compiled).subtract_stages
         with contextlib.ExitStack() as stack:
             read_ahead = True
             stamps = None
-            if isinstance(self.path, str | Path):
+            if self.input is not None:
                 reader, source, read_ahead = self._main_reader(stack)
                 stamps = reader.stamps
                 if reader.mcap_log is not None:
@@ -320,7 +326,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
                     self.progress(stats.count, total)
             notes: list[str] = []
             columns: dict[str, str] = {}
-            if isinstance(self.path, str | Path):
+            if self.input is not None:
                 if reader.mcap_log is not None:
                     warnings += reader.mcap_log.notes  # known once the recording has been read
                 notes = reader.notes
@@ -328,7 +334,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 dropped = reader.dropped_warning()
                 if dropped is not None:
                     warnings.append(dropped)
-            beyond = beyond_note(reader.columns, model) if isinstance(self.path, str | Path) and reader.columns \
+            beyond = beyond_note(reader.columns, model) if self.input is not None and reader.columns \
                 else None
             if beyond is not None:
                 warnings.append(beyond)
@@ -382,7 +388,7 @@ def rows_for(model: RobotModel) -> int:
 
 
 def compensate_log(
-    path: str | Path,
+    path: Source,
     model: RobotModel,
     options: CompensationOptions = CompensationOptions(),
     out: str | Path | None = None,
@@ -395,7 +401,9 @@ def compensate_log(
     """Compensate a whole log, streaming it, and write the residual table.
 
     Args:
-        path: the log (CSV, Parquet or MCAP).
+        path: the log (CSV, Parquet, MCAP, a bag), a pandas DataFrame or a mapping of column names to arrays
+            (the columns of a CSV log: ``t``, ``q1``…, ``fx``…), or an input opened already
+            (`ftcollide.io.source.open_input`).
         model: the robot.
         options: stages, bias, derivative window, backend.
         out: residual table to write (``.parquet`` or ``.csv``), whole or not at all.
@@ -412,7 +420,8 @@ def compensate_log(
     # (building its table, handing it on), which a stream to detection saves back and this does not
     stream = CompensationStream(path, model, options, read, chunk_rows, progress, piece_rows=GROUP_ROWS)
     if out is not None:
-        refuse_overwriting_inputs([out], [path, stream.read.wrench_file])
+        assert stream.input is not None  # a source `open_input` took
+        refuse_overwriting_inputs([out], [stream.input.path, stream.read.wrench_file])
     writer_fn = ResidualWriter(out, stream.table_metadata) if out is not None else None
     kept: list[dict[str, np.ndarray]] = []
     with writer_fn if writer_fn is not None else contextlib.nullcontext() as write:
