@@ -123,3 +123,61 @@ def test_the_command_line_starts_without_importing_any_stage():
             "'ftcollide.stages.detect', 'ftcollide.stages.compensate'); print([m for m in heavy if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"  # its flags' defaults come from the light option modules
+
+
+def test_a_dataframe_or_a_mapping_of_columns_is_located_as_its_file_would_be(demo_events, model):
+    frame = pd.read_parquet(DEMO)
+    options = ftcollide.RunOptions(locate=ftcollide.LocateOptions(draws=0))
+    for given in (frame, {c: frame[c].to_numpy() for c in frame.columns}):
+        events = ftcollide.locate(given, model, options)
+        assert [e.point_m for e in events] == [e.point_m for e in demo_events]
+
+
+def test_data_in_memory_gets_the_checks_and_messages_of_a_file(model):
+    frame = pd.read_parquet(DEMO)
+    with pytest.raises(ftcollide.InputError, match="the DataFrame given: column fx: numbers, got object values"):
+        ftcollide.locate(frame.assign(fx=frame["fx"].astype(str)), model)
+    with pytest.raises(ftcollide.InputError, match="the columns given: column fx: as many rows as column t"):
+        ftcollide.locate({c: frame[c].to_numpy()[: 100 if c == "fx" else None] for c in frame.columns}, model)
+    bad = frame.copy()
+    bad.loc[5, "t"] = bad.loc[4, "t"] - 1.0
+    with pytest.raises(ftcollide.InputError, match="the DataFrame given: row 6 column t: time strictly increasing"):
+        ftcollide.locate(bad, model)
+    with pytest.raises(ftcollide.InputError, match="a path, a pandas DataFrame or a mapping"):
+        ftcollide.locate(42, model)
+
+
+def test_compensate_log_and_run_pipeline_take_a_dataframe(model, tmp_path):
+    frame = pd.read_parquet(DEMO)
+    result = ftcollide.compensate_log(frame, model)
+    assert result.samples == len(frame)
+    run = ftcollide.run_pipeline(frame, model, tmp_path / "out", DEMO_TRUTH,
+                                 ftcollide.RunOptions(locate=ftcollide.LocateOptions(draws=0), events_mcap=False))
+    assert run.report["summary"]["matched"] == 4 and run.report["source"]["input"] == "the DataFrame given"
+
+
+@pytest.mark.parametrize("given", ["log", "residual"])
+def test_an_input_is_opened_once_and_its_kind_decided_once(model, tmp_path, monkeypatch, given):
+    from ftcollide.io import residual, source, tables
+
+    path = DEMO
+    if given == "residual":
+        path = tmp_path / "residual.parquet"
+        ftcollide.compensate_log(DEMO, model, out=path)
+    opened, decided = [], []
+    real_init, real_table = tables.TableFile.__init__, source._table
+
+    def counting_init(self, *args, **kwargs):
+        opened.append(args[0])
+        real_init(self, *args, **kwargs)
+
+    def counting_table(*args, **kwargs):
+        decided.append(args[0])
+        return real_table(*args, **kwargs)
+
+    monkeypatch.setattr(tables.TableFile, "__init__", counting_init)
+    monkeypatch.setattr(source, "_table", counting_table)
+    monkeypatch.setattr(residual, "residual_wrench", None)  # (locate reads no residual outside the reader)
+    events = ftcollide.locate(path, model, ftcollide.RunOptions(locate=ftcollide.LocateOptions(draws=0)))
+    assert len(events) == 4
+    assert len(opened) == 1 and len(decided) == 1
