@@ -23,6 +23,7 @@ from .options import (
     Ros2Opt,
     SensorMountOpt,
     SensorPoseOpt,
+    SensorRangeOpt,
     SensorSignOpt,
     StageColumnsOpt,
     run_options,
@@ -39,6 +40,7 @@ def compensate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
+    sensor_range: SensorRangeOpt = None,
     stage_columns: StageColumnsOpt = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
     given: dict | None = None,  # the values of COMPENSATE_FLAGS (with_flags)
@@ -54,7 +56,7 @@ def compensate(
     from ftcollide.stages.compensate import compensate_log
 
     with user_errors():
-        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         options = run_options(given, COMPENSATE_FLAGS)
         with progress_bar("compensating", not as_json) as update:
             result = compensate_log(log, robot, options.compensation, out=output, progress=update,
@@ -99,6 +101,7 @@ def locate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
+    sensor_range: SensorRangeOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report instead of a table.")] = False,
     given: dict | None = None,  # the values of LOG_FLAGS (with_flags)
 ) -> None:
@@ -113,7 +116,7 @@ def locate(
     from ftcollide.stages.events import write_report
 
     with user_errors():
-        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         report, *_ = locate_input(log, robot, run_options(given, LOG_FLAGS))
         write_report(report, output, output.with_suffix(".csv"))
     for w in report["summary"].get("warnings", []):
@@ -149,6 +152,7 @@ def run(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
+    sensor_range: SensorRangeOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
     ros2: Ros2Opt = False,
     stage_columns: StageColumnsOpt = False,
@@ -169,7 +173,7 @@ def run(
     from ftcollide.run import run_pipeline
 
     with user_errors():
-        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, events_ros2=ros2,
                               stage_columns=stage_columns)
         with progress_bar("compensating and locating", True) as update:
@@ -204,6 +208,7 @@ def batch(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
+    sensor_range: SensorRangeOpt = None,
     given: dict | None = None,  # the values of STAGE_FLAGS (with_flags)
 ) -> None:
     """Process many logs as `collide run` would, in parallel on Dask, and write a fleet table and report.
@@ -222,7 +227,7 @@ def batch(
     from ftcollide.batch import run_batch
 
     with user_errors():
-        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         options = run_options(given, STAGE_FLAGS, residual=keep_residual, events_mcap=with_mcap,
                               stage_columns=stage_columns)
         with log_progress() as update:

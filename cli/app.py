@@ -14,12 +14,13 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from typer.core import TyperGroup
 
 from ftcollide import __version__
 from ftcollide.base.errors import CollideError
 from ftcollide.base.memory import retain_freed_memory
 
-from .options import for_command_line
+from .options import expand_short_range, for_command_line
 
 if TYPE_CHECKING:
     from ftcollide.robot.model import RobotModel
@@ -48,8 +49,16 @@ def _plain_help_labels() -> None:
         core.TyperArgument._usage_display_name = usage_name  # type: ignore[method-assign]
 
 
+class _Commands(TyperGroup):
+    """The app's commands, each handed its arguments with ``--sensor-range F M`` written out in full."""
+
+    def resolve_command(self, ctx, args):
+        return super().resolve_command(ctx, expand_short_range(args))
+
+
 _plain_help_labels()
 app = typer.Typer(
+    cls=_Commands,
     name="collide",
     help="Collision detection and contact localization for robot arms on a base-mounted "
     "six-axis force/torque sensor.\n\nExample: collide run samples/logs/demo.parquet "
@@ -88,11 +97,13 @@ def warn_later(message: str) -> None:
     _pending.append(message)
 
 
-def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None) -> RobotModel:
+def robot_from_options(model: Path, sensor_pose=None, sensor_mount=None, sensor_sign=None,
+                       sensor_range=None) -> RobotModel:
     """The model with the sensor options applied; says so on stderr when nothing states the sensor mount."""
     from ftcollide.robot.load import load_model
 
-    robot = load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign)
+    robot = load_model(model, sensor_pose=sensor_pose, sensor_mount=sensor_mount, sensor_sign=sensor_sign,
+                       sensor_range=sensor_range)
     mount = robot.mount_warning()
     if mount:
         warn_later(mount)

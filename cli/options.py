@@ -42,6 +42,12 @@ SensorMountOpt = Annotated[
     Path | None,
     typer.Option("--sensor-mount", help='JSON file {"xyz": [...], "rpy": [...], "sign": 1} with the sensor pose.'),
 ]
+SensorRangeOpt = Annotated[
+    tuple[float, float, float, float, float, float] | None,
+    typer.Option("--sensor-range", metavar="FX FY FZ MX MY MZ | F M",
+                 help="The sensor's range (N, N·m), six limits or one force and one moment limit: an event "
+                 "during which a channel sat there is flagged saturated (default: the model's [sensor] range)."),
+]
 SensorSignOpt = Annotated[
     int | None, typer.Option("--sensor-sign", help="-1 for a sensor reporting the opposite sign.")
 ]
@@ -253,6 +259,7 @@ OTHER_FLAGS = {
     "sensor_pose": "--sensor-pose",
     "sensor_mount": "--sensor-mount",
     "sensor_sign": "--sensor-sign",
+    "sensor_range": "--sensor-range",
     "derivatives.window_s": "--deriv-window",
     "derivatives.order": "--deriv-order",
     "engine": "--engine",
@@ -286,6 +293,34 @@ def for_command_line(message: str) -> str:
         return f"{name} {value.strip(chr(39) + chr(34))}"
 
     return _NAMED.sub(flag, message)
+
+
+RANGE_FLAG = "--sensor-range"
+
+
+def expand_short_range(args: list[str]) -> list[str]:
+    """``--sensor-range F M`` (one force and one moment limit) written out as the six limits the flag takes;
+    six numbers, or anything else, pass as they are (the flag's parser says what is wrong)."""
+    out = list(args)
+    k = 0
+    while k < len(out):
+        if out[k] == RANGE_FLAG:
+            numbers = 0
+            while numbers < 6 and k + 1 + numbers < len(out) and _is_number(out[k + 1 + numbers]):
+                numbers += 1
+            if numbers == 2:
+                f, m = out[k + 1], out[k + 2]
+                out[k + 1:k + 3] = [f, f, f, m, m, m]
+        k += 1
+    return out
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return not text.startswith("--")
 
 
 def run_options(values: Mapping[str, Any] | None, flags: tuple[Flag, ...], **outputs: Any) -> RunOptions:

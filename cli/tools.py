@@ -20,6 +20,7 @@ from .options import (
     ModelOpt,
     SensorMountOpt,
     SensorPoseOpt,
+    SensorRangeOpt,
     SensorSignOpt,
     option_type,
     run_options,
@@ -78,6 +79,7 @@ def calibrate(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
+    sensor_range: SensorRangeOpt = None,
     show_combinations: Annotated[bool, typer.Option("--show-combinations", help="List the identifiable parameter "
                                                     "combinations.")] = False,
     fit_mount: Annotated[bool, typer.Option("--fit-mount", help="Also fit the sensor origin's translation "
@@ -100,7 +102,7 @@ def calibrate(
     from ftcollide.stages.identify import CalibrationOptions, calibrate_logs, calibrated_model_text
 
     with user_errors():
-        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         if output.suffix.lower() != ".toml":
             raise CollideError(f"{output}: a model file ending in .toml")
         assert given is not None  # with_flags passes them
@@ -247,6 +249,7 @@ def show_model(
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
+    sensor_range: SensorRangeOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the model as the project's JSON model file.")] = False,
 ) -> None:
     """Describe a robot model: joints, bodies, masses, surfaces, sensor mount.
@@ -258,7 +261,7 @@ def show_model(
     from ftcollide.robot.modelfile import model_to_dict
 
     with user_errors():
-        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign)
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
     if as_json:
         print(json.dumps(model_to_dict(robot), indent=2))
         return

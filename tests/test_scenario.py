@@ -113,8 +113,11 @@ def test_the_sensor_model_delays_saturates_and_quantizes():
                          latency_s=0.003)
     reading = sensor.read(wrench, np.random.default_rng(0), t)
     np.testing.assert_allclose(reading[3:, 0], wrench[:-3, 0], atol=0.3)  # three samples late, within a step
-    assert np.abs(reading[:, 2]).max() == 2000.0 and np.abs(reading[:, 5]).max() == 200.0  # saturated
-    assert np.allclose(reading[:, 0] / 0.6, np.round(reading[:, 0] / 0.6))
+    # saturated, then quantized: within half a step of the range, on a step (199.98 for 200 in steps of 0.06)
+    assert abs(np.abs(reading[:, 2]).max() - 2000.0) <= 0.6 and abs(np.abs(reading[:, 5]).max() - 200.0) <= 0.03
+    assert np.abs(reading[:, 5]).max() == pytest.approx(199.98)
+    for k, step in ((0, 0.6), (2, 1.2), (5, 0.06)):
+        assert np.allclose(reading[:, k] / step, np.round(reading[:, k] / step))
 
 
 def test_a_scenario_takes_full_scale_resolution_latency_and_encoder_noise(tmp_path):

@@ -160,12 +160,15 @@ class SensorMount:
     stated: bool = False
     range: tuple[float, ...] | None = None  # per axis fx..mz (N, N·m): the sensor reads no more; None: not known
     mode: MountMode | None = None  # the mount's dominant mode, the reading rings with (`ftcollide.robot.mount`)
+    resolution: tuple[float, ...] | None = None  # per axis (N, N·m): the reading's step; None: not stated
 
     @classmethod
     def from_pose(cls, xyz: Sequence[float], rpy: Sequence[float], sign: int = 1,
-                  range: Sequence[float] | None = None) -> SensorMount:  # noqa: A002 - the sensor's word
+                  range: Sequence[float] | None = None,  # noqa: A002 - the sensor's word
+                  resolution: Sequence[float] | None = None) -> SensorMount:
         return cls(T_B_S=frozen(transform_xyz_rpy(xyz, rpy)), sign=sign, stated=True,
-                   range=None if range is None else tuple(float(v) for v in range))
+                   range=None if range is None else tuple(float(v) for v in range),
+                   resolution=None if resolution is None else tuple(float(v) for v in resolution))
 
 
 @dataclass(frozen=True, eq=False)

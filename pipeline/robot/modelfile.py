@@ -171,9 +171,14 @@ def _sensor_from_dict(d: Mapping, source: str, place: str) -> SensorMount:
     if span is not None:
         span = _get(d, "range", source, place, 6)
         if min(span) <= 0:
-            raise ModelError(source, f"{place} range", "six positive limits fx fy fz mx my mz (N, N·m)")
+            raise ModelError(source, f"{place} range".strip(), "six positive limits fx fy fz mx my mz (N, N·m)")
+    step = d.get("resolution")
+    if step is not None:
+        step = _get(d, "resolution", source, place, 6)
+        if min(step) <= 0:
+            raise ModelError(source, f"{place} resolution".strip(), "six positive steps fx fy fz mx my mz (N, N·m)")
     mount = SensorMount.from_pose(_get(d, "xyz", source, place, 3, (0, 0, 0)),
-                                  _get(d, "rpy", source, place, 3, (0, 0, 0)), int(sign), span)
+                                  _get(d, "rpy", source, place, 3, (0, 0, 0)), int(sign), span, step)
     mode = d.get("mode")
     if mode is None:
         return mount
@@ -326,6 +331,7 @@ def model_to_dict(model: RobotModel) -> dict:
         "gravity": [float(v) for v in model.gravity],
         "sensor": {"xyz": sxyz, "rpy": srpy, "sign": model.sensor.sign,
                    **({"range": list(model.sensor.range)} if model.sensor.range is not None else {}),
+                   **({"resolution": list(model.sensor.resolution)} if model.sensor.resolution is not None else {}),
                    **({"mode": model.sensor.mode.as_dict()} if model.sensor.mode is not None else {})},
         "links": [link_dict(b) for b in model.bodies],
         "joints": joints,

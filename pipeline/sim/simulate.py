@@ -31,8 +31,9 @@ AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
 @dataclass(frozen=True)
 class SensorModel:
-    """What the F/T sensor does to the true wrench, per axis: bias, noise σ, quantization step,
-    saturation at ``±full_scale`` (None: none) and a latency (the reading stamped ``t`` is the
+    """What the F/T sensor does to the true wrench, per axis: bias, noise σ, saturation at ``±full_scale``
+    (None: none), then the quantization step (so a clipped channel reads the step nearest its range, 249.99
+    for a 250 N range in steps of 0.03 N, as a sensor that scales its clipped counts does) and a latency (the reading stamped ``t`` is the
     wrench at ``t − latency_s``, linearly interpolated; held at the first sample before it).
 
     A real strain-gauge sensor's offset also moves (`drift`): a warm-up
@@ -95,12 +96,11 @@ class SensorModel:
         if any(self.hum) and t is not None:
             phase = rng.uniform(0.0, 2 * np.pi, 6)
             out += np.sin(2 * np.pi * self.hum_hz * t[:, None] + phase) * np.asarray(self.hum)
-        step = np.asarray(self.resolution, dtype=float)
-        out = np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
-        if self.full_scale is not None:
+        if self.full_scale is not None:  # the gauges clip; the counts are then scaled and quantized
             fs = np.asarray(self.full_scale, dtype=float)
             out = np.clip(out, -fs, fs)
-        return out
+        step = np.asarray(self.resolution, dtype=float)
+        return np.where(step > 0, np.round(out / np.where(step > 0, step, 1.0)) * step, out)
 
 
 def mount_resonance(wrench: np.ndarray, t: np.ndarray, f_hz: float, damping: float) -> np.ndarray:

@@ -177,26 +177,46 @@ class ScaleFit:
                 "what contacts alone put there")
 
 
-CLIP_TOLERANCE = 1e-6  # relative: a reading this near the stated range is at it
+CLIP_SHARE = 1e-3  # of the range: a reading this near it is at it (a clipped channel, quantized, reads a step below)
+STEP_SAMPLES = 4096  # samples of each axis the reading's step is estimated from when the model does not state it
+STEP_CAP = 1e-2  # of the range: an estimated step above this is not a quantization step (too few distinct values)
 
 
 class SaturationTracker:
     """Where a channel of the reading sat at the sensor's range (``sensor.range``, as the model or the
     command line states it), folded in chunk by chunk; `intervals` at the end.
 
+    A channel sits at its range while it reads within one resolution step of it, or `CLIP_SHARE` of it if
+    that is more: a sensor that clips at 250 N and then scales and quantizes its counts reads 249.99, not
+    250. The step is the model's ``sensor.resolution``, else the reading's own, estimated on the log's first
+    samples (the spacing of its distinct values).
+
     Without a stated range nothing is flagged: a flat top at a log's extreme is what a clipped channel
     shows, but also the top level of a quantized reading's hardest push, and every plateau of a
     noise-free one, so it cannot tell clipping on its own.
     """
 
-    def __init__(self, stated: tuple[float, ...] | None) -> None:
-        self.limit = None if stated is None else np.asarray(stated, dtype=float) * (1.0 - CLIP_TOLERANCE)
+    def __init__(self, stated: tuple[float, ...] | None, resolution: tuple[float, ...] | None = None) -> None:
+        self.range = None if stated is None else np.asarray(stated, dtype=float)
+        self.step = None if resolution is None else np.asarray(resolution, dtype=float)
+        self.limit: np.ndarray | None = None  # known once the step is (the first chunk)
         self.runs: list[tuple[int, float, float]] = []
         self._open: list[list[float] | None] = [None] * 6  # a stretch at the range still open at a chunk's end
 
+    def _limits(self, reading: np.ndarray) -> np.ndarray:
+        """Per axis, the level from which a reading is at the range: the range less the larger of one step and
+        `CLIP_SHARE` of it."""
+        assert self.range is not None
+        step = self.step if self.step is not None else np.array([reading_step(reading[a, :STEP_SAMPLES])
+                                                                 for a in range(6)])
+        step = np.minimum(step, STEP_CAP * self.range)
+        return self.range - np.maximum(step, CLIP_SHARE * self.range)
+
     def add(self, t: np.ndarray, reading: np.ndarray) -> None:
-        if self.limit is None or not t.size:
+        if self.range is None or not t.size:
             return
+        if self.limit is None:
+            self.limit = self._limits(reading)
         for a in range(6):
             at = np.abs(reading[a]) >= self.limit[a]
             edges = np.flatnonzero(np.diff(np.r_[0, at.astype(np.int8), 0]))
@@ -223,6 +243,15 @@ class SaturationTracker:
                 self.runs.append((a, still[0], still[1]))
                 self._open[a] = None
         return sorted(self.runs, key=lambda r: r[1])
+
+
+def reading_step(x: np.ndarray) -> float:
+    """The quantization step of a channel's reading: the median spacing of its distinct values (0 when it has
+    fewer than three: nothing to tell)."""
+    values = np.unique(x[np.isfinite(x)])
+    if values.size < 3:
+        return 0.0
+    return float(np.median(np.diff(values)))
 
 
 POSE_STRIDE = 8  # every 8th sample of the log, by its index (any chunking folds in the same ones)

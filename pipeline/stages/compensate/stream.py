@@ -257,7 +257,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         offsets = None  # the sensor-offset check needs the bias window's force (estimated bias only)
         scales = ScaleFit(options.compiled) if {"gravity", "inertia"} <= set(stages) else None
         poses = PoseFit() if {"bias", "gravity", "inertia"} <= set(stages) else None
-        saturation = SaturationTracker(model.sensor.range)
+        saturation = SaturationTracker(model.sensor.range, model.sensor.resolution)
         if "bias" in stages:
             if options.bias is None and self.input is None:
                 raise ValueError("a stream of chunks needs a given bias (options.bias) or no bias stage")
