@@ -20,6 +20,7 @@ from .options import (
     STAGE_FLAGS,
     LogArg,
     ModelOpt,
+    Ros1Opt,
     Ros2Opt,
     SensorMountOpt,
     SensorPoseOpt,
@@ -155,6 +156,7 @@ def run(
     sensor_range: SensorRangeOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
     ros2: Ros2Opt = False,
+    ros1: Ros1Opt = False,
     stage_columns: StageColumnsOpt = False,
     given: dict | None = None,  # the values of LOG_FLAGS (with_flags)
 ) -> None:
@@ -174,7 +176,7 @@ def run(
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
-        options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, events_ros2=ros2,
+        options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, events_ros2=ros2, events_ros1=ros1,
                               stage_columns=stage_columns)
         with progress_bar("compensating and locating", True) as update:
             result = run_pipeline(log, robot, out_dir, truth, options, progress=update, model_path=str(model))
@@ -183,7 +185,8 @@ def run(
     for w in result.compensation.warnings:
         warn(w)
     _print_summary(result.report)
-    also = "".join(name for name, wanted in ((", events.mcap", not no_mcap), (", events_ros2/", ros2)) if wanted)
+    also = "".join(name for name, wanted in ((", events.mcap", not no_mcap), (", events_ros2/", ros2),
+                                             (", events.bag", ros1)) if wanted)
     out.print(f"report: {out_dir / 'report.html'} (also report.md, events.json, summary.json{also})")
 
 
@@ -258,6 +261,7 @@ def report(
     residual: Annotated[Path | None, typer.Option(help="Residual table or log (default: events.json's input).")] = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip events.mcap.")] = False,
     ros2: Ros2Opt = False,
+    ros1: Ros1Opt = False,
 ) -> None:
     """Evaluate an event report against ground truth and write the report folder.
 
@@ -281,7 +285,7 @@ def report(
             for w in doc["summary"].get("warnings", []):
                 warn_later(w)
         write_report_folder(out_dir, doc, robot, timeline, truth_table.rows if truth_table else None, mcap=not no_mcap,
-                            residual_path=source, ros2=ros2)
+                            residual_path=source, ros2=ros2, ros1=ros1)
     _print_summary(doc)
     out.print(f"report: {out_dir / 'report.html'}")
 

@@ -51,6 +51,8 @@ SensorRangeOpt = Annotated[
 SensorSignOpt = Annotated[
     int | None, typer.Option("--sensor-sign", help="-1 for a sensor reporting the opposite sign.")
 ]
+Ros1Opt = Annotated[bool, typer.Option("--ros1", help="Also write events.bag: the same content as ROS 1 messages, "
+                                       "for `rosbag play` into ROS 1 RViz (Noetic).")]
 StageColumnsOpt = Annotated[bool, typer.Option("--stage-columns", help="Also write each stage's prediction "
                                                "(gravity_fx … inertia_mz) to the residual table, for diagnosis.")]
 Ros2Opt = Annotated[bool, typer.Option("--ros2", help="Also write events_ros2/: the same content as ROS 2 messages "

@@ -25,6 +25,7 @@ class RunOptions:
         stage_columns: add each stage's prediction to it (`ftcollide.io.residual.residual_columns`).
         events_mcap: write ``events.mcap`` (the residual, the robot, events and markers for Foxglove).
         events_ros2: also write ``events_ros2/``, the same as ROS 2 messages in a rosbag2 folder (RViz).
+        events_ros1: also write ``events.bag``, the same as ROS 1 messages (``rosbag play`` into ROS 1 RViz).
     """
 
     read: ReadOptions = field(default_factory=ReadOptions)
@@ -36,3 +37,4 @@ class RunOptions:
     stage_columns: bool = False
     events_mcap: bool = True
     events_ros2: bool = False
+    events_ros1: bool = False

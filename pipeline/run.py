@@ -33,9 +33,10 @@ from .stages.locate import Located
 from .stages.stream import Timeline, residual_chunks, stream_events
 
 RUN_OUTPUTS = ("residual.parquet", "events.json", "events.csv", "summary.json", "report.md", "report.html",
-               "annotations.csv", "events.mcap", "events_ros2")
+               "annotations.csv", "events.mcap", "events_ros2", "events.bag")
 
-Chunk = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]  # t, q, residual, dq, ddq
+# t, q, residual, dq, ddq, t_ns (the exact stamps, when the recording has them)
+Chunk = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None]
 
 
 
@@ -99,7 +100,7 @@ def run_pipeline(
                 for piece in stream:
                     if write is not None:
                         write(stream.table_columns(piece, options.stage_columns))
-                    yield piece.t, piece.q, piece.residual, piece.dq, piece.ddq
+                    yield piece.t, piece.q, piece.residual, piece.dq, piece.ddq, piece.t_ns
 
         pieces = chunks()
         try:
@@ -130,6 +131,7 @@ def run_pipeline(
         staged = [*kept, *write_outputs(staging, report, model, timeline,
                                         truth_table.rows if truth_table is not None else None,
                                         mcap=options.events_mcap, ros2=options.events_ros2,
+                                        ros1=options.events_ros1,
                                         residual_path=residual_path if options.residual else None)]
     return RunResult(report, result, [out / f.name for f in staged])
 
@@ -199,7 +201,7 @@ def locate_input(
     else:
         stream = CompensationStream(opened, model, options.compensation, options.read,
                                     chunk_rows or DEFAULT_CHUNK_ROWS)
-        chunks = ((p.t, p.q, p.residual, p.dq, p.ddq) for p in stream)
+        chunks = ((p.t, p.q, p.residual, p.dq, p.ddq, p.t_ns) for p in stream)
     detection, located, timeline = stream_events(chunks, model, options.detection, options.locate, source=opened.name,
                                                  baseline=options.baseline)
     if stream is not None:

@@ -141,7 +141,8 @@ def test_mcap_output_replays_residual_events_and_markers_each_valid_against_its_
             if channel.topic == "/collide/events":
                 meta = json.loads(message.data)["metadata"]
                 assert "None" not in meta.values() and isinstance(meta["peak_force"], float)
-    assert counts == {"/collide/residual": 10_000, "/tf": 500, "/collide/robot": 1, "/collide/events": 4,
+    # the demo lasts 10 s: the robot at its start and again every second
+    assert counts == {"/collide/residual": 10_000, "/tf": 500, "/collide/robot": 10, "/collide/events": 4,
                       "/collide/log": 4, "/collide/markers": 4}
     assert names == {"/collide/residual": "collide.WrenchStamped", "/tf": "foxglove.FrameTransforms",
                      "/collide/robot": "foxglove.SceneUpdate", "/collide/events": "collide.Event",

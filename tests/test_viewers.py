@@ -28,7 +28,8 @@ EPOCH_S = 1_766_300_000.123456789  # a log recorded on a ROS 2 clock
 
 
 def _run(log: Path, model_path: Path, out: Path, truth: Path | None = None) -> Path:
-    run_pipeline(log, load_model(model_path), out, truth, RunOptions(events_ros2=True), model_path=str(model_path))
+    run_pipeline(log, load_model(model_path), out, truth, RunOptions(events_ros2=True, events_ros1=True),
+                 model_path=str(model_path))
     return out
 
 
@@ -138,7 +139,9 @@ def test_the_scene_draws_every_link_in_a_frame_the_transforms_place_at_each_even
     model = load_model(model_path)
     base = model.base.name
     tf = _messages(out / "events.mcap", "/tf")
-    (_t0, robot), = _messages(out / "events.mcap", "/collide/robot")
+    (_t0, robot), *again = _messages(out / "events.mcap", "/collide/robot")
+    assert all(m == robot | {"entities": [e | {"timestamp": m["entities"][0]["timestamp"]} for e in robot["entities"]]}
+               for _t, m in again)  # the same robot each time
     frames = {e["frame_id"] for e in robot["entities"]}
     assert frames == {b.name for b in model.bodies if b.has_geometry}
     if name == "ur5e":  # the vendor's meshes, embedded: binary STL with triangles
@@ -189,10 +192,82 @@ def test_the_ros2_profile_reads_back_with_rosbags_message_for_message(runs, name
             [m["wrench"]["torque"][k] for k in "xyz"] and r.header.frame_id == m["header"]["frame_id"]
     for (t, m), (t2, r) in zip(mcap["/tf"], bag["/tf"], strict=True):
         assert t == t2 and [x.child_frame_id for x in r.transforms] == [x["child_frame_id"] for x in m["transforms"]]
-    (_t, urdf), = bag["/robot_description"]
-    assert "<robot" in urdf.data
+    assert [t for t, _m in bag["/robot_description"]] == [t for t, _m in mcap["/collide/robot"]]
+    assert all("<robot" in urdf.data for _t, urdf in bag["/robot_description"])
     for (_t, m), (_t2, r) in zip(mcap["/collide/markers"], bag["/collide/markers"], strict=True):
         (entity,), = [m["entities"]]
         assert {mk.header.frame_id for mk in r.markers} == {entity["frame_id"]}
         assert sum(len(entity[k]) for k in ("spheres", "arrows", "lines", "texts", "cylinders", "cubes")) == \
             len(r.markers)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["demo.parquet", "ur5e"])
+def test_a_viewer_that_joins_late_gets_the_robot_within_its_period_and_never_at_time_0(runs, name):
+    from ftcollide.report.scene import LARGE_ROBOT_PERIOD_S, ROBOT_PERIOD_S
+
+    log, _model, out = runs[name]
+    robot = [t for t, _m in _messages(out / "events.mcap", "/collide/robot")]
+    residual = [t for t, _m in _messages(out / "events.mcap", "/collide/residual")]
+    period = ROBOT_PERIOD_S if name == "demo.parquet" else LARGE_ROBOT_PERIOD_S  # a mesh arm: less often
+    assert robot[0] == residual[0] and np.all(np.diff(robot) == int(period * 1e9))
+    assert residual[-1] - robot[-1] < period * 1e9
+    assert min(robot + residual) > 0  # the demo starts at t = 0: its first sample at 1 ns
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["demo.parquet", "epoch bag"])
+def test_the_ros1_bag_reads_back_with_rosbags_as_the_ros2_profile_does(runs, name):
+    from rosbags.rosbag1 import Reader as Reader1
+    from rosbags.rosbag2 import Reader as Reader2
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    _log, _model, out = runs[name]
+    ros1 = get_typestore(Stores.ROS1_NOETIC)
+    ros1.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms\n", "tf2_msgs/msg/TFMessage"))
+    ros2 = get_typestore(Stores.ROS2_HUMBLE)
+    one: dict[str, list] = {}
+    with Reader1(out / "events.bag") as reader:
+        latched = {c.topic: c.ext.latching for c in reader.connections}
+        for c, t, raw in reader.messages():
+            one.setdefault(c.topic, []).append((t, ros1.deserialize_ros1(raw, c.msgtype)))
+    two: dict[str, list] = {}
+    with Reader2(out / "events_ros2") as reader:
+        for c, t, raw in reader.messages():
+            two.setdefault(c.topic, []).append((t, ros2.deserialize_cdr(raw, c.msgtype)))
+    assert {k: len(v) for k, v in one.items()} == {k: len(v) for k, v in two.items()}
+    assert {"/tf", "/collide/robot", "/robot_description"} <= set(one) and latched["/collide/robot"] == 1
+    assert min(t for msgs in one.values() for t, _m in msgs) > 0  # rosbag play refuses time 0
+    for topic in ("/tf", "/collide/residual", "/collide/robot", "/collide/markers"):
+        assert [t for t, _m in one[topic]] == [t for t, _m in two[topic]]
+    for (_t, a), (_t2, b) in zip(one["/collide/markers"], two["/collide/markers"], strict=True):
+        assert [(m.type, m.header.frame_id) for m in a.markers] == [(m.type, m.header.frame_id) for m in b.markers]
+    assert [m.msg for _t, m in one["/collide/log"]] == [m.msg for _t, m in two["/collide/log"]]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["demo.mcap", "epoch bag", "demo.parquet"])
+def test_every_event_has_integer_ns_times_on_its_samples_stamps(runs, name):
+    _log, _model, out = runs[name]
+    events = json.loads((out / "events.json").read_text())["events"]
+    stamps = np.array([t for t, _m in _messages(out / "events.mcap", "/collide/residual")], dtype=np.int64)
+    for e in events:
+        for key in ("t_onset", "t_peak", "t_end"):
+            ns = e[f"{key}_ns"]
+            assert isinstance(ns, int) and abs(ns - e[key] * 1e9) < 1e3  # the float time, to a microsecond
+            if name != "demo.parquet" or ns > 0:
+                assert ns in stamps or (ns == 0 and stamps[0] == 1)  # a sample's own stamp
+    if name == "epoch bag":  # float seconds are off the stamps there: the ns fields are not
+        assert any(e["t_onset_ns"] != int(round(e["t_onset"] * 1e9)) for e in events)
+
+
+def test_the_1_sigma_region_is_drawn_larger_than_the_point_and_translucent():
+    from ftcollide.report.scene import SIGMA_FLOOR_M, event_entity
+
+    e = {"id": "e1", "point": [0.1, 0.2, 0.3], "force": [0.0, 0.0, -20.0], "peak_force": 20.0,
+         "uncertainty_m": 0.0015, "link": None}
+    entity = event_entity(None, e, 0, None)
+    point, sigma = [s for s in entity.shapes if s.kind == "sphere"][:2]
+    assert sigma.size[0] == 2 * SIGMA_FLOOR_M > point.size[0] and sigma.rgba[3] < 0.5 and point.rgba[3] == 1.0
+    big = event_entity(None, e | {"uncertainty_m": 0.03}, 0, None)
+    assert [s for s in big.shapes if s.kind == "sphere"][1].size[0] == pytest.approx(0.06)

@@ -7,10 +7,13 @@ Channels (JSON messages; the schemas in `ftcollide.report.mcap_schemas`, Foxglov
 - ``/tf`` (``foxglove.FrameTransforms``): every link frame (and the sensor's) in the base frame, from the
   logged joints, at most `TF_RATE_HZ`;
 - ``/collide/robot`` (``foxglove.SceneUpdate``): each link's geometry in its own frame (primitives, and its
-  collision meshes embedded as binary STL), once at the start: a 3D panel draws the arm moving with /tf;
+  collision meshes embedded as binary STL), at the start and again every second (`ROBOT_PERIOD_S`; a mesh arm
+  every 10 s): a 3D panel draws the arm moving with /tf;
 - ``/collide/markers`` (``foxglove.SceneUpdate``): at each event's peak, its contact in the base frame;
 - ``/collide/events`` (``collide.Event``): each event's span and its figures as metadata;
 - ``/collide/log`` (``foxglove.Log``): one line per event at its onset, for Foxglove's Log panel.
+
+No message is stamped at time 0 (`MIN_STAMP_NS`): a log from t = 0 has its first sample's messages at 1 ns.
 """
 
 from __future__ import annotations
@@ -26,7 +29,20 @@ from ..base.atomic import atomic_path
 from ..robot.model import RobotModel
 from ..stages.events import EventsDocument
 from .mcap_schemas import EVENT, FRAME_TRANSFORMS, LOG, SCENE_UPDATE, WRENCH_STAMPED
-from .scene import TF_RATE_HZ, Entity, Shape, event_entity, event_summary, frame_of_residual, robot_entities, transforms
+from .scene import (
+    LARGE_ROBOT_BYTES,
+    LARGE_ROBOT_PERIOD_S,
+    MIN_STAMP_NS,
+    ROBOT_PERIOD_S,
+    TF_RATE_HZ,
+    Entity,
+    Shape,
+    event_entity,
+    event_summary,
+    frame_of_residual,
+    robot_entities,
+    transforms,
+)
 
 WARNING = 3  # foxglove.LogLevel
 
@@ -69,8 +85,8 @@ class ResidualSamples:
         if opened.kind == "residual":
             from ..stages.stream import residual_chunks
 
-            for t, q, w, _dq, _ddq in residual_chunks(opened, model):
-                yield t, q, w, exact(t, None)
+            for t, q, w, _dq, _ddq, t_ns in residual_chunks(opened, model):
+                yield t, q, w, exact(t, t_ns)
             return
         from ..stages.compensate import CompensationOptions, CompensationStream
 
@@ -204,20 +220,27 @@ def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, m
         ch_s = channel("/collide/markers", SCENE_UPDATE)
         ch_e = channel("/collide/events", EVENT)
         ch_l = channel("/collide/log", LOG)
-        next_tf, first_ns = -1, None
+        next_tf, next_robot, robot, robot_period = -1, None, None, int(ROBOT_PERIOD_S * 1e9)
         frame = None
         period_ns = int(round(1e9 / TF_RATE_HZ))
         for t, q, residual_s, t_ns in samples:
             if not t.size:
                 continue
+            t_ns = np.maximum(t_ns, MIN_STAMP_NS)
             times.add(t, t_ns)
             if frame is None:
                 frame = frame_of_residual(model, samples.frame)
-            if first_ns is None:
-                first_ns = int(t_ns[0])
-                if ch_r is not None and model is not None:  # the arm, once: frame-locked to its links
-                    put(ch_r, first_ns, {"deletions": [], "entities": [
-                        scene_entity(ent, first_ns, 0, True) for ent in robot_entities(model)]})
+            if ch_r is not None and model is not None:  # the arm, frame-locked to its links, again every period
+                if robot is None:
+                    robot = [scene_entity(ent, 0, 0, True) for ent in robot_entities(model)]
+                    if len(json.dumps(robot)) > LARGE_ROBOT_BYTES:
+                        robot_period = int(LARGE_ROBOT_PERIOD_S * 1e9)
+                    next_robot = int(t_ns[0])
+                while next_robot is not None and next_robot <= int(t_ns[-1]):
+                    for ent in robot:
+                        ent["timestamp"] = stamp(next_robot)
+                    put(ch_r, next_robot, {"deletions": [], "entities": robot})
+                    next_robot += robot_period
             if ch_t is not None and q is not None and model is not None:
                 slot = t_ns // period_ns
                 due = np.flatnonzero(np.diff(np.r_[next_tf, slot]) > 0)  # the first sample of each period

@@ -32,27 +32,28 @@ MAX_EVENT_FIGURES = 12
 
 
 REPORT_OUTPUTS = ("events.json", "events.csv", "summary.json", "report.md", "report.html", "annotations.csv",
-                  "events.mcap", "events_ros2")
+                  "events.mcap", "events_ros2", "events.bag")
 
 
 def write_report_folder(out_dir: str | Path, report: EventsDocument, model: RobotModel, timeline,
                         truth_rows: list[dict] | None = None, mcap: bool = True,
-                        residual_path: Path | None = None, ros2: bool = False) -> list[Path]:
+                        residual_path: Path | None = None, ros2: bool = False, ros1: bool = False) -> list[Path]:
     """`write_outputs` into a staged folder: the report folder appears whole, or stays as it was."""
     with staged_folder(out_dir, REPORT_OUTPUTS) as staging:
-        written = write_outputs(staging, report, model, timeline, truth_rows, mcap, residual_path, ros2)
+        written = write_outputs(staging, report, model, timeline, truth_rows, mcap, residual_path, ros2, ros1)
     return [Path(out_dir) / f.name for f in written]
 
 
 def write_outputs(out_dir: str | Path, report: EventsDocument, model: RobotModel, timeline,
                   truth_rows: list[dict] | None = None, mcap: bool = True,
-                  residual_path: Path | None = None, ros2: bool = False) -> list[Path]:
+                  residual_path: Path | None = None, ros2: bool = False, ros1: bool = False) -> list[Path]:
     """Write the report's files into ``out_dir`` (a staging folder); returns the files written.
 
     Args:
         timeline: the log's `ftcollide.stages.stream.Timeline` (the residual's envelope over time).
         residual_path: the residual table or the raw log, streamed into events.mcap's residual channel.
-        ros2: also write events_ros2/, the same content as ROS 2 messages (`ftcollide.report.events_ros2`).
+        ros2: also write events_ros2/, the same content as ROS 2 messages (`ftcollide.report.events_ros`).
+        ros1: also write events.bag, the same as ROS 1 messages.
     """
     out = Path(out_dir)
     figures = [("timeline", timeline_figure(timeline, report, truth_rows))]
@@ -82,9 +83,10 @@ def write_outputs(out_dir: str | Path, report: EventsDocument, model: RobotModel
     if mcap:
         write_mcap(out / "events.mcap", report, residual_path, model, true_points)
         written.append(out / "events.mcap")
-    if ros2:
-        from .events_ros2 import write_rosbag
+    for wanted, name, flavour in ((ros2, "events_ros2", "ros2"), (ros1, "events.bag", "ros1")):
+        if wanted:
+            from .events_ros import write_rosbag
 
-        write_rosbag(out / "events_ros2", report, residual_path, model, true_points)
-        written.append(out / "events_ros2")
+            write_rosbag(out / name, report, residual_path, model, true_points, flavour)
+            written.append(out / name)
     return written

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
-from .scene import Shape, robot_entities
+from .scene import Shape, drawn_sigma, robot_entities
 
 DECIMALS = 5  # 10 µm: vertices and poses in the page
 
@@ -118,7 +118,7 @@ def page_data(report: Mapping[str, Any], model: RobotModel, timeline, true_point
         line = None if point is None else _rounded(np.r_[np.asarray(point) - 0.4 * d, np.asarray(point) + 0.15 * d])
         err = e.get("distance_error")
         events.append({"id": e["id"], "link": e.get("link"), "body": highlighted, "poses": poses,
-                       "point": _rounded(point), "sigma": e.get("uncertainty_m"), "line": line,
+                       "point": _rounded(point), "sigma": drawn_sigma(e.get("uncertainty_m")), "line": line,
                        "truth": _rounded(true_points.get(e["id"])),
                        "label": (f"{e['id']} · {e.get('link') or 'no link'} · {e['peak_force']:.1f} N · t = "
                                  f"{e['t_peak']:.3f} s" + (f" · error {1000 * err:.1f} mm"
@@ -167,10 +167,10 @@ SCRIPT = r"""
       line: {color: '#2874a6', width: 5}});
     if (e.point) {
       traces.push({type: 'scatter3d', mode: 'markers', name: 'estimated point', x: [e.point[0]], y: [e.point[1]],
-        z: [e.point[2]], marker: {size: 7, color: '#e67e22', line: {color: '#873600', width: 1}},
+        z: [e.point[2]], marker: {size: 4, color: '#e67e22', line: {color: '#873600', width: 1}},
         hovertext: [e.label], hoverinfo: 'text'});
       if (e.sigma > 0) {
-        const s = D.sphere, r = Math.max(e.sigma, 0.002);
+        const s = D.sphere, r = e.sigma;
         traces.push({type: 'mesh3d', name: '1σ region', hoverinfo: 'name', color: '#e67e22', opacity: 0.25,
           x: s.x.map(v => e.point[0] + r * v), y: s.y.map(v => e.point[1] + r * v),
           z: s.z.map(v => e.point[2] + r * v), i: s.i, j: s.j, k: s.k});

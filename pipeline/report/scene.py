@@ -1,8 +1,8 @@
 """What a 3D viewer draws of a run, independent of the file format: the robot's links in their own frames,
 their poses over the log, and each event's contact (point, line of action, force, 1σ region, label).
 
-`ftcollide.report.events_mcap` writes it as Foxglove messages, `ftcollide.report.events_ros2` as ROS 2
-messages (for RViz); both take their shapes from here, so the two show the same scene.
+`ftcollide.report.events_mcap` writes it as Foxglove messages, `ftcollide.report.events_ros` as ROS 2 or
+ROS 1 messages (for RViz); all take their shapes from here, so they show the same scene.
 """
 
 from __future__ import annotations
@@ -17,6 +17,10 @@ from ..robot.model import RobotModel
 
 MESH_CELL_M = 0.004  # drawn meshes are clustered on this grid (the collision meshes stay whole for locating)
 TF_RATE_HZ = 50.0  # link poses published at most this often: a 3D panel needs no more
+ROBOT_PERIOD_S = 1.0  # the robot (and its description) written again this often (log time): a viewer that joins
+LARGE_ROBOT_BYTES = 256 << 10  # late sees it within a second; a drawn robot larger than this (a mesh arm) is
+LARGE_ROBOT_PERIOD_S = 10.0  # written this often instead, so its copies stay a small part of the file
+MIN_STAMP_NS = 1  # the earliest stamp written: ROS 1 refuses time 0 (a log from t = 0 has its first sample at 1 ns)
 SENSOR_FRAME = "ft_sensor"  # the residual's frame when the recording names none and the mount is stated
 
 # one colour per event, cycled (Tableau 10): events that overlap in time stay apart
@@ -24,6 +28,9 @@ PALETTE = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15
            (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81))
 LINK_RGBA = (0.72, 0.74, 0.77, 1.0)
 TRUE_RGBA = (0.1, 0.75, 0.2, 1.0)
+POINT_M = 0.006  # the estimated point's drawn diameter: small, so the 1σ region around it shows
+SIGMA_FLOOR_M = 0.008  # the 1σ region is drawn at least this radius (a σ of 1 mm would hide behind the point)
+SIGMA_ALPHA = 0.3  # ... translucent, the point inside it
 
 
 @dataclass
@@ -165,9 +172,17 @@ def event_summary(e: Mapping[str, Any]) -> str:
     return " · ".join(parts)
 
 
+def drawn_sigma(sigma: object) -> float | None:
+    """The radius (m) an event's 1σ region is drawn at: its σ, at least `SIGMA_FLOOR_M`; None without one."""
+    if not isinstance(sigma, int | float) or not sigma > 0:
+        return None
+    return max(float(sigma), SIGMA_FLOOR_M)
+
+
 def event_entity(model: RobotModel | None, e: Mapping[str, Any], index: int,
                  true_point: np.ndarray | None) -> Entity | None:
-    """An event's contact in the base frame at its peak: the point, its 1σ region, the line of action, the
+    """An event's contact in the base frame at its peak: the point (small), its 1σ region (translucent around
+    it, drawn at least `SIGMA_FLOOR_M`), the line of action, the
     force arrow ending at the point, a label; the true point and the error segment when known; the located
     link's bounding shapes highlighted. None for an event without a point."""
     if e.get("point") is None:
@@ -178,11 +193,11 @@ def event_entity(model: RobotModel | None, e: Mapping[str, Any], index: int,
     f = np.asarray(e["force"], dtype=float)
     norm = float(np.linalg.norm(f))
     d = f / max(norm, 1e-300)
-    shapes = [Shape("sphere", _posed(np.eye(3), p), rgba, (0.015, 0.015, 0.015))]
-    sigma = e.get("uncertainty_m")
-    if isinstance(sigma, int | float) and sigma > 0:
-        s = float(2 * max(sigma, 0.002))
-        shapes.append(Shape("sphere", _posed(np.eye(3), p), (rgba[0], rgba[1], rgba[2], 0.3), (s, s, s)))
+    shapes = [Shape("sphere", _posed(np.eye(3), p), rgba, (POINT_M, POINT_M, POINT_M))]
+    sigma = drawn_sigma(e.get("uncertainty_m"))
+    if sigma is not None:
+        s = 2 * sigma
+        shapes.append(Shape("sphere", _posed(np.eye(3), p), (rgba[0], rgba[1], rgba[2], SIGMA_ALPHA), (s, s, s)))
     shapes.append(Shape("line", np.eye(4), (rgba[0], rgba[1], rgba[2], 0.8), (0.003, 0.0, 0.0),
                         points=np.stack([p - 0.4 * d, p + 0.15 * d])))
     length = float(np.clip(0.002 * norm, 0.08, 0.35))  # the force's arrow, ending at the point it pushes

@@ -33,8 +33,9 @@ AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 class SensorModel:
     """What the F/T sensor does to the true wrench, per axis: bias, noise σ, saturation at ``±full_scale``
     (None: none), then the quantization step (so a clipped channel reads the step nearest its range, 249.99
-    for a 250 N range in steps of 0.03 N, as a sensor that scales its clipped counts does) and a latency (the reading stamped ``t`` is the
-    wrench at ``t − latency_s``, linearly interpolated; held at the first sample before it).
+    for a 250 N range in steps of 0.03 N, as a sensor that scales its clipped counts does) and a latency
+    (the reading stamped ``t`` is the wrench at ``t − latency_s``, linearly interpolated; held at the first
+    sample before it).
 
     A real strain-gauge sensor's offset also moves (`drift`): a warm-up
     ``warmup × (1 − exp(−t / warmup_tau_s))`` from the log's start, a wander

@@ -35,6 +35,9 @@ class _EventRequired(TypedDict):
     t_onset: float
     t_peak: float
     t_end: float
+    t_onset_ns: int
+    t_peak_ns: int
+    t_end_ns: int
     duration_s: float
     peak_force: float
     force: Vector
@@ -61,11 +64,13 @@ class EventRecord(_EventRequired, total=False):
     """One entry of ``events`` in events.json (docs/reference.md, "Formats"; ``schemas/events.schema.json``).
 
     Vectors are in B at the event's peak (``point_link`` in the link's frame);
-    times in the log's own time base, s; ``t_alarm`` in a causal run only; the
-    truth fields once evaluated against a ground-truth table.
+    times in the log's own time base, s, and as integer ns (``t_onset_ns`` …: the samples' own stamps where
+    the recording has them; join on these); ``t_alarm`` in a causal run only; the truth fields once evaluated
+    against a ground-truth table.
     """
 
     t_alarm: float | None
+    t_alarm_ns: int
     saturated: bool | None
     saturation: dict[str, Any]
     truth_id: str | int | None
@@ -125,13 +130,22 @@ def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, c
         b = model.body_index(loc.link)
         R, o = forward_kinematics(model, loc.q_peak[None])
         point_link = R[0, b].T @ (loc.point - o[0, b])
+    ns = dict(loc.stamps_ns)
+    for name, time in (("onset", ev.t_onset), ("peak", ev.t_peak), ("end", ev.t_end), ("alarm", ev.t_alarm)):
+        if name not in ns and time is not None:  # (an event not located in a stream: its times to the ns)
+            ns[name] = int(round(time * 1e9))
     alarm = {"t_alarm": ev.t_alarm} if causal else {}  # a causal run adds t_alarm
+    alarm_ns = {"t_alarm_ns": ns["alarm"]} if causal and "alarm" in ns else {}
     record: EventRecord = {  # t_alarm, optional, is spliced in at its place in the order
         "id": f"e{index + 1}",
         "t_onset": ev.t_onset,
         "t_peak": ev.t_peak,
         "t_end": ev.t_end,
         **alarm,  # type: ignore[typeddict-item]
+        "t_onset_ns": ns["onset"],
+        "t_peak_ns": ns["peak"],
+        "t_end_ns": ns["end"],
+        **alarm_ns,  # type: ignore[typeddict-item]
         "duration_s": ev.t_end - ev.t_onset,
         "peak_force": ev.peak_force_n,
         "force": _vec(loc.force_b),
@@ -223,7 +237,7 @@ def _options(opts) -> dict:
 VECTOR_FIELDS = ("force", "moment", "point", "point_link", "normal", "abs_error")
 CSV_FIELDS = ("id", "t_onset", "t_peak", "t_end", "t_alarm", "duration_s", "peak_force", "force", "moment", "pitch",
               "samples", "link", "case", "point", "point_link", "normal", "line_miss", "uncertainty_m", "reason",
-              "saturated")
+              "saturated", "t_onset_ns", "t_peak_ns", "t_end_ns", "t_alarm_ns")
 
 
 TRUTH_FIELDS = ("truth_id", "distance_error", "abs_error", "latency_s", "alarm_latency_s", "on_true_link",

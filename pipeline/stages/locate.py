@@ -95,6 +95,7 @@ class Located:
     overlap_with: list[Located] = field(default_factory=list, repr=False)
     located_from: str | None = None
     not_separated: str | None = None
+    stamps_ns: dict[str, int] = field(default_factory=dict)  # onset, peak, end (alarm): the samples' stamps (ns)
 
 
 def _body_frame(R: np.ndarray, o: np.ndarray, f: np.ndarray, m: np.ndarray):

@@ -183,17 +183,18 @@ class EventStream:
         self.located: list[Located] = []
 
     def feed(self, t: np.ndarray, q: np.ndarray, residual: np.ndarray, dq: np.ndarray | None = None,
-             ddq: np.ndarray | None = None) -> None:
+             ddq: np.ndarray | None = None, t_ns: np.ndarray | None = None) -> None:
         """One chunk: (N,) times, (n, N) joint positions (rad), (6, N) residual in S; velocities and
-        accelerations when known (a payload's inertia is then compensated too)."""
+        accelerations when known (a payload's inertia is then compensated too); the samples' exact stamps
+        (N,) in integer ns when the recording has them (each event's ``*_ns`` times are then those stamps)."""
         if self._detector is None:
-            self.prefix.append((t, q, residual, dq, ddq))
+            self.prefix.append((t, q, residual, dq, ddq, t_ns))
             t_all = np.concatenate([p[0] for p in self.prefix])
             if t_all[-1] < t_all[0] + self.detect_options.quiet_window_s or t_all.size <= PERIOD_SAMPLES:
                 return
             self._start()
             return
-        self._feed(t, q, residual, dq, ddq)
+        self._feed(t, q, residual, dq, ddq, t_ns)
 
     def _start(self) -> None:
         t = np.concatenate([p[0] for p in self.prefix])
@@ -232,9 +233,9 @@ class EventStream:
         assert self._tracker is not None, "the stream has not started"
         return self._tracker
 
-    def _feed(self, t, q, residual, dq, ddq) -> None:
+    def _feed(self, t, q, residual, dq, ddq, t_ns=None) -> None:
         for a, b, w, base in self.tracker.correct(t, q, residual, dq, ddq):
-            piece = (t[a:b], q[:, a:b], w, base, _cut(dq, a, b), _cut(ddq, a, b))
+            piece = (t[a:b], q[:, a:b], w, base, _cut(dq, a, b), _cut(ddq, a, b), _cut(t_ns, a, b))
             self.timeline.add(piece[0], w, base)
             self.buffer.append(*piece)
             if self.detector.current is None and not np.isfinite(self.tracker.stretch_start):
@@ -253,7 +254,7 @@ class EventStream:
 
     def _resolve(self) -> None:
         """A stretch outside the band has lasted `max_contact_s`: a baseline shift, a payload, or a contact."""
-        t, q, w, _base, dq, ddq = self.buffer.arrays()
+        t, q, w, _base, dq, ddq, _t_ns = self.buffer.arrays()
         t_now = float(t[-1])
         current = self.detector.current
         begun = self.tracker.stretch_start
@@ -273,7 +274,7 @@ class EventStream:
         input, so this too is independent of the chunking.
         """
         snapshot = self.snapshot
-        t, q, w, base, dq, ddq = self.buffer.arrays()
+        t, q, w, base, dq, ddq, _t_ns = self.buffer.arrays()
         s = self.buffer.start
         after = t >= correction.t_start
         take = correction.constant[:, None] * np.ones(int(after.sum()))
@@ -315,7 +316,7 @@ class EventStream:
         # only the samples the local baseline and the event use are joined (a buffer holds whole chunks)
         s = max(min(ev.onset, max(ev.onset - self.side_n, self.last_end + self.hold_n + 1)), self.buffer.start)
         stop = min(ev.end + self.hold_n + 1 + self.side_n, self.buffer.stop)
-        t, q, w, base, _dq, _ddq = self.buffer.window(s, stop)
+        t, q, w, base, _dq, _ddq, t_ns = self.buffer.window(s, stop)
         raw = w + base  # the residual before the tracked baseline came off
         local = replace(ev, onset=ev.onset - s, peak=ev.peak - s, end=ev.end - s)
         b_event = self._local_baseline(t, raw, base, local, s)
@@ -332,6 +333,8 @@ class EventStream:
             loc.baseline = b_event[:, ev_seg.peak].copy()
             loc.not_separated = split.reason
             parts = [loc]
+        for loc in parts:
+            loc.stamps_ns = _stamps(loc.event, t, t_ns, s)
         self.located += parts
         self.last_end = ev.end
 
@@ -409,6 +412,20 @@ class EventStream:
                          list(self.tracker.shifts), self.baseline_options.mode), self.located
 
 
+def _stamps(ev: Event, t: np.ndarray, t_ns: np.ndarray | None, s: int) -> dict[str, int]:
+    """An event's times as the stamps (integer ns) of its samples: the recording's own, where it has them
+    (``t_ns``), else its times rounded to the nanosecond. ``t`` and ``t_ns`` begin at the log's sample ``s``."""
+    out = {}
+    for name, index, time in (("onset", ev.onset, ev.t_onset), ("peak", ev.peak, ev.t_peak),
+                              ("end", ev.end, ev.t_end), ("alarm", ev.alarm, ev.t_alarm)):
+        if time is None:
+            continue
+        k = index - s
+        exact = t_ns is not None and 0 <= k < t.size and t[k] == time
+        out[name] = int(t_ns[k]) if exact else int(round(time * 1e9))  # type: ignore[index]
+    return out
+
+
 def _line_distance(point: np.ndarray, force: np.ndarray, moment: np.ndarray) -> float:
     """How far ``point`` is from the line of action of the wrench ``(force, moment)`` (B, about its origin)."""
     norm = float(np.linalg.norm(force))
@@ -431,26 +448,37 @@ def stream_events(chunks: Iterable[tuple], model: RobotModel,
 
 
 def residual_chunks(path, model: RobotModel, compensation=None, read=None, chunk_rows: int | None = None):
-    """``(t, q, residual, dq, ddq)`` chunks of a residual table (no derivatives: None), or of a raw log
-    compensated on the way; ``path``: anything `ftcollide.io.source.open_input` takes."""
+    """``(t, q, residual, dq, ddq, t_ns)`` chunks of a residual table (no derivatives: None; ``t_ns`` its exact
+    stamps when it has them), or of a raw log compensated on the way; ``path``: anything
+    `ftcollide.io.source.open_input` takes."""
     from ..io.logs import DEFAULT_CHUNK_ROWS
+    from ..io.residual import residual_wrench
     from ..io.source import open_input
     from .compensate import CompensationOptions, CompensationStream
 
     rows = chunk_rows or DEFAULT_CHUNK_ROWS
     opened = open_input(path, read)
     if opened.kind == "residual":
+        exact = opened.table is not None and opened.table.kind == "parquet" and "t_ns" in opened.names
         with opened.reader(model, chunk_rows=rows) as reader:
+            stamps = residual_wrench(opened.path, rows) if exact else None  # (a table of ours: read as it is)
+            held: list[np.ndarray] = []  # stamps read ahead of the reader's chunks
             for c in reader:
-                yield c.t, c.q, c.wrench, None, None
+                t_ns = None
+                if stamps is not None:
+                    while sum(h.size for h in held) < len(c):
+                        held.append(next(stamps)[3])
+                    joined = np.concatenate(held)
+                    t_ns, held = joined[:len(c)], [joined[len(c):]]
+                yield c.t, c.q, c.wrench, None, None, t_ns
     else:
         for p in CompensationStream(opened, model, compensation or CompensationOptions(), read, rows):
-            yield p.t, p.q, p.residual, p.dq, p.ddq
+            yield p.t, p.q, p.residual, p.dq, p.ddq, p.t_ns
 
 
 def residual_timeline(path, model: RobotModel) -> Timeline:
     """The `Timeline` of a residual table or raw log."""
     timeline = Timeline()
-    for t, _q, w, _dq, _ddq in residual_chunks(path, model):
+    for t, _q, w, *_rest in residual_chunks(path, model):
         timeline.add(t, w)
     return timeline
