@@ -26,6 +26,7 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -197,6 +198,7 @@ class _Bag:
 
     def __init__(self, path: Path, flavour: str, messages: _Messages) -> None:
         self.flavour, self.m = flavour, messages
+        self.writer: Any
         if flavour == "ros1":
             from rosbags.rosbag1 import Writer as Writer1
 

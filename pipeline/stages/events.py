@@ -145,7 +145,7 @@ def event_record(model: RobotModel, index: int, loc: Located, start_bias=None, c
         "t_onset_ns": ns["onset"],
         "t_peak_ns": ns["peak"],
         "t_end_ns": ns["end"],
-        **alarm_ns,  # type: ignore[typeddict-item]
+        **alarm_ns,
         "duration_s": ev.t_end - ev.t_onset,
         "peak_force": ev.peak_force_n,
         "force": _vec(loc.force_b),

@@ -461,13 +461,16 @@ def residual_chunks(path, model: RobotModel, compensation=None, read=None, chunk
     if opened.kind == "residual":
         exact = opened.table is not None and opened.table.kind == "parquet" and "t_ns" in opened.names
         with opened.reader(model, chunk_rows=rows) as reader:
-            stamps = residual_wrench(opened.path, rows) if exact else None  # (a table of ours: read as it is)
+            # (a table of ours: its stamps read as they are)
+            stamps = residual_wrench(opened.path, rows) if exact and opened.path is not None else None
             held: list[np.ndarray] = []  # stamps read ahead of the reader's chunks
             for c in reader:
                 t_ns = None
                 if stamps is not None:
                     while sum(h.size for h in held) < len(c):
-                        held.append(next(stamps)[3])
+                        more = next(stamps)[3]
+                        assert more is not None  # the table has t_ns
+                        held.append(more)
                     joined = np.concatenate(held)
                     t_ns, held = joined[:len(c)], [joined[len(c):]]
                 yield c.t, c.q, c.wrench, None, None, t_ns
