@@ -15,10 +15,12 @@ tables: $(STAMP)
 
 install: $(STAMP)
 
+# editable, so the tests run the working tree; setuptools says "Editable installation" of every such install,
+# which is all it says here (the package data is declared the supported way): that one line is left out
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev,sim,cluster]'
+	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip install --quiet -e '.[dev,sim,cluster]'
 	touch $(STAMP)
 
 demo: $(STAMP)

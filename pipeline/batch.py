@@ -22,7 +22,7 @@ import hashlib
 import json
 import os
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from .base.atomic import write_text_atomic
@@ -37,6 +37,7 @@ DONE = "batch.json"
 FLEET = "fleet"
 
 
+SHARED_SCRIPT = "plotly-gl3d.min.js"  # one copy in the fleet folder; every log's report.html loads it from there
 BATCH_OPTIONS = RunOptions(residual=False, events_mcap=False)  # a fleet keeps its events, not each residual
 
 
@@ -197,6 +198,8 @@ def run_batch(
         InputError: an input naming no log, or a scheduler that cannot be reached.
     """
     out = Path(out)
+    # every log's page loads plotly.js from the fleet folder (a log folder sits beside it): one copy, not 1,000
+    options = replace(options, shared_script=f"../{FLEET}/{SHARED_SCRIPT}")
     ignored: list[Path] = []
     logs = find_logs(inputs, out, ignored)
     digest = options_digest(model, options)
@@ -306,6 +309,9 @@ def write_fleet(out: Path, results: list[LogResult]) -> Path:
     summary = fleet_summary(results, rows_all)
     write_text_atomic(fleet / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_text_atomic(fleet / "report.html", fleet_html(summary, results, fleet))
+    from .report.interactive import PLOTLY_JS
+
+    write_text_atomic(fleet / SHARED_SCRIPT, PLOTLY_JS.read_text(encoding="utf-8"))
     return fleet
 
 

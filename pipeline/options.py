@@ -26,6 +26,8 @@ class RunOptions:
         events_mcap: write ``events.mcap`` (the residual, the robot, events and markers for Foxglove).
         events_ros2: also write ``events_ros2/``, the same as ROS 2 messages in a rosbag2 folder (RViz).
         events_ros1: also write ``events.bag``, the same as ROS 1 messages (``rosbag play`` into ROS 1 RViz).
+        shared_script: report.html loads plotly.js from this path, relative to the report folder, instead of
+            embedding it (1.75 MB): a batch shares one copy beside its fleet report. None: embedded.
     """
 
     read: ReadOptions = field(default_factory=ReadOptions)
@@ -38,3 +40,4 @@ class RunOptions:
     events_mcap: bool = True
     events_ros2: bool = False
     events_ros1: bool = False
+    shared_script: str | None = None

@@ -131,7 +131,7 @@ def run_pipeline(
         staged = [*kept, *write_outputs(staging, report, model, timeline,
                                         truth_table.rows if truth_table is not None else None,
                                         mcap=options.events_mcap, ros2=options.events_ros2,
-                                        ros1=options.events_ros1,
+                                        ros1=options.events_ros1, shared_script=options.shared_script,
                                         residual_path=residual_path if options.residual else None)]
     return RunResult(report, result, [out / f.name for f in staged])
 

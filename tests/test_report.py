@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import jsonschema
 import numpy as np
@@ -274,3 +275,24 @@ def test_a_ragged_truth_row_is_named_by_its_line(tmp_path):
     path.write_text("event_id,t_start,t_end,x,y,z\nc1,2.0,2.4,0.17,-0.02,0.33\nc2,4.0,4.4,0.2,0.1\n")
     with pytest.raises(InputError, match="line 3: 6 comma-separated values as in the header"):
         read_truth(path)
+
+
+@pytest.mark.slow
+def test_the_demo_page_weighs_at_most_2_5_mb_and_a_batch_shares_one_copy_of_its_script(run_dir, tmp_path):
+    import shutil
+
+    from ftcollide.batch import run_batch
+    from ftcollide.robot.load import load_model
+
+    assert (run_dir / "report.html").stat().st_size <= 2.5e6
+    for name in ("a", "b"):
+        shutil.copy(DEMO, tmp_path / f"{name}.parquet")
+    batch = run_batch([tmp_path / "a.parquet", tmp_path / "b.parquet"], load_model(MODEL), tmp_path / "out",
+                      use_dask=False)
+    shared = batch.fleet / "plotly-gl3d.min.js"
+    assert shared.stat().st_size > 1e6
+    for r in batch.logs:
+        page = (Path(r.folder) / "report.html").read_text(encoding="utf-8")
+        assert "<script src='../fleet/plotly-gl3d.min.js'></script>" in page
+        assert len(page) < 0.5 * (run_dir / "report.html").stat().st_size  # not embedded again
+        assert (Path(r.folder) / "../fleet/plotly-gl3d.min.js").resolve() == shared.resolve()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import shutil
+from pathlib import Path
 
 import pytest
 from conftest import ROOT, UR5E_URDF
@@ -52,10 +53,11 @@ def pages(tmp_path_factory) -> dict[str, str]:
     run_pipeline(ur_log, load_model(UR5E_URDF), root / "ur5e", ur_truth, options=RunOptions(events_mcap=False))
     for name in ("a", "b"):
         shutil.copy(demo, root / f"{name}.parquet")
-    fleet = run_batch([str(root / "a.parquet"), str(root / "b.parquet")], load_model(model), root / "fleet",
-                      use_dask=False).fleet
+    batch = run_batch([str(root / "a.parquet"), str(root / "b.parquet")], load_model(model), root / "fleet",
+                      use_dask=False)
     return {"demo": (root / "demo" / "report.html").as_uri(), "ur5e": (root / "ur5e" / "report.html").as_uri(),
-            "fleet": (fleet / "report.html").as_uri()}
+            "fleet": (batch.fleet / "report.html").as_uri(),
+            "batch log": (Path(batch.logs[0].folder) / "report.html").as_uri()}
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +75,8 @@ def _colours(png: bytes) -> int:
 
 
 @pytest.mark.parametrize(("name", "screen"), [("demo", "desktop-1280"), ("demo", "phone-390"), ("ur5e", "desktop-1280"),
-                                              ("fleet", "desktop-1280"), ("fleet", "phone-390")])
+                                              ("fleet", "desktop-1280"), ("fleet", "phone-390"),
+                                              ("batch log", "desktop-1280"), ("batch log", "phone-390")])
 def test_the_report_fits_every_screen_draws_its_3d_view_and_needs_no_network(pages, browser, screen, name):
     url = pages[name]
     context = browser.new_context(**SCREENS[screen])
@@ -88,7 +91,11 @@ def test_the_report_fits_every_screen_draws_its_3d_view_and_needs_no_network(pag
         page.wait_for_timeout(800)
         width = page.evaluate("window.innerWidth")
         assert errors == []
-        assert [u for u in requests if not u.startswith("data:")] == [url]  # self-contained: the file alone
+        files = [u for u in requests if not u.startswith("data:")]
+        if name == "batch log":  # the batch's one copy of plotly.js, beside its fleet report, by relative path
+            assert files == [url, url.rsplit("/", 2)[0] + "/fleet/plotly-gl3d.min.js"]
+        else:
+            assert files == [url]  # self-contained: the file alone
         assert page.evaluate("document.documentElement.scrollWidth") <= width  # no sideways scroll
         assert page.evaluate(PAST_EDGE) == []
         assert all(w <= width for w in page.evaluate(FIGURES))

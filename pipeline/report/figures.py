@@ -15,13 +15,24 @@ from ..robot.model import RobotModel
 from ..stages.events import EventRecord, EventsDocument
 
 
+PALETTE_COLOURS = 256  # a figure's PNG holds at most this many colours: a third of its RGBA size, no visible change
+
+
 def _png(fig) -> bytes:
+    """The figure as a palette PNG at 180 dpi (2x: shown at half size): plots of a few colours and their
+    anti-aliased edges fit 256 colours, which take a third of the bytes of true colour."""
+    from PIL import Image
+
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=180, metadata={"Software": None})  # 2x: shown at half size
+    fig.savefig(buf, format="png", dpi=180, metadata={"Software": None}, facecolor="white")
     import matplotlib.pyplot as plt
 
     plt.close(fig)
-    return buf.getvalue()
+    image = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+    out = io.BytesIO()
+    image.quantize(colors=PALETTE_COLOURS, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+        out, format="PNG", optimize=True)
+    return out.getvalue()
 
 
 def timeline_figure(timeline, report: EventsDocument, truth_rows: list[dict] | None) -> bytes:

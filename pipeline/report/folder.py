@@ -37,16 +37,19 @@ REPORT_OUTPUTS = ("events.json", "events.csv", "summary.json", "report.md", "rep
 
 def write_report_folder(out_dir: str | Path, report: EventsDocument, model: RobotModel, timeline,
                         truth_rows: list[dict] | None = None, mcap: bool = True,
-                        residual_path: Path | None = None, ros2: bool = False, ros1: bool = False) -> list[Path]:
+                        residual_path: Path | None = None, ros2: bool = False, ros1: bool = False,
+                        shared_script: str | None = None) -> list[Path]:
     """`write_outputs` into a staged folder: the report folder appears whole, or stays as it was."""
     with staged_folder(out_dir, REPORT_OUTPUTS) as staging:
-        written = write_outputs(staging, report, model, timeline, truth_rows, mcap, residual_path, ros2, ros1)
+        written = write_outputs(staging, report, model, timeline, truth_rows, mcap, residual_path, ros2, ros1,
+                                shared_script)
     return [Path(out_dir) / f.name for f in written]
 
 
 def write_outputs(out_dir: str | Path, report: EventsDocument, model: RobotModel, timeline,
                   truth_rows: list[dict] | None = None, mcap: bool = True,
-                  residual_path: Path | None = None, ros2: bool = False, ros1: bool = False) -> list[Path]:
+                  residual_path: Path | None = None, ros2: bool = False, ros1: bool = False,
+                  shared_script: str | None = None) -> list[Path]:
     """Write the report's files into ``out_dir`` (a staging folder); returns the files written.
 
     Args:
@@ -54,6 +57,7 @@ def write_outputs(out_dir: str | Path, report: EventsDocument, model: RobotModel
         residual_path: the residual table or the raw log, streamed into events.mcap's residual channel.
         ros2: also write events_ros2/, the same content as ROS 2 messages (`ftcollide.report.events_ros`).
         ros1: also write events.bag, the same as ROS 1 messages.
+        shared_script: report.html loads plotly.js from this relative path instead of embedding it.
     """
     out = Path(out_dir)
     figures = [("timeline", timeline_figure(timeline, report, truth_rows))]
@@ -77,7 +81,7 @@ def write_outputs(out_dir: str | Path, report: EventsDocument, model: RobotModel
     text("report.md", markdown(report))
     true_points = {e["id"]: true_point_at_peak(model, e, truth_by_id[e["truth_id"]]) for e in report["events"]
                    if e.get("truth_id") in truth_by_id}
-    explore = interactive_section(page_data(report, model, timeline, true_points, truth_rows))
+    explore = interactive_section(page_data(report, model, timeline, true_points, truth_rows), shared_script)
     text("report.html", html_document(report, figures, explore))
     text("annotations.csv", annotations_csv(report))
     if mcap:

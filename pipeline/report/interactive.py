@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -232,10 +233,16 @@ SCRIPT = r"""
 """
 
 
-def interactive_section(data: dict[str, Any]) -> str:
-    """The page's interactive part: the timeline, the 3D view with its event list, plotly.js and the script."""
-    from plotly.offline import get_plotlyjs
+PLOTLY_JS = Path(__file__).parent / "assets" / "plotly-gl3d.min.js"  # plotly.js's gl3d bundle (assets/NOTICE.md)
 
+
+def interactive_section(data: dict[str, Any], shared_script: str | None = None) -> str:
+    """The page's interactive part: the timeline, the 3D view with its event list, plotly.js and the script.
+
+    ``shared_script``: the relative path the page loads plotly.js from (a batch's one copy beside its fleet
+    report, `PLOTLY_JS`); None embeds it, so the page stands alone."""
+    plotly = f"<script src='{shared_script}'></script>" if shared_script else \
+        f"<script>{PLOTLY_JS.read_text(encoding='utf-8')}</script>"
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     return ("<h2>Explore</h2><p class='hint'>The residual over the log: drag to zoom, hover for values, "
             "double-click to zoom out; click an event (here, in the list or in the events table) to see it in 3D."
@@ -249,4 +256,4 @@ def interactive_section(data: dict[str, Any]) -> str:
             "the estimated point in orange with its 1σ sphere, the true point in purple with the error dotted. "
             "Drag to turn, right-drag to pan, scroll or pinch to zoom.</p>"
             f"<script type='application/json' id='collide-data'>{payload}</script>"
-            f"<script>{get_plotlyjs()}</script><script>{SCRIPT}</script>")
+            f"{plotly}<script>{SCRIPT}</script>")
