@@ -14,7 +14,6 @@ from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from ..stages.events import EventRecord, EventsDocument
 
-
 PALETTE_COLOURS = 256  # a figure's PNG holds at most this many colours: a third of its RGBA size, no visible change
 
 
