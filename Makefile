@@ -28,12 +28,13 @@ demo: $(STAMP)
 	    --truth samples/logs/demo_truth.csv --out $(DEMO)
 	@echo "open $(DEMO)/report.html (self-contained); events.mcap replays in Foxglove beside the log"
 
+# every core (pytest-xdist); -rs (pyproject.toml) prints why a test skipped (no browser, no Node.js)
 test: $(STAMP)
-	$(BIN)/pytest
+	$(BIN)/pytest -n auto
 
 # the edit loop: every test but the slow ones (subprocesses, Dask, simulations, calibrations)
 check: $(STAMP)
-	$(BIN)/pytest -m "not slow"
+	$(BIN)/pytest -n auto -m "not slow"
 
 # ruff, then mypy on the package as it installs: ftcollide is pipeline/ with cli/ inside it, so mypy reads
 # a tree of links with those names (it names a module by its folder)

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from run import best_rate, states  # noqa: E402
+from common import best_rate, states  # noqa: E402
 
 from ftcollide.robot import kernels  # noqa: E402
 from ftcollide.robot.dynamics import base_wrench, from_sensor_frame, kane_joint_torques, to_sensor_frame  # noqa: E402

@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -99,7 +100,9 @@ def test_every_package_folder_is_installed():
     folders = {"ftcollide." + ".".join(p.parent.relative_to(ROOT / "pipeline").parts)
                for p in (ROOT / "pipeline").rglob("__init__.py")}
     folders = {f.rstrip(".") for f in folders} | {"ftcollide.cli"}
-    assert set(config["packages"]) == folders
+    data = set(config["package-data"])  # folders of data files, packages to setuptools as well
+    assert all((ROOT / "pipeline" / Path(*d.split(".")[1:])).is_dir() for d in data)
+    assert set(config["packages"]) == folders | data
     assert config["package-dir"] == {"ftcollide": "pipeline", "ftcollide.cli": "cli"}
 
 
