@@ -27,6 +27,7 @@ from .options import (
     SensorRangeOpt,
     SensorSignOpt,
     StageColumnsOpt,
+    for_command_line,
     run_options,
     with_flags,
 )
@@ -119,6 +120,8 @@ def locate(
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         report, *_ = locate_input(log, robot, run_options(given, LOG_FLAGS))
+        if report["summary"].get("warnings"):  # recorded as they are printed: in flags
+            report["summary"]["warnings"] = [for_command_line(w) for w in report["summary"]["warnings"]]
         write_report(report, output, output.with_suffix(".csv"))
     for w in report["summary"].get("warnings", []):
         warn(w)
@@ -179,7 +182,8 @@ def run(
         options = run_options(given, LOG_FLAGS, events_mcap=not no_mcap, events_ros2=ros2, events_ros1=ros1,
                               stage_columns=stage_columns)
         with progress_bar("compensating and locating", True) as update:
-            result = run_pipeline(log, robot, out_dir, truth, options, progress=update, model_path=str(model))
+            result = run_pipeline(log, robot, out_dir, truth, options, progress=update, model_path=str(model),
+                                  words=for_command_line)
     for n in result.compensation.notes:
         note(n)
     for w in result.compensation.warnings:
@@ -234,7 +238,8 @@ def batch(
         options = run_options(given, STAGE_FLAGS, residual=keep_residual, events_mcap=with_mcap,
                               stage_columns=stage_columns)
         with log_progress() as update:
-            result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update)
+            result = run_batch(inputs, robot, out_dir, options, scheduler, workers, not sequential, update,
+                               words=for_command_line)
     err.print(f"ran: {result.mode}", markup=False, highlight=False)
     if result.ignored:
         names = ", ".join(p.name for p in result.ignored[:5]) + (", …" if len(result.ignored) > 5 else "")
@@ -322,5 +327,5 @@ def _print_summary(report: EventsDocument) -> None:
     table.add_column("figure")
     table.add_column("value")
     for k, v in summary_rows(report["summary"]):
-        table.add_row(k, v)
+        table.add_row(k, for_command_line(v))
     out.print(table)

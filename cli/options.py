@@ -262,6 +262,7 @@ OTHER_FLAGS = {
     "sensor_mount": "--sensor-mount",
     "sensor_sign": "--sensor-sign",
     "sensor_range": "--sensor-range",
+    "truth": "--truth",
     "derivatives.window_s": "--deriv-window",
     "derivatives.order": "--deriv-order",
     "engine": "--engine",

@@ -50,6 +50,7 @@ class LogResult:
     message: str = ""
     events: int = 0
     duration_s: float = 0.0
+    warnings: list[str] = field(default_factory=list)  # what the log's run warned of (its summary.json's)
 
 
 def _not_a_log(path: Path) -> bool:
@@ -128,20 +129,25 @@ def _folder_name(path: Path, key: str) -> str:
     return f"{path.stem}-{path.suffix.lstrip('.').lower()}-{key[:10]}"
 
 
-def process_log(log: str, model: RobotModel, options: RunOptions, folder: str, key: str) -> LogResult:
-    """One log, as `collide run` would; runs on a Dask worker or in this process. Never raises."""
+def process_log(log: str, model: RobotModel, options: RunOptions, folder: str, key: str,
+                words: Callable[[str], str] | None = None) -> LogResult:
+    """One log, as `collide run` would; runs on a Dask worker or in this process. Never raises.
+
+    ``words``: how its warnings name options (`ftcollide.run.run_pipeline`)."""
     from .base.memory import retain_freed_memory
     from .run import run_pipeline
 
     retain_freed_memory()  # once per worker process
     target = Path(folder)
     try:
-        result = run_pipeline(log, model, target, options=options)
+        result = run_pipeline(log, model, target, options=options, words=words)
     except CollideError as exc:
         return _failed(log, folder, key, str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop a fleet; its message is kept
         return _failed(log, folder, key, f"{type(exc).__name__}: {exc}")
-    done = LogResult(log, folder, key, "done", "", len(result.report["events"]), result.compensation.duration_s)
+    said = list(result.report["summary"].get("warnings", []))
+    done = LogResult(log, folder, key, "done", "", len(result.report["events"]), result.compensation.duration_s,
+                     said)
     write_text_atomic(target / DONE, json.dumps(asdict(done), indent=2) + "\n")
     return done
 
@@ -184,6 +190,7 @@ def run_batch(
     workers: int | None = None,
     use_dask: bool = True,
     progress: Callable[[int, int, str], None] | None = None,
+    words: Callable[[str], str] | None = None,
 ) -> BatchResult:
     """Process every log of ``inputs`` into ``out`` and rebuild the fleet outputs.
 
@@ -193,6 +200,7 @@ def run_batch(
         workers: worker processes of the local cluster (default: the machine's cores).
         use_dask: False runs the logs one by one in this process.
         progress: called with (logs finished, logs in all, the last log's name).
+        words: how the logs' warnings name options (`ftcollide.run.run_pipeline`; the command line: its flags).
 
     Raises:
         InputError: an input naming no log, or a scheduler that cannot be reached.
@@ -224,7 +232,7 @@ def run_batch(
             why = ": Dask is not installed (pip install 'ftcollide[cluster]')" if use_dask else ", as asked"
             mode = f"sequential in this process{why}"
             for log_name, folder_name, key in todo:
-                results.append(process_log(log_name, model, options, folder_name, key))
+                results.append(process_log(log_name, model, options, folder_name, key, words))
                 if progress is not None:
                     progress(len(results), total, Path(log_name).name)
         else:
@@ -232,8 +240,8 @@ def run_batch(
             try:
                 from dask.distributed import as_completed
 
-                futures = {client.submit(process_log, log, model, options, folder, key, pure=False): (log, folder, key)
-                           for log, folder, key in todo}
+                futures = {client.submit(process_log, log, model, options, folder, key, words, pure=False):
+                           (log, folder, key) for log, folder, key in todo}
                 for future in as_completed(futures):
                     try:
                         r = future.result()
@@ -287,7 +295,7 @@ def write_fleet(out: Path, results: list[LogResult]) -> Path:
         if r.status == "failed":
             continue
         doc = json.loads((Path(r.folder) / "events.json").read_text(encoding="utf-8"))
-        rows = [_event_row(r, e) for e in doc["events"]]
+        rows = [_event_row(r, e, fleet) for e in doc["events"]]
         rows_all += rows
         name = f"{Path(r.folder).name}.parquet"
         wanted.add(name)
@@ -302,11 +310,12 @@ def write_fleet(out: Path, results: list[LogResult]) -> Path:
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["log", "status", "events", "duration_s", "folder", "key", "message"])
+    w.writerow(["log", "status", "events", "duration_s", "folder", "key", "message", "warnings"])
     for r in results:
-        w.writerow([r.log, r.status, r.events, repr(r.duration_s), r.folder, r.key, r.message])
+        w.writerow([_relative(r.log, fleet), r.status, r.events, repr(r.duration_s), _relative(r.folder, fleet),
+                    r.key, r.message, " | ".join(r.warnings)])
     write_text_atomic(fleet / "logs.csv", buf.getvalue())
-    summary = fleet_summary(results, rows_all)
+    summary = fleet_summary(results, rows_all, fleet)
     write_text_atomic(fleet / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_text_atomic(fleet / "report.html", fleet_html(summary, results, fleet))
     from .report.interactive import PLOTLY_JS
@@ -324,12 +333,12 @@ def _day(t: float) -> str:
     return datetime.datetime.fromtimestamp(t, datetime.UTC).date().isoformat()
 
 
-def _event_row(r: LogResult, e: dict) -> dict:
+def _event_row(r: LogResult, e: dict, fleet: Path) -> dict:
     p = e.get("point") or [None, None, None]
     f = e.get("force") or [None, None, None]
-    return {"log": r.log, "log_key": r.key, "id": e["id"], "t_onset": e["t_onset"], "t_peak": e["t_peak"],
-            "t_end": e["t_end"], "day": _day(e["t_onset"]), "peak_force": e["peak_force"], "link": e["link"],
-            "case": e["case"], "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],
+    return {"log": _relative(r.log, fleet), "log_key": r.key, "id": e["id"], "t_onset": e["t_onset"],
+            "t_peak": e["t_peak"], "t_end": e["t_end"], "day": _day(e["t_onset"]), "peak_force": e["peak_force"],
+            "link": e["link"], "case": e["case"], "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],
             "uncertainty_m": e.get("uncertainty_m"), "reason": e.get("reason")}
 
 
@@ -346,7 +355,16 @@ def _event_schema():
 EVENT_SCHEMA = _event_schema()
 
 
-def fleet_summary(results: list[LogResult], rows: list[dict]) -> dict:
+def _relative(path: str | Path, fleet: Path | None) -> str:
+    """A path as the fleet's outputs name it: relative to the fleet folder (never the machine's absolute one)."""
+    if fleet is None:
+        return str(path)
+    return Path(os.path.relpath(Path(path).resolve(), fleet.resolve())).as_posix()
+
+
+def fleet_summary(results: list[LogResult], rows: list[dict], fleet: Path | None = None) -> dict:
+    """The fleet's summary.json: counts per log, link and day, failures and each log's warnings (paths
+    relative to ``fleet``, the folder it is written in)."""
     def count(key):
         c: dict[str, int] = {}
         for row in rows:
@@ -359,11 +377,12 @@ def fleet_summary(results: list[LogResult], rows: list[dict]) -> dict:
         "logs": len(results),
         "done": sum(r.status == "done" for r in results),
         "skipped": sum(r.status == "skipped" for r in results),
-        "failed": [{"log": r.log, "message": r.message} for r in results if r.status == "failed"],
+        "failed": [{"log": _relative(r.log, fleet), "message": r.message} for r in results if r.status == "failed"],
         "events": len(rows),
         "hours": hours,
         "events_per_hour": len(rows) / hours if hours > 0 else None,
-        "per_log": {r.log: r.events for r in results if r.status != "failed"},
+        "per_log": {_relative(r.log, fleet): r.events for r in results if r.status != "failed"},
+        "warnings": {_relative(r.log, fleet): r.warnings for r in results if r.warnings},
         "per_link": count("link"),
         "per_day": count("day"),
     }
@@ -406,13 +425,17 @@ def fleet_html(summary: dict, results: list[LogResult], fleet: Path | None = Non
              f"{len(summary['failed'])} failed); {summary['events']} events in {summary['hours']:.2f} h of logs"
              + (f" ({rate:.2f} per hour)" if rate is not None else "") + ". Each log links to its own report.</p>",
              "<h2>Per log</h2>",
-             table(["log", "status", "events", "duration s", "folder"],
-                   [(r.log, r.status, r.events if r.status != "failed" else "–", f"{r.duration_s:.1f}",
-                     Path(r.folder).name) for r in results], [link(r) for r in results]),
+             table(["log", "status", "events", "duration s", "folder", "note"],
+                   [(_relative(r.log, fleet), r.status, r.events if r.status != "failed" else "–",
+                     f"{r.duration_s:.1f}", Path(r.folder).name, "; ".join(r.warnings) or r.message)
+                    for r in results], [link(r) for r in results]),
              "<h2>Per link</h2>", table(["link", "events"], summary["per_link"].items()),
              "<h2>Per day (UTC)</h2>", table(["day", "events"], summary["per_day"].items())]
     if summary["failed"]:
         parts += ["<h2 class='bad'>Failed logs</h2>",
                   table(["log", "message"], [(f["log"], f["message"]) for f in summary["failed"]])]
+    if summary["warnings"]:
+        parts += ["<h2>Warnings</h2><p>What each log's run warned of (its own report says more).</p>",
+                  table(["log", "warning"], [(log, w) for log, said in summary["warnings"].items() for w in said])]
     parts.append("</body></html>")
     return "\n".join(parts)

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Generator, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .base.atomic import refuse_overwriting_inputs, staged_folder
+from .base.contract import WRENCH_COLUMNS
+from .base.errors import InputError
+from .io.columns import MissingColumns
 from .io.logs import DEFAULT_CHUNK_ROWS
 from .io.residual import ResidualWriter
 from .io.source import Source, open_input
@@ -64,6 +67,7 @@ def run_pipeline(
     progress: Callable[..., None] | None = None,
     model_path: str | None = None,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    words: Callable[[str], str] | None = None,
 ) -> RunResult:
     """Run every stage on ``log`` in one streaming pass and write the report folder ``out_dir``.
 
@@ -80,6 +84,8 @@ def run_pipeline(
         options: every option of the run; the defaults when None.
         progress: called with (samples done, total or None[, stage]).
         model_path: how the report names the model (default: the model's own source).
+        words: how the warnings the report records name options (the command line gives its flags,
+            ``--time-unit ms``); default: as the library names them (```read.time_unit='ms'```).
 
     Raises:
         InputError: bad log, model, truth or options; ``out_dir`` is then left as it was.
@@ -117,12 +123,17 @@ def run_pipeline(
                               derivatives=result.derivatives)
         _record_delay(report, result)
         mark_saturation(report, result.saturation)
+        fitted = model_fit(report, found, model, result)
+        if fitted is not None:  # first, in place of what the sensor's checks say of a model that fits
+            result.warnings[:] = [fitted, *(w for w in result.warnings if w not in result.model_checks)]
         if truth_table is not None:
             report = evaluate(report, truth_table, model, span=(timeline.t0, timeline.t_last))
             result.warnings.extend(report["summary"].get("warnings", []))
         if options.residual and model.sensor.mode is None:
             _say_ringing(report, result, residual_path)
         said = list(dict.fromkeys([*result.warnings, *report["summary"].get("warnings", [])]))
+        if words is not None:
+            said = [words(w) for w in said]
         if said:  # the compensation's warnings too: the report is read after the run
             report["summary"]["warnings"] = said
         if progress is not None:
@@ -160,6 +171,20 @@ def _say_ringing(report: EventsDocument, result: CompensationResult, residual_pa
             f"{mode.frequency_hz:g}, damping = {mode.damping:g}}}) and it is taken out (docs/sensors.md, "
             "\"The mount's mode\")")
     result.warnings.append(said)
+
+
+def model_fit(report: EventsDocument, detection: Detection, model: RobotModel,
+              result: CompensationResult | None) -> str | None:
+    """Whether the model fits the arm in the log (`ftcollide.stages.fit`): ``summary.model_fit`` in the report,
+    and the warning when it does not (None when it does, or when the log was too short to tell). ``result``:
+    the compensation's, for the reading's quantization (None for a residual table)."""
+    fit = detection.model_fit
+    if fit is None:
+        return None
+    step = None if result is None or result.reading_step is None else np.asarray(result.reading_step)
+    fit = replace(fit, step=step, calibrated_on=model.calibrated_on)
+    report["summary"]["model_fit"] = fit.as_dict()
+    return fit.warning()
 
 
 def _record_delay(report: EventsDocument, result: CompensationResult) -> None:
@@ -202,8 +227,15 @@ def locate_input(
         stream = CompensationStream(opened, model, options.compensation, options.read,
                                     chunk_rows or DEFAULT_CHUNK_ROWS)
         chunks = ((p.t, p.q, p.residual, p.dq, p.ddq, p.t_ns) for p in stream)
-    detection, located, timeline = stream_events(chunks, model, options.detection, options.locate, source=opened.name,
-                                                 baseline=options.baseline)
+    try:
+        detection, located, timeline = stream_events(chunks, model, options.detection, options.locate,
+                                                     source=opened.name, baseline=options.baseline)
+    except MissingColumns as exc:
+        if not set(exc.roles) & set(WRENCH_COLUMNS):
+            raise
+        raise InputError(exc.source, exc.place, f"{exc.expected}: locate takes the residual table `collide "
+                         "compensate` writes, or a raw log with the sensor's wrench (compensated on the way, as "
+                         "`collide run` does)") from None
     if stream is not None:
         assert stream.result is not None  # the stream has run to its end
         start_bias, derivatives = stream.result.bias, stream.result.derivatives
@@ -217,6 +249,10 @@ def locate_input(
         warnings += stream.result.warnings
         _record_delay(report, stream.result)
     mark_saturation(report, stream.result.saturation if stream is not None and stream.result is not None else None)
+    fitted = model_fit(report, detection, model, stream.result if stream is not None else None)
+    if fitted is not None:  # first, in place of what the sensor's checks say of a model that fits
+        checks = stream.result.model_checks if stream is not None and stream.result is not None else []
+        warnings[:] = [fitted, *(w for w in warnings if w not in checks)]
     if warnings:
         report["summary"]["warnings"] = warnings
     return report, timeline, detection, located

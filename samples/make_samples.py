@@ -114,7 +114,13 @@ def excitation(model, rng) -> None:
              for b in model.bodies]
     real = dataclasses.replace(model, base=heavy[0], links=tuple(heavy[1:]))
     rec = simulate(real, t, q, dq, ddq, [], SENSOR, rng, encoder_step=ENCODER_STEP, with_dq=False)
-    pq.write_table(pa.table(rec.columns), ROOT / "samples" / "logs" / "excitation.parquet", compression="zstd")
+    table = pa.table(rec.columns).replace_schema_metadata({"collide.recording": EXCITATION_RECORDING})
+    pq.write_table(table, ROOT / "samples" / "logs" / "excitation.parquet", compression="zstd")
+
+
+# what the excitation sample says of itself (its Parquet metadata): calibrate carries it into its model file
+EXCITATION_RECORDING = ("a simulated AUBO-i5 1.5 times heavier (every mass and inertia) than "
+                        "samples/models/aubo_i5.urdf, 60 s of contact-free excitation, q only at 500 Hz (MuJoCo)")
 
 
 if __name__ == "__main__":

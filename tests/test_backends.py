@@ -135,7 +135,7 @@ def test_the_tuning_chooses_alike_with_either_implementation(model):
     from ftcollide.stages.tuning import motion_stretch, tune_derivatives
 
     with LogReader(DEMO, model) as reader:
-        _, stretch = motion_stretch(reader)
+        _, stretch, _scanned = motion_stretch(reader)
     stretch["wrench"] = stretch["wrench"] * float(model.sensor.sign)
     chosen = {c: tune_derivatives(model, stretch, DerivativeOptions(None, None), compiled=c) for c in (True, False)}
     assert chosen[True].options == chosen[False].options  # on 300 of the stretch's samples, against 2,000

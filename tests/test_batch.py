@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 from dataclasses import replace
 
 import pyarrow.parquet as pq
@@ -62,14 +63,22 @@ def test_a_corrupt_log_is_reported_with_its_message_and_leaves_no_folder(batched
     [bad] = result.failed
     assert "broken.csv" in bad.message and "line" in bad.message
     summary = json.loads((out / "fleet" / "summary.json").read_text())
-    assert summary["failed"] == [{"log": bad.log, "message": bad.message}]
+    assert summary["failed"] == [{"log": _from_fleet(out, bad.log), "message": bad.message}]
     assert not (out / bad.folder).exists()
+
+
+def _from_fleet(out, path) -> str:
+    """A path as the fleet's outputs name it: relative to the fleet folder."""
+    import os
+
+    return Path(os.path.relpath(Path(path).resolve(), (out / "fleet").resolve())).as_posix()
 
 
 def test_the_fleet_table_holds_every_event_with_its_log(batched):
     out, result = batched
     table = pq.read_table(out / "fleet" / "events").to_pandas()
-    assert len(table) == 8 and set(table["log"]) == {r.log for r in result.logs if r.status == "done"}
+    assert len(table) == 8 and set(table["log"]) == {_from_fleet(out, r.log) for r in result.logs
+                                                     if r.status == "done"}
     summary = json.loads((out / "fleet" / "summary.json").read_text())
     assert sum(summary["per_link"].values()) == 8 and summary["per_day"] == {"log time": 8}
     assert "Failed logs" in (out / "fleet" / "report.html").read_text()
@@ -123,3 +132,26 @@ def test_tables_beside_the_logs_that_are_not_logs_are_left_out_and_listed(tmp_pa
     assert [p.name for p in find_logs([tmp_path / "arm_truth.csv"])] == ["arm_truth.csv"]  # named: taken
     with pytest.raises(InputError, match="a folder holding logs"):
         find_logs([tmp_path / "*_truth.csv"])
+
+
+def test_the_fleet_outputs_name_logs_relative_to_their_folder_and_carry_each_logs_warnings(tmp_path):
+    """A contact-free excitation log run with the nominal model (the arm it recorded is 1.5x heavier): its
+    misfit warning reaches logs.csv, summary.json and the fleet report; no absolute path appears in them."""
+    import csv
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    shutil.copy(LOGS / "excitation.parquet", logs / "heavy_arm.parquet")
+    shutil.copy(LOGS / "demo.parquet", logs / "demo.parquet")
+    out = tmp_path / "out"
+    run_batch([logs], load_model(MODEL), out, BATCH_OPTIONS, use_dask=False)
+    summary = json.loads((out / "fleet" / "summary.json").read_text())
+    assert set(summary["per_log"]) == {"../../logs/demo.parquet", "../../logs/heavy_arm.parquet"}
+    [said] = summary["warnings"]["../../logs/heavy_arm.parquet"][:1]
+    assert "the model does not fit the arm" in said and "demo.parquet" not in summary["warnings"]
+    rows = {r["log"]: r for r in csv.DictReader((out / "fleet" / "logs.csv").open())}
+    assert "does not fit" in rows["../../logs/heavy_arm.parquet"]["warnings"]
+    page = (out / "fleet" / "report.html").read_text()
+    assert "does not fit the arm" in page
+    for text in (page, (out / "fleet" / "logs.csv").read_text(), json.dumps(summary)):
+        assert str(tmp_path) not in text

@@ -161,7 +161,7 @@ def test_the_candidates_tried_on_two_threads_score_as_on_one(model, moving_log, 
 
     log, *_ = moving_log
     with LogReader(log, model) as reader:
-        _, stretch = tuning.motion_stretch(iter(reader))
+        _, stretch, _scanned = tuning.motion_stretch(iter(reader))
     options = DerivativeOptions()
     calls = []
     spread = tuning._on_both_cores

@@ -162,6 +162,7 @@ def test_report_links_match_the_link_frame_point(model, tmp_path):
     again = build_report(model, timeline, detection, located, report["source"], DetectionOptions(threshold_n=2.0),
                          LocateOptions(draws=0), report["baseline"]["start_bias"], report["derivatives"])
     assert all(e.pop("saturated") is False for e in report["events"])  # marked from the reading, after the build
+    assert report["summary"].pop("model_fit")["fits"]  # measured with the compensation's result, after the build
     assert again == report
     for e in report["events"]:
         b = model.body_index(e["link"])

@@ -117,7 +117,8 @@ def find_time_column(names: list[str], given: Mapping[str, str] | None = None) -
 
 
 def resolve_columns(names: list[str], model: RobotModel, source: str,
-                    given: Mapping[str, str] | None = None, part: str = "log") -> ColumnMap:
+                    given: Mapping[str, str] | None = None, part: str = "log",
+                    from_file: frozenset[str] = frozenset()) -> ColumnMap:
     """Map the header of a log onto the model's joints and the wrench (see the module docstring).
 
     Args:
@@ -125,6 +126,7 @@ def resolve_columns(names: list[str], model: RobotModel, source: str,
         given: columns the user names for roles (``{"t": "stamp", "q1": "shoulder"}``).
         part: ``log`` (joints and wrench), ``joints`` (the joint file of a pair: no wrench) or
             ``wrench`` (the wrench file of a pair: no joints).
+        from_file: the roles of ``given`` the model file's ``[columns]`` table names (the messages say so).
 
     Raises:
         InputError: a role without a column, a named column the file lacks, a role two columns fit,
@@ -140,8 +142,9 @@ def resolve_columns(names: list[str], model: RobotModel, source: str,
                          f"{', '.join(unknown)}")
     for role, column in given.items():
         if column not in present:
-            raise InputError(source, "header", f"a column {column!r} (named for {role} by "
-                             f"{option('read.columns')}); found {_shown(names)}")
+            by = "the model file's [columns] table" if role in from_file else option("read.columns")
+            raise InputError(source, "header", f"a column {column!r} (named for {role} by {by}); found "
+                             f"{_shown(names)}")
     by_form: dict[str, list[str]] = {}
     for name in names:
         for form in _forms(name):
@@ -165,9 +168,12 @@ def resolve_columns(names: list[str], model: RobotModel, source: str,
         return None
 
     t = find("t", ("t",), set(TIME_ALIASES))
+    if t is None and {"event_id", "t_start", "t_end"} <= present:
+        raise InputError(source, "header", "a log (t, q1…, fx…mz); this is a ground-truth table (event_id, t_start, "
+                         f"t_end, …): give it as the truth, {option('truth')}")
     if t is None:
         raise InputError(source, "header", f"a column 't' (time, s) or one named like it (time, timestamp, "
-                         f"header.stamp); found {_shown(names)}")
+                         f"header.stamp); found {_shown(names)}: name it with {option('read.columns', {'t': 'NAME'})}")
 
     def group(kind: str, required: bool) -> tuple[str, ...] | None:
         found = [find(f"{kind}{k + 1}", (f"{kind}{k + 1}", f"{kind}_{j}"), _joint_aliases(k + 1, j, kind))
@@ -189,8 +195,8 @@ def resolve_columns(names: list[str], model: RobotModel, source: str,
     wrench = [find(c, (c,), _wrench_aliases(c)) for c in WRENCH_COLUMNS] if part != "joints" else []
     missing = [c for c, w in zip(WRENCH_COLUMNS, wrench, strict=False) if w is None]
     if missing:
-        raise InputError(source, "header", f"wrench columns fx fy fz mx my mz (or Fx…Tz, force.x…torque.z); "
-                         f"missing {', '.join(missing)}")
+        raise MissingColumns(source, "header", f"wrench columns fx fy fz mx my mz (or Fx…Tz, force.x…torque.z); "
+                             f"missing {', '.join(missing)}", tuple(missing))
     dq = group("dq", False) if part != "wrench" else None
     ddq = group("ddq", False) if dq is not None else None
     if dq is None and part != "wrench" and group("ddq", False) is not None:
@@ -207,6 +213,14 @@ def resolve_columns(names: list[str], model: RobotModel, source: str,
         used[column] = role
     beyond = tuple(c for c in names if re.fullmatch(r"d{0,2}q([0-9]+)", c) and int(c.lstrip("dq")) > n)
     return ColumnMap(t, q, dq, ddq, wrench_columns, beyond, tuple(renamed))
+
+
+class MissingColumns(InputError):
+    """A table without the columns of some roles (``roles``): a log without its wrench, say."""
+
+    def __init__(self, source: str, place: str, expected: str, roles: tuple[str, ...]) -> None:
+        super().__init__(source, place, expected)
+        self.roles = roles
 
 
 def beyond_note(columns: ColumnMap, model: RobotModel) -> str | None:

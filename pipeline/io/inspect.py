@@ -17,6 +17,7 @@ from ..base.errors import InputError, check_input_file
 from ..robot.model import RobotModel
 from .columns import find_time_column
 from .logs import ReadOptions
+from .options import TIME_UNITS
 from .tables import TableFile
 
 GAP_FACTOR = 5.0
@@ -55,7 +56,7 @@ def inspect_log(path: str | Path, model: RobotModel | None = None, read: ReadOpt
                          "other files")
     elif path.suffix.lower() == ".mcap":
         _inspect_mcap(path, model, info)
-    elif path.suffix.lower() in (".csv", ".parquet", ".pq"):
+    elif path.suffix.lower() in (".csv", ".parquet", ".pq") or path.name.lower().endswith(".csv.gz"):
         _inspect_table(path, info, read)
     else:
         raise InputError(path, "", "a log ending in .csv, .parquet, .mcap, .db3 or .bag, or a rosbag2 folder")
@@ -69,9 +70,11 @@ def _inspect_table(path: Path, info: dict, read: ReadOptions | None) -> None:
     check_input_file(path, "a log with a header and data rows")
     table = TableFile(path)
     names = table.names
-    time = find_time_column(names, dict((read or ReadOptions()).columns))
+    read = read or ReadOptions()
+    time = find_time_column(names, dict(read.columns))
     if time is not None:
         table.time_column = time
+        table.time_divisor = TIME_UNITS[read.time_unit]  # the rate and duration in the unit given
         parts = [c[time] for c in table.chunks([time], 1 << 20)]
         t = np.concatenate(parts) if parts else np.zeros(0)
         info["streams"].append({"name": "rows", "type": f"{len(names)} columns", "count": int(t.size), **_timing(t)})

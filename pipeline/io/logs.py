@@ -36,6 +36,9 @@ BYTES_PER_ROW = {"csv": 100, "messages": 40}
 # A revolute joint may overshoot its limits by this much (rad) before the log is refused.
 LIMIT_SLACK = 0.1
 ABSURD = 1e9  # no joint (rad, m) or sensor (N, N·m) reads a value this large: damaged data, like a NaN
+# joints read as degrees that never leave ±0.05 rad (±2.9°) while they move (by more than 1 mrad) were radians
+DEGREES_TWICE_RAD = 0.05
+DEGREES_MOVING_RAD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -174,6 +177,9 @@ class LogReader:
         self._rows = 0  # samples kept so far
         self._read = 0  # data rows read so far (kept or dropped)
         self.drops: dict[str, list] = {}  # why rows were dropped: kind -> [count, first place, what]
+        self._q_top = 0.0  # the largest |q| of a revolute joint read (rad, converted), and its range
+        self._q_low: np.ndarray | None = None
+        self._q_high: np.ndarray | None = None
 
     # -- context manager ------------------------------------------------
     def __enter__(self) -> LogReader:
@@ -216,7 +222,8 @@ class LogReader:
             self.columns = resolve_columns([*names, *WRENCH_COLUMNS], self.model, self.source)
             return
         self.table = self._given if self._given is not None else TableFile(self.path)
-        self.columns = resolve_columns(self.table.names, self.model, self.source, self.given_columns)
+        self.columns = resolve_columns(self.table.names, self.model, self.source, self.given_columns,
+                                       from_file=self.file_roles)
         self.table.time_column = self.columns.t
         self.table.time_divisor = TIME_UNITS[self.read.time_unit]
         self.table.nulls_as_nan = not self.read.strict  # dropped by `_kept`, counted and said
@@ -231,6 +238,11 @@ class LogReader:
     def given_columns(self) -> dict[str, str]:
         """The columns named for roles: the model file's ``[columns]``, then ``read.columns`` over them."""
         return dict(self.model.columns) | dict(self.read.columns)
+
+    @property
+    def file_roles(self) -> frozenset[str]:
+        """The roles whose column the model file's ``[columns]`` table names (not overridden by ``read.columns``)."""
+        return frozenset(r for r, _c in self.model.columns) - {r for r, _c in self.read.columns}
 
     @property
     def notes(self) -> list[str]:
@@ -396,6 +408,19 @@ class LogReader:
             return None
         return finite
 
+    def angles_warning(self) -> str | None:
+        """A warning when the joint columns read as degrees stay within ±`DEGREES_TWICE_RAD` of zero while the
+        joints move: radians converted as degrees (a log whose joints turn by tenths of a radian then reads as
+        hundredths), which leaves the model a robot that barely moves. None otherwise."""
+        if self.angles != "deg" or self._q_low is None or self._q_high is None:
+            return None
+        moving = float(np.max(self._q_high - self._q_low)) > DEGREES_MOVING_RAD
+        if not moving or self._q_top > DEGREES_TWICE_RAD:
+            return None
+        return (f"{self.source}: with {option('read.angles', 'deg')} every joint stays within "
+                f"±{self._q_top:.3g} rad ({math.degrees(self._q_top):.2g}°) over the log while they move: the columns "
+                "look like radians already; without the option they are read as radians")
+
     def dropped_warning(self) -> str | None:
         """The warning for rows dropped while reading (None when none were), naming the first of each kind."""
         if not self.drops:
@@ -439,6 +464,13 @@ class LogReader:
         if scale != 1.0:
             q *= scale
         self._check_angles(q, cols, cm, first, index)
+        if self.angles == "deg" and q.size:
+            revolute = [k for k, i in enumerate(self.model.coordinates) if not self.model.joints[i].is_prismatic]
+            r = q[revolute]
+            self._q_top = max(self._q_top, float(np.abs(r).max()) if r.size else 0.0)
+            lo, hi = r.min(axis=1), r.max(axis=1)
+            self._q_low = lo if self._q_low is None else np.minimum(self._q_low, lo)
+            self._q_high = hi if self._q_high is None else np.maximum(self._q_high, hi)
         dq = np.stack([cols[c] for c in cm.dq]) * scale if cm.dq else None
         ddq = np.stack([cols[c] for c in cm.ddq]) * scale if cm.ddq else None
         wrench = np.stack([cols[c] for c in cm.wrench])

@@ -40,7 +40,9 @@ import pyarrow.parquet as pq
 from ..base.errors import InputError
 
 CSV_BLOCK = 1 << 22
+RECORDING_KEY = b"collide.recording"  # a Parquet log's key-value metadata: what it recorded (an arm, a simulation)
 MAX_COMMENT_LINES = 20  # comment lines (#) read past before the header
+INTEGER_PROBE_ROWS = 50  # a time column whose first rows are all integers is read as integer stamps
 
 
 _PLAIN = {pa.float64(): np.float64, pa.float32(): np.float32, pa.int64(): np.int64, pa.int32(): np.int32}
@@ -203,15 +205,17 @@ class TableFile:
 
     @property
     def _integer_times(self) -> bool:
-        """A CSV whose time column's first value is an integer literal (stamps: read as int64, exactly)."""
+        """A CSV whose time column's first values (`INTEGER_PROBE_ROWS`) are integer literals (stamps: read as
+        int64, exactly); a time that starts at 0 and goes on in fractions is not."""
         if self.time_column not in self.names:
             return False
+        k = self.names.index(self.time_column)
         with self._text() as fh:
             for _ in range(self.header_lines):
                 next(fh, "")
-            cells = self._split(next(fh, "").rstrip("\r\n"))
-        k = self.names.index(self.time_column)
-        return k < len(cells) and re.fullmatch(r"\s*[-+]?\d+\s*", cells[k]) is not None
+            rows = [self._split(line.rstrip("\r\n")) for _, line in zip(range(INTEGER_PROBE_ROWS), fh, strict=False)]
+        cells = [r[k] for r in rows if k < len(r)]
+        return bool(cells) and all(re.fullmatch(r"\s*[-+]?\d+\s*", c) is not None for c in cells)
 
     def _split(self, line: str) -> list[str]:
         return next(csv.reader([line], delimiter=self.delimiter, skipinitialspace=True), [])

@@ -36,6 +36,7 @@ from ..base.errors import InputError, check_input_file
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from ..stages.events import EventRecord, EventsDocument
+from ..stages.geometry import line_distance
 
 REQUIRED = ("event_id", "t_start", "t_end", "x", "y", "z")
 FORCE_BINS_N = (0.0, 10.0, 20.0, 40.0, 80.0, np.inf)
@@ -183,6 +184,87 @@ def truth_time_warning(truth: Truth, t_first: float | None, t_last: float | None
             "as missed")
 
 
+OFF_SURFACE_M = 0.03  # a true contact farther than this from every link's surface is not on this arm
+OFF_LINE_M = 0.05  # ... farther than this from its event's line of action is not that event's contact
+FAR_ERROR_M = 0.1  # a matched point this far from the truth's: the truth is likely another log's
+
+
+def surface_distance(model: RobotModel, q: np.ndarray, point: np.ndarray) -> float:
+    """How far ``point`` (in B, m) is from the nearest outer surface of any body at the joint positions ``q``:
+    its primitives, and its collision meshes' triangles."""
+    import trimesh.triangles
+
+    from ..stages.geometry import signed_distance
+
+    R, o = forward_kinematics(model, np.asarray(q, dtype=float)[None])
+    best = np.inf
+    for b, body in enumerate(model.bodies):
+        local = R[0, b].T @ (np.asarray(point, dtype=float) - o[0, b])  # in the body's frame
+        for s in body.surfaces:
+            T = np.asarray(s.pose)
+            p = T[:3, :3].T @ (local - T[:3, 3])
+            best = min(best, abs(float(signed_distance(s.kind, p, s.radius, s.length, s.size))))
+        for ref in body.collision_meshes:
+            T = np.asarray(ref.pose)
+            tris = ref.loaded.triangles
+            p = T[:3, :3].T @ (local - T[:3, 3])
+            near = trimesh.triangles.closest_point(tris, np.broadcast_to(p, (tris.shape[0], 3)))
+            best = min(best, float(np.linalg.norm(near - p, axis=1).min()))
+    return best
+
+
+def truth_fit_warning(truth: Truth, events: list, pairs: list[tuple[int, int]], model: RobotModel | None,
+                      span: tuple[float | None, float | None] | None) -> str | None:
+    """A warning when the truth looks like another log's: contacts outside the log's span, off their event's
+    line of action (a contact's force passes through its point, whatever surface it was located on), off every
+    link's surface at their time, or mostly without an event near them (None when none of these holds;
+    `truth_time_warning` says it when no contact at all falls within the span)."""
+    rows, n = truth.rows, len(truth.rows)
+    if n == 0:
+        return None
+    said = []
+    if span is not None and span[0] is not None and span[1] is not None:
+        outside = [r for r in rows if float(r["t_end"]) < span[0] or float(r["t_start"]) > span[1]]
+        if 0 < len(outside) < n:
+            said.append(f"{len(outside)} of its {n} true contacts fall outside the log's time span "
+                        f"({span[0]:.10g} to {span[1]:.10g} s)")
+    lines, off = [], []
+    for i, j in pairs:
+        e, tr = events[i], rows[j]
+        if not all(isinstance(tr.get(k), int | float) for k in ("x", "y", "z")):
+            continue
+        p_true = true_point_at_peak(model, e, tr)
+        if e.get("force") is not None and e.get("moment") is not None and not e.get("saturated"):
+            lines.append(line_distance(p_true, e["force"], e["moment"]))
+        has_link_point = all(isinstance(tr.get(k), int | float) for k in ("x_link", "y_link", "z_link"))
+        if model is not None and e.get("q_peak") is not None and not has_link_point:  # (a link point is on it)
+            off.append(surface_distance(model, np.asarray(e["q_peak"]), p_true))
+    for figures, limit, what in ((lines, OFF_LINE_M, "their event's line of action"),
+                                 (off, OFF_SURFACE_M, "every link's surface at their event's peak")):
+        far = [d for d in figures if d > limit]
+        if far:
+            said.append(f"{len(far)} of its {len(figures)} matched true contacts {_lie(far)} off {what}")
+    dist = [events[i]["distance_error"] for i, _ in pairs if events[i].get("distance_error") is not None]
+    far_points = [d for d in dist if d > FAR_ERROR_M]
+    if far_points and not lines:
+        said.append(f"{len(far_points)} of the matched events' points {_lie(far_points)} from the truth's")
+    missed = n - len({j for _, j in pairs})
+    if n >= 2 and 2 * missed > n and 2 * (len(events) - len(pairs)) > len(events):
+        said.append(f"{missed} of its {n} true contacts have no event near them, and {len(events) - len(pairs)} of "
+                    f"the {len(events)} events no true contact")
+    if not said:
+        return None
+    return (f"{truth.source} may belong to another log: " + "; ".join(said) + ": check that the truth table is "
+            "this recording's, in its time base and its base frame (its errors are not the method's)")
+
+
+def _lie(distances: list[float]) -> str:
+    """``lies 508 mm`` or ``lie 120 to 631 mm``, of distances in m."""
+    if len(distances) == 1:
+        return f"lies {1000 * distances[0]:.0f} mm"
+    return f"lie {1000 * min(distances):.0f} to {1000 * max(distances):.0f} mm"
+
+
 def evaluate(report: EventsDocument, truth: Truth, model: RobotModel | None = None, tolerance_s: float = 0.1,
              span: tuple[float | None, float | None] | None = None) -> EventsDocument:
     """The events document evaluated against the truth: each event with its truth fields, and the summary
@@ -280,7 +362,11 @@ def evaluate(report: EventsDocument, truth: Truth, model: RobotModel | None = No
     }
     if report.get("derivatives"):
         summary["derivatives"] = report["derivatives"]
+    if "model_fit" in report["summary"]:  # measured on the log, not on the truth: kept
+        summary["model_fit"] = report["summary"]["model_fit"]
     mismatch = truth_time_warning(truth, *span) if span is not None else None
+    if mismatch is None:
+        mismatch = truth_fit_warning(truth, events, pairs, model, span)
     if "wrench_delay_s" in report["summary"]:
         summary["wrench_delay_s"] = report["summary"]["wrench_delay_s"]
     warnings = [*report["summary"].get("warnings", []), *([mismatch] if mismatch else [])]

@@ -193,6 +193,7 @@ class RobotModel:
     source: str = ""
     columns: tuple[tuple[str, str], ...] = ()  # (role, column): how the cell's logger names a log's columns
     cell: CellTerm | None = None  # what the cell's cables and hoses add, fitted by `collide calibrate`
+    calibrated_on: str = ""  # the logs `collide calibrate` fitted it on (and what they say they recorded), or """
 
     # -- structure ---------------------------------------------------------
     @property

@@ -208,13 +208,24 @@ def load_model_file(path: str | Path) -> RobotModel:
     columns = data.get("columns", {})
     if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
         raise ModelError(str(path), "columns", "a table of role = \"column name\" (t = \"stamp\", fx = \"Fx\")")
-    model = dataclasses.replace(_load_model_file(path, data), columns=tuple(sorted(columns.items())))
+    model = dataclasses.replace(_load_model_file(path, data), columns=tuple(sorted(columns.items())),
+                                calibrated_on=_calibrated_on(data.get("fitted")))
     if "cell" in data:
         model = dataclasses.replace(model, cell=_cell_from_dict(data["cell"], model, str(path)))
     return model
 
 
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def _calibrated_on(fitted: object) -> str:
+    """What a calibrated model file's ``[fitted]`` says it was fitted on: its logs, and what the logs say of the
+    arm they recorded (``recording``, from their metadata); "" for a model that was not calibrated."""
+    if not isinstance(fitted, Mapping) or not isinstance(fitted.get("on"), list):
+        return ""
+    logs = ", ".join(str(x) for x in fitted["on"])
+    said = fitted.get("recording")
+    return f"{logs} ({said})" if isinstance(said, str) and said else logs
 
 
 def _cell_from_dict(d, model: RobotModel, source: str) -> CellTerm:

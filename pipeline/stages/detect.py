@@ -19,6 +19,7 @@ any length run in bounded memory.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -78,6 +79,7 @@ class Detection:
     band_n: float
     shifts: list = field(default_factory=list)  # baseline shifts and payload changes (`ftcollide.stages.baseline`)
     baseline_mode: str = "constant"
+    model_fit: Any = None  # the residual against the noise over the log (`ftcollide.stages.fit.ModelFit`)
 
 
 NOISE_FLOOR_REL = 2e-4  # of the robot's weight (N) and of its weight times 0.1 m (N·m): the least σ taken

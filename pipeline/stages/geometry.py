@@ -247,6 +247,17 @@ def intersect(kind: str, p0, e, radius: float = 0.0, length: float = 0.0, size=(
 # ---------------------------------------------------------------------------
 # distances, for lines that miss every surface
 # ---------------------------------------------------------------------------
+def line_distance(point: np.ndarray, force: np.ndarray, moment: np.ndarray) -> float:
+    """How far ``point`` is from the line of action of the wrench ``(force, moment)`` (moment about the frame's
+    origin; Wang et al. 2025, eq. 1): a contact's force passes through its point. Infinite for no force."""
+    f = np.asarray(force, dtype=float)
+    norm = float(np.linalg.norm(f))
+    if norm < 1e-9:
+        return float("inf")
+    through = np.cross(f, np.asarray(moment, dtype=float)) / norm**2
+    return float(np.linalg.norm(np.cross(np.asarray(point, dtype=float) - through, f / norm)))
+
+
 def signed_distance(kind: str, points: np.ndarray, radius: float = 0.0, length: float = 0.0,
                     size=(0, 0, 0)) -> np.ndarray:
     """Signed distance (m, negative inside) from points (..., 3) to a primitive in its frame."""

@@ -189,6 +189,7 @@ class Calibration:
     combinations: list[dict[str, float]] = field(default_factory=list)
     derivatives: dict = field(default_factory=dict)  # the derivative filter the fit used (`Tuning.as_dict`)
     kept: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)  # samples not outliers
+    recordings: list[str] = field(default_factory=list)  # what the logs say they recorded (their metadata)
 
 
 def _physical(p10: np.ndarray) -> tuple[bool, str]:
@@ -520,13 +521,18 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     moved each time, until the offset stops changing (0.1 mm).
     """
     from ..io.source import open_input
+    from ..io.tables import RECORDING_KEY
     from .derivatives import DEFAULT, DerivativeOptions, savgol_derivatives
     from .tuning import fixed_tuning, motion_stretch, tune_derivatives
 
     chunks = []
+    recordings = []
     for p in paths:
         opened = open_input(p, read)
         opened.refuse_residual()
+        said = opened.table.metadata.get(RECORDING_KEY) if opened.table is not None else None
+        if said:
+            recordings.append(said.decode("utf-8", errors="replace"))
         chunk = opened.read_all(model, read)
         if len(chunk) < MIN_SAMPLES:
             from ..base.errors import InputError
@@ -564,7 +570,7 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
         # default one left 1.77x the moment noise, the longer ones 1.02x).
         fits = [fit(model, samples(f), replace(options, cell="off")) for f in starts]
         cal = min(fits, key=lambda c: float(np.sum((c.rms_after / np.maximum(fits[0].rms_after, 1e-300)) ** 2)))
-        _, stretch = motion_stretch(iter(chunks[:1]))
+        _, stretch, _scanned = motion_stretch(iter(chunks[:1]))
         if stretch is not None:
             stretch["wrench"] = stretch["wrench"] * float(model.sensor.sign) - cal.bias[:, None]
         tuning = tune_derivatives(cal.model, stretch, asked)
@@ -573,6 +579,7 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
     note = tuning.note
     cal.derivatives = tuning.as_dict()
     cal.notes.append(note)
+    cal.recordings = recordings
     if not fit_mount:
         return cal
     moved = np.zeros(3)
@@ -590,6 +597,7 @@ def calibrate_logs(model: RobotModel, paths, options: CalibrationOptions = Calib
                      + ") mm; rotation not fitted")
     cal.derivatives = tuning.as_dict()
     cal.notes.append(note)
+    cal.recordings = recordings
     return cal
 
 
@@ -687,6 +695,7 @@ def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list
         "parameters": list(cal.labels),
         "estimates": [float(v) for v in cal.parameters],
         "std_errors": [float(v) for v in cal.std_errors],
+        **({"recording": "; ".join(cal.recordings)} if cal.recordings else {}),
     }
     if holdout is not None:
         doc["fitted"] |= {"holdout": holdout[0], "holdout_rms_nominal": [float(v) for v in holdout[1]],
@@ -704,6 +713,8 @@ def calibrated_model_text(cal: Calibration, source_model: RobotModel, logs: list
                    + " ".join(f"{a:.4g}" for a in holdout[2]))
     header += ("\n[fitted] lists every parameter (inertia about each body's origin) with its estimate and"
                "\nstandard error; parameters the data cannot see show the prior's width.")
+    for line in cal.recordings:
+        header += f"\nthe log says it recorded: {line}"
     for line in cal.notes:
         header += f"\nnote: {line}"
     return to_toml(doc, header)

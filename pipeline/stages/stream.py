@@ -39,6 +39,8 @@ from .detect import (
     noise_of,
     sample_period,
 )
+from .fit import FitTracker
+from .geometry import line_distance
 from .locate import Located, LocateOptions, check_surfaces, locate_one
 from .overlap import split_event
 
@@ -180,6 +182,7 @@ class EventStream:
         self.prefix: list = []
         self.buffer = _Buffer()
         self.timeline = Timeline()
+        self.fit = FitTracker()  # whether the model fits the arm: the residual against the noise
         self.located: list[Located] = []
 
     def feed(self, t: np.ndarray, q: np.ndarray, residual: np.ndarray, dq: np.ndarray | None = None,
@@ -237,6 +240,7 @@ class EventStream:
         for a, b, w, base in self.tracker.correct(t, q, residual, dq, ddq):
             piece = (t[a:b], q[:, a:b], w, base, _cut(dq, a, b), _cut(ddq, a, b), _cut(t_ns, a, b))
             self.timeline.add(piece[0], w, base)
+            self.fit.add(w)
             self.buffer.append(*piece)
             if self.detector.current is None and not np.isfinite(self.tracker.stretch_start):
                 self.snapshot = copy.copy(self.detector)  # where detection restarts when a stretch is resolved
@@ -364,7 +368,7 @@ class EventStream:
             loc.located_from = part.source
             out.append(loc)
         for a, b in itertools.permutations(out, 2):
-            if a.point is not None and _line_distance(a.point, b.force_b, b.moment_b) <= SAME_CONTACT_M:
+            if a.point is not None and line_distance(a.point, b.force_b, b.moment_b) <= SAME_CONTACT_M:
                 return None  # b's wrench could be applied where a is: one contact whose push turned or changed
         for loc, part in zip(out, split.parts, strict=True):
             loc.overlap_with = [out[i] for i in part.others]
@@ -409,7 +413,8 @@ class EventStream:
         taken = take_up_transients(self.tracker.shifts, [loc.event for loc in self.located])
         self.located = [loc for k, loc in enumerate(self.located) if k not in taken]
         return Detection([loc.event for loc in self.located], d.noise, d.on_n, d.off_n, d.band_n,
-                         list(self.tracker.shifts), self.baseline_options.mode), self.located
+                         list(self.tracker.shifts), self.baseline_options.mode,
+                         self.fit.fit(d.noise.sigma)), self.located
 
 
 def _stamps(ev: Event, t: np.ndarray, t_ns: np.ndarray | None, s: int) -> dict[str, int]:
@@ -426,13 +431,7 @@ def _stamps(ev: Event, t: np.ndarray, t_ns: np.ndarray | None, s: int) -> dict[s
     return out
 
 
-def _line_distance(point: np.ndarray, force: np.ndarray, moment: np.ndarray) -> float:
-    """How far ``point`` is from the line of action of the wrench ``(force, moment)`` (B, about its origin)."""
-    norm = float(np.linalg.norm(force))
-    if norm < 1e-9:
-        return float("inf")
-    through = np.cross(force, moment) / norm**2
-    return float(np.linalg.norm(np.cross(np.asarray(point) - through, force / norm)))
+
 
 
 def stream_events(chunks: Iterable[tuple], model: RobotModel,

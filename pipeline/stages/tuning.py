@@ -77,7 +77,7 @@ def fixed_tuning(options: DerivativeOptions, logged: bool = False) -> Tuning:
     return Tuning(options, "given", f"{options.describe()} (given)")
 
 
-def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list, dict | None]:
+def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list, dict | None, float]:
     """Read chunks until `TUNE_S` seconds of motion are seen (or `SCAN_S` seconds without any).
 
     Args:
@@ -85,9 +85,10 @@ def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list,
             log's start (None: all of them, for a caller that cannot read the log twice).
 
     Returns:
-        ``(read, stretch)``: the chunks read and kept (from the log's start) and the
+        ``(read, stretch, scanned_s)``: the chunks read and kept (from the log's start), the
         contiguous stretch as ``{"t", "q", "dq", "wrench"}`` from the first moving
-        sample on (None when the robot does not move in what was read).
+        sample on (None when the robot does not move in what was read), and how many seconds of
+        the log were read looking for it.
     """
     read: list = []
     pieces: list = []
@@ -95,9 +96,12 @@ def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list,
     last = None  # the previous chunk's last sample: the steps across chunk borders count too
     previous = None
     t_first = None
+    t_last = None
     for chunk in chunks:
         if t_first is None and chunk.t.size:
             t_first = float(chunk.t[0])
+        if chunk.t.size:
+            t_last = float(chunk.t[-1])
         if keep_s is None or (chunk.t.size and chunk.t[0] - t_first <= keep_s):
             read.append(chunk)
         if start is None and t_first is not None and chunk.t.size and chunk.t[-1] - t_first > SCAN_S:
@@ -122,8 +126,9 @@ def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list,
         if start is not None:
             if chunk.t[-1] - pieces[0][0].t[pieces[0][1]] >= TUNE_S:
                 break
+    scanned = 0.0 if t_first is None or t_last is None else t_last - t_first
     if start is None:
-        return read, None
+        return read, None, scanned
 
     def cat(get):
         parts = [get(c) for c, _ in pieces]
@@ -135,7 +140,7 @@ def motion_stretch(chunks: Iterator, keep_s: float | None = None) -> tuple[list,
     keep = t < t[0] + TUNE_S
     return read, {"t": t[keep], "q": cat(lambda c: c.q)[:, keep],
                   "dq": None if cat(lambda c: c.dq) is None else cat(lambda c: c.dq)[:, keep],
-                  "wrench": cat(lambda c: c.wrench)[:, keep]}
+                  "wrench": cat(lambda c: c.wrench)[:, keep]}, scanned
 
 
 def _candidates(options: DerivativeOptions, dt: float, n_samples: int) -> list[DerivativeOptions]:
@@ -276,7 +281,7 @@ def _from_default(c: DerivativeOptions) -> float:
 
 
 def tune_derivatives(model: RobotModel, stretch: dict | None, options: DerivativeOptions,
-                     compiled: bool = True) -> Tuning:
+                     compiled: bool = True, scanned_s: float | None = None) -> Tuning:
     """Choose the derivative filter's window and order (those not given) on a stretch of motion.
 
     Args:
@@ -285,6 +290,7 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
         options: what is fixed already (a given window or order, causality).
         compiled: the compiled filter sums and kernel (numba), or plain numpy for a log too short to be worth
             loading them (the residual is then evaluated on `GRID_POINTS_GENERAL` samples).
+        scanned_s: how much of the log was read looking for motion (`motion_stretch`), for the record.
 
     Returns:
         The choice and its record; `DEFAULT` (with the asked causality) when there is nothing to measure.
@@ -294,8 +300,11 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     fallback = replace(DEFAULT, window_s=options.window_s or DEFAULT.window_s,
                        order=options.order or DEFAULT.order, causal=options.causal)
     if stretch is None:
-        return Tuning(fallback, "default", f"{fallback.describe()}: the robot does not move in the log's first "
-                      f"{SCAN_S / 60:g} minutes, where the filter is tuned")
+        where = f"the log's first {SCAN_S / 60:g} minutes" if scanned_s is None or scanned_s >= SCAN_S else \
+            f"the log ({scanned_s:.3g} s)"
+        return Tuning(fallback, "default", f"{fallback.describe()}: the robot does not move in {where}, where the "
+                      "filter is tuned (its joints turn slower than "
+                      f"{MOVING_RAD_S:g} rad/s)")
     t, q, wrench = stretch["t"], stretch["q"], stretch["wrench"]
     dt = float(np.median(np.diff(t)))
     cands = _candidates(options, dt, t.size)

@@ -104,6 +104,9 @@ class CompensationResult:
     residual: dict[str, np.ndarray] | None = None  # kept only when asked (small logs)
     sensor_offset: dict[str, Any] | None = None  # what the moment residual says of the sensor's origin (`OffsetFit`)
     axis_scale: list[float | None] | None = None  # per axis, how the reading follows the model (`ScaleFit`)
+    reading_step: list[float] | None = None  # per axis, the reading's quantization step (0: none seen)
+    model_checks: list[str] = field(default_factory=list)  # the warnings (among ``warnings``) of the sensor's
+    # origin, its axes' scales and the pose, which hold for a model that fits the arm
 
     @property
     def duration_s(self) -> float:

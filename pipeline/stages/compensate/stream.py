@@ -43,7 +43,15 @@ from ...io.source import Input, Source, is_input, open_input
 from ...robot.model import RobotModel
 from ..tuning import Tuning, fixed_tuning, motion_stretch, tune_derivatives
 from .bias import estimate_bias
-from .checks import OffsetFit, PoseFit, SaturationTracker, ScaleFit, pose_and_scale_warnings
+from .checks import (
+    STEP_SAMPLES,
+    OffsetFit,
+    PoseFit,
+    SaturationTracker,
+    ScaleFit,
+    pose_and_scale_warnings,
+    reading_step,
+)
 from .delay import estimate_wrench_delay
 from .options import CompensationOptions
 from .pieces import PIECE_ROWS, PieceCompensator, ReadAhead, compensated_pieces
@@ -151,16 +159,16 @@ class CompensationStream(Iterable[CompensatedPiece]):
             self._stretch = None
             if logged or d.fixed:
                 if self.read.wrench_delay_s is None and reader.mcap_log is not None:  # a stretch to fit the lag on
-                    self.head, self._stretch = motion_stretch(recorder, keep_s=keep_s)
+                    self.head, self._stretch, _scanned = motion_stretch(recorder, keep_s=keep_s)
                     self._signed(self._stretch)
                 else:
                     self.head = _first_seconds(recorder, keep_s)
                 self._read_on(recorder)
                 return fixed_tuning(d, logged=logged), None
-            self.head, stretch = motion_stretch(recorder, keep_s=keep_s)
+            self.head, stretch, scanned = motion_stretch(recorder, keep_s=keep_s)
             self._stretch = self._signed(stretch)
             self._read_on(recorder)  # the log is read on while the filter is tuned and the bias estimated
-            return tune_derivatives(self.model, stretch, d, self.options.compiled), None
+            return tune_derivatives(self.model, stretch, d, self.options.compiled, scanned), None
         else:
             it = iter(self.path)
             first = next(it)
@@ -168,11 +176,11 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 return fixed_tuning(d, logged=True), itertools.chain([first], it)
             if d.fixed:
                 return fixed_tuning(d), itertools.chain([first], it)
-            read, stretch = motion_stretch(itertools.chain([first], it))
+            read, stretch, scanned = motion_stretch(itertools.chain([first], it))
             chunks = itertools.chain(read, it)
         if stretch is not None:
             stretch["wrench"] = stretch["wrench"] * float(self.model.sensor.sign)
-        return tune_derivatives(self.model, stretch, d, self.options.compiled), chunks
+        return tune_derivatives(self.model, stretch, d, self.options.compiled, scanned), chunks
 
     def _signed(self, stretch: dict | None) -> dict | None:
         """The stretch's reading in the contract's sign (in place)."""
@@ -279,6 +287,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         timings.bias = time.perf_counter() - began - timings.tuning
         stats = StageStats(("raw", *stages))
         t_start = t_end = float("nan")
+        steps: list[float] | None = None  # the reading's quantization step per axis, from its first piece
         name = self.input.name if self.input is not None else "the stream"
         pieces = PieceCompensator(model, options, timings, name)
         subtract_stages = passes(options.compiled).subtract_stages
@@ -307,6 +316,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 start = stats.count
                 stats.count += len(t)
                 saturation.add(t, reading)  # as the sensor gave it
+                if steps is None:
+                    steps = [reading_step(reading[a, :STEP_SAMPLES]) for a in range(6)]
                 if ring is not None:  # read back through the mount's mode
                     reading += ring
                 residual = reading  # a new array (`PieceCompensator.predict`): subtracted from in place
@@ -331,9 +342,9 @@ class CompensationStream(Iterable[CompensatedPiece]):
                     warnings += reader.mcap_log.notes  # known once the recording has been read
                 notes = reader.notes
                 columns = dict(reader.columns.renamed) if reader.columns is not None else {}
-                dropped = reader.dropped_warning()
-                if dropped is not None:
-                    warnings.append(dropped)
+                for said in (reader.angles_warning(), reader.dropped_warning()):
+                    if said is not None:
+                        warnings.append(said)
             beyond = beyond_note(reader.columns, model) if self.input is not None and reader.columns \
                 else None
             if beyond is not None:
@@ -343,12 +354,11 @@ class CompensationStream(Iterable[CompensatedPiece]):
             notes.append(f"the reading is taken back through the mount's mode ({mode.frequency_hz:g} Hz, damping "
                          f"{mode.damping:g}: the model's [sensor] mode)")
         offset_warning = None if offsets is None else offsets.warning(model)
-        if offset_warning is not None:
-            warnings.append(offset_warning)
         scale_warning, pose_warning = pose_and_scale_warnings(scales, poses, model.cell is not None)
-        for said in (scale_warning, pose_warning):
-            if said is not None:
-                warnings.append(said)
+        # what the sensor's origin, its axes' scales and the pose say of the model: meant for a model that fits
+        # the arm in the log; a run that finds it does not says that instead (`ftcollide.stages.fit`)
+        model_checks = [said for said in (offset_warning, scale_warning, pose_warning) if said is not None]
+        warnings += model_checks
         lag = self.delay.get("wrench_delay_s") or 0.0
         if self.delay.get("source", "").startswith("not applied"):
             fitted, again = 1000 * self.delay["estimate_s"], 1000 * (self.delay["check_s"] or 0.0)
@@ -369,7 +379,8 @@ class CompensationStream(Iterable[CompensatedPiece]):
                                          derivatives=self.tuning.as_dict(), timings=timings,
                                          sensor_offset=None if offsets is None else offsets.solve(),
                                          axis_scale=None if scales is None else
-                                         [None if not np.isfinite(v) else float(v) for v in scales.scales()])
+                                         [None if not np.isfinite(v) else float(v) for v in scales.scales()],
+                                         reading_step=steps, model_checks=model_checks)
 
     def table_metadata(self) -> dict[str, str]:
         """The residual table's Parquet metadata (known once iteration has begun: the filter is tuned then)."""
