@@ -300,11 +300,10 @@ def tune_derivatives(model: RobotModel, stretch: dict | None, options: Derivativ
     fallback = replace(DEFAULT, window_s=options.window_s or DEFAULT.window_s,
                        order=options.order or DEFAULT.order, causal=options.causal)
     if stretch is None:
-        where = f"the log's first {SCAN_S / 60:g} minutes" if scanned_s is None or scanned_s >= SCAN_S else \
+        read = f"the log's first {SCAN_S / 60:g} minutes" if scanned_s is None or scanned_s >= SCAN_S else \
             f"the log ({scanned_s:.3g} s)"
-        return Tuning(fallback, "default", f"{fallback.describe()}: the robot does not move in {where}, where the "
-                      "filter is tuned (its joints turn slower than "
-                      f"{MOVING_RAD_S:g} rad/s)")
+        return Tuning(fallback, "default", f"{fallback.describe()}: the robot does not move in {read}, where the "
+                      f"filter is tuned (its joints turn slower than {MOVING_RAD_S:g} rad/s)")
     t, q, wrench = stretch["t"], stretch["q"], stretch["wrench"]
     dt = float(np.median(np.diff(t)))
     cands = _candidates(options, dt, t.size)
