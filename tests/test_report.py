@@ -296,3 +296,41 @@ def test_the_demo_page_weighs_at_most_2_5_mb_and_a_batch_shares_one_copy_of_its_
         assert "<script src='../fleet/plotly-gl3d.min.js'></script>" in page
         assert len(page) < 0.5 * (run_dir / "report.html").stat().st_size  # not embedded again
         assert (Path(r.folder) / "../fleet/plotly-gl3d.min.js").resolve() == shared.resolve()
+
+
+def test_every_text_of_the_static_figures_is_legible_on_a_phone(monkeypatch):
+    """Shown 358 px wide (a 390 px phone), no text of a figure is under 9 px."""
+    import matplotlib.text
+
+    from ftcollide.report import figures
+    from ftcollide.robot.load import load_model
+    from ftcollide.stages.stream import residual_timeline
+
+    smallest = []
+
+    def measure(fig):
+        width_px = fig.get_figwidth() * 72.0  # points across the figure
+        sizes = [t.get_fontsize() for t in fig.findobj(matplotlib.text.Text) if t.get_text().strip()]
+        smallest.append(min(sizes) * figures.PHONE_PX / width_px)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        return b""
+
+    monkeypatch.setattr(figures, "_png", measure)
+    model = load_model(MODEL)
+    run = ftcollide_run(model)
+    timeline = residual_timeline(DEMO, model)
+    figures.timeline_figure(timeline, run, None)
+    for e in run["events"]:
+        figures.event_figure(model, np.asarray(e["q_peak"]), e, None)
+    figures.error_figure({"events": [{"distance_error": 0.001, "latency_s": 0.0}] * 3})
+    assert len(smallest) == 2 + len(run["events"]) and min(smallest) >= figures.LEGIBLE_PX
+
+
+def ftcollide_run(model):
+    from ftcollide.run import RunOptions, locate_input
+    from ftcollide.stages.options import LocateOptions
+
+    report, *_ = locate_input(DEMO, model, RunOptions(locate=LocateOptions(draws=0)))
+    return report

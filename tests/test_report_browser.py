@@ -141,3 +141,40 @@ def test_choosing_an_event_in_the_table_or_the_timeline_brings_up_its_3d_view(pa
         assert page.locator("#view3d").screenshot() != first  # another pose, another link
     finally:
         context.close()
+
+
+def _red_box(png: bytes) -> tuple[int, int, int, int, int, int] | None:
+    """The bounding box (left, top, right, bottom) of the located link's red in a screenshot, and its size."""
+    import numpy as np
+    from PIL import Image
+
+    im = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    red = (im[..., 0] > 140) & (im[..., 1] < 90) & (im[..., 2] < 80) & (im[..., 0] - im[..., 1] > 80)
+    ys, xs = np.nonzero(red)
+    if xs.size < 20:
+        return None
+    return int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()), im.shape[1], im.shape[0]
+
+
+@pytest.mark.parametrize("name", ["demo", "ur5e"])
+def test_on_a_phone_the_3d_view_frames_the_located_link_of_every_event(pages, browser, name):
+    context = browser.new_context(**SCREENS["phone-390"])
+    try:
+        page = context.new_page()
+        page.goto(pages[name])
+        page.wait_for_load_state("load")
+        view = page.locator("#view3d")
+        view.scroll_into_view_if_needed()
+        located = page.evaluate("JSON.parse(document.getElementById('collide-data').textContent).events"
+                                ".map((e, k) => e.body >= 0 ? k : -1).filter(k => k >= 0)")
+        assert located
+        for k in located:
+            page.select_option("#event-pick", str(k))
+            page.wait_for_timeout(400)
+            box = _red_box(view.screenshot())
+            assert box is not None, f"event {k}: the located link is not drawn in the view"
+            left, top, right, bottom, width, height = box
+            margin = 0.02 * width  # clear of the view's edges, not cut by them
+            assert left > margin and top > margin and right < width - margin and bottom < height - margin, (k, box)
+    finally:
+        context.close()

@@ -14,6 +14,23 @@ from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from ..stages.events import EventRecord, EventsDocument
 
+PHONE_PX = 358  # CSS px a figure is shown at on a 390 px phone (the page's margins off): its width there
+LEGIBLE_PX = 9  # the least size of any text in a figure as shown there
+TIMELINE_IN, EVENT_IN, ERRORS_IN = 7.0, 5.2, 7.0  # the figures' widths (inches)
+
+
+def legible_pt(width_in: float) -> float:
+    """The least font size (pt) that a figure ``width_in`` wide keeps at `LEGIBLE_PX` shown `PHONE_PX` wide."""
+    return float(np.ceil(LEGIBLE_PX * 72.0 * width_in / PHONE_PX))
+
+
+def _fonts(width_in: float) -> dict:
+    """matplotlib's font sizes for a figure this wide: every text at `legible_pt` (titles and legends too)."""
+    size = legible_pt(width_in)
+    return {k: size for k in ("font.size", "axes.titlesize", "axes.labelsize", "xtick.labelsize",
+                              "ytick.labelsize", "legend.fontsize", "figure.titlesize")}
+
+
 PALETTE_COLOURS = 256  # a figure's PNG holds at most this many colours: a third of its RGBA size, no visible change
 
 
@@ -41,24 +58,29 @@ def timeline_figure(timeline, report: EventsDocument, truth_rows: list[dict] | N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    with plt.rc_context(_fonts(TIMELINE_IN)):
+        return _timeline(plt, timeline, report, truth_rows)
+
+
+def _timeline(plt, timeline, report: EventsDocument, truth_rows: list[dict] | None) -> bytes:
     t, fnorm, mnorm = timeline.series()
     tb, b = timeline.baseline() if hasattr(timeline, "baseline") else (np.zeros(0), np.zeros((0, 6)))
     baseline = report.get("baseline") or {}
     moving = tb.size > 1 and (np.ptp(b[:, :3], axis=0).max() > 1e-6 or baseline.get("shifts"))
     if moving:
-        fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True,
+        fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(TIMELINE_IN, 7.5), sharex=True,
                                             gridspec_kw={"height_ratios": [3, 3, 2]})
         for k, (axis, color) in enumerate(zip(("fx", "fy", "fz"), ("#1f4e79", "#7d3c98", "#145a32"), strict=True)):
             ax3.plot(tb, b[:, k], lw=0.8, color=color, label=f"{axis} baseline")
         for sh in baseline.get("shifts", []):
             ax3.axvline(sh["t_start"], color="#c0392b", lw=0.8, ls="--")
             label = "payload" if sh["kind"] == "payload" else "shift"
-            ax3.annotate(label, (sh["t_start"], 1.0), xycoords=("data", "axes fraction"), fontsize=9,
-                         color="#c0392b", va="top")
+            ax3.annotate(label, (sh["t_start"], 1.0), xycoords=("data", "axes fraction"), color="#c0392b",
+                         va="top")
         ax3.set_ylabel("tracked bias [N]")
-        ax3.legend(loc="upper right", fontsize=9)
+        ax3.legend(loc="upper right")
     else:
-        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(TIMELINE_IN, 5.5), sharex=True)
     ax1.plot(t, fnorm, lw=0.6, color="#1f4e79", label="|f| residual")
     th = report["thresholds"]
     ax1.axhline(th["on_n"], color="#c0392b", lw=0.8, ls="--", label=f"on {th['on_n']:.2f} N")
@@ -72,10 +94,9 @@ def timeline_figure(timeline, report: EventsDocument, truth_rows: list[dict] | N
     ax1.set_ylabel("force [N]")
     ax2.set_ylabel("moment [N·m]")
     (ax3 if moving else ax2).set_xlabel("t [s] (log time base)")
-    ax1.legend(loc="upper right", fontsize=9)
-    ax2.legend(loc="upper right", fontsize=9)
-    ax1.set_title("Residual after compensation; detected events shaded" +
-                  ("; true contacts as purple bars" if truth_rows else ""), fontsize=10)
+    ax1.legend(loc="upper right")
+    ax2.legend(loc="upper right")
+    ax1.set_title("Residual, events shaded" + ("; truth: purple bars" if truth_rows else ""))
     fig.tight_layout()
     return _png(fig)
 
@@ -129,8 +150,14 @@ def event_figure(model: RobotModel, q_peak: np.ndarray, event: EventRecord, true
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
+    with plt.rc_context(_fonts(EVENT_IN)):
+        return _event(plt, Line3DCollection, Poly3DCollection, model, q_peak, event, true_point)
+
+
+def _event(plt, Line3DCollection, Poly3DCollection, model: RobotModel, q_peak: np.ndarray, event: EventRecord,
+           true_point) -> bytes:
     R, o = forward_kinematics(model, q_peak[None])
-    fig = plt.figure(figsize=(5.2, 5.0))
+    fig = plt.figure(figsize=(EVENT_IN, 5.0))
     ax = fig.add_subplot(111, projection="3d")
     wires: dict[str, list[np.ndarray]] = {"#c0392b": [], "#7f8c8d": []}
     for b, body in enumerate(model.bodies):
@@ -173,8 +200,8 @@ def event_figure(model: RobotModel, q_peak: np.ndarray, event: EventRecord, true
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title(f"{event['id']} at t = {event['t_peak']:.3f} s: {event['link'] or 'no point'}", fontsize=9)
-    ax.legend(loc="upper left", fontsize=9)
+    ax.set_title(f"{event['id']} at t = {event['t_peak']:.3f} s: {event['link'] or 'no point'}")
+    ax.legend(loc="upper left")
     fig.tight_layout()
     return _png(fig)
 
@@ -189,13 +216,18 @@ def error_figure(report: EventsDocument) -> bytes | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.2))
+    with plt.rc_context(_fonts(ERRORS_IN)):
+        return _errors(plt, errs, lat)
+
+
+def _errors(plt, errs: list, lat: list) -> bytes:
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(ERRORS_IN, 3.4))
     if errs:
         a1.hist(np.asarray(errs) * 1000, bins=min(30, max(5, len(errs))), color="#1f4e79")
-    a1.set_xlabel("position error [mm] (Euclidean)")
+    a1.set_xlabel("position error [mm]")
     a1.set_ylabel("events")
     if lat:
         a2.hist(np.asarray(lat) * 1000, bins=min(30, max(5, len(lat))), color="#145a32")
-    a2.set_xlabel("onset error [ms] (refined onset − true start)")
+    a2.set_xlabel("onset error [ms]")
     fig.tight_layout()
     return _png(fig)

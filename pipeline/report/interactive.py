@@ -184,10 +184,24 @@ SCRIPT = r"""
         x: [e.point[0], e.truth[0]], y: [e.point[1], e.truth[1]], z: [e.point[2], e.truth[2]],
         line: {color: '#8e44ad', width: 4, dash: 'dot'}});
     }
-    const camera = view.layout && view.layout.scene && view.layout.scene.camera;
+    // framed on the located link (else the point): a cube about it that holds every trace, and on a screen
+    // narrower than tall the camera backs off in proportion, so the link stays in view on a phone
+    const focus = e.body >= 0 ? traces[e.body] : null;
+    const mean = a => a.reduce((s, v) => s + v, 0) / a.length;
+    const c = focus ? [mean(focus.x), mean(focus.y), mean(focus.z)] : (e.point || [0, 0, 0]);
+    let half = 0.05;  // the robot's bodies, the point and the true point (a line of action may leave the cube)
+    const held = [...traces.slice(0, D.bodies.length), {x: [c[0]], y: [c[1]], z: [c[2]]}];
+    [e.point, e.truth].forEach(p => { if (p) held.push({x: [p[0]], y: [p[1]], z: [p[2]]}); });
+    held.forEach(t => ['x', 'y', 'z'].forEach((a, i) => t[a].forEach(v => { half = Math.max(half, Math.abs(v - c[i])); })));
+    half *= 1.05;
+    const range = i => [c[i] - half, c[i] + half];
+    const narrow = Math.sqrt(Math.max(1, view.clientHeight / Math.max(view.clientWidth, 1)));
+    const camera = (view.layout && view.layout.scene && view.layout.scene.camera) ||
+      {eye: {x: 1.25 * narrow, y: 1.25 * narrow, z: 1.25 * narrow}, center: {x: 0, y: 0, z: 0}, up: {x: 0, y: 0, z: 1}};
     const layout = {margin: {l: 0, r: 0, t: 0, b: 0}, showlegend: false, uirevision: 'keep',
-      scene: {aspectmode: 'data', xaxis: {title: {text: 'x (m)'}}, yaxis: {title: {text: 'y (m)'}},
-              zaxis: {title: {text: 'z (m)'}}, camera: camera}};
+      scene: {aspectmode: 'cube', xaxis: {title: {text: 'x (m)'}, range: range(0)},
+              yaxis: {title: {text: 'y (m)'}, range: range(1)}, zaxis: {title: {text: 'z (m)'}, range: range(2)},
+              camera: camera}};
     document.getElementById('event-label').textContent = e.label;
     Plotly.react(view, traces, layout, config);
   }
@@ -197,7 +211,8 @@ SCRIPT = r"""
   });
   pick.addEventListener('change', () => show(Number(pick.value)));
   document.getElementById('view-reset').addEventListener('click', () => {
-    Plotly.relayout(view, {'scene.camera': {eye: {x: 1.25, y: 1.25, z: 1.25}, center: {x: 0, y: 0, z: 0},
+    const n = 1.25 * Math.sqrt(Math.max(1, view.clientHeight / Math.max(view.clientWidth, 1)));
+    Plotly.relayout(view, {'scene.camera': {eye: {x: n, y: n, z: n}, center: {x: 0, y: 0, z: 0},
                                             up: {x: 0, y: 0, z: 1}}});
   });
   function choose(id) {
