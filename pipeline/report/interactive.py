@@ -192,7 +192,9 @@ SCRIPT = r"""
     let half = 0.05;  // the robot's bodies, the point and the true point (a line of action may leave the cube)
     const held = [...traces.slice(0, D.bodies.length), {x: [c[0]], y: [c[1]], z: [c[2]]}];
     [e.point, e.truth].forEach(p => { if (p) held.push({x: [p[0]], y: [p[1]], z: [p[2]]}); });
-    held.forEach(t => ['x', 'y', 'z'].forEach((a, i) => t[a].forEach(v => { half = Math.max(half, Math.abs(v - c[i])); })));
+    held.forEach(t => ['x', 'y', 'z'].forEach((a, i) => t[a].forEach(v => {
+      half = Math.max(half, Math.abs(v - c[i]));
+    })));
     half *= 1.05;
     const range = i => [c[i] - half, c[i] + half];
     const narrow = Math.sqrt(Math.max(1, view.clientHeight / Math.max(view.clientWidth, 1)));
