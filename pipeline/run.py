@@ -174,14 +174,15 @@ def _say_ringing(report: EventsDocument, result: CompensationResult, residual_pa
 
 
 def model_fit(report: EventsDocument, detection: Detection, model: RobotModel,
-              result: CompensationResult | None) -> str | None:
+              result: CompensationResult | None, reading_step: list[float] | None = None) -> str | None:
     """Whether the model fits the arm in the log (`ftcollide.stages.fit`): ``summary.model_fit`` in the report,
     and the warning when it does not (None when it does, or when the log was too short to tell). ``result``:
-    the compensation's, for the reading's quantization (None for a residual table)."""
+    the compensation's, for the reading's quantization (for a residual table: ``reading_step``, its record)."""
     fit = detection.model_fit
     if fit is None:
         return None
-    step = None if result is None or result.reading_step is None else np.asarray(result.reading_step)
+    steps = result.reading_step if result is not None else reading_step
+    step = None if steps is None else np.asarray(steps)
     fit = replace(fit, step=step, calibrated_on=model.calibrated_on)
     report["summary"]["model_fit"] = fit.as_dict()
     return fit.warning()
@@ -249,7 +250,8 @@ def locate_input(
         warnings += stream.result.warnings
         _record_delay(report, stream.result)
     mark_saturation(report, stream.result.saturation if stream is not None and stream.result is not None else None)
-    fitted = model_fit(report, detection, model, stream.result if stream is not None else None)
+    fitted = model_fit(report, detection, model, stream.result if stream is not None else None,
+                       opened.residual.reading_step if opened.residual is not None else None)
     if fitted is not None:  # first, in place of what the sensor's checks say of a model that fits
         checks = stream.result.model_checks if stream is not None and stream.result is not None else []
         warnings[:] = [fitted, *(w for w in warnings if w not in checks)]

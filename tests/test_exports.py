@@ -352,3 +352,20 @@ def test_a_lag_the_models_errors_mimic_is_not_applied_and_is_said(model, tmp_pat
     assert result.delay["wrench_delay_s"] == 0.0 and result.delay["source"].startswith("not applied")
     assert any("could not be told from the model's errors" in w for w in result.warnings)
     assert ftcollide.compensate_log(bag, heavy).delay["wrench_delay_s"] == 0.0  # the right model: no lag either
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_every_export_variant_runs_without_a_warning_and_fits_the_model(demo, model, tmp_path, name):
+    log = tmp_path / f"{name}.parquet"
+    VARIANTS[name](demo).to_parquet(log)
+    _, events = _points(log, model)
+    assert events.summary["model_fit"]["fits"] and not events.summary.get("warnings")
+
+
+@pytest.mark.parametrize("log", ["demo.parquet", "demo.csv", "demo.mcap"])
+def test_the_bundled_demo_runs_without_a_warning_in_every_format(model, log):
+    _, events = _points(DEMO.with_name(log), model)
+    said = events.summary.get("warnings") or []
+    # the recording's joints (500 Hz) end before its last wrench samples (1 kHz): those are dropped, and said
+    expected = ["3 wrench samples outside the joint stream's time span dropped"] if log.endswith(".mcap") else []
+    assert events.summary["model_fit"]["fits"] and said == expected

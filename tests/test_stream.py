@@ -60,6 +60,7 @@ def test_any_chunk_size_gives_the_whole_log_events(model, residual, rows):
     streamed, *_ = locate_input(path, model, RunOptions(detection=detect, locate=locate,
                                                         baseline=BaselineOptions("constant")), chunk_rows=rows)
     assert streamed["events"] == reference["events"]  # bit for bit, Monte Carlo draws included
+    assert streamed["summary"].pop("model_fit")["fits"]  # (measured by the stream only)
     assert streamed["noise"] == reference["noise"] and streamed["summary"] == reference["summary"]
 
 

@@ -61,15 +61,18 @@ def residual_columns(t: np.ndarray, q: np.ndarray, residual: np.ndarray, parts: 
 
 
 def residual_metadata(derivatives: Mapping[str, Any], model: Mapping[str, Any] | None = None,
-                      frame_id: str | None = None) -> dict[str, str]:
+                      frame_id: str | None = None, reading_step: list[float] | None = None) -> dict[str, str]:
     """The table's Parquet metadata: its format, how its derivatives were estimated (``collide.derivatives``),
-    the model and sensor mount it was compensated with (``collide.model``, `model_record`) and the sensor
-    frame the recording named (``collide.frame_id``, when it did)."""
+    the model and sensor mount it was compensated with (``collide.model``, `model_record`), the sensor
+    frame the recording named (``collide.frame_id``, when it did) and the reading's quantization step per
+    axis (``collide.reading_step``: what the residual's noise holds beside the sensor's)."""
     meta = {"collide.format": RESIDUAL_FORMAT, "collide.derivatives": json.dumps(dict(derivatives))}
     if model is not None:
         meta["collide.model"] = json.dumps(dict(model))
     if frame_id:
         meta["collide.frame_id"] = frame_id
+    if reading_step is not None:
+        meta["collide.reading_step"] = json.dumps([float(v) for v in reading_step])
     return meta
 
 
@@ -91,6 +94,7 @@ class ResidualInfo:
         derivatives: how its derivatives were estimated (``collide.derivatives``), or None (CSV, older tables).
         model: the `model_record` of the model that made it, or None.
         frame_id: the sensor frame its recording named, or None.
+        reading_step: the reading's quantization step per axis it was compensated from, or None.
     """
 
     source: str
@@ -98,6 +102,7 @@ class ResidualInfo:
     derivatives: dict[str, Any] | None
     model: dict[str, Any] | None
     frame_id: str | None
+    reading_step: list[float] | None = None
 
     def model_mismatch(self, model: RobotModel) -> str | None:
         """A warning when the table was compensated with another model or sensor mount than ``model``."""
@@ -133,7 +138,7 @@ def residual_info(table: TableFile | MemoryTable) -> ResidualInfo:
             bias = np.array([float(first[n][0]) for n in names])
     frame = meta.get(b"collide.frame_id")
     return ResidualInfo(table.source, bias, record(b"collide.derivatives"), record(b"collide.model"),
-                        None if frame is None else frame.decode("utf-8"))
+                        None if frame is None else frame.decode("utf-8"), record(b"collide.reading_step"))
 
 
 def has_stage_columns(names: list[str]) -> bool:

@@ -138,6 +138,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
         self._ahead: ReadAhead | None = None  # reading on from the tuning
         self._stretch: dict | None = None  # the stretch of motion the filter was tuned on
         self.delay: dict = {}  # the wrench stream's lag behind the joints: applied, and how it was found
+        self.reading_step: list[float] | None = None  # the reading's quantization step per axis, once read
 
     def _tuning(self):
         """The derivative filter for this log, and the chunks to read when they come from memory.
@@ -317,7 +318,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
                 stats.count += len(t)
                 saturation.add(t, reading)  # as the sensor gave it
                 if steps is None:
-                    steps = [reading_step(reading[a, :STEP_SAMPLES]) for a in range(6)]
+                    steps = self.reading_step = [reading_step(reading[a, :STEP_SAMPLES]) for a in range(6)]
                 if ring is not None:  # read back through the mount's mode
                     reading += ring
                 residual = reading  # a new array (`PieceCompensator.predict`): subtracted from in place
@@ -385,7 +386,7 @@ class CompensationStream(Iterable[CompensatedPiece]):
     def table_metadata(self) -> dict[str, str]:
         """The residual table's Parquet metadata (known once iteration has begun: the filter is tuned then)."""
         assert self.tuning is not None, "the metadata is known once the stream has begun"
-        return residual_metadata(self.tuning.as_dict(), model_record(self.model), self.frame_id)
+        return residual_metadata(self.tuning.as_dict(), model_record(self.model), self.frame_id, self.reading_step)
 
     @staticmethod
     def table_columns(piece: CompensatedPiece, stage_columns: bool = False) -> dict[str, np.ndarray]:
