@@ -68,7 +68,7 @@ def event_rows(report: EventsDocument) -> tuple[list[str], list[list[str]]]:
                e["case"] + (f" ({e['reason']})" if e.get("reason") else "")
                + (f" (saturated: {', '.join(e['saturation']['axes'])})" if e.get("saturated") else "")
                + (f" (overlapped {', '.join(e['overlap']['with'])}; located "
-                  + ("alone" if e["overlap"]["located_from"] == "alone" else "from the increment") + ")"
+                  + ("alone" if e["overlap"]["located_from"] == "alone" else "less the others' shares") + ")"
                   if e.get("overlap") else "")
                + (f" (not separated: {e['not_separated']})" if e.get("not_separated") else ""),
                pt, _mm(e["uncertainty_m"])]

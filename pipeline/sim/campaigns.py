@@ -194,37 +194,115 @@ def mesh_or_surface_contacts(model: RobotModel, poses: np.ndarray, rng, start: f
 
 
 def overlapping_pairs(model: RobotModel, n_pairs: int, n_singles: int, seed: int = 0, sensor: SensorModel = SENSOR,
-                      spacing_s: float = 5.0, magnitudes=(20.0, 60.0)) -> tuple[Recording, list[tuple[Contact, ...]]]:
-    """Two hands on the arm: ``n_pairs`` pairs of step pushes on different links, the second beginning 0.4–0.9 s
-    after the first and overlapping it by 0.4–1.0 s, then ``n_singles`` single pushes as controls, one every
-    ``spacing_s`` while the robot moves slowly and holds (joint sines at a quarter of the usual amplitude with
-    a rest in every slot). Returns the recording and the contacts, a tuple per pair or single."""
+                      spacing_s: float = 6.0, magnitudes=(20.0, 60.0),
+                      edges_s: tuple[float, float] | None = (0.02, 0.4), vary: float = 0.3, n_triples: int = 0,
+                      same_link: float = 0.25, amplitude: float = 0.2) -> tuple[Recording, list[tuple[Contact, ...]]]:
+    """Hands on the arm: ``n_pairs`` pairs and ``n_triples`` triples of pushes that overlap in time, then
+    ``n_singles`` single pushes as controls, one group every ``spacing_s`` while the robot moves slowly and
+    holds (joint sines at ``amplitude`` with a rest in every slot; 0: at rest throughout).
+
+    As a hand pushes: each force builds up and eases off over an edge drawn from ``edges_s`` (20-400 ms by
+    default; None: instantaneous steps) and varies by up to ``vary`` of itself while held. Each contact
+    begins 0.2-0.8 s after the one before it, so the second may begin during the first one's rise or hold,
+    and they end in a random order; a share ``same_link`` of the groups puts two contacts on one link, at
+    points at least 5 cm apart. Returns the recording and the contacts, a tuple per group."""
     rng = np.random.default_rng(seed)
-    slots = n_pairs + n_singles
+    slots = n_pairs + n_triples + n_singles
     t = np.arange(int((2.0 + slots * spacing_s) * RATE_HZ)) / RATE_HZ
-    rests = [(2.0 + k * spacing_s + 2.2, 2.0 + k * spacing_s + 3.2) for k in range(slots)]
-    q, dq, ddq = sines_with_rests(model, t, rests, seed, amplitude=0.2)
+    rests = [(2.0 + k * spacing_s + 2.5, 2.0 + k * spacing_s + 3.5) for k in range(slots)]
+    if amplitude > 0:
+        q, dq, ddq = sines_with_rests(model, t, rests, seed, amplitude=amplitude)
+    else:
+        q0 = sines_with_rests(model, t[:3], (), seed, amplitude=0.2)[0][:1]
+        q, dq, ddq = np.tile(q0, (t.size, 1)), np.zeros((t.size, q0.shape[1])), np.zeros((t.size, q0.shape[1]))
     groups: list[tuple[Contact, ...]] = []
     contacts: list[Contact] = []
     for k in range(slots):
         t0 = 2.0 + k * spacing_s + 0.8
-        if k < n_pairs:
-            lag, overlap, tail = rng.uniform(0.4, 0.9), rng.uniform(0.4, 1.0), rng.uniform(0.3, 0.8)
-            spans = [(t0, t0 + lag + overlap), (t0 + lag, t0 + lag + overlap + tail)]
-        else:
-            spans = [(t0, t0 + rng.uniform(0.3, 1.0))]
+        size = 2 if k < n_pairs else 3 if k < n_pairs + n_triples else 1
+        starts = [t0]
+        for _ in range(size - 1):
+            starts.append(starts[-1] + rng.uniform(0.2, 0.8))
+        last = starts[-1] + rng.uniform(0.6, 1.0)  # every contact holds until then at least: they overlap
+        spans = [(a, last + rng.uniform(-0.3, 0.9)) if size > 1 else (a, a + rng.uniform(0.5, 1.2)) for a in starts]
+        spans = [(a, max(b, last - 0.2, a + 0.5)) for a, b in spans]
+        shared = size > 1 and rng.uniform() < same_link
         group: list[Contact] = []
         for a, b in spans:
-            for _ in range(40):
+            for _ in range(60):
                 idx = np.searchsorted(t, [a, 0.5 * (a + b), b - 1e-3])
                 found = mesh_or_surface_contacts(model, q[idx], rng, a)
-                if found is not None and all(found.link != c.link for c in group):
+                if found is None:
+                    continue
+                links = [c.link for c in group]
+                if shared and len(group) == 1:
+                    ok = found.link == group[0].link and float(np.linalg.norm(
+                        np.subtract(found.point_link, group[0].point_link))) >= 0.05
+                else:
+                    ok = found.link not in links
+                if ok:
                     break
             else:
                 raise ValueError("no exposed push found for a contact")
+            shape: dict = {}
+            if edges_s is not None:
+                shape = {"profile": "hand", "rise_s": float(rng.uniform(*edges_s)),
+                         "fall_s": float(rng.uniform(*edges_s)), "vary": float(rng.uniform(0.0, vary)),
+                         "vary_hz": float(rng.uniform(0.3, 1.5)), "phase": float(rng.uniform(0, 2 * np.pi))}
             group.append(Contact(f"c{len(contacts) + len(group) + 1}", found.link, found.point_link,
-                                 found.direction, float(rng.uniform(*magnitudes)), a, b))
+                                 found.direction, float(rng.uniform(*magnitudes)), a, b, **shape))
         contacts += group
         groups.append(tuple(group))
     rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=ENCODER_STEP, with_dq=False)
     return rec, groups
+
+
+def _faces_up(model: RobotModel, q: np.ndarray, contact) -> float:
+    """How far up (the cosine with B's z) the surface a push meets faces, at joint angles ``q``."""
+    from ..robot.kinematics import forward_kinematics
+
+    R, _o = forward_kinematics(model, np.asarray(q)[None])
+    T = np.asarray(model.frames[contact.link][1])
+    push_b = R[0, model.body_index(contact.link)] @ (T[:3, :3] @ np.asarray(contact.direction))
+    return float(-push_b[2] / np.linalg.norm(push_b))  # the surface's outward normal is against the push
+
+
+def held_shapes(model: RobotModel, seed: int = 0, sensor: SensorModel = SENSOR, spacing_s: float = 5.0,
+                amplitude: float = 0.2) -> tuple[Recording, list[Contact], list[str]]:
+    """One contact at a time, each as a hand or a load makes it, none to be cut in two: a push pressing harder
+    then easing off (its force ±30 % and more), one whose direction turns at its point, a weight hung on a
+    string that builds up over half a second and sways (a pull), an impact (a 30 ms half-sine), and a hand's
+    push with slow edges. Returns the recording, the contacts and what each one is."""
+    rng = np.random.default_rng(seed)
+    kinds = ["presses harder and eases off", "turns at its point", "a weight that sways", "an impact",
+             "slow edges"]
+    t = np.arange(int((2.0 + len(kinds) * spacing_s) * RATE_HZ)) / RATE_HZ
+    rests = [(2.0 + k * spacing_s + 2.5, 2.0 + k * spacing_s + 3.5) for k in range(len(kinds))]
+    q, dq, ddq = sines_with_rests(model, t, rests, seed, amplitude=amplitude)
+    contacts: list[Contact] = []
+    for k, kind in enumerate(kinds):
+        a = 2.0 + k * spacing_s + 0.8
+        b = a + (0.03 if kind == "an impact" else 1.5)
+        idx = np.searchsorted(t, [a, 0.5 * (a + b), b - 1e-3])
+        found = None
+        while found is None or (kind == "a weight that sways" and _faces_up(model, q[idx[0]], found) > -0.5):
+            found = mesh_or_surface_contacts(model, q[idx], rng, a)  # (a string hangs from an underside)
+        shape: dict = {"profile": "hand", "rise_s": 0.15, "fall_s": 0.15}
+        direction = found.direction
+        frame = "link"
+        if kind == "presses harder and eases off":
+            shape |= {"vary": 0.45, "vary_hz": 0.7}
+        elif kind == "turns at its point":
+            shape |= {"sway_rad": 0.35, "sway_hz": 0.5}
+        elif kind == "a weight that sways":
+            shape |= {"rise_s": 0.5, "fall_s": 0.02, "sway_rad": 0.15, "sway_hz": 0.9}
+            direction, frame = (0.0, 0.0, -1.0), "base"
+        elif kind == "an impact":
+            shape = {"profile": "half-sine"}
+        else:
+            shape |= {"rise_s": 0.4, "fall_s": 0.4, "vary": 0.2, "vary_hz": 0.4}
+        contacts.append(Contact(f"c{k + 1}", found.link, found.point_link, direction,
+                                float(rng.uniform(60.0, 120.0) if kind == "an impact" else rng.uniform(20.0, 50.0)),
+                                a, b, frame=frame, **shape))
+    rec = simulate(model, t, q, dq, ddq, contacts, sensor, rng, encoder_step=ENCODER_STEP, with_dq=False)
+    return rec, contacts, kinds

@@ -183,13 +183,22 @@ class Contact:
     t_end: float
     frame: str = "link"
     profile: str = "step"
+    rise_s: float = 0.0  # ``hand``: the time its force takes to build up, and to ease off at the end
+    fall_s: float = 0.0
+    vary: float = 0.0  # ``hand``: while held, the force varies by this share of it (a sine), ...
+    vary_hz: float = 1.0  # ... at this rate, from this phase (rad)
+    phase: float = 0.0
+    sway_rad: float = 0.0  # the force's direction swings by this angle (a weight on a string), ...
+    sway_hz: float = 1.0  # ... at this rate, about an axis across it
 
     def shape(self, t: np.ndarray) -> np.ndarray:
         """The force's magnitude over time as a fraction of ``magnitude_n`` (0 outside the window).
 
         ``step``: constant; ``half-sine``: an impact rising and falling; ``ramp``: rising
         linearly to full at the end; ``cut``: a hung weight, full until the rope is cut at
-        ``t_end`` (the paper's experiment, with ``t_start`` when it was hung).
+        ``t_end`` (the paper's experiment, with ``t_start`` when it was hung); ``hand``: as a hand
+        pushes, building up over ``rise_s`` and easing off over ``fall_s`` (raised-cosine edges),
+        varying by ``vary`` of itself while held.
         """
         u = (t - self.t_start) / max(self.t_end - self.t_start, 1e-12)
         inside = (t >= self.t_start) & (t < self.t_end)
@@ -199,7 +208,28 @@ class Contact:
             return np.where(inside, u, 0.0)
         if self.profile in ("step", "cut"):
             return inside.astype(float)
+        if self.profile == "hand":
+            up = _edge((t - self.t_start) / max(self.rise_s, 1e-12))
+            down = _edge((self.t_end - t) / max(self.fall_s, 1e-12))
+            held = 1.0 + self.vary * np.sin(2 * np.pi * self.vary_hz * (t - self.t_start) + self.phase)
+            return np.where(inside, np.minimum(up, down) * held, 0.0)
         raise ValueError(f"unknown contact profile {self.profile!r}")
+
+    def directions(self, d: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The unit direction (N, 3) at times ``t``: ``d`` swung by ``sway_rad`` about an axis across it."""
+        if self.sway_rad == 0.0:
+            return np.broadcast_to(d, (t.size, 3))
+        across = np.cross(d, [0.0, 0.0, 1.0] if abs(d[2]) < 0.9 else [1.0, 0.0, 0.0])
+        across /= np.linalg.norm(across)
+        angle = self.sway_rad * np.sin(2 * np.pi * self.sway_hz * (t - self.t_start))
+        other = np.cross(across, d)  # d turned about `across`: in the plane of d and `other`
+        return np.cos(angle)[:, None] * d + np.sin(angle)[:, None] * other
+
+
+def _edge(u: np.ndarray) -> np.ndarray:
+    """A raised-cosine edge: 0 at u ≤ 0, 1 at u ≥ 1, smooth between."""
+    v = np.clip(u, 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(np.pi * v)
 
 
 def sine_motion(t: np.ndarray, n: int, amp: float = 0.6, speed: float = 1.0, rest_s: float = 0.0):
@@ -370,9 +400,10 @@ def simulate(
         d = d / np.linalg.norm(d)
         scale = c.magnitude_n * c.shape(t[on])
         if c.frame == "base":
-            ext_force[on, slot] = scale[:, None] * d
+            ext_force[on, slot] = scale[:, None] * c.directions(d, t[on])
         else:
-            ext_force[on, slot] = scale[:, None] * (pose(body, on)[0] @ (T[:3, :3] @ d))
+            swung = c.directions(T[:3, :3] @ d, t[on])  # in the body's frame
+            ext_force[on, slot] = scale[:, None] * np.einsum("nij,nj->ni", pose(body, on)[0], swung)
     for j, cable in enumerate(cables):
         slot = slots - len(cables) + j
         body = model.body_index(cable.link)
@@ -405,8 +436,8 @@ def simulate(
         if held.size == 0:
             continue
         slot = slot_of[k]
-        mid = held[held.size // 2] if c.profile in ("step", "cut") else held[int(np.argmax(np.linalg.norm(
-            ext_force[held, slot], axis=1)))]
+        mid = held[held.size // 2] if c.profile in ("step", "cut") and c.sway_rad == 0.0 else \
+            held[int(np.argmax(np.linalg.norm(ext_force[held, slot], axis=1)))]
         p, f = points[mid, slot], ext_force[mid, slot]
         truth.append({"event_id": c.id, "t_start": c.t_start, "t_end": c.t_end, "link": c.link,
                       "x": p[0], "y": p[1], "z": p[2], "fx": f[0], "fy": f[1], "fz": f[2],

@@ -91,14 +91,14 @@ class Located:
     link_probability: dict[str, float] = field(default_factory=dict)
     baseline: np.ndarray | None = None  # the tracked sensor baseline at the onset (S), relative to the start bias
     # contacts overlapping in time (`ftcollide.stages.overlap`): the others of its event and the wrench it was
-    # located from ("alone", "increment"), or why the event could not be separated
+    # located from ("alone", "unmixed"), or why the event could not be separated
     overlap_with: list[Located] = field(default_factory=list, repr=False)
     located_from: str | None = None
     not_separated: str | None = None
     stamps_ns: dict[str, int] = field(default_factory=dict)  # onset, peak, end (alarm): the samples' stamps (ns)
 
 
-def _body_frame(R: np.ndarray, o: np.ndarray, f: np.ndarray, m: np.ndarray):
+def body_frame_wrench(R: np.ndarray, o: np.ndarray, f: np.ndarray, m: np.ndarray):
     """Wrenches (k, 3) in B about B's origin → a body's frame (pose R, o per sample) about its origin."""
     fb = np.einsum("kji,kj->ki", R, f)
     mb = np.einsum("kji,kj->ki", R, m - np.cross(o, f))
@@ -282,7 +282,7 @@ def locate_one(model, t, q, residual_s, ev: Event, detection: Detection, options
     wrench_body = {}
     per_sample = {}
     for b in bodies:
-        fb, mb = _body_frame(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:])
+        fb, mb = body_frame_wrench(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:])
         per_sample[b] = (fb, mb)
         wrench_body[b] = np.concatenate([_average(fb), _average(mb)])[None]
     line_b = line_of_action(force_b[None], moment_b[None])
@@ -326,7 +326,7 @@ def _uncertainty(model, located: Located, wrench_body, T_peak, detection: Detect
     R, o = T_peak
     draws = {}
     for b, w in wrench_body.items():
-        df, dm = _body_frame(np.broadcast_to(R[b], (K, 3, 3)), np.broadcast_to(o[b], (K, 3)),
+        df, dm = body_frame_wrench(np.broadcast_to(R[b], (K, 3, 3)), np.broadcast_to(o[b], (K, 3)),
                              noise_b[:, :3], noise_b[:, 3:])
         draws[b] = w + np.concatenate([df, dm], axis=1)
     choice = choose_contact(model, draws, T_peak, options.contact, options.miss_tolerance_m)

@@ -172,41 +172,54 @@ class DetectionOptions:
 
 @dataclass(frozen=True)
 class OverlapOptions:
-    """How an event is cut into contacts that overlap in time (`ftcollide.stages.overlap`).
+    """How an event is cut into the contacts that overlap in it, by their lines of action
+    (`ftcollide.stages.overlap`).
 
     Attributes:
-        enabled: look for a second contact within an event at all.
-        window_s: the windows compared before and after a step; gap_s: left between them (the step itself).
-        k_step: a step's jump, in noise σ (the six axes' norm), at least.
-        relative: ... and its force at least this fraction of the force held before it.
-        steady_k, steady_rel: both windows' scatter within this many σ plus this fraction of their level, on
-            every axis (a held push turns a little with its link; a ramp or an impact is far from steady).
-        match: a step is the end of a contact when it undoes that contact's force within this fraction of it.
-        same_line, same_line_m: a step whose force is this parallel (or opposed) to a held contact's (|cos|)
-            with lines of action within this distance (m) is that contact pressing harder or easing off.
+        enabled: look for more than one contact within an event at all.
+        window_s: the windows the residual's rank is measured over (short: a moving link's line barely turns).
+        strong_k: samples whose force exceeds this many σ (and half the on-level) are fitted.
+        single_k: an event is one contact when a point fixed in a link explains it within this many σ per
+            degree of freedom left (the noise alone leaves 1).
+        fit_k, fit_rel: an explanation fits when its rms residual (σ per degree of freedom left) is within this
+            many σ plus this share of the event's rms wrench (what a slowly moving link, and the model's own
+            errors, leave).
+        gain: an event that one point explains within ``fit_k``/``fit_rel`` is cut only when two or three
+            contacts explain it this many times better, ...
+        distinct: ... and their magnitudes come and go apart (no two correlated above this).
+        rank_k, rank_rel: a window's direction counts when its singular value (per sample, in σ) is above this,
+            and above this share of the first.
+        second_k: a window's second direction gives two lines when it is at least this strong (σ).
+        pure_tol: a window of rank 1 is one contact alone when its pitch (|f·m| / |f||m|, whitened) is within
+            this (a steady sum of two is rank 1 but not pure).
+        same_line: lines of windows are one contact's when their whitened wrenches' |cos| is above this.
+        min_windows: a contact is a line seen in at least this many windows.
     """
 
     enabled: bool = True
-    window_s: float = 0.06
-    gap_s: float = 0.015
-    k_step: float = 12.0
-    relative: float = 0.25
-    steady_k: float = 3.0
-    steady_rel: float = 0.03
-    match: float = 0.4
-    same_line: float = 0.97
-    same_line_m: float = 0.02
+    window_s: float = 0.1
+    strong_k: float = 3.0
+    single_k: float = 1.1
+    fit_k: float = 1.6
+    fit_rel: float = 0.005
+    gain: float = 1.1
+    distinct: float = 0.95
+    rank_k: float = 3.0
+    rank_rel: float = 0.01
+    second_k: float = 8.0
+    pure_tol: float = 0.02
+    same_line: float = 0.995
+    min_windows: int = 2
 
     def __post_init__(self) -> None:
-        for name in ("window_s", "gap_s"):
-            check_number(f"locate.overlap.{name}", getattr(self, name), 0.0, above=True, what="s")
-        for name in ("k_step", "steady_k"):
+        check_number("locate.overlap.window_s", self.window_s, 0.0, above=True, what="s")
+        for name in ("strong_k", "single_k", "fit_k", "gain", "rank_k", "second_k"):
             check_number(f"locate.overlap.{name}", getattr(self, name), 0.0, above=True)
-        check_number("locate.overlap.relative", self.relative, 0.0)
-        check_number("locate.overlap.steady_rel", self.steady_rel, 0.0)
-        check_number("locate.overlap.match", self.match, 0.0, 2.0, above=True)
+        for name in ("fit_rel", "rank_rel", "pure_tol"):
+            check_number(f"locate.overlap.{name}", getattr(self, name), 0.0)
         check_number("locate.overlap.same_line", self.same_line, 0.0, 1.0)
-        check_number("locate.overlap.same_line_m", self.same_line_m, 0.0, what="m")
+        check_number("locate.overlap.distinct", self.distinct, 0.0, 1.0)
+        check_number("locate.overlap.min_windows", self.min_windows, 1, integer=True)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,6 @@ that double in width as the log grows (at most ``2 × capacity`` bins).
 from __future__ import annotations
 
 import copy
-import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
@@ -28,6 +27,7 @@ import numpy as np
 
 from ..base.errors import InputError
 from ..io.logs import PERIOD_SAMPLES
+from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from .baseline import BaselineOptions, BaselineTracker, take_up_transients
 from .detect import (
@@ -40,12 +40,10 @@ from .detect import (
     sample_period,
 )
 from .fit import FitTracker
-from .geometry import line_distance
-from .locate import Located, LocateOptions, check_surfaces, locate_one
+from .locate import Located, LocateOptions, body_frame_wrench, check_surfaces, choose_contact, locate_one
 from .overlap import split_event
 
 BASE_BIN_S = 1e-3
-SAME_CONTACT_M = 0.02  # a part whose line passes this near another's point may be that contact, changed
 MAX_STRETCH_CONTACTS = 6  # a stretch is fitted on at most this many times max_contact_s before now
 SIDE_WINDOW_S = 0.5  # each event is located on the residual less the mean of this much before and after it
 
@@ -209,8 +207,6 @@ class EventStream:
         self._tracker = BaselineTracker(self.model, self.baseline_options, noise.sigma, self._detector.off)
         self.keep_samples = int(np.ceil(self.baseline_options.max_contact_s / dt)) + 2
         self.side_n = int(round(SIDE_WINDOW_S / dt))  # samples of each local-baseline window
-        overlap = self.locate_options.overlap  # a second contact's step is seen its gap and window after it
-        self._step_seen = int(round((overlap.gap_s + overlap.window_s) / dt))
         self.hold_n = int(round(self.baseline_options.hold_s / dt))
         self.pending: list[Event] = []  # final events waiting for the samples after them
         self.emitted_end = -1  # the last sample of the last event queued
@@ -328,8 +324,10 @@ class EventStream:
         w_event = raw[:, seg] - b_event
         ev_seg = replace(local, onset=0, peak=local.peak - local.onset, end=local.end - local.onset)
         detection = self.detector.detection
-        split = split_event(t[seg], w_event, detection.noise.sigma, self.locate_options.overlap, detection.on_n)
-        parts = self._locate_parts(ev, t[seg], q[:, seg], w_event, b_event, split) if split.parts else None
+        R, o = forward_kinematics(self.model, q[:, seg].T)
+        split = split_event(t[seg], w_event, detection.noise.sigma, self.locate_options.overlap, detection.on_n,
+                            np.asarray(self.model.sensor.T_B_S), R, o, self._meets(R, o))
+        parts = self._locate_parts(ev, t[seg], q[:, seg], b_event, split) if split.parts else None
         if parts is None:
             loc = locate_one(self.model, t[seg], q[:, seg], w_event, ev_seg, self.detector.detection,
                              self.locate_options, self.bodies, self.rng)
@@ -342,14 +340,31 @@ class EventStream:
         self.located += parts
         self.last_end = ev.end
 
-    def _locate_parts(self, ev: Event, t, q, w, b_event, split) -> list[Located] | None:
-        """Each contact of an event that held several (`split_event`), located on its own stretch; None when
-        the line of one passes within `SAME_CONTACT_M` of another's point: that is one contact whose push
-        turned or changed (its step has a line through the same point), which two cannot be told from."""
+    def _meets(self, R: np.ndarray, o: np.ndarray):
+        """The body a line of action (a wrench in B about its origin) meets at sample k of an event, as a
+        contact is located (the first entry of a push, the last exit of a pull); −1 for none."""
+        contact, tolerance = self.locate_options.contact, self.locate_options.miss_tolerance_m
+
+        def meets(wrench_b: np.ndarray, k: int) -> int:
+            f, m = wrench_b[None, :3], wrench_b[None, 3:]
+            per_body = {}
+            for b in self.bodies:
+                fb, mb = body_frame_wrench(R[k, b][None], o[k, b][None], f, m)
+                per_body[b] = np.hstack([fb, mb])
+            return int(choose_contact(self.model, per_body, (R[k], o[k]), contact, tolerance).body[0])
+
+        return meets
+
+    def _locate_parts(self, ev: Event, t, q, b_event, split) -> list[Located]:
+        """Each contact of an event that held several (`split_event`), located on its own span from its own
+        wrench (the event's less the others' share); its alarm (causal runs), when its own force has held the
+        on-level for the least duration, as the detector's rule."""
         out = []
+        on_n = self.detector.detection.on_n
+        hold = max(int(round(self.detect_options.min_duration_s / max(float(np.median(np.diff(t))), 1e-12))), 1)
         for part in split.parts:
             sl = slice(part.lo, part.hi + 1)
-            wp = w[:, sl] - part.level[:, None]
+            wp = part.own
             force = np.linalg.norm(wp[:3], axis=0)
             peak = int(np.argmax(force))
             local = Event(0, peak, wp.shape[1] - 1, float(t[part.lo]), float(t[part.lo + peak]), float(t[part.hi]),
@@ -357,19 +372,17 @@ class EventStream:
             loc = locate_one(self.model, t[sl], q[:, sl], wp, local, self.detector.detection, self.locate_options,
                              self.bodies, self.rng)
             first = part.start == 0
-            alarm = ev.alarm if first else ev.onset + part.start + self._step_seen
+            above = np.convolve(force >= on_n, np.ones(hold), mode="valid") >= hold  # held for `hold` samples
+            own = int(np.argmax(above)) + hold - 1 if above.any() else wp.shape[1] - 1
+            alarm = ev.alarm if first else ev.onset + part.lo + own
+            t_alarm = None if ev.t_alarm is None else (ev.t_alarm if first else float(t[part.lo + own]))
             loc.event = Event(ev.onset + part.start, ev.onset + part.lo + peak, ev.onset + part.end,
                               float(t[part.start]) if not first else ev.t_onset, float(t[part.lo + peak]),
                               float(t[part.end]) if part.end < t.size - 1 else ev.t_end, float(force[peak]),
-                              alarm, None if ev.t_alarm is None else (ev.t_alarm if first else
-                                                                       float(t[min(part.start + self._step_seen,
-                                                                                   t.size - 1)])))
+                              alarm, t_alarm)
             loc.baseline = b_event[:, part.lo + peak].copy()
             loc.located_from = part.source
             out.append(loc)
-        for a, b in itertools.permutations(out, 2):
-            if a.point is not None and line_distance(a.point, b.force_b, b.moment_b) <= SAME_CONTACT_M:
-                return None  # b's wrench could be applied where a is: one contact whose push turned or changed
         for loc, part in zip(out, split.parts, strict=True):
             loc.overlap_with = [out[i] for i in part.others]
         return out
