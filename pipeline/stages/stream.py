@@ -20,7 +20,7 @@ that double in width as the log grows (at most ``2 × capacity`` bins).
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -173,8 +173,8 @@ class EventStream:
         self.locate_options = locate_options
         self.baseline_options = baseline
         self.source = source
-        self.bodies = check_surfaces(model)
-        self.rng = np.random.default_rng(locate_options.seed)
+        self.locator = Locator(model, check_surfaces(model), detect_options, locate_options)
+        self.submit: Callable[[LocateJob], None] | None = None  # where jobs go instead of the locator, when set
         self._detector: StreamingDetector | None = None  # both made by `_start`, once the first window is in
         self._tracker: BaselineTracker | None = None
         self.prefix: list = []
@@ -312,7 +312,9 @@ class EventStream:
             self._locate(ev)
 
     def _locate(self, ev: Event) -> None:
-        """Locate one event on the residual less its local baseline (see `_local_baseline`)."""
+        """Locate one event on the residual less its local baseline (see `_local_baseline`): the samples are
+        gathered here, the work done by the `Locator` now, or elsewhere when ``submit`` is set (a live watch
+        locates on a process of its own, its alarms unhindered)."""
         # only the samples the local baseline and the event use are joined (a buffer holds whole chunks)
         s = max(min(ev.onset, max(ev.onset - self.side_n, self.last_end + self.hold_n + 1)), self.buffer.start)
         stop = min(ev.end + self.hold_n + 1 + self.side_n, self.buffer.stop)
@@ -321,71 +323,13 @@ class EventStream:
         local = replace(ev, onset=ev.onset - s, peak=ev.peak - s, end=ev.end - s)
         b_event = self._local_baseline(t, raw, base, local, s)
         seg = slice(local.onset, local.end + 1)
-        w_event = raw[:, seg] - b_event
-        ev_seg = replace(local, onset=0, peak=local.peak - local.onset, end=local.end - local.onset)
-        detection = self.detector.detection
-        R, o = forward_kinematics(self.model, q[:, seg].T)
-        split = split_event(t[seg], w_event, detection.noise.sigma, self.locate_options.overlap, detection.on_n,
-                            np.asarray(self.model.sensor.T_B_S), R, o, self._meets(R, o))
-        parts = self._locate_parts(ev, t[seg], q[:, seg], b_event, split) if split.parts else None
-        if parts is None:
-            loc = locate_one(self.model, t[seg], q[:, seg], w_event, ev_seg, self.detector.detection,
-                             self.locate_options, self.bodies, self.rng)
-            loc.event = ev
-            loc.baseline = b_event[:, ev_seg.peak].copy()
-            loc.not_separated = split.reason
-            parts = [loc]
-        for loc in parts:
-            loc.stamps_ns = _stamps(loc.event, t, t_ns, s)
-        self.located += parts
+        job = LocateJob(ev, s, t, q, t_ns, b_event, local.onset, local.end, raw[:, seg] - b_event,
+                        self.detector.detection)
         self.last_end = ev.end
-
-    def _meets(self, R: np.ndarray, o: np.ndarray):
-        """The body a line of action (a wrench in B about its origin) meets at sample k of an event, as a
-        contact is located (the first entry of a push, the last exit of a pull); −1 for none."""
-        contact, tolerance = self.locate_options.contact, self.locate_options.miss_tolerance_m
-
-        def meets(wrench_b: np.ndarray, k: int) -> int:
-            f, m = wrench_b[None, :3], wrench_b[None, 3:]
-            per_body = {}
-            for b in self.bodies:
-                fb, mb = body_frame_wrench(R[k, b][None], o[k, b][None], f, m)
-                per_body[b] = np.hstack([fb, mb])
-            return int(choose_contact(self.model, per_body, (R[k], o[k]), contact, tolerance).body[0])
-
-        return meets
-
-    def _locate_parts(self, ev: Event, t, q, b_event, split) -> list[Located]:
-        """Each contact of an event that held several (`split_event`), located on its own span from its own
-        wrench (the event's less the others' share); its alarm (causal runs), when its own force has held the
-        on-level for the least duration, as the detector's rule."""
-        out = []
-        on_n = self.detector.detection.on_n
-        hold = max(int(round(self.detect_options.min_duration_s / max(float(np.median(np.diff(t))), 1e-12))), 1)
-        for part in split.parts:
-            sl = slice(part.lo, part.hi + 1)
-            wp = part.own
-            force = np.linalg.norm(wp[:3], axis=0)
-            peak = int(np.argmax(force))
-            local = Event(0, peak, wp.shape[1] - 1, float(t[part.lo]), float(t[part.lo + peak]), float(t[part.hi]),
-                          float(force[peak]))
-            loc = locate_one(self.model, t[sl], q[:, sl], wp, local, self.detector.detection, self.locate_options,
-                             self.bodies, self.rng)
-            first = part.start == 0
-            above = np.convolve(force >= on_n, np.ones(hold), mode="valid") >= hold  # held for `hold` samples
-            own = int(np.argmax(above)) + hold - 1 if above.any() else wp.shape[1] - 1
-            alarm = ev.alarm if first else ev.onset + part.lo + own
-            t_alarm = None if ev.t_alarm is None else (ev.t_alarm if first else float(t[part.lo + own]))
-            loc.event = Event(ev.onset + part.start, ev.onset + part.lo + peak, ev.onset + part.end,
-                              float(t[part.start]) if not first else ev.t_onset, float(t[part.lo + peak]),
-                              float(t[part.end]) if part.end < t.size - 1 else ev.t_end, float(force[peak]),
-                              alarm, t_alarm)
-            loc.baseline = b_event[:, part.lo + peak].copy()
-            loc.located_from = part.source
-            out.append(loc)
-        for loc, part in zip(out, split.parts, strict=True):
-            loc.overlap_with = [out[i] for i in part.others]
-        return out
+        if self.submit is not None:
+            self.submit(job)
+        else:
+            self.located += self.locator(job)
 
     def _local_baseline(self, t, raw, base, ev: Event, s: int) -> np.ndarray:
         """The sensor baseline across an event (6, its samples): two-sided, from the residual around it.
@@ -416,18 +360,123 @@ class EventStream:
 
     def finish(self) -> tuple[Detection, list[Located]]:
         """The detection (noise, levels, events, baseline shifts) and the located events, in time order."""
+        self.flush()
+        return self.result()
+
+    def flush(self) -> None:
+        """The stream is over: its last events final and located (or submitted)."""
         if self._detector is None:
             if not self.prefix:
                 raise InputError(self.source, "", "a residual with samples; there are none")
             self._start()
         self._emit(self.detector.finish())
         self._locate_ready(final=True)
+
+    def result(self) -> tuple[Detection, list[Located]]:
+        """After `flush` (and, when jobs were submitted, with ``located`` set to their results in order): the
+        detection and the located events, less the transients a baseline shift took up."""
         d = self.detector.detection
         taken = take_up_transients(self.tracker.shifts, [loc.event for loc in self.located])
         self.located = [loc for k, loc in enumerate(self.located) if k not in taken]
         return Detection([loc.event for loc in self.located], d.noise, d.on_n, d.off_n, d.band_n,
                          list(self.tracker.shifts), self.baseline_options.mode,
                          self.fit.fit(d.noise.sigma)), self.located
+
+
+@dataclass
+class LocateJob:
+    """What locating one event takes: the event, the samples about it (from the log's sample ``s``: times,
+    joints, exact stamps), its local baseline and its residual less it (``onset … end`` of those samples),
+    and the detection's levels."""
+
+    ev: Event
+    s: int
+    t: np.ndarray
+    q: np.ndarray
+    t_ns: np.ndarray | None
+    b_event: np.ndarray
+    onset: int
+    end: int
+    w_event: np.ndarray
+    detection: Detection
+
+
+class Locator:
+    """Locates the events of a stream one `LocateJob` at a time, in order (its random draws follow the
+    events': the same uncertainties whether it runs beside the detector or on a process of its own)."""
+
+    def __init__(self, model: RobotModel, bodies, detect_options: DetectionOptions,
+                 locate_options: LocateOptions) -> None:
+        self.model, self.bodies = model, bodies
+        self.detect_options, self.locate_options = detect_options, locate_options
+        self.rng = np.random.default_rng(locate_options.seed)
+
+    def __call__(self, job: LocateJob) -> list[Located]:
+        ev, s = job.ev, job.s
+        seg = slice(job.onset, job.end + 1)
+        t, q = job.t[seg], job.q[:, seg]
+        ev_seg = replace(ev, onset=0, peak=ev.peak - ev.onset, end=ev.end - ev.onset)
+        R, o = forward_kinematics(self.model, q.T)
+        split = split_event(t, job.w_event, job.detection.noise.sigma, self.locate_options.overlap,
+                            job.detection.on_n, np.asarray(self.model.sensor.T_B_S), R, o, self._meets(R, o))
+        parts = self._locate_parts(ev, t, q, job.b_event, split, job.detection) if split.parts else None
+        if parts is None:
+            loc = locate_one(self.model, t, q, job.w_event, ev_seg, job.detection, self.locate_options,
+                             self.bodies, self.rng)
+            loc.event = ev
+            loc.baseline = job.b_event[:, ev_seg.peak].copy()
+            loc.not_separated = split.reason
+            parts = [loc]
+        for loc in parts:
+            loc.stamps_ns = _stamps(loc.event, job.t, job.t_ns, s)
+        return parts
+
+    def _meets(self, R: np.ndarray, o: np.ndarray):
+        """The body a line of action (a wrench in B about its origin) meets at sample k of an event, as a
+        contact is located (the first entry of a push, the last exit of a pull); −1 for none."""
+        contact, tolerance = self.locate_options.contact, self.locate_options.miss_tolerance_m
+
+        def meets(wrench_b: np.ndarray, k: int) -> int:
+            f, m = wrench_b[None, :3], wrench_b[None, 3:]
+            per_body = {}
+            for b in self.bodies:
+                fb, mb = body_frame_wrench(R[k, b][None], o[k, b][None], f, m)
+                per_body[b] = np.hstack([fb, mb])
+            return int(choose_contact(self.model, per_body, (R[k], o[k]), contact, tolerance).body[0])
+
+        return meets
+
+    def _locate_parts(self, ev: Event, t, q, b_event, split, detection: Detection) -> list[Located]:
+        """Each contact of an event that held several (`split_event`), located on its own span from its own
+        wrench (the event's less the others' share); its alarm (causal runs), when its own force has held the
+        on-level for the least duration, as the detector's rule."""
+        out = []
+        on_n = detection.on_n
+        hold = max(int(round(self.detect_options.min_duration_s / max(float(np.median(np.diff(t))), 1e-12))), 1)
+        for part in split.parts:
+            sl = slice(part.lo, part.hi + 1)
+            wp = part.own
+            force = np.linalg.norm(wp[:3], axis=0)
+            peak = int(np.argmax(force))
+            local = Event(0, peak, wp.shape[1] - 1, float(t[part.lo]), float(t[part.lo + peak]), float(t[part.hi]),
+                          float(force[peak]))
+            loc = locate_one(self.model, t[sl], q[:, sl], wp, local, detection, self.locate_options,
+                             self.bodies, self.rng)
+            first = part.start == 0
+            above = np.convolve(force >= on_n, np.ones(hold), mode="valid") >= hold  # held for `hold` samples
+            own = int(np.argmax(above)) + hold - 1 if above.any() else wp.shape[1] - 1
+            alarm = ev.alarm if first else ev.onset + part.lo + own
+            t_alarm = None if ev.t_alarm is None else (ev.t_alarm if first else float(t[part.lo + own]))
+            loc.event = Event(ev.onset + part.start, ev.onset + part.lo + peak, ev.onset + part.end,
+                              float(t[part.start]) if not first else ev.t_onset, float(t[part.lo + peak]),
+                              float(t[part.end]) if part.end < t.size - 1 else ev.t_end, float(force[peak]),
+                              alarm, t_alarm)
+            loc.baseline = b_event[:, part.lo + peak].copy()
+            loc.located_from = part.source
+            out.append(loc)
+        for loc, part in zip(out, split.parts, strict=True):
+            loc.overlap_with = [out[i] for i in part.others]
+        return out
 
 
 def _stamps(ev: Event, t: np.ndarray, t_ns: np.ndarray | None, s: int) -> dict[str, int]:
