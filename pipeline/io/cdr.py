@@ -234,3 +234,119 @@ def decode_json(r: RawMessages, source: str, topic: str) -> list[dict]:
         d.setdefault("_log_time_ns", t)
         docs.append(d)
     return docs
+
+
+# Encoding: the two message types written (a recording, a simulated log)
+
+# The standard ROS 2 definitions of the two message types, as ros2msg text with dependencies.
+_SEP = "\n" + "=" * 80 + "\n"
+_HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id"
+_TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec"
+JOINT_STATE_DEF = _SEP.join(["std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\n"
+                             "float64[] effort", _HEADER, _TIME])
+WRENCH_STAMPED_DEF = _SEP.join(["std_msgs/Header header\ngeometry_msgs/Wrench wrench", _HEADER, _TIME,
+                                "MSG: geometry_msgs/Wrench\ngeometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque",
+                                "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z"])
+
+
+class CdrWriter:
+    def __init__(self) -> None:
+        self.b = bytearray(b"\x00\x01\x00\x00")  # CDR_LE encapsulation
+
+    def _align(self, n: int) -> None:
+        while (len(self.b) - 4) % n:
+            self.b.append(0)
+
+    def u32(self, v: int) -> None:
+        self._align(4)
+        self.b += struct.pack("<I", v)
+
+    def i32(self, v: int) -> None:
+        self._align(4)
+        self.b += struct.pack("<i", v)
+
+    def string(self, s: str) -> None:
+        data = s.encode() + b"\x00"
+        self.u32(len(data))
+        self.b += data
+
+    def f64s(self, values, with_count: bool = True) -> None:
+        values = np.asarray(values, dtype="<f8")
+        if with_count:
+            self.u32(values.size)
+        if values.size or not with_count:
+            self._align(8)
+            self.b += values.tobytes()
+
+
+def _stamp(t: float) -> tuple[int, int]:
+    ns = int(round(t * 1e9))
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def cdr_joint_state(t: float, names, q, dq=None, frame: str = "") -> bytes:
+    w = CdrWriter()
+    sec, nsec = _stamp(t)
+    w.i32(sec)
+    w.u32(nsec)
+    w.string(frame)
+    w.u32(len(names))
+    for n in names:
+        w.string(n)
+    w.f64s(q)
+    w.f64s(dq if dq is not None else [])
+    w.f64s([])
+    return bytes(w.b)
+
+
+def cdr_wrench_stamped(t: float, wrench, frame: str = "ft_sensor") -> bytes:
+    w = CdrWriter()
+    sec, nsec = _stamp(t)
+    w.i32(sec)
+    w.u32(nsec)
+    w.string(frame)
+    w.f64s(wrench, with_count=False)
+    return bytes(w.b)
+
+
+class StampedEncoder:
+    """JointState (names and frame fixed) and WrenchStamped messages at a watch's rate: the bytes
+    `cdr_joint_state` and `cdr_wrench_stamped` give, from a layout worked out once (stamps in ns)."""
+
+    def __init__(self, names, frame: str = "ft_sensor", joint_frame: str = "") -> None:
+        head = CdrWriter()
+        head.i32(0)
+        head.u32(0)
+        self._wrench_tail = _tail_after(head, frame)
+        self._joint_tail = _tail_after(head, joint_frame)
+        w = CdrWriter()
+        w.b = bytearray(b"\x00\x01\x00\x00" + bytes(8) + self._joint_tail)
+        w.u32(len(names))
+        for n in names:
+            w.string(n)
+        w.u32(len(names))
+        w._align(8)
+        self._joint_names = bytes(w.b[12 + len(self._joint_tail):])
+        self.n = len(names)
+        self._wrench_pad = (-(len(self._wrench_tail) + 8)) % 8
+        self._stamp = struct.Struct("<iI")
+
+    def wrench(self, ns: int, wrench: np.ndarray) -> bytes:
+        return (b"\x00\x01\x00\x00" + self._stamp.pack(*divmod(ns, 1_000_000_000)) + self._wrench_tail
+                + bytes(self._wrench_pad) + np.asarray(wrench, dtype="<f8").tobytes())
+
+    def joint_state(self, ns: int, q: np.ndarray, dq: np.ndarray) -> bytes:
+        body = (b"\x00\x01\x00\x00" + self._stamp.pack(*divmod(ns, 1_000_000_000)) + self._joint_tail
+                + self._joint_names + np.asarray(q, dtype="<f8").tobytes())
+        # velocity: its count (aligned 4, then 8 for the values), then effort's empty count
+        pad = (-(len(body) - 4)) % 4
+        body += bytes(pad) + struct.pack("<I", self.n)
+        body += bytes((-(len(body) - 4)) % 8) + np.asarray(dq, dtype="<f8").tobytes()
+        return body + struct.pack("<I", 0)
+
+
+def _tail_after(head: CdrWriter, frame: str) -> bytes:
+    w = CdrWriter()
+    w.b = bytearray(head.b)
+    w.string(frame)
+    return bytes(w.b[len(head.b):])

@@ -89,7 +89,6 @@ in ``[motion]`` (the arm slows to a stop there and picks up again).
 
 from __future__ import annotations
 
-import struct
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,6 +96,7 @@ from pathlib import Path
 import numpy as np
 
 from ..base.errors import InputError, OptionError, check_input_file, finite_vector, option
+from ..io.cdr import JOINT_STATE_DEF, WRENCH_STAMPED_DEF, cdr_joint_state, cdr_wrench_stamped
 from ..robot.load import load_model
 from ..robot.model import RobotModel
 from .simulate import (
@@ -119,17 +119,6 @@ AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 PROFILES = ("step", "half-sine", "ramp", "cut")
 MOTIONS = ("sines", "static", "excitation", "rectangle")
 MAX_SAMPLES = 100_000_000  # about a day at 1 kHz: the recording is held in memory
-
-# The standard ROS 2 definitions of the two message types, as ros2msg text with dependencies.
-_SEP = "\n" + "=" * 80 + "\n"
-_HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id"
-_TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec"
-JOINT_STATE_DEF = _SEP.join(["std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\n"
-                             "float64[] effort", _HEADER, _TIME])
-WRENCH_STAMPED_DEF = _SEP.join(["std_msgs/Header header\ngeometry_msgs/Wrench wrench", _HEADER, _TIME,
-                                "MSG: geometry_msgs/Wrench\ngeometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque",
-                                "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z"])
-
 
 @dataclass(frozen=True)
 class Streams:
@@ -485,66 +474,6 @@ def _simulate_kane(sc, t, q, dq, ddq, rng, step, logged=None) -> Recording:
 # ---------------------------------------------------------------------------
 # ROS 2 CDR encoding (little endian), for the MCAP output
 # ---------------------------------------------------------------------------
-class _CdrWriter:
-    def __init__(self) -> None:
-        self.b = bytearray(b"\x00\x01\x00\x00")  # CDR_LE encapsulation
-
-    def _align(self, n: int) -> None:
-        while (len(self.b) - 4) % n:
-            self.b.append(0)
-
-    def u32(self, v: int) -> None:
-        self._align(4)
-        self.b += struct.pack("<I", v)
-
-    def i32(self, v: int) -> None:
-        self._align(4)
-        self.b += struct.pack("<i", v)
-
-    def string(self, s: str) -> None:
-        data = s.encode() + b"\x00"
-        self.u32(len(data))
-        self.b += data
-
-    def f64s(self, values, with_count: bool = True) -> None:
-        values = np.asarray(values, dtype="<f8")
-        if with_count:
-            self.u32(values.size)
-        if values.size or not with_count:
-            self._align(8)
-            self.b += values.tobytes()
-
-
-def _stamp(t: float) -> tuple[int, int]:
-    ns = int(round(t * 1e9))
-    return ns // 1_000_000_000, ns % 1_000_000_000
-
-
-def cdr_joint_state(t: float, names, q, dq=None, frame: str = "") -> bytes:
-    w = _CdrWriter()
-    sec, nsec = _stamp(t)
-    w.i32(sec)
-    w.u32(nsec)
-    w.string(frame)
-    w.u32(len(names))
-    for n in names:
-        w.string(n)
-    w.f64s(q)
-    w.f64s(dq if dq is not None else [])
-    w.f64s([])
-    return bytes(w.b)
-
-
-def cdr_wrench_stamped(t: float, wrench, frame: str = "ft_sensor") -> bytes:
-    w = _CdrWriter()
-    sec, nsec = _stamp(t)
-    w.i32(sec)
-    w.u32(nsec)
-    w.string(frame)
-    w.f64s(wrench, with_count=False)
-    return bytes(w.b)
-
-
 def write_mcap(path: Path, rec: Recording, model: RobotModel, joint_rate_hz: float) -> None:
     """The recording as ROS 2 MCAP: JointState at the encoder rate, WrenchStamped at the sensor rate."""
     from mcap.writer import CompressionType, Writer
