@@ -30,11 +30,11 @@ demo: $(STAMP)
 
 # every core (pytest-xdist); -rs (pyproject.toml) prints why a test skipped (no browser, no Node.js)
 test: $(STAMP)
-	$(BIN)/pytest -n auto
+	$(BIN)/pytest -n auto --dist loadgroup
 
 # the edit loop: every test but the slow ones (subprocesses, Dask, simulations, calibrations)
 check: $(STAMP)
-	$(BIN)/pytest -n auto -m "not slow"
+	$(BIN)/pytest -n auto --dist loadgroup -m "not slow"
 
 # ruff, then mypy on the package as it installs: ftcollide is pipeline/ with cli/ inside it, so mypy reads
 # a tree of links with those names (it names a module by its folder)

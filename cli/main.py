@@ -14,7 +14,7 @@ import sys
 import warnings
 from typing import TYPE_CHECKING
 
-from . import analysis, tools  # noqa: F401  (registers the commands, in --help order)
+from . import analysis, live, tools  # noqa: F401  (registers the commands, in --help order)
 from .app import app, err
 
 if TYPE_CHECKING:

@@ -1,0 +1,216 @@
+"""`collide watch` (a guard on the cell's wires) and `collide replay` (a recorded log served as a cell)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .app import app, err, note, robot_from_options, user_errors, warn
+from .options import (
+    CAUSAL,
+    JOINT_DELAY,
+    JOINT_TOPIC,
+    READ_FLAGS,
+    STAGE_FLAGS,
+    WRENCH_DELAY,
+    WRENCH_TOPIC,
+    ModelOpt,
+    SensorMountOpt,
+    SensorPoseOpt,
+    SensorRangeOpt,
+    SensorSignOpt,
+    for_command_line,
+    run_options,
+    with_flags,
+)
+
+# detection, localization and compensation: what a watch computes (it reads no file, and is always causal)
+_NOT_LIVE = {f.name for f in (*READ_FLAGS, CAUSAL, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_DELAY)}
+WATCH_FLAGS = tuple(f for f in STAGE_FLAGS if f.name not in _NOT_LIVE)
+
+
+def _counts(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    from ftcollide.base.errors import OptionError
+
+    try:
+        cpf, cpt = (float(x) for x in text.split(","))
+    except ValueError:
+        raise OptionError("--counts", f"counts per N and per N·m as CPF,CPT (1000000,1000000), got {text!r}") from None
+    return cpf, cpt
+
+
+@app.command()
+@with_flags(WATCH_FLAGS)
+def watch(
+    model: ModelOpt,
+    out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder: watch.mcap (the "
+                                          "recording), and the report when the watch ends.")],
+    rdt_at: Annotated[str, typer.Option("--rdt", metavar="HOST[:PORT]", help="The F/T sensor's RDT address "
+                                        "(ATI Net F/T, Axia, Schunk FTN, OnRobot HEX; port 49152 by default).")],
+    rtde_at: Annotated[str, typer.Option("--rtde", metavar="HOST[:PORT]", help="The UR controller's RTDE "
+                                         "address (port 30004 by default).")],
+    rdt_config: Annotated[str | None, typer.Option("--rdt-config", metavar="URL", help="The sensor's "
+                                                   "configuration page, for its counts per N and N·m (default: "
+                                                   "http://HOST/netftapi2.xml).")] = None,
+    counts: Annotated[str | None, typer.Option("--counts", metavar="CPF,CPT", help="The sensor's counts per N "
+                                               "and per N·m, instead of its configuration page.")] = None,
+    alarm_udp: Annotated[str | None, typer.Option("--alarm-udp", metavar="HOST:PORT", help="Also send each "
+                                                  "alarm, fault and event end as a UDP datagram (JSON) there.")] = None,
+    alarm_rtde_register: Annotated[int | None, typer.Option("--alarm-rtde-register", metavar="N",
+                                                            help="On an alarm or a sensor fault, set the "
+                                                            "controller's input_bit_register_N (64-127) true, for "
+                                                            "a URScript thread to stop the robot.")] = None,
+    on_alarm: Annotated[str | None, typer.Option("--on-alarm", metavar="CMD", help="Run CMD on each alarm and "
+                                                 "sensor fault (the datagram in $COLLIDE_ALARM).")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", metavar="S", help="Stop after S seconds "
+                                                   "(default: until Ctrl-C or SIGTERM).")] = None,
+    sensor_timeout: Annotated[float | None, typer.Option("--sensor-timeout", metavar="S", help="The sensor's "
+                                                         "silence that is a fault (default: 20 of its periods).")
+                              ] = None,
+    rtde_rate: Annotated[float, typer.Option("--rtde-rate", metavar="HZ", help="The joints' rate asked of the "
+                                             "controller (500 on e-Series, 125 on CB3).")] = 500.0,
+    sensor_pose: SensorPoseOpt = None,
+    sensor_mount: SensorMountOpt = None,
+    sensor_sign: SensorSignOpt = None,
+    sensor_range: SensorRangeOpt = None,
+    given: dict | None = None,
+) -> None:
+    """Guard a running cell: the sensor's wrench over RDT and the joints over RTDE, computed causally as they
+    arrive; one JSON line on stdout for each alarm (the moment the detector fires: event, time, force,
+    link and first point), each fault (the sensor silent or faulty, the controller lost) and each event's
+    end (its final point). The whole watch is recorded to DIR/watch.mcap; when it ends (--duration, Ctrl-C,
+    SIGTERM) DIR holds the report of `collide run`, and `collide run DIR/watch.mcap --causal` (the command
+    is in summary.json) computes the same events again.
+
+    A watch on a PC is a diagnostic or second layer beside the robot's own certified force limiting,
+    never that function itself (docs/live.md).
+
+    Example (beside the `collide replay` example, in another terminal):
+
+        collide watch -m samples/models/aubo_i5.toml --rdt 127.0.0.1:49152 --rtde 127.0.0.1:30004 \\
+            --rdt-config http://127.0.0.1:8080/netftapi2.xml --duration 12 -o watch-out
+    """
+    from ftcollide.live.watch import Watch, WatchSetup, parse_address, write_watch_report
+
+    with user_errors():
+        robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
+        options = run_options(given, WATCH_FLAGS)
+        options = options.__class__(**{**options.__dict__, "residual": False})
+        setup = WatchSetup(
+            rdt=parse_address(rdt_at, 49152, "--rdt"), rtde=parse_address(rtde_at, 30004, "--rtde"),
+            rdt_config=rdt_config, counts=_counts(counts),
+            alarm_udp=parse_address(alarm_udp, 0, "--alarm-udp") if alarm_udp else None,
+            register=_register(alarm_rtde_register), on_alarm=on_alarm, duration_s=duration,
+            sensor_timeout_s=sensor_timeout, rtde_hz=rtde_rate)
+        out_dir.mkdir(parents=True, exist_ok=True)
+
+        def emit(doc: dict) -> None:
+            sys.stdout.write(json.dumps(doc, separators=(",", ":")) + "\n")
+            sys.stdout.flush()
+
+        guard = Watch(robot, options, setup, out_dir / "watch.mcap", emit=emit, say=note)
+        previous = {s: signal.signal(s, lambda *_: guard.stop()) for s in (signal.SIGINT, signal.SIGTERM,
+                                                                           signal.SIGHUP)}
+        try:
+            note(f"watching {guard.name}, recording to {out_dir / 'watch.mcap'}"
+                 + (f" for {duration:g} s" if duration else "; Ctrl-C ends the watch"))
+            try:
+                guard.run()
+            finally:
+                result = guard.finish()
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        report = write_watch_report(out_dir, guard, result, str(model))
+    c = guard.counts
+    for w in report["summary"].get("warnings", []):
+        warn(for_command_line(w))
+    err.print(f"watched {c.samples:,} samples ({c.records:,} records, {c.lost} lost, {c.repeated} repeated, "
+              f"{c.reordered} reordered, {c.malformed} malformed; {c.packages:,} controller packages, "
+              f"{c.non_finite} not finite, {c.reconnects} reconnects): {c.alarms} alarms, "
+              f"{report['summary']['detected']} events", markup=False, highlight=False, soft_wrap=True)
+    err.print(f"report: {out_dir / 'report.html'}; the same events again: {report['summary'].get('rerun')}",
+              markup=False, highlight=False, soft_wrap=True)
+
+
+def _register(n: int | None) -> int | None:
+    from ftcollide.base.errors import OptionError
+    from ftcollide.live.rtde import REGISTERS
+
+    if n is not None and n not in REGISTERS:
+        raise OptionError("--alarm-rtde-register", f"an input bit register 64-127 (the lower ones belong to the "
+                          f"fieldbus), got {n}")
+    return n
+
+
+@app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="The log to serve (any that `collide run` reads).")],
+    model: ModelOpt,
+    rdt_at: Annotated[str, typer.Option("--rdt", metavar="[HOST:]PORT", help="Where to serve RDT (UDP).")],
+    rtde_at: Annotated[str, typer.Option("--rtde", metavar="[HOST:]PORT", help="Where to serve RTDE (TCP).")],
+    http_at: Annotated[str, typer.Option("--http", metavar="[HOST:]PORT", help="Where to serve the sensor's "
+                                         "configuration page, netftapi2.xml (0: any free port, printed).")] = "0",
+    rate: Annotated[float | None, typer.Option("--rate", metavar="HZ", help="The sensor's rate: the log "
+                                               "resampled to it (1000, 7000); default: the log's.")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", metavar="S", help="Stop after S seconds "
+                                                   "(default: at the log's end).")] = None,
+    wait: Annotated[float, typer.Option("--wait", metavar="S", help="Give up when no client has come after S "
+                                        "seconds.")] = 60.0,
+) -> None:
+    """Serve a recorded log as a cell would: the wrench over ATI's RDT (the counts of a configuration page
+    served over HTTP), the joints over Universal Robots' RTDE, at the log's own pace from the first
+    client's start. A stand-in for a sensor and a controller, to rehearse a guard (`collide watch`) or
+    to try any RDT or RTDE client. Host 127.0.0.1 unless given.
+
+    Example:
+
+        collide replay samples/logs/demo.parquet -m samples/models/aubo_i5.toml --rdt 49152 \\
+            --rtde 30004 --http 8080 --duration 12
+    """
+    import time
+
+    from ftcollide.live.replay import Replay, load_replay, resampled
+    from ftcollide.live.watch import parse_address
+
+    with user_errors():
+        robot = robot_from_options(model)
+        served = load_replay(log, robot)
+        if rate is not None:
+            served = resampled(served, rate)
+        at = {name: parse_address(text, 0, flag, host_default="127.0.0.1")
+              for name, text, flag in (("rdt", rdt_at, "--rdt"), ("rtde", rtde_at, "--rtde"),
+                                       ("http", http_at, "--http"))}
+        server = Replay(served, robot, at["rdt"], at["rtde"], at["http"], duration_s=duration)
+    server.start()
+    note(f"serving {log} ({served.t.size:,} samples at {served.rate_hz:.0f} Hz): RDT on {server.rdt_at}, its "
+         f"page {server.config_url}, RTDE on {server.rtde_at}; the clock starts with the first client")
+    stopped: dict[str, str | None] = {"by": None}
+
+    def stop(signum, _frame) -> None:
+        stopped["by"] = signal.Signals(signum).name
+        server.stop()
+
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        begun = time.monotonic()
+        while not server.wait(0.2):
+            if server.stats.started_ns is None and time.monotonic() - begun > wait:
+                err.print(f"error: no client came in {wait:g} s", markup=False, highlight=False)
+                raise typer.Exit(1)
+    finally:
+        server.stop()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    st = server.stats
+    err.print(f"served {st.records:,} records to {', '.join(dict.fromkeys(st.rdt_clients)) or 'no RDT client'} and "
+              f"{st.packages:,} RTDE packages to {', '.join(dict.fromkeys(st.rtde_clients)) or 'no RTDE client'}"
+              + (f"; stopped by {stopped['by']}" if stopped["by"] else ""), markup=False, highlight=False,
+              soft_wrap=True)

@@ -1,0 +1,720 @@
+"""A guard on the cell's wires (`collide watch`): the sensor's wrench over RDT, the joints over RTDE, the
+causal pipeline (`ftcollide.live.engine.LiveEngine`) on each datagram as it lands, an alarm the moment the
+detector fires, the whole watch recorded.
+
+Clocks: the engine runs on the sensor's (``ft_sequence`` at its internal rate), put on the host's
+``CLOCK_MONOTONIC`` by the smallest receive delay seen (over the last seconds, so a drifting crystal is
+followed); the controller's ``timestamp`` is put on the host's the same way, and so on the sensor's. Each
+wrench sample takes the joints at its own time: interpolated between the two controller samples about it
+when the later one is in, else carried on from the last one with its velocity (no look-ahead). A sample
+whose joints are older than the controller's silence limit is not computed (the controller is lost).
+
+Faults fail safe: no valid record for the sensor's silence limit (default 20 periods) and a sensor status
+other than a monitor warning are alarms of their own (``kind: "fault"``), the stop register is set and the
+command run; the controller's loss is said and the connection retried (0.25 s, doubling to 5 s). Lost,
+repeated, reordered and malformed datagrams are counted, said, and never stop the watch.
+
+The recording (``watch.mcap``): the samples computed, as ``/joint_states`` (JointState, the joints at each
+wrench stamp) and ``/wrench`` (WrenchStamped, in S as read) that `collide run` reads, and every datagram and
+data package as received on ``/collide/rdt`` and ``/collide/rtde`` (JSON: the sender's sequence numbers and
+clock, the host's receive time in ns), the alarms and faults on ``/collide/alarms``.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import os
+import select
+import shlex
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..base.errors import InputError
+from ..options import RunOptions
+from ..robot.model import RobotModel
+from . import rdt, rtde
+from .engine import Alarm, LiveEngine
+from .replay import Address
+
+LOST_PERIODS = 20  # the sensor's silence, in its periods, that is a fault
+START_GRACE_S = 1.0  # how long the first record may take to come
+BACKOFF_S = (0.25, 5.0)  # the controller's reconnection: first wait, doubling up to
+CLOCK_WINDOW_NS = 2_000_000_000  # the receive delay's minimum is taken over two to three such windows
+OUTPUTS = ("timestamp", "actual_q", "actual_qd")
+EXTRAPOLATE_NS = 3_000_000  # how far past the last controller sample the joints are carried on (else waited for)
+JOINT_RING = 4096  # the controller samples kept for the joints' interpolation (seconds of them)
+
+
+def parse_address(text: str, default_port: int, what: str, host_default: str | None = None) -> Address:
+    """``HOST[:PORT]`` (or ``PORT`` alone when ``host_default`` is given)."""
+    text = text.strip()
+    if host_default is not None and text.isdigit():
+        host, port = host_default, text
+    else:
+        host, _, port = text.rpartition(":") if ":" in text else (text, "", "")
+    try:
+        number = int(port) if port else default_port
+        if not 0 <= number < 65536 or not host:
+            raise ValueError
+    except ValueError:
+        raise InputError(what, "", f"HOST[:PORT] (a port 0-65535), got {text!r}") from None
+    return Address(host, number)
+
+
+class ClockMap:
+    """A sender's clock put on the host's: the smallest receive delay (host − sender) over the last
+    two windows, so that a clock drifting against the host's is followed."""
+
+    def __init__(self) -> None:
+        self.current: int | None = None
+        self.previous: int | None = None
+        self.window_end = 0
+
+    def see(self, sender_ns: int, host_ns: int) -> None:
+        delay = host_ns - sender_ns
+        if host_ns >= self.window_end:
+            self.previous, self.current = self.current, None
+            self.window_end = host_ns + CLOCK_WINDOW_NS
+        self.current = delay if self.current is None else min(self.current, delay)
+
+    @property
+    def offset(self) -> int:
+        """host ≈ sender + offset (ns)."""
+        kept = [d for d in (self.current, self.previous) if d is not None]
+        return min(kept) if kept else 0
+
+
+class JointTrack:
+    """The last controller samples (times on the engine's clock, ns), and the joints at a wrench's time."""
+
+    def __init__(self, n: int) -> None:
+        self.t: collections.deque[int] = collections.deque(maxlen=JOINT_RING)
+        self.q: collections.deque[np.ndarray] = collections.deque(maxlen=JOINT_RING)
+        self.qd: collections.deque[np.ndarray] = collections.deque(maxlen=JOINT_RING)
+        self.n = n
+
+    def add(self, t_ns: int, q: np.ndarray, qd: np.ndarray) -> None:
+        if self.t and t_ns <= self.t[-1]:
+            return  # (a controller sample not after the last: its time was mapped back by a clock update)
+        self.t.append(t_ns)
+        self.q.append(q)
+        self.qd.append(qd)
+
+    def at(self, t_ns: int, stale_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The joints and their velocities at ``t_ns``, or None when the last sample is older than ``stale_ns``."""
+        if not self.t:
+            return None
+        last = self.t[-1]
+        if t_ns >= last:
+            if t_ns - last > stale_ns:
+                return None
+            dt = (t_ns - last) * 1e-9
+            return self.q[-1] + self.qd[-1] * dt, self.qd[-1]
+        k = len(self.t) - 1
+        while k > 0 and self.t[k - 1] > t_ns:
+            k -= 1
+        if k == 0:
+            return None  # (before every sample held: not known)
+        a, b = self.t[k - 1], self.t[k]
+        w = (t_ns - a) / (b - a)
+        return self.q[k - 1] + w * (self.q[k] - self.q[k - 1]), self.qd[k - 1] + w * (self.qd[k] - self.qd[k - 1])
+
+
+@dataclass
+class WatchCounts:
+    """What a watch received and did."""
+
+    datagrams: int = 0
+    records: int = 0
+    samples: int = 0  # computed
+    lost: int = 0
+    repeated: int = 0
+    reordered: int = 0
+    malformed: int = 0
+    status_faults: int = 0
+    status_warnings: int = 0
+    without_joints: int = 0  # wrench samples whose joints were stale (the controller lost)
+    packages: int = 0
+    non_finite: int = 0
+    reconnects: int = 0
+    alarms: int = 0
+    faults: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class Controller:
+    """The RTDE connection on a thread of its own: samples in a queue, the stop register written on demand,
+    reconnection with back-off after a loss (each said through ``say``)."""
+
+    def __init__(self, at: Address, frequency_hz: float, register: int | None, n: int,
+                 say: Callable[[str, str], None]) -> None:
+        self.at, self.frequency_hz, self.register, self.n = at, frequency_hz, register, n
+        self.say = say
+        self.samples: collections.deque = collections.deque(maxlen=100_000)
+        self.raw: collections.deque = collections.deque(maxlen=100_000)
+        self.client: rtde.RtdeClient | None = None
+        self.lock = threading.Lock()
+        self.latched = False
+        self.stop = threading.Event()
+        self.connected = threading.Event()
+        self.packages = self.non_finite = self.reconnects = 0
+        self.version: tuple | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True, name="collide-rtde")
+
+    @property
+    def register_name(self) -> str | None:
+        return None if self.register is None else f"input_bit_register_{self.register}"
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def set_register(self, value: bool) -> None:
+        self.latched = self.latched or value
+        name = self.register_name
+        with self.lock:
+            if name is None or self.client is None:
+                return
+            try:
+                self.client.send_input(name, value)
+            except OSError:
+                pass  # (the reader finds the loss and reconnects, writing the latched value again)
+
+    def _run(self) -> None:
+        wait = BACKOFF_S[0]
+        first = True
+        while not self.stop.is_set():
+            client = rtde.RtdeClient(self.at.host, self.at.port)
+            try:
+                inputs = [self.register_name] if self.register_name else []
+                client.connect(OUTPUTS, self.frequency_hz, inputs)
+            except (OSError, rtde.RtdeError) as error:
+                client.close()
+                if first:
+                    self.say("controller_lost", f"the controller at {self.at} could not be reached ({error}); "
+                             f"retrying every {wait:g} s and longer")
+                    first = False
+                if self.stop.wait(wait):
+                    return
+                wait = min(2 * wait, BACKOFF_S[1])
+                continue
+            self.version = client.version
+            with self.lock:
+                self.client = client
+            if self.register_name:
+                self.set_register(self.latched)
+            if not first or self.reconnects:
+                self.say("controller_back", f"the controller at {self.at} is connected again")
+            first = False
+            self.connected.set()
+            wait = BACKOFF_S[0]
+            try:
+                self._read(client)
+            except (OSError, rtde.RtdeError, EOFError) as error:
+                if not self.stop.is_set():
+                    self.say("controller_lost", f"the controller at {self.at} was lost ({error or 'closed'}); "
+                             f"reconnecting after {wait:g} s, doubling to {BACKOFF_S[1]:g} s")
+            finally:
+                with self.lock:
+                    self.client = None
+                client.close()
+                self.connected.clear()
+            self.reconnects += 1
+            if self.stop.wait(wait):
+                return
+            wait = min(2 * wait, BACKOFF_S[1])
+
+    def _read(self, client: rtde.RtdeClient) -> None:
+        n = self.n
+        while not self.stop.is_set():
+            got = client.receive()
+            host_ns = time.monotonic_ns()
+            if got is None:
+                continue
+            self.packages += 1
+            stamp, q, qd = got
+            self.raw.append((host_ns, stamp, q, qd))
+            qa, qda = np.asarray(q[:n], dtype=float), np.asarray(qd[:n], dtype=float)
+            if not (math.isfinite(stamp) and np.isfinite(qa).all() and np.isfinite(qda).all()):
+                self.non_finite += 1
+                continue
+            self.samples.append((host_ns, int(round(stamp * 1e9)), qa, qda))
+
+    def close(self) -> None:
+        self.stop.set()
+        with self.lock:
+            if self.client is not None and self.client.sock is not None:
+                try:
+                    self.client.sock.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+        self.thread.join(3.0)
+
+
+class Recorder:
+    """The watch as received, to MCAP (see the module docstring); closed as a valid file whatever ends it."""
+
+    def __init__(self, path: Path, model: RobotModel) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        from ..io.cdr import JOINT_STATE_DEF, WRENCH_STAMPED_DEF, StampedEncoder
+
+        self.path = path
+        self.partial = path.with_name(f".{path.name}.{os.getpid()}.part")
+        self.file = open(self.partial, "wb")  # noqa: SIM115 - open for the watch's whole length
+        self.writer = Writer(self.file, compression=CompressionType.LZ4, chunk_size=1 << 20)
+        self.writer.start(profile="ros2", library="collide watch")
+        sj = self.writer.register_schema("sensor_msgs/msg/JointState", "ros2msg", JOINT_STATE_DEF.encode())
+        sw = self.writer.register_schema("geometry_msgs/msg/WrenchStamped", "ros2msg", WRENCH_STAMPED_DEF.encode())
+        self.joints = self.writer.register_channel("/joint_states", "cdr", sj)
+        self.wrench = self.writer.register_channel("/wrench", "cdr", sw)
+        self.rdt = self.writer.register_channel("/collide/rdt", "json", 0)
+        self.rtde = self.writer.register_channel("/collide/rtde", "json", 0)
+        self.alarms = self.writer.register_channel("/collide/alarms", "json", 0)
+        self.encode = StampedEncoder(list(model.joint_names))
+        self.closed = False
+
+    def samples(self, t_ns: np.ndarray, q: np.ndarray, dq: np.ndarray, wrench: np.ndarray) -> None:
+        add, enc = self.writer.add_message, self.encode
+        for k in range(t_ns.size):
+            ns = int(t_ns[k])
+            add(self.joints, log_time=ns, publish_time=ns, data=enc.joint_state(ns, q[:, k], dq[:, k]))
+            add(self.wrench, log_time=ns, publish_time=ns, data=enc.wrench(ns, wrench[:, k]))
+
+    def json(self, channel: int, host_ns: int, doc: dict) -> None:
+        self.writer.add_message(channel, log_time=host_ns, publish_time=host_ns,
+                                data=json.dumps(doc, separators=(",", ":")).encode())
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.writer.finish()
+        finally:
+            self.file.close()
+            os.replace(self.partial, self.path)
+
+
+@dataclass
+class WatchSetup:
+    """Where a watch listens and where its alarms go.
+
+    rdt: the sensor; rdt_config: its configuration page (None: ``http://HOST/netftapi2.xml``, unless the
+    counts are given: counts per N and per N·m); rtde: the controller (None: the joints are not known, so nothing is
+    computed); alarm_udp: where alarm datagrams go; register: the RTDE input bit register set on an alarm;
+    on_alarm: a command run on each alarm and fault (the datagram in ``COLLIDE_ALARM``); duration_s: stop
+    after this long (None: until stopped); sensor_timeout_s: the sensor's silence that is a fault (None:
+    20 periods); rtde_hz: the controller's rate asked for.
+    """
+
+    rdt: Address
+    rtde: Address | None
+    rdt_config: str | None = None
+    alarm_udp: Address | None = None
+    register: int | None = None
+    on_alarm: str | None = None
+    duration_s: float | None = None
+    sensor_timeout_s: float | None = None
+    rtde_hz: float = 500.0
+    buffered: bool = False
+    counts: tuple[float, float] | None = None
+
+
+class Watch:
+    """One watch (see the module docstring): `run` until the duration, a stop (`stop`, a signal) or the end
+    of the sensor's stream; `finish` then returns the engine's events.
+
+    Args:
+        emit: called with each alarm, fault and event-end document (a stdout line in the CLI).
+        say: called with each notice (a reconnect, a count of losses) as text.
+    """
+
+    def __init__(self, model: RobotModel, options: RunOptions, setup: WatchSetup, record: Path | None,
+                 emit: Callable[[dict], None] | None = None, say: Callable[[str], None] | None = None,
+                 worker: bool = True) -> None:
+        self.model, self.setup = model, setup
+        self.emit_doc = emit or (lambda doc: None)
+        self.say_text = say or (lambda text: None)
+        self.counts = WatchCounts()
+        self.name = f"rdt://{setup.rdt}" + (f" + rtde://{setup.rtde}" if setup.rtde else "")
+        self.calibration = self._calibration()
+        self.engine = LiveEngine(model, options, self.name, on_alarm=self._on_alarm, worker=worker)
+        self.recorder = Recorder(record, model) if record is not None else None
+        self.sequence = rdt.Sequence()
+        self.sensor_clock = ClockMap()
+        self.controller_clock = ClockMap()
+        self.joints = JointTrack(model.n_joints)
+        self.ft_last: int | None = None
+        self.ft_total = 0  # ft_sequence unwrapped
+        self.t0_offset: int | None = None  # the engine's clock: sensor ns + this
+        self.period_ns: int | None = None
+        self.gaps: list[int] = []
+        self.last_valid_ns = 0
+        self.faulted: set[str] = set()
+        self.status_seen: set[int] = set()
+        self.malformed_said_ns = 0
+        self._stop = threading.Event()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.connect((setup.rdt.host, setup.rdt.port))
+        self.alarm_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if setup.alarm_udp else None
+        self.controller = Controller(setup.rtde, setup.rtde_hz, setup.register, model.n_joints,
+                                     self._controller_said) if setup.rtde else None
+        self.ended = 0  # located parts sent as "end"
+        self.in_flight = 0
+        self.started_ns = 0
+        self.wait_t: list[np.ndarray] = []  # wrench samples waiting for their joints: stamps (N,) ns,
+        self.wait_w: list[np.ndarray] = []  # and readings (6, N)
+
+    def _calibration(self) -> rdt.Calibration:
+        if self.setup.counts is not None:
+            return rdt.Calibration(*self.setup.counts, source="--counts")
+        url = self.setup.rdt_config or f"http://{self.setup.rdt.host}/netftapi2.xml"
+        return rdt.fetch_calibration(url)
+
+    # --- what goes out ---------------------------------------------------------------------------------
+
+    def emit(self, doc: dict) -> None:
+        doc["host_ns"] = time.monotonic_ns()
+        data = json.dumps(doc, separators=(",", ":")).encode()
+        if self.alarm_sock is not None and self.setup.alarm_udp is not None:
+            try:
+                self.alarm_sock.sendto(data, (self.setup.alarm_udp.host, self.setup.alarm_udp.port))
+            except OSError:
+                pass  # (a listener not there: the stdout line and the register still go)
+        if doc["kind"] in ("alarm", "fault") and doc.get("stop", True):
+            if self.controller is not None:
+                self.controller.set_register(True)
+            if self.setup.on_alarm:
+                env = dict(os.environ, COLLIDE_ALARM=data.decode())
+                subprocess.Popen(shlex.split(self.setup.on_alarm), env=env, stdin=subprocess.DEVNULL)  # noqa: S603
+        self.emit_doc(doc)
+        if self.recorder is not None:
+            self.recorder.json(self.recorder.alarms, doc["host_ns"], doc)
+
+    def fault(self, cause: str, text: str, stop: bool = True) -> None:
+        self.counts.faults[cause] = self.counts.faults.get(cause, 0) + 1
+        self.emit({"kind": "fault", "cause": cause, "message": text, **({} if stop else {"stop": False})})
+
+    def _controller_said(self, kind: str, text: str) -> None:
+        if kind == "controller_lost":
+            self._pending_notes.append(("fault", text))
+        else:
+            self._pending_notes.append(("note", text))
+
+    _pending_notes: collections.deque = collections.deque()
+
+    def _on_alarm(self, alarm: Alarm) -> None:
+        self.counts.alarms += 1
+        number = self.ended + self.in_flight + 1
+        doc = {"kind": "alarm", "event": f"e{number}", "t": alarm.t, "t_ns": alarm.t_ns,
+               "t_onset": alarm.t_onset, "force": round(alarm.force_n, 3), "link": alarm.link,
+               "point": alarm.point}
+        self.in_flight += 1
+        self.emit(doc)
+
+    def _ended(self, parts) -> None:
+        self.in_flight = max(self.in_flight - 1, 0)
+        for loc in parts:
+            self.ended += 1
+            point = None if loc.point is None else [round(float(x), 6) for x in loc.point]
+            ev = loc.event
+            self.emit({"kind": "end", "event": f"e{self.ended}", "t": float(ev.t_alarm or ev.t_onset),
+                       "t_onset": float(ev.t_onset), "t_end": float(ev.t_end),
+                       "force": round(float(ev.peak_force_n), 3), "link": loc.link, "point": point})
+
+    # --- the loop -----------------------------------------------------------------------------------------
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def run(self) -> None:
+        """Listen until the duration, a stop, or the sensor's end."""
+        self._pending_notes = collections.deque()
+        if self.controller is not None:
+            self.controller.start()
+        self.started_ns = time.monotonic_ns()
+        command = rdt.START_BUFFERED if self.setup.buffered else rdt.START_REALTIME
+        self.sock.send(rdt.request(command, 0))
+        last_request = self.started_ns
+        end_ns = None if self.setup.duration_s is None else self.started_ns + int(self.setup.duration_s * 1e9)
+        self.last_valid_ns = self.started_ns
+        batch: list[tuple[int, bytes]] = []
+        sock = self.sock
+        sock.setblocking(False)
+        while not self._stop.is_set():
+            now = time.monotonic_ns()
+            if end_ns is not None and now >= end_ns:
+                break
+            limit = self._silence_ns()
+            wait_ns = max(self.last_valid_ns + limit - now, 0)
+            ready, _, _ = select.select([sock], [], [], min(wait_ns * 1e-9, 0.0005 if self.wait_t else 0.05))
+            if ready:
+                while len(batch) < 512:
+                    try:
+                        data = sock.recv(65536)
+                    except BlockingIOError:
+                        break
+                    except ConnectionRefusedError:
+                        break  # (an ICMP refusal from a sensor not yet there)
+                    batch.append((time.monotonic_ns(), data))
+                if batch:
+                    self._datagrams(batch)
+                    batch = []
+            now = time.monotonic_ns()
+            # silence is judged on an empty socket only: records queued while a batch was computed are not lost
+            if not ready and now - self.last_valid_ns > limit and "sensor_lost" not in self.faulted:
+                self.faulted.add("sensor_lost")
+                self.fault("sensor_lost", f"no valid record from the sensor at {self.setup.rdt} for "
+                           f"{(now - self.last_valid_ns) / 1e6:.1f} ms (the limit: {limit / 1e6:.1f} ms)")
+            if "sensor_lost" in self.faulted and now - last_request > 1_000_000_000:
+                self.sock.send(rdt.request(command, 0))  # (a sensor restarted streams again when asked)
+                last_request = now
+            self._compute()
+            self._notes()
+            for parts in self.engine.poll():
+                self._ended(parts)
+        try:
+            self.sock.send(rdt.request(rdt.STOP, 0))
+        except OSError:
+            pass
+
+    def _silence_ns(self) -> int:
+        if self.setup.sensor_timeout_s is not None:
+            return int(self.setup.sensor_timeout_s * 1e9)
+        if self.period_ns is None:
+            return int(START_GRACE_S * 1e9)
+        return LOST_PERIODS * self.period_ns
+
+    def _notes(self) -> None:
+        while self._pending_notes:
+            kind, text = self._pending_notes.popleft()
+            if kind == "fault":
+                self.fault("controller_lost", text, stop=False)
+            else:
+                self.say_text(text)
+
+    def _joint_samples(self) -> None:
+        c = self.controller
+        if c is None:
+            return
+        self.counts.packages, self.counts.non_finite, self.counts.reconnects = c.packages, c.non_finite, c.reconnects
+        if self.recorder is not None and c.raw:
+            raw = [c.raw.popleft() for _ in range(len(c.raw))]
+            self.recorder.json(self.recorder.rtde, raw[0][0], {
+                "host_ns": [r[0] for r in raw], "timestamp": [r[1] if math.isfinite(r[1]) else None for r in raw],
+                "q": [[x if math.isfinite(x) else None for x in r[2]] for r in raw],
+                "qd": [[x if math.isfinite(x) else None for x in r[3]] for r in raw]})
+        else:
+            c.raw.clear()
+        while c.samples:
+            host_ns, stamp_ns, q, qd = c.samples.popleft()
+            self.controller_clock.see(stamp_ns, host_ns)
+            if self.t0_offset is None:
+                continue
+            t = stamp_ns + self.controller_clock.offset - self.sensor_clock.offset + self.t0_offset
+            self.joints.add(t, q, qd)
+
+    def _datagrams(self, batch: list[tuple[int, bytes]]) -> None:
+        """Decode, check and compute a batch of datagrams received together."""
+        self._joint_samples()
+        hosts, records = [], []
+        for host_ns, data in batch:
+            self.counts.datagrams += 1
+            try:
+                recs = rdt.decode(data)
+            except rdt.MalformedDatagram as error:
+                self.counts.malformed += 1
+                if host_ns - self.malformed_said_ns > 1_000_000_000:
+                    self.malformed_said_ns = host_ns
+                    self.fault("malformed", f"a malformed datagram from the sensor ({error}); "
+                               f"{self.counts.malformed} so far, the watch goes on", stop=False)
+                continue
+            hosts += [host_ns] * len(recs)
+            records.append(recs)
+        if not records:
+            return
+        recs = np.concatenate(records)
+        host = np.asarray(hosts, dtype=np.int64)
+        if self.recorder is not None:
+            self.recorder.json(self.recorder.rdt, int(host[0]), {
+                "host_ns": host.tolist(), "rdt_sequence": recs["rdt_sequence"].tolist(),
+                "ft_sequence": recs["ft_sequence"].tolist(), "status": recs["status"].tolist(),
+                "counts": recs["counts"].tolist()})
+        keep = np.zeros(recs.size, dtype=bool)
+        for k in range(recs.size):
+            if not self.sequence.accept(int(recs["rdt_sequence"][k])):
+                continue
+            status = int(recs["status"][k])
+            if status and status != rdt.MONITOR_WARNING:
+                self.counts.status_faults += 1
+                if status not in self.status_seen:
+                    self.status_seen.add(status)
+                    self.fault("status", f"the sensor reports status 0x{status:08x} ({rdt.status_text(status)}); "
+                               "its readings are not computed while it does")
+                continue
+            if status:
+                self.counts.status_warnings += 1
+                if status not in self.status_seen:
+                    self.status_seen.add(status)
+                    self.say_text(f"the sensor reports status 0x{status:08x} ({rdt.status_text(status)}); "
+                                  "its readings are good")
+            keep[k] = True
+        self.counts.records += recs.size
+        self.counts.lost, self.counts.repeated = self.sequence.lost, self.sequence.repeated
+        self.counts.reordered = self.sequence.reordered
+        if not keep.any():
+            return
+        recs, host = recs[keep], host[keep]
+        self.last_valid_ns = int(host[-1])
+        if "sensor_lost" in self.faulted:
+            self.faulted.discard("sensor_lost")
+            self.say_text(f"the sensor at {self.setup.rdt} streams again")
+        ft = recs["ft_sequence"].astype(np.int64)
+        total = np.empty(ft.size, dtype=np.int64)
+        for k in range(ft.size):  # unwrapped at 2³²
+            if self.ft_last is not None:
+                self.ft_total += (int(ft[k]) - self.ft_last) % (1 << 32)
+            self.ft_last = int(ft[k])
+            total[k] = self.ft_total
+        sensor_ns = np.round(total * (1e9 / rdt.FT_RATE_HZ)).astype(np.int64)
+        for k in (0, sensor_ns.size - 1):
+            self.sensor_clock.see(int(sensor_ns[k]), int(host[k]))
+        if self.t0_offset is None:
+            self.t0_offset = self.sensor_clock.offset
+        if self.period_ns is None:
+            self.gaps += np.diff(sensor_ns).tolist()
+            if len(self.gaps) >= 50:
+                self.period_ns = int(np.median(self.gaps))
+        t_ns = sensor_ns + self.t0_offset
+        wrench = self.calibration.to_si(recs["counts"]).T  # (6, N) in S
+        self.wait_t.append(t_ns)
+        self.wait_w.append(wrench)
+        self._compute()
+
+    def _compute(self, final: bool = False) -> None:
+        """Compute the wrench samples held whose joints are known: the controller's sample after them is in, or
+        the last is at most `EXTRAPOLATE_NS` before them (carried on with its velocity), or they have waited
+        past the controller's silence limit (then computed as far as the joints allow, or dropped)."""
+        self._joint_samples()
+        if not self.wait_t:
+            return
+        t_ns = np.concatenate(self.wait_t) if len(self.wait_t) > 1 else self.wait_t[0]
+        wrench = np.concatenate(self.wait_w, axis=1) if len(self.wait_w) > 1 else self.wait_w[0]
+        stale = self._stale_ns()
+        last = self.joints.t[-1] if self.joints.t else None
+        now = time.monotonic_ns() - self.sensor_clock.offset + (self.t0_offset or 0)  # on the engine's clock
+        known = (t_ns <= last + EXTRAPOLATE_NS) if last is not None else np.zeros(t_ns.size, dtype=bool)
+        overdue = (now - t_ns > stale) | final
+        ready = known | overdue
+        count = t_ns.size if ready.all() else int(np.argmin(ready))  # (in order: up to the first that waits)
+        if count == 0:
+            self.wait_t, self.wait_w = [t_ns], [wrench]
+            return
+        self.wait_t = [t_ns[count:]] if count < t_ns.size else []
+        self.wait_w = [wrench[:, count:]] if count < t_ns.size else []
+        t_ns, wrench = t_ns[:count], wrench[:, :count]
+        n = self.model.n_joints
+        q = np.empty((n, count))
+        dq = np.empty((n, count))
+        ok = np.zeros(count, dtype=bool)
+        for k in range(count):
+            got = self.joints.at(int(t_ns[k]), stale)
+            if got is not None:
+                q[:, k], dq[:, k] = got
+                ok[k] = True
+        if not ok.all():
+            self.counts.without_joints += int((~ok).sum())
+        if not ok.any():
+            return
+        t_ns, q, dq, wrench = t_ns[ok], q[:, ok], dq[:, ok], wrench[:, ok]
+        if self.recorder is not None:
+            self.recorder.samples(t_ns, q, dq, wrench)
+        self.counts.samples += t_ns.size
+        self.engine.push(t_ns.astype(np.float64) * 1e-9, q, dq, wrench, t_ns)
+
+    def _stale_ns(self) -> int:
+        """The controller's silence that leaves a wrench sample without joints: 20 of its periods."""
+        return int(LOST_PERIODS * 1e9 / self.setup.rtde_hz)
+
+    def finish(self):
+        """The watch is over: ``(detection, located, timeline)`` (the events located to the end), the
+        recording closed."""
+        try:
+            if self.controller is not None:
+                self.controller.close()
+            self._notes()
+            self._compute(final=True)
+            try:
+                result = self.engine.finish()
+            finally:
+                self.engine.close()
+            for parts in self._remaining():
+                self._ended(parts)
+            return result
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+            self.sock.close()
+            if self.alarm_sock is not None:
+                self.alarm_sock.close()
+
+    def _remaining(self):
+        located = self.engine.located if self.engine.worker is not None else self.engine.stream.located
+        new = located[self.ended:]
+        return [[loc] for loc in new]
+
+
+WATCH_OUTPUTS = ("events.json", "events.csv", "summary.json", "report.md", "report.html", "annotations.csv",
+                 "events.mcap")
+
+
+def rerun_command(record: Path, model_path: str, engine: LiveEngine) -> str:
+    """The `collide run` that computes a recorded watch's events again (the filter the watch used, the
+    stamps as recorded)."""
+    filt = engine.options.compensation.derivatives
+    return (f"collide run {record} -m {model_path} --causal --deriv-window {filt.window_s:g} "
+            f"--deriv-order {filt.order} --wrench-delay 0 -o {record.parent / 'rerun'}")
+
+
+def write_watch_report(out_dir: Path, watch: Watch, result, model_path: str, events_mcap: bool = True):
+    """The watch's report folder (as `collide run` writes one, from the watch's own events) in ``out_dir``,
+    beside its recording; returns the report document."""
+    from ..base.atomic import staged_folder
+    from ..report.folder import write_outputs
+    from ..run import model_fit
+    from ..stages.events import build_report
+
+    detection, located, timeline = result
+    engine = watch.engine
+    source = {"input": watch.name, "model": model_path, "kind": "watch"}
+    report = build_report(watch.model, timeline, detection, located, source, engine.options.detection,
+                          engine.options.locate, start_bias=engine.bias, derivatives=engine.tuning.as_dict())
+    warnings = list(engine.warnings)
+    fitted = model_fit(report, detection, watch.model, None)
+    if fitted is not None:
+        warnings.insert(0, fitted)
+    counts = watch.counts
+    if counts.lost or counts.malformed or counts.without_joints or counts.status_faults:
+        warnings.append(f"the watch lost {counts.lost} records, dropped {counts.malformed} malformed datagrams, "
+                        f"{counts.status_faults} records the sensor marked faulty and {counts.without_joints} "
+                        "samples without current joints: those samples were not computed")
+    if warnings:
+        report["summary"]["warnings"] = warnings
+    report["summary"]["watch"] = counts.as_dict()
+    if watch.recorder is not None:
+        report["summary"]["rerun"] = rerun_command(watch.recorder.path, model_path, engine)
+    with staged_folder(out_dir, WATCH_OUTPUTS) as staging:
+        write_outputs(staging, report, watch.model, timeline, None, mcap=events_mcap)
+    return report

@@ -1,0 +1,392 @@
+"""The live guard on loopback: `collide replay` against the protocols' standard clients (pynetft for RDT,
+ur-rtde's RTDEReceiveInterface for RTDE), `collide watch` against a replay (the same events as the offline
+causal run of its recording), and every fault. Each test is bounded in time and stops by itself; none
+times anything (latency and load are measured in `make bench`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ftcollide.live import rdt
+from ftcollide.live.replay import Address, Replay, load_replay
+from ftcollide.live.watch import Watch, WatchSetup
+from ftcollide.options import RunOptions
+from ftcollide.robot.load import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL_PATH = ROOT / "samples" / "models" / "aubo_i5.toml"
+DEMO = ROOT / "samples" / "logs" / "demo.parquet"
+COLLIDE = [sys.executable, "-m", "ftcollide.cli"]
+LOOP = "127.0.0.1"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(MODEL_PATH)
+
+
+@pytest.fixture(scope="module")
+def demo(model):
+    return load_replay(DEMO, model)
+
+
+def _free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind((LOOP, 0))
+        return s.getsockname()[1]
+
+
+class ReplayProcess:
+    """`collide replay` in a process of its own (as in a cell: the watch shares no interpreter with it), on
+    free loopback ports read from its first line."""
+
+    def __init__(self, log: Path, duration: float) -> None:
+        import re
+
+        self.proc = subprocess.Popen([*COLLIDE, "replay", str(log), "-m", str(MODEL_PATH), "--rdt", "0", "--rtde",
+                                      "0", "--duration", str(duration), "--wait", "30"], stderr=subprocess.PIPE,
+                                     text=True)
+        line = self.proc.stderr.readline()
+        found = re.search(r"RDT on ([\d.]+):(\d+), its page (\S+), RTDE on ([\d.]+):(\d+)", line)
+        assert found, line
+        self.rdt_at = Address(found.group(1), int(found.group(2)))
+        self.config_url = found.group(3)
+        self.rtde_at = Address(found.group(4), int(found.group(5)))
+
+    def stop(self) -> str:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        return self.proc.communicate(timeout=30)[1]
+
+
+def _replay(log, model, **kw) -> Replay:
+    server = Replay(log, model, Address(LOOP, 0), Address(LOOP, 0), Address(LOOP, 0), **kw)
+    server.start()
+    return server
+
+
+# --- the codecs ------------------------------------------------------------------------------------------
+
+def test_rdt_records_round_trip_and_sequence_counts_losses():
+    counts = np.arange(18).reshape(3, 6) - 9
+    data = rdt.encode(np.array([7, 8, 9]), np.array([100, 107, 114]), np.array([0, 0, rdt.MONITOR_WARNING]), counts)
+    recs = rdt.decode(data)
+    assert recs["rdt_sequence"].tolist() == [7, 8, 9] and recs["counts"].tolist() == counts.tolist()
+    with pytest.raises(rdt.MalformedDatagram):
+        rdt.decode(data[:-1])
+    seq = rdt.Sequence()
+    accepted = [seq.accept(s) for s in (1, 2, 2, 6, 5, 7, (1 << 32) - 1)]
+    assert accepted == [True, True, False, True, False, True, False]
+    # 3, 4, 5 missing, then 5 came late (counted back); 2^32-1 is behind 7 (late too, and counted back)
+    assert (seq.repeated, seq.reordered, seq.lost) == (1, 2, 1)
+    wrapped = rdt.Sequence()
+    assert [wrapped.accept(s) for s in ((1 << 32) - 1, 0, 1)] == [True, True, True] and wrapped.lost == 0
+
+
+def test_calibration_page_round_trips_with_units():
+    cal = rdt.Calibration(1_000_000, 1_000, force_unit="lbf", torque_unit="N-mm")
+    back = rdt.parse_netft_xml(rdt.netft_xml(cal).decode(), "page")
+    assert back.counts_per_force == cal.counts_per_force and back.torque_unit == "N-mm"
+    wrench = np.array([[4.4482216152605, 0, 0, 0.001, 0, 0]])
+    assert np.allclose(back.to_si(cal.to_counts(wrench)), wrench, atol=1e-6)
+
+
+# --- the replay against the standard clients ----------------------------------------------------------
+
+def test_replay_serves_rdt_to_pynetft(model, demo):
+    pynetft = pytest.importorskip("pynetft")
+    server = _replay(demo, model, duration_s=3.0)
+    try:
+        client = pynetft.Client(pynetft.Config(sensor_host=LOOP, rdt_port=server.rdt_at.port,
+                                               http_port=server.http_at.port))
+        client.start()
+        try:
+            assert client.wait_for_first_sample(5.0)
+            got = []
+            for sample in client.samples(timeout=5.0):
+                got.append(sample)
+                if len(got) >= 200:
+                    break
+        finally:
+            client.stop()
+    finally:
+        server.stop()
+    assert len(got) == 200
+    seq = np.array([s.rdt_sequence for s in got])
+    assert np.all(np.diff(seq) >= 1)
+    # each record is the log's sample at its ft_sequence (the replay counts 7 per 1 kHz sample)
+    for s in got[::20]:
+        k = (int(s.ft_sequence) - server.stats.ft_first) // 7
+        assert np.allclose(np.asarray(s.wrench, dtype=float), demo.wrench[k], atol=2e-6)
+
+
+RTDE_PROBE = """
+import sys, time, json
+import rtde_receive
+r = rtde_receive.RTDEReceiveInterface("127.0.0.1", 500.0, ["timestamp", "actual_q", "actual_qd"])
+got = []
+t_end = time.monotonic() + 3.0
+while time.monotonic() < t_end and len(got) < 100:
+    r.waitPeriod(r.initPeriod())
+    got.append([r.getTimestamp(), r.getActualQ(), r.getActualQd()])
+r.disconnect()
+print(json.dumps(got))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("rtde-port-30004")  # ur-rtde has no port parameter: these tests take 30004 in turn
+def test_replay_serves_rtde_to_ur_rtde(tmp_path, demo):
+    pytest.importorskip("rtde_receive")
+    # ur-rtde's client holds the interpreter while it waits: the replay runs in a process of its own
+    server = subprocess.Popen([*COLLIDE, "replay", str(DEMO), "-m", str(MODEL_PATH), "--rdt", "0", "--rtde",
+                               "30004", "--duration", "6", "--wait", "20"], stderr=subprocess.PIPE, text=True)
+    try:
+        line = server.stderr.readline()
+        assert "RTDE on 127.0.0.1:30004" in line, line
+        probe = subprocess.run([sys.executable, "-c", RTDE_PROBE], capture_output=True, text=True, timeout=30)
+        assert probe.returncode == 0, probe.stderr
+        got = json.loads(probe.stdout)
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.communicate(timeout=20)
+    stamps = np.array([g[0] for g in got])
+    assert np.unique(stamps).size >= 50 and np.all(np.diff(stamps) >= 0)  # (a period may read the last again)
+    # the joints are the log's at the controller's time: the replay's timestamp starts at 1000 s plus log time
+    for stamp, q, _qd in got[::10]:
+        i = int(round((stamp - 1000.0) * 1000))
+        assert np.allclose(q, demo.q[:, i], atol=1e-9)
+
+
+# --- the watch against a replay -------------------------------------------------------------------------
+
+def _watch(model, server, duration, record, worker=False, **setup):
+    docs: list[dict] = []
+    notes: list[str] = []
+    rtde_at = setup.pop("rtde", server.rtde_at if server is not None else None)
+    rdt_at = setup.pop("rdt_at", server.rdt_at if server is not None else None)
+    config = setup.pop("rdt_config", server.config_url if server is not None else None)
+    w = Watch(model, RunOptions(residual=False), WatchSetup(rdt=rdt_at, rtde=rtde_at, rdt_config=config,
+                                                            duration_s=duration, **setup),
+              record, emit=docs.append, say=notes.append, worker=worker)
+    w.run()
+    result = w.finish()
+    return w, result, docs, notes
+
+
+@pytest.mark.slow
+def test_watch_alarms_as_the_offline_run_of_its_recording(tmp_path, model, demo):
+    from ftcollide.run import locate_input
+    from ftcollide.stages.compensate.options import CompensationOptions
+    from ftcollide.stages.options import DerivativeOptions
+
+    server = ReplayProcess(DEMO, 10.5)
+    try:
+        w, (detection, located, timeline), docs, notes = _watch(model, server, 11.0, tmp_path / "watch.mcap",
+                                                                worker=True)
+    finally:
+        server.stop()
+    alarms = [d for d in docs if d["kind"] == "alarm"]
+    ends = [d for d in docs if d["kind"] == "end"]
+    assert w.counts.lost == 0 and w.counts.malformed == 0 and w.counts.samples > 9000
+    assert len(alarms) == len(located) == len(ends) == 4  # the demo's four pushes
+    for a in alarms:  # the datagram's fields (CONVENTIONS, "Live streams")
+        assert {"kind", "event", "t", "t_ns", "host_ns", "link", "force", "point"} <= set(a)
+        assert a["link"] is not None and len(a["point"]) == 3 and a["force"] > 10
+    assert [e["event"] for e in ends] == [f"e{k}" for k in range(1, 5)]
+    # the recording computes the same events again, as `collide run --causal` would
+    filt = w.engine.options.compensation.derivatives
+    options = RunOptions(compensation=CompensationOptions(derivatives=DerivativeOptions(filt.window_s, filt.order,
+                                                                                          causal=True)))
+    report, _, _, again = locate_input(tmp_path / "watch.mcap", model, options)
+    assert len(again) == len(located)
+    for live, rerun in zip(located, again, strict=True):
+        assert live.link == rerun.link
+        assert np.linalg.norm(live.point - rerun.point) < 1e-4
+        assert live.event.t_alarm == pytest.approx(rerun.event.t_alarm, abs=1e-9)
+
+
+def test_watch_outputs_alarm_datagram_register_and_command(tmp_path, model, demo):
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind((LOOP, 0))
+    listener.settimeout(0.5)
+    marks = tmp_path / "alarms.txt"
+    server = _replay(demo, model, duration_s=3.5)
+    try:
+        w, _, docs, _ = _watch(model, server, 4.0, None, alarm_udp=Address(LOOP, listener.getsockname()[1]),
+                               register=64, on_alarm=f"sh -c 'echo \"$COLLIDE_ALARM\" >> {marks}'")
+    finally:
+        server.stop()
+    datagrams = []
+    try:
+        while True:
+            datagrams.append(json.loads(listener.recv(65536)))
+    except TimeoutError:
+        pass
+    listener.close()
+    alarms = [d for d in docs if d["kind"] == "alarm"]
+    assert alarms, "the demo's first push is 1 s in"
+    assert [d for d in datagrams if d["kind"] == "alarm"] == alarms
+    assert ("input_bit_register_64", True) in [(name, value) for _, name, value in server.stats.registers]
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and (not marks.exists() or not marks.read_text().strip()):
+        time.sleep(0.05)
+    assert json.loads(marks.read_text().splitlines()[0])["kind"] in ("alarm", "fault")
+
+
+# --- faults -----------------------------------------------------------------------------------------------
+
+class FakeSensor:
+    """An RDT sensor that answers a start request with the datagrams given (then falls silent)."""
+
+    def __init__(self, datagrams: list[bytes], period_s: float = 0.001) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((LOOP, 0))
+        self.sock.settimeout(5.0)
+        self.at = Address(LOOP, self.sock.getsockname()[1])
+        self.datagrams, self.period_s = datagrams, period_s
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        try:
+            data, peer = self.sock.recvfrom(64)
+        except OSError:
+            return
+        if rdt.parse_request(data) is None:
+            return
+        start = time.monotonic()
+        for k, d in enumerate(self.datagrams):  # on the sensor's own clock: datagram k at k periods
+            wait = start + k * self.period_s - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            try:
+                self.sock.sendto(d, peer)
+            except OSError:
+                return  # (closed: the test is over)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _records(model, demo, start: int, count: int, status=0, seq0: int | None = None) -> list[bytes]:
+    counts = rdt.Calibration(1_000_000, 1_000_000).to_counts(demo.wrench[start:start + count])
+    seq = np.arange(count) + (start + 1 if seq0 is None else seq0)
+    return [rdt.encode(seq[k:k + 1], np.array([7 * (start + k)]), np.array([status]), counts[k:k + 1])
+            for k in range(count)]
+
+
+def test_sensor_faults_are_counted_said_and_never_stop_the_watch(tmp_path, model, demo):
+    good = _records(model, demo, 0, 1500)
+    bad = [b"\x00" * 35, b""]  # not a whole record
+    repeated = [good[99]]
+    reordered = [good[95]]
+    faulty = _records(model, demo, 1500, 5, status=0x20000000)
+    warned = _records(model, demo, 1505, 5, status=rdt.MONITOR_WARNING)
+    # good records, a malformed pair, a repeat, a late one, 3 skipped, faulty and warned ones, then silence
+    datagrams = good[:100] + bad + repeated + reordered + good[103:1500] + faulty + warned
+    sensor = FakeSensor(datagrams)
+    server = _replay(demo, model, duration_s=3.0)
+    try:
+        w, _, docs, notes = _watch(model, None, 2.5, None, rdt_at=sensor.at, rtde=server.rtde_at,
+                                   counts=(1_000_000.0, 1_000_000.0))
+    finally:
+        server.stop()
+        sensor.close()
+    c = w.counts
+    assert (c.malformed, c.repeated, c.reordered, c.lost) == (2, 1, 1, 3)  # 100 again, 96 late, 101-103 missing
+    assert c.status_faults == 5 and c.status_warnings == 5
+    causes = [d["cause"] for d in docs if d["kind"] == "fault"]
+    assert "malformed" in causes and "status" in causes
+    assert causes[-1] == "sensor_lost"  # the silence after the last record: a guard never holds the last wrench
+    assert any("monitor condition" in n for n in notes)
+    assert c.samples > 0
+
+
+def test_controller_reconnects_with_back_off(tmp_path, model, demo):
+    port = _free_port()
+    sensor = FakeSensor(_records(model, demo, 0, 3000))
+    late: dict = {}
+
+    def start_controller_later() -> None:
+        time.sleep(0.4)  # the watch tries at 0 and 0.25 s, then at 0.75 s
+        late["server"] = Replay(demo, model, Address(LOOP, 0), Address(LOOP, port), Address(LOOP, 0))
+        late["server"].start()
+
+    threading.Thread(target=start_controller_later, daemon=True).start()
+    try:
+        w, _, docs, notes = _watch(model, None, 2.6, None, rdt_at=sensor.at, rtde=Address(LOOP, port),
+                                   counts=(1_000_000.0, 1_000_000.0))
+    finally:
+        sensor.close()
+        if "server" in late:
+            late["server"].stop()
+    lost = [d for d in docs if d.get("cause") == "controller_lost"]
+    assert len(lost) == 1 and "could not be reached" in lost[0]["message"] and lost[0]["stop"] is False
+    assert any("connected again" in n for n in notes)
+    assert w.counts.packages > 0
+
+
+@pytest.mark.slow
+def test_sigterm_closes_the_recording_and_writes_the_events(tmp_path, model, demo):
+    from mcap.reader import make_reader
+
+    server = _replay(demo, model)
+    out = tmp_path / "watch"
+    try:
+        watch = subprocess.Popen([*COLLIDE, "watch", "-m", str(MODEL_PATH), "--rdt", str(server.rdt_at), "--rtde",
+                                  str(server.rtde_at), "--rdt-config", server.config_url, "-o", str(out)],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and server.stats.records < 4000:
+            time.sleep(0.1)
+        watch.send_signal(signal.SIGTERM)
+        stdout, stderr = watch.communicate(timeout=60)
+    finally:
+        server.stop()
+    assert watch.returncode == 0, stderr
+    assert any(json.loads(line)["kind"] == "alarm" for line in stdout.splitlines())
+    with open(out / "watch.mcap", "rb") as fh:
+        topics = {ch.topic for _, ch, _ in make_reader(fh).iter_messages()}
+    assert {"/joint_states", "/wrench", "/collide/rdt", "/collide/rtde", "/collide/alarms"} <= topics
+    events = json.loads((out / "events.json").read_text())
+    assert events["source"]["kind"] == "watch" and events["summary"]["detected"] >= 1
+    assert "collide run" in events["summary"]["rerun"]
+    assert not [p for p in out.iterdir() if p.name.endswith(".part")]
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("rtde-port-30004")
+def test_help_examples_run_as_written(tmp_path):
+    """`collide replay --help`'s example and `collide watch --help`'s, each as printed, on loopback."""
+    import re
+
+    def example(command: str) -> list[str]:
+        text = subprocess.run([*COLLIDE, command, "--help"], capture_output=True, text=True,
+                              env=dict(os.environ, COLUMNS="400")).stdout
+        joined = re.sub(r"\\\s*\n\s*", " ", text.split("Example")[1])
+        return re.search(rf"collide {command} .*", joined).group(0).split()
+
+    replay_args, watch_args = example("replay"), example("watch")
+    replay = subprocess.Popen([*COLLIDE, *replay_args[1:]], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "serving" in replay.stderr.readline()
+        watch = subprocess.run([*COLLIDE, *watch_args[1:-1], str(tmp_path / "watch-out")], cwd=ROOT,
+                               capture_output=True, text=True, timeout=90)
+    finally:
+        replay.communicate(timeout=30)
+    assert watch.returncode == 0, watch.stderr
+    assert replay.returncode == 0
+    assert (tmp_path / "watch-out" / "events.json").exists()
+    assert sum(json.loads(line)["kind"] == "alarm" for line in watch.stdout.splitlines()) == 4
