@@ -107,6 +107,8 @@ class LocateWorker:
 
     def poll(self, timeout_s: float = 0.0) -> list[list[Located]]:
         """The results that came back (waiting up to ``timeout_s`` for the first)."""
+        if self.received >= self.sent:
+            return []  # (nothing out: no look at the queue, which costs a lock and a poll of its pipe)
         out = []
         try:
             out.append(self.results.get(timeout=timeout_s) if timeout_s > 0 else self.results.get_nowait())

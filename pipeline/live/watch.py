@@ -30,6 +30,7 @@ import select
 import shlex
 import socket
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -442,6 +443,9 @@ class Watch:
     def run(self) -> None:
         """Listen until the duration, a stop, or the sensor's end."""
         self._pending_notes = collections.deque()
+        # the controller's reader is a thread: hand it the interpreter every 0.2 ms, not 5 ms, or it falls behind
+        # a 500 Hz stream while the samples are computed (and each wrench sample waits for its joints)
+        sys.setswitchinterval(0.0002)
         if self.controller is not None:
             self.controller.start()
         self.started_ns = time.monotonic_ns()
