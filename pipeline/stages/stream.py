@@ -103,49 +103,80 @@ class Timeline:
         return 0.0 if self.t0 is None or self.t_last is None else self.t_last - self.t0
 
 
+TAIL_JOIN = 64  # small pieces (a live stream's samples) are joined in runs of this many
+
+
+def _join(parts: list) -> tuple:
+    return tuple(None if any(x[k] is None for x in parts) else np.concatenate([x[k] for x in parts], axis=-1)
+                 for k in range(len(parts[0])))
+
+
 @dataclass
 class _Buffer:
-    """Samples from global index ``start`` on: pieces of (t, q, w, baseline, dq, ddq), joined when needed."""
+    """Samples from global index ``start`` on: pieces of (t, q, w, baseline, dq, ddq), joined when needed.
+
+    Pieces of a few samples (a live stream pushes them one datagram at a time) gather in ``tail`` and are
+    joined in runs of `TAIL_JOIN`, so that no look at the buffer walks thousands of them."""
 
     start: int = 0
     pieces: list = field(default_factory=list)
+    held: int = 0  # the samples in pieces and tail
+    tail: list = field(default_factory=list)
 
     def append(self, *arrays) -> None:
-        self.pieces.append(arrays)
+        n = arrays[0].size
+        self.held += n
+        if n >= TAIL_JOIN:
+            self._join_tail()
+            self.pieces.append(arrays)
+            return
+        self.tail.append(arrays)
+        if len(self.tail) >= TAIL_JOIN:
+            self._join_tail()
+
+    def _join_tail(self) -> None:
+        if self.tail:
+            self.pieces.append(self.tail[0] if len(self.tail) == 1 else _join(self.tail))
+            self.tail = []
 
     def drop_before(self, index: int) -> None:
+        if not self.pieces:
+            self._join_tail()
         while self.pieces and self.start + self.pieces[0][0].size <= index:
-            self.start += self.pieces[0][0].size
+            n = self.pieces[0][0].size
+            self.start += n
+            self.held -= n
             self.pieces.pop(0)
+            if not self.pieces:
+                self._join_tail()
 
     @property
     def stop(self) -> int:
         """The global index after the last sample held."""
-        return self.start + sum(p[0].size for p in self.pieces)
+        return self.start + self.held
 
     def window(self, lo: int, hi: int):
         """The samples ``lo … hi − 1`` (global indices, within what is held), joined from the pieces they
-        lie in only: the rest of the buffer is not copied."""
-        parts, at = [], self.start
-        for p in self.pieces:
+        lie in only (looked for from the end, where a stream's windows are): the rest is not copied."""
+        self._join_tail()
+        parts, at = [], self.stop
+        for p in reversed(self.pieces):
             n = p[0].size
+            at -= n
+            if at + n <= lo:
+                break
             a, b = max(lo - at, 0), min(hi - at, n)
             if a < b:
                 parts.append(tuple(_cut(x, a, b) for x in p))
-            at += n
+        parts.reverse()
         if len(parts) == 1:
             return parts[0]
-        return tuple(None if any(x[k] is None for x in parts) else np.concatenate([x[k] for x in parts], axis=-1)
-                     for k in range(len(parts[0])))
+        return _join(parts)
 
     def arrays(self):
+        self._join_tail()
         if len(self.pieces) > 1:
-            joined = []
-            for k, first in enumerate(self.pieces[0]):
-                parts = [p[k] for p in self.pieces]
-                joined.append(None if first is None or any(x is None for x in parts)
-                              else np.concatenate(parts, axis=-1))
-            self.pieces = [tuple(joined)]
+            self.pieces = [_join(self.pieces)]
         return self.pieces[0]
 
 
