@@ -390,3 +390,31 @@ def test_help_examples_run_as_written(tmp_path):
     assert replay.returncode == 0
     assert (tmp_path / "watch-out" / "events.json").exists()
     assert sum(json.loads(line)["kind"] == "alarm" for line in watch.stdout.splitlines()) == 4
+
+
+def test_first_crossing_picks_what_choose_contact_picks(model):
+    """The alarm's first point (one line, plain arithmetic) is the full search's, on random lines near the arm."""
+    from ftcollide.robot.kinematics import forward_kinematics
+    from ftcollide.stages.locate import body_frame_wrench, check_surfaces, choose_contact, first_crossing
+
+    rng = np.random.default_rng(7)
+    bodies = check_surfaces(model)
+    hits = misses = 0
+    for _ in range(150):
+        q = rng.uniform(-1.5, 1.5, (1, model.n_joints))
+        R, o = forward_kinematics(model, q)
+        p = o[0, rng.integers(1, model.n_joints + 1)] + rng.normal(0, 0.05, 3)
+        f = rng.normal(size=3)
+        w = np.r_[30 * f / np.linalg.norm(f), np.cross(p, 30 * f / np.linalg.norm(f))][None]
+        for contact in ("push", "pull"):
+            wb = {b: np.concatenate(body_frame_wrench(R[:, b], o[:, b], w[:, :3], w[:, 3:]), axis=1) for b in bodies}
+            full = choose_contact(model, wb, (R[0], o[0]), contact, 0.0)
+            quick = first_crossing(model, R[0], o[0], w[0, :3], w[0, 3:], contact)
+            if full.body[0] < 0:
+                assert quick is None
+                misses += 1
+            else:
+                assert quick is not None and quick[0] == full.body[0]
+                assert np.allclose(quick[1], full.point[0], atol=1e-9)
+                hits += 1
+    assert hits > 50 and misses > 20  # both kinds of line were drawn

@@ -27,7 +27,7 @@ from ..robot.model import RobotModel
 from ..stages.compensate.bias import _bias_over
 from ..stages.compensate.options import predict
 from ..stages.derivatives import GAP_FACTOR, savgol_derivatives
-from ..stages.locate import Located, body_frame_wrench, choose_contact
+from ..stages.locate import Located, body_frame_wrench, choose_contact, first_crossing
 from ..stages.options import DerivativeOptions
 from ..stages.stream import EventStream, LocateJob, Locator
 from ..stages.tuning import DEFAULT, Tuning, fixed_tuning
@@ -172,6 +172,7 @@ class LiveEngine:
         self.alarmed: set[int] = set()
         self.alarms = 0
         self.samples = 0
+        self.meshes = any(b.collision_meshes for b in model.bodies)  # (the first point then takes the meshes too)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -188,6 +189,7 @@ class LiveEngine:
                            for b in bodies}
             choose_contact(self.model, wrench_body, (R[0], o[0]), self.options.locate.contact,
                            self.options.locate.miss_tolerance_m)
+            first_crossing(self.model, R[0], o[0], w[0, :3], w[0, 3:], self.options.locate.contact)
 
     def push(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray | None, reading: np.ndarray,
              t_ns: np.ndarray) -> None:
@@ -284,17 +286,22 @@ class LiveEngine:
         w = window[2].mean(axis=1)
         options = self.options.locate
         w_B = from_sensor_frame(self.model, w[None])
+        if np.linalg.norm(w_B[0, :3]) < options.min_force_n:
+            return None, None
         R, o = forward_kinematics(self.model, window[1][:, -1][None])
-        bodies = self.stream.locator.bodies
-        if np.linalg.norm(w_B[0, :3]) < options.min_force_n or not bodies:
+        if self.meshes:
+            bodies = self.stream.locator.bodies
+            wrench_body = {b: np.concatenate(body_frame_wrench(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:]), axis=1)
+                           for b in bodies}
+            choice = choose_contact(self.model, wrench_body, (R[0], o[0]), options.contact, options.miss_tolerance_m)
+            b = int(choice.body[0])
+            if b < 0:
+                return None, None
+            return self.model.bodies[b].name, [round(float(x), 6) for x in choice.point[0]]
+        found = first_crossing(self.model, R[0], o[0], w_B[0, :3], w_B[0, 3:], options.contact)
+        if found is None:
             return None, None
-        wrench_body = {b: np.concatenate(body_frame_wrench(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:]), axis=1)
-                       for b in bodies}
-        choice = choose_contact(self.model, wrench_body, (R[0], o[0]), options.contact, options.miss_tolerance_m)
-        b = int(choice.body[0])
-        if b < 0:
-            return None, None
-        return self.model.bodies[b].name, [round(float(x), 6) for x in choice.point[0]]
+        return self.model.bodies[found[0]].name, [round(float(x), 6) for x in found[1]]
 
     def poll(self) -> list[list[Located]]:
         """Events located since the last poll (each detected event's contacts), in order."""

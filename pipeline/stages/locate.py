@@ -33,6 +33,7 @@ Per event:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -340,3 +341,88 @@ def _uncertainty(model, located: Located, wrench_body, T_peak, detection: Detect
         probs["none"] = float(np.mean(~ok))
     located.link_probability = dict(sorted(probs.items(), key=lambda kv: -kv[1]))
 
+
+
+def _span(kind: str, p, e, radius: float, length: float, size) -> tuple[float, float] | None:
+    """Where one line ``p + h e`` (e unit) is inside a primitive, in its own frame: ``(h_in, h_out)`` or None;
+    the same solids as `ftcollide.stages.geometry.intersect`, for one line in plain arithmetic."""
+    if kind == "sphere":
+        return _sphere_span(p, e, radius, 0.0)
+    if kind == "box":
+        lo, hi = -math.inf, math.inf
+        for k in range(3):
+            h = 0.5 * size[k]
+            if abs(e[k]) < 1e-12:
+                if abs(p[k]) > h:
+                    return None
+                continue
+            a, b = (-h - p[k]) / e[k], (h - p[k]) / e[k]
+            lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+        return (lo, hi) if hi >= lo else None
+    half = 0.5 * length
+    side = _cylinder_span(p, e, radius, half)
+    if kind == "cylinder":
+        return side
+    if kind == "capsule":
+        spans = [s for s in (side, _sphere_span(p, e, radius, -half), _sphere_span(p, e, radius, half)) if s]
+        return (min(s[0] for s in spans), max(s[1] for s in spans)) if spans else None
+    raise ValueError(f"unknown surface kind {kind!r}")
+
+
+def _sphere_span(p, e, radius: float, z: float):
+    x, y, w = p[0], p[1], p[2] - z
+    b = x * e[0] + y * e[1] + w * e[2]
+    disc = b * b - (x * x + y * y + w * w - radius * radius)
+    if disc < 0:
+        return None
+    root = math.sqrt(disc)
+    return -b - root, -b + root
+
+
+def _cylinder_span(p, e, radius: float, half: float):
+    a = e[0] * e[0] + e[1] * e[1]
+    c = p[0] * p[0] + p[1] * p[1] - radius * radius
+    if a < 1e-12:
+        if c > 0:
+            return None
+        h1, h2 = -math.inf, math.inf
+    else:
+        b = 2.0 * (p[0] * e[0] + p[1] * e[1])
+        delta = b * b - 4.0 * a * c
+        if delta < 0:
+            return None
+        root = math.sqrt(delta)
+        h1, h2 = (-b - root) / (2.0 * a), (-b + root) / (2.0 * a)
+    if abs(e[2]) < 1e-12:
+        if abs(p[2]) > half:
+            return None
+        z_lo, z_hi = -math.inf, math.inf
+    else:
+        za, zb = (-half - p[2]) / e[2], (half - p[2]) / e[2]
+        z_lo, z_hi = min(za, zb), max(za, zb)
+    lo, hi = max(h1, z_lo), min(h2, z_hi)
+    return (lo, hi) if hi >= lo and math.isfinite(lo) else None
+
+
+def first_crossing(model: RobotModel, R: np.ndarray, o: np.ndarray, force: np.ndarray, moment: np.ndarray,
+                   contact: str = "push") -> tuple[int, np.ndarray] | None:
+    """The contact of one wrench (in B, about B's origin) on the robot's primitives, the bodies at poses ``R``
+    (nb, 3, 3), ``o`` (nb, 3): ``(body, point in B)`` where its line of action first enters a surface along
+    the force (push) or last leaves one (pull), or None when it crosses none. What `choose_contact` picks for
+    a line that crosses a primitive, at a fraction of its cost for one line (a watch's alarm); models with
+    meshes take `choose_contact` itself."""
+    line = line_of_action(force[None], moment[None])
+    r0, e = line.point[0], line.direction[0]
+    best, found = math.inf, None
+    sign = 1.0 if contact == "push" else -1.0
+    for b, body in enumerate(model.bodies):
+        for s in body.surfaces:
+            Rs = R[b] @ s.pose[:3, :3]
+            ts = R[b] @ s.pose[:3, 3] + o[b]
+            span = _span(s.kind, ((r0 - ts) @ Rs).tolist(), (e @ Rs).tolist(), s.radius, s.length, s.size)
+            if span is None:
+                continue
+            h = span[0] if contact == "push" else span[1]
+            if sign * h < best:
+                best, found = sign * h, (b, r0 + h * e)
+    return found
