@@ -25,7 +25,9 @@ from __future__ import annotations
 import collections
 import json
 import math
+import multiprocessing
 import os
+import queue
 import select
 import shlex
 import socket
@@ -51,6 +53,7 @@ START_GRACE_S = 1.0  # how long the first record may take to come
 BACKOFF_S = (0.25, 5.0)  # the controller's reconnection: first wait, doubling up to
 CLOCK_WINDOW_NS = 2_000_000_000  # the receive delay's minimum is taken over two to three such windows
 OUTPUTS = ("timestamp", "actual_q", "actual_qd")
+BATCH_NS = 1_000_000  # a sensor faster than 2 kHz is computed in batches of this span (its overhead shared)
 EXTRAPOLATE_NS = 3_000_000  # how far past the last controller sample the joints are carried on (else waited for)
 JOINT_RING = 4096  # the controller samples kept for the joints' interpolation (seconds of them)
 
@@ -172,6 +175,10 @@ class Controller:
         self.packages = self.non_finite = self.reconnects = 0
         self.version: tuple | None = None
         self.thread = threading.Thread(target=self._run, daemon=True, name="collide-rtde")
+        # a byte on this pair for each sample: the watch's loop sleeps on it and on the sensor's socket at once
+        self.wake, self._wake = socket.socketpair()
+        self.wake.setblocking(False)
+        self._wake.setblocking(False)
 
     @property
     def register_name(self) -> str | None:
@@ -250,6 +257,10 @@ class Controller:
                 self.non_finite += 1
                 continue
             self.samples.append((host_ns, int(round(stamp * 1e9)), qa, qda))
+            try:
+                self._wake.send(b"\0")
+            except (BlockingIOError, OSError):
+                pass  # (the loop has bytes to read already)
 
     def close(self) -> None:
         self.stop.set()
@@ -262,10 +273,10 @@ class Controller:
         self.thread.join(3.0)
 
 
-class Recorder:
-    """The watch as received, to MCAP (see the module docstring); closed as a valid file whatever ends it."""
+class McapRecording:
+    """The recording's file (see the module docstring), written where `Recorder` runs it."""
 
-    def __init__(self, path: Path, model: RobotModel) -> None:
+    def __init__(self, path: Path, joint_names: list[str]) -> None:
         from mcap.writer import CompressionType, Writer
 
         from ..io.cdr import JOINT_STATE_DEF, WRENCH_STAMPED_DEF, StampedEncoder
@@ -277,34 +288,103 @@ class Recorder:
         self.writer.start(profile="ros2", library="collide watch")
         sj = self.writer.register_schema("sensor_msgs/msg/JointState", "ros2msg", JOINT_STATE_DEF.encode())
         sw = self.writer.register_schema("geometry_msgs/msg/WrenchStamped", "ros2msg", WRENCH_STAMPED_DEF.encode())
-        self.joints = self.writer.register_channel("/joint_states", "cdr", sj)
-        self.wrench = self.writer.register_channel("/wrench", "cdr", sw)
-        self.rdt = self.writer.register_channel("/collide/rdt", "json", 0)
-        self.rtde = self.writer.register_channel("/collide/rtde", "json", 0)
-        self.alarms = self.writer.register_channel("/collide/alarms", "json", 0)
-        self.encode = StampedEncoder(list(model.joint_names))
-        self.closed = False
+        self.channels = {"joints": self.writer.register_channel("/joint_states", "cdr", sj),
+                         "wrench": self.writer.register_channel("/wrench", "cdr", sw),
+                         "rdt": self.writer.register_channel("/collide/rdt", "json", 0),
+                         "rtde": self.writer.register_channel("/collide/rtde", "json", 0),
+                         "alarms": self.writer.register_channel("/collide/alarms", "json", 0)}
+        self.encode = StampedEncoder(joint_names)
 
     def samples(self, t_ns: np.ndarray, q: np.ndarray, dq: np.ndarray, wrench: np.ndarray) -> None:
         add, enc = self.writer.add_message, self.encode
+        cj, cw = self.channels["joints"], self.channels["wrench"]
         for k in range(t_ns.size):
             ns = int(t_ns[k])
-            add(self.joints, log_time=ns, publish_time=ns, data=enc.joint_state(ns, q[:, k], dq[:, k]))
-            add(self.wrench, log_time=ns, publish_time=ns, data=enc.wrench(ns, wrench[:, k]))
+            add(cj, log_time=ns, publish_time=ns, data=enc.joint_state(ns, q[:, k], dq[:, k]))
+            add(cw, log_time=ns, publish_time=ns, data=enc.wrench(ns, wrench[:, k]))
 
-    def json(self, channel: int, host_ns: int, doc: dict) -> None:
-        self.writer.add_message(channel, log_time=host_ns, publish_time=host_ns,
+    def json(self, channel: str, host_ns: int, doc: dict) -> None:
+        self.writer.add_message(self.channels[channel], log_time=host_ns, publish_time=host_ns,
                                 data=json.dumps(doc, separators=(",", ":")).encode())
 
+    def rdt(self, host: np.ndarray, recs: np.ndarray) -> None:
+        self.json("rdt", int(host[0]), {
+            "host_ns": host.tolist(), "rdt_sequence": recs["rdt_sequence"].tolist(),
+            "ft_sequence": recs["ft_sequence"].tolist(), "status": recs["status"].tolist(),
+            "counts": recs["counts"].tolist()})
+
+    def rtde(self, raw: list) -> None:
+        def finite(x):
+            return x if math.isfinite(x) else None
+
+        self.json("rtde", raw[0][0], {"host_ns": [r[0] for r in raw], "timestamp": [finite(r[1]) for r in raw],
+                                      "q": [[finite(x) for x in r[2]] for r in raw],
+                                      "qd": [[finite(x) for x in r[3]] for r in raw]})
+
+    def many(self, jobs: list[tuple]) -> None:
+        for job in jobs:
+            getattr(self, job[0])(*job[1:])
+
     def close(self) -> None:
-        if self.closed:
-            return
-        self.closed = True
         try:
             self.writer.finish()
         finally:
             self.file.close()
             os.replace(self.partial, self.path)
+
+
+def _record_loop(path: str, joint_names: list[str], jobs, parent: int) -> None:
+    recording = McapRecording(Path(path), joint_names)
+    try:
+        while True:
+            try:
+                job = jobs.get(timeout=1.0)
+            except queue.Empty:
+                if os.getppid() != parent:  # (the watch is gone without a word: close what was written)
+                    return
+                continue
+            if job is None:
+                return
+            getattr(recording, job[0])(*job[1:])
+    finally:
+        recording.close()
+
+
+class Recorder:
+    """The recording written by a process of its own (encoding and writing tens of thousands of messages a
+    second would take the watch's loop half its time); closed as a valid file whatever ends the watch."""
+
+    def __init__(self, path: Path, model: RobotModel) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self.path = path
+        self.jobs = ctx.Queue()
+        self.process = ctx.Process(target=_record_loop, args=(str(path), list(model.joint_names), self.jobs,
+                                                              os.getpid()), name="collide-record")
+        self.process.start()
+        self.closed = False
+
+    def samples(self, t_ns: np.ndarray, q: np.ndarray, dq: np.ndarray, wrench: np.ndarray) -> None:
+        self.jobs.put(("samples", t_ns, q, dq, wrench))
+
+    def rdt(self, host: np.ndarray, recs: np.ndarray) -> None:
+        self.jobs.put(("rdt", host, recs))
+
+    def rtde(self, raw: list) -> None:
+        self.jobs.put(("rtde", raw))
+
+    def alarm(self, host_ns: int, doc: dict) -> None:
+        self.jobs.put(("json", "alarms", host_ns, doc))
+
+    def many(self, jobs: list[tuple]) -> None:
+        """Several records at once (one message to the process)."""
+        self.jobs.put(("many", jobs))
+
+    def close(self, timeout_s: float = 120.0) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self.jobs.put(None)
+        self.process.join(timeout_s)
 
 
 @dataclass
@@ -360,7 +440,7 @@ class Watch:
         self.ft_total = 0  # ft_sequence unwrapped
         self.t0_offset: int | None = None  # the engine's clock: sensor ns + this
         self.period_ns: int | None = None
-        self.gaps: list[int] = []
+        self.gaps: list[np.ndarray] = []
         self.last_valid_ns = 0
         self.faulted: set[str] = set()
         self.status_seen: set[int] = set()
@@ -375,6 +455,7 @@ class Watch:
         self.ended = 0  # located parts sent as "end"
         self.in_flight = 0
         self.started_ns = 0
+        self.to_record: list[tuple] = []  # what the recorder is sent once a turn of the loop
         self.wait_t: list[np.ndarray] = []  # wrench samples waiting for their joints: stamps (N,) ns,
         self.wait_w: list[np.ndarray] = []  # and readings (6, N)
 
@@ -402,7 +483,7 @@ class Watch:
                 subprocess.Popen(shlex.split(self.setup.on_alarm), env=env, stdin=subprocess.DEVNULL)  # noqa: S603
         self.emit_doc(doc)
         if self.recorder is not None:
-            self.recorder.json(self.recorder.alarms, doc["host_ns"], doc)
+            self.recorder.alarm(doc["host_ns"], doc)
 
     def fault(self, cause: str, text: str, stop: bool = True) -> None:
         self.counts.faults[cause] = self.counts.faults.get(cause, 0) + 1
@@ -457,14 +538,27 @@ class Watch:
         batch: list[tuple[int, bytes]] = []
         sock = self.sock
         sock.setblocking(False)
+        wake = self.controller.wake if self.controller is not None else None
+        watched = [sock] if wake is None else [sock, wake]
         while not self._stop.is_set():
             now = time.monotonic_ns()
             if end_ns is not None and now >= end_ns:
                 break
             limit = self._silence_ns()
             wait_ns = max(self.last_valid_ns + limit - now, 0)
-            ready, _, _ = select.select([sock], [], [], min(wait_ns * 1e-9, 0.0005 if self.wait_t else 0.05))
-            if ready:
+            if self.wait_t and self.t0_offset is not None:  # until the oldest sample held is overdue
+                engine_now = now - self.sensor_clock.offset + self.t0_offset
+                due = self._stale_ns() if self.period_ns is None or self.period_ns >= BATCH_NS // 2 else BATCH_NS
+                wait_ns = min(wait_ns, max(int(self.wait_t[0][0]) + due - engine_now, 0))
+            if "sensor_lost" in self.faulted:
+                wait_ns = 50_000_000  # (said already: wait for records, not for the limit)
+            ready, _, _ = select.select(watched, [], [], min(wait_ns * 1e-9, 0.05))
+            if wake is not None and wake in ready:
+                try:
+                    wake.recv(65536)
+                except BlockingIOError:
+                    pass
+            if sock in ready:
                 while len(batch) < 512:
                     try:
                         data = sock.recv(65536)
@@ -476,9 +570,11 @@ class Watch:
                 if batch:
                     self._datagrams(batch)
                     batch = []
+                    if self.period_ns is not None and self.period_ns < BATCH_NS // 2:
+                        time.sleep(BATCH_NS * 0.8e-9)  # (a fast sensor: its next records read together)
             now = time.monotonic_ns()
             # silence is judged on an empty socket only: records queued while a batch was computed are not lost
-            if not ready and now - self.last_valid_ns > limit and "sensor_lost" not in self.faulted:
+            if sock not in ready and now - self.last_valid_ns > limit and "sensor_lost" not in self.faulted:
                 self.faulted.add("sensor_lost")
                 self.fault("sensor_lost", f"no valid record from the sensor at {self.setup.rdt} for "
                            f"{(now - self.last_valid_ns) / 1e6:.1f} ms (the limit: {limit / 1e6:.1f} ms)")
@@ -486,6 +582,9 @@ class Watch:
                 self.sock.send(rdt.request(command, 0))  # (a sensor restarted streams again when asked)
                 last_request = now
             self._compute()
+            if self.to_record and self.recorder is not None:
+                self.recorder.many(self.to_record)
+                self.to_record = []
             self._notes()
             for parts in self.engine.poll():
                 self._ended(parts)
@@ -515,11 +614,7 @@ class Watch:
             return
         self.counts.packages, self.counts.non_finite, self.counts.reconnects = c.packages, c.non_finite, c.reconnects
         if self.recorder is not None and c.raw:
-            raw = [c.raw.popleft() for _ in range(len(c.raw))]
-            self.recorder.json(self.recorder.rtde, raw[0][0], {
-                "host_ns": [r[0] for r in raw], "timestamp": [r[1] if math.isfinite(r[1]) else None for r in raw],
-                "q": [[x if math.isfinite(x) else None for x in r[2]] for r in raw],
-                "qd": [[x if math.isfinite(x) else None for x in r[3]] for r in raw]})
+            self.to_record.append(("rtde", [c.raw.popleft() for _ in range(len(c.raw))]))
         else:
             c.raw.clear()
         while c.samples:
@@ -552,15 +647,11 @@ class Watch:
         recs = np.concatenate(records)
         host = np.asarray(hosts, dtype=np.int64)
         if self.recorder is not None:
-            self.recorder.json(self.recorder.rdt, int(host[0]), {
-                "host_ns": host.tolist(), "rdt_sequence": recs["rdt_sequence"].tolist(),
-                "ft_sequence": recs["ft_sequence"].tolist(), "status": recs["status"].tolist(),
-                "counts": recs["counts"].tolist()})
+            self.to_record.append(("rdt", host, recs.copy()))
         keep = np.zeros(recs.size, dtype=bool)
-        for k in range(recs.size):
-            if not self.sequence.accept(int(recs["rdt_sequence"][k])):
+        for k, (seq, status) in enumerate(zip(recs["rdt_sequence"].tolist(), recs["status"].tolist(), strict=True)):
+            if not self.sequence.accept(seq):
                 continue
-            status = int(recs["status"][k])
             if status and status != rdt.MONITOR_WARNING:
                 self.counts.status_faults += 1
                 if status not in self.status_seen:
@@ -585,22 +676,22 @@ class Watch:
         if "sensor_lost" in self.faulted:
             self.faulted.discard("sensor_lost")
             self.say_text(f"the sensor at {self.setup.rdt} streams again")
-        ft = recs["ft_sequence"].astype(np.int64)
-        total = np.empty(ft.size, dtype=np.int64)
-        for k in range(ft.size):  # unwrapped at 2³²
+        total = []
+        for ft in recs["ft_sequence"].tolist():  # unwrapped at 2³²
             if self.ft_last is not None:
-                self.ft_total += (int(ft[k]) - self.ft_last) % (1 << 32)
-            self.ft_last = int(ft[k])
-            total[k] = self.ft_total
-        sensor_ns = np.round(total * (1e9 / rdt.FT_RATE_HZ)).astype(np.int64)
+                self.ft_total += (ft - self.ft_last) % (1 << 32)
+            self.ft_last = ft
+            total.append(self.ft_total)
+        sensor_ns = np.round(np.asarray(total, dtype=np.float64) * (1e9 / rdt.FT_RATE_HZ)).astype(np.int64)
         for k in (0, sensor_ns.size - 1):
             self.sensor_clock.see(int(sensor_ns[k]), int(host[k]))
         if self.t0_offset is None:
             self.t0_offset = self.sensor_clock.offset
-        if self.period_ns is None:
-            self.gaps += np.diff(sensor_ns).tolist()
-            if len(self.gaps) >= 50:
-                self.period_ns = int(np.median(self.gaps))
+        if self.period_ns is None:  # the sensor's period: the median step of its first records
+            self.gaps.append(sensor_ns)
+            steps = np.diff(np.concatenate(self.gaps))
+            if steps.size >= 50:
+                self.period_ns = int(np.median(steps))
         t_ns = sensor_ns + self.t0_offset
         wrench = self.calibration.to_si(recs["counts"]).T  # (6, N) in S
         self.wait_t.append(t_ns)
@@ -614,6 +705,12 @@ class Watch:
         self._joint_samples()
         if not self.wait_t:
             return
+        if not final and self.period_ns is not None and self.period_ns < BATCH_NS // 2:
+            # a fast sensor (7 kHz): its records computed a millisecond's worth at a time, not one by one
+            held = sum(a.size for a in self.wait_t)
+            engine_now = time.monotonic_ns() - self.sensor_clock.offset + (self.t0_offset or 0)
+            if held * self.period_ns < BATCH_NS and engine_now - int(self.wait_t[0][0]) < BATCH_NS:
+                return
         t_ns = np.concatenate(self.wait_t) if len(self.wait_t) > 1 else self.wait_t[0]
         wrench = np.concatenate(self.wait_w, axis=1) if len(self.wait_w) > 1 else self.wait_w[0]
         stale = self._stale_ns()
@@ -644,7 +741,7 @@ class Watch:
             return
         t_ns, q, dq, wrench = t_ns[ok], q[:, ok], dq[:, ok], wrench[:, ok]
         if self.recorder is not None:
-            self.recorder.samples(t_ns, q, dq, wrench)
+            self.to_record.append(("samples", t_ns, q, dq, wrench))
         self.counts.samples += t_ns.size
         self.engine.push(t_ns.astype(np.float64) * 1e-9, q, dq, wrench, t_ns)
 
@@ -660,6 +757,9 @@ class Watch:
                 self.controller.close()
             self._notes()
             self._compute(final=True)
+            if self.to_record and self.recorder is not None:
+                self.recorder.many(self.to_record)
+                self.to_record = []
             try:
                 result = self.engine.finish()
             finally:
