@@ -15,7 +15,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "pipeline"
 PACKAGE = "ftcollide"  # what pipeline/ installs as (pyproject.toml, [tool.setuptools.package-dir])
 
-# Each layer may import itself and the layers below it; `report` and `sim` stand side by side.
+# Each layer may import itself and the layers below it; `report` and `sim` stand side by side, and `live` (the
+# guard on the cell's wires) beside the facade, over the drivers.
 ALLOWED = {
     "base": set(),
     "robot": {"base"},
@@ -24,8 +25,9 @@ ALLOWED = {
     "report": {"base", "robot", "io", "stages"},
     "sim": {"base", "robot", "io", "stages"},
     "top": {"base", "robot", "io", "stages", "report", "sim"},
+    "live": {"base", "robot", "io", "stages", "report", "top"},  # a watch writes a run's report folder
     "facade": {"base", "robot", "io", "stages", "report", "sim", "top"},
-    "cli": {"base", "robot", "io", "stages", "report", "sim", "top", "facade"},
+    "cli": {"base", "robot", "io", "stages", "report", "sim", "top", "live", "facade"},
 }
 TOP = ("run", "batch", "api", "options")  # the drivers: the package's only modules beside its __init__
 MAX_TOP_MODULES = 8

@@ -24,7 +24,7 @@ from ..options import RunOptions
 from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
-from ..stages.compensate.bias import _bias_over
+from ..stages.compensate.bias import bias_over
 from ..stages.compensate.options import predict
 from ..stages.derivatives import GAP_FACTOR, savgol_derivatives
 from ..stages.locate import Located, body_frame_wrench, choose_contact, first_crossing
@@ -213,7 +213,7 @@ class LiveEngine:
         t, q, dq, reading, t_ns = joined
         step = float(np.median(np.diff(t[:PERIOD_SAMPLES + 1])))
         chunk = LogChunk(t, q, dq, None, reading, 0)
-        found = _bias_over(iter([chunk]), self.source, self.model, comp) if "bias" in comp.stages else None
+        found = bias_over(iter([chunk]), self.source, self.model, comp) if "bias" in comp.stages else None
         if found is None and "bias" in comp.stages:
             return  # (a stream with a gap in its first window: more samples first)
         self.bias, warnings, _predicted = found if found is not None else (np.zeros(6), [], None)

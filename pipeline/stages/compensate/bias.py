@@ -28,11 +28,11 @@ def estimate_bias(
     """
     path = source.name
     if head:
-        found = _bias_over(iter(_window_head(head, options)), path, model, options)
+        found = bias_over(iter(_window_head(head, options)), path, model, options)
         if found is not None:
             return found
     with source.reader(model, read, chunk_rows) as reader:
-        found = _bias_over(reader, path, model, options)
+        found = bias_over(reader, path, model, options)
     if found is None:
         raise InputError(path, "", f"a log longer than the {options.bias_window_s:g} s rest window used "
                          f"to estimate the sensor bias: shorten {option('compensation.bias_window_s')} or give "
@@ -54,7 +54,7 @@ def _window_head(head: list[LogChunk], options: CompensationOptions) -> list[Log
     return [c for c in out if len(c)]
 
 
-def _bias_over(chunks, path, model: RobotModel, options: CompensationOptions):
+def bias_over(chunks, path, model: RobotModel, options: CompensationOptions):
     """`estimate_bias` on these chunks: ``(bias, warnings, predicted)``, or None when they end inside the window."""
     pieces = PieceCompensator(model, options, source=str(path))
     warnings: list[str] = []
