@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -70,19 +71,29 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     listener.bind(("127.0.0.1", 0))
     listener.settimeout(1.0)
+    # the kernel's receive stamp (CLOCK_REALTIME, put on CLOCK_MONOTONIC): no wait for this process's
+    # interpreter, which the replay's threads share, is counted in the latency
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_TIMESTAMPNS, 1)
     got: list[tuple[int, dict]] = []
     done = threading.Event()
 
     def listen() -> None:
         while not done.is_set():
             try:
-                data = listener.recv(65536)
+                data, ancillary, _, _ = listener.recvmsg(65536, 256)
             except TimeoutError:
                 continue
-            got.append((time.monotonic_ns(), json.loads(data)))
+            realtime_to_monotonic = time.time_ns() - time.monotonic_ns()
+            stamp = time.monotonic_ns()
+            for level, kind, value in ancillary:
+                if level == socket.SOL_SOCKET and kind == socket.SO_TIMESTAMPNS:
+                    sec, nsec = struct.unpack("qq", value[:16])
+                    stamp = sec * 1_000_000_000 + nsec - realtime_to_monotonic
+            got.append((stamp, json.loads(data)))
 
     threading.Thread(target=listen, daemon=True).start()
     server = Replay(served, model, Address("127.0.0.1", 0), Address("127.0.0.1", 0), Address("127.0.0.1", 0))
+    sys.setswitchinterval(0.0002)  # the replay's threads hand the interpreter on promptly: records leave on time
     server.start()
     out = tmp / f"watch-{rate_hz:.0f}"
     span = float(served.t[-1] - served.t[0])

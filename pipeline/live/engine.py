@@ -208,10 +208,15 @@ class LiveEngine:
         comp = self.options.compensation
         if t.size <= PERIOD_SAMPLES or t[-1] - t[0] < comp.bias_window_s + 2 * (comp.derivatives.window_s or 0):
             return
-        joined: list[Any] = [np.concatenate([h[k] for h in self.head], axis=-1) if self.head[0][k] is not None else None
-                  for k in range(5)]
+        joined: list[Any] = [np.concatenate([h[k] for h in self.head], axis=-1) if self.head[0][k] is not None
+                             else None for k in range(5)]
         t, q, dq, reading, t_ns = joined
         step = float(np.median(np.diff(t[:PERIOD_SAMPLES + 1])))
+        gaps = np.flatnonzero(np.diff(t) > GAP_FACTOR * step) + 1
+        if gaps.size:  # (samples lost at the start: the rest window begins after the last gap)
+            g = int(gaps[-1])
+            self.head = [tuple(None if a is None else a[..., g:] for a in joined)]
+            return
         chunk = LogChunk(t, q, dq, None, reading, 0)
         found = bias_over(iter([chunk]), self.source, self.model, comp) if "bias" in comp.stages else None
         if found is None and "bias" in comp.stages:

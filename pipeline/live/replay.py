@@ -255,11 +255,12 @@ class Replay:
                 count = last + 1 - k
                 datagram = rdt.encode(np.arange(seq, seq + count) % (1 << 32), self.ft_sequence[rows],
                                       np.zeros(count, dtype=np.int64), self.counts[rows] - self._bias)
+                leaving = time.monotonic_ns()  # (before the call: a latency measured from it is not flattered)
                 try:
                     self.rdt_sock.sendto(datagram, self._rdt_to)
                 except OSError:
                     break
-                sent[rows] = time.monotonic_ns()
+                sent[rows] = leaving
                 self.stats.records += count
                 seq += count
             k = last + 1

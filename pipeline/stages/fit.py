@@ -27,6 +27,7 @@ from ..base.contract import WRENCH_COLUMNS
 from ..base.errors import option
 
 CAPACITY = 1 << 16  # samples kept at most
+JOIN = 128  # small pieces are joined in runs of this many
 MISFIT_RATIO = 3.0  # a residual this many times the noise on some axis: the model does not fit the arm
 MAD_TO_SIGMA = 1.4826  # the median absolute deviation of a normal distribution, in its σ
 
@@ -108,6 +109,10 @@ class FitTracker:
             self.index.append(idx)
             self.values.append(residual[:, idx - (self.seen - n)].copy())
             self.kept += idx.size
+            if len(self.index) >= 2 * JOIN and self.index[-JOIN].size < JOIN:  # a live stream's one-sample
+                # pieces: the last JOIN of them joined, not held as tiny arrays each
+                self.index[-JOIN:] = [np.concatenate(self.index[-JOIN:])]
+                self.values[-JOIN:] = [np.concatenate(self.values[-JOIN:], axis=1)]
         while self.kept > CAPACITY:  # keep every other one: the indices stay multiples of `every`
             self.every *= 2
             idx = np.concatenate(self.index)
