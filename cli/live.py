@@ -52,30 +52,39 @@ def watch(
     model: ModelOpt,
     out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder: watch.mcap (the "
                                           "recording), and the report when the watch ends.")],
-    rdt_at: Annotated[str, typer.Option("--rdt", metavar="HOST[:PORT]", help="The F/T sensor's RDT address "
-                                        "(ATI Net F/T, Axia, Schunk FTN, OnRobot HEX; port 49152 by default).")],
-    rtde_at: Annotated[str, typer.Option("--rtde", metavar="HOST[:PORT]", help="The UR controller's RTDE "
-                                         "address (port 30004 by default).")],
-    rdt_config: Annotated[str | None, typer.Option("--rdt-config", metavar="URL", help="The sensor's "
-                                                   "configuration page, for its counts per N and N·m (default: "
-                                                   "http://HOST/netftapi2.xml).")] = None,
-    counts: Annotated[str | None, typer.Option("--counts", metavar="CPF,CPT", help="The sensor's counts per N "
-                                               "and per N·m, instead of its configuration page.")] = None,
-    alarm_udp: Annotated[str | None, typer.Option("--alarm-udp", metavar="HOST:PORT", help="Also send each "
-                                                  "alarm, fault and event end as a UDP datagram (JSON) there.")] = None,
-    alarm_rtde_register: Annotated[int | None, typer.Option("--alarm-rtde-register", metavar="N",
-                                                            help="On an alarm or a sensor fault, set the "
-                                                            "controller's input_bit_register_N (64-127) true, for "
-                                                            "a URScript thread to stop the robot.")] = None,
-    on_alarm: Annotated[str | None, typer.Option("--on-alarm", metavar="CMD", help="Run CMD on each alarm and "
-                                                 "sensor fault (the datagram in $COLLIDE_ALARM).")] = None,
-    duration: Annotated[float | None, typer.Option("--duration", metavar="S", help="Stop after S seconds "
-                                                   "(default: until Ctrl-C or SIGTERM).")] = None,
-    sensor_timeout: Annotated[float | None, typer.Option("--sensor-timeout", metavar="S", help="The sensor's "
-                                                         "silence that is a fault (default: 20 of its periods).")
-                              ] = None,
-    rtde_rate: Annotated[float, typer.Option("--rtde-rate", metavar="HZ", help="The joints' rate asked of the "
-                                             "controller (500 on e-Series, 125 on CB3).")] = 500.0,
+    rdt_at: Annotated[str, typer.Option(
+        "--rdt", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
+        help="HOST[:PORT]: the F/T sensor's RDT address (ATI Net F/T, Axia, Schunk FTN, OnRobot HEX; port 49152 "
+        "by default).")],
+    rtde_at: Annotated[str, typer.Option(
+        "--rtde", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
+        help="HOST[:PORT]: the UR controller's RTDE address (port 30004 by default).")],
+    rdt_config: Annotated[str | None, typer.Option(
+        "--rdt-config", rich_help_panel="The cell: streams, alarms, faults", metavar="URL",
+        help="The sensor's configuration page, for its counts per N and N·m (default: netftapi2.xml on the "
+        "sensor's own web server).")] = None,
+    counts: Annotated[str | None, typer.Option(
+        "--counts", rich_help_panel="The cell: streams, alarms, faults", metavar="CPF,CPT",
+        help="The sensor's counts per N and per N·m, instead of its configuration page.")] = None,
+    alarm_udp: Annotated[str | None, typer.Option(
+        "--alarm-udp", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
+        help="HOST:PORT: also send each alarm, fault and event end as a UDP datagram (JSON) there.")] = None,
+    alarm_rtde_register: Annotated[int | None, typer.Option(
+        "--alarm-rtde-register", rich_help_panel="The cell: streams, alarms, faults", metavar="N",
+        help="On an alarm or a sensor fault, set the controller's input bit register N (64-127) true, for a "
+        "URScript thread to stop the robot.")] = None,
+    on_alarm: Annotated[str | None, typer.Option(
+        "--on-alarm", rich_help_panel="The cell: streams, alarms, faults", metavar="CMD",
+        help="Run CMD on each alarm and sensor fault (the datagram in COLLIDE_ALARM).")] = None,
+    duration: Annotated[float | None, typer.Option(
+        "--duration", rich_help_panel="The cell: streams, alarms, faults", metavar="S",
+        help="Stop after S seconds (default: until Ctrl-C or SIGTERM).")] = None,
+    sensor_timeout: Annotated[float | None, typer.Option(
+        "--sensor-timeout", rich_help_panel="The cell: streams, alarms, faults", metavar="S",
+        help="The sensor's silence that is a fault (default: 20 of its periods).")] = None,
+    rtde_rate: Annotated[float, typer.Option(
+        "--rtde-rate", rich_help_panel="The cell: streams, alarms, faults", metavar="HZ",
+        help="The joints' rate asked of the controller (500 on e-Series, 125 on CB3).")] = 500.0,
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
@@ -94,8 +103,10 @@ def watch(
 
     Example (beside the `collide replay` example, in another terminal):
 
-        collide watch -m samples/models/aubo_i5.toml --rdt 127.0.0.1:49152 --rtde 127.0.0.1:30004 \\
-            --rdt-config http://127.0.0.1:8080/netftapi2.xml --duration 12 -o watch-out
+        collide watch -m samples/models/aubo_i5.toml \\
+            --rdt 127.0.0.1:49152 --rtde 127.0.0.1:30004 \\
+            --rdt-config http://127.0.0.1:8080/netftapi2.xml \\
+            --duration 12 -o watch-out
     """
     from ftcollide.live.watch import Watch, WatchSetup, parse_address, write_watch_report
 
@@ -172,8 +183,9 @@ def replay(
 
     Example:
 
-        collide replay samples/logs/demo.parquet -m samples/models/aubo_i5.toml --rdt 49152 \\
-            --rtde 30004 --http 8080 --duration 12
+        collide replay samples/logs/demo.parquet \\
+            -m samples/models/aubo_i5.toml --rdt 49152 --rtde 30004 \\
+            --http 8080 --duration 12
     """
     import time
 

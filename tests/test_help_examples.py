@@ -15,6 +15,7 @@ pytestmark = pytest.mark.slow  # simulations, calibrations, subprocesses: `make 
 runner = CliRunner()
 # locate reads compensate's residual.parquet and report reads run's out/events.json: the order matters
 ORDER = ["model", "inspect", "compensate", "locate", "run", "report", "excite", "calibrate", "simulate", "batch"]
+LIVE = ["replay", "watch"]  # run together, a replay beside a watch: tests/test_live.py
 
 
 def example(command: str, columns: int = 400) -> list[str]:
@@ -31,7 +32,7 @@ def example(command: str, columns: int = 400) -> list[str]:
     return shlex.split(text)[1:]  # without "collide"
 
 
-@pytest.mark.parametrize("command", ORDER)
+@pytest.mark.parametrize("command", ORDER + LIVE)
 def test_each_example_pastes_whole_from_an_80_column_terminal(command):
     assert example(command, 80) == example(command, 400)  # no line wrapped by the terminal's width
 
@@ -39,7 +40,7 @@ def test_each_example_pastes_whole_from_an_80_column_terminal(command):
 def test_the_examples_cover_every_command():
     import typer.main
 
-    assert sorted(ORDER) == sorted(typer.main.get_command(app).commands)
+    assert sorted(ORDER + LIVE) == sorted(typer.main.get_command(app).commands)
 
 
 @pytest.fixture(scope="module")
