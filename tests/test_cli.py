@@ -18,8 +18,8 @@ runner = CliRunner()
 DEMO_MODEL = ROOT / "samples" / "models" / "aubo_i5.toml"
 
 
-COMMANDS = ["compensate", "locate", "run", "batch", "report", "inspect", "calibrate", "excite", "simulate", "model", "watch",
-            "replay"]
+COMMANDS = ["compensate", "locate", "run", "batch", "report", "inspect", "calibrate", "excite", "simulate", "model",
+            "watch", "replay"]
 
 
 def test_the_command_list_is_complete():
