@@ -47,29 +47,6 @@ def _free_port(kind=socket.SOCK_STREAM) -> int:
         return s.getsockname()[1]
 
 
-class ReplayProcess:
-    """`collide replay` in a process of its own (as in a cell: the watch shares no interpreter with it), on
-    free loopback ports read from its first line."""
-
-    def __init__(self, log: Path, duration: float) -> None:
-        import re
-
-        self.proc = subprocess.Popen([*COLLIDE, "replay", str(log), "-m", str(MODEL_PATH), "--rdt", "0", "--rtde",
-                                      "0", "--duration", str(duration), "--wait", "30"], stderr=subprocess.PIPE,
-                                     text=True)
-        line = self.proc.stderr.readline()
-        found = re.search(r"RDT on ([\d.]+):(\d+), its page (\S+), RTDE on ([\d.]+):(\d+)", line)
-        assert found, line
-        self.rdt_at = Address(found.group(1), int(found.group(2)))
-        self.config_url = found.group(3)
-        self.rtde_at = Address(found.group(4), int(found.group(5)))
-
-    def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        return self.proc.communicate(timeout=30)[1]
-
-
 def _replay(log, model, **kw) -> Replay:
     server = Replay(log, model, Address(LOOP, 0), Address(LOOP, 0), Address(LOOP, 0), **kw)
     server.start()
@@ -183,38 +160,6 @@ def _watch(model, server, duration, record, worker=False, **setup):
     w.run()
     result = w.finish()
     return w, result, docs, notes
-
-
-@pytest.mark.slow
-def test_watch_alarms_as_the_offline_run_of_its_recording(tmp_path, model, demo):
-    from ftcollide.run import locate_input
-    from ftcollide.stages.compensate.options import CompensationOptions
-    from ftcollide.stages.options import DerivativeOptions
-
-    server = ReplayProcess(DEMO, 10.5)
-    try:
-        w, (detection, located, timeline), docs, notes = _watch(model, server, 11.0, tmp_path / "watch.mcap",
-                                                                worker=True)
-    finally:
-        server.stop()
-    alarms = [d for d in docs if d["kind"] == "alarm"]
-    ends = [d for d in docs if d["kind"] == "end"]
-    assert w.counts.lost == 0 and w.counts.malformed == 0 and w.counts.samples > 9000
-    assert len(alarms) == len(located) == len(ends) == 4  # the demo's four pushes
-    for a in alarms:  # the datagram's fields (CONVENTIONS, "Live streams")
-        assert {"kind", "event", "t", "t_ns", "host_ns", "link", "force", "point"} <= set(a)
-        assert a["link"] is not None and len(a["point"]) == 3 and a["force"] > 10
-    assert [e["event"] for e in ends] == [f"e{k}" for k in range(1, 5)]
-    # the recording computes the same events again, as `collide run --causal` would
-    filt = w.engine.options.compensation.derivatives
-    options = RunOptions(compensation=CompensationOptions(derivatives=DerivativeOptions(filt.window_s, filt.order,
-                                                                                          causal=True)))
-    report, _, _, again = locate_input(tmp_path / "watch.mcap", model, options)
-    assert len(again) == len(located)
-    for live, rerun in zip(located, again, strict=True):
-        assert live.link == rerun.link
-        assert np.linalg.norm(live.point - rerun.point) < 1e-4
-        assert live.event.t_alarm == pytest.approx(rerun.event.t_alarm, abs=1e-9)
 
 
 def test_watch_outputs_alarm_datagram_register_and_command(tmp_path, model, demo):
@@ -368,8 +313,9 @@ def test_sigterm_closes_the_recording_and_writes_the_events(tmp_path, model, dem
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("rtde-port-30004")
-def test_help_examples_run_as_written(tmp_path):
-    """`collide replay --help`'s example and `collide watch --help`'s, each as printed, on loopback."""
+def test_help_examples_run_as_written_and_the_recording_gives_the_watch_s_events(tmp_path):
+    """`collide replay --help`'s example and `collide watch --help`'s, each as printed, on loopback: the demo's
+    four pushes alarmed and ended, and `collide run --causal` on the recording finds the same events."""
     import re
 
     def example(command: str) -> list[str]:
@@ -388,8 +334,31 @@ def test_help_examples_run_as_written(tmp_path):
         replay.communicate(timeout=30)
     assert watch.returncode == 0, watch.stderr
     assert replay.returncode == 0
-    assert (tmp_path / "watch-out" / "events.json").exists()
-    assert sum(json.loads(line)["kind"] == "alarm" for line in watch.stdout.splitlines()) == 4
+    docs = [json.loads(line) for line in watch.stdout.splitlines()]
+    alarms = [d for d in docs if d["kind"] == "alarm"]
+    ends = [d for d in docs if d["kind"] == "end"]
+    events = json.loads((tmp_path / "watch-out" / "events.json").read_text())
+    counts = events["summary"]["watch"]
+    assert counts["lost"] == 0 and counts["malformed"] == 0 and counts["samples"] > 9000
+    assert len(alarms) == len(ends) == len(events["events"]) == 4  # the demo's four pushes
+    for a in alarms:  # the datagram's fields (CONVENTIONS, "Live streams")
+        assert {"kind", "event", "t", "t_ns", "host_ns", "link", "force", "point"} <= set(a)
+        assert a["link"] is not None and len(a["point"]) == 3 and a["force"] > 10
+    assert [e["event"] for e in ends] == [e["id"] for e in events["events"]] == [f"e{k}" for k in range(1, 5)]
+    # the recording computes the same events again, as `collide run --causal` with the watch's filter would
+    from ftcollide.run import locate_input
+    from ftcollide.stages.compensate.options import CompensationOptions
+    from ftcollide.stages.options import DerivativeOptions
+
+    filt = events["derivatives"]
+    options = RunOptions(compensation=CompensationOptions(derivatives=DerivativeOptions(
+        filt["window_s"], filt["order"], causal=True)))
+    again, _, _, _ = locate_input(tmp_path / "watch-out" / "watch.mcap", load_model(MODEL_PATH), options)
+    assert len(again["events"]) == 4
+    for live, rerun in zip(events["events"], again["events"], strict=True):
+        assert live["link"] == rerun["link"]
+        assert np.linalg.norm(np.subtract(live["point"], rerun["point"])) < 1e-4
+        assert live["t_alarm"] == pytest.approx(rerun["t_alarm"], abs=1e-9)
 
 
 def test_first_crossing_picks_what_choose_contact_picks(model):

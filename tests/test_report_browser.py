@@ -18,7 +18,7 @@ from ftcollide.run import RunOptions, run_pipeline
 
 BROWSER = shutil.which("chromium-headless-shell") or shutil.which("chromium")
 playwright = pytest.importorskip("playwright.sync_api")
-pytestmark = [pytest.mark.slow,
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("browser"),  # (one worker starts the browser once)
               pytest.mark.skipif(BROWSER is None, reason="no chromium-headless-shell (apt-get install it)")]
 SCREENS = {"desktop-1280": {"viewport": {"width": 1280, "height": 900}},
            "phone-390": {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 3, "is_mobile": True,

@@ -13,7 +13,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import tables  # noqa: E402
 
-pytestmark = pytest.mark.slow  # simulations, calibrations, subprocesses: `make check` leaves them out
+# simulations, calibrations, subprocesses: `make check` leaves them out; one worker makes the tables once
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("tables")]
 
 
 @pytest.fixture(scope="module")

@@ -27,6 +27,8 @@ JS_CHECK = ROOT / "tests" / "js"
 EPOCH_S = 1_766_300_000.123456789  # a log recorded on a ROS 2 clock
 
 
+pytestmark = pytest.mark.xdist_group("viewers")  # (one worker makes the module's runs once)
+
 def _run(log: Path, model_path: Path, out: Path, truth: Path | None = None) -> Path:
     run_pipeline(log, load_model(model_path), out, truth, RunOptions(events_ros2=True, events_ros1=True),
                  model_path=str(model_path))
