@@ -139,11 +139,6 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
         near = [x for x in live if abs(x["t_onset"] - t_shift - e["t_onset"]) < 0.05]
         if near and e["point"] is not None and near[0]["point"] is not None:
             diffs.append(1000 * float(np.linalg.norm(np.subtract(near[0]["point"], e["point"]))))
-    alarm_shift = []
-    for e in offline:
-        near = [x for x in live if abs(x["t_onset"] - t_shift - e["t_onset"]) < 0.05]
-        if near and e.get("t_alarm") is not None and near[0].get("t_alarm") is not None:
-            alarm_shift.append(1000 * (near[0]["t_alarm"] - t_shift - e["t_alarm"]))
     rerun = out / "rerun"
     subprocess.run(report["summary"]["rerun"].replace("collide ", " ".join(COLLIDE) + " ", 1).split()
                    + ["--no-mcap"], capture_output=True, check=True)
@@ -156,7 +151,7 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
             "alarms": len(alarms), "matched": len(matched), "false": len(alarms) - len(matched),
             "diffs": np.array(diffs), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9), "rss": (rss0, rss1),
             "lost": counts["lost"], "records": counts["records"], "rerun_same": same, "rerun_n": len(again),
-            "live_n": len(live), "alarm_shift_ms": alarm_shift}
+            "live_n": len(live)}
 
 
 def bench_live(quick: bool) -> None:

@@ -450,6 +450,7 @@ class Watch:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.connect((setup.rdt.host, setup.rdt.port))
         self.alarm_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if setup.alarm_udp else None
+        self._pending_notes: collections.deque = collections.deque()  # what the controller's thread said
         self.controller = Controller(setup.rtde, setup.rtde_hz, setup.register, model.n_joints,
                                      self._controller_said) if setup.rtde else None
         self.ended = 0  # located parts sent as "end"
@@ -495,8 +496,6 @@ class Watch:
         else:
             self._pending_notes.append(("note", text))
 
-    _pending_notes: collections.deque = collections.deque()
-
     def _on_alarm(self, alarm: Alarm) -> None:
         self.counts.alarms += 1
         number = self.ended + self.in_flight + 1
@@ -523,7 +522,6 @@ class Watch:
 
     def run(self) -> None:
         """Listen until the duration, a stop, or the sensor's end."""
-        self._pending_notes = collections.deque()
         # the controller's reader is a thread: hand it the interpreter every 0.2 ms, not 5 ms, or it falls behind
         # a 500 Hz stream while the samples are computed (and each wrench sample waits for its joints)
         sys.setswitchinterval(0.0002)
