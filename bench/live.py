@@ -29,6 +29,7 @@ from common import MODEL_PATH
 from ftcollide.robot.load import load_model
 
 COLLIDE = [sys.executable, "-m", "ftcollide.cli"]
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # (Linux; the name is not in every Python's socket module)
 
 
 def _proc_times(pid: int) -> float:
@@ -73,7 +74,7 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
     listener.settimeout(1.0)
     # the kernel's receive stamp (CLOCK_REALTIME, put on CLOCK_MONOTONIC): no wait for this process's
     # interpreter, which the replay's threads share, is counted in the latency
-    listener.setsockopt(socket.SOL_SOCKET, socket.SO_TIMESTAMPNS, 1)
+    listener.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
     got: list[tuple[int, dict]] = []
     done = threading.Event()
 
@@ -86,7 +87,7 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
             realtime_to_monotonic = time.time_ns() - time.monotonic_ns()
             stamp = time.monotonic_ns()
             for level, kind, value in ancillary:
-                if level == socket.SOL_SOCKET and kind == socket.SO_TIMESTAMPNS:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
                     sec, nsec = struct.unpack("qq", value[:16])
                     stamp = sec * 1_000_000_000 + nsec - realtime_to_monotonic
             got.append((stamp, json.loads(data)))

@@ -65,7 +65,8 @@ def watch(
         "sensor's own web server).")] = None,
     counts: Annotated[str | None, typer.Option(
         "--counts", rich_help_panel="The cell: streams, alarms, faults", metavar="CPF,CPT",
-        help="The sensor's counts per N and per N·m, instead of its configuration page.")] = None,
+        help="The sensor's counts per N and per N·m, instead of its configuration page (a model file's "
+        "[sensor] counts are read likewise).")] = None,
     alarm_udp: Annotated[str | None, typer.Option(
         "--alarm-udp", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
         help="HOST:PORT: also send each alarm, fault and event end as a UDP datagram (JSON) there.")] = None,
@@ -130,7 +131,9 @@ def watch(
         previous = {s: signal.signal(s, lambda *_: guard.stop()) for s in (signal.SIGINT, signal.SIGTERM,
                                                                            signal.SIGHUP)}
         try:
-            note(f"watching {guard.name}, recording to {out_dir / 'watch.mcap'}"
+            cal = guard.calibration
+            note(f"watching {guard.name} ({cal.counts_per_force:g} counts per N, {cal.counts_per_torque:g} per N·m: "
+                 f"{cal.source}), recording to {out_dir / 'watch.mcap'}"
                  + (f" for {duration:g} s" if duration else "; Ctrl-C ends the watch"))
             try:
                 guard.run()

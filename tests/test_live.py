@@ -81,6 +81,38 @@ def test_calibration_page_round_trips_with_units():
 
 # --- the replay against the standard clients ----------------------------------------------------------
 
+def test_counts_come_from_the_model_file_when_it_states_them(tmp_path, model):
+    import jsonschema
+
+    from ftcollide.base.errors import ModelError
+    from ftcollide.robot.modelfile import model_to_dict
+
+    doc = model_to_dict(model)
+    doc["sensor"]["counts"] = [1_000_000, 20_000]
+    doc["sensor"]["resolution"] = [1e-6] * 3 + [5e-5] * 3
+    jsonschema.validate(doc, json.loads((ROOT / "schemas" / "model.schema.json").read_text()))
+    path = tmp_path / "with_counts.json"
+    path.write_text(json.dumps(doc))
+    stated = load_model(path)
+    assert stated.sensor.counts == (1_000_000.0, 20_000.0)
+    assert model_to_dict(stated)["sensor"]["counts"] == [1_000_000.0, 20_000.0]
+    # no page is asked for (the address given serves none): the model's counts are the watch's
+    setup = WatchSetup(Address(LOOP, _free_port(socket.SOCK_DGRAM)), None, rdt_config=f"http://{LOOP}:9/none.xml")
+    w = Watch(stated, RunOptions(), setup, None, worker=False)
+    try:
+        assert (w.calibration.counts_per_force, w.calibration.counts_per_torque) == (1_000_000.0, 20_000.0)
+        assert "model file" in w.calibration.source
+    finally:
+        w.sock.close()
+    given = Watch(stated, RunOptions(), WatchSetup(setup.rdt, None, counts=(5.0, 7.0)), None, worker=False)
+    given.sock.close()
+    assert given.calibration.counts_per_torque == 7.0  # (--counts wins)
+    doc["sensor"]["counts"] = [1_000_000, 0]
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ModelError, match="counts"):
+        load_model(path)
+
+
 def test_replay_serves_rdt_to_pynetft(model, demo):
     pynetft = pytest.importorskip("pynetft")
     server = _replay(demo, model, duration_s=3.0)

@@ -392,7 +392,7 @@ class WatchSetup:
     """Where a watch listens and where its alarms go.
 
     rdt: the sensor; rdt_config: its configuration page (None: ``http://HOST/netftapi2.xml``, unless the
-    counts are given: counts per N and per N·m); rtde: the controller (None: the joints are not known, so nothing is
+    counts are given, here or in the model file: counts per N and per N·m); rtde: the controller (None: the joints are not known, so nothing is
     computed); alarm_udp: where alarm datagrams go; register: the RTDE input bit register set on an alarm;
     on_alarm: a command run on each alarm and fault (the datagram in ``COLLIDE_ALARM``); duration_s: stop
     after this long (None: until stopped); sensor_timeout_s: the sensor's silence that is a fault (None:
@@ -461,8 +461,11 @@ class Watch:
         self.wait_w: list[np.ndarray] = []  # and readings (6, N)
 
     def _calibration(self) -> rdt.Calibration:
+        """The counts: given (``--counts``), else the model file's ``[sensor] counts``, else the sensor's page."""
         if self.setup.counts is not None:
             return rdt.Calibration(*self.setup.counts, source="--counts")
+        if self.model.sensor.counts is not None:
+            return rdt.Calibration(*self.model.sensor.counts, source="the model file's [sensor] counts")
         url = self.setup.rdt_config or f"http://{self.setup.rdt.host}/netftapi2.xml"
         return rdt.fetch_calibration(url)
 

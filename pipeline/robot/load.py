@@ -57,10 +57,10 @@ def load_model(
                               "the base, angles in rad (at most 100 in size)")
         sensor = dataclasses.replace(model.sensor, T_B_S=SensorMount.from_pose(vals[:3], vals[3:]).T_B_S,
                                      stated=True)  # the pose alone moves
-    elif sensor_mount is not None:  # its pose and sign; a range, resolution or mode it does not state: the model's
+    elif sensor_mount is not None:  # its pose and sign; what else it does not state (its range...): the model's
         given = load_sensor_mount(sensor_mount)
-        sensor = dataclasses.replace(given, **{k: getattr(model.sensor, k) for k in ("range", "resolution", "mode")
-                                               if getattr(given, k) is None})
+        kept = ("range", "resolution", "counts", "mode")
+        sensor = dataclasses.replace(given, **{k: getattr(model.sensor, k) for k in kept if getattr(given, k) is None})
     if sensor is not None:
         model = model.with_sensor(sensor)
     if sensor_sign is not None:

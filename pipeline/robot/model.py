@@ -161,6 +161,7 @@ class SensorMount:
     range: tuple[float, ...] | None = None  # per axis fx..mz (N, N·m): the sensor reads no more; None: not known
     mode: MountMode | None = None  # the mount's dominant mode, the reading rings with (`ftcollide.robot.mount`)
     resolution: tuple[float, ...] | None = None  # per axis (N, N·m): the reading's step; None: not stated
+    counts: tuple[float, float] | None = None  # its RDT counts per N and per N·m; None: from the sensor's page
 
     @classmethod
     def from_pose(cls, xyz: Sequence[float], rpy: Sequence[float], sign: int = 1,

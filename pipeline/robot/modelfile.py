@@ -179,6 +179,12 @@ def _sensor_from_dict(d: Mapping, source: str, place: str) -> SensorMount:
             raise ModelError(source, f"{place} resolution".strip(), "six positive steps fx fy fz mx my mz (N, N·m)")
     mount = SensorMount.from_pose(_get(d, "xyz", source, place, 3, (0, 0, 0)),
                                   _get(d, "rpy", source, place, 3, (0, 0, 0)), int(sign), span, step)
+    if d.get("counts") is not None:
+        counts = _get(d, "counts", source, place, 2)
+        if min(counts) <= 0:
+            raise ModelError(source, f"{place} counts".strip(), "counts per N and per N·m, two positive numbers "
+                             "(the sensor's cfgcpf, cfgcpt)")
+        mount = dataclasses.replace(mount, counts=(float(counts[0]), float(counts[1])))
     mode = d.get("mode")
     if mode is None:
         return mount
@@ -343,6 +349,7 @@ def model_to_dict(model: RobotModel) -> dict:
         "sensor": {"xyz": sxyz, "rpy": srpy, "sign": model.sensor.sign,
                    **({"range": list(model.sensor.range)} if model.sensor.range is not None else {}),
                    **({"resolution": list(model.sensor.resolution)} if model.sensor.resolution is not None else {}),
+                   **({"counts": list(model.sensor.counts)} if model.sensor.counts is not None else {}),
                    **({"mode": model.sensor.mode.as_dict()} if model.sensor.mode is not None else {})},
         "links": [link_dict(b) for b in model.bodies],
         "joints": joints,

@@ -1,0 +1,208 @@
+"""The live guard on loopback (a section of `make bench`): `collide replay` of a MuJoCo recording (in this
+process: its send time of every record is known) to `collide watch` (a process of its own, as in a cell),
+the alarms received here as UDP datagrams.
+
+Alarm latency: from the send of the record where the offline ``--causal`` run of the same log puts its
+alarm to the receipt of the watch's alarm datagram (both on CLOCK_MONOTONIC), so it is what the wire, the
+watch's computation and its output add, not the detector's own delay. CPU: the watch's user and system time
+(its locate process apart) over the watch's length, as a share of one core. Resident memory: after start-up
+and at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from common import MODEL_PATH
+
+from ftcollide.robot.load import load_model
+
+DIAG = []
+COLLIDE = [sys.executable, "-m", "ftcollide.cli"]
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # (Linux; the name is not in every Python's socket module)
+
+
+def _proc_times(pid: int) -> float:
+    """User + system CPU seconds of a process (not its children)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / 100.0  # utime, stime in clock ticks (100 Hz on Linux)
+
+
+def _rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _offline(model, log: Path):
+    from ftcollide.options import RunOptions
+    from ftcollide.run import locate_input
+    from ftcollide.stages.compensate.options import CompensationOptions
+    from ftcollide.stages.options import DerivativeOptions
+    from ftcollide.stages.tuning import DEFAULT
+
+    options = RunOptions(compensation=CompensationOptions(derivatives=DerivativeOptions(
+        DEFAULT.window_s, DEFAULT.order, causal=True)))
+    report, _, _, _ = locate_input(log, model, options)
+    return report["events"]
+
+
+def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
+    from ftcollide.live.replay import Address, Replay, load_replay, resampled
+
+    served = load_replay(log, model)
+    if abs(served.rate_hz - rate_hz) > 1e-6 * rate_hz:
+        served = resampled(served, rate_hz)
+    offline_log = tmp / f"offline-{rate_hz:.0f}.parquet"
+    cols = {"t": served.t, **{f"q{k + 1}": served.q[k] for k in range(model.n_joints)},
+            **{a: served.wrench[:, i] for i, a in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))}}
+    pq.write_table(pa.table(cols), offline_log)
+    offline = _offline(model, offline_log)
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.settimeout(1.0)
+    # the kernel's receive stamp (CLOCK_REALTIME, put on CLOCK_MONOTONIC): no wait for this process's
+    # interpreter, which the replay's threads share, is counted in the latency
+    listener.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    got: list[tuple[int, dict]] = []
+    done = threading.Event()
+
+    def listen() -> None:
+        while not done.is_set():
+            try:
+                data, ancillary, _, _ = listener.recvmsg(65536, 256)
+            except TimeoutError:
+                continue
+            realtime_to_monotonic = time.time_ns() - time.monotonic_ns()
+            stamp = time.monotonic_ns()
+            for level, kind, value in ancillary:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, nsec = struct.unpack("qq", value[:16])
+                    stamp = sec * 1_000_000_000 + nsec - realtime_to_monotonic
+            got.append((stamp, json.loads(data)))
+
+    threading.Thread(target=listen, daemon=True).start()
+    server = Replay(served, model, Address("127.0.0.1", 0), Address("127.0.0.1", 0), Address("127.0.0.1", 0))
+    sys.setswitchinterval(0.0002)  # the replay's threads hand the interpreter on promptly: records leave on time
+    server.start()
+    out = tmp / f"watch-{rate_hz:.0f}"
+    span = float(served.t[-1] - served.t[0])
+    watch = subprocess.Popen([*COLLIDE, "watch", "-m", str(MODEL_PATH), "--rdt", str(server.rdt_at), "--rtde",
+                              str(server.rtde_at), "--rdt-config", server.config_url, "--alarm-udp",
+                              f"127.0.0.1:{listener.getsockname()[1]}", "--duration", f"{span + 2:.1f}", "-o",
+                              str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while server.stats.started_ns is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(5.0)
+    cpu0, wall0, rss0 = _proc_times(watch.pid), time.monotonic(), _rss_mib(watch.pid)
+    while not server.wait(1.0):
+        rss1 = _rss_mib(watch.pid)
+        cpu1, wall1 = _proc_times(watch.pid), time.monotonic()
+    _, stderr = watch.communicate(timeout=600)
+    done.set()
+    server.stop()
+    if watch.returncode != 0:
+        raise RuntimeError(f"collide watch failed: {stderr}")
+    report = json.loads((out / "events.json").read_text())
+    counts = report["summary"]["watch"]
+    # each offline alarm's record → the live alarm datagram received nearest after its send
+    sent = server.stats.sent_ns
+    alarms = [(ns, d) for ns, d in got if d["kind"] == "alarm"]
+    latencies, matched = [], set()
+    for e in offline:
+        if e.get("t_alarm") is None:
+            continue
+        k = int(round((e["t_alarm"] - served.t[0]) * rate_hz))
+        if k >= sent.size or sent[k] == 0:
+            continue
+        near = [(ns - sent[k], i) for i, (ns, _) in enumerate(alarms) if -5e8 < ns - sent[k] < 5e8 and i not in matched]
+        if near:
+            lag, i = min(near, key=lambda x: abs(x[0]))
+            matched.add(i)
+            latencies.append(lag / 1e6); DIAG.append((lag/1e6, alarms[i][1]["t"], e["t_alarm"], alarms[i][1]["t_ns"]))
+    # the watch's final events against the offline ones, matched by onset
+    live = report["events"]
+    t_shift = live[0]["t_onset"] - offline[0]["t_onset"] if live and offline else 0.0
+    diffs = []
+    for e in offline:
+        near = [x for x in live if abs(x["t_onset"] - t_shift - e["t_onset"]) < 0.05]
+        if near and e["point"] is not None and near[0]["point"] is not None:
+            diffs.append(1000 * float(np.linalg.norm(np.subtract(near[0]["point"], e["point"]))))
+    rerun = out / "rerun"
+    subprocess.run(report["summary"]["rerun"].replace("collide ", " ".join(COLLIDE) + " ", 1).split()
+                   + ["--no-mcap"], capture_output=True, check=True)
+    again = json.loads((rerun / "events.json").read_text())["events"]
+    same = len(again) == len(live) and all(
+        (a["point"] is None) == (b["point"] is None) and (a["point"] is None or np.allclose(a["point"], b["point"],
+                                                                                            atol=1e-7))
+        for a, b in zip(again, live, strict=False))
+    return {"rate": rate_hz, "latency": np.array(latencies), "offline": len([e for e in offline if e.get("t_alarm")]),
+            "alarms": len(alarms), "matched": len(matched), "false": len(alarms) - len(matched),
+            "diffs": np.array(diffs), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9), "rss": (rss0, rss1),
+            "lost": counts["lost"], "records": counts["records"], "rerun_same": same, "rerun_n": len(again),
+            "live_n": len(live)}
+
+
+def bench_live(quick: bool) -> None:
+    """A replayed MuJoCo recording watched live at 1 kHz and 7 kHz (RTDE at 500 Hz)."""
+    from ftcollide.sim.campaigns import overlapping_pairs
+
+    model = load_model(MODEL_PATH)
+    n = 6 if quick else 30
+    spacing = 10.0 if quick else 20.0
+    rec, _groups = overlapping_pairs(model, 0, n, seed=41, spacing_s=spacing)
+    minutes = rec.columns["t"][-1] / 60
+    print(f"\n## Live guard on loopback: `collide replay` of a MuJoCo recording of the AUBO-i5 ({minutes:.1f} min, "
+          f"{n} pushes with 20-400 ms edges, varying while held; the arm moving) to `collide watch` (its own "
+          "process), RTDE at 500 Hz; latency from the send of the record the offline --causal run alarms at to "
+          "the receipt of the alarm datagram")
+    print("| RDT rate | latency median / p99 ms | alarms matched / offline | false alarms | final points vs offline "
+          "median / max mm | watch CPU (one core) | RSS start / end MiB | records lost | recording re-run |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        log = tmp / "log.parquet"
+        pq.write_table(pa.table(rec.columns), log)
+        for rate in (1000.0, 7000.0):
+            r = _one(model, log, rate, tmp)
+            lat = r["latency"]
+            lat_s = f"{np.median(lat):.2f} / {np.percentile(lat, 99):.2f}" if lat.size else "–"
+            dif = f"{np.median(r['diffs']):.3f} / {r['diffs'].max():.3f}" if r["diffs"].size else "–"
+            again = "same events" if r["rerun_same"] else f"{r['rerun_n']} events against {r['live_n']}"
+            print(f"| {rate:.0f} Hz | {lat_s} | {r['matched']} / {r['offline']} | {r['false']} | {dif} | "
+                  f"{100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} | {r['lost']} of "
+                  f"{r['records']:,} | {again} |")
+
+
+if __name__ == "__main__":
+    pass
+
+def diag():
+    import tempfile
+    from ftcollide.sim.campaigns import overlapping_pairs
+    model = load_model(MODEL_PATH)
+    rec, _ = overlapping_pairs(model, 0, 6, seed=41, spacing_s=10.0)
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        log = tmp / "log.parquet"
+        pq.write_table(pa.table(rec.columns), log)
+        r = _one(model, log, float(sys.argv[1]), tmp)
+        print(r["latency"], r["diffs"], r["cpu"])
+        t0 = None
+        for lag, t_live, t_off, tns in DIAG:
+            if t0 is None: t0 = t_live - t_off
+            print(f"lag {lag:.3f} ms  shift {1000*(t_live - t_off - t0):.3f} ms")
+diag()
