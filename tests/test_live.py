@@ -394,10 +394,16 @@ def test_help_examples_run_as_written_and_the_recording_gives_the_watch_s_events
 
 
 def test_first_crossing_picks_what_choose_contact_picks(model):
-    """The alarm's first point (one line, plain arithmetic) is the full search's, on random lines near the arm."""
+    """The alarm's first point (one line, plain arithmetic; and compiled, from the reading in S at the joints) is
+    the full search's, on random lines near the arm, with a sensor mounted turned and off the base's origin."""
     from ftcollide.robot.kinematics import forward_kinematics
+    from ftcollide.robot.model import SensorMount
+    from ftcollide.stages.alarm_point import AlarmPoint
     from ftcollide.stages.locate import body_frame_wrench, check_surfaces, choose_contact, first_crossing
 
+    mounted = model.with_sensor(SensorMount.from_pose([0.01, -0.02, -0.03], [0.1, -0.2, 0.3]))
+    T = np.asarray(mounted.sensor.T_B_S)
+    compiled = {c: AlarmPoint(mounted, c) for c in ("push", "pull")}
     rng = np.random.default_rng(7)
     bodies = check_surfaces(model)
     hits = misses = 0
@@ -411,11 +417,16 @@ def test_first_crossing_picks_what_choose_contact_picks(model):
             wb = {b: np.concatenate(body_frame_wrench(R[:, b], o[:, b], w[:, :3], w[:, 3:]), axis=1) for b in bodies}
             full = choose_contact(model, wb, (R[0], o[0]), contact, 0.0)
             quick = first_crossing(model, R[0], o[0], w[0, :3], w[0, 3:], contact)
+            f_S = T[:3, :3].T @ w[0, :3]  # the same wrench as the sensor reads it
+            reading = np.r_[f_S, T[:3, :3].T @ (w[0, 3:] - np.cross(T[:3, 3], w[0, :3]))]
+            fast = compiled[contact](q[0], reading)
             if full.body[0] < 0:
-                assert quick is None
+                assert quick is None and fast is None
                 misses += 1
             else:
                 assert quick is not None and quick[0] == full.body[0]
                 assert np.allclose(quick[1], full.point[0], atol=1e-9)
+                assert fast is not None and fast[0] == full.body[0]
+                assert np.allclose(fast[1], full.point[0], atol=1e-9)
                 hits += 1
     assert hits > 50 and misses > 20  # both kinds of line were drawn

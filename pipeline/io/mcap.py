@@ -457,7 +457,68 @@ class AlignedStream:
             self.notes.append(f"{self.dropped} wrench samples outside the joint stream's time span dropped")
 
 
-class McapStream(AlignedStream):
+class McapChannels(AlignedStream):
+    """What an MCAP recording's readers share: its channels defined from Schema and Channel records, the joint
+    and wrench channels picked, and a group of their raw messages decoded (CDR or JSON)."""
+
+    channels: dict[int, ChannelInfo]
+    _schemas: dict[int, tuple[str, str]]
+    jc: ChannelInfo
+    wc: ChannelInfo
+
+    def _usable(self) -> bool:
+        try:
+            _pick(self.channels, "joint", None, self.source, "")
+            _pick(self.channels, "wrench", None, self.source, "")
+        except InputError:
+            return False
+        return True
+
+    def _define(self, d) -> None:
+        if d[0] == "schema":
+            self._schemas[d[1]] = (d[2], d[3])
+        else:
+            name, enc = self._schemas.get(d[2], ("", ""))
+            self.channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
+
+    def _decode(self, raw: dict[int, RawMessages], counts: dict[str, int]):
+        jc, wc, source = self.jc, self.wc, self.source
+        rj, rw = raw.get(jc.id, RawMessages()), raw.get(wc.id, RawMessages())
+        if jc.message_encoding == "json":
+            docs = decode_json(rj, source, jc.topic)
+            vj = None
+            if docs:
+                cols = tuple(f"q{k + 1}" for k in range(self.model.n_coordinates))
+                if cols[0] not in docs[0]:
+                    cols = tuple(f"q_{j}" for j in self.model.coordinate_names)
+                tj, qj = _json_stream(docs, cols, source, jc.topic)
+            else:
+                tj, qj = np.zeros(0), np.zeros((0, self.model.n_coordinates))
+        else:
+            sj, lj, qj, vj = decode_joint_state(rj, source, jc.topic, self.model.coordinate_names)
+            if vj is not None and not np.all(np.isfinite(vj)):
+                k = int(np.argmax(~np.isfinite(vj).all(axis=1)))
+                raise InputError(source, f"topic {jc.topic} message {counts['joint'] + k + 1}",
+                                 f"finite joint velocities, got [{', '.join(f'{v:.6g}' for v in vj[k])}]")
+            tj = np.where(sj > 0, _seconds(sj), _seconds(lj))
+            if vj is None and tj.size:
+                vj = np.full_like(qj, np.nan)  # this group has messages without velocities
+        tw_ns = None
+        if wc.message_encoding == "json":
+            docs = decode_json(rw, source, wc.topic)
+            tw, ww = _json_stream(docs, AXES, source, wc.topic)
+            if docs and "t" not in docs[0]:  # stamped by log time only: integer ns
+                tw_ns = np.array([d["_log_time_ns"] for d in docs], dtype=np.int64)
+        else:
+            sw, lw, ww = decode_wrench(rw, source, wc.topic)
+            tw_ns = np.where(sw > 0, sw, lw)  # header.stamp, falling back to log time
+            tw = _seconds(tw_ns)
+            if self.wrench_frame is None and (rw.loose or any(o.size for o in rw.offsets)):
+                self.wrench_frame = wrench_frame_id(rw)
+        return tj - self.joint_delay_s, qj, vj, tw, ww, tw_ns
+
+
+class McapStream(McapChannels):
     """Joints and wrench of an MCAP recording brought onto the wrench timestamps, in pieces.
 
     Chunks are decompressed and decoded a group at a time (`GROUP_BYTES`); each
@@ -546,21 +607,6 @@ class McapStream(AlignedStream):
         for cid, c in self.channels.items():
             c.count = counts.get(cid, 0)
 
-    def _usable(self) -> bool:
-        try:
-            _pick(self.channels, "joint", None, self.source, "")
-            _pick(self.channels, "wrench", None, self.source, "")
-        except InputError:
-            return False
-        return True
-
-    def _define(self, d) -> None:
-        if d[0] == "schema":
-            self._schemas[d[1]] = (d[2], d[3])
-        else:
-            name, enc = self._schemas.get(d[2], ("", ""))
-            self.channels.setdefault(d[1], ChannelInfo(d[1], d[3], name, enc, d[4]))
-
     def _decompressed(self, chunk) -> np.ndarray:
         # pread, not a slice of the map: mapped pages would count into this process's memory
         data = os.pread(self._fh.fileno(), chunk.end - chunk.start, chunk.start)
@@ -604,42 +650,6 @@ class McapStream(AlignedStream):
                 continue
             add_framed(raw, self._decompressed(rec[1]), want, self.compiled)
         return raw
-
-    def _decode(self, raw: dict[int, RawMessages], counts: dict[str, int]):
-        jc, wc, source = self.jc, self.wc, self.source
-        rj, rw = raw.get(jc.id, RawMessages()), raw.get(wc.id, RawMessages())
-        if jc.message_encoding == "json":
-            docs = decode_json(rj, source, jc.topic)
-            vj = None
-            if docs:
-                cols = tuple(f"q{k + 1}" for k in range(self.model.n_coordinates))
-                if cols[0] not in docs[0]:
-                    cols = tuple(f"q_{j}" for j in self.model.coordinate_names)
-                tj, qj = _json_stream(docs, cols, source, jc.topic)
-            else:
-                tj, qj = np.zeros(0), np.zeros((0, self.model.n_coordinates))
-        else:
-            sj, lj, qj, vj = decode_joint_state(rj, source, jc.topic, self.model.coordinate_names)
-            if vj is not None and not np.all(np.isfinite(vj)):
-                k = int(np.argmax(~np.isfinite(vj).all(axis=1)))
-                raise InputError(source, f"topic {jc.topic} message {counts['joint'] + k + 1}",
-                                 f"finite joint velocities, got [{', '.join(f'{v:.6g}' for v in vj[k])}]")
-            tj = np.where(sj > 0, _seconds(sj), _seconds(lj))
-            if vj is None and tj.size:
-                vj = np.full_like(qj, np.nan)  # this group has messages without velocities
-        tw_ns = None
-        if wc.message_encoding == "json":
-            docs = decode_json(rw, source, wc.topic)
-            tw, ww = _json_stream(docs, AXES, source, wc.topic)
-            if docs and "t" not in docs[0]:  # stamped by log time only: integer ns
-                tw_ns = np.array([d["_log_time_ns"] for d in docs], dtype=np.int64)
-        else:
-            sw, lw, ww = decode_wrench(rw, source, wc.topic)
-            tw_ns = np.where(sw > 0, sw, lw)  # header.stamp, falling back to log time
-            tw = _seconds(tw_ns)
-            if self.wrench_frame is None and (rw.loose or any(o.size for o in rw.offsets)):
-                self.wrench_frame = wrench_frame_id(rw)
-        return tj - self.joint_delay_s, qj, vj, tw, ww, tw_ns
 
     def batches(self):
         want = np.array(sorted({self.jc.id, self.wc.id}), dtype=np.int64)

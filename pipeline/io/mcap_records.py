@@ -267,9 +267,19 @@ def top_level(mm) -> tuple[list, str | None]:
     n = len(mm)
     if n < 8 or mm[:8] != MAGIC:
         raise InputError("", "", "")
-    p = 8
+    out, problem, _p, _ended = walk(mm, 8)
+    return out, problem
+
+
+def walk(mm, p: int) -> tuple[list, str | None, int, bool]:
+    """The records of `top_level` from byte ``p`` of ``mm`` on: ``(records, problem, stop, ended)``, ``stop``
+    where the walk stopped (the end, a damaged record, or one not yet wholly there: a file being written),
+    ``ended`` when it met the data's end (a DataEnd or Footer record). A chunk's ``start`` and ``end`` are
+    offsets into ``mm``."""
+    n = len(mm)
     out: list = []
     problem = None
+    ended = False
     view = memoryview(mm)
     while p < n:
         if p + 9 > n:
@@ -311,7 +321,11 @@ def top_level(mm) -> tuple[list, str | None]:
                 size = struct.unpack_from("<I", body, q)[0]
                 pairs = [struct.unpack_from("<HQ", body, q + 4 + 10 * k) for k in range(size // 10)]
                 out.append(("counts", dict(pairs), "statistics"))
+            elif op == 0x0F:  # data end: no message after it (the summary's records may follow)
+                ended = True
             elif op == 0x02:  # footer: the end
+                ended = True
+                p += 9 + length
                 break
         except (struct.error, ValueError) as exc:
             problem = f"a damaged record at byte {p} ({exc})"
@@ -320,7 +334,7 @@ def top_level(mm) -> tuple[list, str | None]:
             body.release()
         p += 9 + length
     view.release()  # the map can only close once no view of it is left
-    return out, problem
+    return out, problem, p, ended
 
 
 def add_framed(raw: dict[int, RawMessages], data: np.ndarray, want: np.ndarray,

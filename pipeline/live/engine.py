@@ -11,6 +11,7 @@ up to a second; a watch does it on a process of its own (`LocateWorker`), so tha
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import queue
 from collections.abc import Callable
@@ -24,10 +25,11 @@ from ..options import RunOptions
 from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
+from ..stages.alarm_point import AlarmPoint
 from ..stages.compensate.bias import bias_over
 from ..stages.compensate.options import predict
 from ..stages.derivatives import GAP_FACTOR, savgol_derivatives
-from ..stages.locate import Located, body_frame_wrench, choose_contact, first_crossing
+from ..stages.locate import Located, body_frame_wrench, choose_contact
 from ..stages.options import DerivativeOptions
 from ..stages.stream import EventStream, LocateJob, Locator
 from ..stages.tuning import DEFAULT, Tuning, fixed_tuning
@@ -173,6 +175,7 @@ class LiveEngine:
         self.alarms = 0
         self.samples = 0
         self.meshes = any(b.collision_meshes for b in model.bodies)  # (the first point then takes the meshes too)
+        self.alarm_point = AlarmPoint(model, self.options.locate.contact)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -189,7 +192,7 @@ class LiveEngine:
                            for b in bodies}
             choose_contact(self.model, wrench_body, (R[0], o[0]), self.options.locate.contact,
                            self.options.locate.miss_tolerance_m)
-            first_crossing(self.model, R[0], o[0], w[0, :3], w[0, 3:], self.options.locate.contact)
+        self.alarm_point(q[:, 0], np.array([0.0, 0.0, -10.0, 0.1, 0.1, 0.0]))
 
     def push(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray | None, reading: np.ndarray,
              t_ns: np.ndarray) -> None:
@@ -290,23 +293,24 @@ class LiveEngine:
         window = buf.window(lo, hi)
         w = window[2].mean(axis=1)
         options = self.options.locate
-        w_B = from_sensor_frame(self.model, w[None])
-        if np.linalg.norm(w_B[0, :3]) < options.min_force_n:
+        if math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) < options.min_force_n:  # (|f| in S = |f| in B)
             return None, None
-        R, o = forward_kinematics(self.model, window[1][:, -1][None])
-        if self.meshes:
-            bodies = self.stream.locator.bodies
-            wrench_body = {b: np.concatenate(body_frame_wrench(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:]), axis=1)
-                           for b in bodies}
-            choice = choose_contact(self.model, wrench_body, (R[0], o[0]), options.contact, options.miss_tolerance_m)
-            b = int(choice.body[0])
-            if b < 0:
+        q = window[1][:, -1]
+        if not self.meshes:
+            found = self.alarm_point(q, w)
+            if found is None:
                 return None, None
-            return self.model.bodies[b].name, [round(float(x), 6) for x in choice.point[0]]
-        found = first_crossing(self.model, R[0], o[0], w_B[0, :3], w_B[0, 3:], options.contact)
-        if found is None:
+            return self.model.bodies[found[0]].name, [round(float(x), 6) for x in found[1]]
+        w_B = from_sensor_frame(self.model, w[None])
+        R, o = forward_kinematics(self.model, q[None])
+        bodies = self.stream.locator.bodies
+        wrench_body = {b: np.concatenate(body_frame_wrench(R[:, b], o[:, b], w_B[:, :3], w_B[:, 3:]), axis=1)
+                       for b in bodies}
+        choice = choose_contact(self.model, wrench_body, (R[0], o[0]), options.contact, options.miss_tolerance_m)
+        b = int(choice.body[0])
+        if b < 0:
             return None, None
-        return self.model.bodies[found[0]].name, [round(float(x), 6) for x in found[1]]
+        return self.model.bodies[b].name, [round(float(x), 6) for x in choice.point[0]]
 
     def poll(self) -> list[list[Located]]:
         """Events located since the last poll (each detected event's contacts), in order."""

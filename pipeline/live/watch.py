@@ -55,6 +55,7 @@ CLOCK_WINDOW_NS = 2_000_000_000  # the receive delay's minimum is taken over two
 OUTPUTS = ("timestamp", "actual_q", "actual_qd")
 BATCH_NS = 1_000_000  # a sensor faster than 2 kHz is computed in batches of this span (its overhead shared)
 EXTRAPOLATE_NS = 3_000_000  # how far past the last controller sample the joints are carried on (else waited for)
+RECORD_NS = 20_000_000  # what was received and computed goes to the recorder this often
 JOINT_RING = 4096  # the controller samples kept for the joints' interpolation (seconds of them)
 
 
@@ -392,8 +393,8 @@ class WatchSetup:
     """Where a watch listens and where its alarms go.
 
     rdt: the sensor; rdt_config: its configuration page (None: ``http://HOST/netftapi2.xml``, unless the
-    counts are given, here or in the model file: counts per N and per N·m); rtde: the controller (None: the joints are not known, so nothing is
-    computed); alarm_udp: where alarm datagrams go; register: the RTDE input bit register set on an alarm;
+    counts are given, here or in the model file: counts per N and per N·m); rtde: the controller (None: the
+    joints are not known, so nothing is computed); alarm_udp: where alarm datagrams go; register: the RTDE input bit register set on an alarm;
     on_alarm: a command run on each alarm and fault (the datagram in ``COLLIDE_ALARM``); duration_s: stop
     after this long (None: until stopped); sensor_timeout_s: the sensor's silence that is a fault (None:
     20 periods); rtde_hz: the controller's rate asked for.
@@ -456,7 +457,8 @@ class Watch:
         self.ended = 0  # located parts sent as "end"
         self.in_flight = 0
         self.started_ns = 0
-        self.to_record: list[tuple] = []  # what the recorder is sent once a turn of the loop
+        self.to_record: list[tuple] = []  # what the recorder is sent, every `RECORD_NS`
+        self.recorded_ns = 0
         self.wait_t: list[np.ndarray] = []  # wrench samples waiting for their joints: stamps (N,) ns,
         self.wait_w: list[np.ndarray] = []  # and readings (6, N)
 
@@ -583,9 +585,9 @@ class Watch:
                 self.sock.send(rdt.request(command, 0))  # (a sensor restarted streams again when asked)
                 last_request = now
             self._compute()
-            if self.to_record and self.recorder is not None:
-                self.recorder.many(self.to_record)
-                self.to_record = []
+            if self.to_record and now - self.recorded_ns >= RECORD_NS:
+                self._record()
+                self.recorded_ns = now
             self._notes()
             for parts in self.engine.poll():
                 self._ended(parts)
@@ -746,6 +748,25 @@ class Watch:
         self.counts.samples += t_ns.size
         self.engine.push(t_ns.astype(np.float64) * 1e-9, q, dq, wrench, t_ns)
 
+    def _record(self) -> None:
+        """What was received and computed since the last time, to the recorder as one message (each kind's
+        arrays joined: a message a datagram, pickled one by one, took a fifth of a core at 1 kHz)."""
+        jobs, self.to_record = self.to_record, []
+        if self.recorder is None or not jobs:
+            return
+        joined: dict[str, list] = {}
+        for job in jobs:
+            joined.setdefault(job[0], []).append(job[1:])
+        out = []
+        for kind, parts in joined.items():
+            if kind == "rtde":
+                out.append(("rtde", [r for (raw,) in parts for r in raw]))
+            elif kind == "rdt":
+                out.append(("rdt", np.concatenate([h for h, _ in parts]), np.concatenate([r for _, r in parts])))
+            else:
+                out.append(("samples", *(np.concatenate([p[k] for p in parts], axis=-1) for k in range(4))))
+        self.recorder.many(out)
+
     def _stale_ns(self) -> int:
         """The controller's silence that leaves a wrench sample without joints: 20 of its periods."""
         return int(LOST_PERIODS * 1e9 / self.setup.rtde_hz)
@@ -758,9 +779,7 @@ class Watch:
                 self.controller.close()
             self._notes()
             self._compute(final=True)
-            if self.to_record and self.recorder is not None:
-                self.recorder.many(self.to_record)
-                self.to_record = []
+            self._record()
             try:
                 result = self.engine.finish()
             finally:

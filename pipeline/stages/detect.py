@@ -175,7 +175,9 @@ def noise_of(options: DetectionOptions, t: np.ndarray, residual: np.ndarray, sou
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start and end (inclusive) indices of the runs of True in ``mask``."""
-    d = np.diff(mask.astype(np.int8), prepend=0, append=0)
+    padded = np.zeros(mask.size + 2, dtype=np.int8)  # (np.diff's prepend and append cost more than this)
+    padded[1:-1] = mask
+    d = padded[1:] - padded[:-1]
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
 
 
@@ -314,7 +316,8 @@ class StreamingDetector:
             self.current.open = False  # its run ended with the last chunk
         quiet = np.flatnonzero(fnorm <= self.band)
         starts, ends = _runs(above_off)
-        cum = np.r_[0, np.cumsum(above_on.astype(np.int64))]
+        cum = np.zeros(N + 1, dtype=np.int64)
+        np.cumsum(above_on, out=cum[1:])
         done: list[Event] = []
         for s, e in zip(starts, ends, strict=True):
             cur = self.current
@@ -348,7 +351,7 @@ class StreamingDetector:
         if quiet.size:
             self.last_quiet = n0 + int(quiet[-1])
             self.t_after_quiet = float(t[quiet[-1] + 1]) if quiet[-1] + 1 < N else None
-        self.tail_t = np.r_[self.tail_t, t][-(self.lookback + 1):]
+        self.tail_t = np.concatenate((self.tail_t, t))[-(self.lookback + 1):]
         self.seen += N
         self.t_last = float(t[-1])
         cur = self.current

@@ -409,8 +409,8 @@ def first_crossing(model: RobotModel, R: np.ndarray, o: np.ndarray, force: np.nd
     """The contact of one wrench (in B, about B's origin) on the robot's primitives, the bodies at poses ``R``
     (nb, 3, 3), ``o`` (nb, 3): ``(body, point in B)`` where its line of action first enters a surface along
     the force (push) or last leaves one (pull), or None when it crosses none. What `choose_contact` picks for
-    a line that crosses a primitive, at a fraction of its cost for one line (a watch's alarm); models with
-    meshes take `choose_contact` itself."""
+    a line that crosses a primitive, at a fraction of its cost for one line; the readable statement of what
+    `ftcollide.stages.alarm_point` compiles for a watch's alarm (models with meshes take `choose_contact`)."""
     line = line_of_action(force[None], moment[None])
     r0, e = line.point[0], line.direction[0]
     best, found = math.inf, None

@@ -20,6 +20,7 @@ that double in width as the log grows (at most ``2 × capacity`` bins).
 from __future__ import annotations
 
 import copy
+import itertools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
@@ -79,7 +80,7 @@ class Timeline:
             j = np.floor((t - self.t0) / self.width).astype(np.int64)
         fn = np.sqrt(np.einsum("ij,ij->j", residual[:3], residual[:3]))
         mn = np.sqrt(np.einsum("ij,ij->j", residual[3:], residual[3:]))
-        cuts = np.r_[0, np.flatnonzero(np.diff(j)) + 1]
+        cuts = np.concatenate(([0], np.flatnonzero(j[1:] != j[:-1]) + 1)) if j.size > 1 else np.zeros(1, np.int64)
         bins = j[cuts]
         self.f[bins] = np.maximum(self.f[bins], np.maximum.reduceat(fn, cuts))
         self.m[bins] = np.maximum(self.m[bins], np.maximum.reduceat(mn, cuts))
@@ -157,10 +158,10 @@ class _Buffer:
 
     def window(self, lo: int, hi: int):
         """The samples ``lo … hi − 1`` (global indices, within what is held), joined from the pieces they
-        lie in only (looked for from the end, where a stream's windows are): the rest is not copied."""
-        self._join_tail()
+        lie in only (looked for from the end, where a stream's windows are, the small pieces not yet joined
+        among them): the rest is not copied."""
         parts, at = [], self.stop
-        for p in reversed(self.pieces):
+        for p in itertools.chain(reversed(self.tail), reversed(self.pieces)):
             n = p[0].size
             at -= n
             if at + n <= lo:
