@@ -394,10 +394,10 @@ class WatchSetup:
 
     rdt: the sensor; rdt_config: its configuration page (None: ``http://HOST/netftapi2.xml``, unless the
     counts are given, here or in the model file: counts per N and per N·m); rtde: the controller (None: the
-    joints are not known, so nothing is computed); alarm_udp: where alarm datagrams go; register: the RTDE input bit register set on an alarm;
-    on_alarm: a command run on each alarm and fault (the datagram in ``COLLIDE_ALARM``); duration_s: stop
-    after this long (None: until stopped); sensor_timeout_s: the sensor's silence that is a fault (None:
-    20 periods); rtde_hz: the controller's rate asked for.
+    joints are not known, so nothing is computed); alarm_udp: where alarm datagrams go; register: the RTDE
+    input bit register set on an alarm; on_alarm: a command run on each alarm and fault (the datagram in
+    ``COLLIDE_ALARM``); duration_s: stop after this long (None: until stopped); sensor_timeout_s: the
+    sensor's silence that is a fault (None: 20 periods); rtde_hz: the controller's rate asked for.
     """
 
     rdt: Address
