@@ -155,6 +155,88 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
             "live_n": len(live)}
 
 
+def _follow_one(model, rec, tmp: Path, chunk_size: int | None) -> np.ndarray:
+    """A recording written at its own pace while `collide watch --follow` reads it: each alarm's delay from the
+    write of its sample's wrench message to the alarm line's receipt (ms)."""
+    from mcap.writer import CompressionType, Writer
+
+    from ftcollide.io.cdr import JOINT_STATE_DEF, WRENCH_STAMPED_DEF, StampedEncoder
+
+    cols = rec.columns
+    t = np.asarray(cols["t"])
+    q = np.array([cols[f"q{k + 1}"] for k in range(model.n_joints)])
+    w = np.array([cols[a] for a in ("fx", "fy", "fz", "mx", "my", "mz")])
+    ns = np.round((t - t[0] + 1.0) * 1e9).astype(np.int64)
+    path = tmp / f"follow-{chunk_size}.mcap"
+    f = open(path, "wb")  # noqa: SIM115 - closed by the writer
+    writer = Writer(f, compression=CompressionType.LZ4 if chunk_size else CompressionType.NONE,
+                    chunk_size=chunk_size or 1024, use_chunking=chunk_size is not None)
+    writer.start(profile="ros2", library="bench")
+    cj = writer.register_channel("/joint_states", "cdr", writer.register_schema(
+        "sensor_msgs/msg/JointState", "ros2msg", JOINT_STATE_DEF.encode()))
+    cw = writer.register_channel("/wrench", "cdr", writer.register_schema(
+        "geometry_msgs/msg/WrenchStamped", "ros2msg", WRENCH_STAMPED_DEF.encode()))
+    f.flush()
+    enc = StampedEncoder(list(model.joint_names))
+    written = np.zeros(t.size, dtype=np.int64)
+    dq = np.zeros(model.n_joints)
+    span = float(t[-1] - t[0])
+    watch = subprocess.Popen([*COLLIDE, "watch", "-m", str(MODEL_PATH), "--follow", str(path), "-o",
+                              str(tmp / f"follow-out-{chunk_size}"), "--duration", f"{span + 20:.0f}"],
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    got: list[tuple[int, dict]] = []
+
+    def listen() -> None:
+        assert watch.stdout is not None
+        for line in watch.stdout:
+            got.append((time.monotonic_ns(), json.loads(line)))
+
+    reader = threading.Thread(target=listen, daemon=True)
+    reader.start()
+    time.sleep(3.0)  # the watch's start-up
+    start = time.monotonic_ns()
+    for k in range(t.size):
+        due = start + int((t[k] - t[0]) * 1e9)
+        now = time.monotonic_ns()
+        if due > now:
+            time.sleep((due - now) * 1e-9)
+        stamp = int(ns[k])
+        if k % 2 == 0:  # the joints at 500 Hz
+            writer.add_message(cj, log_time=stamp, publish_time=stamp, data=enc.joint_state(stamp, q[:, k], dq))
+        writer.add_message(cw, log_time=stamp, publish_time=stamp, data=enc.wrench(stamp, w[:, k]))
+        f.flush()
+        written[k] = time.monotonic_ns()
+    writer.finish()
+    f.close()
+    watch.wait(timeout=120)
+    reader.join(10)
+    lags = []
+    for host, doc in got:
+        if doc["kind"] == "alarm":
+            k = int(np.searchsorted(ns, doc["t_ns"]))
+            if k < ns.size and ns[k] == doc["t_ns"]:
+                lags.append((host - written[k]) / 1e6)
+    return np.array(lags)
+
+
+def bench_follow() -> None:
+    """`collide watch --follow` on a recording written at its own pace: chunked (64 KiB chunks) and not."""
+    from ftcollide.sim.campaigns import overlapping_pairs
+
+    model = load_model(MODEL_PATH)
+    rec, _groups = overlapping_pairs(model, 0, 3, seed=43, spacing_s=10.0)
+    print("\n## Following a recording as it is written: a MuJoCo recording of the AUBO-i5 "
+          f"({rec.columns['t'][-1]:.0f} s, 3 pushes) written at its own pace (joints 500 Hz, wrench 1 kHz) while "
+          "`collide watch --follow` reads it; delay from the write of the alarm sample's message to the alarm line")
+    print("| writer | alarms | delay median / max ms |")
+    print("|---|---|---|")
+    with tempfile.TemporaryDirectory() as d:
+        for chunk, name in ((None, "no chunks (each message flushed)"), (64 << 10, "64 KiB LZ4 chunks")):
+            lags = _follow_one(model, rec, Path(d), chunk)
+            shown = f"{np.median(lags):.0f} / {lags.max():.0f}" if lags.size else "–"
+            print(f"| {name} | {lags.size} | {shown} |")
+
+
 def bench_live(quick: bool) -> None:
     """A replayed MuJoCo recording watched live at 1 kHz and 7 kHz (RTDE at 500 Hz)."""
     from ftcollide.sim.campaigns import overlapping_pairs
@@ -187,4 +269,7 @@ def bench_live(quick: bool) -> None:
 
 
 if __name__ == "__main__":
-    bench_live("--quick" in sys.argv)
+    if "--follow" in sys.argv:
+        bench_follow()
+    else:
+        bench_live("--quick" in sys.argv)

@@ -34,7 +34,7 @@ from cells import bench_cabled_cell, bench_real_sensors, bench_recorder_stamps  
 from common import MODEL_PATH, _clock_ghz, _cpu_name, _vector_lanes  # noqa: E402
 from filters import bench_derivatives, bench_filter_ways  # noqa: E402
 from kernel_rates import bench_kernels  # noqa: E402
-from live import bench_live  # noqa: E402
+from live import bench_follow, bench_live  # noqa: E402
 from localization import bench_localization, bench_mesh_localization  # noqa: E402
 from online import bench_causal, bench_tuning  # noqa: E402
 from overlap import bench_overlapping  # noqa: E402
@@ -75,6 +75,7 @@ def main() -> None:
     bench_overlapping(args.quick)
     bench_recorder_stamps(args.quick)
     bench_live(args.quick)
+    bench_follow()
     print(f"\npeak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 

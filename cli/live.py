@@ -29,8 +29,8 @@ from .options import (
     with_flags,
 )
 
-# detection, localization and compensation: what a watch computes (it reads no file, and is always causal)
-_NOT_LIVE = {f.name for f in (*READ_FLAGS, CAUSAL, JOINT_TOPIC, WRENCH_TOPIC, JOINT_DELAY, WRENCH_DELAY)}
+# detection, localization and compensation: what a watch computes (always causal; the topics for --follow)
+_NOT_LIVE = {f.name for f in (*READ_FLAGS, CAUSAL, JOINT_DELAY, WRENCH_DELAY)} - {JOINT_TOPIC.name, WRENCH_TOPIC.name}
 WATCH_FLAGS = tuple(f for f in STAGE_FLAGS if f.name not in _NOT_LIVE)
 
 
@@ -52,13 +52,17 @@ def watch(
     model: ModelOpt,
     out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder: watch.mcap (the "
                                           "recording), and the report when the watch ends.")],
-    rdt_at: Annotated[str, typer.Option(
+    rdt_at: Annotated[str | None, typer.Option(
         "--rdt", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
         help="HOST[:PORT]: the F/T sensor's RDT address (ATI Net F/T, Axia, Schunk FTN, OnRobot HEX; port 49152 "
-        "by default).")],
-    rtde_at: Annotated[str, typer.Option(
+        "by default).")] = None,
+    rtde_at: Annotated[str | None, typer.Option(
         "--rtde", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
-        help="HOST[:PORT]: the UR controller's RTDE address (port 30004 by default).")],
+        help="HOST[:PORT]: the UR controller's RTDE address (port 30004 by default).")] = None,
+    follow: Annotated[Path | None, typer.Option(
+        "--follow", rich_help_panel="The cell: streams, alarms, faults", metavar="PATH",
+        help="Instead of --rdt and --rtde: an MCAP file or rosbag2 folder that a recorder is still writing, "
+        "read as its chunks land (--joint-topic and --wrench-topic choose its channels).")] = None,
     rdt_config: Annotated[str | None, typer.Option(
         "--rdt-config", rich_help_panel="The cell: streams, alarms, faults", metavar="URL",
         help="The sensor's configuration page, for its counts per N and N·m (default: netftapi2.xml on the "
@@ -108,15 +112,28 @@ def watch(
             --rdt 127.0.0.1:49152 --rtde 127.0.0.1:30004 \\
             --rdt-config http://127.0.0.1:8080/netftapi2.xml \\
             --duration 12 -o watch-out
+
+    Or a recording a recorder is still writing (here a finished one: the watch ends at its end):
+
+        collide watch -m samples/models/aubo_i5.toml \\
+            --follow samples/logs/demo.mcap -o follow-out
     """
+    from ftcollide.base.errors import OptionError
     from ftcollide.live.watch import Watch, WatchSetup, parse_address, write_watch_report
 
     with user_errors():
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         options = run_options(given, WATCH_FLAGS)
         options = options.__class__(**{**options.__dict__, "residual": False})
+        if follow is not None and (rdt_at or rtde_at):
+            raise OptionError("--follow", "either a recording to follow or the cell's streams (--rdt, --rtde), "
+                              "not both")
+        if follow is None and not (rdt_at and rtde_at):
+            raise OptionError("--rdt" if not rdt_at else "--rtde", "the sensor's --rdt HOST and the controller's "
+                              "--rtde HOST (or --follow PATH, a recording being written)")
         setup = WatchSetup(
-            rdt=parse_address(rdt_at, 49152, "--rdt"), rtde=parse_address(rtde_at, 30004, "--rtde"),
+            rdt=parse_address(rdt_at, 49152, "--rdt") if rdt_at else None,
+            rtde=parse_address(rtde_at, 30004, "--rtde") if rtde_at else None,
             rdt_config=rdt_config, counts=_counts(counts),
             alarm_udp=parse_address(alarm_udp, 0, "--alarm-udp") if alarm_udp else None,
             register=_register(alarm_rtde_register), on_alarm=on_alarm, duration_s=duration,
@@ -127,14 +144,20 @@ def watch(
             sys.stdout.write(json.dumps(doc, separators=(",", ":")) + "\n")
             sys.stdout.flush()
 
-        guard = Watch(robot, options, setup, out_dir / "watch.mcap", emit=emit, say=note)
+        if follow is not None:
+            from ftcollide.live.follow import FollowWatch
+
+            guard: Watch | FollowWatch = FollowWatch(robot, options, follow, setup, emit=emit, say=note)
+            opening = f"following {follow} as it is written"
+        else:
+            guard = Watch(robot, options, setup, out_dir / "watch.mcap", emit=emit, say=note)
+            cal = guard.calibration
+            opening = (f"watching {guard.name} ({cal.counts_per_force:g} counts per N, {cal.counts_per_torque:g} "
+                       f"per N·m: {cal.source}), recording to {out_dir / 'watch.mcap'}")
         previous = {s: signal.signal(s, lambda *_: guard.stop()) for s in (signal.SIGINT, signal.SIGTERM,
                                                                            signal.SIGHUP)}
         try:
-            cal = guard.calibration
-            note(f"watching {guard.name} ({cal.counts_per_force:g} counts per N, {cal.counts_per_torque:g} per N·m: "
-                 f"{cal.source}), recording to {out_dir / 'watch.mcap'}"
-                 + (f" for {duration:g} s" if duration else "; Ctrl-C ends the watch"))
+            note(opening + (f" for {duration:g} s" if duration else "; Ctrl-C ends the watch"))
             try:
                 guard.run()
             finally:
@@ -146,10 +169,14 @@ def watch(
     c = guard.counts
     for w in report["summary"].get("warnings", []):
         warn(for_command_line(w))
-    err.print(f"watched {c.samples:,} samples ({c.records:,} records, {c.lost} lost, {c.repeated} repeated, "
-              f"{c.reordered} reordered, {c.malformed} malformed; {c.packages:,} controller packages, "
-              f"{c.non_finite} not finite, {c.reconnects} reconnects): {c.alarms} alarms, "
-              f"{report['summary']['detected']} events", markup=False, highlight=False, soft_wrap=True)
+    if follow is not None:
+        err.print(f"followed {c.samples:,} samples ({c.records:,} messages): {c.alarms} alarms, "
+                  f"{report['summary']['detected']} events", markup=False, highlight=False, soft_wrap=True)
+    else:
+        err.print(f"watched {c.samples:,} samples ({c.records:,} records, {c.lost} lost, {c.repeated} repeated, "
+                  f"{c.reordered} reordered, {c.malformed} malformed; {c.packages:,} controller packages, "
+                  f"{c.non_finite} not finite, {c.reconnects} reconnects): {c.alarms} alarms, "
+                  f"{report['summary']['detected']} events", markup=False, highlight=False, soft_wrap=True)
     err.print(f"report: {out_dir / 'report.html'}; the same events again: {report['summary'].get('rerun')}",
               markup=False, highlight=False, soft_wrap=True)
 

@@ -18,23 +18,33 @@ ORDER = ["model", "inspect", "compensate", "locate", "run", "report", "excite", 
 LIVE = ["replay", "watch"]  # run together, a replay beside a watch: tests/test_live.py
 
 
-def example(command: str, columns: int = 400) -> list[str]:
-    """The example of ``command --help`` as a shell would read it pasted: ``\\`` continues a line."""
+def examples(command: str, columns: int = 400) -> list[list[str]]:
+    """The examples of ``command --help`` as a shell would read them pasted: ``\\`` continues a line."""
     result = runner.invoke(app, [command, "--help"], env={"COLUMNS": str(columns)})
     assert result.exit_code == 0
     lines = [line.strip(" │") for line in result.stdout.splitlines()]
-    start = [i for i, line in enumerate(lines) if line.startswith(f"collide {command}")]
-    assert len(start) == 1, (command, result.stdout)
-    text, i = lines[start[0]], start[0]
-    while text.endswith("\\"):
-        i += 1
-        text = text[:-1] + " " + lines[i]
-    return shlex.split(text)[1:]  # without "collide"
+    starts = [i for i, line in enumerate(lines) if line.startswith(f"collide {command}")]
+    assert starts, (command, result.stdout)
+    out = []
+    for i in starts:
+        text = lines[i]
+        while text.endswith("\\"):
+            i += 1
+            text = text[:-1] + " " + lines[i]
+        out.append(shlex.split(text)[1:])  # without "collide"
+    return out
+
+
+def example(command: str, columns: int = 400) -> list[str]:
+    """The one example of ``command --help``."""
+    found = examples(command, columns)
+    assert len(found) == 1, (command, found)
+    return found[0]
 
 
 @pytest.mark.parametrize("command", ORDER + LIVE)
 def test_each_example_pastes_whole_from_an_80_column_terminal(command):
-    assert example(command, 80) == example(command, 400)  # no line wrapped by the terminal's width
+    assert examples(command, 80) == examples(command, 400)  # no line wrapped by the terminal's width
 
 
 def test_the_examples_cover_every_command():

@@ -58,7 +58,8 @@ class McapLog:
     notes: list[str]
 
 
-def _pick(channels: dict[int, ChannelInfo], kind: str, wanted: str | None, source: str, option: str) -> ChannelInfo:
+def pick_channel(channels: dict[int, ChannelInfo], kind: str, wanted: str | None, source: str,
+                 option: str) -> ChannelInfo:
     for c in channels.values():
         if c.message_encoding == "ros1" and (wanted is None or c.topic == wanted):
             raise InputError(source, f"topic {c.topic}", "ROS 2 (CDR) or JSON messages, found ROS 1 messages "
@@ -163,8 +164,8 @@ GROUP_BYTES = 16 << 20  # decompressed bytes decoded together
 class Ordered:
     """One stream's samples put in time order across groups of chunks, then handed on."""
 
-    def __init__(self, source: str, topic: str, strict: bool = False) -> None:
-        self.source, self.topic, self.strict = source, topic, strict
+    def __init__(self, source: str, topic: str, strict: bool = False, slack_s: float = SLACK_S) -> None:
+        self.source, self.topic, self.strict, self.slack_s = source, topic, strict, slack_s
         self.t = np.zeros(0)
         self.values: list[np.ndarray] | None = None
         self.last = -np.inf
@@ -192,7 +193,8 @@ class Ordered:
             self.t, self.values = self.t[keep], [v[keep] for v in self.values]
         if self.t.size and self.t[0] <= self.last:
             raise InputError(self.source, f"topic {self.topic} at t = {self.t[0]:.9f} s",
-                             f"messages within {SLACK_S:g} s of time order (it comes after t = {self.last:.9f} s)")
+                             f"messages within {self.slack_s:g} s of time order (it comes after t = "
+                             f"{self.last:.9f} s)")
 
     def pop(self, before: float | None):
         """The samples before ``before`` (all when None), in order."""
@@ -352,6 +354,7 @@ class AlignedStream:
 
     joint_topic: str
     wrench_topic: str
+    slack_s = SLACK_S  # how far a stamp may fall behind the log time of later batches' messages
 
     def _setup(self, source: str, model, joint_delay_s: float, gap_factor: float) -> None:
         self.source = source
@@ -374,8 +377,8 @@ class AlignedStream:
         raise NotImplementedError
 
     def __iter__(self):
-        joints = Ordered(self.source, self.joint_topic, self.strict)
-        wrench = Ordered(self.source, self.wrench_topic, self.strict)
+        joints = Ordered(self.source, self.joint_topic, self.strict, self.slack_s)
+        wrench = Ordered(self.source, self.wrench_topic, self.strict, self.slack_s)
         # a small recording's splines in numpy (as its records are framed in Python): no scipy to import
         aligner = Aligner(self.model.n_coordinates, self.gap_factor, plain=not getattr(self, "compiled", True))
         retime_j, retime_w = Retimer(), Retimer()
@@ -387,7 +390,7 @@ class AlignedStream:
             tw, (ww, tw_ns) = lost["wrench"].finite(self, "wrench", tw, ww, [ww, tw_ns])
             joints.push(tj, [qj, vj if vj is not None else np.full_like(qj, np.nan)])
             wrench.push(tw, [ww] if tw_ns is None else [ww, tw_ns])
-            before = None if later_s is None else later_s - SLACK_S
+            before = None if later_s is None else later_s - self.slack_s
             final = later_s is None
             tj_out, jv = self._retimed(retime_j, *joints.pop(None if before is None else before - self.joint_delay_s),
                                        final, with_ns=False)
@@ -468,8 +471,8 @@ class McapChannels(AlignedStream):
 
     def _usable(self) -> bool:
         try:
-            _pick(self.channels, "joint", None, self.source, "")
-            _pick(self.channels, "wrench", None, self.source, "")
+            pick_channel(self.channels, "joint", None, self.source, "")
+            pick_channel(self.channels, "wrench", None, self.source, "")
         except InputError:
             return False
         return True
@@ -584,8 +587,8 @@ class McapStream(McapChannels):
             extra = f" ({self.truncated})" if self.truncated else ""
             raise InputError(self.source, "", "an MCAP recording with channels" + extra)
         self._count_messages()
-        self.jc = _pick(self.channels, "joint", joint_topic, self.source, option("read.joint_topic"))
-        self.wc = _pick(self.channels, "wrench", wrench_topic, self.source, option("read.wrench_topic"))
+        self.jc = pick_channel(self.channels, "joint", joint_topic, self.source, option("read.joint_topic"))
+        self.wc = pick_channel(self.channels, "wrench", wrench_topic, self.source, option("read.wrench_topic"))
         self.joint_topic, self.wrench_topic = self.jc.topic, self.wc.topic
 
     def _count_messages(self) -> None:

@@ -27,6 +27,7 @@ from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from ..stages.alarm_point import AlarmPoint
 from ..stages.compensate.bias import bias_over
+from ..stages.compensate.checks import STEP_SAMPLES, reading_step
 from ..stages.compensate.options import predict
 from ..stages.derivatives import GAP_FACTOR, savgol_derivatives
 from ..stages.locate import Located, body_frame_wrench, choose_contact
@@ -174,6 +175,8 @@ class LiveEngine:
         self.alarmed: set[int] = set()
         self.alarms = 0
         self.samples = 0
+        self.first_readings: list[np.ndarray] = []  # the first `STEP_SAMPLES` readings, for their quantization step
+        self._first_count = 0
         self.meshes = any(b.collision_meshes for b in model.bodies)  # (the first point then takes the meshes too)
         self.alarm_point = AlarmPoint(model, self.options.locate.contact)
         self._warm_up()
@@ -200,6 +203,9 @@ class LiveEngine:
         sends them, the sensor's reading (6, N) in S as it reads, the stamps (N,) ns."""
         if t.size == 0:
             return
+        if self._first_count < STEP_SAMPLES:
+            self.first_readings.append(reading[:, :STEP_SAMPLES - self._first_count].copy())
+            self._first_count += self.first_readings[-1].shape[1]
         if self.bias is None:
             self.head.append((t, q, dq, reading, t_ns))
             self._try_start()
@@ -311,6 +317,15 @@ class LiveEngine:
         if b < 0:
             return None, None
         return self.model.bodies[b].name, [round(float(x), 6) for x in choice.point[0]]
+
+    @property
+    def reading_step(self) -> list[float] | None:
+        """The reading's quantization step per axis, from its first `STEP_SAMPLES` samples as an offline run
+        estimates it (None before any sample)."""
+        if not self.first_readings:
+            return None
+        first = np.concatenate(self.first_readings, axis=1)
+        return [reading_step(first[a]) for a in range(6)]
 
     def poll(self) -> list[list[Located]]:
         """Events located since the last poll (each detected event's contacts), in order."""

@@ -400,7 +400,7 @@ class WatchSetup:
     sensor's silence that is a fault (None: 20 periods); rtde_hz: the controller's rate asked for.
     """
 
-    rdt: Address
+    rdt: Address | None
     rtde: Address | None
     rdt_config: str | None = None
     alarm_udp: Address | None = None
@@ -413,65 +413,33 @@ class WatchSetup:
     counts: tuple[float, float] | None = None
 
 
-class Watch:
-    """One watch (see the module docstring): `run` until the duration, a stop (`stop`, a signal) or the end
-    of the sensor's stream; `finish` then returns the engine's events.
+class Outputs:
+    """What every kind of watch sends out: an alarm, fault or event end as a document (``emit``: a stdout line
+    in the CLI), a UDP datagram, the controller's stop register, a command, the recording's alarm channel.
 
     Args:
-        emit: called with each alarm, fault and event-end document (a stdout line in the CLI).
+        emit: called with each alarm, fault and event-end document.
         say: called with each notice (a reconnect, a count of losses) as text.
     """
 
-    def __init__(self, model: RobotModel, options: RunOptions, setup: WatchSetup, record: Path | None,
-                 emit: Callable[[dict], None] | None = None, say: Callable[[str], None] | None = None,
-                 worker: bool = True) -> None:
+    engine: LiveEngine
+    name: str
+
+    def __init__(self, model: RobotModel, setup: WatchSetup, emit: Callable[[dict], None] | None = None,
+                 say: Callable[[str], None] | None = None) -> None:
         self.model, self.setup = model, setup
         self.emit_doc = emit or (lambda doc: None)
         self.say_text = say or (lambda text: None)
         self.counts = WatchCounts()
-        self.name = f"rdt://{setup.rdt}" + (f" + rtde://{setup.rtde}" if setup.rtde else "")
-        self.calibration = self._calibration()
-        self.engine = LiveEngine(model, options, self.name, on_alarm=self._on_alarm, worker=worker)
-        self.recorder = Recorder(record, model) if record is not None else None
-        self.sequence = rdt.Sequence()
-        self.sensor_clock = ClockMap()
-        self.controller_clock = ClockMap()
-        self.joints = JointTrack(model.n_joints)
-        self.ft_last: int | None = None
-        self.ft_total = 0  # ft_sequence unwrapped
-        self.t0_offset: int | None = None  # the engine's clock: sensor ns + this
-        self.period_ns: int | None = None
-        self.gaps: list[np.ndarray] = []
-        self.last_valid_ns = 0
-        self.faulted: set[str] = set()
-        self.status_seen: set[int] = set()
-        self.malformed_said_ns = 0
-        self._stop = threading.Event()
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-        self.sock.connect((setup.rdt.host, setup.rdt.port))
         self.alarm_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if setup.alarm_udp else None
-        self._pending_notes: collections.deque = collections.deque()  # what the controller's thread said
-        self.controller = Controller(setup.rtde, setup.rtde_hz, setup.register, model.n_joints,
-                                     self._controller_said) if setup.rtde else None
+        self.controller: Controller | None = None
+        self.recorder: Recorder | None = None
         self.ended = 0  # located parts sent as "end"
         self.in_flight = 0
-        self.started_ns = 0
-        self.to_record: list[tuple] = []  # what the recorder is sent, every `RECORD_NS`
-        self.recorded_ns = 0
-        self.wait_t: list[np.ndarray] = []  # wrench samples waiting for their joints: stamps (N,) ns,
-        self.wait_w: list[np.ndarray] = []  # and readings (6, N)
 
-    def _calibration(self) -> rdt.Calibration:
-        """The counts: given (``--counts``), else the model file's ``[sensor] counts``, else the sensor's page."""
-        if self.setup.counts is not None:
-            return rdt.Calibration(*self.setup.counts, source="--counts")
-        if self.model.sensor.counts is not None:
-            return rdt.Calibration(*self.model.sensor.counts, source="the model file's [sensor] counts")
-        url = self.setup.rdt_config or f"http://{self.setup.rdt.host}/netftapi2.xml"
-        return rdt.fetch_calibration(url)
-
-    # --- what goes out ---------------------------------------------------------------------------------
+    def recording(self) -> Path | None:
+        """The file that holds what the watch read (`collide run` on it computes the same events)."""
+        return None if self.recorder is None else self.recorder.path
 
     def emit(self, doc: dict) -> None:
         doc["host_ns"] = time.monotonic_ns()
@@ -495,12 +463,6 @@ class Watch:
         self.counts.faults[cause] = self.counts.faults.get(cause, 0) + 1
         self.emit({"kind": "fault", "cause": cause, "message": text, **({} if stop else {"stop": False})})
 
-    def _controller_said(self, kind: str, text: str) -> None:
-        if kind == "controller_lost":
-            self._pending_notes.append(("fault", text))
-        else:
-            self._pending_notes.append(("note", text))
-
     def _on_alarm(self, alarm: Alarm) -> None:
         self.counts.alarms += 1
         number = self.ended + self.in_flight + 1
@@ -519,6 +481,72 @@ class Watch:
             self.emit({"kind": "end", "event": f"e{self.ended}", "t": float(ev.t_alarm or ev.t_onset),
                        "t_onset": float(ev.t_onset), "t_end": float(ev.t_end),
                        "force": round(float(ev.peak_force_n), 3), "link": loc.link, "point": point})
+
+    def _remaining(self):
+        located = self.engine.located if self.engine.worker is not None else self.engine.stream.located
+        new = located[self.ended:]
+        return [[loc] for loc in new]
+
+
+class Watch(Outputs):
+    """One watch (see the module docstring): `run` until the duration, a stop (`stop`, a signal) or the end
+    of the sensor's stream; `finish` then returns the engine's events.
+
+    Args:
+        emit: called with each alarm, fault and event-end document (a stdout line in the CLI).
+        say: called with each notice (a reconnect, a count of losses) as text.
+    """
+
+    def __init__(self, model: RobotModel, options: RunOptions, setup: WatchSetup, record: Path | None,
+                 emit: Callable[[dict], None] | None = None, say: Callable[[str], None] | None = None,
+                 worker: bool = True) -> None:
+        super().__init__(model, setup, emit, say)
+        assert setup.rdt is not None, "a watch on the wires has a sensor"
+        self.name = f"rdt://{setup.rdt}" + (f" + rtde://{setup.rtde}" if setup.rtde else "")
+        self.calibration = self._calibration()
+        self.engine = LiveEngine(model, options, self.name, on_alarm=self._on_alarm, worker=worker)
+        self.recorder = Recorder(record, model) if record is not None else None
+        self.sequence = rdt.Sequence()
+        self.sensor_clock = ClockMap()
+        self.controller_clock = ClockMap()
+        self.joints = JointTrack(model.n_joints)
+        self.ft_last: int | None = None
+        self.ft_total = 0  # ft_sequence unwrapped
+        self.t0_offset: int | None = None  # the engine's clock: sensor ns + this
+        self.period_ns: int | None = None
+        self.gaps: list[np.ndarray] = []
+        self.last_valid_ns = 0
+        self.faulted: set[str] = set()
+        self.status_seen: set[int] = set()
+        self.malformed_said_ns = 0
+        self._stop = threading.Event()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.connect((setup.rdt.host, setup.rdt.port))
+        self._pending_notes: collections.deque = collections.deque()  # what the controller's thread said
+        self.controller = Controller(setup.rtde, setup.rtde_hz, setup.register, model.n_joints,
+                                     self._controller_said) if setup.rtde else None
+        self.started_ns = 0
+        self.to_record: list[tuple] = []  # what the recorder is sent, every `RECORD_NS`
+        self.recorded_ns = 0
+        self.wait_t: list[np.ndarray] = []  # wrench samples waiting for their joints: stamps (N,) ns,
+        self.wait_w: list[np.ndarray] = []  # and readings (6, N)
+
+    def _calibration(self) -> rdt.Calibration:
+        """The counts: given (``--counts``), else the model file's ``[sensor] counts``, else the sensor's page."""
+        if self.setup.counts is not None:
+            return rdt.Calibration(*self.setup.counts, source="--counts")
+        if self.model.sensor.counts is not None:
+            return rdt.Calibration(*self.model.sensor.counts, source="the model file's [sensor] counts")
+        assert self.setup.rdt is not None
+        url = self.setup.rdt_config or f"http://{self.setup.rdt.host}/netftapi2.xml"
+        return rdt.fetch_calibration(url)
+
+    def _controller_said(self, kind: str, text: str) -> None:
+        if kind == "controller_lost":
+            self._pending_notes.append(("fault", text))
+        else:
+            self._pending_notes.append(("note", text))
 
     # --- the loop -----------------------------------------------------------------------------------------
 
@@ -757,7 +785,7 @@ class Watch:
         joined: dict[str, list] = {}
         for job in jobs:
             joined.setdefault(job[0], []).append(job[1:])
-        out = []
+        out: list[tuple] = []
         for kind, parts in joined.items():
             if kind == "rtde":
                 out.append(("rtde", [r for (raw,) in parts for r in raw]))
@@ -794,25 +822,23 @@ class Watch:
             if self.alarm_sock is not None:
                 self.alarm_sock.close()
 
-    def _remaining(self):
-        located = self.engine.located if self.engine.worker is not None else self.engine.stream.located
-        new = located[self.ended:]
-        return [[loc] for loc in new]
-
 
 WATCH_OUTPUTS = ("events.json", "events.csv", "summary.json", "report.md", "report.html", "annotations.csv",
                  "events.mcap")
 
 
-def rerun_command(record: Path, model_path: str, engine: LiveEngine) -> str:
+def rerun_command(record: Path, model_path: str, engine: LiveEngine, out_dir: Path | None = None) -> str:
     """The `collide run` that computes a recorded watch's events again (the filter the watch used, the
-    stamps as recorded)."""
+    stamps as recorded), into ``out_dir``/rerun (by default beside the recording)."""
     filt = engine.options.compensation.derivatives
+    read = engine.options.read
+    topics = "".join(f" {flag} {topic}" for flag, topic in (("--joint-topic", read.joint_topic),
+                                                            ("--wrench-topic", read.wrench_topic)) if topic)
     return (f"collide run {record} -m {model_path} --causal --deriv-window {filt.window_s:g} "
-            f"--deriv-order {filt.order} --wrench-delay 0 -o {record.parent / 'rerun'}")
+            f"--deriv-order {filt.order} --wrench-delay 0{topics} -o {(out_dir or record.parent) / 'rerun'}")
 
 
-def write_watch_report(out_dir: Path, watch: Watch, result, model_path: str, events_mcap: bool = True):
+def write_watch_report(out_dir: Path, watch: Outputs, result, model_path: str, events_mcap: bool = True):
     """The watch's report folder (as `collide run` writes one, from the watch's own events) in ``out_dir``,
     beside its recording; returns the report document."""
     from ..base.atomic import staged_folder
@@ -826,7 +852,7 @@ def write_watch_report(out_dir: Path, watch: Watch, result, model_path: str, eve
     report = build_report(watch.model, timeline, detection, located, source, engine.options.detection,
                           engine.options.locate, start_bias=engine.bias, derivatives=engine.tuning.as_dict())
     warnings = list(engine.warnings)
-    fitted = model_fit(report, detection, watch.model, None)
+    fitted = model_fit(report, detection, watch.model, None, engine.reading_step)
     if fitted is not None:
         warnings.insert(0, fitted)
     counts = watch.counts
@@ -837,8 +863,9 @@ def write_watch_report(out_dir: Path, watch: Watch, result, model_path: str, eve
     if warnings:
         report["summary"]["warnings"] = warnings
     report["summary"]["watch"] = counts.as_dict()
-    if watch.recorder is not None:
-        report["summary"]["rerun"] = rerun_command(watch.recorder.path, model_path, engine)
+    recording = watch.recording()
+    if recording is not None:
+        report["summary"]["rerun"] = rerun_command(recording, model_path, engine, out_dir)
     with staged_folder(out_dir, WATCH_OUTPUTS) as staging:
         write_outputs(staging, report, watch.model, timeline, None, mcap=events_mcap)
     return report
