@@ -65,7 +65,10 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
     if abs(served.rate_hz - rate_hz) > 1e-6 * rate_hz:
         served = resampled(served, rate_hz)
     offline_log = tmp / f"offline-{rate_hz:.0f}.parquet"
+    # the offline run reads the log as served: the joints and the velocities the controller sends, at the
+    # wrench's rate (the watch gets them at 500 Hz)
     cols = {"t": served.t, **{f"q{k + 1}": served.q[k] for k in range(model.n_joints)},
+            **{f"dq{k + 1}": served.dq[k] for k in range(model.n_joints)},
             **{a: served.wrench[:, i] for i, a in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))}}
     pq.write_table(pa.table(cols), offline_log)
     offline = _offline(model, offline_log)
@@ -135,11 +138,17 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
     # the watch's final events against the offline ones, matched by onset
     live = report["events"]
     t_shift = live[0]["t_onset"] - offline[0]["t_onset"] if live and offline else 0.0
-    diffs = []
+    # on the link (where it was touched), and in B at each run's own peak sample (a flat peak's noise moves that
+    # sample, and the arm moves in between)
+    diffs, diffs_b = [], []
     for e in offline:
         near = [x for x in live if abs(x["t_onset"] - t_shift - e["t_onset"]) < 0.05]
         if near and e["point"] is not None and near[0]["point"] is not None:
-            diffs.append(1000 * float(np.linalg.norm(np.subtract(near[0]["point"], e["point"]))))
+            diffs_b.append(1000 * float(np.linalg.norm(np.subtract(near[0]["point"], e["point"]))))
+            if near[0]["link"] == e["link"]:
+                diffs.append(1000 * float(np.linalg.norm(np.subtract(near[0]["point_link"], e["point_link"]))))
+            else:
+                diffs.append(np.inf)
     rerun = out / "rerun"
     subprocess.run(report["summary"]["rerun"].replace("collide ", " ".join(COLLIDE) + " ", 1).split()
                    + ["--no-mcap"], capture_output=True, check=True)
@@ -150,7 +159,7 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
         for a, b in zip(again, live, strict=False))
     return {"rate": rate_hz, "latency": np.array(latencies), "offline": len([e for e in offline if e.get("t_alarm")]),
             "alarms": len(alarms), "matched": len(matched), "false": len(alarms) - len(matched),
-            "diffs": np.array(diffs), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9), "rss": (rss0, rss1),
+            "diffs": np.array(diffs), "diffs_b": np.array(diffs_b), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9), "rss": (rss0, rss1),
             "lost": counts["lost"], "records": counts["records"], "rerun_same": same, "rerun_n": len(again),
             "live_n": len(live)}
 
@@ -251,8 +260,9 @@ def bench_live(quick: bool) -> None:
           "process), RTDE at 500 Hz; latency from the send of the record the offline --causal run alarms at to "
           "the receipt of the alarm datagram")
     print("| RDT rate | latency median / p99 ms | alarms matched / offline | false alarms | final points vs offline "
-          "median / max mm | watch CPU (one core) | RSS start / end MiB | records lost | recording re-run |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "on the link, median / max mm | in B at each peak, median / max mm | watch CPU (one core) | RSS start / end "
+          "MiB | records lost | recording re-run |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         log = tmp / "log.parquet"
@@ -262,8 +272,9 @@ def bench_live(quick: bool) -> None:
             lat = r["latency"]
             lat_s = f"{np.median(lat):.2f} / {np.percentile(lat, 99):.2f}" if lat.size else "–"
             dif = f"{np.median(r['diffs']):.3f} / {r['diffs'].max():.3f}" if r["diffs"].size else "–"
+            dif_b = f"{np.median(r['diffs_b']):.3f} / {r['diffs_b'].max():.3f}" if r["diffs_b"].size else "–"
             again = "same events" if r["rerun_same"] else f"{r['rerun_n']} events against {r['live_n']}"
-            print(f"| {rate:.0f} Hz | {lat_s} | {r['matched']} / {r['offline']} | {r['false']} | {dif} | "
+            print(f"| {rate:.0f} Hz | {lat_s} | {r['matched']} / {r['offline']} | {r['false']} | {dif} | {dif_b} | "
                   f"{100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} | {r['lost']} of "
                   f"{r['records']:,} | {again} |")
 

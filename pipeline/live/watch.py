@@ -6,7 +6,8 @@ Clocks: the engine runs on the sensor's (``ft_sequence`` at its internal rate), 
 ``CLOCK_MONOTONIC`` by the smallest receive delay seen (over the last seconds, so a drifting crystal is
 followed); the controller's ``timestamp`` is put on the host's the same way, and so on the sensor's. Each
 wrench sample takes the joints at its own time: interpolated between the two controller samples about it
-when the later one is in, else carried on from the last one with its velocity (no look-ahead). A sample
+when the later one is in (the cubic through their positions and velocities), else carried on from the
+last one with its velocity and acceleration (no look-ahead). A sample
 whose joints are older than the controller's silence limit is not computed (the controller is lost).
 
 Faults fail safe: no valid record for the sensor's silence limit (default 20 periods) and a sensor status
@@ -115,7 +116,9 @@ class JointTrack:
         self.qd.append(qd)
 
     def at(self, t_ns: int, stale_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """The joints and their velocities at ``t_ns``, or None when the last sample is older than ``stale_ns``."""
+        """The joints and their velocities at ``t_ns``, or None when the last sample is older than ``stale_ns``:
+        between two samples the cubic (Hermite) through both positions and velocities; after the last, carried
+        on with its velocity and the acceleration of the last two (no look-ahead either way)."""
         if not self.t:
             return None
         last = self.t[-1]
@@ -123,15 +126,22 @@ class JointTrack:
             if t_ns - last > stale_ns:
                 return None
             dt = (t_ns - last) * 1e-9
-            return self.q[-1] + self.qd[-1] * dt, self.qd[-1]
+            if len(self.t) < 2:
+                return self.q[-1] + self.qd[-1] * dt, self.qd[-1]
+            acc = (self.qd[-1] - self.qd[-2]) / ((last - self.t[-2]) * 1e-9)
+            return self.q[-1] + dt * (self.qd[-1] + 0.5 * dt * acc), self.qd[-1] + dt * acc
         k = len(self.t) - 1
         while k > 0 and self.t[k - 1] > t_ns:
             k -= 1
         if k == 0:
             return None  # (before every sample held: not known)
         a, b = self.t[k - 1], self.t[k]
-        w = (t_ns - a) / (b - a)
-        return self.q[k - 1] + w * (self.q[k] - self.q[k - 1]), self.qd[k - 1] + w * (self.qd[k] - self.qd[k - 1])
+        h = (b - a) * 1e-9
+        s = (t_ns - a) / (b - a)
+        q0, q1, v0, v1 = self.q[k - 1], self.q[k], self.qd[k - 1], self.qd[k]
+        s2, s3 = s * s, s * s * s
+        q = (2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0 + (3 * s2 - 2 * s3) * q1 + (s3 - s2) * h * v1
+        return q, v0 + s * (v1 - v0)
 
 
 @dataclass
@@ -731,7 +741,7 @@ class Watch(Outputs):
 
     def _compute(self, final: bool = False) -> None:
         """Compute the wrench samples held whose joints are known: the controller's sample after them is in, or
-        the last is at most `EXTRAPOLATE_NS` before them (carried on with its velocity), or they have waited
+        the last is at most `EXTRAPOLATE_NS` before them (carried on), or they have waited
         past the controller's silence limit (then computed as far as the joints allow, or dropped)."""
         self._joint_samples()
         if not self.wait_t:
