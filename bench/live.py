@@ -159,7 +159,8 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
         for a, b in zip(again, live, strict=False))
     return {"rate": rate_hz, "latency": np.array(latencies), "offline": len([e for e in offline if e.get("t_alarm")]),
             "alarms": len(alarms), "matched": len(matched), "false": len(alarms) - len(matched),
-            "diffs": np.array(diffs), "diffs_b": np.array(diffs_b), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9), "rss": (rss0, rss1),
+            "diffs": np.array(diffs), "diffs_b": np.array(diffs_b), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9),
+            "rss": (rss0, rss1),
             "lost": counts["lost"], "records": counts["records"], "rerun_same": same, "rerun_n": len(again),
             "live_n": len(live)}
 
