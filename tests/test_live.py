@@ -81,6 +81,46 @@ def test_calibration_page_round_trips_with_units():
 
 # --- the replay against the standard clients ----------------------------------------------------------
 
+def test_the_joints_at_a_wrench_stamp_are_interpolated_causally_and_alike_one_by_one_or_at_once():
+    """Between two controller samples: the cubic through their positions and velocities (exact for a cubic
+    motion); after the last: carried on with its velocity and acceleration (exact for a parabola); past the
+    silence limit or before every sample: unknown. A batch at once gives what each sample alone gives."""
+    from ftcollide.live.watch import RECENT, JointTrack
+
+    period = 2_000_000  # 500 Hz
+    track = JointTrack(2)
+    times = np.arange(1, 200) * period
+
+    def motion(t_ns):  # a cubic in time: positions and velocities
+        x = t_ns * 1e-9
+        return np.array([0.3 * x ** 3 - x, 2 * x ** 2]), np.array([0.9 * x ** 2 - 1, 4 * x])
+
+    for t in times:
+        track.add(int(t), *motion(t))
+    rng = np.random.default_rng(3)
+    inside = np.sort(rng.integers(times[-RECENT // 2], times[-1], 50))
+    q, qd, known = track.at_many(inside, 40_000_000)
+    assert known.all()
+    exact_q, exact_qd = motion(inside)
+    assert np.allclose(q, exact_q, atol=1e-12)
+    assert np.allclose(qd, exact_qd, atol=1e-4)  # (linear between the velocities: second order)
+    # past the last sample: the last two's acceleration carries on (exact for the quadratic joint)
+    late = times[-1] + np.array([0, 500_000, 1_000_000, 3_000_000, 50_000_000])
+    q, qd, known = track.at_many(late, 40_000_000)
+    assert known.tolist() == [True, True, True, True, False]
+    assert np.allclose(q[1, :4], motion(late[:4])[0][1], atol=1e-8)
+    # older than the recent samples, and before every sample: one by one, and unknown
+    old = np.array([times[0] - 1, times[3] + 700_000, times[-RECENT - 5] + 100_000])
+    every = np.sort(np.concatenate([old, inside, late]))
+    q, qd, known = track.at_many(every, 40_000_000)
+    for k, t in enumerate(every):
+        one = track.at(int(t), 40_000_000)
+        assert (one is not None) == known[k]
+        if one is not None:
+            assert np.array_equal(one[0], q[:, k]) and np.array_equal(one[1], qd[:, k])
+    assert not known[0]
+
+
 def test_counts_come_from_the_model_file_when_it_states_them(tmp_path, model):
     import jsonschema
 

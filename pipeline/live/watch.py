@@ -24,6 +24,7 @@ clock, the host's receive time in ns), the alarms and faults on ``/collide/alarm
 from __future__ import annotations
 
 import collections
+import itertools
 import json
 import math
 import multiprocessing
@@ -58,6 +59,8 @@ BATCH_NS = 1_000_000  # a sensor faster than 2 kHz is computed in batches of thi
 EXTRAPOLATE_NS = 3_000_000  # how far past the last controller sample the joints are carried on (else waited for)
 RECORD_NS = 20_000_000  # what was received and computed goes to the recorder this often
 JOINT_RING = 4096  # the controller samples kept for the joints' interpolation (seconds of them)
+RECENT = 64  # the controller samples a batch of wrench samples is interpolated in at once
+FEW = 3  # a batch of at most this many samples is interpolated one by one
 
 
 def parse_address(text: str, default_port: int, what: str, host_default: str | None = None) -> Address:
@@ -142,6 +145,66 @@ class JointTrack:
         s2, s3 = s * s, s * s * s
         q = (2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0 + (3 * s2 - 2 * s3) * q1 + (s3 - s2) * h * v1
         return q, v0 + s * (v1 - v0)
+
+
+    def at_many(self, t_ns: np.ndarray, stale_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`at` for each of ``t_ns`` (in order): ``(q (n, N), qd (n, N), known (N,))``, the same values
+        computed at once on the recent samples (at most `RECENT`; a time before them: one by one)."""
+        N = t_ns.size
+        q = np.empty((self.n, N))
+        qd = np.empty((self.n, N))
+        known = np.zeros(N, dtype=bool)
+        if N == 0 or not self.t:
+            return q, qd, known
+        if N <= FEW:  # (a sample or two: one by one is cheaper than setting up the arrays)
+            for i in range(N):
+                got = self.at(int(t_ns[i]), stale_ns)
+                if got is not None:
+                    q[:, i], qd[:, i] = got
+                    known[i] = True
+            return q, qd, known
+        m = 0  # the samples from the last one at or before the batch's first time on (and one more, for the
+        first = int(t_ns[0])  # acceleration), at most RECENT
+        for t in reversed(self.t):
+            m += 1
+            if t <= first or m >= RECENT:
+                break
+        m = min(m + 1, len(self.t))
+        T = np.fromiter(itertools.islice(reversed(self.t), m), dtype=np.int64, count=m)[::-1]
+        Q = np.array(list(itertools.islice(reversed(self.q), m))[::-1])  # (m, n)
+        V = np.array(list(itertools.islice(reversed(self.qd), m))[::-1])
+        k = np.searchsorted(T, t_ns, side="right")  # T[k − 1] <= t < T[k]
+        after = k == m
+        dt_ns = t_ns - T[-1]
+        go = after & (dt_ns <= stale_ns)
+        if go.any():
+            dt = dt_ns[go] * 1e-9
+            if m < 2:
+                q[:, go] = Q[-1][:, None] + V[-1][:, None] * dt
+                qd[:, go] = np.broadcast_to(V[-1][:, None], (self.n, dt.size))
+            else:
+                acc = (V[-1] - V[-2]) / ((T[-1] - T[-2]) * 1e-9)
+                q[:, go] = Q[-1][:, None] + dt * (V[-1][:, None] + 0.5 * dt * acc[:, None])
+                qd[:, go] = V[-1][:, None] + dt * acc[:, None]
+            known |= go
+        inside = (k > 0) & ~after
+        if inside.any():
+            j = k[inside]
+            a, b = T[j - 1], T[j]
+            h = (b - a) * 1e-9
+            s = (t_ns[inside] - a) / (b - a)
+            s2, s3 = s * s, s * s * s
+            q0, q1, v0, v1 = Q[j - 1].T, Q[j].T, V[j - 1].T, V[j].T
+            q[:, inside] = ((2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * h * v0 + (3 * s2 - 2 * s3) * q1
+                            + (s3 - s2) * h * v1)
+            qd[:, inside] = v0 + s * (v1 - v0)
+            known |= inside
+        for i in np.flatnonzero(k == 0):  # (older than the recent samples: rare)
+            got = self.at(int(t_ns[i]), stale_ns)
+            if got is not None:
+                q[:, i], qd[:, i] = got
+                known[i] = True
+        return q, qd, known
 
 
 @dataclass
@@ -682,10 +745,11 @@ class Watch(Outputs):
                                f"{self.counts.malformed} so far, the watch goes on", stop=False)
                 continue
             hosts += [host_ns] * len(recs)
-            records.append(recs)
+            records.append(data)
         if not records:
             return
-        recs = np.concatenate(records)
+        recs = rdt.decode(b"".join(records)) if len(records) > 1 else rdt.decode(records[0])  # (one array at once:
+        # joining structured arrays costs more than decoding the datagrams' bytes together)
         host = np.asarray(hosts, dtype=np.int64)
         if self.recorder is not None:
             self.to_record.append(("rdt", host, recs.copy()))
@@ -767,15 +831,7 @@ class Watch(Outputs):
         self.wait_t = [t_ns[count:]] if count < t_ns.size else []
         self.wait_w = [wrench[:, count:]] if count < t_ns.size else []
         t_ns, wrench = t_ns[:count], wrench[:, :count]
-        n = self.model.n_joints
-        q = np.empty((n, count))
-        dq = np.empty((n, count))
-        ok = np.zeros(count, dtype=bool)
-        for k in range(count):
-            got = self.joints.at(int(t_ns[k]), stale)
-            if got is not None:
-                q[:, k], dq[:, k] = got
-                ok[k] = True
+        q, dq, ok = self.joints.at_many(t_ns, stale)
         if not ok.all():
             self.counts.without_joints += int((~ok).sum())
         if not ok.any():
