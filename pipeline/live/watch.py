@@ -199,11 +199,11 @@ class JointTrack:
                             + (s3 - s2) * h * v1)
             qd[:, inside] = v0 + s * (v1 - v0)
             known |= inside
-        for i in np.flatnonzero(k == 0):  # (older than the recent samples: rare)
-            got = self.at(int(t_ns[i]), stale_ns)
+        for r in np.flatnonzero(k == 0).tolist():  # (older than the recent samples: rare)
+            got = self.at(int(t_ns[r]), stale_ns)
             if got is not None:
-                q[:, i], qd[:, i] = got
-                known[i] = True
+                q[:, r], qd[:, r] = got
+                known[r] = True
         return q, qd, known
 
 
