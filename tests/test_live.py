@@ -144,6 +144,10 @@ def test_counts_come_from_the_model_file_when_it_states_them(tmp_path, model):
         assert "model file" in w.calibration.source
     finally:
         w.sock.close()
+    from ftcollide.base.errors import InputError
+
+    with pytest.raises(InputError, match=r"--counts CPF,CPT or in the model file's \[sensor\] counts"):
+        Watch(model, RunOptions(), setup, None, worker=False)  # (no counts stated, no page there)
     given = Watch(stated, RunOptions(), WatchSetup(setup.rdt, None, counts=(5.0, 7.0)), None, worker=False)
     given.sock.close()
     assert given.calibration.counts_per_torque == 7.0  # (--counts wins)

@@ -32,6 +32,7 @@ from .mcap_records import MAGIC, RawMessages, add_framed, decompress, definition
 POLL_S = 0.02  # how often a file that did not grow is looked at again
 SLACK_S = 0.05  # how far a stream's stamps may fall out of order across looks (a finished file: 1 s); each
 # sample waits this long, and for `ftcollide.io.mcap.OVERLAP_KNOTS` joint messages after it (80 ms at 500 Hz)
+READ_BYTES = 32 << 20  # read at most this much at a look
 IDLE_S = 10.0  # a recording that has not grown for this long is said to (once each time)
 
 
@@ -118,9 +119,10 @@ class FollowStream(McapChannels):
                 return []
         assert self._fd is not None
         size = os.fstat(self._fd).st_size
-        if size > self._end:
-            self._buf += os.pread(self._fd, size - self._end, self._end)
-            self._end = size
+        if size > self._end:  # (a file long written already is caught up with a bounded piece at a time)
+            got = os.pread(self._fd, min(size - self._end, READ_BYTES), self._end)
+            self._buf += got
+            self._end += len(got)
             self.last_growth = time.monotonic()
         if not self._magic:
             if len(self._buf) < len(MAGIC):

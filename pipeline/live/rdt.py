@@ -167,8 +167,8 @@ def fetch_calibration(url: str, timeout_s: float = 2.0) -> Calibration:
     except (urllib.error.URLError, OSError, ValueError) as error:
         reason = getattr(error, "reason", error)
         raise InputError(url, "", f"the sensor's configuration page (netftapi2.xml) over HTTP; it could not be "
-                         f"read ({reason}); state the counts in the model file's [sensor] counts_per_force and "
-                         "counts_per_torque instead") from None
+                         f"read ({reason}); give the counts per N and per N·m with --counts CPF,CPT or in the model "
+                         "file's [sensor] counts = [CPF, CPT] instead") from None
     return parse_netft_xml(text, url)
 
 
