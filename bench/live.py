@@ -247,7 +247,7 @@ def bench_follow() -> None:
             print(f"| {name} | {lags.size} | {shown} |")
 
 
-def bench_live(quick: bool) -> None:
+def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0)) -> None:
     """A replayed MuJoCo recording watched live at 1 kHz and 7 kHz (RTDE at 500 Hz)."""
     from ftcollide.sim.campaigns import overlapping_pairs
 
@@ -268,7 +268,7 @@ def bench_live(quick: bool) -> None:
         tmp = Path(d)
         log = tmp / "log.parquet"
         pq.write_table(pa.table(rec.columns), log)
-        for rate in (1000.0, 7000.0):
+        for rate in rates:
             r = _one(model, log, rate, tmp)
             lat = r["latency"]
             lat_s = f"{np.median(lat):.2f} / {np.percentile(lat, 99):.2f}" if lat.size else "–"
@@ -284,4 +284,5 @@ if __name__ == "__main__":
     if "--follow" in sys.argv:
         bench_follow()
     else:
-        bench_live("--quick" in sys.argv)
+        chosen = tuple(float(a.split("=")[1]) for a in sys.argv if a.startswith("--rate="))
+        bench_live("--quick" in sys.argv, chosen or (1000.0, 7000.0))

@@ -55,7 +55,9 @@ START_GRACE_S = 1.0  # how long the first record may take to come
 BACKOFF_S = (0.25, 5.0)  # the controller's reconnection: first wait, doubling up to
 CLOCK_WINDOW_NS = 2_000_000_000  # the receive delay's minimum is taken over two to three such windows
 OUTPUTS = ("timestamp", "actual_q", "actual_qd")
-BATCH_NS = 1_000_000  # a sensor faster than 2 kHz is computed in batches of this span (its overhead shared)
+FAST_NS = 500_000  # a sensor whose period is shorter than this (faster than 2 kHz) is computed in batches,
+BATCH_NS = 1_000_000  # of this span (its overhead shared); a slower one sample by sample. (2 ms batches at 7 kHz:
+# 50 % of a core against 52 % in the live bench, for 1.2 ms more latency: not worth it)
 EXTRAPOLATE_NS = 3_000_000  # how far past the last controller sample the joints are carried on (else waited for)
 RECORD_NS = 20_000_000  # what was received and computed goes to the recorder this often
 JOINT_RING = 4096  # the controller samples kept for the joints' interpolation (seconds of them)
@@ -652,7 +654,7 @@ class Watch(Outputs):
             wait_ns = max(self.last_valid_ns + limit - now, 0)
             if self.wait_t and self.t0_offset is not None:  # until the oldest sample held is overdue
                 engine_now = now - self.sensor_clock.offset + self.t0_offset
-                due = self._stale_ns() if self.period_ns is None or self.period_ns >= BATCH_NS // 2 else BATCH_NS
+                due = self._stale_ns() if self.period_ns is None or self.period_ns >= FAST_NS else BATCH_NS
                 wait_ns = min(wait_ns, max(int(self.wait_t[0][0]) + due - engine_now, 0))
             if "sensor_lost" in self.faulted:
                 wait_ns = 50_000_000  # (said already: wait for records, not for the limit)
@@ -674,7 +676,7 @@ class Watch(Outputs):
                 if batch:
                     self._datagrams(batch)
                     batch = []
-                    if self.period_ns is not None and self.period_ns < BATCH_NS // 2:
+                    if self.period_ns is not None and self.period_ns < FAST_NS:
                         time.sleep(BATCH_NS * 0.8e-9)  # (a fast sensor: its next records read together)
             now = time.monotonic_ns()
             # silence is judged on an empty socket only: records queued while a batch was computed are not lost
@@ -810,8 +812,8 @@ class Watch(Outputs):
         self._joint_samples()
         if not self.wait_t:
             return
-        if not final and self.period_ns is not None and self.period_ns < BATCH_NS // 2:
-            # a fast sensor (7 kHz): its records computed a millisecond's worth at a time, not one by one
+        if not final and self.period_ns is not None and self.period_ns < FAST_NS:
+            # a fast sensor (7 kHz): its records computed `BATCH_NS`'s worth at a time, not one by one
             held = sum(a.size for a in self.wait_t)
             engine_now = time.monotonic_ns() - self.sensor_clock.offset + (self.t0_offset or 0)
             if held * self.period_ns < BATCH_NS and engine_now - int(self.wait_t[0][0]) < BATCH_NS:
