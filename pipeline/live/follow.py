@@ -71,12 +71,7 @@ class FollowWatch(Outputs):
     def finish(self):
         """The watch is over: ``(detection, located, timeline)``, as `ftcollide.live.watch.Watch.finish`."""
         try:
-            try:
-                result = self.engine.finish()
-            finally:
-                self.engine.close()
-            for parts in self._remaining():
-                self._ended(parts)
+            result = self._finish_engine()
             for note in self.stream.notes:
                 self.say_text(note)
             return result

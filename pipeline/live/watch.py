@@ -557,6 +557,16 @@ class Outputs:
                        "t_onset": float(ev.t_onset), "t_end": float(ev.t_end),
                        "force": round(float(ev.peak_force_n), 3), "link": loc.link, "point": point})
 
+    def _finish_engine(self):
+        """The engine's events to the end, each event's end sent: ``(detection, located, timeline)``."""
+        try:
+            result = self.engine.finish()
+        finally:
+            self.engine.close()
+        for parts in self._remaining():
+            self._ended(parts)
+        return result
+
     def _remaining(self):
         located = self.engine.located if self.engine.worker is not None else self.engine.stream.located
         new = located[self.ended:]
@@ -876,13 +886,7 @@ class Watch(Outputs):
             self._notes()
             self._compute(final=True)
             self._record()
-            try:
-                result = self.engine.finish()
-            finally:
-                self.engine.close()
-            for parts in self._remaining():
-                self._ended(parts)
-            return result
+            return self._finish_engine()
         finally:
             if self.recorder is not None:
                 self.recorder.close()
