@@ -113,17 +113,19 @@ def test_a_recording_that_never_ends_is_read_until_stopped(tmp_path, model):
 def test_what_cannot_be_followed_is_refused_in_one_line(tmp_path):
     bag = tmp_path / "bag"
     bag.mkdir()
+    (tmp_path / "empty.mcap").write_bytes(b"")  # (a recorder that never wrote: the watch ends, saying so)
     (bag / "bag_0.db3").write_bytes(b"SQLite format 3\x00")
     for args, expected in (
         (["--follow", str(bag)], "SQLite"),
         (["--follow", str(DEMO_MCAP), "--rdt", "127.0.0.1"], "not both"),
         ([], "--rdt"),
         (["--follow", str(tmp_path / "nothing")], "rosbag2 folder"),
+        (["--follow", str(tmp_path / "empty.mcap"), "--duration", "1"], "none arrived"),
     ):
         run = subprocess.run([*COLLIDE, "watch", "-m", str(MODEL_PATH), "-o", str(tmp_path / "out"), *args],
                              capture_output=True, text=True, timeout=120)
         assert run.returncode == 2, run.stderr
-        lines = [line for line in run.stderr.splitlines() if line.strip()]
+        lines = [line for line in run.stderr.splitlines() if line.strip() and not line.startswith("note:")]
         assert len(lines) == 1 and expected in lines[0] and "Traceback" not in run.stderr, run.stderr
 
 

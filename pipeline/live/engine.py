@@ -341,6 +341,10 @@ class LiveEngine:
         """The stream is over: ``(detection, located, timeline)`` as an offline run gives them."""
         if self.bias is None and self.head:  # shorter than the bias window: what there is
             raise_short(self.source, self.options.compensation.bias_window_s)
+        if self.bias is None:
+            from ..base.errors import InputError
+
+            raise InputError(self.source, "", "joint and wrench samples to watch; none arrived before the watch ended")
         if self.held:
             self._flush_held()
         self.stream.flush()
