@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..base.errors import InputError
 from ..io.logs import PERIOD_SAMPLES, LogChunk
 from ..options import RunOptions
 from ..robot.dynamics import from_sensor_frame
@@ -342,8 +343,6 @@ class LiveEngine:
         if self.bias is None and self.head:  # shorter than the bias window: what there is
             raise_short(self.source, self.options.compensation.bias_window_s)
         if self.bias is None:
-            from ..base.errors import InputError
-
             raise InputError(self.source, "", "joint and wrench samples to watch; none arrived before the watch ended")
         if self.held:
             self._flush_held()
@@ -390,7 +389,5 @@ class LiveEngine:
 
 
 def raise_short(source: str, window_s: float) -> None:
-    from ..base.errors import InputError
-
     raise InputError(source, "", f"a stream longer than the {window_s:g} s rest window the sensor bias is "
                      "estimated on")
