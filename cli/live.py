@@ -32,7 +32,6 @@ from .options import (
 # detection, localization and compensation: what a watch computes (always causal; the topics for --follow)
 _NOT_LIVE = {f.name for f in (*READ_FLAGS, CAUSAL, JOINT_DELAY, WRENCH_DELAY)} - {JOINT_TOPIC.name, WRENCH_TOPIC.name}
 WATCH_FLAGS = tuple(f for f in STAGE_FLAGS if f.name not in _NOT_LIVE)
-CELL = "The cell: streams, alarms, faults"  # the help panel of a watch's own options
 
 
 def _counts(text: str | None) -> tuple[float, float] | None:
@@ -54,42 +53,42 @@ def watch(
     out_dir: Annotated[Path, typer.Option("--out", "-o", "--output", help="Output folder: watch.mcap (the "
                                           "recording), and the report when the watch ends.")],
     rdt_at: Annotated[str | None, typer.Option(
-        "--rdt", rich_help_panel=CELL, metavar="HOST",
+        "--rdt", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
         help="HOST[:PORT]: the F/T sensor's RDT address (ATI Net F/T, Axia, Schunk FTN, OnRobot HEX; port 49152 "
         "by default).")] = None,
     rtde_at: Annotated[str | None, typer.Option(
-        "--rtde", rich_help_panel=CELL, metavar="HOST",
+        "--rtde", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
         help="HOST[:PORT]: the UR controller's RTDE address (port 30004 by default).")] = None,
     follow: Annotated[Path | None, typer.Option(
-        "--follow", rich_help_panel=CELL, metavar="PATH",
+        "--follow", rich_help_panel="The cell: streams, alarms, faults", metavar="PATH",
         help="Instead of --rdt and --rtde: an MCAP file or rosbag2 folder that a recorder is still writing, "
         "read as its chunks land (--joint-topic and --wrench-topic choose its channels).")] = None,
     rdt_config: Annotated[str | None, typer.Option(
-        "--rdt-config", rich_help_panel=CELL, metavar="URL",
+        "--rdt-config", rich_help_panel="The cell: streams, alarms, faults", metavar="URL",
         help="The sensor's configuration page, for its counts per N and N·m (default: netftapi2.xml on the "
         "sensor's own web server).")] = None,
     counts: Annotated[str | None, typer.Option(
-        "--counts", rich_help_panel=CELL, metavar="CPF,CPT",
+        "--counts", rich_help_panel="The cell: streams, alarms, faults", metavar="CPF,CPT",
         help="The sensor's counts per N and per N·m, instead of its configuration page (a model file's "
         "[sensor] counts are read likewise).")] = None,
     alarm_udp: Annotated[str | None, typer.Option(
-        "--alarm-udp", rich_help_panel=CELL, metavar="HOST",
+        "--alarm-udp", rich_help_panel="The cell: streams, alarms, faults", metavar="HOST",
         help="HOST:PORT: also send each alarm, fault and event end as a UDP datagram (JSON) there.")] = None,
     alarm_rtde_register: Annotated[int | None, typer.Option(
-        "--alarm-rtde-register", rich_help_panel=CELL, metavar="N",
+        "--alarm-rtde-register", rich_help_panel="The cell: streams, alarms, faults", metavar="N",
         help="On an alarm or a sensor fault, set the controller's input bit register N (64-127) true, for a "
         "URScript thread to stop the robot.")] = None,
     on_alarm: Annotated[str | None, typer.Option(
-        "--on-alarm", rich_help_panel=CELL, metavar="CMD",
+        "--on-alarm", rich_help_panel="The cell: streams, alarms, faults", metavar="CMD",
         help="Run CMD on each alarm and sensor fault (the datagram in COLLIDE_ALARM).")] = None,
     duration: Annotated[float | None, typer.Option(
-        "--duration", rich_help_panel=CELL, metavar="S",
+        "--duration", rich_help_panel="The cell: streams, alarms, faults", metavar="S",
         help="Stop after S seconds (default: until Ctrl-C or SIGTERM).")] = None,
     sensor_timeout: Annotated[float | None, typer.Option(
-        "--sensor-timeout", rich_help_panel=CELL, metavar="S",
+        "--sensor-timeout", rich_help_panel="The cell: streams, alarms, faults", metavar="S",
         help="The sensor's silence that is a fault (default: 20 of its periods).")] = None,
     rtde_rate: Annotated[float, typer.Option(
-        "--rtde-rate", rich_help_panel=CELL, metavar="HZ",
+        "--rtde-rate", rich_help_panel="The cell: streams, alarms, faults", metavar="HZ",
         help="The joints' rate asked of the controller (500 on e-Series, 125 on CB3).")] = 500.0,
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
