@@ -12,6 +12,7 @@ and at the end.
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import struct
 import subprocess
@@ -58,7 +59,27 @@ def _offline(model, log: Path):
     return report["events"]
 
 
-def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
+def _viewer(port: int, seconds: float, stall: bool = False) -> subprocess.Popen | None:
+    """Foxglove's own client on the watch's live view (tests/js/check_live.mjs), or None without Node.js."""
+    js = Path(__file__).resolve().parents[1] / "tests" / "js"
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        return None
+    if not (js / "node_modules" / "@foxglove" / "ws-protocol").is_dir():
+        subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--silent"], cwd=js, check=True, timeout=300)
+    return subprocess.Popen(["node", str(js / "check_live.mjs"), f"ws://127.0.0.1:{port}", f"{seconds:.0f}",
+                             *(["--stall"] if stall else [])], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _one(model, log: Path, rate_hz: float, tmp: Path, viewers: str = "none") -> dict:
+    """One watch of the replayed log; ``viewers``: none, a viewer reading the live view ("reading"), or one
+    reading beside a client that subscribes and then reads nothing ("stalled")."""
     from ftcollide.live.replay import Address, Replay, load_replay, resampled
 
     served = load_replay(log, model)
@@ -99,15 +120,19 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
     server = Replay(served, model, Address("127.0.0.1", 0), Address("127.0.0.1", 0), Address("127.0.0.1", 0))
     sys.setswitchinterval(0.0002)  # the replay's threads hand the interpreter on promptly: records leave on time
     server.start()
-    out = tmp / f"watch-{rate_hz:.0f}"
+    out = tmp / f"watch-{rate_hz:.0f}-{viewers}"
     span = float(served.t[-1] - served.t[0])
+    port = _free_port()
+    view = ["--foxglove", f"127.0.0.1:{port}"] if viewers != "none" else []
     watch = subprocess.Popen([*COLLIDE, "watch", "-m", str(MODEL_PATH), "--rdt", str(server.rdt_at), "--rtde",
                               str(server.rtde_at), "--rdt-config", server.config_url, "--alarm-udp",
                               f"127.0.0.1:{listener.getsockname()[1]}", "--duration", f"{span + 2:.1f}", "-o",
-                              str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                              str(out), *view], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while server.stats.started_ns is None and time.monotonic() < deadline:
         time.sleep(0.05)
+    clients = [] if viewers == "none" else [_viewer(port, span + 60)] + (
+        [_viewer(port, span + 60, stall=True)] if viewers == "stalled" else [])
     time.sleep(5.0)
     cpu0, wall0, rss0 = _proc_times(watch.pid), time.monotonic(), _rss_mib(watch.pid)
     while not server.wait(1.0):
@@ -118,6 +143,15 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
     server.stop()
     if watch.returncode != 0:
         raise RuntimeError(f"collide watch failed: {stderr}")
+    seen = None
+    for k, client in enumerate(clients):
+        if client is None:
+            continue
+        if k == 0:
+            seen = json.loads(client.communicate(timeout=120)[0])
+        else:
+            client.kill()  # (the stalled one reads nothing, the server's close included)
+            client.wait()
     report = json.loads((out / "events.json").read_text())
     counts = report["summary"]["watch"]
     # each offline alarm's record → the live alarm datagram received nearest after its send
@@ -157,7 +191,19 @@ def _one(model, log: Path, rate_hz: float, tmp: Path) -> dict:
         (a["point"] is None) == (b["point"] is None) and (a["point"] is None or np.allclose(a["point"], b["point"],
                                                                                             atol=1e-7))
         for a, b in zip(again, live, strict=False))
-    return {"rate": rate_hz, "latency": np.array(latencies), "offline": len([e for e in offline if e.get("t_alarm")]),
+    # each alarm (its datagram's send on the watch) to its first marker and its log line at the viewer
+    to_marker, to_log = [], []
+    if seen is not None:
+        for _ns, d in alarms:
+            marks = [int(m["received"]) for m in seen["markers"] if m["id"] == f"event/{d['event']}"]
+            logs = [int(x["received"]) for x in seen["logs"] if x["message"].startswith(f"alarm {d['event']}: ")]
+            if marks:
+                to_marker.append((min(marks) - d["host_ns"]) / 1e6)
+            if logs:
+                to_log.append((min(logs) - d["host_ns"]) / 1e6)
+    return {"rate": rate_hz, "viewers": viewers, "to_marker": np.array(to_marker), "to_log": np.array(to_log),
+            "view_defects": None if seen is None else seen["defects"], "latency": np.array(latencies),
+            "offline": len([e for e in offline if e.get("t_alarm")]),
             "alarms": len(alarms), "matched": len(matched), "false": len(alarms) - len(matched),
             "diffs": np.array(diffs), "diffs_b": np.array(diffs_b), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9),
             "rss": (rss0, rss1),
@@ -247,8 +293,10 @@ def bench_follow() -> None:
             print(f"| {name} | {lags.size} | {shown} |")
 
 
-def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0)) -> None:
-    """A replayed MuJoCo recording watched live at 1 kHz and 7 kHz (RTDE at 500 Hz)."""
+def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
+               viewers: tuple[str, ...] = ("reading", "stalled")) -> None:
+    """A replayed MuJoCo recording watched live at 1 kHz and 7 kHz (RTDE at 500 Hz); at 1 kHz again with a
+    viewer on the live view, and with a viewer beside a client that has stopped reading."""
     from ftcollide.sim.campaigns import overlapping_pairs
 
     model = load_model(MODEL_PATH)
@@ -259,30 +307,42 @@ def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0)) -> None
     print(f"\n## Live guard on loopback: `collide replay` of a MuJoCo recording of the AUBO-i5 ({minutes:.1f} min, "
           f"{n} pushes with 20-400 ms edges, varying while held; the arm moving) to `collide watch` (its own "
           "process), RTDE at 500 Hz; latency from the send of the record the offline --causal run alarms at to "
-          "the receipt of the alarm datagram")
-    print("| RDT rate | latency median / p99 ms | alarms matched / offline | false alarms | final points vs offline "
-          "on the link, median / max mm | in B at each peak, median / max mm | watch CPU (one core) | RSS start / end "
-          "MiB | records lost | recording re-run |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "the receipt of the alarm datagram; the live view's clients are Foxglove's own (@foxglove/ws-protocol)")
+    print("| RDT rate | live view | latency median / p99 ms | alarms matched / offline | false alarms | final points "
+          "vs offline on the link, median / max mm | in B at each peak, median / max mm | watch CPU (one core) | RSS "
+          "start / end MiB | records lost | recording re-run | alarm to its marker / log line at the viewer, median "
+          "/ p99 ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    runs = [(rate, "none") for rate in rates] + [(min(rates), v) for v in viewers]
+    shown = {"none": "none", "reading": "a viewer", "stalled": "a viewer + a stalled client"}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         log = tmp / "log.parquet"
         pq.write_table(pa.table(rec.columns), log)
-        for rate in rates:
-            r = _one(model, log, rate, tmp)
+        for rate, viewer in runs:
+            r = _one(model, log, rate, tmp, viewer)
             lat = r["latency"]
             lat_s = f"{np.median(lat):.2f} / {np.percentile(lat, 99):.2f}" if lat.size else "–"
             dif = f"{np.median(r['diffs']):.3f} / {r['diffs'].max():.3f}" if r["diffs"].size else "–"
             dif_b = f"{np.median(r['diffs_b']):.3f} / {r['diffs_b'].max():.3f}" if r["diffs_b"].size else "–"
             again = "same events" if r["rerun_same"] else f"{r['rerun_n']} events against {r['live_n']}"
-            print(f"| {rate:.0f} Hz | {lat_s} | {r['matched']} / {r['offline']} | {r['false']} | {dif} | {dif_b} | "
-                  f"{100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} | {r['lost']} of "
-                  f"{r['records']:,} | {again} |")
-
+            if viewer == "none":
+                at_view = "–"
+            elif r["view_defects"] is None:
+                at_view = "(no Node.js: no viewer)"
+            else:
+                m, g = r["to_marker"], r["to_log"]
+                at_view = (f"{np.median(m):.1f} / {np.percentile(m, 99):.1f} ; {np.median(g):.1f} / "
+                           f"{np.percentile(g, 99):.1f} ({m.size} alarms"
+                           + (f"; defects: {r['view_defects']}" if r["view_defects"] else "") + ")") if m.size else "–"
+            print(f"| {rate:.0f} Hz | {shown[viewer]} | {lat_s} | {r['matched']} / {r['offline']} | {r['false']} | "
+                  f"{dif} | {dif_b} | {100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} | {r['lost']} of "
+                  f"{r['records']:,} | {again} | {at_view} |")
 
 if __name__ == "__main__":
     if "--follow" in sys.argv:
         bench_follow()
     else:
         chosen = tuple(float(a.split("=")[1]) for a in sys.argv if a.startswith("--rate="))
-        bench_live("--quick" in sys.argv, chosen or (1000.0, 7000.0))
+        views = tuple(a.split("=")[1] for a in sys.argv if a.startswith("--viewers="))
+        bench_live("--quick" in sys.argv, chosen or (1000.0, 7000.0), views if views else ("reading", "stalled"))

@@ -90,6 +90,10 @@ def watch(
     rtde_rate: Annotated[float, typer.Option(
         "--rtde-rate", rich_help_panel="The cell: streams, alarms, faults", metavar="HZ",
         help="The joints' rate asked of the controller (500 on e-Series, 125 on CB3).")] = 500.0,
+    foxglove: Annotated[str | None, typer.Option(
+        "--foxglove", rich_help_panel="The cell: streams, alarms, faults", metavar="[HOST:]PORT",
+        help="Serve the live view there (a Foxglove WebSocket: the arm, the residual, each contact and "
+        "alarm as it comes; host 127.0.0.1 unless given); the app's address to open is printed.")] = None,
     sensor_pose: SensorPoseOpt = None,
     sensor_mount: SensorMountOpt = None,
     sensor_sign: SensorSignOpt = None,
@@ -137,20 +141,17 @@ def watch(
             rdt_config=rdt_config, counts=_counts(counts),
             alarm_udp=parse_address(alarm_udp, 0, "--alarm-udp") if alarm_udp else None,
             register=_register(alarm_rtde_register), on_alarm=on_alarm, duration_s=duration,
-            sensor_timeout_s=sensor_timeout, rtde_hz=rtde_rate)
+            sensor_timeout_s=sensor_timeout, rtde_hz=rtde_rate,
+            foxglove=parse_address(foxglove, 8765, "--foxglove", host_default="127.0.0.1") if foxglove else None)
         out_dir.mkdir(parents=True, exist_ok=True)
-
-        def emit(doc: dict) -> None:
-            sys.stdout.write(json.dumps(doc, separators=(",", ":")) + "\n")
-            sys.stdout.flush()
 
         if follow is not None:
             from ftcollide.live.follow import FollowWatch
 
-            guard: Watch | FollowWatch = FollowWatch(robot, options, follow, setup, emit=emit, say=note)
+            guard: Watch | FollowWatch = FollowWatch(robot, options, follow, setup, emit=_stdout_line, say=note)
             opening = f"following {follow} as it is written"
         else:
-            guard = Watch(robot, options, setup, out_dir / "watch.mcap", emit=emit, say=note)
+            guard = Watch(robot, options, setup, out_dir / "watch.mcap", emit=_stdout_line, say=note)
             cal = guard.calibration
             opening = (f"watching {guard.name} ({cal.counts_per_force:g} counts per N, {cal.counts_per_torque:g} "
                        f"per N·m: {cal.source}), recording to {out_dir / 'watch.mcap'}")
@@ -158,6 +159,9 @@ def watch(
                                                                            signal.SIGHUP)}
         try:
             note(opening + (f" for {duration:g} s" if duration else "; Ctrl-C ends the watch"))
+            view = guard.open_view()
+            if view is not None:
+                note(f"live view on ws://{view.host}:{view.port}: open {view.url}")
             try:
                 guard.run()
             finally:
@@ -195,64 +199,131 @@ def _register(n: int | None) -> int | None:
 def replay(
     log: Annotated[Path, typer.Argument(metavar="LOG", help="The log to serve (any that `collide run` reads).")],
     model: ModelOpt,
-    rdt_at: Annotated[str, typer.Option("--rdt", metavar="[HOST:]PORT", help="Where to serve RDT (UDP).")],
-    rtde_at: Annotated[str, typer.Option("--rtde", metavar="[HOST:]PORT", help="Where to serve RTDE (TCP).")],
+    rdt_at: Annotated[str | None, typer.Option("--rdt", metavar="[HOST:]PORT",
+                                               help="Where to serve RDT (UDP).")] = None,
+    rtde_at: Annotated[str | None, typer.Option("--rtde", metavar="[HOST:]PORT",
+                                                help="Where to serve RTDE (TCP).")] = None,
     http_at: Annotated[str, typer.Option("--http", metavar="[HOST:]PORT", help="Where to serve the sensor's "
                                          "configuration page, netftapi2.xml (0: any free port, printed).")] = "0",
+    foxglove: Annotated[str | None, typer.Option(
+        "--foxglove", metavar="[HOST:]PORT", help="Serve the log's results live there instead (or as well): the "
+        "live view of `collide watch --foxglove`, computed as the log's samples come, from the first viewer's "
+        "arrival; each alarm and event end a JSON line on stdout.")] = None,
     rate: Annotated[float | None, typer.Option("--rate", metavar="HZ", help="The sensor's rate: the log "
                                                "resampled to it (1000, 7000); default: the log's.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", metavar="S", help="Stop after S seconds "
                                                    "(default: at the log's end).")] = None,
     wait: Annotated[float, typer.Option("--wait", metavar="S", help="Give up when no client has come after S "
-                                        "seconds.")] = 60.0,
+                                        "seconds (the live view: start without one).")] = 60.0,
 ) -> None:
     """Serve a recorded log as a cell would: the wrench over ATI's RDT (the counts of a configuration page
     served over HTTP), the joints over Universal Robots' RTDE, at the log's own pace from the first
     client's start. A stand-in for a sensor and a controller, to rehearse a guard (`collide watch`) or
-    to try any RDT or RTDE client. Host 127.0.0.1 unless given.
+    to try any RDT or RTDE client. With --foxglove, the log's results are served live as a watch's view
+    (open the printed address in the Foxglove app). Host 127.0.0.1 unless given.
 
     Example:
 
         collide replay samples/logs/demo.parquet \\
             -m samples/models/aubo_i5.toml --rdt 49152 --rtde 30004 \\
             --http 8080 --duration 12
-    """
-    import time
 
+    The demo's results live (in the Foxglove app: open the address printed), from the first viewer's
+    arrival or after 10 s without one, to the log's end:
+
+        collide replay samples/logs/demo.parquet \\
+            -m samples/models/aubo_i5.toml --foxglove 8765 --wait 10
+    """
+    from ftcollide.base.errors import OptionError
     from ftcollide.live.replay import Replay, load_replay, resampled
-    from ftcollide.live.watch import parse_address
+    from ftcollide.live.watch import WatchSetup, parse_address
 
     with user_errors():
         robot = robot_from_options(model)
+        if foxglove is None and not (rdt_at and rtde_at):
+            raise OptionError("--rdt" if not rdt_at else "--rtde", "where to serve RDT (--rdt) and RTDE (--rtde), "
+                              "or the live view (--foxglove)")
+        if bool(rdt_at) != bool(rtde_at):
+            raise OptionError("--rdt" if not rdt_at else "--rtde", "both streams (--rdt and --rtde), or neither")
         served = load_replay(log, robot)
         if rate is not None:
             served = resampled(served, rate)
-        at = {name: parse_address(text, 0, flag, host_default="127.0.0.1")
-              for name, text, flag in (("rdt", rdt_at, "--rdt"), ("rtde", rtde_at, "--rtde"),
-                                       ("http", http_at, "--http"))}
-        server = Replay(served, robot, at["rdt"], at["rtde"], at["http"], duration_s=duration)
-    server.start()
-    note(f"serving {log} ({served.t.size:,} samples at {served.rate_hz:.0f} Hz): RDT on {server.rdt_at}, its "
-         f"page {server.config_url}, RTDE on {server.rtde_at}; the clock starts with the first client")
+        server = None
+        if rdt_at and rtde_at:
+            at = {name: parse_address(text, 0, flag, host_default="127.0.0.1")
+                  for name, text, flag in (("rdt", rdt_at, "--rdt"), ("rtde", rtde_at, "--rtde"),
+                                           ("http", http_at, "--http"))}
+            server = Replay(served, robot, at["rdt"], at["rtde"], at["http"], duration_s=duration)
+        view_at = parse_address(foxglove, 8765, "--foxglove", host_default="127.0.0.1") if foxglove else None
     stopped: dict[str, str | None] = {"by": None}
+    paced = None
+    if view_at is not None:
+        from ftcollide.live.paced import PacedRun
+
+        with user_errors():
+            options = run_options(None, WATCH_FLAGS)
+            options = options.__class__(**{**options.__dict__, "residual": False})
+            paced = PacedRun(robot, options, served, str(log), WatchSetup(None, None, duration_s=duration,
+                                                                          foxglove=view_at),
+                             emit=_stdout_line, say=note, wait_s=wait)
+    if server is not None:
+        server.start()
+        note(f"serving {log} ({served.t.size:,} samples at {served.rate_hz:.0f} Hz): RDT on {server.rdt_at}, its "
+             f"page {server.config_url}, RTDE on {server.rtde_at}; the clock starts with the first client")
 
     def stop(signum, _frame) -> None:
         stopped["by"] = signal.Signals(signum).name
-        server.stop()
+        if server is not None:
+            server.stop()
+        if paced is not None:
+            paced.stop()
 
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        begun = time.monotonic()
-        while not server.wait(0.2):
-            if server.stats.started_ns is None and time.monotonic() - begun > wait:
-                err.print(f"error: no client came in {wait:g} s", markup=False, highlight=False)
-                raise typer.Exit(1)
+        if paced is not None:
+            _serve_view(paced, log, served, wait)
+        if server is not None:
+            _serve_streams(server, wait)
     finally:
-        server.stop()
+        if server is not None:
+            server.stop()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    st = server.stats
-    err.print(f"served {st.records:,} records to {', '.join(dict.fromkeys(st.rdt_clients)) or 'no RDT client'} and "
-              f"{st.packages:,} RTDE packages to {', '.join(dict.fromkeys(st.rtde_clients)) or 'no RTDE client'}"
-              + (f"; stopped by {stopped['by']}" if stopped["by"] else ""), markup=False, highlight=False,
-              soft_wrap=True)
+    if server is not None:
+        st = server.stats
+        rdt_clients = ", ".join(dict.fromkeys(st.rdt_clients)) or "no RDT client"
+        rtde_clients = ", ".join(dict.fromkeys(st.rtde_clients)) or "no RTDE client"
+        err.print(f"served {st.records:,} records to {rdt_clients} and {st.packages:,} RTDE packages to {rtde_clients}"
+                  + (f"; stopped by {stopped['by']}" if stopped["by"] else ""), markup=False, highlight=False,
+                  soft_wrap=True)
+
+
+def _stdout_line(doc: dict) -> None:
+    sys.stdout.write(json.dumps(doc, separators=(",", ":")) + "\n")
+    sys.stdout.flush()
+
+
+def _serve_view(paced, log: Path, served, wait: float) -> None:
+    """The log's results live until its end (or the duration, or a signal); the viewers' count said."""
+    try:
+        view = paced.open_view()
+        note(f"live view of {log} ({served.t.size:,} samples at {served.rate_hz:.0f} Hz) on ws://{view.host}:"
+             f"{view.port}: open {view.url}; " + ("it starts with the first viewer" if wait > 0 else "it starts now"))
+        paced.run()
+    finally:
+        paced.finish()
+    view = paced.view
+    err.print(f"served {paced.counts.samples:,} samples live: {paced.counts.alarms} alarms, {paced.ended} events; "
+              f"{view.counts.messages:,} messages to {view.counts.clients} viewers"
+              + ("" if paced.started or wait <= 0 else f" (none came in {wait:g} s: it started without one)"),
+              markup=False, highlight=False, soft_wrap=True)
+
+
+def _serve_streams(server, wait: float) -> None:
+    import time
+
+    begun = time.monotonic()
+    while not server.wait(0.2):
+        if server.stats.started_ns is None and time.monotonic() - begun > wait:
+            err.print(f"error: no client came in {wait:g} s", markup=False, highlight=False)
+            raise typer.Exit(1)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import base64
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -17,13 +16,13 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import DEMO, MODEL, ROOT, UR5E_URDF
+from jschecks import js_checks
 from mcap.reader import make_reader
 
 from ftcollide.options import RunOptions
 from ftcollide.robot.load import load_model
 from ftcollide.run import run_pipeline
 
-JS_CHECK = ROOT / "tests" / "js"
 EPOCH_S = 1_766_300_000.123456789  # a log recorded on a ROS 2 clock
 
 
@@ -62,11 +61,7 @@ def _messages(path: Path, topic: str) -> list:
 @pytest.fixture(scope="module")
 def foxglove_reader() -> Path:
     """tests/js with its packages installed (@mcap/core, @foxglove/schemas, ajv, fzstd), from the lock file."""
-    if shutil.which("node") is None or shutil.which("npm") is None:
-        pytest.skip("Node.js and npm are not installed: the Foxglove reader check needs them")
-    if not (JS_CHECK / "node_modules" / "@mcap" / "core").is_dir():
-        subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--silent"], cwd=JS_CHECK, check=True, timeout=300)
-    return JS_CHECK / "check_mcap.mjs"
+    return js_checks() / "check_mcap.mjs"
 
 
 @pytest.mark.slow

@@ -151,12 +151,16 @@ class LiveEngine:
         model: the robot; options: the run's options (derivatives fixed by `live_filter`).
         source: how messages name the stream.
         on_alarm: called with each `Alarm` the moment its sample is in.
+        on_samples: called with each computed piece after its alarms: stamps (N,) ns, joints (n, N), the
+            residual (6, N) in S (a live view's feed; it must not wait).
         worker: locate on a process of its own (a watch); False locates in this thread (tests, replays).
     """
 
     def __init__(self, model: RobotModel, options: RunOptions, source: str,
-                 on_alarm: Callable[[Alarm], None] | None = None, worker: bool = True) -> None:
+                 on_alarm: Callable[[Alarm], None] | None = None, worker: bool = True,
+                 on_samples: Callable[[np.ndarray, np.ndarray, np.ndarray], None] | None = None) -> None:
         self.model = model
+        self.on_samples = on_samples
         filt = live_filter(options.compensation.derivatives)
         self.options = replace(options, compensation=replace(options.compensation, derivatives=filt))
         self.tuning: Tuning = fixed_tuning(filt) if options.compensation.derivatives.fixed else \
@@ -265,6 +269,8 @@ class LiveEngine:
         self.samples += t.size
         self.stream.feed(t, q, residual, dq, ddq, t_ns)
         self._alarms()
+        if self.on_samples is not None:
+            self.on_samples(t_ns, q, residual)
 
     def _alarms(self) -> None:
         """An alarm for each event whose alarm sample is in and that has had none."""
@@ -382,6 +388,8 @@ class LiveEngine:
         residual = reading * float(self.model.sensor.sign) - self.bias[:, None] - grav - iner
         self.stream.feed(t, q, residual, dq, ddq, t_ns)
         self._alarms()
+        if self.on_samples is not None:
+            self.on_samples(t_ns, q, residual)
 
     def close(self) -> None:
         if self.worker is not None:

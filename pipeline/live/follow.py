@@ -40,7 +40,8 @@ class FollowWatch(Outputs):
         read = options.read
         self.stream = FollowStream(self.path, model, read.joint_topic, read.wrench_topic, stop=self._stop,
                                    say=self.say_text)
-        self.engine = LiveEngine(model, options, self.name, on_alarm=self._on_alarm, worker=worker)
+        self.engine = LiveEngine(model, options, self.name, on_alarm=self._on_alarm, worker=worker,
+                                 on_samples=self._view_feed())
 
     def recording(self) -> Path:
         return self.path
@@ -50,6 +51,7 @@ class FollowWatch(Outputs):
 
     def run(self) -> None:
         """Read and compute as the recording grows, until its data ends, the duration or a stop."""
+        self.open_view()
         timer = None
         if self.setup.duration_s is not None:
             timer = threading.Timer(self.setup.duration_s, self._stop.set)

@@ -40,6 +40,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,6 +50,9 @@ from ..robot.model import RobotModel
 from . import rdt, rtde
 from .engine import Alarm, LiveEngine
 from .replay import Address
+
+if TYPE_CHECKING:
+    from .view import LiveView
 
 LOST_PERIODS = 20  # the sensor's silence, in its periods, that is a fault
 START_GRACE_S = 1.0  # how long the first record may take to come
@@ -472,7 +476,8 @@ class WatchSetup:
     joints are not known, so nothing is computed); alarm_udp: where alarm datagrams go; register: the RTDE
     input bit register set on an alarm; on_alarm: a command run on each alarm and fault (the datagram in
     ``COLLIDE_ALARM``); duration_s: stop after this long (None: until stopped); sensor_timeout_s: the
-    sensor's silence that is a fault (None: 20 periods); rtde_hz: the controller's rate asked for.
+    sensor's silence that is a fault (None: 20 periods); rtde_hz: the controller's rate asked for;
+    foxglove: where to serve the live view (`ftcollide.live.view`; None: no view).
     """
 
     rdt: Address | None
@@ -486,6 +491,7 @@ class WatchSetup:
     rtde_hz: float = 500.0
     buffered: bool = False
     counts: tuple[float, float] | None = None
+    foxglove: Address | None = None
 
 
 class Outputs:
@@ -504,13 +510,27 @@ class Outputs:
                  say: Callable[[str], None] | None = None) -> None:
         self.model, self.setup = model, setup
         self.emit_doc = emit or (lambda doc: None)
-        self.say_text = say or (lambda text: None)
+        self.view: LiveView | None = None
+        self.said = say or (lambda text: None)
         self.counts = WatchCounts()
         self.alarm_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if setup.alarm_udp else None
         self.controller: Controller | None = None
         self.recorder: Recorder | None = None
         self.ended = 0  # located parts sent as "end"
         self.in_flight = 0
+
+    def say_text(self, text: str) -> None:
+        self.said(text)
+        if self.view is not None:
+            self.view.notice(text)
+
+    def open_view(self) -> LiveView | None:
+        """The live view's server started (once), when the setup asks for one."""
+        if self.view is None and self.setup.foxglove is not None:
+            from .view import LiveView
+
+            self.view = LiveView(self.model, self.setup.foxglove.host, self.setup.foxglove.port)
+        return self.view
 
     def recording(self) -> Path | None:
         """The file that holds what the watch read (`collide run` on it computes the same events)."""
@@ -533,6 +553,8 @@ class Outputs:
         self.emit_doc(doc)
         if self.recorder is not None:
             self.recorder.alarm(doc["host_ns"], doc)
+        if self.view is not None:
+            self.view.document(doc)
 
     def fault(self, cause: str, text: str, stop: bool = True) -> None:
         self.counts.faults[cause] = self.counts.faults.get(cause, 0) + 1
@@ -560,12 +582,24 @@ class Outputs:
     def _finish_engine(self):
         """The engine's events to the end, each event's end sent: ``(detection, located, timeline)``."""
         try:
-            result = self.engine.finish()
+            try:
+                result = self.engine.finish()
+            finally:
+                self.engine.close()
+            for parts in self._remaining():
+                self._ended(parts)
+            return result
         finally:
-            self.engine.close()
-        for parts in self._remaining():
-            self._ended(parts)
-        return result
+            if self.view is not None:
+                self.view.close()
+
+    def _view_feed(self):
+        """The engine's ``on_samples`` when the setup asks for a live view."""
+        return None if self.setup.foxglove is None else self._to_view
+
+    def _to_view(self, t_ns: np.ndarray, q: np.ndarray, residual: np.ndarray) -> None:
+        if self.view is not None:
+            self.view.samples(t_ns, q, residual)
 
     def _remaining(self):
         located = self.engine.located if self.engine.worker is not None else self.engine.stream.located
@@ -589,7 +623,8 @@ class Watch(Outputs):
         assert setup.rdt is not None, "a watch on the wires has a sensor"
         self.name = f"rdt://{setup.rdt}" + (f" + rtde://{setup.rtde}" if setup.rtde else "")
         self.calibration = self._calibration()
-        self.engine = LiveEngine(model, options, self.name, on_alarm=self._on_alarm, worker=worker)
+        self.engine = LiveEngine(model, options, self.name, on_alarm=self._on_alarm, worker=worker,
+                                 on_samples=self._view_feed())
         self.recorder = Recorder(record, model) if record is not None else None
         self.sequence = rdt.Sequence()
         self.sensor_clock = ClockMap()
@@ -643,6 +678,7 @@ class Watch(Outputs):
         # the controller's reader is a thread: hand it the interpreter every 0.2 ms, not 5 ms, or it falls behind
         # a 500 Hz stream while the samples are computed (and each wrench sample waits for its joints)
         sys.setswitchinterval(0.0002)
+        self.open_view()
         if self.controller is not None:
             self.controller.start()
         self.started_ns = time.monotonic_ns()

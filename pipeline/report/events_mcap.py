@@ -44,7 +44,7 @@ from .scene import (
     transforms,
 )
 
-WARNING = 3  # foxglove.LogLevel
+INFO, WARNING, ERROR = 2, 3, 4  # foxglove.LogLevel
 
 
 def stamp(ns: int) -> dict:
@@ -239,33 +239,57 @@ def write_mcap(path: Path, report: EventsDocument, residual_path: Path | None, m
                 while next_robot is not None and next_robot <= int(t_ns[-1]):
                     for ent in robot:
                         ent["timestamp"] = stamp(next_robot)
-                    put(ch_r, next_robot, {"deletions": [], "entities": robot})
+                    put(ch_r, next_robot, scene_update(robot))
                     next_robot += robot_period
             if ch_t is not None and q is not None and model is not None:
                 slot = t_ns // period_ns
                 due = np.flatnonzero(np.diff(np.r_[next_tf, slot]) > 0)  # the first sample of each period
                 if due.size:
                     for k, frames in zip(due, transforms(model, q[:, due], frame), strict=True):
-                        put(ch_t, t_ns[k], {"transforms": [
-                            {"timestamp": stamp(t_ns[k]), "parent_frame_id": model.base.name, "child_frame_id": name,
-                             "translation": _xyz(p), "rotation": _quaternion(quat)} for name, p, quat in frames]})
+                        put(ch_t, t_ns[k], tf_message(model, int(t_ns[k]), frames))
                     next_tf = int(slot[due[-1]])
-            r = residual_s.T.tolist()
-            for i in range(t.size):
-                ns, v = int(t_ns[i]), r[i]
-                put(ch_w, ns, {"header": {"stamp": stamp(ns), "frame_id": frame},
-                               "wrench": {"force": {"x": v[0], "y": v[1], "z": v[2]},
-                                          "torque": {"x": v[3], "y": v[4], "z": v[5]}}})
+            for ns, msg in wrench_messages(t_ns, frame, residual_s):
+                put(ch_w, ns, msg)
         for index, e in enumerate(events):
             onset, peak, end = times[e["t_onset"]], times[e["t_peak"]], times[e["t_end"]]
-            put(ch_e, onset, {"start": stamp(onset), "end": stamp(end), "metadata": event_metadata(e)})
-            put(ch_l, onset, {"timestamp": stamp(onset), "level": WARNING, "message": event_summary(e),
-                              "name": "collide", "file": "", "line": 0})
+            put(ch_e, onset, event_message(e, onset, end))
+            put(ch_l, onset, log_message(onset, WARNING, event_summary(e)))
             entity = event_entity(model, e, index, true_points.get(e["id"]))
             if entity is not None:  # shown from the peak to the end, and at least half a second
-                put(ch_s, peak, {"deletions": [], "entities": [
-                    scene_entity(entity, peak, max(end - peak, 500_000_000), False)]})
+                put(ch_s, peak, scene_update([scene_entity(entity, peak, max(end - peak, 500_000_000), False)]))
         w.finish()
+
+
+# --- the messages (each a JSON document of its channel's schema; the live view sends the same) -------------
+
+def tf_message(model: RobotModel, ns: int, frames) -> dict:
+    """``foxglove.FrameTransforms``: each ``(frame, translation, quaternion)`` of `transforms`, in the base."""
+    return {"transforms": [{"timestamp": stamp(ns), "parent_frame_id": model.base.name, "child_frame_id": name,
+                            "translation": _xyz(p), "rotation": _quaternion(quat)} for name, p, quat in frames]}
+
+
+def wrench_messages(t_ns: np.ndarray, frame: str, residual: np.ndarray) -> Iterator[tuple[int, dict]]:
+    """``(stamp, collide.WrenchStamped)`` of each sample of the residual (6, N) in ``frame``."""
+    r = residual.T.tolist()
+    for i, ns in enumerate(t_ns.tolist()):
+        v = r[i]
+        yield ns, {"header": {"stamp": stamp(ns), "frame_id": frame},
+                   "wrench": {"force": {"x": v[0], "y": v[1], "z": v[2]}, "torque": {"x": v[3], "y": v[4], "z": v[5]}}}
+
+
+def log_message(ns: int, level: int, text: str) -> dict:
+    """``foxglove.Log`` from collide."""
+    return {"timestamp": stamp(ns), "level": level, "message": text, "name": "collide", "file": "", "line": 0}
+
+
+def scene_update(entities: list[dict], deletions: list[dict] | None = None) -> dict:
+    """``foxglove.SceneUpdate`` of scene entities (`scene_entity`)."""
+    return {"deletions": deletions or [], "entities": entities}
+
+
+def event_message(e: Mapping, start_ns: int, end_ns: int) -> dict:
+    """``collide.Event``: an event's span and figures."""
+    return {"start": stamp(start_ns), "end": stamp(end_ns), "metadata": event_metadata(e)}
 
 
 def _quaternion(x) -> dict:
