@@ -195,6 +195,8 @@ def _one(model, log: Path, rate_hz: float, tmp: Path, viewers: str = "none") -> 
     to_marker, to_log = [], []
     if seen is not None:
         for _ns, d in alarms:
+            if d.get("point") is None:  # (no first point to draw: its markers come at its end)
+                continue
             marks = [int(m["received"]) for m in seen["markers"] if m["id"] == f"event/{d['event']}"]
             logs = [int(x["received"]) for x in seen["logs"] if x["message"].startswith(f"alarm {d['event']}: ")]
             if marks:
@@ -333,7 +335,7 @@ def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
             else:
                 m, g = r["to_marker"], r["to_log"]
                 at_view = (f"{np.median(m):.1f} / {np.percentile(m, 99):.1f} ; {np.median(g):.1f} / "
-                           f"{np.percentile(g, 99):.1f} ({m.size} alarms"
+                           f"{np.percentile(g, 99):.1f} ({m.size} alarms with a first point"
                            + (f"; defects: {r['view_defects']}" if r["view_defects"] else "") + ")") if m.size else "–"
             print(f"| {rate:.0f} Hz | {shown[viewer]} | {lat_s} | {r['matched']} / {r['offline']} | {r['false']} | "
                   f"{dif} | {dif_b} | {100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} | {r['lost']} of "

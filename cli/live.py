@@ -143,23 +143,28 @@ def watch(
             register=_register(alarm_rtde_register), on_alarm=on_alarm, duration_s=duration,
             sensor_timeout_s=sensor_timeout, rtde_hz=rtde_rate,
             foxglove=parse_address(foxglove, 8765, "--foxglove", host_default="127.0.0.1") if foxglove else None)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        view = _start_view(robot, setup.foxglove)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            if follow is not None:
+                from ftcollide.live.follow import FollowWatch
 
-        if follow is not None:
-            from ftcollide.live.follow import FollowWatch
-
-            guard: Watch | FollowWatch = FollowWatch(robot, options, follow, setup, emit=_stdout_line, say=note)
-            opening = f"following {follow} as it is written"
-        else:
-            guard = Watch(robot, options, setup, out_dir / "watch.mcap", emit=_stdout_line, say=note)
-            cal = guard.calibration
-            opening = (f"watching {guard.name} ({cal.counts_per_force:g} counts per N, {cal.counts_per_torque:g} "
-                       f"per N·m: {cal.source}), recording to {out_dir / 'watch.mcap'}")
+                guard: Watch | FollowWatch = FollowWatch(robot, options, follow, setup, emit=_stdout_line, say=note,
+                                                         view=view)
+                opening = f"following {follow} as it is written"
+            else:
+                guard = Watch(robot, options, setup, out_dir / "watch.mcap", emit=_stdout_line, say=note, view=view)
+                cal = guard.calibration
+                opening = (f"watching {guard.name} ({cal.counts_per_force:g} counts per N, "
+                           f"{cal.counts_per_torque:g} per N·m: {cal.source}), recording to {out_dir / 'watch.mcap'}")
+        except BaseException:
+            if view is not None:
+                view.close()
+            raise
         previous = {s: signal.signal(s, lambda *_: guard.stop()) for s in (signal.SIGINT, signal.SIGTERM,
                                                                            signal.SIGHUP)}
         try:
             note(opening + (f" for {duration:g} s" if duration else "; Ctrl-C ends the watch"))
-            view = guard.open_view()
             if view is not None:
                 note(f"live view on ws://{view.host}:{view.port}: open {view.url}")
             try:
@@ -263,9 +268,10 @@ def replay(
         with user_errors():
             options = run_options(None, WATCH_FLAGS)
             options = options.__class__(**{**options.__dict__, "residual": False})
+            view = _start_view(robot, view_at)
             paced = PacedRun(robot, options, served, str(log), WatchSetup(None, None, duration_s=duration,
                                                                           foxglove=view_at),
-                             emit=_stdout_line, say=note, wait_s=wait)
+                             emit=_stdout_line, say=note, wait_s=wait, view=view)
     if server is not None:
         server.start()
         note(f"serving {log} ({served.t.size:,} samples at {served.rate_hz:.0f} Hz): RDT on {server.rdt_at}, its "
@@ -298,6 +304,15 @@ def replay(
                   soft_wrap=True)
 
 
+def _start_view(robot, at):
+    """The live view's process and server, when asked for (an InputError, one line, when it cannot listen)."""
+    if at is None:
+        return None
+    from ftcollide.live.view import ViewProcess
+
+    return ViewProcess(robot, at.host, at.port)
+
+
 def _stdout_line(doc: dict) -> None:
     sys.stdout.write(json.dumps(doc, separators=(",", ":")) + "\n")
     sys.stdout.flush()
@@ -305,8 +320,8 @@ def _stdout_line(doc: dict) -> None:
 
 def _serve_view(paced, log: Path, served, wait: float) -> None:
     """The log's results live until its end (or the duration, or a signal); the viewers' count said."""
+    view = paced.view
     try:
-        view = paced.open_view()
         note(f"live view of {log} ({served.t.size:,} samples at {served.rate_hz:.0f} Hz) on ws://{view.host}:"
              f"{view.port}: open {view.url}; " + ("it starts with the first viewer" if wait > 0 else "it starts now"))
         paced.run()

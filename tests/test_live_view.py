@@ -208,3 +208,19 @@ def test_a_replay_without_what_to_serve_is_refused_in_one_line(args, named):
     result = CliRunner().invoke(app, ["replay", str(DEMO), "-m", str(MODEL), *args])
     assert result.exit_code == 2 and named in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("command", ["replay", "watch"])
+def test_a_live_view_on_a_port_taken_is_refused_in_one_line_and_writes_nothing(tmp_path, command):
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as taken:
+        taken.bind((LOOP, 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        args = [str(DEMO), "-m", str(MODEL), "--wait", "0"] if command == "replay" else [
+            "-m", str(MODEL), "--follow", str(DEMO.with_suffix(".mcap")), "-o", str(tmp_path / "out")]
+        done = subprocess.run([*COLLIDE, command, *args, "--foxglove", str(port)], capture_output=True, text=True,
+                              timeout=120)
+    assert done.returncode == 2 and done.stdout == "", done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--foxglove" in lines[0] and str(port) in lines[0], done.stderr
+    assert not (tmp_path / "out").exists()

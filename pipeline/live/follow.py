@@ -19,6 +19,7 @@ from ..io.follow import FollowStream
 from ..options import RunOptions
 from ..robot.model import RobotModel
 from .engine import LiveEngine
+from .view import ViewProcess
 from .watch import Outputs, WatchSetup
 
 
@@ -27,13 +28,13 @@ class FollowWatch(Outputs):
 
     Args:
         path: the MCAP file or rosbag2 folder; setup: where alarms go (its streams are not used) and the
-            duration; emit, say: as for `ftcollide.live.watch.Watch`; worker: locate on a process of its own.
+            duration; emit, say, view: as for `ftcollide.live.watch.Watch`; worker: locate on a process of its own.
     """
 
     def __init__(self, model: RobotModel, options: RunOptions, path: str | Path, setup: WatchSetup,
                  emit: Callable[[dict], None] | None = None, say: Callable[[str], None] | None = None,
-                 worker: bool = True) -> None:
-        super().__init__(model, setup, emit, say)
+                 worker: bool = True, view: ViewProcess | None = None) -> None:
+        super().__init__(model, setup, emit, say, view)
         self.path = Path(path)
         self.name = str(self.path)
         self._stop = threading.Event()

@@ -15,6 +15,7 @@ from ..options import RunOptions
 from ..robot.model import RobotModel
 from .engine import LiveEngine
 from .replay import ReplayLog
+from .view import ViewProcess
 from .watch import Outputs, WatchSetup
 
 STEP_S = 0.005  # the samples that are due are pushed this often
@@ -31,8 +32,8 @@ class PacedRun(Outputs):
 
     def __init__(self, model: RobotModel, options: RunOptions, log: ReplayLog, name: str, setup: WatchSetup,
                  emit: Callable[[dict], None] | None = None, say: Callable[[str], None] | None = None,
-                 wait_s: float | None = 60.0, worker: bool = True) -> None:
-        super().__init__(model, setup, emit, say)
+                 wait_s: float | None = 60.0, worker: bool = True, view: ViewProcess | None = None) -> None:
+        super().__init__(model, setup, emit, say, view)
         self.log, self.name, self.wait_s = log, name, wait_s
         self._stop = threading.Event()
         self.engine = LiveEngine(model, options, name, on_alarm=self._on_alarm, worker=worker,

@@ -17,9 +17,11 @@ The channels and schemas are events.mcap's (`ftcollide.report.events_mcap`), ser
   notice (a reconnect: info).
 
 Messages are stamped on the guard's clock (the samples' stamps, as in its recording). The guard never waits
-for the view: what it computes is handed over in a queue (an append) and this module's thread turns it into
-messages every `TICK_S`; the server keeps at most ``message_backlog_size`` messages for each client and drops
-a slow client's oldest, so a viewer that stops reading costs the guard nothing but that thread's work.
+for the view: `ViewProcess` runs it in a process of its own (the messages' JSON, the transforms and the server
+never take the guard's interpreter), handed the samples every `TICK_S` as one message and each alarm, fault
+and notice at once; the server keeps at most `BACKLOG` messages for each client and drops a slow client's
+oldest, so a viewer that stops reading costs the guard nothing. (`LiveView` is the view itself, in the
+process that runs it.)
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ RECENT_NS = 2_000_000_000  # samples kept for an alarm's force and joints
 END_SHOWN_NS = 10_000_000_000  # an event's markers stay this long after its end
 LINGER_S = 0.5  # at the end, connected clients' queues are given this long before the server stops
 BACKLOG = 4096  # messages the server holds for a client that reads slowly (then drops its oldest)
+MAX_PENDING = 250  # the guard's messages to the view's process not yet taken (5 s) beyond which samples go
 
 
 @dataclass
@@ -82,12 +85,13 @@ class LiveView:
         name: the server's name, as the app shows it.
     """
 
-    def __init__(self, model: RobotModel, host: str, port: int, name: str = "collide") -> None:
+    def __init__(self, model: RobotModel, host: str, port: int, name: str = "collide", threaded: bool = True,
+                 counts: ViewCounts | None = None) -> None:
         import foxglove
 
         self.model = model
         self.frame = frame_of_residual(model, None)
-        self.counts = ViewCounts()
+        self.counts = counts if counts is not None else ViewCounts()
         self._queue: collections.deque = collections.deque()
         self._joined: collections.deque = collections.deque()  # clients that subscribed to the robot
         self.context = foxglove.Context()
@@ -114,8 +118,10 @@ class LiveView:
         self._events: dict[str, dict] = {}  # event id -> what its alarm said, for its end
         self._shown: dict[str, tuple] = {}  # event id -> its last markers (stamp, shown until, message)
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="collide-view", daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._loop, name="collide-view", daemon=True)
+            self._thread.start()
 
     @property
     def url(self) -> str:
@@ -138,7 +144,8 @@ class LiveView:
     def close(self) -> None:
         """Send what is still queued, give connected clients `LINGER_S` to take it, then stop the server."""
         self._stop.set()
-        self._thread.join(timeout=10.0)
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
         self._drain()
         if self._bin:
             self._send_bin()
@@ -287,3 +294,124 @@ def _Listener(view: LiveView):
                 view.counts.clients += 1
 
     return Listener()
+
+
+class _SharedCounts:
+    """`ViewCounts` read across processes (the view's child writes them after each tick)."""
+
+    def __init__(self, ctx) -> None:
+        self._messages, self._clients = ctx.Value("q", 0, lock=False), ctx.Value("q", 0, lock=False)
+
+    @property
+    def messages(self) -> int:
+        return int(self._messages.value)
+
+    @property
+    def clients(self) -> int:
+        return int(self._clients.value)
+
+    def update(self, counts: ViewCounts) -> None:
+        self._messages.value, self._clients.value = counts.messages, counts.clients
+
+
+def _view_loop(model: RobotModel, host: str, port: int, jobs, replies, shared: _SharedCounts, parent: int) -> None:
+    """The view's process: a `LiveView` fed from ``jobs`` (lists of what the guard handed over; None ends)."""
+    import os
+    import queue
+
+    try:
+        view = LiveView(model, host, port, threaded=False)
+    except Exception as error:  # (a port taken, say: the guard is told, in one line)
+        replies.put(("error", f"{type(error).__name__}: {error}"))
+        return
+    replies.put(("up", view.port, view.url))
+    try:
+        next_tick = time.monotonic() + TICK_S
+        while True:
+            try:
+                batch = jobs.get(timeout=max(next_tick - time.monotonic(), 0.0))
+            except queue.Empty:
+                batch = []
+                if os.getppid() != parent:  # (the guard is gone without a word)
+                    return
+            if batch is None:
+                return
+            view._queue.extend(batch)
+            if time.monotonic() >= next_tick:
+                view._drain()
+                shared.update(view.counts)
+                next_tick = time.monotonic() + TICK_S
+    finally:
+        view.close()
+        shared.update(view.counts)
+
+
+class ViewProcess:
+    """The live view served by a process of its own, so that its work (the messages' JSON, the transforms, the
+    server) never takes the guard's interpreter: the guard hands over its samples every `TICK_S` as one message
+    and each alarm, fault and notice at once; what the view has not taken after `MAX_PENDING` messages is
+    dropped (and counted), never waited for.
+
+    Raises:
+        InputError: the server could not start (the port taken, say).
+    """
+
+    def __init__(self, model: RobotModel, host: str, port: int) -> None:
+        import multiprocessing
+        import os
+
+        from ..base.errors import InputError
+
+        ctx = multiprocessing.get_context("spawn")
+        self.jobs, replies = ctx.Queue(), ctx.Queue()
+        self.counts = _SharedCounts(ctx)
+        self.dropped = 0
+        self.process = ctx.Process(target=_view_loop, args=(model, host, port, self.jobs, replies, self.counts,
+                                                            os.getpid()), name="collide-view", daemon=True)
+        self.process.start()
+        reply = replies.get(timeout=120)
+        if reply[0] == "error":
+            self.process.join(5)
+            raise InputError("--foxglove", f"{host}:{port}", f"a port the live view can listen on ({reply[1]})")
+        self.host, self.port, self.url = host, int(reply[1]), str(reply[2])
+        self._held: list[tuple] = []
+        self._sent_ns = time.monotonic_ns()
+        self._closed = False
+
+    def samples(self, t_ns: np.ndarray, q: np.ndarray, residual: np.ndarray) -> None:
+        self._held.append(("samples", t_ns, q, residual))
+        if time.monotonic_ns() - self._sent_ns >= TICK_S * 1e9:
+            self._send()
+
+    def document(self, doc: dict) -> None:
+        self._held.append(("doc", doc))
+        self._send()
+
+    def notice(self, text: str) -> None:
+        self._held.append(("notice", text))
+        self._send()
+
+    def _send(self) -> None:
+        held, self._held = self._held, []
+        self._sent_ns = time.monotonic_ns()
+        try:
+            waiting = self.jobs.qsize()
+        except NotImplementedError:  # (macOS)
+            waiting = 0
+        if waiting > MAX_PENDING:  # the view has fallen behind: its samples go, what was said stays
+            kept = [h for h in held if h[0] != "samples"]
+            self.dropped += len(held) - len(kept)
+            held = kept
+        if held:
+            self.jobs.put(held)
+
+    def close(self) -> None:
+        """Hand over what is held, let the view send it, stop its server."""
+        if self._closed:
+            return
+        self._closed = True
+        self._send()
+        self.jobs.put(None)
+        self.process.join(30)
+        if self.process.is_alive():
+            self.process.kill()

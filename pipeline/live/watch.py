@@ -52,7 +52,7 @@ from .engine import Alarm, LiveEngine
 from .replay import Address
 
 if TYPE_CHECKING:
-    from .view import LiveView
+    from .view import ViewProcess
 
 LOST_PERIODS = 20  # the sensor's silence, in its periods, that is a fault
 START_GRACE_S = 1.0  # how long the first record may take to come
@@ -501,16 +501,17 @@ class Outputs:
     Args:
         emit: called with each alarm, fault and event-end document.
         say: called with each notice (a reconnect, a count of losses) as text.
+        view: the live view, started already (else `open_view` starts the one the setup asks for).
     """
 
     engine: LiveEngine
     name: str
 
     def __init__(self, model: RobotModel, setup: WatchSetup, emit: Callable[[dict], None] | None = None,
-                 say: Callable[[str], None] | None = None) -> None:
+                 say: Callable[[str], None] | None = None, view: ViewProcess | None = None) -> None:
         self.model, self.setup = model, setup
         self.emit_doc = emit or (lambda doc: None)
-        self.view: LiveView | None = None
+        self.view: ViewProcess | None = view
         self.said = say or (lambda text: None)
         self.counts = WatchCounts()
         self.alarm_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if setup.alarm_udp else None
@@ -524,12 +525,12 @@ class Outputs:
         if self.view is not None:
             self.view.notice(text)
 
-    def open_view(self) -> LiveView | None:
-        """The live view's server started (once), when the setup asks for one."""
+    def open_view(self) -> ViewProcess | None:
+        """The live view's server started (once, in a process of its own), when the setup asks for one."""
         if self.view is None and self.setup.foxglove is not None:
-            from .view import LiveView
+            from .view import ViewProcess
 
-            self.view = LiveView(self.model, self.setup.foxglove.host, self.setup.foxglove.port)
+            self.view = ViewProcess(self.model, self.setup.foxglove.host, self.setup.foxglove.port)
         return self.view
 
     def recording(self) -> Path | None:
@@ -592,10 +593,13 @@ class Outputs:
         finally:
             if self.view is not None:
                 self.view.close()
+                if self.view.dropped:
+                    self.said(f"the live view fell behind: {self.view.dropped} of the guard's hand-overs of samples "
+                              "to it were dropped (its alarms, faults and notices all went)")
 
     def _view_feed(self):
         """The engine's ``on_samples`` when the setup asks for a live view."""
-        return None if self.setup.foxglove is None else self._to_view
+        return None if self.setup.foxglove is None and self.view is None else self._to_view
 
     def _to_view(self, t_ns: np.ndarray, q: np.ndarray, residual: np.ndarray) -> None:
         if self.view is not None:
@@ -614,12 +618,13 @@ class Watch(Outputs):
     Args:
         emit: called with each alarm, fault and event-end document (a stdout line in the CLI).
         say: called with each notice (a reconnect, a count of losses) as text.
+        view: the live view, started already (`ftcollide.live.view.ViewProcess`).
     """
 
     def __init__(self, model: RobotModel, options: RunOptions, setup: WatchSetup, record: Path | None,
                  emit: Callable[[dict], None] | None = None, say: Callable[[str], None] | None = None,
-                 worker: bool = True) -> None:
-        super().__init__(model, setup, emit, say)
+                 worker: bool = True, view: ViewProcess | None = None) -> None:
+        super().__init__(model, setup, emit, say, view)
         assert setup.rdt is not None, "a watch on the wires has a sensor"
         self.name = f"rdt://{setup.rdt}" + (f" + rtde://{setup.rtde}" if setup.rtde else "")
         self.calibration = self._calibration()
