@@ -208,7 +208,7 @@ def _one(model, log: Path, rate_hz: float, tmp: Path, viewers: str = "none") -> 
             "offline": len([e for e in offline if e.get("t_alarm")]),
             "alarms": len(alarms), "matched": len(matched), "false": len(alarms) - len(matched),
             "diffs": np.array(diffs), "diffs_b": np.array(diffs_b), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9),
-            "rss": (rss0, rss1),
+            "rss": (rss0, rss1), "backlog": counts.get("record_backlog_max", 0),
             "lost": counts["lost"], "records": counts["records"], "rerun_same": same, "rerun_n": len(again),
             "live_n": len(live)}
 
@@ -312,8 +312,8 @@ def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
           "the receipt of the alarm datagram; the live view's clients are Foxglove's own (@foxglove/ws-protocol)")
     print("| RDT rate | live view | latency median / p99 ms | alarms matched / offline | false alarms | final points "
           "vs offline on the link, median / max mm | in B at each peak, median / max mm | watch CPU (one core) | RSS "
-          "start / end MiB | records lost | recording re-run | alarm to its marker / log line at the viewer, median "
-          "/ p99 ms |")
+          "start / end MiB (the recorder's backlog at most, in 20 ms messages) | records lost | recording re-run | "
+          "alarm to its marker / log line at the viewer, median / p99 ms |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     runs = [(rate, "none") for rate in rates] + [(min(rates), v) for v in viewers]
     shown = {"none": "none", "reading": "a viewer", "stalled": "a viewer + a stalled client"}

@@ -360,23 +360,31 @@ def test_controller_reconnects_with_back_off(tmp_path, model, demo):
 
 
 @pytest.mark.slow
-def test_sigterm_closes_the_recording_and_writes_the_events(tmp_path, model, demo):
+@pytest.mark.parametrize("ctrl_c", [False, True], ids=["SIGTERM to the watch", "Ctrl-C to its process group"])
+def test_a_signal_closes_the_recording_and_writes_the_events(tmp_path, model, demo, ctrl_c):
+    # Ctrl-C on a terminal reaches the watch's own processes too (the recorder, the locator, the live view):
+    # they leave the ending to the watch, which closes each in turn
     from mcap.reader import make_reader
 
     server = _replay(demo, model)
     out = tmp_path / "watch"
+    view = ["--foxglove", str(_free_port())] if ctrl_c else []
     try:
         watch = subprocess.Popen([*COLLIDE, "watch", "-m", str(MODEL_PATH), "--rdt", str(server.rdt_at), "--rtde",
-                                  str(server.rtde_at), "--rdt-config", server.config_url, "-o", str(out)],
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                  str(server.rtde_at), "--rdt-config", server.config_url, "-o", str(out), *view],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and server.stats.records < 4000:
             time.sleep(0.1)
-        watch.send_signal(signal.SIGTERM)
+        if ctrl_c:
+            os.killpg(watch.pid, signal.SIGINT)
+        else:
+            watch.send_signal(signal.SIGTERM)
         stdout, stderr = watch.communicate(timeout=60)
     finally:
         server.stop()
     assert watch.returncode == 0, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
     assert any(json.loads(line)["kind"] == "alarm" for line in stdout.splitlines())
     with open(out / "watch.mcap", "rb") as fh:
         topics = {ch.topic for _, ch, _ in make_reader(fh).iter_messages()}

@@ -224,3 +224,15 @@ def test_a_live_view_on_a_port_taken_is_refused_in_one_line_and_writes_nothing(t
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "--foxglove" in lines[0] and str(port) in lines[0], done.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_what_the_guard_hands_over_keeps_its_order_with_the_samples_joined():
+    from ftcollide.live.view import _joined_samples
+
+    def piece(lo, hi):
+        return ("samples", np.arange(lo, hi), np.full((6, hi - lo), lo, float), np.full((6, hi - lo), -lo, float))
+
+    out = _joined_samples([piece(0, 2), piece(2, 5), ("doc", {"kind": "alarm"}), piece(5, 6), ("notice", "n")])
+    assert [o[0] for o in out] == ["samples", "doc", "samples", "notice"]
+    assert out[0][1].tolist() == [0, 1, 2, 3, 4] and out[0][2].shape == (6, 5) and out[0][3][0, -1] == -2.0
+    assert out[2][1].tolist() == [5]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import queue
+import signal
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -134,6 +135,7 @@ class LocateWorker:
 
 
 def _locate_loop(locator: Locator, jobs, results) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # (Ctrl-C reaches the whole group: the watch ends this)
     while True:
         job = jobs.get()
         if job is None:

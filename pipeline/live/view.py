@@ -104,7 +104,7 @@ class LiveView:
         self.robot_period_ns = int((LARGE_ROBOT_PERIOD_S if len(json.dumps(self.robot)) > LARGE_ROBOT_BYTES
                                     else ROBOT_PERIOD_S) * 1e9)
         self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context,
-                                            server_listener=_Listener(self), message_backlog_size=BACKLOG)
+                                            server_listener=_listener(self), message_backlog_size=BACKLOG)
         self.port = self.server.port
         self.host = host
         # the state the thread keeps
@@ -283,7 +283,7 @@ class LiveView:
             self._log("/collide/markers", ns, msg)
 
 
-def _Listener(view: LiveView):
+def _listener(view: LiveView):
     """The server's callbacks: a client that subscribes to the robot is sent it (on the view's thread)."""
     from foxglove.websocket import ServerListener
 
@@ -318,7 +318,9 @@ def _view_loop(model: RobotModel, host: str, port: int, jobs, replies, shared: _
     """The view's process: a `LiveView` fed from ``jobs`` (lists of what the guard handed over; None ends)."""
     import os
     import queue
+    import signal
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # (Ctrl-C reaches the whole group: the guard closes this)
     try:
         view = LiveView(model, host, port, threaded=False)
     except Exception as error:  # (a port taken, say: the guard is told, in one line)
@@ -344,6 +346,23 @@ def _view_loop(model: RobotModel, host: str, port: int, jobs, replies, shared: _
     finally:
         view.close()
         shared.update(view.counts)
+
+
+def _joined_samples(held: list[tuple]) -> list[tuple]:
+    """Each run of sample pieces between what was said as one piece (three arrays to pickle, not three a piece)."""
+    out: list[tuple] = []
+    run: list[tuple] = []
+    for item in [*held, ("end",)]:
+        if item[0] == "samples":
+            run.append(item)
+            continue
+        if run:
+            out.append(run[0] if len(run) == 1 else ("samples", np.concatenate([r[1] for r in run]),
+                                                     *(np.concatenate([r[k] for r in run], axis=1) for k in (2, 3))))
+            run = []
+        if item[0] != "end":
+            out.append(item)
+    return out
 
 
 class ViewProcess:
@@ -392,7 +411,7 @@ class ViewProcess:
         self._send()
 
     def _send(self) -> None:
-        held, self._held = self._held, []
+        held, self._held = _joined_samples(self._held), []
         self._sent_ns = time.monotonic_ns()
         try:
             waiting = self.jobs.qsize()

@@ -32,6 +32,7 @@ import os
 import queue
 import select
 import shlex
+import signal
 import socket
 import subprocess
 import sys
@@ -232,6 +233,7 @@ class WatchCounts:
     reconnects: int = 0
     alarms: int = 0
     faults: dict[str, int] = field(default_factory=dict)
+    record_backlog_max: int = 0  # the recorder's messages (20 ms each) not yet taken, at most
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -414,6 +416,7 @@ class McapRecording:
 
 
 def _record_loop(path: str, joint_names: list[str], jobs, parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # (Ctrl-C reaches the whole group: the watch closes this)
     recording = McapRecording(Path(path), joint_names)
     try:
         while True:
@@ -442,6 +445,7 @@ class Recorder:
                                                               os.getpid()), name="collide-record")
         self.process.start()
         self.closed = False
+        self.backlog_max = 0
 
     def samples(self, t_ns: np.ndarray, q: np.ndarray, dq: np.ndarray, wrench: np.ndarray) -> None:
         self.jobs.put(("samples", t_ns, q, dq, wrench))
@@ -456,7 +460,11 @@ class Recorder:
         self.jobs.put(("json", "alarms", host_ns, doc))
 
     def many(self, jobs: list[tuple]) -> None:
-        """Several records at once (one message to the process)."""
+        """Several records at once (one message to the process); `backlog_max` follows how far it lags."""
+        try:
+            self.backlog_max = max(self.backlog_max, self.jobs.qsize())
+        except NotImplementedError:  # (macOS)
+            pass
         self.jobs.put(("many", jobs))
 
     def close(self, timeout_s: float = 120.0) -> None:
@@ -913,6 +921,7 @@ class Watch(Outputs):
             else:
                 out.append(("samples", *(np.concatenate([p[k] for p in parts], axis=-1) for k in range(4))))
         self.recorder.many(out)
+        self.counts.record_backlog_max = self.recorder.backlog_max
 
     def _stale_ns(self) -> int:
         """The controller's silence that leaves a wrench sample without joints: 20 of its periods."""
