@@ -315,7 +315,7 @@ def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
           "start / end MiB (the recorder's backlog at most, in 20 ms messages) | records lost | recording re-run | "
           "alarm to its marker / log line at the viewer, median / p99 ms |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    runs = [(rate, "none") for rate in rates] + [(min(rates), v) for v in viewers]
+    runs = [(rate, "none") for rate in rates] + [(min(rates), v) for v in viewers if v != "none"]
     shown = {"none": "none", "reading": "a viewer", "stalled": "a viewer + a stalled client"}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -338,7 +338,8 @@ def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
                            f"{np.percentile(g, 99):.1f} ({m.size} alarms with a first point"
                            + (f"; defects: {r['view_defects']}" if r["view_defects"] else "") + ")") if m.size else "–"
             print(f"| {rate:.0f} Hz | {shown[viewer]} | {lat_s} | {r['matched']} / {r['offline']} | {r['false']} | "
-                  f"{dif} | {dif_b} | {100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} | {r['lost']} of "
+                  f"{dif} | {dif_b} | {100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} "
+                  f"(≤ {r['backlog']}) | {r['lost']} of "
                   f"{r['records']:,} | {again} | {at_view} |")
 
 if __name__ == "__main__":
