@@ -1,4 +1,5 @@
-"""Every command's --help example runs as written, from a checkout's root, in the order a newcomer would."""
+"""Every command's --help example runs as written, from a checkout's root, in the order a newcomer would (in two
+chains that share no file)."""
 
 from __future__ import annotations
 
@@ -53,24 +54,30 @@ def test_the_examples_cover_every_command():
     assert sorted(ORDER + LIVE) == sorted(typer.main.get_command(app).commands)
 
 
-@pytest.fixture(scope="module")
-def checkout(tmp_path_factory):
-    """A folder that looks like a checkout's root to the examples: the samples, nothing written yet."""
-    root = tmp_path_factory.mktemp("checkout")
-    (root / "samples").symlink_to(ROOT / "samples")
-    return root
+# the examples in two chains that share no file (one reads what the one before it wrote), run side by side
+CHAINS = {"one log": (["model", "inspect", "compensate", "locate", "run", "report"],
+                      ["residual.parquet", "out/events.json", "out/report.html", "out/report/report.html"]),
+          "calibration, simulation, fleet": (["excite", "calibrate", "simulate", "batch"],
+                                             ["excitation.csv", "calibrated.toml", "fleet/fleet/report.html"])}
 
 
-def test_every_example_runs_as_written(checkout, monkeypatch):
-    monkeypatch.chdir(checkout)
-    for command in ORDER:
+@pytest.mark.parametrize("chain", list(CHAINS))
+def test_every_example_runs_as_written(tmp_path, monkeypatch, chain):
+    (tmp_path / "samples").symlink_to(ROOT / "samples")  # a checkout's root as the examples see it
+    monkeypatch.chdir(tmp_path)
+    commands, written = CHAINS[chain]
+    for command in commands:
         args = example(command)
         result = runner.invoke(app, args)
         assert result.exit_code == 0, (args, result.stdout, result.stderr)
-    for written in ("residual.parquet", "out/events.json", "out/report.html", "out/report/report.html",
-                    "excitation.csv", "calibrated.toml", "fleet/fleet/report.html"):
-        assert (checkout / written).is_file(), written
-    assert any((checkout / "sim").iterdir())
+    for name in written:
+        assert (tmp_path / name).is_file(), name
+    if "simulate" in commands:
+        assert any((tmp_path / "sim").iterdir())
+
+
+def test_the_chains_hold_every_command_once():
+    assert sorted(c for commands, _ in CHAINS.values() for c in commands) == sorted(ORDER)
 
 
 def test_every_option_of_every_command_is_in_the_reference():

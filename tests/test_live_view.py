@@ -61,7 +61,8 @@ def _lines(stream, into: list, seen: threading.Event | None = None) -> threading
 
 
 def _check_view(report: dict, alarms: list[dict], model) -> None:
-    """What every viewer of a guard must see: valid messages, the robot, resolved frames, each alarm."""
+    """What every viewer of a guard must see: valid messages, the robot, resolved frames, each alarm's markers
+    (a client that joins is sent those still shown) and, for the alarms after it joined, their log lines."""
     assert report["defects"] == [], report["defects"]
     assert set(report["channels"]) == TOPICS
     assert all(c["invalid"] == 0 and c["messages"] > 0 for c in report["channels"].values()), report["channels"]
@@ -70,9 +71,12 @@ def _check_view(report: dict, alarms: list[dict], model) -> None:
     assert report["root"] == model.base.name and report["unresolved"] == []
     ids = {m["id"] for m in report["markers"]}
     lines = [log["message"] for log in report["logs"]]
+    joined = int(report["first_received"])
     for a in alarms:
         assert f"event/{a['event']}" in ids
-        assert any(line.startswith(f"alarm {a['event']}: ") for line in lines), lines
+        if a["host_ns"] > joined:  # (both on CLOCK_MONOTONIC)
+            assert any(line.startswith(f"alarm {a['event']}: ") for line in lines), lines
+    assert any(a["host_ns"] > joined for a in alarms)  # (the log lines were checked for one at least)
 
 
 def _until_view(process: subprocess.Popen) -> None:
@@ -143,7 +147,7 @@ def test_foxglove_s_client_sees_the_help_example_s_replay_and_a_late_one_gets_th
     # the late one joined after the first alarm: the robot, and that event's markers though its alarm had passed
     assert set(r_late["robot"]) == set(r_early["robot"]) and r_late["defects"] == []
     assert "event/e1" in {m["id"] for m in r_late["markers"]}
-    _check_view(r_late, fired[1:], model)
+    _check_view(r_late, fired, model)
 
 
 @pytest.mark.slow
@@ -167,7 +171,6 @@ def test_foxglove_s_client_sees_a_ur5e_mesh_replay(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("rtde-port-30004")
 def test_a_watch_s_view_beside_a_client_that_stopped_reading(tmp_path):
     # the guard's alarms all come and no record is lost while one viewer reads and another has stopped
     model = load_model(MODEL)
@@ -176,7 +179,7 @@ def test_a_watch_s_view_beside_a_client_that_stopped_reading(tmp_path):
     port = _free_port()
     try:
         watch = subprocess.Popen([*COLLIDE, "watch", "-m", str(MODEL), "--rdt", str(server.rdt_at), "--rtde",
-                                  str(server.rtde_at), "--rdt-config", server.config_url, "--duration", "12",
+                                  str(server.rtde_at), "--rdt-config", server.config_url, "--duration", "10",
                                   "--foxglove", f"{LOOP}:{port}", "-o", str(tmp_path / "out")],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         _until_view(watch)  # (the clients once the view is up: before the first push, 2 s in)

@@ -25,7 +25,7 @@ function sorted(x) {
 }
 
 const report = { url, defects: [], channels: {}, robot: [], robot_meshes: 0, frames: {}, root: null, unresolved: [],
-                 markers: [], logs: [], server: null, closed: false };
+                 markers: [], logs: [], server: null, closed: false, first_received: null };
 const ajv = new Ajv2020({ strict: false, allErrors: false, validateFormats: false });
 const byId = new Map();
 const entityFrames = new Set();
@@ -60,6 +60,7 @@ client.on("advertise", (channels) => {
 });
 client.on("message", ({ subscriptionId, data }) => {
   const received = process.hrtime.bigint().toString();
+  report.first_received ??= received;
   const sub = byId.get(subscriptionId);
   if (!sub) return;
   const entry = report.channels[sub.topic];
