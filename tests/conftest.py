@@ -72,3 +72,14 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     """Largest deviation relative to the largest magnitude of the reference, per sample."""
     scale = np.maximum(np.abs(b).max(axis=-1, keepdims=True), 1e-12)
     return float((np.abs(a - b) / scale).max())
+
+
+# The modules whose tests take longest (a minute or more of one worker: a group that must stay on one, or a
+# single long test) are handed out first, so that the suite does not end with one worker running them alone.
+LONG_FIRST = ("test_tables.py", "test_help_examples.py", "test_cell.py", "test_identify.py", "test_viewers.py",
+              "test_batch.py", "test_live_view.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))  # (stable: the others keep their order)
