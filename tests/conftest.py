@@ -77,7 +77,8 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
 # The modules whose tests take longest (a minute or more of one worker: a group that must stay on one, or a
 # single long test) are handed out first, so that the suite does not end with one worker running them alone.
 LONG_FIRST = ("test_tables.py", "test_help_examples.py", "test_cell.py", "test_identify.py", "test_viewers.py",
-              "test_batch.py", "test_live_view.py")
+              "test_batch.py", "test_report_browser.py", "test_live.py", "test_live_view.py", "test_baseline.py",
+              "test_faults.py", "test_mount.py", "test_overlap.py")
 
 
 def pytest_collection_modifyitems(session, config, items):
