@@ -297,8 +297,8 @@ def bench_follow() -> None:
 
 def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
                viewers: tuple[str, ...] = ("reading", "stalled")) -> None:
-    """A replayed MuJoCo recording watched live at 1 kHz and 7 kHz (RTDE at 500 Hz); at 1 kHz again with a
-    viewer on the live view, and with a viewer beside a client that has stopped reading."""
+    """A replayed MuJoCo recording watched live at 1 kHz and 7 kHz (RTDE at 500 Hz), at each rate without a
+    live view, with a viewer on it, and with a viewer beside a client that has stopped reading."""
     from ftcollide.sim.campaigns import overlapping_pairs
 
     model = load_model(MODEL_PATH)
@@ -315,7 +315,7 @@ def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
           "start / end MiB (the recorder's backlog at most, in 20 ms messages) | records lost | recording re-run | "
           "alarm to its marker / log line at the viewer, median / p99 ms |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    runs = [(rate, "none") for rate in rates] + [(min(rates), v) for v in viewers if v != "none"]
+    runs = [(rate, v) for rate in rates for v in ("none", *(v for v in viewers if v != "none"))]
     shown = {"none": "none", "reading": "a viewer", "stalled": "a viewer + a stalled client"}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)

@@ -141,9 +141,8 @@ def watch(
             rdt_config=rdt_config, counts=_counts(counts),
             alarm_udp=parse_address(alarm_udp, 0, "--alarm-udp") if alarm_udp else None,
             register=_register(alarm_rtde_register), on_alarm=on_alarm, duration_s=duration,
-            sensor_timeout_s=sensor_timeout, rtde_hz=rtde_rate,
-            foxglove=parse_address(foxglove, 8765, "--foxglove", host_default="127.0.0.1") if foxglove else None)
-        view = _start_view(robot, setup.foxglove)
+            sensor_timeout_s=sensor_timeout, rtde_hz=rtde_rate)
+        view = _start_view(robot, foxglove)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
             if follow is not None:
@@ -259,18 +258,16 @@ def replay(
                   for name, text, flag in (("rdt", rdt_at, "--rdt"), ("rtde", rtde_at, "--rtde"),
                                            ("http", http_at, "--http"))}
             server = Replay(served, robot, at["rdt"], at["rtde"], at["http"], duration_s=duration)
-        view_at = parse_address(foxglove, 8765, "--foxglove", host_default="127.0.0.1") if foxglove else None
     stopped: dict[str, str | None] = {"by": None}
     paced = None
-    if view_at is not None:
+    if foxglove is not None:
         from ftcollide.live.paced import PacedRun
 
         with user_errors():
             options = run_options(None, WATCH_FLAGS)
             options = options.__class__(**{**options.__dict__, "residual": False})
-            view = _start_view(robot, view_at)
-            paced = PacedRun(robot, options, served, str(log), WatchSetup(None, None, duration_s=duration,
-                                                                          foxglove=view_at),
+            view = _start_view(robot, foxglove)
+            paced = PacedRun(robot, options, served, str(log), WatchSetup(None, None, duration_s=duration),
                              emit=_stdout_line, say=note, wait_s=wait, view=view)
     if server is not None:
         server.start()
@@ -304,12 +301,15 @@ def replay(
                   soft_wrap=True)
 
 
-def _start_view(robot, at):
-    """The live view's process and server, when asked for (an InputError, one line, when it cannot listen)."""
-    if at is None:
+def _start_view(robot, text: str | None):
+    """The live view's process and server at ``--foxglove [HOST:]PORT`` when given (an InputError, one line,
+    when it cannot listen there)."""
+    if text is None:
         return None
     from ftcollide.live.view import ViewProcess
+    from ftcollide.live.watch import parse_address
 
+    at = parse_address(text, 8765, "--foxglove", host_default="127.0.0.1")
     return ViewProcess(robot, at.host, at.port)
 
 

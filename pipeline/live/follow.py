@@ -52,7 +52,6 @@ class FollowWatch(Outputs):
 
     def run(self) -> None:
         """Read and compute as the recording grows, until its data ends, the duration or a stop."""
-        self.open_view()
         timer = None
         if self.setup.duration_s is not None:
             timer = threading.Timer(self.setup.duration_s, self._stop.set)

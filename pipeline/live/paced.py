@@ -26,7 +26,7 @@ class PacedRun(Outputs):
     engine's events as a watch's.
 
     Args:
-        name: how messages name the log; setup: the live view's address (``foxglove``) and the duration;
+        name: how messages name the log; setup: the duration; view: the live view;
         wait_s: how long `run` waits for the first viewer before it starts anyway (None: it starts at once).
     """
 
@@ -44,7 +44,7 @@ class PacedRun(Outputs):
         self._stop.set()
 
     def run(self) -> None:
-        view = self.open_view()
+        view = self.view
         if view is not None and self.wait_s is not None:
             until = time.monotonic() + self.wait_s
             while view.counts.clients == 0 and time.monotonic() < until and not self._stop.wait(0.02):

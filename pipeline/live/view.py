@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import collections
 import json
-import threading
 import time
 from dataclasses import dataclass
 
@@ -60,7 +59,7 @@ from ..report.scene import (
 from ..robot.dynamics import from_sensor_frame
 from ..robot.model import RobotModel
 
-TICK_S = 0.02  # the view's thread turns what came into messages this often
+TICK_S = 0.02  # the view's process turns what came into messages this often
 BIN_NS = 20_000_000  # the residual's decimation: each axis' least and greatest sample in each 20 ms
 RECENT_NS = 2_000_000_000  # samples kept for an alarm's force and joints
 END_SHOWN_NS = 10_000_000_000  # an event's markers stay this long after its end
@@ -85,13 +84,12 @@ class LiveView:
         name: the server's name, as the app shows it.
     """
 
-    def __init__(self, model: RobotModel, host: str, port: int, name: str = "collide", threaded: bool = True,
-                 counts: ViewCounts | None = None) -> None:
+    def __init__(self, model: RobotModel, host: str, port: int, name: str = "collide") -> None:
         import foxglove
 
         self.model = model
         self.frame = frame_of_residual(model, None)
-        self.counts = counts if counts is not None else ViewCounts()
+        self.counts = ViewCounts()
         self._queue: collections.deque = collections.deque()
         self._joined: collections.deque = collections.deque()  # clients that subscribed to the robot
         self.context = foxglove.Context()
@@ -117,18 +115,13 @@ class LiveView:
         self._recent: collections.deque = collections.deque()  # (t_ns, q, residual) for alarms
         self._events: dict[str, dict] = {}  # event id -> what its alarm said, for its end
         self._shown: dict[str, tuple] = {}  # event id -> its last markers (stamp, shown until, message)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        if threaded:
-            self._thread = threading.Thread(target=self._loop, name="collide-view", daemon=True)
-            self._thread.start()
 
     @property
     def url(self) -> str:
         """The Foxglove app's address that opens this server."""
         return self.server.app_url() or f"ws://{self.host}:{self.port}"
 
-    # --- what the guard hands over (an append each: never a wait) --------------------------------------------
+    # --- what is handed over (an append each) ---------------------------------------------------------------
 
     def samples(self, t_ns: np.ndarray, q: np.ndarray, residual: np.ndarray) -> None:
         """Computed samples: stamps (N,) ns, joints (n, N), the residual (6, N) in S."""
@@ -143,9 +136,6 @@ class LiveView:
 
     def close(self) -> None:
         """Send what is still queued, give connected clients `LINGER_S` to take it, then stop the server."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=10.0)
         self._drain()
         if self._bin:
             self._send_bin()
@@ -153,11 +143,7 @@ class LiveView:
             time.sleep(LINGER_S)
         self.server.stop()
 
-    # --- the thread --------------------------------------------------------------------------------------
-
-    def _loop(self) -> None:
-        while not self._stop.wait(TICK_S):
-            self._drain()
+    # --- what is queued, turned into messages (every `TICK_S` in the view's process) -------------------------
 
     def _drain(self) -> None:
         items = [self._queue.popleft() for _ in range(len(self._queue))]
@@ -284,7 +270,7 @@ class LiveView:
 
 
 def _listener(view: LiveView):
-    """The server's callbacks: a client that subscribes to the robot is sent it (on the view's thread)."""
+    """The server's callbacks: a client that subscribes to the robot is sent it (at the next tick)."""
     from foxglove.websocket import ServerListener
 
     class Listener(ServerListener):
@@ -322,7 +308,7 @@ def _view_loop(model: RobotModel, host: str, port: int, jobs, replies, shared: _
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # (Ctrl-C reaches the whole group: the guard closes this)
     try:
-        view = LiveView(model, host, port, threaded=False)
+        view = LiveView(model, host, port)
     except Exception as error:  # (a port taken, say: the guard is told, in one line)
         replies.put(("error", f"{type(error).__name__}: {error}"))
         return

@@ -484,8 +484,7 @@ class WatchSetup:
     joints are not known, so nothing is computed); alarm_udp: where alarm datagrams go; register: the RTDE
     input bit register set on an alarm; on_alarm: a command run on each alarm and fault (the datagram in
     ``COLLIDE_ALARM``); duration_s: stop after this long (None: until stopped); sensor_timeout_s: the
-    sensor's silence that is a fault (None: 20 periods); rtde_hz: the controller's rate asked for;
-    foxglove: where to serve the live view (`ftcollide.live.view`; None: no view).
+    sensor's silence that is a fault (None: 20 periods); rtde_hz: the controller's rate asked for.
     """
 
     rdt: Address | None
@@ -499,7 +498,6 @@ class WatchSetup:
     rtde_hz: float = 500.0
     buffered: bool = False
     counts: tuple[float, float] | None = None
-    foxglove: Address | None = None
 
 
 class Outputs:
@@ -509,7 +507,7 @@ class Outputs:
     Args:
         emit: called with each alarm, fault and event-end document.
         say: called with each notice (a reconnect, a count of losses) as text.
-        view: the live view, started already (else `open_view` starts the one the setup asks for).
+        view: the live view (`ftcollide.live.view.ViewProcess`), started already; None: no view.
     """
 
     engine: LiveEngine
@@ -532,14 +530,6 @@ class Outputs:
         self.said(text)
         if self.view is not None:
             self.view.notice(text)
-
-    def open_view(self) -> ViewProcess | None:
-        """The live view's server started (once, in a process of its own), when the setup asks for one."""
-        if self.view is None and self.setup.foxglove is not None:
-            from .view import ViewProcess
-
-            self.view = ViewProcess(self.model, self.setup.foxglove.host, self.setup.foxglove.port)
-        return self.view
 
     def recording(self) -> Path | None:
         """The file that holds what the watch read (`collide run` on it computes the same events)."""
@@ -606,12 +596,8 @@ class Outputs:
                               "to it were dropped (its alarms, faults and notices all went)")
 
     def _view_feed(self):
-        """The engine's ``on_samples`` when the setup asks for a live view."""
-        return None if self.setup.foxglove is None and self.view is None else self._to_view
-
-    def _to_view(self, t_ns: np.ndarray, q: np.ndarray, residual: np.ndarray) -> None:
-        if self.view is not None:
-            self.view.samples(t_ns, q, residual)
+        """The engine's ``on_samples``: the live view's, when there is one."""
+        return None if self.view is None else self.view.samples
 
     def _remaining(self):
         located = self.engine.located if self.engine.worker is not None else self.engine.stream.located
@@ -691,7 +677,6 @@ class Watch(Outputs):
         # the controller's reader is a thread: hand it the interpreter every 0.2 ms, not 5 ms, or it falls behind
         # a 500 Hz stream while the samples are computed (and each wrench sample waits for its joints)
         sys.setswitchinterval(0.0002)
-        self.open_view()
         if self.controller is not None:
             self.controller.start()
         self.started_ns = time.monotonic_ns()
