@@ -248,3 +248,46 @@ def test_windows_cut_into_teeth_sum_as_the_direct_sum_and_the_same_bits_for_any_
             for p, w in zip(part, whole, strict=True):
                 np.testing.assert_array_equal(p[:, lo:hi], w[:, lo:hi])
                 assert np.isnan(p[:, :lo]).all() and np.isnan(p[:, hi:]).all()
+
+
+@pytest.mark.parametrize("rows, W, order, causal", [(6, 451, 5, False), (3, 201, 7, True), (11, 901, 3, False)])
+def test_fft_blocks_compiled_round_as_the_direct_sum_on_any_number_of_rows(rows, W, order, causal):
+    """The compiled FFT blocks (`ftcollide.stages.fftblocks`: the rows as the lanes of a vector, eight at a
+    time) round no worse than four times the direct sum does against a long-double sum, for fewer rows than a
+    vector holds and for more (two groups), and a range of outputs starting anywhere has the whole range's
+    bits; numpy's own transform (the uncompiled path) agrees to rounding."""
+    from ftcollide.stages import fftfir, fir
+    from ftcollide.stages.derivatives import savgol_weights
+
+    dt, N = 1e-3, 40_000
+    rng = np.random.default_rng(rows + W)
+    t = np.arange(N) * dt
+    q = np.ascontiguousarray(np.stack([0.8 * np.sin((k + 1) * 0.37 * t) + 0.3 * k + 1e-5 * rng.standard_normal(N)
+                                       for k in range(rows)]))
+    pos = W - 1 if causal else W // 2
+    c1, c2 = savgol_weights(W, order, 1, pos, dt), savgol_weights(W, order, 2, pos, dt)
+    first, stop = pos, N - (W - 1 - pos)
+    direct = [np.zeros_like(q), np.zeros_like(q)]
+    fir.correlate_two_range(q, c1, c2, pos, *direct, first, stop)
+    at = np.arange(first, stop, 29)
+    windows = q.astype(np.longdouble)[:, at[:, None] - pos + np.arange(W)]
+    exact = [(windows * c.astype(np.longdouble)).sum(-1) for c in (c1, c2)]
+    whole = [np.full_like(q, np.nan), np.full_like(q, np.nan)]
+    fftfir.correlate_blocks(q, c1, c2, pos, *whole, 0, first, stop)
+    for w, d, e in zip(whole, direct, exact, strict=True):
+        assert float(np.abs(w[:, at] - e).max()) <= 4 * float(np.abs(d[:, at] - e).max())
+        assert not np.isnan(w[:, first:stop]).any()
+    plain = [np.full_like(q, np.nan), np.full_like(q, np.nan)]
+    fftfir.correlate_blocks(q, c1, c2, pos, *plain, 0, first, stop, compiled=False)
+    for p, w in zip(plain, whole, strict=True):
+        scale = np.abs(w[:, first:stop]).max()
+        np.testing.assert_allclose(p[:, first:stop], w[:, first:stop], rtol=0, atol=1e-9 * scale)
+    B = fftfir.fft_length(W) - W + 1
+    for lo in (first + 5, first + B - 3, 17_777):
+        a = lo - pos - fftfir.block_margin(W, order)  # the piece starts with its margin, anywhere
+        piece = np.ascontiguousarray(q[:, max(a, 0):])
+        part = [np.full_like(piece, np.nan), np.full_like(piece, np.nan)]
+        off = max(a, 0)
+        fftfir.correlate_blocks(piece, c1, c2, pos, *part, off, lo - off, stop - off)
+        for p, w in zip(part, whole, strict=True):
+            np.testing.assert_array_equal(p[:, lo - off:stop - off], w[:, lo:stop])

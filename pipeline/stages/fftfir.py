@@ -20,6 +20,12 @@ are depends on the log's ends and gaps alone, never on where a piece starts.
 Each block is shifted by its first sample before the transform: the derivative
 weights sum to zero, so the shift changes nothing but the rounding, which then
 scales with the motion within the block rather than with the joint angle.
+
+Compiled, a piece's blocks are one call that holds no interpreter lock
+(`ftcollide.stages.fftblocks`: the joints as a vector's lanes); numpy's own
+transform, a block at a time, is the uncompiled path (a short log's, in a
+process that has not loaded numba). The transform's length is the cheapest
+for the window by `FFT_COST`, measured per length (`fft_cost`).
 """
 
 from __future__ import annotations
@@ -34,15 +40,34 @@ from .splitfir import split_cost
 # shorter windows are summed directly or cut into teeth: faster there (docs/measured.md, "The derivative
 # filter's long windows")
 FFT_MIN_TAPS = 201
-FFT_TAPS = 205  # an FFT block's cost per output, in taps of the direct sum (ibid.: 209 measured at 451 taps)
+# a block's cost per output at each transform length, in taps of the direct sum, before the window's share of
+# the block (×L/(L − W + 1)): the compiled blocks on six rows, one core (`make bench`, "The derivative filter's
+# ways"); longer transforms leave the core's cache
+MAX_FFT_LENGTH = 1 << 16  # the longest transform unless a window needs longer (a block's buffers: 16 MB)
+FFT_COST = {1024: 126.0, 2048: 143.0, 4096: 155.0, 8192: 203.0, 16384: 247.0}
 METHODS = ("direct", "split", "fft")  # the ways a window may be summed (`method`): fewer to compare them
+
+
+@lru_cache(maxsize=256)
+def fft_cost(W: int) -> tuple[float, int]:
+    """The FFT blocks' cost per output for a ``W``-tap window, in direct taps, at the cheapest transform
+    length of at least twice the window, and that length (beyond `FFT_COST`'s lengths, the longest one's cost
+    grown with the logarithm)."""
+    longest = max(FFT_COST)
+
+    def per_output(L: int) -> float:
+        return FFT_COST.get(L, FFT_COST[longest] * np.log2(L) / np.log2(longest)) * L / (L - W + 1)
+
+    lengths = [1 << k for k in range(10, 31) if (1 << k) >= 2 * W]
+    lengths = [L for L in lengths if L <= max(MAX_FFT_LENGTH, lengths[0])]  # bounded buffers
+    return min((float(per_output(L)), L) for L in lengths)
 
 
 def method(W: int, order: int) -> str:
     """How a window of ``W`` taps of ``order`` is summed, the cheapest way: ``"direct"`` (`direct_sums`),
     ``"split"`` (cut into teeth, `ftcollide.stages.splitfir`) or ``"fft"`` (blocks fixed on the log's sample
     index). It depends on the window alone, so every piece of a log sums alike."""
-    costs = {"direct": float(W), "split": split_cost(W, order)[0], "fft": float(FFT_TAPS)}
+    costs = {"direct": float(W), "split": split_cost(W, order)[0], "fft": fft_cost(W)[0]}
     if W < FFT_MIN_TAPS:
         del costs["fft"]
     allowed = [m for m in costs if m in METHODS] or ["direct"]
@@ -60,9 +85,8 @@ def direct_sums(compiled: bool = True) -> ModuleType:
 
 
 def fft_length(W: int) -> int:
-    """The transform length for a window of ``W`` taps: a power of two of about sixteen windows, within
-    2,048 … 16,384 (longer ones leave the cache; shorter ones spend more of each block on the window)."""
-    return int(np.clip(1 << int(np.ceil(np.log2(16 * W))), 2048, 16384))
+    """The transform length for a window of ``W`` taps: the cheapest of `FFT_COST`'s (`fft_cost`)."""
+    return fft_cost(W)[1]
 
 
 def block_length(W: int, order: int) -> int:
@@ -107,18 +131,25 @@ def correlate_blocks(q: np.ndarray, c1: np.ndarray, c2: np.ndarray, pos: int, d1
     if k_hi < k_lo:
         correlate_two_range(q, c1, c2, pos, d1, d2, first, stop)
         return
-    if compiled:
-        import scipy.fft as sfft  # here: its import is a fifth of a second that short logs do not need
-    else:
-        sfft = np.fft  # numba's companion left out too: numpy's own transform (other last bits)
     s0, s1 = k_lo * B - origin, (k_hi + 1) * B - origin
     correlate_two_range(q, c1, c2, pos, d1, d2, first, max(first, s0))
     correlate_two_range(q, c1, c2, pos, d1, d2, min(stop, s1), stop)
-    K1, K2 = _spectra(np.ascontiguousarray(c1).tobytes(), np.ascontiguousarray(c2).tobytes(), L)
+    c1b, c2b = np.ascontiguousarray(c1).tobytes(), np.ascontiguousarray(c2).tobytes()
+    if compiled:  # a piece's blocks in one call, without the interpreter's lock (`ftcollide.stages.fftblocks`)
+        from . import fftblocks
+        fftblocks.correlate_blocks(q, fftblocks.kernel_spectrum(c1b, c2b, L), 1.0 / fftblocks.balance(c1, c2),
+                                   fftblocks.twiddles(L // 2), fftblocks.twiddles(L), W, pos, L, origin, k_lo, k_hi,
+                                   first, stop, d1, d2)
+        return
+    K = np.stack(_spectra(c1b, c2b, L))[:, None, :]  # numba's companion left out: numpy's own transform
+    shifted = np.empty((n, L))
+    both = np.empty((2, n, L // 2 + 1), dtype=complex)
     for k in range(k_lo, k_hi + 1):
         s = k * B - origin
         seg = q[:, s - pos:s - pos + L]
-        X = sfft.rfft(seg - seg[:, :1], axis=1)
+        np.subtract(seg, seg[:, :1], out=shifted)
+        np.multiply(np.fft.rfft(shifted, axis=1), K, out=both)
+        out = np.fft.irfft(both, L, axis=-1)  # both derivatives in one call
         a, b = max(s, first), min(s + B, stop)
-        d1[:, a:b] = sfft.irfft(X * K1, L, axis=1)[:, W - 1 + a - s:W - 1 + b - s]
-        d2[:, a:b] = sfft.irfft(X * K2, L, axis=1)[:, W - 1 + a - s:W - 1 + b - s]
+        d1[:, a:b] = out[0, :, W - 1 + a - s:W - 1 + b - s]
+        d2[:, a:b] = out[1, :, W - 1 + a - s:W - 1 + b - s]

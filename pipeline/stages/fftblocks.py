@@ -1,0 +1,281 @@
+"""The FFT blocks of the derivative filter compiled: a radix-4 transform over vectors of eight rows, a whole
+piece of the log in one call that holds no lock.
+
+`ftcollide.stages.fftfir` sums a long window of high order by FFT in blocks
+fixed on the log's sample index. With numpy's (or scipy's) transforms each
+block is half a dozen calls, and each call gives the interpreter's lock back
+and takes it again: beside the reader's, the writer's and the main thread's
+Python, a block waited for the lock more than it computed (on this machine a
+thread looping in Python slowed numpy's blocks 57 times, the compiled teeth
+4 times; `make bench`). Here a piece's blocks are one compiled call without
+the lock, as every other sum of the filter.
+
+Layout: the rows (joints) are the lanes of a vector of eight doubles, so each
+butterfly works on eight rows at once with no shuffles; real and imaginary
+parts are separate arrays, a point's eight lanes contiguous. The transform is
+Stockham's (no bit reversal: each pass reads one buffer and writes the other),
+radix 4 with one radix-2 pass where the length is an odd power of two. A
+block of ``L`` real samples goes as ``L/2`` complex ones (even samples real,
+odd imaginary), is split into the real transform's two halves
+(`_spectrum`), multiplied by both derivatives' kernels at once (``K₁ + i·K₂``:
+the inverse's real part is the first derivative, its imaginary part the
+second) and transformed back at length ``L``. Every operation is the same
+whatever piece of the log the block is computed in: the same bits for any
+chunking (tested), no fused multiply-adds (none is asked for, so none is
+made), rounding as numpy's transform's (tested against a long-double sum).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from ..base.fused import splat
+
+LANES = 8  # rows a vector holds
+I64 = ir.IntType(64)
+
+
+def _vector() -> ir.VectorType:
+    return ir.VectorType(ir.DoubleType(), LANES)
+
+
+def _load(builder: ir.IRBuilder, pointer, at):
+    return builder.load(builder.bitcast(builder.gep(pointer, [at]), _vector().as_pointer()), align=8)
+
+
+def _store(builder: ir.IRBuilder, pointer, at, value) -> None:
+    builder.store(value, builder.bitcast(builder.gep(pointer, [at]), _vector().as_pointer()), align=8)
+
+
+def _times(builder: ir.IRBuilder, xr, xi, wr, wi):
+    """``(xr + i·xi)·(wr + i·wi)``, each product rounded, then the sum."""
+    return (builder.fsub(builder.fmul(wr, xr), builder.fmul(wi, xi)),
+            builder.fadd(builder.fmul(wr, xi), builder.fmul(wi, xr)))
+
+
+def _data(context, builder, signature, args, which):
+    return [context.make_array(signature.args[k])(context, builder, args[k]).data for k in which]
+
+
+def _twiddle(builder: ir.IRBuilder, table, at, inverse):
+    """Entry ``at`` of an interleaved table of ``exp(−2πi·k/n)`` in every lane, conjugated for the inverse."""
+    index = builder.mul(at, ir.Constant(I64, 2))
+    wr = builder.load(builder.gep(table, [index]))
+    wi = builder.load(builder.gep(table, [builder.add(index, ir.Constant(I64, 1))]))
+    wi = builder.select(inverse, builder.fneg(wi), wi)
+    return splat(builder, wr, _vector()), splat(builder, wi, _vector())
+
+
+@intrinsic
+def _radix4(typingctx, ar, ai, br, bi, p, s, q, t, table, at, inverse):
+    """One radix-4 butterfly of Stockham's decimation in frequency: inputs at ``p + {0, 1, 2, 3}·s`` of ``a``,
+    outputs at ``q + {0, 1, 2, 3}·t`` of ``b``, twiddles ``table[at·{1, 2, 3}]``."""
+    sig = types.void(ar, ai, br, bi, p, s, q, t, table, at, inverse)
+
+    def codegen(context, builder, signature, args):
+        b = builder
+        par, pai, pbr, pbi, ptw = _data(context, b, signature, args, (0, 1, 2, 3, 8))
+        p0, s1, q0, t1, at, inverse = args[4], args[5], args[6], args[7], args[9], args[10]
+        ins = [b.add(p0, b.mul(s1, ir.Constant(I64, k))) for k in range(4)]
+        xr = [_load(b, par, i) for i in ins]
+        xi = [_load(b, pai, i) for i in ins]
+        w = [_twiddle(b, ptw, b.mul(at, ir.Constant(I64, k)), inverse) for k in (1, 2, 3)]
+        apc = b.fadd(xr[0], xr[2]), b.fadd(xi[0], xi[2])
+        amc = b.fsub(xr[0], xr[2]), b.fsub(xi[0], xi[2])
+        bpd = b.fadd(xr[1], xr[3]), b.fadd(xi[1], xi[3])
+        bmd = b.fsub(xr[1], xr[3]), b.fsub(xi[1], xi[3])
+        # ∓i·(b − d): −i forward, +i inverse
+        jr = b.select(inverse, b.fneg(bmd[1]), bmd[1])
+        ji = b.select(inverse, bmd[0], b.fneg(bmd[0]))
+        outs = [b.add(q0, b.mul(t1, ir.Constant(I64, k))) for k in range(4)]
+        _store(b, pbr, outs[0], b.fadd(apc[0], bpd[0]))
+        _store(b, pbi, outs[0], b.fadd(apc[1], bpd[1]))
+        ys = (_times(b, b.fadd(amc[0], jr), b.fadd(amc[1], ji), *w[0]),
+              _times(b, b.fsub(apc[0], bpd[0]), b.fsub(apc[1], bpd[1]), *w[1]),
+              _times(b, b.fsub(amc[0], jr), b.fsub(amc[1], ji), *w[2]))
+        for o, (yr, yi) in zip(outs[1:], ys, strict=True):
+            _store(b, pbr, o, yr)
+            _store(b, pbi, o, yi)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _radix2(typingctx, ar, ai, br, bi, p, s, q, t, table, at, inverse):
+    """One radix-2 butterfly: inputs at ``p``, ``p + s``; outputs at ``q``, ``q + t``; twiddle ``table[at]``."""
+    sig = types.void(ar, ai, br, bi, p, s, q, t, table, at, inverse)
+
+    def codegen(context, builder, signature, args):
+        b = builder
+        par, pai, pbr, pbi, ptw = _data(context, b, signature, args, (0, 1, 2, 3, 8))
+        p0, s1, q0, t1, at, inverse = args[4], args[5], args[6], args[7], args[9], args[10]
+        p1 = b.add(p0, s1)
+        c0r, c0i, c1r, c1i = _load(b, par, p0), _load(b, pai, p0), _load(b, par, p1), _load(b, pai, p1)
+        wr, wi = _twiddle(b, ptw, at, inverse)
+        _store(b, pbr, q0, b.fadd(c0r, c1r))
+        _store(b, pbi, q0, b.fadd(c0i, c1i))
+        yr, yi = _times(b, b.fsub(c0r, c1r), b.fsub(c0i, c1i), wr, wi)
+        q1 = b.add(q0, t1)
+        _store(b, pbr, q1, yr)
+        _store(b, pbi, q1, yi)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _spectrum(typingctx, zr, zi, yr, yi, k, h, table, kernel):
+    """From the half-length transform ``Z`` of a block (even samples real, odd imaginary), the real transform's
+    points ``k`` and ``k + h`` times the kernels: with ``A = Z[k]``, ``B = conj(Z[(h − k) mod h])`` and ``w =
+    table[k]`` (``exp(−2πi·k/2h)``), ``X = (A + B) ± w·(−i)·(A − B)`` (twice the transform: the kernels hold the
+    half), and ``Y[k] = X[k]·kernel[k]``, ``Y[k + h] = X[k + h]·kernel[k + h]``."""
+    sig = types.void(zr, zi, yr, yi, k, h, table, kernel)
+
+    def codegen(context, builder, signature, args):
+        b = builder
+        pzr, pzi, pyr, pyi, ptw, pk = _data(context, b, signature, args, (0, 1, 2, 3, 6, 7))
+        k, h = args[4], args[5]
+        lanes = ir.Constant(I64, LANES)
+        mirror = b.select(b.icmp_signed("==", k, ir.Constant(I64, 0)), k, b.sub(h, k))
+        ar, ai = _load(b, pzr, b.mul(k, lanes)), _load(b, pzi, b.mul(k, lanes))
+        br, bi = _load(b, pzr, b.mul(mirror, lanes)), b.fneg(_load(b, pzi, b.mul(mirror, lanes)))
+        er, ei = b.fadd(ar, br), b.fadd(ai, bi)
+        dr, di = b.fsub(ar, br), b.fsub(ai, bi)
+        wr, wi = _twiddle(b, ptw, k, ir.Constant(ir.IntType(1), 0))
+        tr, ti = _times(b, di, b.fneg(dr), wr, wi)  # w·(−i)·(A − B)
+        vec = _vector()
+        for at, (xr, xi) in ((k, (b.fadd(er, tr), b.fadd(ei, ti))), (b.add(k, h), (b.fsub(er, tr), b.fsub(ei, ti)))):
+            index = b.mul(at, ir.Constant(I64, 2))
+            kr = splat(b, b.load(b.gep(pk, [index])), vec)
+            ki = splat(b, b.load(b.gep(pk, [b.add(index, ir.Constant(I64, 1))])), vec)
+            yr, yi = _times(b, xr, xi, kr, ki)
+            _store(b, pyr, b.mul(at, lanes), yr)
+            _store(b, pyi, b.mul(at, lanes), yi)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True)
+def _transform(ar, ai, br, bi, table, n, inverse):  # pragma: no cover - compiled
+    """The transform of length ``n`` (a power of two) of ``a`` (``n`` points of `LANES` lanes), unnormalized,
+    ``b`` its scratch; ``table`` holds ``exp(−2πi·k/n)`` for ``k < n``, interleaved. True where the result
+    ended in ``b``."""
+    span = n
+    m = 1
+    flip = False
+    while span > 1:
+        if flip:
+            sr, si, dr, di = br, bi, ar, ai
+        else:
+            sr, si, dr, di = ar, ai, br, bi
+        if span % 4 == 0:
+            span //= 4
+            for j in range(span):
+                for k in range(m):
+                    _radix4(sr, si, dr, di, (k + j * m) * LANES, span * m * LANES, (k + 4 * j * m) * LANES,
+                            m * LANES, table, j * m, inverse)
+            m *= 4
+        else:
+            span //= 2
+            for j in range(span):
+                for k in range(m):
+                    _radix2(sr, si, dr, di, (k + j * m) * LANES, span * m * LANES, (k + 2 * j * m) * LANES,
+                            m * LANES, table, j * m, inverse)
+            m *= 2
+        flip = not flip
+    return flip
+
+
+@lru_cache(maxsize=16)
+def twiddles(n: int) -> np.ndarray:
+    """``exp(−2πi·k/n)`` for ``k < n``, real and imaginary parts interleaved."""
+    w = np.exp(-2j * np.pi * np.arange(n) / n)
+    table = np.ascontiguousarray(np.stack([w.real, w.imag], axis=1).ravel())
+    table.setflags(write=False)
+    return table
+
+
+def balance(c1: np.ndarray, c2: np.ndarray) -> float:
+    """The power of two that brings the second window's weights to the first's size: in one transform for
+    both, each part's rounding reaches the other, and the second derivative's weights are ~1/(window) times
+    the first's (measured: unbalanced, a causal order-7 velocity rounded 18 times the direct sum's)."""
+    n1, n2 = float(np.linalg.norm(c1)), float(np.linalg.norm(c2))
+    return 1.0 if n1 == 0.0 or n2 == 0.0 else float(2.0 ** round(np.log2(n1 / n2)))
+
+
+@lru_cache(maxsize=64)
+def kernel_spectrum(c1: bytes, c2: bytes, L: int) -> np.ndarray:
+    """``(K₁ + i·s·K₂) / (2L)`` over the ``L`` points, interleaved (``s``: `balance`): the transforms of both
+    windows' weights, reversed (a correlation), the inverse's normalization and the half of `_spectrum` folded
+    in."""
+    w1, w2 = np.frombuffer(c1), np.frombuffer(c2)
+    k1 = np.fft.fft(w1[::-1], L)
+    k2 = np.fft.fft(w2[::-1] * balance(w1, w2), L)
+    both = (k1 + 1j * k2) / (2 * L)
+    table = np.ascontiguousarray(np.stack([both.real, both.imag], axis=1).ravel())
+    table.setflags(write=False)
+    return table
+
+
+@njit(cache=True, nogil=True)
+def correlate_blocks(q, kernel, unscale, half_table, table, W, pos, L, origin, k_lo, k_hi, first, stop, d1,
+                     d2):  # pragma: no cover - compiled
+    """Both derivatives of the rows of ``q`` (n, N; column 0 the log's sample ``origin``) for ``first ≤ i <
+    stop`` from the blocks ``k_lo … k_hi`` of ``B = L − W + 1`` outputs (block ``k``: the log's outputs
+    ``k·B …``), each block shifted by its first sample: ``d1[r, i] = Σ_j c1[j] q[r, i − pos + j]`` (``d2`` with
+    ``c2``) where ``kernel`` is `kernel_spectrum`, ``unscale`` one over its `balance`, ``half_table`` `twiddles`
+    (L/2) and ``table`` `twiddles` (L).
+    """
+    n = q.shape[0]
+    h = L // 2
+    B = L - W + 1
+    zr = np.zeros(h * LANES)
+    zi = np.zeros(h * LANES)
+    sr = np.zeros(h * LANES)
+    si = np.zeros(h * LANES)
+    yr = np.zeros(L * LANES)
+    yi = np.zeros(L * LANES)
+    wr = np.zeros(L * LANES)
+    wi = np.zeros(L * LANES)
+    ref = np.zeros(LANES)
+    for g in range(0, n, LANES):
+        rows = min(LANES, n - g)
+        for k in range(k_lo, k_hi + 1):
+            s = k * B - origin  # the block's first output
+            a = max(s, first)
+            e = min(s + B, stop)
+            if e <= a:
+                continue
+            start = s - pos  # its first sample
+            for r in range(LANES):
+                ref[r] = q[g + r, start] if r < rows else 0.0
+            for r in range(rows):
+                row = q[g + r]
+                base = ref[r]
+                for t in range(h):
+                    zr[t * LANES + r] = row[start + 2 * t] - base
+                    zi[t * LANES + r] = row[start + 2 * t + 1] - base
+            if _transform(zr, zi, sr, si, half_table, h, False):
+                for t in range(h):
+                    _spectrum(sr, si, yr, yi, t, h, table, kernel)
+            else:
+                for t in range(h):
+                    _spectrum(zr, zi, yr, yi, t, h, table, kernel)
+            if _transform(yr, yi, wr, wi, table, L, True):
+                outr, outi = wr, wi
+            else:
+                outr, outi = yr, yi
+            for r in range(rows):
+                o1 = d1[g + r]
+                o2 = d2[g + r]
+                for i in range(a, e):
+                    at = (W - 1 + i - s) * LANES + r
+                    o1[i] = outr[at]
+                    o2[i] = outi[at] * unscale  # a power of two: exact
