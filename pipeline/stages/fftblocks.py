@@ -162,6 +162,111 @@ def _spectrum(typingctx, zr, zi, yr, yi, k, h, table, kernel):
     return sig, codegen
 
 
+def _transpose(builder: ir.IRBuilder, rows: list) -> list:
+    """Eight vectors of eight lanes transposed: lane ``c`` of vector ``r`` becomes lane ``r`` of vector ``c``
+    (three rounds of shuffles)."""
+    i32 = ir.IntType(32)
+
+    def shuffle(a, b, mask):
+        return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, LANES), mask))
+
+    a = [None] * LANES
+    for i in range(4):
+        a[2 * i] = shuffle(rows[2 * i], rows[2 * i + 1], [0, 8, 2, 10, 4, 12, 6, 14])
+        a[2 * i + 1] = shuffle(rows[2 * i], rows[2 * i + 1], [1, 9, 3, 11, 5, 13, 7, 15])
+    b = [None] * LANES
+    for j in (0, 1, 4, 5):
+        b[j] = shuffle(a[j], a[j + 2], [0, 1, 8, 9, 4, 5, 12, 13])
+        b[j + 2] = shuffle(a[j], a[j + 2], [2, 3, 10, 11, 6, 7, 14, 15])
+    c = [None] * LANES
+    for j in range(4):
+        c[j] = shuffle(b[j], b[j + 4], [0, 1, 2, 3, 8, 9, 10, 11])
+        c[j + 4] = shuffle(b[j], b[j + 4], [4, 5, 6, 7, 12, 13, 14, 15])
+    return c
+
+
+def _matrix(context, builder, signature, args, k):
+    """The data pointer and the row length of argument ``k``, a C-contiguous 2-D array."""
+    array = context.make_array(signature.args[k])(context, builder, args[k])
+    return array.data, builder.extract_value(array.shape, 1)
+
+
+def _c_matrix(a) -> bool:
+    return isinstance(a, types.Array) and a.ndim == 2 and a.layout == "C" and a.dtype == types.float64
+
+
+@intrinsic
+def _gather(typingctx, q, g, rows, col, ref, zr, zi, at):
+    """Eight points of a block from rows ``g … g + rows − 1`` of ``q``: point ``j`` holds each row's samples
+    ``col + 2j`` (real) and ``col + 2j + 1`` (imaginary) less the row's ``ref``, at ``zr[at + 8j …]``, zero in
+    the lanes of no row."""
+    if not _c_matrix(q):
+        return None
+    sig = types.void(q, g, rows, col, ref, zr, zi, at)
+
+    def codegen(context, builder, signature, args):
+        b = builder
+        pq, width = _matrix(context, b, signature, args, 0)
+        pref, pzr, pzi = _data(context, b, signature, args, (4, 5, 6))
+        g, rows, col, at = args[1], args[2], args[3], args[7]
+        vec = _vector()
+        i32 = ir.IntType(32)
+        evens, odds = [], []
+        for r in range(LANES):
+            slot_e = b.alloca(vec)
+            slot_o = b.alloca(vec)
+            zero = ir.Constant(vec, [0.0] * LANES)
+            b.store(zero, slot_e)
+            b.store(zero, slot_o)
+            with b.if_then(b.icmp_signed("<", ir.Constant(I64, r), rows)):
+                start = b.add(b.mul(b.add(g, ir.Constant(I64, r)), width), col)
+                v0 = _load(b, pq, start)
+                v1 = _load(b, pq, b.add(start, ir.Constant(I64, LANES)))
+                base = splat(b, b.load(b.gep(pref, [ir.Constant(I64, r)])), vec)
+                even = b.shuffle_vector(v0, v1, ir.Constant(ir.VectorType(i32, LANES), list(range(0, 16, 2))))
+                odd = b.shuffle_vector(v0, v1, ir.Constant(ir.VectorType(i32, LANES), list(range(1, 16, 2))))
+                b.store(b.fsub(even, base), slot_e)
+                b.store(b.fsub(odd, base), slot_o)
+            evens.append(b.load(slot_e))
+            odds.append(b.load(slot_o))
+        for j, (er, oi) in enumerate(zip(_transpose(b, evens), _transpose(b, odds), strict=True)):
+            place = b.add(at, ir.Constant(I64, j * LANES))
+            _store(b, pzr, place, er)
+            _store(b, pzi, place, oi)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _scatter(typingctx, yr, yi, at, d1, d2, g, rows, i0, unscale):
+    """Eight outputs from the inverse transform's points ``at``, ``at + 8`` … (lane ``r``: row ``g + r``) to
+    ``d1[g + r, i0 … i0 + 7]`` (real parts) and ``d2`` (imaginary parts times ``unscale``), rows below
+    ``rows`` only."""
+    if not (_c_matrix(d1) and _c_matrix(d2)):
+        return None
+    sig = types.void(yr, yi, at, d1, d2, g, rows, i0, unscale)
+
+    def codegen(context, builder, signature, args):
+        b = builder
+        pyr, pyi = _data(context, b, signature, args, (0, 1))
+        p1, width = _matrix(context, b, signature, args, 3)
+        p2, _ = _matrix(context, b, signature, args, 4)
+        at, g, rows, i0 = args[2], args[5], args[6], args[7]
+        vec = _vector()
+        scale = splat(b, args[8], vec)
+        real = _transpose(b, [_load(b, pyr, b.add(at, ir.Constant(I64, j * LANES))) for j in range(LANES)])
+        imag = _transpose(b, [_load(b, pyi, b.add(at, ir.Constant(I64, j * LANES))) for j in range(LANES)])
+        for r in range(LANES):
+            with b.if_then(b.icmp_signed("<", ir.Constant(I64, r), rows)):
+                place = b.add(b.mul(b.add(g, ir.Constant(I64, r)), width), i0)
+                _store(b, p1, place, real[r])
+                _store(b, p2, place, b.fmul(imag[r], scale))
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(cache=True, nogil=True)
 def _transform(ar, ai, br, bi, table, n, inverse):  # pragma: no cover - compiled
     """The transform of length ``n`` (a power of two) of ``a`` (``n`` points of `LANES` lanes), unnormalized,
@@ -256,12 +361,8 @@ def correlate_blocks(q, kernel, unscale, half_table, table, W, pos, L, origin, k
             start = s - pos  # its first sample
             for r in range(LANES):
                 ref[r] = q[g + r, start] if r < rows else 0.0
-            for r in range(rows):
-                row = q[g + r]
-                base = ref[r]
-                for t in range(h):
-                    zr[t * LANES + r] = row[start + 2 * t] - base
-                    zi[t * LANES + r] = row[start + 2 * t + 1] - base
+            for t in range(0, h, LANES):  # the block is a whole number of eight points
+                _gather(q, g, rows, start + 2 * t, ref, zr, zi, t * LANES)
             if _transform(zr, zi, sr, si, half_table, h, False):
                 for t in range(h):
                     _spectrum(sr, si, yr, yi, t, h, table, kernel)
@@ -272,10 +373,12 @@ def correlate_blocks(q, kernel, unscale, half_table, table, W, pos, L, origin, k
                 outr, outi = wr, wi
             else:
                 outr, outi = yr, yi
+            i = a
+            while i + LANES <= e:  # eight outputs at a time, the rest one by one
+                _scatter(outr, outi, (W - 1 + i - s) * LANES, d1, d2, g, rows, i, unscale)
+                i += LANES
             for r in range(rows):
-                o1 = d1[g + r]
-                o2 = d2[g + r]
-                for i in range(a, e):
-                    at = (W - 1 + i - s) * LANES + r
-                    o1[i] = outr[at]
-                    o2[i] = outi[at] * unscale  # a power of two: exact
+                for j in range(i, e):
+                    at = (W - 1 + j - s) * LANES + r
+                    d1[g + r, j] = outr[at]
+                    d2[g + r, j] = outi[at] * unscale  # a power of two: exact

@@ -44,7 +44,7 @@ FFT_MIN_TAPS = 201
 # the block (×L/(L − W + 1)): the compiled blocks on six rows, one core (`make bench`, "The derivative filter's
 # ways"); longer transforms leave the core's cache
 MAX_FFT_LENGTH = 1 << 16  # the longest transform unless a window needs longer (a block's buffers: 16 MB)
-FFT_COST = {1024: 126.0, 2048: 143.0, 4096: 155.0, 8192: 203.0, 16384: 247.0}
+FFT_COST = {1024: 91.0, 2048: 101.0, 4096: 118.0, 8192: 141.0, 16384: 164.0}
 METHODS = ("direct", "split", "fft")  # the ways a window may be summed (`method`): fewer to compare them
 
 
@@ -137,9 +137,15 @@ def correlate_blocks(q: np.ndarray, c1: np.ndarray, c2: np.ndarray, pos: int, d1
     c1b, c2b = np.ascontiguousarray(c1).tobytes(), np.ascontiguousarray(c2).tobytes()
     if compiled:  # a piece's blocks in one call, without the interpreter's lock (`ftcollide.stages.fftblocks`)
         from . import fftblocks
-        fftblocks.correlate_blocks(q, fftblocks.kernel_spectrum(c1b, c2b, L), 1.0 / fftblocks.balance(c1, c2),
+        rows = np.ascontiguousarray(q)
+        o1 = d1 if d1.flags.c_contiguous else np.empty_like(rows)
+        o2 = d2 if d2.flags.c_contiguous else np.empty_like(rows)
+        fftblocks.correlate_blocks(rows, fftblocks.kernel_spectrum(c1b, c2b, L), 1.0 / fftblocks.balance(c1, c2),
                                    fftblocks.twiddles(L // 2), fftblocks.twiddles(L), W, pos, L, origin, k_lo, k_hi,
-                                   first, stop, d1, d2)
+                                   first, stop, o1, o2)
+        for out, given in ((o1, d1), (o2, d2)):
+            if out is not given:
+                given[:, max(first, s0):min(stop, s1)] = out[:, max(first, s0):min(stop, s1)]
         return
     K = np.stack(_spectra(c1b, c2b, L))[:, None, :]  # numba's companion left out: numpy's own transform
     shifted = np.empty((n, L))
