@@ -1,4 +1,4 @@
-"""The derivative filter: its three ways of summing long windows side by side, and its accuracy/lag trade-off.
+"""The derivative filter: its ways of summing long windows side by side, and its accuracy/lag trade-off.
 
 A section of `make bench` (bench/run.py).
 """
@@ -14,7 +14,7 @@ from ftcollide.stages.tuning import tune_derivatives
 
 
 def _filter_ways(q: np.ndarray, W: int, order: int, pos: int, first: int, stop: int) -> dict:
-    """The three ways to sum one window over ``q``'s outputs ``first … stop − 1``, each ``fn(dq, ddq)``."""
+    """The ways to sum one window over ``q``'s outputs ``first … stop − 1``, each ``fn(dq, ddq)``."""
     from ftcollide.stages import fftfir, fir
     from ftcollide.stages.derivatives import savgol_weights
     from ftcollide.stages.splitfir import split_plan
@@ -24,12 +24,42 @@ def _filter_ways(q: np.ndarray, W: int, order: int, pos: int, first: int, stop: 
     return {"direct": lambda a, b: fir.correlate_two_range(q, c1, c2, pos, a, b, first, stop),
             "teeth": lambda a, b: fir.correlate_split(q, plan.moments, plan.offsets, plan.w1, plan.w2, W, pos,
                                                       plan.span, plan.tile, a, b, first, stop),
-            "FFT": lambda a, b: fftfir.correlate_blocks(q, c1, c2, pos, a, b, 0, first, stop)}
+            "FFT": lambda a, b: fftfir.correlate_blocks(q, c1, c2, pos, a, b, 0, first, stop),
+            "numpy FFT": lambda a, b: fftfir.correlate_blocks(q, c1, c2, pos, a, b, 0, first, stop, compiled=False)}
+
+
+def _beside_python(fn, count: int) -> float:
+    """``fn``'s rate (outputs per second) while another thread runs Python: a reader's, a writer's or the main
+    thread's bookkeeping, which holds the interpreter's lock whenever the filter gives it back."""
+    import threading
+    import time
+
+    stop = threading.Event()
+
+    def spin() -> None:
+        x = 0
+        while not stop.is_set():
+            for i in range(1000):
+                x += i
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    try:
+        time.sleep(0.02)
+        runs, t0 = 0, time.perf_counter()
+        while runs < 3 or time.perf_counter() - t0 < 0.5:
+            fn()
+            runs += 1
+        return runs * count / (time.perf_counter() - t0)
+    finally:
+        stop.set()
+        thread.join()
 
 
 def bench_filter_ways(quick: bool) -> None:
-    """The derivative filter's three ways to sum a window (direct, cut into teeth, FFT blocks): rate and
-    rounding against a long-double direct sum, and the way the cost model picks."""
+    """The derivative filter's ways to sum a window (direct, cut into teeth, FFT blocks compiled, and numpy's
+    transform a block at a time as the uncompiled path does): rate and rounding against a long-double direct
+    sum, the way the cost model picks, and the rates beside a thread running Python."""
     from ftcollide.stages import fftfir
     from ftcollide.stages.derivatives import savgol_weights
 
@@ -42,9 +72,11 @@ def bench_filter_ways(quick: bool) -> None:
     step = 2 * np.pi / 2**19
     q = np.ascontiguousarray(np.round(0.8 * np.sin(np.outer(w, t)) / step) * step)
     print("  taps  order   direct: M samples/s, error       teeth: M samples/s, error       FFT blocks: M samples/s, "
-          "error       picked")
-    for W, order in [(51, 3), (101, 3), (201, 3), (301, 2), (451, 2), (451, 3), (451, 5), (451, 7), (901, 3)]:
-        pos = (W - 1) // 2
+          "error       numpy's FFT, one call a block     picked")
+    for W, order, causal in [(51, 3, False), (101, 3, False), (201, 3, False), (301, 2, False), (451, 2, False),
+                             (451, 3, False), (451, 5, False), (451, 7, False), (451, 7, True), (901, 3, False),
+                             (901, 7, False), (1801, 3, False)]:
+        pos = W - 1 if causal else (W - 1) // 2
         c1, c2 = savgol_weights(W, order, 1, pos, 1e-3), savgol_weights(W, order, 2, pos, 1e-3)
         first, stop = pos + 20_000, N - 20_000  # whole FFT blocks on both sides
         idx = np.arange(first, stop, 101)
@@ -53,7 +85,7 @@ def bench_filter_ways(quick: bool) -> None:
         ways = _filter_ways(q, W, order, pos, first, stop)
         cells = []
         for way, fn in ways.items():
-            if way == "FFT" and W < fftfir.FFT_MIN_TAPS:  # shorter windows than its blocks are made for
+            if "FFT" in way and W < fftfir.FFT_MIN_TAPS:  # shorter windows than its blocks are made for
                 cells.append("—")
                 continue
             d1, d2 = np.zeros_like(q), np.zeros_like(q)
@@ -62,7 +94,16 @@ def bench_filter_ways(quick: bool) -> None:
                     for d, r in zip((d1, d2), refs, strict=True)]
             cells.append(f"{rate / 1e6:6.1f}, {errs[0]:.0e} / {errs[1]:.0e}")
         how = {"direct": "direct", "split": "teeth", "fft": "FFT"}[fftfir.method(W, order)]
-        print(f"  {W:4d}  {order:5d}   {cells[0]:<28} {cells[1]:<31} {cells[2]:<34} {how}")
+        label = f"{order:d}{' causal' if causal else ''}"
+        print(f"  {W:4d}  {label:<8}   {cells[0]:<28} {cells[1]:<31} {cells[2]:<34} {cells[3]:<33} {how}")
+    print("  beside a thread running Python (M samples/s; the filter runs on its own thread in `collide compensate`):")
+    first, stop = 20_000 + 225, N - 20_000
+    for order in (5, 7):
+        ways = _filter_ways(q, 451, order, 225, first, stop)
+        d1, d2 = np.zeros_like(q), np.zeros_like(q)
+        rates = {way: _beside_python(lambda fn=fn, a=d1, b=d2: fn(a, b), stop - first) for way, fn in ways.items()
+                 if way != "direct"}
+        print(f"    451 taps, order {order}: " + ", ".join(f"{way} {r / 1e6:.1f}" for way, r in rates.items()))
 
 
 def bench_derivatives(model) -> None:

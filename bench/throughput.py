@@ -36,6 +36,8 @@ def options(fixed):
     if not fixed:
         return CompensationOptions()
     from {pkg}.stages.derivatives import DerivativeOptions
+    if isinstance(fixed, (list, tuple)):  # the filter a tuning picks: its window and order given
+        return CompensationOptions(derivatives=DerivativeOptions(*fixed))
     return CompensationOptions(derivatives=DerivativeOptions(0.05, 3))
 
 
@@ -172,29 +174,41 @@ def bench_end_to_end(model, N: int, tmp: Path) -> None:
           f"candidate filters), derivatives {1e9 * auto['derivatives'] / N:.0f} ns per sample")
 
 
+# the filters a tuning picks on users' logs (window s, order): every order at the longest candidate window, and
+# the low and high orders at a shorter window and a longer one
+TUNED_FILTERS = [(0.45, p) for p in range(2, 8)] + [(w, p) for w in (0.22, 0.9) for p in (2, 3, 5, 7)]
+
+
 def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
-    """`collide compensate` on a log like a user's: slow noisy motion, q only, a long tuned filter."""
+    """`collide compensate` on a log like a user's: slow noisy motion, q only, a long tuned filter; and with
+    each filter a tuning picks on other logs (orders 2 to 7, windows 0.22 to 0.9 s), against the fixed filter
+    and the Pinocchio loop timed in the same round."""
     N = 600_000 if quick else 6_000_000
     print(f"\n## collide compensate on a realistic log: {N / 1000:.0f} s at 1 kHz of slow motion (0.1-0.4 rad/s "
           "joint frequencies), sensor noise, 19-bit encoders, q only")
     log = tmp / "realistic.parquet"
     synthetic_log(log, N, speed=0.15)
     q, dq, ddq = states(50_000)
-    settings = [("default (filter tuned on the log)", False, False), ("filter fixed at 50 ms / 3", True, False),
+    fixed = ("filter fixed at 50 ms / 3", True, False)
+    settings = [("default (filter tuned on the log)", False, False), fixed,
                 ("default, long windows by FFT blocks", "fft", False),
                 ("default, long windows summed directly", "direct", False)]
+    tuned = [(f"{w:.2f} s, order {p}", (w, p), False) for w, p in (TUNED_FILTERS[:4] if quick else TUNED_FILTERS)]
     runs: dict[str, list[dict]] = {}
     pin_rates = []
     for _ in range(1 if quick else 3):  # rounds, the Pinocchio loop in each: this machine's speed drifts
         pin_rates.append(pinocchio_loop_rate(q, dq, ddq, 50_000))
         for label, rows in _e2e_child(ROOT, True, log, tmp, settings, reps=1).items():
             runs.setdefault(label, []).extend(rows)
+        for label, rows in _e2e_child(ROOT, True, log, tmp, [fixed, *tuned], reps=1).items():
+            runs.setdefault(label if label != fixed[0] else "fixed, beside the tuned filters", []).extend(rows)
     pin_rate = float(np.median(pin_rates))
     chosen = runs[settings[0][0]][0]["filter"] or {}
     print(f"  the tuned filter: {chosen.get('window_s', float('nan')):.2f} s, order {chosen.get('order')} "
           f"({2 * round(chosen.get('window_s', 0) * 500) + 1} taps)")
     rates = {label: N / float(np.median([r["wall"] for r in rows])) for label, rows in runs.items()}
-    for label, r in rates.items():
+    for label, _, _ in settings:
+        r = rates[label]
         print(f"  {label:<36} {r / 1e6:5.2f} M samples/s, {r / pin_rate:5.1f}x the Pinocchio per-sample loop "
               f"({pin_rate / 1e6:.3f} M samples/s, this process, median of its rounds)")
     each = [f"{f['wall'] / d['wall']:.0%}" for d, f in zip(runs[settings[0][0]], runs[settings[1][0]], strict=True)]
@@ -202,6 +216,18 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
           f"(round by round {', '.join(each)}), "
           f"{rates[settings[0][0]] / rates[settings[2][0]]:.2f}x the rate with its long windows by FFT blocks, "
           f"{rates[settings[0][0]] / rates[settings[3][0]]:.2f}x summed directly")
+    from ftcollide.stages.fftfir import method
+
+    base = runs["fixed, beside the tuned filters"]
+    print("  the defaults with each filter a tuning picks (its window and order given; the tuning's own cost is in "
+          "the first row), against the fixed filter run beside them in each round:")
+    print("    filter             taps  summed   M samples/s   x Pinocchio   of the fixed filter (round by round)")
+    for label, (w, p), _ in tuned:
+        rows = runs[label]
+        W = 2 * round(w * 500) + 1
+        each = [f"{f['wall'] / d['wall']:.0%}" for d, f in zip(rows, base, strict=True)]
+        print(f"    {label:<18} {W:5d}  {method(W, p):<7} {rates[label] / 1e6:9.2f}   {rates[label] / pin_rate:9.1f}x"
+              f"     {rates[label] / rates['fixed, beside the tuned filters']:.0%} ({', '.join(each)})")
     small = tmp / "small.parquet"
     synthetic_log(small, 2000, speed=0.15)
     exe = Path(sys.executable).with_name("collide")
