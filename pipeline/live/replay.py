@@ -347,19 +347,12 @@ class Replay:
         conn.setblocking(False)
         pending = b""
         n = self.model.n_joints
-        while not self._stop.is_set():
-            due = self._t0_ns + int(round(j * period * 1e9))
-            if due >= end or log.t[0] + j * period > log.t[-1]:
-                break
-            now = time.monotonic_ns()
-            if due > now:
-                pending = self._read_inputs(conn, pending, inputs)
-                time.sleep(min((due - now) * 1e-9, 0.002))
-                continue
+
+        def data_package(j: int) -> bytes:
             tj = log.t[0] + j * period
             q = [float(np.interp(tj, log.t, log.q[i])) for i in range(n)]
             dq = [float(np.interp(tj, log.t, log.dq[i])) for i in range(n)]
-            values = []
+            values: list = []
             for name, kind in zip(output.names, output.types, strict=True):
                 if name == "timestamp":
                     values.append(controller_t0 + j * period)
@@ -371,11 +364,25 @@ class Replay:
                     width = int(rtde.TYPES[kind][0]) if rtde.TYPES[kind][0].isdigit() else 1
                     zero = False if kind == "BOOL" else 0
                     values += [zero] * width
+            return rtde.package(rtde.DATA_PACKAGE, bytes([output.id]) + layout.pack(*values))
+
+        ready: tuple[int, bytes] | None = None  # the next package, made before it is due: sent on time
+        while not self._stop.is_set():
+            due = self._t0_ns + int(round(j * period * 1e9))
+            if due >= end or log.t[0] + j * period > log.t[-1]:
+                break
+            if ready is None or ready[0] != j:
+                ready = (j, data_package(j))
+            now = time.monotonic_ns()
+            if due > now:
+                pending = self._read_inputs(conn, pending, inputs)
+                time.sleep(min((due - now) * 1e-9, 0.002))
+                continue
             try:
-                conn.sendall(rtde.package(rtde.DATA_PACKAGE, bytes([output.id]) + layout.pack(*values)))
+                conn.sendall(ready[1])
             except BlockingIOError:
                 conn.setblocking(True)
-                conn.sendall(rtde.package(rtde.DATA_PACKAGE, bytes([output.id]) + layout.pack(*values)))
+                conn.sendall(ready[1])
                 conn.setblocking(False)
             except OSError:
                 return

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -86,24 +87,60 @@ def text_message(text: str, source: str = "collide", level: int = 1) -> bytes:
     return package(TEXT_MESSAGE, bytes([len(m)]) + m + bytes([len(s)]) + s + bytes([level]))
 
 
-def recv_exact(sock: socket.socket, size: int) -> bytes:
-    """``size`` bytes from a stream socket (RtdeError when it closes first)."""
-    chunks, got = [], 0
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # (Linux; not in every Python's socket module)
+
+
+def kernel_stamps(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp what the socket receives (`received_ns`); False where it cannot."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def received_ns(ancillary: list) -> int | None:
+    """The kernel's receive stamp in a ``recvmsg`` answer's ancillary data, on ``CLOCK_MONOTONIC`` (ns), or
+    None. The kernel stamps on ``CLOCK_REALTIME``: put on the monotonic clock by the two clocks' difference
+    now (a step of the real-time clock between the two moves one stamp)."""
+    for level, kind, value in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= 16:
+            sec, nsec = struct.unpack("qq", value[:16])
+            return sec * 1_000_000_000 + nsec - (time.time_ns() - time.monotonic_ns())
+    return None
+
+
+def recv_exact(sock: socket.socket, size: int, stamped: bool = False) -> tuple[bytes, int | None]:
+    """``size`` bytes from a stream socket (RtdeError when it closes first), and with ``stamped`` the
+    kernel's receive stamp of their first bytes (`received_ns`)."""
+    chunks, got, stamp = [], 0, None
     while got < size:
-        chunk = sock.recv(size - got)
+        if stamped:
+            chunk, ancillary, _, _ = sock.recvmsg(size - got, 64)
+            if stamp is None:
+                stamp = received_ns(ancillary)
+        else:
+            chunk = sock.recv(size - got)
         if not chunk:
             raise RtdeError("the connection closed")
         chunks.append(chunk)
         got += len(chunk)
-    return b"".join(chunks)
+    return b"".join(chunks), stamp
 
 
-def read_package(sock: socket.socket) -> tuple[int, bytes]:
+def read_package(sock: socket.socket, stamped: bool = False) -> tuple[int, bytes]:
     """``(type, payload)`` of the next package."""
-    size, kind = HEADER.unpack(recv_exact(sock, HEADER.size))
+    return read_stamped(sock, stamped)[:2]
+
+
+def read_stamped(sock: socket.socket, stamped: bool) -> tuple[int, bytes, int | None]:
+    """``(type, payload, stamp)`` of the next package: with ``stamped``, the kernel's receive stamp of its
+    header (`received_ns`), else None."""
+    head, stamp = recv_exact(sock, HEADER.size, stamped)
+    size, kind = HEADER.unpack(head)
     if size < HEADER.size:
         raise RtdeError(f"a package header giving {size} bytes")
-    return kind, recv_exact(sock, size - HEADER.size)
+    return kind, recv_exact(sock, size - HEADER.size)[0], stamp
 
 
 @dataclass(frozen=True)
@@ -137,6 +174,8 @@ class RtdeClient:
         self.output: Recipe | None = None
         self.inputs: dict[str, Recipe] = {}
         self.messages: list[str] = []  # the controller's text messages, as received
+        self.stamped = False  # the kernel stamps the packages received (`received_ns`)
+        self.received_ns: int | None = None  # the last data package's receive stamp (CLOCK_MONOTONIC), or None
 
     def connect(self, outputs: Sequence[str], frequency_hz: float, inputs: Sequence[str] = ()) -> None:
         sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
@@ -154,6 +193,7 @@ class RtdeClient:
         if not reply or not reply[0]:
             raise RtdeError("the controller refused to start the RTDE stream")
         sock.settimeout(None)
+        self.stamped = kernel_stamps(sock)
 
     def _ask(self, kind: int, payload: bytes = b"") -> bytes:
         assert self.sock is not None
@@ -179,7 +219,7 @@ class RtdeClient:
         """The next data package's fields (in recipe order; vectors as tuples), None for another package
         (a text message, kept in ``messages``)."""
         assert self.sock is not None and self.output is not None
-        kind, body = read_package(self.sock)
+        kind, body, self.received_ns = read_stamped(self.sock, self.stamped)
         if kind == TEXT_MESSAGE:
             self.messages.append(_text(body))
             return None

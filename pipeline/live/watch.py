@@ -328,7 +328,7 @@ class Controller:
         n = self.n
         while not self.stop.is_set():
             got = client.receive()
-            host_ns = time.monotonic_ns()
+            host_ns = client.received_ns or time.monotonic_ns()  # the kernel's stamp: no wait for this thread
             if got is None:
                 continue
             self.packages += 1
@@ -641,6 +641,7 @@ class Watch(Outputs):
         self._stop = threading.Event()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.stamped = rtde.kernel_stamps(self.sock)  # datagrams stamped on arrival, not when this loop reads them
         self.sock.connect((setup.rdt.host, setup.rdt.port))
         self._pending_notes: collections.deque = collections.deque()  # what the controller's thread said
         self.controller = Controller(setup.rtde, setup.rtde_hz, setup.register, model.n_joints,
@@ -711,12 +712,16 @@ class Watch(Outputs):
             if sock in ready:
                 while len(batch) < 512:
                     try:
-                        data = sock.recv(65536)
+                        if self.stamped:
+                            data, ancillary, _, _ = sock.recvmsg(65536, 64)
+                            stamp = rtde.received_ns(ancillary) or time.monotonic_ns()
+                        else:
+                            data, stamp = sock.recv(65536), time.monotonic_ns()
                     except BlockingIOError:
                         break
                     except ConnectionRefusedError:
                         break  # (an ICMP refusal from a sensor not yet there)
-                    batch.append((time.monotonic_ns(), data))
+                    batch.append((stamp, data))
                 if batch:
                     self._datagrams(batch)
                     batch = []
