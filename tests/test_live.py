@@ -482,3 +482,35 @@ def test_first_crossing_picks_what_choose_contact_picks(model):
                 assert np.allclose(fast[1], full.point[0], atol=1e-9)
                 hits += 1
     assert hits > 50 and misses > 20  # both kinds of line were drawn
+
+
+def test_the_kernel_stamps_each_datagram_and_package_between_its_send_and_its_read():
+    """The watch's receive stamps are the kernel's (`rtde.received_ns`, on CLOCK_MONOTONIC): a UDP datagram's
+    and a TCP package's header lie after their send and before the read, however long the reader waits."""
+    from ftcollide.live import rtde
+
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    assert rtde.kernel_stamps(udp)
+    before = time.monotonic_ns()
+    socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"x" * 36, udp.getsockname())
+    time.sleep(0.05)  # a reader late by 50 ms: its own clock would put the datagram that late
+    data, ancillary, _, _ = udp.recvmsg(65536, 64)
+    read = time.monotonic_ns()
+    stamp = rtde.received_ns(ancillary)
+    assert data == b"x" * 36 and stamp is not None
+    assert before - 1_000_000 <= stamp <= before + 20_000_000 < read  # (1 ms: the two clocks' difference read twice)
+
+    server = socket.create_server(("127.0.0.1", 0))
+    client = socket.create_connection(server.getsockname())
+    peer, _ = server.accept()
+    assert rtde.kernel_stamps(client)
+    before = time.monotonic_ns()
+    peer.sendall(rtde.package(rtde.TEXT_MESSAGE, b"\x02hi\x00\x01"))
+    time.sleep(0.05)
+    kind, body, stamp = rtde.read_stamped(client, True)
+    read = time.monotonic_ns()
+    assert kind == rtde.TEXT_MESSAGE and body == b"\x02hi\x00\x01" and stamp is not None
+    assert before - 1_000_000 <= stamp <= before + 20_000_000 < read
+    for s in (udp, client, peer, server):
+        s.close()
