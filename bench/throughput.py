@@ -71,8 +71,12 @@ def once(label, fixed, stages, rep):
                       "bytes": size, "timings": timings, "filter": getattr(r, "derivatives", None)}}), flush=True)
 
 
-for label, fixed, stages in settings:  # warm: kernel cache, imports, the process's memory
-    once("warm", fixed, stages, 0)
+warmed = set()
+for label, fixed, stages in settings:  # warm: kernel cache, imports, the process's memory (each kind once)
+    kind = "given filter" if isinstance(fixed, (list, tuple)) else repr((fixed, stages))
+    if kind not in warmed:
+        warmed.add(kind)
+        once("warm", fixed, stages, 0)
 for rep in range({reps}):
     for label, fixed, stages in settings:  # interleaved: a slow spell of the machine hits every setting alike
         once(label, fixed, stages, rep)
@@ -200,8 +204,10 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
         pin_rates.append(pinocchio_loop_rate(q, dq, ddq, 50_000))
         for label, rows in _e2e_child(ROOT, True, log, tmp, settings, reps=1).items():
             runs.setdefault(label, []).extend(rows)
-        for label, rows in _e2e_child(ROOT, True, log, tmp, [fixed, *tuned], reps=1).items():
-            runs.setdefault(label if label != fixed[0] else "fixed, beside the tuned filters", []).extend(rows)
+        # each tuned filter right after a run of the fixed one: the machine's drift over the round cancels
+        paired = [s for t in tuned for s in ((f"fixed before {t[0]}", True, False), t)]
+        for label, rows in _e2e_child(ROOT, True, log, tmp, paired, reps=1).items():
+            runs.setdefault(label, []).extend(rows)
     pin_rate = float(np.median(pin_rates))
     chosen = runs[settings[0][0]][0]["filter"] or {}
     print(f"  the tuned filter: {chosen.get('window_s', float('nan')):.2f} s, order {chosen.get('order')} "
@@ -218,16 +224,16 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
           f"{rates[settings[0][0]] / rates[settings[3][0]]:.2f}x summed directly")
     from ftcollide.stages.fftfir import method
 
-    base = runs["fixed, beside the tuned filters"]
     print("  the defaults with each filter a tuning picks (its window and order given; the tuning's own cost is in "
-          "the first row), against the fixed filter run beside them in each round:")
-    print("    filter             taps  summed   M samples/s   x Pinocchio   of the fixed filter (round by round)")
+          "the first row), each against the fixed filter run just before it in the same round:")
+    print("    filter             taps  summed   M samples/s   x Pinocchio   of the fixed filter: median (rounds)")
     for label, (w, p), _ in tuned:
-        rows = runs[label]
+        rows, base = runs[label], runs[f"fixed before {label}"]
         W = 2 * round(w * 500) + 1
-        each = [f"{f['wall'] / d['wall']:.0%}" for d, f in zip(rows, base, strict=True)]
+        ratios = [f["wall"] / d["wall"] for d, f in zip(rows, base, strict=True)]
+        each = ", ".join(f"{r:.0%}" for r in ratios)
         print(f"    {label:<18} {W:5d}  {method(W, p):<7} {rates[label] / 1e6:9.2f}   {rates[label] / pin_rate:9.1f}x"
-              f"     {rates[label] / rates['fixed, beside the tuned filters']:.0%} ({', '.join(each)})")
+              f"     {float(np.median(ratios)):.0%} ({each})")
     small = tmp / "small.parquet"
     synthetic_log(small, 2000, speed=0.15)
     exe = Path(sys.executable).with_name("collide")

@@ -280,20 +280,16 @@ def _transform(ar, ai, br, bi, table, n, inverse):  # pragma: no cover - compile
             sr, si, dr, di = br, bi, ar, ai
         else:
             sr, si, dr, di = ar, ai, br, bi
-        if span % 4 == 0:
-            span //= 4
-            for j in range(span):
-                for k in range(m):
-                    _radix4(sr, si, dr, di, (k + j * m) * LANES, span * m * LANES, (k + 4 * j * m) * LANES,
-                            m * LANES, table, j * m, inverse)
-            m *= 4
-        else:
-            span //= 2
-            for j in range(span):
-                for k in range(m):
-                    _radix2(sr, si, dr, di, (k + j * m) * LANES, span * m * LANES, (k + 2 * j * m) * LANES,
-                            m * LANES, table, j * m, inverse)
-            m *= 2
+        radix = 4 if span % 4 == 0 else 2  # one radix-2 pass where the length is an odd power of two
+        span //= radix
+        for j in range(span):
+            for k in range(m):
+                p, s, q, t = (k + j * m) * LANES, span * m * LANES, (k + radix * j * m) * LANES, m * LANES
+                if radix == 4:
+                    _radix4(sr, si, dr, di, p, s, q, t, table, j * m, inverse)
+                else:
+                    _radix2(sr, si, dr, di, p, s, q, t, table, j * m, inverse)
+        m *= radix
         flip = not flip
     return flip
 
