@@ -5,10 +5,10 @@ piece of the log in one call that holds no lock.
 fixed on the log's sample index. With numpy's (or scipy's) transforms each
 block is half a dozen calls, and each call gives the interpreter's lock back
 and takes it again: beside the reader's, the writer's and the main thread's
-Python, a block waited for the lock more than it computed (on this machine a
-thread looping in Python slowed numpy's blocks 57 times, the compiled teeth
-4 times; `make bench`). Here a piece's blocks are one compiled call without
-the lock, as every other sum of the filter.
+Python, a block waited for the lock more than it computed (beside a thread
+looping in Python, numpy's blocks ran at 0.1–0.2 M samples/s, these at
+9–16; `make bench`, "The derivative filter's ways"). Here a piece's blocks
+are one compiled call without the lock, as every other sum of the filter.
 
 Layout: the rows (joints) are the lanes of a vector of eight doubles, so each
 butterfly works on eight rows at once with no shuffles; real and imaginary
@@ -17,9 +17,12 @@ Stockham's (no bit reversal: each pass reads one buffer and writes the other),
 radix 4 with one radix-2 pass where the length is an odd power of two. A
 block of ``L`` real samples goes as ``L/2`` complex ones (even samples real,
 odd imaginary), is split into the real transform's two halves
-(`_spectrum`), multiplied by both derivatives' kernels at once (``K₁ + i·K₂``:
-the inverse's real part is the first derivative, its imaginary part the
-second) and transformed back at length ``L``. Every operation is the same
+(`_spectrum`), multiplied by both derivatives' kernels at once (``K₁ + i·s·K₂``:
+the inverse's real part is the first derivative, its imaginary part ``s``
+times the second, ``s`` a power of two that brings the second's weights to
+the first's size, `balance`) and transformed back at length ``L``. The
+samples go into the lanes, and the outputs out of them, eight by eight as
+transposes in vector registers (`_gather`, `_scatter`). Every operation is the same
 whatever piece of the log the block is computed in: the same bits for any
 chunking (tested), no fused multiply-adds (none is asked for, so none is
 made), rounding as numpy's transform's (tested against a long-double sum).

@@ -43,8 +43,8 @@ FFT_MIN_TAPS = 201
 # a block's cost per output at each transform length, in taps of the direct sum, before the window's share of
 # the block (×L/(L − W + 1)): the compiled blocks on six rows, one core (`make bench`, "The derivative filter's
 # ways"); longer transforms leave the core's cache
-MAX_FFT_LENGTH = 1 << 16  # the longest transform unless a window needs longer (a block's buffers: 16 MB)
 FFT_COST = {1024: 91.0, 2048: 101.0, 4096: 118.0, 8192: 141.0, 16384: 164.0}
+MAX_FFT_LENGTH = 1 << 16  # the longest transform unless a window needs longer (a block's buffers: 24 MB)
 METHODS = ("direct", "split", "fft")  # the ways a window may be summed (`method`): fewer to compare them
 
 
