@@ -128,9 +128,10 @@ def recv_exact(sock: socket.socket, size: int, stamped: bool = False) -> tuple[b
     return b"".join(chunks), stamp
 
 
-def read_package(sock: socket.socket, stamped: bool = False) -> tuple[int, bytes]:
+def read_package(sock: socket.socket) -> tuple[int, bytes]:
     """``(type, payload)`` of the next package."""
-    return read_stamped(sock, stamped)[:2]
+    kind, body, _ = read_stamped(sock, False)
+    return kind, body
 
 
 def read_stamped(sock: socket.socket, stamped: bool) -> tuple[int, bytes, int | None]:
