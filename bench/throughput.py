@@ -223,13 +223,14 @@ def bench_realistic_compensate(quick: bool, tmp: Path) -> None:
           f"{rates[settings[0][0]] / rates[settings[2][0]]:.2f}x the rate with its long windows by FFT blocks, "
           f"{rates[settings[0][0]] / rates[settings[3][0]]:.2f}x summed directly")
     from ftcollide.stages.fftfir import method
+    from ftcollide.stages.options import DerivativeOptions
 
     print("  the defaults with each filter a tuning picks (its window and order given; the tuning's own cost is in "
           "the first row), each against the fixed filter run just before it in the same round:")
     print("    filter             taps  summed   M samples/s   x Pinocchio   of the fixed filter: median (rounds)")
     for label, (w, p), _ in tuned:
         rows, base = runs[label], runs[f"fixed before {label}"]
-        W = 2 * round(w * 500) + 1
+        W = 2 * DerivativeOptions(w, p).half_width(1e-3) + 1
         ratios = [f["wall"] / d["wall"] for d, f in zip(rows, base, strict=True)]
         each = ", ".join(f"{r:.0%}" for r in ratios)
         print(f"    {label:<18} {W:5d}  {method(W, p):<7} {rates[label] / 1e6:9.2f}   {rates[label] / pin_rate:9.1f}x"

@@ -99,14 +99,17 @@ def kernel_stamps(sock: socket.socket) -> bool:
     return True
 
 
-def received_ns(ancillary: list) -> int | None:
+def received_ns(ancillary: list, realtime_ahead: int | None = None) -> int | None:
     """The kernel's receive stamp in a ``recvmsg`` answer's ancillary data, on ``CLOCK_MONOTONIC`` (ns), or
-    None. The kernel stamps on ``CLOCK_REALTIME``: put on the monotonic clock by the two clocks' difference
-    now (a step of the real-time clock between the two moves one stamp)."""
+    None. The kernel stamps on ``CLOCK_REALTIME``: put on the monotonic clock by ``realtime_ahead``, the two
+    clocks' difference (read now when not given; a reader of many datagrams reads it once for them all, and
+    a step of the real-time clock in between moves those stamps)."""
     for level, kind, value in ancillary:
         if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= 16:
             sec, nsec = struct.unpack("qq", value[:16])
-            return sec * 1_000_000_000 + nsec - (time.time_ns() - time.monotonic_ns())
+            if realtime_ahead is None:
+                realtime_ahead = time.time_ns() - time.monotonic_ns()
+            return sec * 1_000_000_000 + nsec - realtime_ahead
     return None
 
 

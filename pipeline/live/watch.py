@@ -710,11 +710,12 @@ class Watch(Outputs):
                 except BlockingIOError:
                     pass
             if sock in ready:
+                realtime_ahead = time.time_ns() - time.monotonic_ns()  # (for the kernel's stamps: once a batch)
                 while len(batch) < 512:
                     try:
                         if self.stamped:
                             data, ancillary, _, _ = sock.recvmsg(65536, 64)
-                            stamp = rtde.received_ns(ancillary) or time.monotonic_ns()
+                            stamp = rtde.received_ns(ancillary, realtime_ahead) or time.monotonic_ns()
                         else:
                             data, stamp = sock.recv(65536), time.monotonic_ns()
                     except BlockingIOError:

@@ -315,17 +315,18 @@ def balance(c1: np.ndarray, c2: np.ndarray) -> float:
 
 
 @lru_cache(maxsize=64)
-def kernel_spectrum(c1: bytes, c2: bytes, L: int) -> np.ndarray:
-    """``(K₁ + i·s·K₂) / (2L)`` over the ``L`` points, interleaved (``s``: `balance`): the transforms of both
-    windows' weights, reversed (a correlation), the inverse's normalization and the half of `_spectrum` folded
-    in."""
+def kernel_spectrum(c1: bytes, c2: bytes, L: int) -> tuple[np.ndarray, float]:
+    """``(K₁ + i·s·K₂) / (2L)`` over the ``L`` points, interleaved (``s``: `balance`), and ``1/s``: the
+    transforms of both windows' weights, reversed (a correlation), the inverse's normalization and the half of
+    `_spectrum` folded in."""
     w1, w2 = np.frombuffer(c1), np.frombuffer(c2)
+    scale = balance(w1, w2)
     k1 = np.fft.fft(w1[::-1], L)
-    k2 = np.fft.fft(w2[::-1] * balance(w1, w2), L)
+    k2 = np.fft.fft(w2[::-1] * scale, L)
     both = (k1 + 1j * k2) / (2 * L)
     table = np.ascontiguousarray(np.stack([both.real, both.imag], axis=1).ravel())
     table.setflags(write=False)
-    return table
+    return table, 1.0 / scale
 
 
 @njit(cache=True, nogil=True)
@@ -334,7 +335,7 @@ def correlate_blocks(q, kernel, unscale, half_table, table, W, pos, L, origin, k
     """Both derivatives of the rows of ``q`` (n, N; column 0 the log's sample ``origin``) for ``first ≤ i <
     stop`` from the blocks ``k_lo … k_hi`` of ``B = L − W + 1`` outputs (block ``k``: the log's outputs
     ``k·B …``), each block shifted by its first sample: ``d1[r, i] = Σ_j c1[j] q[r, i − pos + j]`` (``d2`` with
-    ``c2``) where ``kernel`` is `kernel_spectrum`, ``unscale`` one over its `balance`, ``half_table`` `twiddles`
+    ``c2``) where ``kernel`` and ``unscale`` are `kernel_spectrum`'s, ``half_table`` `twiddles`
     (L/2) and ``table`` `twiddles` (L).
     """
     n = q.shape[0]

@@ -140,9 +140,9 @@ def correlate_blocks(q: np.ndarray, c1: np.ndarray, c2: np.ndarray, pos: int, d1
         rows = np.ascontiguousarray(q)
         o1 = d1 if d1.flags.c_contiguous else np.empty_like(rows)
         o2 = d2 if d2.flags.c_contiguous else np.empty_like(rows)
-        fftblocks.correlate_blocks(rows, fftblocks.kernel_spectrum(c1b, c2b, L), 1.0 / fftblocks.balance(c1, c2),
-                                   fftblocks.twiddles(L // 2), fftblocks.twiddles(L), W, pos, L, origin, k_lo, k_hi,
-                                   first, stop, o1, o2)
+        kernel, unscale = fftblocks.kernel_spectrum(c1b, c2b, L)
+        fftblocks.correlate_blocks(rows, kernel, unscale, fftblocks.twiddles(L // 2), fftblocks.twiddles(L), W, pos,
+                                   L, origin, k_lo, k_hi, first, stop, o1, o2)
         for out, given in ((o1, d1), (o2, d2)):
             if out is not given:
                 given[:, max(first, s0):min(stop, s1)] = out[:, max(first, s0):min(stop, s1)]
