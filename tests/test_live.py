@@ -492,8 +492,16 @@ def test_the_kernel_stamps_each_datagram_and_package_between_its_send_and_its_re
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     udp.bind(("127.0.0.1", 0))
     assert rtde.kernel_stamps(udp)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for _ in range(100):  # Linux turns its receive stamps on a moment after the first socket asks (deferred
+        sender.sendto(b"warm", udp.getsockname())  # work); until then it stamps at the read
+        time.sleep(0.01)
+        _, ancillary, _, _ = udp.recvmsg(65536, 64)
+        stamp = rtde.received_ns(ancillary)
+        if stamp is not None and stamp < time.monotonic_ns() - 5_000_000:
+            break
     before = time.monotonic_ns()
-    socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"x" * 36, udp.getsockname())
+    sender.sendto(b"x" * 36, udp.getsockname())
     time.sleep(0.05)  # a reader late by 50 ms: its own clock would put the datagram that late
     data, ancillary, _, _ = udp.recvmsg(65536, 64)
     read = time.monotonic_ns()
@@ -512,5 +520,5 @@ def test_the_kernel_stamps_each_datagram_and_package_between_its_send_and_its_re
     read = time.monotonic_ns()
     assert kind == rtde.TEXT_MESSAGE and body == b"\x02hi\x00\x01" and stamp is not None
     assert before - 1_000_000 <= stamp <= before + 20_000_000 < read
-    for s in (udp, client, peer, server):
+    for s in (udp, sender, client, peer, server):
         s.close()

@@ -91,7 +91,9 @@ SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # (Linux; not in every P
 
 
 def kernel_stamps(sock: socket.socket) -> bool:
-    """Ask the kernel to stamp what the socket receives (`received_ns`); False where it cannot."""
+    """Ask the kernel to stamp what the socket receives (`received_ns`); False where it cannot. Linux turns
+    the stamps on a moment later when no other socket had them (deferred work in its network core): what
+    arrives before then is stamped at the read, as the reader's own clock would stamp it."""
     try:
         sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
     except OSError:
