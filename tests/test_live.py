@@ -522,3 +522,40 @@ def test_the_kernel_stamps_each_datagram_and_package_between_its_send_and_its_re
     assert before - 1_000_000 <= stamp <= before + 20_000_000 < read
     for s in (udp, sender, client, peer, server):
         s.close()
+
+
+@pytest.mark.parametrize("drift_ppm", [0.0, 100.0, -50.0])
+def test_a_sender_s_clock_is_put_on_the_host_s_through_jittered_delays_its_drift_followed_and_a_restart_taken(
+        drift_ppm):
+    """`ClockMap` on 1 kHz samples whose receive delays are drawn as measured on loopback (a floor, a long
+    tail, rare deliveries below the floor and late ones above): within 15 µs of the floor once 8 s are in,
+    with the sender's crystal off by up to 100 ppm (which a minimum over seconds lags by hundreds of µs);
+    after the sender's clock jumps by 3 s (a restart), within 15 µs again 1 s later."""
+    from ftcollide.live.watch import ClockMap
+
+    rng = np.random.default_rng(7)
+    floor_ns = 100_000
+    clock = ClockMap()
+    errors, after_jump = [], []
+    base = 5_000_000_000_000  # the host's clock at the sender's zero
+    jump_at = 20_000
+    for k in range(30_000):  # 30 s at 1 kHz
+        host_true = base + k * 1_000_000  # when the sample was taken, on the host's clock
+        sender = int(round((k * 1_000_000) * (1 + drift_ppm * 1e-6)))
+        if k >= jump_at:
+            sender -= 3_000_000_000
+        delay = floor_ns + rng.gamma(2.0, 30_000.0)
+        u = rng.random()
+        if u < 1e-3:
+            delay -= 80_000  # (a delivery faster than the usual floor)
+        elif u < 1.1e-2:
+            delay += 1_000_000
+        clock.see(sender, host_true + int(delay))
+        truth = host_true + floor_ns - sender  # host ≈ sender + offset for the fastest usual delivery
+        if 8_000 <= k < jump_at:
+            errors.append(clock.offset - truth)
+        elif k >= jump_at + 1_000:
+            after_jump.append(clock.offset - truth)
+    errors, after_jump = np.abs(errors), np.abs(after_jump)
+    assert errors.max() < 15_000, errors.max()
+    assert after_jump.max() < 15_000, after_jump.max()

@@ -58,7 +58,9 @@ if TYPE_CHECKING:
 LOST_PERIODS = 20  # the sensor's silence, in its periods, that is a fault
 START_GRACE_S = 1.0  # how long the first record may take to come
 BACKOFF_S = (0.25, 5.0)  # the controller's reconnection: first wait, doubling up to
-CLOCK_WINDOW_NS = 2_000_000_000  # the receive delay's minimum is taken over two to three such windows
+CLOCK_WINDOW_NS = 100_000_000  # the receive delay's minimum is taken in windows this long,
+CLOCK_WINDOWS = 80  # a line fitted through the last this many windows' minimums (8 s)
+CLOCK_STEP_NS = 5_000_000  # a window's minimum this far off the line: the sender's clock jumped, fitted anew
 OUTPUTS = ("timestamp", "actual_q", "actual_qd")
 FAST_NS = 500_000  # a sensor whose period is shorter than this (faster than 2 kHz) is computed in batches,
 BATCH_NS = 1_000_000  # of this span (its overhead shared); a slower one sample by sample. (2 ms batches at 7 kHz:
@@ -87,25 +89,58 @@ def parse_address(text: str, default_port: int, what: str, host_default: str | N
 
 
 class ClockMap:
-    """A sender's clock put on the host's: the smallest receive delay (host − sender) over the last
-    two windows, so that a clock drifting against the host's is followed."""
+    """A sender's clock put on the host's: the smallest receive delay (host − sender) of each `CLOCK_WINDOW_NS`,
+    and a straight line fitted through the last `CLOCK_WINDOWS` of them, evaluated at the last sender time seen.
+
+    One window's minimum rests on the few fastest deliveries and wanders by tens of µs; the line averages 80
+    of them and follows a crystal's drift (a sensor's clock 100 ppm slow adds 100 µs a second to the delay,
+    which minimums over seconds lag). Until three windows are in, the smallest delay so far. A window whose
+    minimum is `CLOCK_STEP_NS` off the line (the sender restarted, its clock reset) starts the fit anew."""
 
     def __init__(self) -> None:
-        self.current: int | None = None
-        self.previous: int | None = None
+        self.minimums: collections.deque[tuple[int, int]] = collections.deque(maxlen=CLOCK_WINDOWS)
+        self.window: tuple[int, int] | None = None  # this window's smallest delay so far: (sender ns, delay)
         self.window_end = 0
+        self.line: tuple[int, float, float] | None = None  # (sender ns x0, delay at x0, slope)
+        self.last_sender = 0
 
     def see(self, sender_ns: int, host_ns: int) -> None:
         delay = host_ns - sender_ns
+        self.last_sender = sender_ns
         if host_ns >= self.window_end:
-            self.previous, self.current = self.current, None
+            if self.window is not None:
+                self._close(self.window)
+            self.window = None
             self.window_end = host_ns + CLOCK_WINDOW_NS
-        self.current = delay if self.current is None else min(self.current, delay)
+        if self.window is None or delay < self.window[1]:
+            self.window = (sender_ns, delay)
+
+    def _close(self, window: tuple[int, int]) -> None:
+        if self.line is not None and abs(self._at(window[0]) - window[1]) > CLOCK_STEP_NS:
+            self.minimums.clear()
+            self.line = None
+        self.minimums.append(window)
+        if len(self.minimums) < 3:
+            return
+        x0, y0 = self.minimums[0]
+        x = np.array([m[0] - x0 for m in self.minimums], dtype=np.float64)
+        y = np.array([m[1] - y0 for m in self.minimums], dtype=np.float64)
+        xm, ym = float(x.mean()), float(y.mean())
+        spread = float(((x - xm) ** 2).sum())
+        slope = float(((x - xm) * (y - ym)).sum()) / spread if spread > 1e12 else 0.0  # (a sender time that stood)
+        self.line = (x0 + int(xm), y0 + ym, slope)
+
+    def _at(self, sender_ns: int) -> float:
+        assert self.line is not None
+        x0, y0, slope = self.line
+        return y0 + slope * (sender_ns - x0)
 
     @property
     def offset(self) -> int:
-        """host ≈ sender + offset (ns)."""
-        kept = [d for d in (self.current, self.previous) if d is not None]
+        """host ≈ sender + offset (ns), at the last sender time seen."""
+        if self.line is not None:
+            return int(round(self._at(self.last_sender)))
+        kept = [d for _, d in self.minimums] + ([self.window[1]] if self.window is not None else [])
         return min(kept) if kept else 0
 
 
