@@ -274,7 +274,7 @@ class FakeSensor:
     def __init__(self, datagrams: list[bytes], period_s: float = 0.001) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((LOOP, 0))
-        self.sock.settimeout(5.0)
+        self.sock.settimeout(120.0)  # (a cold start compiles the kernels first: seconds)
         self.at = Address(LOOP, self.sock.getsockname()[1])
         self.datagrams, self.period_s = datagrams, period_s
         self.thread = threading.Thread(target=self._serve, daemon=True)

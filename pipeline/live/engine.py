@@ -28,6 +28,7 @@ from ..robot.dynamics import from_sensor_frame
 from ..robot.kinematics import forward_kinematics
 from ..robot.model import RobotModel
 from ..stages.alarm_point import AlarmPoint
+from ..stages.baseline import BaselineTracker
 from ..stages.compensate.bias import bias_over
 from ..stages.compensate.checks import STEP_SAMPLES, reading_step
 from ..stages.compensate.options import predict
@@ -203,6 +204,15 @@ class LiveEngine:
             choose_contact(self.model, wrench_body, (R[0], o[0]), self.options.locate.contact,
                            self.options.locate.miss_tolerance_m)
         self.alarm_point(q[:, 0], np.array([0.0, 0.0, -10.0, 0.1, 0.1, 0.0]))
+        step = 1e-3  # the derivative filter's and the baseline's kernels, on a still stretch pushed in two
+        derivatives = CausalDerivatives(self.options.compensation.derivatives, step)
+        t = np.arange(3 * derivatives.W) * step
+        still = np.zeros((n, t.size))
+        derivatives.push(t[:2 * derivatives.W], still[:, :2 * derivatives.W])
+        derivatives.push(t[2 * derivatives.W:], still[:, 2 * derivatives.W:])
+        tracker = BaselineTracker(self.model, self.options.baseline, np.ones(6))
+        for _ in tracker.correct(t, still, np.zeros((6, t.size))):
+            pass
 
     def push(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray | None, reading: np.ndarray,
              t_ns: np.ndarray) -> None:
