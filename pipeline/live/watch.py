@@ -104,9 +104,11 @@ class ClockMap:
         self.line: tuple[int, float, float] | None = None  # (sender ns x0, delay at x0, slope)
         self.last_sender = 0
 
-    def see(self, sender_ns: int, host_ns: int) -> None:
+    def see(self, sender_ns: int, host_ns: int, latest_ns: int | None = None) -> None:
+        """A sample sent at ``sender_ns`` (the sender's clock) received at ``host_ns``; ``latest_ns``: the
+        sender's latest time when later than this sample's (a batch's fastest delivery seen for it)."""
         delay = host_ns - sender_ns
-        self.last_sender = sender_ns
+        self.last_sender = sender_ns if latest_ns is None else latest_ns
         if host_ns >= self.window_end:
             if self.window is not None:
                 self._close(self.window)
@@ -875,8 +877,8 @@ class Watch(Outputs):
             self.ft_last = ft
             total.append(self.ft_total)
         sensor_ns = np.round(np.asarray(total, dtype=np.float64) * (1e9 / rdt.FT_RATE_HZ)).astype(np.int64)
-        for k in (0, sensor_ns.size - 1):
-            self.sensor_clock.see(int(sensor_ns[k]), int(host[k]))
+        k = int(np.argmin(host - sensor_ns)) if sensor_ns.size > 1 else 0  # (the batch's fastest delivery)
+        self.sensor_clock.see(int(sensor_ns[k]), int(host[k]), int(sensor_ns[-1]))
         if self.t0_offset is None:
             self.t0_offset = self.sensor_clock.offset
         if self.period_ns is None:  # the sensor's period: the median step of its first records

@@ -254,11 +254,12 @@ def _uniform_rows(q: np.ndarray, W: int, order: int, pos: int, dt: float, ends: 
     for wanted, first, count in ((ends[0], 0, pos), (ends[1], N - W, W - 1 - pos)):
         if count == 0:
             continue
+        if not wanted:
+            blank = slice(first, first + count) if first == 0 else slice(N - count, N)
+            dq[:, blank] = ddq[:, blank] = np.nan  # never used: make any use loud
+            continue
         at = np.arange(count) if first == 0 else np.arange(W - count, W)
         cols = first + at
-        if not wanted:
-            dq[:, cols] = ddq[:, cols] = np.nan  # never used: make any use loud
-            continue
         window = np.ascontiguousarray(q[:, first:first + W])
         lo_p, hi_p = int(at[0]), int(at[-1]) + 1
         sums.weigh_windows(window, savgol_matrix(W, order, 1, lo_p, hi_p, dt), dq, int(cols[0]))

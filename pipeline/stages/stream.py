@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
@@ -69,6 +70,17 @@ class Timeline:
             self.t0 = float(t[0])
         self.samples += t.size
         self.t_last = float(t[-1])
+        k = math.floor((float(t[0]) - self.t0) / self.width)
+        if k == math.floor((self.t_last - self.t0) / self.width) and k < self.size:
+            # (a few samples in one bin, as a live stream pushes them: the same maxima, fewer calls)
+            r = residual
+            fn = np.sqrt(np.max(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]))
+            mn = np.sqrt(np.max(r[3] * r[3] + r[4] * r[4] + r[5] * r[5]))
+            self.f[k] = np.maximum(self.f[k], fn)  # (NaN as the general path gives it)
+            self.m[k] = np.maximum(self.m[k], mn)
+            if baseline is not None and np.isnan(self.b[k, 0]):
+                self.b[k] = baseline[:, 0]
+            return
         j = np.floor((t - self.t0) / self.width).astype(np.int64)
         while j[-1] >= self.size:  # fold pairs of bins: the width doubles
             empty = np.full(self.size // 2, -np.inf)
@@ -78,8 +90,9 @@ class Timeline:
             self.b = np.r_[first, np.full((self.size // 2, 6), np.nan)]
             self.width *= 2
             j = np.floor((t - self.t0) / self.width).astype(np.int64)
-        fn = np.sqrt(np.einsum("ij,ij->j", residual[:3], residual[:3]))
-        mn = np.sqrt(np.einsum("ij,ij->j", residual[3:], residual[3:]))
+        r = residual  # (summed as the one-bin case above sums, so that chunking does not change a bit)
+        fn = np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        mn = np.sqrt(r[3] * r[3] + r[4] * r[4] + r[5] * r[5])
         cuts = np.concatenate(([0], np.flatnonzero(j[1:] != j[:-1]) + 1)) if j.size > 1 else np.zeros(1, np.int64)
         bins = j[cuts]
         self.f[bins] = np.maximum(self.f[bins], np.maximum.reduceat(fn, cuts))
