@@ -95,7 +95,7 @@ def calibrate(
         collide calibrate samples/logs/excitation.parquet \\
             -m samples/models/aubo_i5.toml -o calibrated.toml
     """
-    from ftcollide.base.atomic import write_text_atomic
+    from ftcollide.base.atomic import check_writable, write_text_atomic
     from ftcollide.base.contract import WRENCH_COLUMNS
     from ftcollide.robot.load import load_model
     from ftcollide.stages.compensate import CompensationOptions, compensate_log
@@ -105,6 +105,7 @@ def calibrate(
         robot = robot_from_options(model, sensor_pose, sensor_mount, sensor_sign, sensor_range)
         if output.suffix.lower() != ".toml":
             raise CollideError(f"{output}: a model file ending in .toml")
+        check_writable(output)
         assert given is not None  # with_flags passes them
         options = CalibrationOptions(regularization=given["regularization"], outlier_k=given["outlier_k"],
                                      stride=given["stride"])
@@ -187,7 +188,7 @@ def excite(
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from ftcollide.base.atomic import atomic_path
+    from ftcollide.base.atomic import atomic_path, check_writable
     from ftcollide.robot.load import load_model
     from ftcollide.sim.simulate import ExcitationOptions, excitation_trajectory
 
@@ -195,6 +196,7 @@ def excite(
         robot = load_model(model)
         if output.suffix.lower() not in (".csv", ".parquet"):
             raise CollideError(f"{output}: an output ending in .csv or .parquet")
+        check_writable(output)
         assert given is not None  # with_flags passes them
         options = ExcitationOptions(**{f.field.split(".")[1]: given[f.name] for f in EXCITE_FLAGS})
         t, q, dq, ddq, cond = excitation_trajectory(robot, options)

@@ -157,6 +157,27 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
             _remove_made(made)
 
 
+def check_writable(target: str | Path) -> None:
+    """Whether the file ``target`` can be written, asked before the work that makes it (a calibration's
+    minutes are not spent on an output that cannot be written); nothing is left behind.
+
+    Raises:
+        OutputError: as `atomic_path` would.
+    """
+    target = Path(target)
+    if target.is_dir():
+        raise OutputError(target, "a folder stands where the output file is to be written")
+    parent, made = _writable_parent(target)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{target.name}.{os.getpid()}.", suffix=".part")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise OutputError(target, describe(exc)) from None
+    finally:
+        _remove_made(made)
+
+
 def write_text_atomic(target: str | Path, text: str) -> None:
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
