@@ -22,6 +22,7 @@ import dataclasses
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.linalg
 
 from ..robot.cell import CellTerm, cell_basis
 from ..robot.kinematics import LinkMotion, as_batch, link_motion
@@ -208,6 +209,19 @@ def _physical(p10: np.ndarray) -> tuple[bool, str]:
     return True, ""
 
 
+def _physical_bodies(p: np.ndarray, n_bodies: int) -> np.ndarray:
+    """`_physical`'s verdict on each of the first ``n_bodies`` bodies of ``p``, for all of them at once."""
+    P = p[:10 * n_bodies].reshape(n_bodies, 10)
+    m = P[:, 0]
+    positive = m > 0
+    c = P[:, 1:4] / np.where(positive, m, 1.0)[:, None]
+    I_o = np.stack([P[:, [4, 5, 6]], P[:, [5, 7, 8]], P[:, [6, 8, 9]]], axis=1)
+    cc = c[:, 0] * c[:, 0] + c[:, 1] * c[:, 1] + c[:, 2] * c[:, 2]
+    I_c = I_o - m[:, None, None] * (cc[:, None, None] * np.eye(3) - c[:, :, None] * c[:, None, :])
+    e = np.linalg.eigvalsh(I_c)
+    return positive & ~(e[:, 0] < 0.0) & ~(e[:, 0] + e[:, 1] < e[:, 2])
+
+
 def model_with_parameters(model: RobotModel, params: np.ndarray) -> RobotModel:
     """A copy of ``model`` whose bodies carry ``params`` (inertia given about each origin)."""
     bodies = []
@@ -225,33 +239,42 @@ MARGIN = 1e-7  # kg·m²: principal moments are pushed this far inside the physi
 
 
 def _pseudo_inertia(p10: np.ndarray) -> np.ndarray:
-    """The 4x4 pseudo-inertia [[Σ, h], [hᵀ, m]], Σ = ½ tr(I) 1 − I (I about the origin).
+    """The 4x4 pseudo-inertia [[Σ, h], [hᵀ, m]], Σ = ½ tr(I) 1 − I (I about the origin); of bodies' rows
+    ``(..., 10)``, ``(..., 4, 4)``.
 
     A body is physical (positive mass, PSD inertia about its centre of mass,
     triangle inequality) exactly when this matrix is positive semi-definite,
     a convex condition (Wensing, Kim and Slotine, 2017).
     """
-    I = np.array([[p10[4], p10[5], p10[6]], [p10[5], p10[7], p10[8]], [p10[6], p10[8], p10[9]]])
-    J = np.zeros((4, 4))
-    J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
-    J[:3, 3] = J[3, :3] = p10[1:4]
-    J[3, 3] = p10[0]
+    p10 = np.asarray(p10, dtype=float)
+    m, h = p10[..., 0], p10[..., 1:4]
+    xx, xy, xz, yy, yz, zz = (p10[..., k] for k in range(4, 10))
+    half = 0.5 * (xx + yy + zz)
+    J = np.empty((*p10.shape[:-1], 4, 4))
+    J[..., 0, 0], J[..., 1, 1], J[..., 2, 2] = half - xx, half - yy, half - zz
+    J[..., 0, 1] = J[..., 1, 0] = -xy
+    J[..., 0, 2] = J[..., 2, 0] = -xz
+    J[..., 1, 2] = J[..., 2, 1] = -yz
+    J[..., :3, 3] = J[..., 3, :3] = h
+    J[..., 3, 3] = m
     return J
 
 
 def _from_pseudo_inertia(J: np.ndarray) -> np.ndarray:
-    S = J[:3, :3]
-    I = np.trace(S) * np.eye(3) - S
-    return np.array([J[3, 3], *J[:3, 3], I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]])
+    """The parameter rows ``(..., 10)`` of pseudo-inertias ``(..., 4, 4)``."""
+    S = J[..., :3, :3]
+    tr = S[..., 0, 0] + S[..., 1, 1] + S[..., 2, 2]
+    return np.stack([J[..., 3, 3], J[..., 0, 3], J[..., 1, 3], J[..., 2, 3], tr - S[..., 0, 0], -S[..., 0, 1],
+                     -S[..., 0, 2], tr - S[..., 1, 1], -S[..., 1, 2], tr - S[..., 2, 2]], axis=-1)
 
 
 def _project_bodies(p: np.ndarray, n_bodies: int) -> np.ndarray:
     """Each body's parameters moved to the nearest physical ones (pseudo-inertia eigenvalues clipped)."""
     out = p.copy()
-    for k in range(n_bodies):
-        e, V = np.linalg.eigh(_pseudo_inertia(p[10 * k:10 * k + 10]))
-        floor = max(MARGIN, 1e-9 * max(1.0, e[-1]))
-        out[10 * k:10 * k + 10] = _from_pseudo_inertia((V * np.maximum(e, floor)) @ V.T)
+    e, V = np.linalg.eigh(_pseudo_inertia(p[:10 * n_bodies].reshape(n_bodies, 10)))
+    floor = np.maximum(MARGIN, 1e-9 * np.maximum(1.0, e[:, -1]))
+    clipped = (V * np.maximum(e, floor[:, None])[:, None, :]) @ np.swapaxes(V, -1, -2)
+    out[:10 * n_bodies] = _from_pseudo_inertia(clipped).ravel()
     return out
 
 
@@ -283,7 +306,7 @@ def _constrained_fit(pi: np.ndarray, A: np.ndarray, scale: np.ndarray, n_bodies:
     u = np.zeros(P)
     for _ in range(iterations):
         rhs = Hpi + rho * D @ (z - u)
-        x = np.linalg.solve(chol.T, np.linalg.solve(chol, rhs))
+        x = scipy.linalg.cho_solve((chol, True), rhs)  # (the two triangular solves, not two LU ones)
         z_old = z
         z = x + u
         z[:nb10] = _project_bodies(x + u, n_bodies)[:nb10]
@@ -304,17 +327,17 @@ def _make_physical(pi: np.ndarray, null: np.ndarray, n_bodies: int, min_mass: fl
     prediction changes.
     """
     def violations(p):  # judged as the model loader judges
-        return [k for k in range(n_bodies) if not _physical(p[10 * k:10 * k + 10])[0]]
+        return [int(k) for k in np.flatnonzero(~_physical_bodies(p, n_bodies))]
 
     if not violations(pi):
         return pi, []
     if null.shape[1] == 0:
         return pi, violations(pi)
     p = pi.copy()
+    to_null = np.linalg.pinv(null)  # (the least-squares solution operator, the same each round: made once)
     for _ in range(500):
         target = _project_bodies(p, n_bodies)
-        z, *_ = np.linalg.lstsq(null, target - pi, rcond=None)
-        p = pi + null @ z
+        p = pi + null @ (to_null @ (target - pi))
         if not violations(p):
             break
     return p, violations(p)
