@@ -213,6 +213,8 @@ class MujocoRobot:
             points = np.asarray(ext_point, dtype=float).reshape(N, -1, 3)
             forces = np.asarray(ext_force, dtype=float).reshape(N, -1, 3)
         placed = np.full(points.shape, np.nan)
+        internal, com = np.empty((N, 6)), np.empty((N, 3))
+        root = m.body_rootid[base]
         for i in range(N):
             d.qpos[self.qadr] = q[i]
             d.qvel[self.vadr] = dq[i]
@@ -228,14 +230,17 @@ class MujocoRobot:
                 point = d.xpos[b] + d.xmat[b].reshape(3, 3) @ points[i, k]
                 placed[i, k] = point
                 d.xfrc_applied[b, :3] += f
-                d.xfrc_applied[b, 3:] += np.cross(point - d.xipos[b], f)
+                r = point - d.xipos[b]
+                d.xfrc_applied[b, 3:] += (r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2],
+                                          r[0] * f[1] - r[1] * f[0])  # (r × f, as np.cross computes it)
             mujoco.mj_inverse(m, d)
             mujoco.mj_rnePostConstraint(m, d)
-            torque_c, force = d.cfrc_int[base, :3], d.cfrc_int[base, 3:]
-            c = d.subtree_com[m.body_rootid[base]]
-            # world-on-robot about c → robot-on-world about B's origin
-            out[i, :3] = -force
-            out[i, 3:] = -(torque_c + np.cross(c, force))
+            internal[i] = d.cfrc_int[base]
+            com[i] = d.subtree_com[root]
+        torque_c, force = internal[:, :3], internal[:, 3:]
+        # world-on-robot about c → robot-on-world about B's origin (the cross products for all samples at once)
+        out[:, :3] = -force
+        out[:, 3:] = -(torque_c + np.cross(com, force))
         self.last_points = (placed[:, 0] if placed.shape[1] else np.full((N, 3), np.nan)) if single else placed
         return to_sensor_frame(self.model, out)
 
