@@ -28,6 +28,7 @@ from . import rdt, rtde
 
 JOINT_RATE_HZ = 500.0  # an e-Series controller's RTDE rate (125 Hz on CB3)
 COUNTS = rdt.Calibration(1_000_000, 1_000_000)  # a replay's counts per N and per N·m (an Axia80's)
+REPLAY_BLOCK = 1024  # records encoded at once, ahead of their sending
 
 
 @dataclass
@@ -128,6 +129,7 @@ class Replay:
         step = ft_rate_hz / log.rate_hz
         self.ft_sequence = (np.round(np.arange(log.t.size) * step).astype(np.int64) + 4096) % (1 << 32)
         self.stats.ft_first = int(self.ft_sequence[0])
+        self._offsets_ns = np.round((log.t - log.t[0]) * 1e9).astype(np.int64)  # each record's time from the first
         self._stop = threading.Event()
         self._started = threading.Event()
         self._start_lock = threading.Lock()
@@ -173,10 +175,6 @@ class Replay:
                 self._t0_ns = time.monotonic_ns()
                 self.stats.started_ns = self._t0_ns
                 self._started.set()
-
-    def due_ns(self, k: int) -> int:
-        """When sample ``k`` is due (host ns)."""
-        return self._t0_ns + int(round((self.log.t[k] - self.log.t[0]) * 1e9))
 
     def wait(self, timeout_s: float | None = None) -> bool:
         """Until the replay is over (the log's end or its duration); False on the timeout."""
@@ -231,36 +229,44 @@ class Replay:
         self._started.wait()
         N = self.log.t.size
         end = self._end_ns()
+        due = self._t0_ns + self._offsets_ns  # (N,) when each record is due, host ns
         k = 0
         seq = 1
         sent = self.stats.sent_ns
         assert sent is not None
+        size = rdt.RECORD_BYTES
+        block, block_lo, block_hi, block_seq, block_bias = memoryview(b""), 0, 0, 0, None
         while k < N and not self._stop.is_set():
             now = time.monotonic_ns()
             if now >= end:
                 break
-            due = self.due_ns(k)
-            if due > now:
-                time.sleep(min((due - now) * 1e-9, 0.002))
+            if due[k] > now:
+                time.sleep(min((int(due[k]) - now) * 1e-9, 0.002))
                 continue
             per = self._rdt_per
-            last = k
-            while last + 1 < N and last + 1 - k < per and self.due_ns(last + 1) <= now:
-                last += 1
+            last = min(int(np.searchsorted(due, now, side="right")) - 1, k + per - 1)
             if per > 1 and last + 1 - k < per and last + 1 < N:  # buffered: a datagram once it is full
-                time.sleep(min((self.due_ns(k + per - 1) - now) * 1e-9, 0.002))
+                time.sleep(min((int(due[min(k + per - 1, N - 1)]) - now) * 1e-9, 0.002))
                 continue
             if self._rdt_to is not None:
-                rows = slice(k, last + 1)
-                count = last + 1 - k
-                datagram = rdt.encode(np.arange(seq, seq + count) % (1 << 32), self.ft_sequence[rows],
-                                      np.zeros(count, dtype=np.int64), self.counts[rows] - self._bias)
+                bias = self._bias
+                if not (block_lo <= k and last < block_hi and block_seq + (k - block_lo) == seq
+                        and block_bias is bias):
+                    # the records of the next block made at once (one at a time, the encoding kept a
+                    # 7 kHz replay from its pace on a busy machine); again after a stop or a bias
+                    block_lo, block_hi, block_seq, block_bias = k, min(k + REPLAY_BLOCK, N), seq, bias
+                    rows = slice(block_lo, block_hi)
+                    block = memoryview(rdt.encode(np.arange(seq, seq + block_hi - block_lo) % (1 << 32),
+                                                  self.ft_sequence[rows], np.zeros(block_hi - block_lo, np.int64),
+                                                  self.counts[rows] - bias))
+                datagram = block[(k - block_lo) * size:(last + 1 - block_lo) * size]
                 leaving = time.monotonic_ns()  # (before the call: a latency measured from it is not flattered)
                 try:
                     self.rdt_sock.sendto(datagram, self._rdt_to)
                 except OSError:
                     break
-                sent[rows] = leaving
+                count = last + 1 - k
+                sent[k:last + 1] = leaving
                 self.stats.records += count
                 seq += count
             k = last + 1
