@@ -343,8 +343,9 @@ def nearest_approach(kind: str, p0: np.ndarray, e: np.ndarray, reach: float, ite
         lo = np.where(left, lo, x1)
         x1_new = np.where(left, hi - g * (hi - lo), x2)
         x2_new = np.where(left, x1, lo + g * (hi - lo))
-        f1_new = np.where(left, f(x1_new), f2)
-        f2_new = np.where(left, f1, f(x2_new))
+        f_new = f(np.where(left, x1_new, x2_new))  # (each line's one new point: a line's distance is its own)
+        f1_new = np.where(left, f_new, f2)
+        f2_new = np.where(left, f1, f_new)
         x1, x2, f1, f2 = x1_new, x2_new, f1_new, f2_new
     h = 0.5 * (lo + hi)
     return h, f(h)
