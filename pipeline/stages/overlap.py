@@ -172,12 +172,16 @@ def two_lines(span: np.ndarray) -> list[np.ndarray]:
 
 def point_residual(F: np.ndarray, M: np.ndarray, P: np.ndarray, sf: float, sm: float) -> np.ndarray:
     """Whitened residual (n, 6) of each sample's wrench from the wrenches through ``P`` (n, 3): the force that
-    best explains it, with its moment about B's origin ``P × f``, taken off."""
-    n = F.shape[0]
-    A = np.concatenate([np.broadcast_to(np.eye(3) / sf, (n, 3, 3)), _skew(P) / sm], axis=1)  # (n, 6, 3)
-    y = np.concatenate([F / sf, M / sm], axis=1)
-    f = np.linalg.solve(np.einsum("nki,nkj->nij", A, A), np.einsum("nki,nk->ni", A, y)[..., None])[..., 0]
-    return y - np.einsum("nij,nj->ni", A, f)
+    best explains it, with its moment about B's origin ``P × f``, taken off.
+
+    The force is the least-squares one of ``[f/sf, (P × f)/sm] ≈ [F/sf, M/sm]``, whose normal matrix
+    ``a 1 − b P Pᵀ`` (``a = 1/sf² + |P|²/sm²``, ``b = 1/sm²``) inverts in closed form (Sherman–Morrison):
+    ``f = (r + b sf² (P·r) P) / a`` with ``r = F/sf² − (P × M)/sm²``.
+    """
+    a = 1.0 / sf**2 + np.einsum("ni,ni->n", P, P) / sm**2
+    r = F / sf**2 - np.cross(P, M) / sm**2
+    f = (r + (sf**2 / sm**2) * np.einsum("ni,ni->n", P, r)[:, None] * P) / a[:, None]
+    return np.concatenate([(F - f) / sf, (M - np.cross(P, f)) / sm], axis=1)
 
 
 def point_fit(frames: Frames, body: int, strong: np.ndarray) -> tuple[float, np.ndarray]:
