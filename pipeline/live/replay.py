@@ -252,8 +252,8 @@ class Replay:
                 bias = self._bias
                 if not (block_lo <= k and last < block_hi and block_seq + (k - block_lo) == seq
                         and block_bias is bias):
-                    # the records of the next block made at once (one at a time, the encoding kept a
-                    # 7 kHz replay from its pace on a busy machine); again after a stop or a bias
+                    # the records of the next block made at once (one at a time, encoding took a quarter
+                    # of the replay's CPU a record at 7 kHz); made again after a stop or a bias
                     block_lo, block_hi, block_seq, block_bias = k, min(k + REPLAY_BLOCK, N), seq, bias
                     rows = slice(block_lo, block_hi)
                     block = memoryview(rdt.encode(np.arange(seq, seq + block_hi - block_lo) % (1 << 32),
