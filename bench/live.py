@@ -135,9 +135,16 @@ def _one(model, log: Path, rate_hz: float, tmp: Path, viewers: str = "none") -> 
         [_viewer(port, span + 60, stall=True)] if viewers == "stalled" else [])
     time.sleep(5.0)
     cpu0, wall0, rss0 = _proc_times(watch.pid), time.monotonic(), _rss_mib(watch.pid)
+    behind_said = 0.0
     while not server.wait(1.0):
         rss1 = _rss_mib(watch.pid)
         cpu1, wall1 = _proc_times(watch.pid), time.monotonic()
+        elapsed = (time.monotonic_ns() - (server.stats.started_ns or time.monotonic_ns())) * 1e-9
+        due = min(int(elapsed * rate_hz), served.t.size)
+        if due and server.stats.records < 0.99 * due and elapsed - behind_said >= 30.0:
+            behind_said = elapsed  # (where a replay falls behind its pace, and how fast, for the record)
+            print(f"  {rate_hz:.0f} Hz, {elapsed:.0f} s in: the replay has served {server.stats.records:,} of the "
+                  f"{due:,} records due", file=sys.stderr, flush=True)
     _, stderr = watch.communicate(timeout=600)
     done.set()
     server.stop()
