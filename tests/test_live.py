@@ -184,6 +184,55 @@ def test_replay_serves_rdt_to_pynetft(model, demo):
         assert np.allclose(np.asarray(s.wrench, dtype=float), demo.wrench[k], atol=2e-6)
 
 
+def test_replay_records_are_the_log_s_through_buffered_mode_a_stop_and_a_bias(model, demo):
+    """Each record carries its log sample's counts (less the bias asked for), ``rdt_sequence`` runs on without
+    a gap across a stop and a restart, and a buffered request gets whole datagrams of its records."""
+    server = _replay(demo, model, duration_s=4.0, buffered_records=5)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind((LOOP, 0))
+    client.settimeout(5.0)
+    at = (LOOP, server.rdt_at.port)
+
+    def take(n: int) -> np.ndarray:
+        got = []
+        while sum(r.size for r in got) < n:
+            got.append(rdt.decode(client.recv(65536)))
+        return np.concatenate(got)
+
+    try:
+        client.sendto(rdt.request(rdt.START_REALTIME), at)
+        first = take(300)
+        client.sendto(rdt.request(rdt.STOP), at)
+        time.sleep(0.2)
+        client.settimeout(0.05)
+        try:
+            while True:  # what was in flight at the stop
+                first = np.concatenate([first, rdt.decode(client.recv(65536))])
+        except TimeoutError:
+            pass
+        client.settimeout(5.0)
+        client.sendto(rdt.request(rdt.BIAS), at)
+        client.sendto(rdt.request(rdt.START_BUFFERED), at)
+        sizes = []
+        later = []
+        while sum(r.size for r in later) < 300:
+            later.append(rdt.decode(client.recv(65536)))
+            sizes.append(later[-1].size)
+        later = np.concatenate(later)
+        bias = server._bias.copy()
+    finally:
+        server.stop()
+        client.close()
+    seq = np.concatenate([first["rdt_sequence"], later["rdt_sequence"]]).astype(np.int64)
+    assert np.all(np.diff(seq) == 1)  # (a stop pauses the sequence; it does not skip)
+    assert set(sizes) == {5}
+    k_first = (first["ft_sequence"].astype(np.int64) - server.stats.ft_first) // 7
+    assert np.array_equal(first["counts"], server.counts[k_first])
+    k_later = (later["ft_sequence"].astype(np.int64) - server.stats.ft_first) // 7
+    assert np.any(bias != 0) and k_later[0] > k_first[-1]
+    assert np.array_equal(later["counts"], server.counts[k_later] - bias)
+
+
 RTDE_PROBE = """
 import sys, time, json
 import rtde_receive
