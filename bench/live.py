@@ -11,6 +11,7 @@ and at the end.
 
 from __future__ import annotations
 
+import gc
 import json
 import shutil
 import socket
@@ -119,6 +120,8 @@ def _one(model, log: Path, rate_hz: float, tmp: Path, viewers: str = "none") -> 
     threading.Thread(target=listen, daemon=True).start()
     server = Replay(served, model, Address("127.0.0.1", 0), Address("127.0.0.1", 0), Address("127.0.0.1", 0))
     sys.setswitchinterval(0.0002)  # the replay's threads hand the interpreter on promptly: records leave on time
+    gc.collect()
+    gc.freeze()  # (what the offline run left is not walked again by the collector while the replay serves)
     server.start()
     out = tmp / f"watch-{rate_hz:.0f}-{viewers}"
     span = float(served.t[-1] - served.t[0])
@@ -216,7 +219,9 @@ def _one(model, log: Path, rate_hz: float, tmp: Path, viewers: str = "none") -> 
             "alarms": len(alarms), "matched": len(matched), "false": len(alarms) - len(matched),
             "diffs": np.array(diffs), "diffs_b": np.array(diffs_b), "cpu": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9),
             "rss": (rss0, rss1), "backlog": counts.get("record_backlog_max", 0),
-            "lost": counts["lost"], "records": counts["records"], "rerun_same": same, "rerun_n": len(again),
+            "lost": counts["lost"], "records": counts["records"], "served": server.stats.records,
+            "send_errors": server.stats.send_errors, "send_error": server.stats.send_error,
+            "rerun_same": same, "rerun_n": len(again),
             "live_n": len(live)}
 
 
@@ -348,6 +353,10 @@ def bench_live(quick: bool, rates: tuple[float, ...] = (1000.0, 7000.0),
                   f"{dif} | {dif_b} | {100 * r['cpu']:.0f} % | {r['rss'][0]:.0f} / {r['rss'][1]:.0f} "
                   f"(≤ {r['backlog']}) | {r['lost']} of "
                   f"{r['records']:,} | {again} | {at_view} |")
+            if r["send_errors"] or r["served"] != r["records"]:
+                print(f"  ({rate:.0f} Hz: the replay served {r['served']:,} records, the watch took {r['records']:,}; "
+                      f"{r['send_errors']:,} datagrams the kernel refused to send"
+                      + (f", the last: {r['send_error']}" if r["send_error"] else "") + ")")
 
 if __name__ == "__main__":
     if "--follow" in sys.argv:

@@ -299,6 +299,10 @@ def replay(
         err.print(f"served {st.records:,} records to {rdt_clients} and {st.packages:,} RTDE packages to {rtde_clients}"
                   + (f"; stopped by {stopped['by']}" if stopped["by"] else ""), markup=False, highlight=False,
                   soft_wrap=True)
+        if st.send_errors:
+            err.print(f"warning: {st.send_errors:,} RDT datagrams could not be sent (their records are lost to the "
+                      f"client, as on a wire); the last: {st.send_error}", markup=False, highlight=False,
+                      soft_wrap=True)
 
 
 def _start_view(robot, text: str | None):

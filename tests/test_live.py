@@ -233,6 +233,40 @@ def test_replay_records_are_the_log_s_through_buffered_mode_a_stop_and_a_bias(mo
     assert np.array_equal(later["counts"], server.counts[k_later] - bias)
 
 
+def test_a_datagram_the_kernel_refuses_loses_its_records_and_the_replay_goes_on(model, demo):
+    import errno
+
+    server = Replay(demo, model, Address(LOOP, 0), None, Address(LOOP, 0), duration_s=3.0)
+    real = server.rdt_sock
+
+    class Refusing:  # the replay's socket, refusing its 50th to 59th datagrams (no buffer space)
+        calls = 0
+
+        def sendto(self, data, to):
+            Refusing.calls += 1
+            if 50 <= Refusing.calls < 60:
+                raise OSError(errno.ENOBUFS, os.strerror(errno.ENOBUFS))
+            return real.sendto(data, to)
+
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+    server.rdt_sock = Refusing()
+    server.start()
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind((LOOP, 0))
+    client.settimeout(5.0)
+    try:
+        client.sendto(rdt.request(rdt.START_REALTIME), (LOOP, server.rdt_at.port))
+        got = np.concatenate([rdt.decode(client.recv(65536)) for _ in range(300)])
+    finally:
+        server.stop()
+        client.close()
+    assert server.stats.send_errors == 10 and "buffer space" in server.stats.send_error
+    steps = np.diff(got["rdt_sequence"].astype(np.int64))
+    assert sorted(steps.tolist())[-1] == 11 and np.sum(steps != 1) == 1  # the 10 refused: one gap, then on
+
+
 RTDE_PROBE = """
 import sys, time, json
 import rtde_receive

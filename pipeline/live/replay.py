@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..base.atomic import describe
 from ..io.logs import ReadOptions
 from ..robot.model import RobotModel
 from . import rdt, rtde
@@ -96,6 +97,8 @@ class ReplayStats:
     started_ns: int | None = None
     sent_ns: np.ndarray | None = None  # (N,) when each sample's record left (0: not sent)
     ft_first: int = 0
+    send_errors: int = 0  # datagrams the kernel refused to send (their records lost to the client, as on a wire)
+    send_error: str = ""  # the last such refusal, in words
 
 
 class Replay:
@@ -261,11 +264,19 @@ class Replay:
                                                   self.counts[rows] - bias))
                 datagram = block[(k - block_lo) * size:(last + 1 - block_lo) * size]
                 leaving = time.monotonic_ns()  # (before the call: a latency measured from it is not flattered)
+                count = last + 1 - k
                 try:
                     self.rdt_sock.sendto(datagram, self._rdt_to)
-                except OSError:
-                    break
-                count = last + 1 - k
+                except OSError as exc:
+                    if self._stop.is_set():
+                        break  # (closed by stop)
+                    # a refusal (no buffer space, a client's port gone for a moment) loses these records,
+                    # as a wire would, and the stream goes on: it used to end the replay without a word
+                    self.stats.send_errors += 1
+                    self.stats.send_error = describe(exc)
+                    seq += count
+                    k = last + 1
+                    continue
                 sent[k:last + 1] = leaving
                 self.stats.records += count
                 seq += count
