@@ -11,7 +11,6 @@ and at the end.
 
 from __future__ import annotations
 
-import gc
 import json
 import shutil
 import socket
@@ -120,8 +119,6 @@ def _one(model, log: Path, rate_hz: float, tmp: Path, viewers: str = "none") -> 
     threading.Thread(target=listen, daemon=True).start()
     server = Replay(served, model, Address("127.0.0.1", 0), Address("127.0.0.1", 0), Address("127.0.0.1", 0))
     sys.setswitchinterval(0.0002)  # the replay's threads hand the interpreter on promptly: records leave on time
-    gc.collect()
-    gc.freeze()  # (what the offline run left is not walked again by the collector while the replay serves)
     server.start()
     out = tmp / f"watch-{rate_hz:.0f}-{viewers}"
     span = float(served.t[-1] - served.t[0])
