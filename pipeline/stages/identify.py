@@ -309,7 +309,7 @@ def _constrained_fit(pi: np.ndarray, A: np.ndarray, scale: np.ndarray, n_bodies:
         x = scipy.linalg.cho_solve((chol, True), rhs)  # (the two triangular solves, not two LU ones)
         z_old = z
         z = x + u
-        z[:nb10] = _project_bodies(x + u, n_bodies)[:nb10]
+        z[:nb10] = _project_bodies(z, n_bodies)[:nb10]
         u = u + x - z
         if np.max(np.abs(z - z_old)) <= 1e-12 * max(1.0, np.max(np.abs(z))) and \
                 np.max(np.abs(x - z)) <= 1e-10 * max(1.0, np.max(np.abs(z))):
@@ -475,7 +475,7 @@ def _fit_parameters(model: RobotModel, Y: np.ndarray, w: np.ndarray, options: Ca
         # No physical point predicts exactly the fitted wrench (noise in the identifiable
         # combinations of thin links can put it just outside): fit under the constraint.
         constrained = _constrained_fit(pi, A, scale, nb)
-        still = [k for k in range(nb) if not _physical(constrained[10 * k:10 * k + 10])[0]]
+        still = np.flatnonzero(~_physical_bodies(constrained, nb)).tolist()
         names = ", ".join(model.bodies[k].name for k in left)
 
         def misfit(p):
